@@ -1,0 +1,19 @@
+//! `msgs`: the shared vocabulary of sartwin.
+//!
+//! Everything that crosses a crate boundary is defined here: simulation time ([`SimTime`],
+//! integer nanoseconds), WGS84 geodesy ([`geo`]), vehicle truth and actuator messages
+//! ([`state`]), mission items ([`mission`]) and MAVLink 2 framing and signing ([`mav`]),
+//! which both the autopilot and the copilot speak.
+//!
+//! This crate depends on none of ours; every other crate depends on it.
+
+pub mod geo;
+pub mod mav;
+pub mod mission;
+pub mod state;
+pub mod time;
+
+pub use time::{SimDuration, SimTime};
+
+/// Re-exported linear-algebra types used in every message (f64, nalgebra).
+pub use nalgebra::{UnitQuaternion, Vector3};

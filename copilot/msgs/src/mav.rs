@@ -1,0 +1,474 @@
+//! MAVLink 2 on the wire: framing, CRC, parsing from an arbitrary byte stream, and message
+//! signing, shared by the autopilot (`flight`) and the copilot link.
+//!
+//! Message definitions (the `ardupilotmega` dialect) come from the `mavlink` crate; framing and
+//! signing are done here so that (a) garbage, truncated or hostile bytes can never stall or
+//! crash a receiver (the parser resynchronises byte by byte and never panics), and (b) the
+//! signature timestamp comes from the caller's clock, not the wall clock, so a signed run is
+//! still deterministic. Signing follows <https://mavlink.io/en/guide/message_signing.html>:
+//! `sha256(key || frame up to the CRC || link_id || timestamp)[..6]`, timestamps in units of
+//! 10 us since 2015-01-01T00:00:00Z.
+
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::{MavlinkVersion, Message};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+
+pub use mavlink::dialects::ardupilotmega;
+
+/// Start byte of a MAVLink 2 frame.
+pub const STX_V2: u8 = 0xFD;
+/// Start byte of a MAVLink 1 frame.
+pub const STX_V1: u8 = 0xFE;
+/// Incompatibility flag: the frame carries a signature.
+pub const IFLAG_SIGNED: u8 = 0x01;
+/// Largest MAVLink 2 frame: 10 header + 255 payload + 2 CRC + 13 signature bytes.
+pub const MAX_FRAME_LEN: usize = 280;
+
+/// Component id of an autopilot (MAV_COMP_ID_AUTOPILOT1).
+pub const COMP_ID_AUTOPILOT: u8 = 1;
+/// Component id of a companion computer (MAV_COMP_ID_ONBOARD_COMPUTER).
+pub const COMP_ID_ONBOARD_COMPUTER: u8 = 191;
+/// Component id of a ground station (MAV_COMP_ID_MISSIONPLANNER).
+pub const COMP_ID_GCS: u8 = 190;
+
+/// ArduCopter flight modes with their custom-mode numbers (HEARTBEAT.custom_mode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum CopterMode {
+    /// Manual throttle, self-levelling attitude.
+    Stabilize = 0,
+    /// Attitude from the sticks, altitude held.
+    AltHold = 2,
+    /// Mission execution.
+    Auto = 3,
+    /// Targets from a GCS or companion computer.
+    Guided = 4,
+    /// Position and altitude held, sticks move the target.
+    Loiter = 5,
+    /// Return to launch.
+    Rtl = 6,
+    /// Land where it is.
+    Land = 9,
+}
+
+impl CopterMode {
+    /// All implemented modes.
+    pub const ALL: [CopterMode; 7] =
+        [CopterMode::Stabilize, CopterMode::AltHold, CopterMode::Auto, CopterMode::Guided, CopterMode::Loiter, CopterMode::Rtl, CopterMode::Land];
+    /// From ArduCopter's custom-mode number.
+    pub fn from_custom_mode(n: u32) -> Option<CopterMode> {
+        CopterMode::ALL.into_iter().find(|m| *m as u32 == n)
+    }
+    /// ArduCopter's name of the mode (as MAVProxy prints it).
+    pub fn name(self) -> &'static str {
+        match self {
+            CopterMode::Stabilize => "STABILIZE",
+            CopterMode::AltHold => "ALT_HOLD",
+            CopterMode::Auto => "AUTO",
+            CopterMode::Guided => "GUIDED",
+            CopterMode::Loiter => "LOITER",
+            CopterMode::Rtl => "RTL",
+            CopterMode::Land => "LAND",
+        }
+    }
+}
+
+/// The signature block of a signed frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Signature {
+    /// Link id chosen by the sender.
+    pub link_id: u8,
+    /// 48-bit timestamp, 10 us units since 2015-01-01.
+    pub timestamp: u64,
+    /// First 6 bytes of the SHA-256.
+    pub bytes: [u8; 6],
+}
+
+/// One frame as received: header fields, the (possibly truncated) payload and the raw bytes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Frame {
+    /// MAVLink 1 (true) or 2.
+    pub v1: bool,
+    /// Incompatibility flags (v2).
+    pub incompat_flags: u8,
+    /// Sequence number.
+    pub seq: u8,
+    /// Sender system id.
+    pub sysid: u8,
+    /// Sender component id.
+    pub compid: u8,
+    /// Message id.
+    pub msgid: u32,
+    /// Payload bytes as sent (MAVLink 2 truncates trailing zeros).
+    pub payload: Vec<u8>,
+    /// Signature, when the frame is signed.
+    pub signature: Option<Signature>,
+    /// The whole frame as it arrived.
+    pub raw: Vec<u8>,
+}
+
+/// Why a frame could not be turned into a message.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    /// The payload did not parse for its message id (e.g. an enum value out of range).
+    #[error("message {msgid}: payload does not parse: {reason}")]
+    Payload {
+        /// Message id.
+        msgid: u32,
+        /// Parser's reason.
+        reason: String,
+    },
+}
+
+impl Frame {
+    /// Decodes the payload into a dialect message.
+    pub fn decode(&self) -> Result<MavMessage, DecodeError> {
+        let version = if self.v1 { MavlinkVersion::V1 } else { MavlinkVersion::V2 };
+        // Zero-extend truncated payloads, as the protocol requires of receivers.
+        let mut buf = [0u8; 255];
+        let n = self.payload.len().min(255);
+        buf[..n].copy_from_slice(&self.payload[..n]);
+        MavMessage::parse(version, self.msgid, &buf)
+            .map_err(|e| DecodeError::Payload { msgid: self.msgid, reason: e.to_string() })
+    }
+}
+
+/// CRC-16/MCRF4XX (X.25) as MAVLink uses it.
+pub fn crc_accumulate(mut crc: u16, bytes: &[u8]) -> u16 {
+    for &b in bytes {
+        let mut tmp = b ^ (crc & 0xff) as u8;
+        tmp ^= tmp << 4;
+        crc = (crc >> 8) ^ ((tmp as u16) << 8) ^ ((tmp as u16) << 3) ^ ((tmp as u16) >> 4);
+    }
+    crc
+}
+
+/// The CRC_EXTRA byte of a message id, or `None` when the id is not in the dialect.
+pub fn crc_extra(msgid: u32) -> Option<u8> {
+    MavMessage::default_message_from_id(msgid).map(|_| MavMessage::extra_crc(msgid))
+}
+
+/// Counters a parser keeps about what it rejected.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ParseStats {
+    /// Frames accepted.
+    pub frames: u64,
+    /// Candidate frames dropped for a bad CRC.
+    pub crc_errors: u64,
+    /// Candidate frames dropped for an unknown message id.
+    pub unknown_ids: u64,
+    /// Bytes skipped while resynchronising.
+    pub bytes_skipped: u64,
+}
+
+/// A streaming MAVLink 1/2 frame parser: push bytes in any split, pop whole frames. It never
+/// panics and never waits for more than one frame's worth of bytes on garbage.
+#[derive(Debug, Default, Clone)]
+pub struct FrameParser {
+    buf: Vec<u8>,
+    start: usize,
+    /// What was rejected so far.
+    pub stats: ParseStats,
+}
+
+impl FrameParser {
+    /// An empty parser.
+    pub fn new() -> FrameParser {
+        FrameParser::default()
+    }
+
+    /// Appends received bytes.
+    pub fn push(&mut self, bytes: &[u8]) {
+        if self.start > 4096 {
+            self.buf.drain(..self.start);
+            self.start = 0;
+        }
+        self.buf.extend_from_slice(bytes);
+    }
+
+    /// Pops the next complete, CRC-valid frame, if any.
+    pub fn next_frame(&mut self) -> Option<Frame> {
+        loop {
+            let avail = &self.buf[self.start..];
+            let Some(off) = avail.iter().position(|&b| b == STX_V2 || b == STX_V1) else {
+                self.stats.bytes_skipped += avail.len() as u64;
+                self.start = self.buf.len();
+                return None;
+            };
+            self.stats.bytes_skipped += off as u64;
+            self.start += off;
+            let avail = &self.buf[self.start..];
+            match try_frame(avail) {
+                Attempt::NeedMore => return None,
+                Attempt::Bad(is_unknown) => {
+                    if is_unknown {
+                        self.stats.unknown_ids += 1;
+                    } else {
+                        self.stats.crc_errors += 1;
+                    }
+                    self.stats.bytes_skipped += 1;
+                    self.start += 1;
+                }
+                Attempt::Ok(frame, len) => {
+                    self.start += len;
+                    self.stats.frames += 1;
+                    return Some(frame);
+                }
+            }
+        }
+    }
+}
+
+enum Attempt {
+    NeedMore,
+    Bad(bool),
+    Ok(Frame, usize),
+}
+
+fn try_frame(b: &[u8]) -> Attempt {
+    let v1 = b[0] == STX_V1;
+    let header_len = if v1 { 6 } else { 10 };
+    if b.len() < header_len {
+        return Attempt::NeedMore;
+    }
+    let plen = b[1] as usize;
+    let (incompat, seq, sysid, compid, msgid) = if v1 {
+        (0u8, b[2], b[3], b[4], b[5] as u32)
+    } else {
+        (b[2], b[4], b[5], b[6], b[7] as u32 | (b[8] as u32) << 8 | (b[9] as u32) << 16)
+    };
+    if !v1 && incompat & !IFLAG_SIGNED != 0 {
+        return Attempt::Bad(false);
+    }
+    let sig_len = if incompat & IFLAG_SIGNED != 0 { 13 } else { 0 };
+    let total = header_len + plen + 2 + sig_len;
+    if b.len() < total {
+        return Attempt::NeedMore;
+    }
+    let Some(extra) = crc_extra(msgid) else {
+        return Attempt::Bad(true);
+    };
+    let mut crc = crc_accumulate(0xffff, &b[1..header_len + plen]);
+    crc = crc_accumulate(crc, &[extra]);
+    let got = u16::from_le_bytes([b[header_len + plen], b[header_len + plen + 1]]);
+    if crc != got {
+        return Attempt::Bad(false);
+    }
+    let signature = (sig_len > 0).then(|| {
+        let s = &b[header_len + plen + 2..total];
+        let mut ts = [0u8; 8];
+        ts[..6].copy_from_slice(&s[1..7]);
+        let mut bytes = [0u8; 6];
+        bytes.copy_from_slice(&s[7..13]);
+        Signature { link_id: s[0], timestamp: u64::from_le_bytes(ts), bytes }
+    });
+    let frame = Frame {
+        v1,
+        incompat_flags: incompat,
+        seq,
+        sysid,
+        compid,
+        msgid,
+        payload: b[header_len..header_len + plen].to_vec(),
+        signature,
+        raw: b[..total].to_vec(),
+    };
+    Attempt::Ok(frame, total)
+}
+
+/// A 32-byte MAVLink 2 signing secret.
+#[derive(Clone, PartialEq, Eq)]
+pub struct SigningKey(pub [u8; 32]);
+
+impl std::fmt::Debug for SigningKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SigningKey(..)")
+    }
+}
+
+/// Why a signing key given as text is not usable.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum KeyError {
+    /// Not 64 hexadecimal digits.
+    #[error("a signing key is 64 hexadecimal digits (32 bytes); got {0} characters")]
+    Length(usize),
+    /// A character that is not a hex digit.
+    #[error("a signing key is hexadecimal; '{0}' is not a hex digit")]
+    Digit(char),
+}
+
+impl SigningKey {
+    /// Parses 64 hexadecimal digits.
+    pub fn from_hex(s: &str) -> Result<SigningKey, KeyError> {
+        let s = s.trim();
+        if s.len() != 64 {
+            return Err(KeyError::Length(s.chars().count()));
+        }
+        let mut key = [0u8; 32];
+        for (i, ch) in s.chars().enumerate() {
+            let v = ch.to_digit(16).ok_or(KeyError::Digit(ch))? as u8;
+            key[i / 2] |= if i % 2 == 0 { v << 4 } else { v };
+        }
+        Ok(SigningKey(key))
+    }
+    /// The key MAVProxy's `signing setup PASSPHRASE` derives: sha256(passphrase).
+    pub fn from_passphrase(p: &str) -> SigningKey {
+        SigningKey(Sha256::digest(p.as_bytes()).into())
+    }
+    fn signature(&self, frame_to_crc: &[u8], link_id: u8, timestamp: u64) -> [u8; 6] {
+        let mut h = Sha256::new();
+        h.update(self.0);
+        h.update(frame_to_crc);
+        h.update([link_id]);
+        h.update(&timestamp.to_le_bytes()[..6]);
+        let d = h.finalize();
+        let mut out = [0u8; 6];
+        out.copy_from_slice(&d[..6]);
+        out
+    }
+}
+
+/// Signing timestamp (10 us units since 2015-01-01T00:00:00Z) for a Unix time in microseconds.
+pub fn signing_timestamp_from_unix_us(unix_us: u64) -> u64 {
+    const EPOCH_2015_UNIX_S: u64 = 1_420_070_400;
+    unix_us.saturating_sub(EPOCH_2015_UNIX_S * 1_000_000) / 10
+}
+
+/// Encodes a message as a MAVLink 2 frame; signs it when `sign` gives a key, link id and
+/// timestamp.
+pub fn encode(msg: &MavMessage, seq: u8, sysid: u8, compid: u8, sign: Option<(&SigningKey, u8, u64)>) -> Vec<u8> {
+    let mut payload = [0u8; 255];
+    let plen = msg.ser(MavlinkVersion::V2, &mut payload);
+    let msgid = msg.message_id();
+    let mut out = Vec::with_capacity(12 + plen + 13);
+    out.extend_from_slice(&[
+        STX_V2,
+        plen as u8,
+        if sign.is_some() { IFLAG_SIGNED } else { 0 },
+        0,
+        seq,
+        sysid,
+        compid,
+        (msgid & 0xff) as u8,
+        (msgid >> 8 & 0xff) as u8,
+        (msgid >> 16 & 0xff) as u8,
+    ]);
+    out.extend_from_slice(&payload[..plen]);
+    let mut crc = crc_accumulate(0xffff, &out[1..]);
+    crc = crc_accumulate(crc, &[MavMessage::extra_crc(msgid)]);
+    out.extend_from_slice(&crc.to_le_bytes());
+    if let Some((key, link_id, ts)) = sign {
+        let sig = key.signature(&out, link_id, ts);
+        out.push(link_id);
+        out.extend_from_slice(&ts.to_le_bytes()[..6]);
+        out.extend_from_slice(&sig);
+    }
+    out
+}
+
+/// Why a frame failed signature checks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum SignatureError {
+    /// The frame is not signed (or is MAVLink 1).
+    #[error("unsigned frame on a signed link")]
+    Unsigned,
+    /// The signature does not match the key.
+    #[error("wrong signature")]
+    Wrong,
+    /// The timestamp does not advance for its stream (a replay).
+    #[error("replayed or reordered timestamp")]
+    Replay,
+    /// A new stream whose timestamp is more than a minute behind the newest seen.
+    #[error("timestamp more than a minute old")]
+    Stale,
+}
+
+/// Checks incoming signatures against one key, with the protocol's replay protection per
+/// (system, component, link) stream.
+#[derive(Debug, Clone)]
+pub struct SignatureVerifier {
+    key: SigningKey,
+    streams: BTreeMap<(u8, u8, u8), u64>,
+    newest: u64,
+}
+
+impl SignatureVerifier {
+    /// A verifier for `key`.
+    pub fn new(key: SigningKey) -> SignatureVerifier {
+        SignatureVerifier { key, streams: BTreeMap::new(), newest: 0 }
+    }
+    /// Accepts the frame or says why not.
+    pub fn verify(&mut self, f: &Frame) -> Result<(), SignatureError> {
+        let Some(sig) = f.signature else { return Err(SignatureError::Unsigned) };
+        let signed_len = f.raw.len() - 13;
+        if self.key.signature(&f.raw[..signed_len], sig.link_id, sig.timestamp) != sig.bytes {
+            return Err(SignatureError::Wrong);
+        }
+        let stream = (f.sysid, f.compid, sig.link_id);
+        match self.streams.get(&stream) {
+            Some(&last) if sig.timestamp <= last => return Err(SignatureError::Replay),
+            None if sig.timestamp + 6_000_000 < self.newest => return Err(SignatureError::Stale),
+            _ => {}
+        }
+        self.streams.insert(stream, sig.timestamp);
+        self.newest = self.newest.max(sig.timestamp);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType};
+
+    fn heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 4,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            system_status: MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        })
+    }
+
+    #[test]
+    fn round_trip_through_garbage_and_split_pushes() {
+        let a = encode(&heartbeat(), 7, 1, 1, None);
+        let mut p = FrameParser::new();
+        p.push(&[0x00, 0xFD, 0x03, 0x11, 0x55]);
+        p.push(&a[..5]);
+        assert!(p.next_frame().is_none());
+        p.push(&a[5..]);
+        p.push(&a);
+        let f = p.next_frame().expect("first frame");
+        assert_eq!((f.seq, f.sysid, f.compid, f.msgid), (7, 1, 1, 0));
+        assert_eq!(f.decode().expect("decodes"), heartbeat());
+        assert!(p.next_frame().is_some());
+        assert!(p.next_frame().is_none());
+    }
+
+    #[test]
+    fn signed_frames_verify_and_replays_are_refused() {
+        let key = SigningKey::from_passphrase("sartwin");
+        let mut v = SignatureVerifier::new(key.clone());
+        let mut p = FrameParser::new();
+        p.push(&encode(&heartbeat(), 0, 255, 190, Some((&key, 0, 1000))));
+        let f = p.next_frame().expect("frame");
+        assert_eq!(v.verify(&f), Ok(()));
+        assert_eq!(v.verify(&f), Err(SignatureError::Replay));
+        let wrong = SigningKey::from_passphrase("other");
+        p.push(&encode(&heartbeat(), 0, 255, 190, Some((&wrong, 0, 2000))));
+        assert_eq!(v.verify(&p.next_frame().expect("frame")), Err(SignatureError::Wrong));
+        p.push(&encode(&heartbeat(), 0, 255, 190, None));
+        assert_eq!(v.verify(&p.next_frame().expect("frame")), Err(SignatureError::Unsigned));
+    }
+
+    #[test]
+    fn key_parsing_reports_what_is_wrong() {
+        assert!(matches!(SigningKey::from_hex("abc"), Err(KeyError::Length(3))));
+        let bad = "g".repeat(64);
+        assert!(matches!(SigningKey::from_hex(&bad), Err(KeyError::Digit('g'))));
+        assert!(SigningKey::from_hex(&"0f".repeat(32)).is_ok());
+    }
+}

@@ -1,0 +1,363 @@
+//! The companion computer's MAVLink client (thesis 2.2.2: the secondary telemetry link
+//! between the onboard computer and the autopilot). A pure state machine: feed it received
+//! bytes and call [`CompanionLink::update`] periodically; take the frames it wants sent.
+
+#![allow(deprecated)]
+
+use mavlink::dialects::ardupilotmega::*;
+use msgs::mav::{encode, CopterMode, FrameParser, SignatureVerifier, SigningKey, COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER};
+use msgs::mission::MissionItem;
+use msgs::{SimDuration, SimTime};
+
+/// What the copilot does with the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CompanionMode {
+    /// Upload the mission, arm, fly it, watch it land.
+    Mission,
+    /// Only heartbeat and watch (a ground station flies the vehicle).
+    Monitor,
+}
+
+/// Where the copilot stands.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LinkState {
+    /// No autopilot heartbeat yet.
+    WaitingForAutopilot,
+    /// Uploading the mission.
+    Uploading,
+    /// Asking for GUIDED.
+    SettingGuided,
+    /// Asking to arm.
+    Arming,
+    /// Asking to start the mission.
+    Starting,
+    /// The mission is running.
+    Flying,
+    /// Landed and disarmed after flying.
+    Complete,
+    /// Watching only.
+    Monitoring,
+    /// Gave up: the reason says why.
+    Failed(String),
+}
+
+/// Progress the copilot has observed.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Progress {
+    /// Mission items reported reached, in order.
+    pub reached: Vec<u16>,
+    /// Last MISSION_CURRENT seq.
+    pub current: u16,
+    /// Autopilot mode from its last heartbeat.
+    pub autopilot_mode: Option<CopterMode>,
+    /// Autopilot armed flag from its last heartbeat.
+    pub autopilot_armed: bool,
+    /// Text messages from the autopilot.
+    pub statustexts: Vec<(SimTime, String)>,
+}
+
+/// The companion computer's MAVLink client.
+pub struct CompanionLink {
+    mode: CompanionMode,
+    sysid: u8,
+    mission: Vec<MissionItem>,
+    state: LinkState,
+    parser: FrameParser,
+    out: Vec<Vec<u8>>,
+    seq: u8,
+    signing: Option<(SigningKey, u64)>,
+    verifier: Option<SignatureVerifier>,
+    last_sign_ts: u64,
+    now: SimTime,
+    last_hb_sent: Option<SimTime>,
+    last_ap_hb: Option<SimTime>,
+    step_started: SimTime,
+    last_try: Option<SimTime>,
+    tries: u32,
+    flown: bool,
+    heartbeat_lost: bool,
+    /// Observed progress.
+    pub progress: Progress,
+    events: Vec<(SimTime, String)>,
+}
+
+/// Seconds without an autopilot heartbeat before the link counts as lost.
+pub const HEARTBEAT_TIMEOUT_S: f64 = 3.0;
+const RETRY: SimDuration = SimDuration::from_millis(1000);
+const MAX_TRIES: u32 = 5;
+
+impl CompanionLink {
+    /// A client for autopilot `sysid` that will fly `mission` (in [`CompanionMode::Mission`]).
+    /// With `signing`, frames are signed with the key (timestamps counted from the given
+    /// epoch, 10 us units since 2015) and incoming frames must be signed.
+    pub fn new(mode: CompanionMode, sysid: u8, mission: Vec<MissionItem>, signing: Option<(SigningKey, u64)>) -> CompanionLink {
+        let verifier = signing.as_ref().map(|(k, _)| SignatureVerifier::new(k.clone()));
+        CompanionLink {
+            mode,
+            sysid,
+            mission,
+            state: LinkState::WaitingForAutopilot,
+            parser: FrameParser::new(),
+            out: Vec::new(),
+            seq: 0,
+            signing,
+            verifier,
+            last_sign_ts: 0,
+            now: SimTime::ZERO,
+            last_hb_sent: None,
+            last_ap_hb: None,
+            step_started: SimTime::ZERO,
+            last_try: None,
+            tries: 0,
+            flown: false,
+            heartbeat_lost: false,
+            progress: Progress::default(),
+            events: Vec::new(),
+        }
+    }
+
+    /// The current state.
+    pub fn state(&self) -> &LinkState {
+        &self.state
+    }
+    /// True while the autopilot's heartbeat is missing after having been seen.
+    pub fn heartbeat_lost(&self) -> bool {
+        self.heartbeat_lost
+    }
+    /// Takes frames to send.
+    pub fn take_outgoing(&mut self) -> Vec<Vec<u8>> {
+        std::mem::take(&mut self.out)
+    }
+    /// Takes state-change events since the last call.
+    pub fn take_events(&mut self) -> Vec<(SimTime, String)> {
+        std::mem::take(&mut self.events)
+    }
+
+    fn set_state(&mut self, s: LinkState) {
+        if s != self.state {
+            self.events.push((self.now, format!("copilot: {:?} -> {:?}", self.state, s)));
+            self.state = s;
+            self.step_started = self.now;
+            self.last_try = None;
+            self.tries = 0;
+        }
+    }
+
+    fn send(&mut self, msg: &MavMessage) {
+        let sign = self.signing.as_ref().map(|(k, epoch)| {
+            let ts = (epoch + self.now.as_nanos() / 10_000).max(self.last_sign_ts + 1);
+            (k, 0u8, ts)
+        });
+        if let Some((_, _, ts)) = sign {
+            self.last_sign_ts = ts;
+        }
+        self.out.push(encode(msg, self.seq, self.sysid, COMP_ID_ONBOARD_COMPUTER, sign));
+        self.seq = self.seq.wrapping_add(1);
+    }
+
+    fn command(&mut self, command: MavCmd, p: [f32; 7]) {
+        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command,
+            target_system: self.sysid,
+            target_component: COMP_ID_AUTOPILOT,
+            confirmation: 0,
+        }));
+    }
+
+    /// Feeds received bytes.
+    pub fn receive(&mut self, bytes: &[u8], now: SimTime) {
+        self.now = self.now.max(now);
+        self.parser.push(bytes);
+        while let Some(f) = self.parser.next_frame() {
+            if f.sysid != self.sysid || f.compid != COMP_ID_AUTOPILOT {
+                continue;
+            }
+            if let Some(v) = self.verifier.as_mut() {
+                if v.verify(&f).is_err() {
+                    continue;
+                }
+            }
+            if let Ok(m) = f.decode() {
+                self.handle(m);
+            }
+        }
+    }
+
+    fn handle(&mut self, m: MavMessage) {
+        match m {
+            MavMessage::HEARTBEAT(hb) => {
+                self.last_ap_hb = Some(self.now);
+                if self.heartbeat_lost {
+                    self.heartbeat_lost = false;
+                    self.events.push((self.now, "copilot: autopilot heartbeat back".into()));
+                }
+                self.progress.autopilot_mode = CopterMode::from_custom_mode(hb.custom_mode);
+                self.progress.autopilot_armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                if self.progress.autopilot_armed {
+                    self.flown = true;
+                }
+            }
+            MavMessage::MISSION_REQUEST_INT(r) if self.state == LinkState::Uploading => self.send_item(r.seq),
+            MavMessage::MISSION_REQUEST(r) if self.state == LinkState::Uploading => self.send_item(r.seq),
+            MavMessage::MISSION_ACK(a) if self.state == LinkState::Uploading => {
+                if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
+                    self.set_state(LinkState::SettingGuided);
+                } else {
+                    self.set_state(LinkState::Failed(format!("mission upload refused: {:?}", a.mavtype)));
+                }
+            }
+            MavMessage::COMMAND_ACK(a) => {
+                let refused = !matches!(a.result, MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS);
+                if refused {
+                    let what = format!("{:?} refused: {:?}", a.command, a.result);
+                    self.events.push((self.now, format!("copilot: {what}")));
+                    if self.tries >= MAX_TRIES {
+                        let last = self.progress.statustexts.last().map(|(_, t)| t.clone()).unwrap_or_default();
+                        self.set_state(LinkState::Failed(format!("{what} ({last})")));
+                    }
+                }
+            }
+            MavMessage::MISSION_CURRENT(c) => self.progress.current = c.seq,
+            MavMessage::MISSION_ITEM_REACHED(r) => {
+                if self.progress.reached.last() != Some(&r.seq) {
+                    self.progress.reached.push(r.seq);
+                }
+            }
+            MavMessage::STATUSTEXT(t) => {
+                let text = t.text.to_str().unwrap_or("").to_string();
+                self.progress.statustexts.push((self.now, text));
+            }
+            _ => {}
+        }
+    }
+
+    fn send_item(&mut self, seq: u16) {
+        let item = if seq == 0 { Some(MissionItem::waypoint(0, 0, 0.0, 0.0, 0.0)) } else { self.mission.get(seq as usize - 1).copied() };
+        let Some(it) = item else { return };
+        self.send(&MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+            param1: it.params[0],
+            param2: it.params[1],
+            param3: it.params[2],
+            param4: it.params[3],
+            x: it.lat_e7,
+            y: it.lon_e7,
+            z: it.alt_m,
+            seq,
+            command: num_traits_cmd(it.command),
+            target_system: self.sysid,
+            target_component: COMP_ID_AUTOPILOT,
+            frame: num_traits_frame(it.frame),
+            current: 0,
+            autocontinue: it.autocontinue as u8,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }));
+    }
+
+    fn due(&mut self) -> bool {
+        let due = self.last_try.is_none_or(|t| self.now.since(t) >= RETRY);
+        if due {
+            self.last_try = Some(self.now);
+            self.tries += 1;
+        }
+        due
+    }
+
+    /// Runs the state machine at `now` (call at 10 Hz or faster).
+    pub fn update(&mut self, now: SimTime) {
+        self.now = self.now.max(now);
+        if self.last_hb_sent.is_none_or(|t| now.since(t) >= SimDuration::from_millis(1000)) {
+            self.last_hb_sent = Some(now);
+            self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                custom_mode: 0,
+                mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                base_mode: MavModeFlag::empty(),
+                system_status: MavState::MAV_STATE_ACTIVE,
+                mavlink_version: 3,
+            }));
+        }
+        if let Some(t) = self.last_ap_hb {
+            if !self.heartbeat_lost && now.since(t).as_secs_f64() > HEARTBEAT_TIMEOUT_S {
+                self.heartbeat_lost = true;
+                self.events.push((now, "copilot: autopilot heartbeat lost".into()));
+            }
+        }
+        if self.heartbeat_lost {
+            return;
+        }
+        let mode = self.progress.autopilot_mode;
+        let armed = self.progress.autopilot_armed;
+        match self.state.clone() {
+            LinkState::WaitingForAutopilot => {
+                if self.last_ap_hb.is_some() {
+                    self.set_state(if self.mode == CompanionMode::Monitor { LinkState::Monitoring } else { LinkState::Uploading });
+                }
+            }
+            LinkState::Uploading => {
+                if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
+                    self.set_state(LinkState::Failed("mission upload: no answer from the autopilot".into()));
+                } else if self.due() {
+                    let count = self.mission.len() as u16 + 1;
+                    self.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                        count,
+                        target_system: self.sysid,
+                        target_component: COMP_ID_AUTOPILOT,
+                        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                        opaque_id: 0,
+                    }));
+                }
+            }
+            LinkState::SettingGuided => {
+                if mode == Some(CopterMode::Guided) {
+                    self.set_state(LinkState::Arming);
+                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
+                    self.set_state(LinkState::Failed("GUIDED refused".into()));
+                } else if self.due() {
+                    self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, CopterMode::Guided as u32 as f32, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                }
+            }
+            LinkState::Arming => {
+                if armed {
+                    self.set_state(LinkState::Starting);
+                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
+                    let last = self.progress.statustexts.last().map(|(_, t)| t.clone()).unwrap_or_default();
+                    self.set_state(LinkState::Failed(format!("arming refused: {last}")));
+                } else if self.due() {
+                    self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                }
+            }
+            LinkState::Starting => {
+                if mode == Some(CopterMode::Auto) {
+                    self.set_state(LinkState::Flying);
+                } else if !armed {
+                    self.set_state(LinkState::Failed("disarmed before the mission started".into()));
+                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
+                    self.set_state(LinkState::Failed("mission start refused".into()));
+                } else if self.due() {
+                    self.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]);
+                }
+            }
+            LinkState::Flying => {
+                if !armed && self.flown {
+                    self.set_state(LinkState::Complete);
+                }
+            }
+            LinkState::Complete | LinkState::Monitoring | LinkState::Failed(_) => {}
+        }
+    }
+}
+
+fn num_traits_cmd(c: u16) -> MavCmd {
+    <MavCmd as num_traits::FromPrimitive>::from_u16(c).unwrap_or(MavCmd::MAV_CMD_NAV_WAYPOINT)
+}
+
+fn num_traits_frame(f: u8) -> MavFrame {
+    <MavFrame as num_traits::FromPrimitive>::from_u8(f).unwrap_or(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+}

@@ -1,0 +1,151 @@
+//! One MAVLink link of the autopilot (to a GCS, or to the companion computer): the byte
+//! parser, outgoing frames, sequence numbers, optional signing, per-link stream intervals
+//! and the pacing of parameter lists.
+
+use msgs::mav::{encode, FrameParser, SignatureVerifier, SigningKey};
+use msgs::{SimDuration, SimTime};
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::Message;
+use std::collections::{BTreeMap, VecDeque};
+
+/// Message ids streamed by default and their default intervals.
+pub const DEFAULT_STREAMS: &[(u32, u64)] = &[
+    (0, 1_000),   // HEARTBEAT 1 Hz
+    (1, 1_000),   // SYS_STATUS 1 Hz
+    (24, 500),    // GPS_RAW_INT 2 Hz
+    (30, 100),    // ATTITUDE 10 Hz
+    (32, 250),    // LOCAL_POSITION_NED 4 Hz
+    (33, 250),    // GLOBAL_POSITION_INT 4 Hz
+    (42, 1_000),  // MISSION_CURRENT 1 Hz
+    (74, 250),    // VFR_HUD 4 Hz
+    (147, 1_000), // BATTERY_STATUS 1 Hz
+    (242, 5_000), // HOME_POSITION 0.2 Hz
+    (245, 1_000), // EXTENDED_SYS_STATE 1 Hz
+];
+
+/// Configuration of one link.
+#[derive(Debug, Clone)]
+pub struct LinkConfig {
+    /// Name used in logs and recordings ("companion", "gcs").
+    pub name: String,
+    /// With a key, outgoing frames are signed and incoming unsigned or wrongly signed frames
+    /// are refused.
+    pub signing: Option<SigningKey>,
+    /// Link id placed in signatures.
+    pub link_id: u8,
+}
+
+/// Counters of one link.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    /// Frames accepted and handled.
+    pub frames_in: u64,
+    /// Frames sent.
+    pub frames_out: u64,
+    /// Frames refused by signature checks.
+    pub refused_signature: u64,
+    /// Frames whose payload did not decode.
+    pub decode_errors: u64,
+}
+
+/// The state of one link.
+pub struct Link {
+    /// Configuration.
+    pub cfg: LinkConfig,
+    /// Incoming byte parser.
+    pub parser: FrameParser,
+    /// Encoded frames waiting to be taken by the transport.
+    pub out: Vec<Vec<u8>>,
+    seq: u8,
+    /// Signature checking (when signing is on).
+    pub verifier: Option<SignatureVerifier>,
+    /// Per message id: `None` disabled, `Some(interval)`.
+    pub intervals: BTreeMap<u32, Option<SimDuration>>,
+    /// Next due time per streamed message id.
+    pub next_due: BTreeMap<u32, SimTime>,
+    /// Parameter indices still to send after a PARAM_REQUEST_LIST.
+    pub param_queue: VecDeque<usize>,
+    /// Counters.
+    pub stats: LinkStats,
+    last_sign_ts: u64,
+    signing_epoch_ts: u64,
+}
+
+impl Link {
+    /// A link; `signing_epoch_ts` is the signing timestamp (10 us units since 2015) of sim
+    /// time zero.
+    pub fn new(cfg: LinkConfig, signing_epoch_ts: u64) -> Link {
+        let verifier = cfg.signing.clone().map(SignatureVerifier::new);
+        let intervals = DEFAULT_STREAMS.iter().map(|&(id, ms)| (id, Some(SimDuration::from_millis(ms)))).collect();
+        Link {
+            cfg,
+            parser: FrameParser::new(),
+            out: Vec::new(),
+            seq: 0,
+            verifier,
+            intervals,
+            next_due: BTreeMap::new(),
+            param_queue: VecDeque::new(),
+            stats: LinkStats::default(),
+            last_sign_ts: 0,
+            signing_epoch_ts,
+        }
+    }
+
+    /// Encodes and queues a message from `(sysid, compid)`.
+    pub fn send(&mut self, now: SimTime, sysid: u8, compid: u8, msg: &MavMessage) {
+        let sign = match &self.cfg.signing {
+            Some(key) => {
+                let ts = (self.signing_epoch_ts + now.as_nanos() / 10_000).max(self.last_sign_ts + 1);
+                self.last_sign_ts = ts;
+                Some((key, self.cfg.link_id, ts))
+            }
+            None => None,
+        };
+        let bytes = encode(msg, self.seq, sysid, compid, sign);
+        self.seq = self.seq.wrapping_add(1);
+        self.stats.frames_out += 1;
+        self.out.push(bytes);
+    }
+
+    /// Sets a stream interval: `interval_us` < 0 disables, 0 restores the default.
+    pub fn set_interval(&mut self, msgid: u32, interval_us: f32) -> bool {
+        if MavMessage::default_message_from_id(msgid).is_none() {
+            return false;
+        }
+        let v = if interval_us < 0.0 {
+            None
+        } else if interval_us == 0.0 {
+            DEFAULT_STREAMS.iter().find(|d| d.0 == msgid).map(|&(_, ms)| SimDuration::from_millis(ms))
+        } else {
+            Some(SimDuration::from_micros(interval_us as u64).max(SimDuration::from_millis(2)))
+        };
+        self.intervals.insert(msgid, v);
+        self.next_due.remove(&msgid);
+        true
+    }
+
+    /// Message ids due now (and schedules their next time).
+    pub fn due(&mut self, now: SimTime) -> Vec<u32> {
+        let mut due = Vec::new();
+        for (&id, iv) in &self.intervals {
+            let Some(iv) = iv else { continue };
+            let next = self.next_due.entry(id).or_insert(now);
+            if now >= *next {
+                due.push(id);
+                *next = if now.since(*next) > *iv { now + *iv } else { *next + *iv };
+            }
+        }
+        due
+    }
+
+    /// Takes the queued outgoing frames.
+    pub fn take_out(&mut self) -> Vec<Vec<u8>> {
+        std::mem::take(&mut self.out)
+    }
+}
+
+/// Message id of a dialect message (re-exported helper).
+pub fn id_of(m: &MavMessage) -> u32 {
+    m.message_id()
+}

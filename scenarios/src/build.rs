@@ -1,0 +1,201 @@
+//! Turns a validated [`Scenario`] into simulation objects: world, vehicle, wind, battery,
+//! the autopilot's parameters and the mission items.
+
+use crate::schema::{MissionSpec, Scenario};
+use msgs::geo::{Lla, LocalFrame};
+use msgs::mission::MissionItem;
+use nalgebra::Vector3;
+use sim::{BatteryParams, QuadParams, Shape, WindParams, WorldSpec};
+
+/// A stable per-stream seed from the scenario seed and a stream name (FNV-1a then SplitMix64),
+/// so adding a stream never changes another's numbers.
+pub fn stream_seed(seed: u64, name: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in name.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    let mut z = h ^ seed.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The scenario's origin.
+pub fn origin(s: &Scenario) -> Lla {
+    Lla::from_deg(s.world.origin.lat_deg, s.world.origin.lon_deg, s.world.origin.alt_m)
+}
+
+/// The sim's world spec.
+pub fn world_spec(s: &Scenario) -> WorldSpec {
+    let mut shapes = Vec::new();
+    if s.world.ground_half_size_m > 0.0 {
+        shapes.push(Shape::Ground { half_size_m: s.world.ground_half_size_m, material: s.world.ground_material.clone() });
+    }
+    for b in &s.world.buildings {
+        shapes.push(Shape::Building {
+            center_ne_m: b.center_ne_m,
+            size_m: b.size_m,
+            height_m: b.height_m,
+            yaw_deg: b.yaw_deg,
+            wall_thickness_m: b.wall_thickness_m,
+            rooms: b.rooms,
+            doors: b.doors.iter().map(|d| sim::Door { wall: d.wall.clone(), offset_m: d.offset_m, width_m: d.width_m, height_m: d.height_m }).collect(),
+            material: b.material.clone(),
+        });
+    }
+    for b in &s.world.boxes {
+        shapes.push(Shape::Box { center_neu_m: b.center_neu_m, size_m: b.size_m, yaw_deg: b.yaw_deg, material: b.material.clone() });
+    }
+    if let Some(level_m) = s.world.water_level_m {
+        shapes.push(Shape::Water { level_m });
+    }
+    WorldSpec { shapes }
+}
+
+/// Vehicle parameters.
+pub fn quad_params(s: &Scenario) -> QuadParams {
+    let mut q = QuadParams::default();
+    if let Some(m) = s.vehicle.mass_kg {
+        q.inertia_kg_m2 *= m / q.mass_kg;
+        q.mass_kg = m;
+    }
+    q
+}
+
+/// Battery parameters.
+pub fn battery_params(s: &Scenario) -> BatteryParams {
+    let mut b = BatteryParams::default();
+    if let Some(c) = s.vehicle.battery_capacity_mah {
+        b.capacity_mah = c;
+    }
+    if let Some(c) = s.vehicle.battery_charge_frac {
+        b.initial_charge_frac = c;
+    }
+    b
+}
+
+/// Wind parameters: `from_deg` is where the wind comes from, so the air moves the other way.
+pub fn wind_params(s: &Scenario) -> WindParams {
+    let to = (s.wind.from_deg + 180.0).to_radians();
+    WindParams {
+        mean_in_ned_mps: Vector3::new(to.cos(), to.sin(), 0.0) * s.wind.speed_mps,
+        gust_sigma_horizontal_mps: s.wind.gust_sigma_mps,
+        gust_sigma_vertical_mps: s.wind.gust_sigma_mps * 0.5,
+        length_scale_m: s.wind.length_scale_m,
+    }
+}
+
+/// A planned waypoint: where it is (NED, relative to the origin) and its item.
+#[derive(Debug, Clone)]
+pub struct PlannedWaypoint {
+    /// Target position, NED m (altitude relative to `home_z`).
+    pub p_in_ned: Vector3<f64>,
+    /// Index into the mission items (1-based wire seq).
+    pub seq: u16,
+}
+
+/// Lawnmower lines over a polygon: lines at `angle_deg`, `spacing_m` apart, alternating
+/// direction, each clipped to the polygon.
+pub fn lawnmower(polygon: &[[f64; 2]], spacing_m: f64, angle_deg: f64) -> Vec<[f64; 2]> {
+    let a = angle_deg.to_radians();
+    let (u, v) = ((a.cos(), a.sin()), (-a.sin(), a.cos()));
+    let proj = |p: &[f64; 2], d: (f64, f64)| p[0] * d.0 + p[1] * d.1;
+    let vmin = polygon.iter().map(|p| proj(p, v)).fold(f64::MAX, f64::min);
+    let vmax = polygon.iter().map(|p| proj(p, v)).fold(f64::MIN, f64::max);
+    let mut out = Vec::new();
+    let mut k = 0;
+    let mut c = vmin + spacing_m / 2.0;
+    while c <= vmax {
+        // Intersections of the line {x: proj(x, v) = c} with the polygon's edges.
+        let mut ts = Vec::new();
+        for i in 0..polygon.len() {
+            let (p, q) = (polygon[i], polygon[(i + 1) % polygon.len()]);
+            let (pv, qv) = (proj(&p, v), proj(&q, v));
+            if (pv - c) * (qv - c) <= 0.0 && (pv - qv).abs() > 1e-12 {
+                let t = (c - pv) / (qv - pv);
+                let x = [p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])];
+                ts.push(proj(&x, u));
+            }
+        }
+        if ts.len() >= 2 {
+            ts.sort_by(|a, b| a.total_cmp(b));
+            let (s0, s1) = (ts[0], ts[ts.len() - 1]);
+            let pt = |s: f64| [s * u.0 + c * v.0, s * u.1 + c * v.1];
+            if k % 2 == 0 {
+                out.push(pt(s0));
+                out.push(pt(s1));
+            } else {
+                out.push(pt(s1));
+                out.push(pt(s0));
+            }
+            k += 1;
+        }
+        c += spacing_m;
+    }
+    out
+}
+
+/// Mission items from the spec, plus where each waypoint is for evaluation. `home` is the
+/// vehicle's start position (NED).
+pub fn mission(m: &MissionSpec, frame: &LocalFrame, home: &Vector3<f64>) -> (Vec<MissionItem>, Vec<PlannedWaypoint>) {
+    let mut items = Vec::new();
+    let mut planned = Vec::new();
+    if m.takeoff_alt_m > 0.0 {
+        items.push(MissionItem::takeoff(m.takeoff_alt_m as f32));
+    }
+    if m.speed_mps > 0.0 {
+        items.push(MissionItem::change_speed(m.speed_mps as f32));
+    }
+    let mut push_wp = |items: &mut Vec<MissionItem>, n: f64, e: f64, alt: f64, hold: f64, acc: f64| {
+        let lla = frame.lla_from_ned(&Vector3::new(n, e, 0.0));
+        items.push(MissionItem::waypoint(lla.lat_e7(), lla.lon_e7(), alt as f32, hold as f32, acc as f32));
+        // Evaluate against where the autopilot will aim: the e7-rounded position.
+        let back = frame.ned_from_lla(&msgs::geo::Lla::from_deg(lla.lat_e7() as f64 * 1e-7, lla.lon_e7() as f64 * 1e-7, frame.origin().alt_m));
+        planned.push(PlannedWaypoint { p_in_ned: Vector3::new(back.x, back.y, home.z - alt), seq: items.len() as u16 });
+    };
+    for wp in &m.waypoints {
+        let (n, e) = match (wp.ne_m, wp.lat_deg, wp.lon_deg) {
+            (Some(ne), _, _) => (ne[0], ne[1]),
+            (None, Some(lat), Some(lon)) => {
+                let p = frame.ned_from_lla(&Lla::from_deg(lat, lon, frame.origin().alt_m));
+                (p.x, p.y)
+            }
+            _ => continue,
+        };
+        push_wp(&mut items, n, e, wp.alt_m, wp.hold_s, wp.acceptance_m);
+    }
+    if let Some(lm) = &m.lawnmower {
+        for p in lawnmower(&lm.polygon_ne_m, lm.spacing_m, lm.angle_deg) {
+            push_wp(&mut items, p[0], p[1], lm.alt_m, 0.0, 0.0);
+        }
+    }
+    match m.end.as_str() {
+        "rtl" => items.push(MissionItem::return_to_launch()),
+        "land" => items.push(MissionItem::land(0, 0)),
+        _ => {}
+    }
+    (items, planned)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lawnmower_covers_a_square_with_alternating_lines() {
+        let sq = [[0.0, 0.0], [40.0, 0.0], [40.0, 40.0], [0.0, 40.0]];
+        let pts = lawnmower(&sq, 10.0, 0.0);
+        assert_eq!(pts.len(), 8);
+        // Lines run north-south (angle 0), at east = 5, 15, 25, 35, alternating.
+        assert!((pts[0][1] - 5.0).abs() < 1e-9 && pts[0][0] < pts[1][0]);
+        assert!((pts[2][1] - 15.0).abs() < 1e-9 && pts[2][0] > pts[3][0]);
+    }
+
+    #[test]
+    fn stream_seeds_differ_by_name_and_seed() {
+        assert_ne!(stream_seed(1, "wind"), stream_seed(1, "estimator"));
+        assert_ne!(stream_seed(1, "wind"), stream_seed(2, "wind"));
+        assert_eq!(stream_seed(7, "wind"), stream_seed(7, "wind"));
+    }
+}

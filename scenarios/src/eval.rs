@@ -1,0 +1,90 @@
+//! Pass/fail evaluation of a run against the scenario's `[expect]` table.
+
+use crate::runner::RunData;
+use crate::schema::Scenario;
+use serde::Serialize;
+
+/// One check's result.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Check {
+    /// Which expectation.
+    pub name: String,
+    /// Passed.
+    pub passed: bool,
+    /// What was measured, in words with units.
+    pub measured: String,
+    /// What was required.
+    pub required: String,
+}
+
+fn horiz(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+/// Evaluates every expectation present in the scenario.
+pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
+    let mut out = Vec::new();
+    let e = &s.expect;
+    if let Some(r) = e.landed_within_m_of_home {
+        let dist = horiz(&d.final_p, &d.home);
+        let landed = d.finished_at_s.is_some();
+        out.push(Check {
+            name: "landed_within_m_of_home".into(),
+            passed: landed && dist <= r,
+            measured: if landed { format!("landed {dist:.2} m from home") } else { format!("not landed and disarmed ({dist:.2} m from home)") },
+            required: format!("landed and disarmed within {r} m"),
+        });
+    }
+    if let Some(r) = e.waypoints_within_m {
+        let worst = d.waypoints.iter().map(|w| w.1).fold(0.0, f64::max);
+        let missed = d.waypoints.iter().filter(|w| w.1 > r).count();
+        out.push(Check {
+            name: "waypoints_within_m".into(),
+            passed: !d.waypoints.is_empty() && missed == 0,
+            measured: format!("{} waypoints, worst closest approach {worst:.2} m, {missed} missed", d.waypoints.len()),
+            required: format!("every waypoint within {r} m"),
+        });
+    }
+    if e.no_collision == Some(true) {
+        out.push(Check {
+            name: "no_collision".into(),
+            passed: d.collisions == 0 && !d.ditched,
+            measured: format!("{} collisions{}", d.collisions, if d.ditched { ", ditched in water" } else { "" }),
+            required: "none".into(),
+        });
+    }
+    if let Some(tmax) = e.finished_before_s {
+        out.push(Check {
+            name: "finished_before_s".into(),
+            passed: d.finished_at_s.is_some_and(|f| f <= tmax),
+            measured: d.finished_at_s.map_or("did not finish".into(), |f| format!("finished at {f:.1} s")),
+            required: format!("landed and disarmed by {tmax} s"),
+        });
+    }
+    if let Some(f) = &e.failsafe {
+        out.push(Check {
+            name: "failsafe".into(),
+            passed: d.failsafes.iter().any(|x| x == f),
+            measured: if d.failsafes.is_empty() { "no failsafe".into() } else { d.failsafes.join(", ") },
+            required: format!("{f} failsafe triggered"),
+        });
+    }
+    if let Some(h) = &e.hover {
+        let window: Vec<_> = d.samples.iter().filter(|s| s.t_s >= h.from_s && s.t_s <= h.to_s).collect();
+        let alt_err = window.iter().map(|s| (s.alt_m - h.alt_m).abs()).fold(0.0, f64::max);
+        let pos_err = window.iter().map(|s| horiz(&s.p, &d.home)).fold(0.0, f64::max);
+        out.push(Check {
+            name: "hover_altitude".into(),
+            passed: !window.is_empty() && alt_err <= h.alt_within_m,
+            measured: format!("largest altitude error {alt_err:.3} m over {} samples", window.len()),
+            required: format!("within {} m of {} m from {} to {} s", h.alt_within_m, h.alt_m, h.from_s, h.to_s),
+        });
+        out.push(Check {
+            name: "hover_position".into(),
+            passed: !window.is_empty() && pos_err <= h.pos_within_m,
+            measured: format!("largest horizontal offset from home {pos_err:.3} m"),
+            required: format!("within {} m", h.pos_within_m),
+        });
+    }
+    out
+}

@@ -1,0 +1,63 @@
+//! `scenarios`: scenario files, the lockstep runner that wires `sim`, `flight` and
+//! `copilot` together, MCAP recording, evaluation, outputs and the `sartwin` CLI.
+//!
+//! This is the only crate that knows everything is simulated. It may depend on all the
+//! others. Main types: [`schema::Scenario`] (the TOML format, with validation that names
+//! file and line), [`runner::run`] (one run), [`eval::evaluate`] (pass/fail checks).
+
+pub mod build;
+pub mod eval;
+pub mod link;
+pub mod outputs;
+pub mod recorder;
+pub mod runner;
+pub mod schema;
+
+use std::path::Path;
+
+/// The scenarios shipped in `scenarios/*.toml`, embedded so the binary runs anywhere.
+pub const SHIPPED: &[(&str, &str)] = &[
+    ("waypoints", include_str!("../waypoints.toml")),
+    ("hover", include_str!("../hover.toml")),
+    ("link_loss", include_str!("../link_loss.toml")),
+    ("gcs_sandbox", include_str!("../gcs_sandbox.toml")),
+];
+
+/// The default scenario of `sartwin run`.
+pub const DEFAULT_SCENARIO: &str = "waypoints";
+
+/// Loads a scenario by shipped name or by path. Returns the name to show in messages and
+/// the parsed scenario.
+pub fn load(name_or_path: &str) -> Result<(String, schema::Scenario), LoadError> {
+    let path = Path::new(name_or_path);
+    if path.exists() || name_or_path.ends_with(".toml") {
+        let src = std::fs::read_to_string(path).map_err(|e| LoadError::Io(name_or_path.to_string(), e.to_string()))?;
+        let s = schema::parse(name_or_path, &src)?;
+        return Ok((name_or_path.to_string(), s));
+    }
+    match SHIPPED.iter().find(|(n, _)| *n == name_or_path) {
+        Some((n, src)) => {
+            let file = format!("scenarios/{n}.toml");
+            Ok((file.clone(), schema::parse(&file, src)?))
+        }
+        None => Err(LoadError::Unknown(name_or_path.to_string())),
+    }
+}
+
+fn shipped_names() -> String {
+    SHIPPED.iter().map(|s| s.0).collect::<Vec<_>>().join(", ")
+}
+
+/// Why a scenario could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// Not a file and not a shipped name.
+    #[error("no scenario '{0}': give a path to a .toml file or one of: {names}", names = shipped_names())]
+    Unknown(String),
+    /// The file could not be read.
+    #[error("{0}: {1}")]
+    Io(String, String),
+    /// Parse or validation problems.
+    #[error("{0}")]
+    Invalid(#[from] schema::ScenarioError),
+}

@@ -1,0 +1,197 @@
+//! `sartwin`: run, validate and list scenarios, and benchmark the loop.
+//!
+//! Exit codes: 0 when the run's expectations hold, 1 when they fail, 2 on bad input.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use scenarios::{eval, outputs, runner};
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+
+#[derive(Parser)]
+#[command(name = "sartwin", version, about = "Search-and-rescue MAV digital twin: headless scenarios, SITL autopilot over MAVLink, MCAP recording")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Fly a scenario (default: the waypoint mission) and write its outputs.
+    Run(RunArgs),
+    /// Check a scenario file and report every problem with its line.
+    Validate {
+        /// Scenario name or path.
+        scenario: String,
+    },
+    /// List the shipped scenarios.
+    List,
+    /// Time the waypoint scenario (physics + autopilot + copilot link + recording).
+    Bench {
+        /// Repetitions.
+        #[arg(long, default_value_t = 3)]
+        runs: u32,
+        /// Scenario to time.
+        #[arg(long, default_value = "waypoints")]
+        scenario: String,
+    },
+}
+
+#[derive(clap::Args, Default)]
+struct RunArgs {
+    /// Scenario name (see `sartwin list`) or path to a .toml file.
+    scenario: Option<String>,
+    /// Seed (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Output folder (default: runs/<scenario>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Pace the simulation to the wall clock.
+    #[arg(long)]
+    realtime: bool,
+    /// Speed factor for --realtime (2 = twice real time).
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
+    /// Send telemetry to a ground station, e.g. udp:127.0.0.1:14550 (needs --realtime).
+    #[arg(long)]
+    gcs: Option<String>,
+    /// Sign the GCS link with this 64-hex-digit key (refuses unsigned commands).
+    #[arg(long)]
+    sign_key: Option<String>,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    no_plots: bool,
+}
+
+fn parse_gcs(s: &str) -> Result<SocketAddr, String> {
+    let rest = s.strip_prefix("udp:").ok_or_else(|| format!("--gcs '{s}': expected udp:HOST:PORT"))?;
+    rest.to_socket_addrs()
+        .map_err(|e| format!("--gcs '{s}': {e}"))?
+        .next()
+        .ok_or_else(|| format!("--gcs '{s}': no address"))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.cmd.unwrap_or(Cmd::Run(RunArgs { speed: 1.0, ..Default::default() })) {
+        Cmd::List => {
+            for (name, src) in scenarios::SHIPPED {
+                let desc = scenarios::schema::parse(name, src).map(|s| s.description).unwrap_or_default();
+                println!("{name:<14} {desc}");
+            }
+            ExitCode::SUCCESS
+        }
+        Cmd::Validate { scenario } => match scenarios::load(&scenario) {
+            Ok((file, _)) => {
+                println!("{file}: ok");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("{e}");
+                ExitCode::from(2)
+            }
+        },
+        Cmd::Run(args) => run(args),
+        Cmd::Bench { runs, scenario } => match bench(runs, &scenario) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(2)
+            }
+        },
+    }
+}
+
+fn run(args: RunArgs) -> ExitCode {
+    let name = args.scenario.clone().unwrap_or_else(|| scenarios::DEFAULT_SCENARIO.to_string());
+    let (_file, scenario) = match scenarios::load(&name) {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    let gcs = match args.gcs.as_deref().map(parse_gcs).transpose() {
+        Ok(g) => g,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if gcs.is_some() && !args.realtime {
+        eprintln!("error: --gcs needs --realtime (a ground station expects wall-clock pacing)");
+        return ExitCode::from(2);
+    }
+    if !(args.speed > 0.0 && args.speed <= 100.0) {
+        eprintln!("error: --speed {}: expected 0 < speed <= 100", args.speed);
+        return ExitCode::from(2);
+    }
+    let key = match args.sign_key.as_deref().map(msgs::mav::SigningKey::from_hex).transpose() {
+        Ok(k) => k,
+        Err(e) => {
+            eprintln!("error: --sign-key: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&scenario.name));
+    let mut opts = runner::RunOptions::headless(out.clone());
+    opts.seed = args.seed;
+    opts.realtime = args.realtime;
+    opts.speed = args.speed;
+    opts.gcs = gcs;
+    opts.gcs_sign_key = key;
+    opts.plots = !args.no_plots;
+    opts.progress = true;
+    let stop = opts.stop.clone();
+    let _ = ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed));
+    if let Some(g) = gcs {
+        eprintln!("sending MAVLink to {g} (system 1); Ctrl-C stops and writes the outputs");
+    }
+    match run_and_write(&scenario, &opts) {
+        Ok(passed) => {
+            println!("outputs in {}", out.display());
+            if passed { ExitCode::SUCCESS } else { ExitCode::from(1) }
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> anyhow::Result<bool> {
+    let data = runner::run(s, opts)?;
+    let checks = eval::evaluate(s, &data);
+    let passed = checks.iter().all(|c| c.passed);
+    outputs::write_summary(&opts.out_dir, &data, &checks, passed)?;
+    outputs::write_tum(&opts.out_dir, &data)?;
+    if opts.plots {
+        outputs::write_plots(&opts.out_dir, &data).context("drawing plots")?;
+    }
+    print!("{}", outputs::table(&data, &checks, passed));
+    Ok(passed)
+}
+
+fn bench(runs: u32, name: &str) -> anyhow::Result<()> {
+    let (_, s) = scenarios::load(name)?;
+    let dir = std::env::temp_dir().join(format!("sartwin-bench-{}", std::process::id()));
+    let mut best = f64::INFINITY;
+    let mut total_sim = 0.0;
+    let mut total_wall = 0.0;
+    for i in 0..runs.max(1) {
+        let mut opts = runner::RunOptions::headless(dir.clone());
+        opts.plots = false;
+        let d = runner::run(&s, &opts)?;
+        let rtf = d.sim_time_s / d.wall_time_s;
+        println!("run {}: simulated {:.1} s in {:.3} s: {:.0}x real time, {:.2} ms wall per simulated second", i + 1, d.sim_time_s, d.wall_time_s, rtf, d.wall_time_s / d.sim_time_s * 1000.0);
+        best = best.min(d.wall_time_s / d.sim_time_s);
+        total_sim += d.sim_time_s;
+        total_wall += d.wall_time_s;
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    println!("mean: {:.0}x real time ({:.2} ms per simulated second); best {:.0}x; target 300x: {}", total_sim / total_wall, total_wall / total_sim * 1000.0, 1.0 / best, if total_sim / total_wall >= 300.0 { "met" } else { "NOT met" });
+    Ok(())
+}

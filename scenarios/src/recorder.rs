@@ -1,0 +1,152 @@
+//! MCAP recording. One file per run, chunked and zstd-compressed; a chunk is closed every
+//! few seconds of simulated time so a killed process loses at most that much.
+//!
+//! Encodings: Foxglove's well-known schemas in their JSON Schema form (`foxglove.PoseInFrame`,
+//! `foxglove.FrameTransforms`, `foxglove.LocationFix`, `foxglove.SceneUpdate`), so Foxglove
+//! opens the file with no plugin; our own JSON schemas (`sartwin.*`, documented in
+//! `assets/schemas/README.md`) for autopilot status, events and decoded MAVLink; and the raw
+//! MAVLink 2 frames as they crossed each link (message encoding `mavlink2`, no schema: the
+//! payload is the frame's bytes). Log times are the scenario's UTC start plus simulated time.
+
+use anyhow::Context;
+use mcap::records::MessageHeader;
+use mcap::{Compression, WriteOptions, Writer};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+const TIME_SCHEMA: &str = r#"{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}}"#;
+
+fn vec3_schema() -> String {
+    r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#.into()
+}
+fn quat_schema() -> String {
+    r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}"#.into()
+}
+
+fn pose_in_frame_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.PoseInFrame","type":"object","properties":{{"timestamp":{t},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{v},"orientation":{q}}}}}}}}}"#,
+        t = TIME_SCHEMA,
+        v = vec3_schema(),
+        q = quat_schema()
+    )
+}
+fn frame_transforms_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.FrameTransforms","type":"object","properties":{{"transforms":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{t},"parent_frame_id":{{"type":"string"}},"child_frame_id":{{"type":"string"}},"translation":{v},"rotation":{q}}}}}}}}}}}"#,
+        t = TIME_SCHEMA,
+        v = vec3_schema(),
+        q = quat_schema()
+    )
+}
+fn location_fix_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.LocationFix","type":"object","properties":{{"timestamp":{t},"frame_id":{{"type":"string"}},"latitude":{{"type":"number"}},"longitude":{{"type":"number"}},"altitude":{{"type":"number"}},"position_covariance":{{"type":"array","items":{{"type":"number"}},"minItems":9,"maxItems":9}},"position_covariance_type":{{"type":"integer"}}}}}}"#,
+        t = TIME_SCHEMA
+    )
+}
+fn scene_update_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.SceneUpdate","type":"object","properties":{{"deletions":{{"type":"array"}},"entities":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{t},"frame_id":{{"type":"string"}},"id":{{"type":"string"}},"frame_locked":{{"type":"boolean"}},"cubes":{{"type":"array","items":{{"type":"object","properties":{{"pose":{{"type":"object","properties":{{"position":{v},"orientation":{q}}}}},"size":{v},"color":{{"type":"object","properties":{{"r":{{"type":"number"}},"g":{{"type":"number"}},"b":{{"type":"number"}},"a":{{"type":"number"}}}}}}}}}}}}}}}}}}}}"#,
+        t = TIME_SCHEMA,
+        v = vec3_schema(),
+        q = quat_schema()
+    )
+}
+const GENERIC_OBJECT: &str = r#"{"type":"object"}"#;
+
+/// A Foxglove time.
+#[derive(Serialize, Clone, Copy)]
+pub struct Stamp {
+    /// Seconds.
+    pub sec: u64,
+    /// Nanoseconds.
+    pub nsec: u32,
+}
+impl Stamp {
+    /// From nanoseconds since the Unix epoch.
+    pub fn from_ns(ns: u64) -> Stamp {
+        Stamp { sec: ns / 1_000_000_000, nsec: (ns % 1_000_000_000) as u32 }
+    }
+}
+
+/// The recorder.
+pub struct Recorder {
+    writer: Writer<BufWriter<File>>,
+    channels: BTreeMap<String, u16>,
+    seq: BTreeMap<u16, u32>,
+    /// Messages written.
+    pub messages: u64,
+}
+
+/// The channels a run writes: (topic, schema name, schema JSON or None, message encoding).
+fn channel_defs(links: &[&str]) -> Vec<(String, String, Option<String>, &'static str)> {
+    let mut v = vec![
+        ("/truth/pose".to_string(), "foxglove.PoseInFrame".to_string(), Some(pose_in_frame_schema()), "json"),
+        ("/tf".to_string(), "foxglove.FrameTransforms".to_string(), Some(frame_transforms_schema()), "json"),
+        ("/truth/fix".to_string(), "foxglove.LocationFix".to_string(), Some(location_fix_schema()), "json"),
+        ("/world".to_string(), "foxglove.SceneUpdate".to_string(), Some(scene_update_schema()), "json"),
+        ("/autopilot/status".to_string(), "sartwin.AutopilotStatus".to_string(), Some(GENERIC_OBJECT.to_string()), "json"),
+        ("/events".to_string(), "sartwin.Event".to_string(), Some(GENERIC_OBJECT.to_string()), "json"),
+    ];
+    for l in links {
+        v.push((format!("/mavlink/{l}/raw"), String::new(), None, "mavlink2"));
+        v.push((format!("/mavlink/{l}/decoded"), "sartwin.MavlinkMessage".to_string(), Some(GENERIC_OBJECT.to_string()), "json"));
+    }
+    v
+}
+
+impl Recorder {
+    /// Creates `path` with the channels for the named links.
+    pub fn create(path: &Path, links: &[&str]) -> anyhow::Result<Recorder> {
+        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let opts = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .compression_threads(0)
+            .chunk_size(Some(256 * 1024))
+            .profile("")
+            .library("sartwin");
+        let mut writer = opts.create(BufWriter::new(file)).context("starting the MCAP file")?;
+        let mut channels = BTreeMap::new();
+        for (topic, schema_name, schema, enc) in channel_defs(links) {
+            let schema_id = match schema {
+                Some(s) => writer.add_schema(&schema_name, "jsonschema", s.as_bytes())?,
+                None => 0,
+            };
+            let id = writer.add_channel(schema_id, &topic, enc, &BTreeMap::new())?;
+            channels.insert(topic, id);
+        }
+        Ok(Recorder { writer, channels, seq: BTreeMap::new(), messages: 0 })
+    }
+
+    /// Writes raw bytes on a topic at `log_time_ns`.
+    pub fn write_bytes(&mut self, topic: &str, log_time_ns: u64, data: &[u8]) -> anyhow::Result<()> {
+        let Some(&channel_id) = self.channels.get(topic) else { anyhow::bail!("no channel {topic}") };
+        let seq = self.seq.entry(channel_id).or_insert(0);
+        *seq += 1;
+        self.writer.write_to_known_channel(&MessageHeader { channel_id, sequence: *seq, log_time: log_time_ns, publish_time: log_time_ns }, data)?;
+        self.messages += 1;
+        Ok(())
+    }
+
+    /// Writes a JSON-serialisable value on a topic.
+    pub fn write_json<T: Serialize>(&mut self, topic: &str, log_time_ns: u64, value: &T) -> anyhow::Result<()> {
+        let data = serde_json::to_vec(value)?;
+        self.write_bytes(topic, log_time_ns, &data)
+    }
+
+    /// Closes the current chunk and flushes it to disk.
+    pub fn flush(&mut self) -> anyhow::Result<()> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file.
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        self.writer.finish()?;
+        Ok(())
+    }
+}

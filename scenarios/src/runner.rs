@@ -1,0 +1,544 @@
+//! The lockstep runner: one thread, one clock. Physics steps at its rate; the autopilot,
+//! the copilot and the recorder run when their period is due (ties in a fixed order:
+//! physics, link delivery, autopilot, copilot, recording). The copilot and autopilot talk
+//! through real MAVLink 2 bytes over an in-memory [`Pipe`] pair; a ground station can join
+//! over UDP in real-time runs. Only the real-time pacing and the UDP edge read wall time.
+
+use crate::build::{self, stream_seed, PlannedWaypoint};
+use crate::link::Pipe;
+use crate::recorder::{Recorder, Stamp};
+use crate::schema::Scenario;
+use anyhow::Context;
+use copilot::{CompanionLink, CompanionMode, LinkState};
+use flight::{Autopilot, AutopilotConfig, LinkConfig, TruthWithErrors};
+use msgs::geo::{normal_gravity_mps2, LocalFrame};
+use msgs::mav::{FrameParser, SigningKey};
+use msgs::state::{MotorCommands, TruthState};
+use msgs::{SimDuration, SimTime};
+use nalgebra::Vector3;
+use serde::Serialize;
+use serde_json::json;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Seed (None: the scenario's).
+    pub seed: Option<u64>,
+    /// Output folder (created).
+    pub out_dir: PathBuf,
+    /// Pace simulated time to the wall clock.
+    pub realtime: bool,
+    /// Real-time speed factor (1 = real time).
+    pub speed: f64,
+    /// Ground-station UDP address to send telemetry to.
+    pub gcs: Option<SocketAddr>,
+    /// Signing key for the GCS link.
+    pub gcs_sign_key: Option<SigningKey>,
+    /// Write run.mcap.
+    pub record: bool,
+    /// Write plots.
+    pub plots: bool,
+    /// Show a progress bar (only on a terminal).
+    pub progress: bool,
+    /// Set to stop the run early (Ctrl-C); outputs are still written.
+    pub stop: Arc<AtomicBool>,
+}
+
+impl RunOptions {
+    /// Defaults for a fast headless run into `out_dir`.
+    pub fn headless(out_dir: PathBuf) -> RunOptions {
+        RunOptions {
+            seed: None,
+            out_dir,
+            realtime: false,
+            speed: 1.0,
+            gcs: None,
+            gcs_sign_key: None,
+            record: true,
+            plots: true,
+            progress: false,
+            stop: Arc::new(AtomicBool::new(false)),
+        }
+    }
+}
+
+/// One trajectory sample (at the recording rate).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Sample {
+    /// Time, s.
+    pub t_s: f64,
+    /// Position NED, m.
+    pub p: [f64; 3],
+    /// Attitude quaternion (x, y, z, w).
+    pub q: [f64; 4],
+    /// Ground speed, m/s.
+    pub speed_mps: f64,
+    /// Altitude above home, m.
+    pub alt_m: f64,
+}
+
+/// Everything a run measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunData {
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed used.
+    pub seed: u64,
+    /// Simulated seconds.
+    pub sim_time_s: f64,
+    /// Wall seconds.
+    pub wall_time_s: f64,
+    /// Home position (NED).
+    pub home: [f64; 3],
+    /// Waypoints (NED) and the closest the vehicle came to each, m.
+    pub waypoints: Vec<([f64; 3], f64)>,
+    /// Trajectory at the recording rate.
+    #[serde(skip)]
+    pub samples: Vec<Sample>,
+    /// Collisions with anything but the ground.
+    pub collisions: u32,
+    /// Touched water.
+    pub ditched: bool,
+    /// Flew (armed and left the ground).
+    pub flew: bool,
+    /// Landed and disarmed after flying, at this time (s).
+    pub finished_at_s: Option<f64>,
+    /// Final position (NED).
+    pub final_p: [f64; 3],
+    /// Failsafes seen (in order, unique).
+    pub failsafes: Vec<String>,
+    /// Final autopilot mode.
+    pub final_mode: String,
+    /// Copilot final state.
+    pub copilot_state: String,
+    /// Mission items the copilot saw reached.
+    pub items_reached: Vec<u16>,
+    /// Text events (autopilot STATUSTEXT, copilot changes), with times.
+    pub events: Vec<(f64, String)>,
+    /// MCAP messages written.
+    pub mcap_messages: u64,
+    /// Battery used, mAh.
+    pub battery_used_mah: f64,
+    /// Frames over the companion link (to autopilot, to copilot).
+    pub companion_frames: (u64, u64),
+    /// Frames refused for signatures on the GCS link.
+    pub gcs_refused_signature: u64,
+    /// Stopped early by the user.
+    pub interrupted: bool,
+}
+
+struct Udp {
+    socket: UdpSocket,
+    peer: SocketAddr,
+}
+
+fn log_ns(utc_start_s: u64, t: SimTime) -> u64 {
+    utc_start_s * 1_000_000_000 + t.as_nanos()
+}
+
+fn record_frames(rec: &mut Option<Recorder>, link: &str, dir: &str, t_ns: u64, frames: &[Vec<u8>]) -> anyhow::Result<()> {
+    let Some(r) = rec.as_mut() else { return Ok(()) };
+    let raw = format!("/mavlink/{link}/raw");
+    let dec = format!("/mavlink/{link}/decoded");
+    for f in frames {
+        r.write_bytes(&raw, t_ns, f)?;
+        let mut p = FrameParser::new();
+        p.push(f);
+        if let Some(fr) = p.next_frame() {
+            if let Ok(m) = fr.decode() {
+                r.write_json(&dec, t_ns, &json!({"direction": dir, "sysid": fr.sysid, "compid": fr.compid, "seq": fr.seq, "msgid": fr.msgid, "signed": fr.signature.is_some(), "message": m}))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn pose_json(stamp: Stamp, t: &TruthState) -> serde_json::Value {
+    let q = t.ned_from_body.quaternion();
+    json!({
+        "timestamp": stamp, "frame_id": "ned",
+        "pose": {"position": {"x": t.p_in_ned.x, "y": t.p_in_ned.y, "z": t.p_in_ned.z},
+                 "orientation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w}}
+    })
+}
+
+/// Runs a scenario to the end (or until stopped) and returns what it measured. Writes
+/// `run.mcap` (when recording) into `opts.out_dir`; other outputs are written by
+/// [`crate::outputs`].
+pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
+    let seed = opts.seed.unwrap_or(s.run.seed);
+    let origin = build::origin(s);
+    let frame = LocalFrame::new(origin);
+    let g = normal_gravity_mps2(&origin);
+    let world = sim::World::build(&build::world_spec(s), g).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let qp = build::quad_params(s);
+    let wind = sim::Wind::new(build::wind_params(s), stream_seed(seed, "wind"));
+    let battery = sim::Battery::new(build::battery_params(s));
+    let start = Vector3::new(s.vehicle.start_ne_m[0], s.vehicle.start_ne_m[1], 0.0);
+    let mut simu = sim::Sim::new(world, qp, wind, battery, start, s.vehicle.start_yaw_deg.to_radians(), s.run.physics_rate_hz)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let home = simu.truth().p_in_ned;
+
+    // Signing epochs: the scenario's UTC in lockstep runs; the wall clock in real time, where
+    // a ground station compares our timestamps with its own.
+    let utc_start_s = if opts.realtime {
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(s.run.utc_start_unix_s)
+    } else {
+        s.run.utc_start_unix_s
+    };
+    let signing_epoch = msgs::mav::signing_timestamp_from_unix_us(utc_start_s * 1_000_000);
+    let cfg = AutopilotConfig {
+        origin,
+        gravity_mps2: g,
+        param_overrides: s.params.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+        signing_epoch_ts: signing_epoch,
+    };
+    let estimator = TruthWithErrors::new(s.estimator.clone(), stream_seed(seed, "estimator"));
+    let mut ap = Autopilot::new(cfg, Box::new(estimator)).map_err(|e| anyhow::anyhow!("params: {e}"))?;
+    let companion_key = s.link.sign_key_hex.as_deref().map(SigningKey::from_hex).transpose().map_err(|e| anyhow::anyhow!("link.sign_key_hex: {e}"))?;
+    let cpn = ap.add_link(LinkConfig { name: "companion".into(), signing: companion_key.clone(), link_id: 0 });
+    let gcs_link = opts.gcs.map(|_| ap.add_link(LinkConfig { name: "gcs".into(), signing: opts.gcs_sign_key.clone(), link_id: 1 }));
+    let (items, planned) = build::mission(&s.mission, &frame, &home);
+    let mode = if s.copilot.mode == "monitor" { CompanionMode::Monitor } else { CompanionMode::Mission };
+    let mut copilot = CompanionLink::new(mode, ap.sysid(), items, companion_key.map(|k| (k, signing_epoch)));
+
+    let lat = SimDuration::from_secs_f64(s.link.latency_ms / 1000.0);
+    let mut to_ap = Pipe::new(lat, s.link.loss, s.link.bandwidth_bytes_s, stream_seed(seed, "link/to_autopilot"));
+    let mut to_cp = Pipe::new(lat, s.link.loss, s.link.bandwidth_bytes_s, stream_seed(seed, "link/to_copilot"));
+
+    let mut udp = match opts.gcs {
+        Some(peer) => {
+            let socket = UdpSocket::bind(if peer.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).context("binding the GCS UDP socket")?;
+            socket.set_nonblocking(true).context("making the GCS socket non-blocking")?;
+            Some(Udp { socket, peer })
+        }
+        None => None,
+    };
+
+    std::fs::create_dir_all(&opts.out_dir).with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    let mut links = vec!["companion"];
+    if gcs_link.is_some() {
+        links.push("gcs");
+    }
+    let mut rec = if opts.record { Some(Recorder::create(&opts.out_dir.join("run.mcap"), &links)?) } else { None };
+    if let Some(r) = rec.as_mut() {
+        write_world(r, &simu, log_ns(utc_start_s, SimTime::ZERO))?;
+    }
+
+    let dt_ap = SimDuration::from_rate_hz(s.run.autopilot_rate_hz);
+    let dt_cp = SimDuration::from_rate_hz(s.run.copilot_rate_hz);
+    let dt_rec = SimDuration::from_rate_hz(s.run.record_rate_hz);
+    let flush_every = SimDuration::from_millis(5000);
+    let end = SimTime::from_secs_f64(s.run.duration_s);
+    let (mut next_ap, mut next_cp, mut next_rec, mut next_flush) = (SimTime::ZERO, SimTime::ZERO, SimTime::ZERO, SimTime::ZERO + flush_every);
+    let mut events: Vec<(f64, usize)> = s.events.iter().enumerate().map(|(i, e)| (e.at_s, i)).collect();
+    events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut next_event = 0;
+    let mut cpn_down_until: Option<SimTime> = None;
+    let mut gcs_down_until: Option<SimTime> = None;
+
+    let mut motors = MotorCommands::default();
+    let mut data = RunData {
+        scenario: s.name.clone(),
+        seed,
+        sim_time_s: 0.0,
+        wall_time_s: 0.0,
+        home: [home.x, home.y, home.z],
+        waypoints: planned.iter().map(|w: &PlannedWaypoint| ([w.p_in_ned.x, w.p_in_ned.y, w.p_in_ned.z], f64::INFINITY)).collect(),
+        samples: Vec::new(),
+        collisions: 0,
+        ditched: false,
+        flew: false,
+        finished_at_s: None,
+        final_p: [home.x, home.y, home.z],
+        failsafes: Vec::new(),
+        final_mode: String::new(),
+        copilot_state: String::new(),
+        items_reached: Vec::new(),
+        events: Vec::new(),
+        mcap_messages: 0,
+        battery_used_mah: 0.0,
+        companion_frames: (0, 0),
+        gcs_refused_signature: 0,
+        interrupted: false,
+    };
+    let wall0 = Instant::now();
+    let bar = make_bar(opts, s.run.duration_s);
+    let mut last_bar = Instant::now();
+    let mut buf = [0u8; 2048];
+    let mut t = SimTime::ZERO;
+
+    while t < end {
+        // Physics.
+        simu.step(&motors);
+        t = simu.time();
+        let truth = simu.truth();
+
+        // Timed events.
+        while next_event < events.len() && SimTime::from_secs_f64(events[next_event].0) <= t {
+            let e = &s.events[events[next_event].1];
+            next_event += 1;
+            let until = if e.duration_s > 0.0 { SimTime::from_secs_f64(e.at_s + e.duration_s) } else { SimTime(u64::MAX) };
+            let text = match e.kind.as_str() {
+                "link_loss" if e.link.as_deref() == Some("gcs") => {
+                    gcs_down_until = Some(until);
+                    "event: gcs link lost".to_string()
+                }
+                "link_loss" => {
+                    cpn_down_until = Some(until);
+                    "event: companion link lost".to_string()
+                }
+                _ => {
+                    let (n, v) = (e.name.clone().unwrap_or_default(), e.value.unwrap_or(0.0));
+                    match ap.params.set(&n, v) {
+                        Ok(v) => format!("event: param {n} = {v}"),
+                        Err(err) => format!("event: param {n} refused: {err}"),
+                    }
+                }
+            };
+            data.events.push((t.as_secs_f64(), text));
+        }
+        let cpn_down = cpn_down_until.is_some_and(|u| t < u);
+        let gcs_down = gcs_down_until.is_some_and(|u| t < u);
+
+        // Autopilot.
+        if t >= next_ap {
+            next_ap += dt_ap;
+            for f in to_ap.receive(t) {
+                ap.receive(cpn, &f, t);
+            }
+            if let (Some(u), Some(l)) = (udp.as_mut(), gcs_link) {
+                loop {
+                    match u.socket.recv_from(&mut buf) {
+                        Ok((n, from)) => {
+                            if gcs_down {
+                                continue;
+                            }
+                            u.peer = from;
+                            let bytes = buf[..n].to_vec();
+                            record_frames(&mut rec, "gcs", "to_autopilot", log_ns(utc_start_s, t), &split_frames(&bytes))?;
+                            ap.receive(l, &bytes, t);
+                        }
+                        Err(_) => break,
+                    }
+                }
+            }
+            motors = ap.update(t, &truth);
+            let out = ap.take_outgoing(cpn);
+            record_frames(&mut rec, "companion", "to_copilot", log_ns(utc_start_s, t), &out)?;
+            for f in out {
+                to_cp.send(t, f, cpn_down);
+            }
+            if let (Some(u), Some(l)) = (udp.as_mut(), gcs_link) {
+                let out = ap.take_outgoing(l);
+                record_frames(&mut rec, "gcs", "to_gcs", log_ns(utc_start_s, t), &out)?;
+                if !gcs_down {
+                    for f in out {
+                        let _ = u.socket.send_to(&f, u.peer);
+                    }
+                }
+            }
+            for e in ap.take_events() {
+                data.events.push((e.time.as_secs_f64(), e.text.clone()));
+                if let Some(r) = rec.as_mut() {
+                    r.write_json("/events", log_ns(utc_start_s, e.time), &json!({"source": "autopilot", "severity": e.severity, "text": e.text}))?;
+                }
+            }
+            let st = ap.status();
+            for f in &st.failsafes {
+                if !data.failsafes.iter().any(|x| x == f) {
+                    data.failsafes.push(f.to_string());
+                }
+            }
+            if st.armed && !st.landed {
+                data.flew = true;
+            }
+            if data.flew && !st.armed && data.finished_at_s.is_none() {
+                data.finished_at_s = Some(t.as_secs_f64());
+            }
+            if st.armed {
+                data.finished_at_s = None;
+            }
+            for (i, w) in planned.iter().enumerate() {
+                let d = (truth.p_in_ned - w.p_in_ned).norm();
+                if d < data.waypoints[i].1 {
+                    data.waypoints[i].1 = d;
+                }
+            }
+        }
+
+        // Copilot.
+        if t >= next_cp {
+            next_cp += dt_cp;
+            for f in to_cp.receive(t) {
+                copilot.receive(&f, t);
+            }
+            copilot.update(t);
+            let out = copilot.take_outgoing();
+            record_frames(&mut rec, "companion", "to_autopilot", log_ns(utc_start_s, t), &out)?;
+            for f in out {
+                to_ap.send(t, f, cpn_down);
+            }
+            for (et, text) in copilot.take_events() {
+                data.events.push((et.as_secs_f64(), text.clone()));
+                if let Some(r) = rec.as_mut() {
+                    r.write_json("/events", log_ns(utc_start_s, et), &json!({"source": "copilot", "severity": 6, "text": text}))?;
+                }
+            }
+        }
+
+        // Recording.
+        if t >= next_rec {
+            next_rec += dt_rec;
+            let alt = home.z - truth.p_in_ned.z;
+            let q = truth.ned_from_body.quaternion();
+            data.samples.push(Sample {
+                t_s: t.as_secs_f64(),
+                p: [truth.p_in_ned.x, truth.p_in_ned.y, truth.p_in_ned.z],
+                q: [q.i, q.j, q.k, q.w],
+                speed_mps: truth.v_in_ned.xy().norm(),
+                alt_m: alt,
+            });
+            if let Some(r) = rec.as_mut() {
+                let ns = log_ns(utc_start_s, t);
+                let stamp = Stamp::from_ns(ns);
+                r.write_json("/truth/pose", ns, &pose_json(stamp, &truth))?;
+                r.write_json(
+                    "/tf",
+                    ns,
+                    &json!({"transforms": [{"timestamp": stamp, "parent_frame_id": "ned", "child_frame_id": "base_link",
+                        "translation": {"x": truth.p_in_ned.x, "y": truth.p_in_ned.y, "z": truth.p_in_ned.z},
+                        "rotation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w}}]}),
+                )?;
+                let lla = frame.lla_from_ned(&truth.p_in_ned);
+                r.write_json(
+                    "/truth/fix",
+                    ns,
+                    &json!({"timestamp": stamp, "frame_id": "ned", "latitude": lla.lat_deg(), "longitude": lla.lon_deg(), "altitude": lla.alt_m,
+                        "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "position_covariance_type": 0}),
+                )?;
+                let st = ap.status();
+                r.write_json(
+                    "/autopilot/status",
+                    ns,
+                    &json!({"mode": st.mode.name(), "armed": st.armed, "landed": st.landed, "mission_current": st.mission_current,
+                        "failsafes": st.failsafes, "thrust": st.thrust, "motors": motors.throttle,
+                        "battery_v": truth.battery.voltage_v, "battery_used_mah": truth.battery.consumed_mah}),
+                )?;
+            }
+        }
+        if t >= next_flush {
+            next_flush += flush_every;
+            if let Some(r) = rec.as_mut() {
+                r.flush()?;
+            }
+        }
+
+        // Stop conditions.
+        if opts.stop.load(Ordering::Relaxed) {
+            data.interrupted = true;
+            break;
+        }
+        if s.run.stop_when_landed && data.finished_at_s.is_some_and(|f| t.as_secs_f64() > f + 1.0) && !opts.realtime {
+            break;
+        }
+        if opts.realtime {
+            let target = wall0 + std::time::Duration::from_secs_f64(t.as_secs_f64() / opts.speed.max(0.01));
+            let now = Instant::now();
+            if target > now + std::time::Duration::from_millis(2) {
+                std::thread::sleep(target - now);
+            }
+        }
+        if let Some(b) = &bar {
+            if last_bar.elapsed().as_millis() > 200 {
+                last_bar = Instant::now();
+                b.set_position((t.as_secs_f64() * 10.0) as u64);
+                let rtf = t.as_secs_f64() / wall0.elapsed().as_secs_f64().max(1e-9);
+                b.set_message(format!("{:.0}x real time, {}, {}", rtf, ap.status().mode.name(), state_name(copilot.state())));
+            }
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let truth = simu.truth();
+    data.sim_time_s = t.as_secs_f64();
+    data.wall_time_s = wall0.elapsed().as_secs_f64();
+    data.collisions = truth.collisions;
+    data.ditched = simu.ditched();
+    data.final_p = [truth.p_in_ned.x, truth.p_in_ned.y, truth.p_in_ned.z];
+    data.final_mode = ap.status().mode.name().to_string();
+    data.copilot_state = state_name(copilot.state());
+    data.items_reached = copilot.progress.reached.clone();
+    data.battery_used_mah = truth.battery.consumed_mah;
+    data.companion_frames = (to_ap.delivered, to_cp.delivered);
+    data.gcs_refused_signature = gcs_link.and_then(|l| ap.link_stats(l)).map_or(0, |s| s.refused_signature);
+    if let Some(r) = rec {
+        data.mcap_messages = r.messages;
+        r.finish()?;
+    }
+    data.events.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(data)
+}
+
+fn split_frames(bytes: &[u8]) -> Vec<Vec<u8>> {
+    let mut p = FrameParser::new();
+    p.push(bytes);
+    let mut v = Vec::new();
+    while let Some(f) = p.next_frame() {
+        v.push(f.raw);
+    }
+    v
+}
+
+/// A readable name of a copilot state.
+pub fn state_name(s: &LinkState) -> String {
+    match s {
+        LinkState::Failed(why) => format!("Failed: {why}"),
+        other => format!("{other:?}"),
+    }
+}
+
+fn make_bar(opts: &RunOptions, duration_s: f64) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if !opts.progress || !std::io::stderr().is_terminal() || std::env::var_os("CI").is_some() {
+        return None;
+    }
+    let b = indicatif::ProgressBar::new((duration_s * 10.0) as u64);
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:30} sim {pos:>6}/{len} ds  {msg}") {
+        b.set_style(style);
+    }
+    Some(b)
+}
+
+fn write_world(r: &mut Recorder, simu: &sim::Sim, ns: u64) -> anyhow::Result<()> {
+    let stamp = Stamp::from_ns(ns);
+    let cubes: Vec<_> = simu
+        .world
+        .boxes
+        .iter()
+        .map(|b| {
+            let (s, c) = (b.yaw_rad / 2.0).sin_cos();
+            let color = match b.material.as_str() {
+                "grass" => json!({"r": 0.3, "g": 0.6, "b": 0.3, "a": 1.0}),
+                _ => json!({"r": 0.6, "g": 0.6, "b": 0.65, "a": 0.9}),
+            };
+            json!({"pose": {"position": {"x": b.center_in_ned.x, "y": b.center_in_ned.y, "z": b.center_in_ned.z},
+                            "orientation": {"x": 0.0, "y": 0.0, "z": s, "w": c}},
+                   "size": {"x": b.half_extents_m.x * 2.0, "y": b.half_extents_m.y * 2.0, "z": b.half_extents_m.z * 2.0},
+                   "color": color})
+        })
+        .collect();
+    r.write_json(
+        "/world",
+        ns,
+        &json!({"deletions": [], "entities": [{"timestamp": stamp, "frame_id": "ned", "id": "world", "frame_locked": true,
+            "lifetime": {"sec": 0, "nsec": 0}, "metadata": [], "arrows": [], "cubes": cubes, "spheres": [], "cylinders": [],
+            "lines": [], "triangles": [], "texts": [], "models": []}]}),
+    )
+}

@@ -1,0 +1,630 @@
+//! The scenario file format (TOML). Every table rejects unknown keys, every value carries its
+//! unit in its name, and [`validate`] reports every problem at once with the file, line
+//! and what was expected. See `scenarios/README.md` for a commented example.
+
+use serde::Deserialize;
+use std::collections::BTreeMap;
+
+/// A whole scenario.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name (used for the run folder).
+    pub name: String,
+    /// What it shows.
+    #[serde(default)]
+    pub description: String,
+    /// Run control.
+    #[serde(default)]
+    pub run: RunSpec,
+    /// The world.
+    pub world: WorldSpec,
+    /// Vehicle overrides.
+    #[serde(default)]
+    pub vehicle: VehicleSpec,
+    /// Wind.
+    #[serde(default)]
+    pub wind: WindSpec,
+    /// The autopilot's estimate error model.
+    #[serde(default)]
+    pub estimator: flight::ErrorModel,
+    /// Autopilot parameter overrides (ArduPilot names).
+    #[serde(default)]
+    pub params: BTreeMap<String, f32>,
+    /// The companion link (copilot <-> autopilot).
+    #[serde(default)]
+    pub link: LinkSpec,
+    /// What the copilot does.
+    #[serde(default)]
+    pub copilot: CopilotSpec,
+    /// The mission.
+    #[serde(default)]
+    pub mission: MissionSpec,
+    /// Timed events.
+    #[serde(default)]
+    pub events: Vec<EventSpec>,
+    /// Pass/fail criteria.
+    #[serde(default)]
+    pub expect: ExpectSpec,
+}
+
+/// Run control.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunSpec {
+    /// Longest simulated time, s.
+    pub duration_s: f64,
+    /// Default seed (the CLI's `--seed` wins).
+    pub seed: u64,
+    /// Physics rate, Hz.
+    pub physics_rate_hz: f64,
+    /// Autopilot loop rate, Hz.
+    pub autopilot_rate_hz: f64,
+    /// Copilot rate, Hz.
+    pub copilot_rate_hz: f64,
+    /// Stop early when the vehicle has flown, landed and disarmed.
+    pub stop_when_landed: bool,
+    /// Truth recording rate, Hz.
+    pub record_rate_hz: f64,
+    /// UTC of sim time zero, Unix seconds (signing timestamps count from it).
+    pub utc_start_unix_s: u64,
+}
+
+impl Default for RunSpec {
+    fn default() -> RunSpec {
+        RunSpec {
+            duration_s: 300.0,
+            seed: 1,
+            physics_rate_hz: 1000.0,
+            autopilot_rate_hz: 400.0,
+            copilot_rate_hz: 50.0,
+            stop_when_landed: true,
+            record_rate_hz: 50.0,
+            utc_start_unix_s: 1_781_000_000,
+        }
+    }
+}
+
+/// A geodetic origin.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OriginSpec {
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Height above the WGS84 ellipsoid, m (reported as AMSL; geoid ignored).
+    pub alt_m: f64,
+}
+
+/// World geometry.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldSpec {
+    /// Scenario origin (the NED frame's origin).
+    pub origin: OriginSpec,
+    /// Ground slab half size, m (0: no ground).
+    #[serde(default = "default_ground")]
+    pub ground_half_size_m: f64,
+    /// Ground material.
+    #[serde(default = "default_ground_material")]
+    pub ground_material: String,
+    /// Buildings.
+    #[serde(default)]
+    pub buildings: Vec<BuildingSpec>,
+    /// Free boxes.
+    #[serde(default)]
+    pub boxes: Vec<BoxSpec>,
+    /// Water surface height above the origin, m.
+    pub water_level_m: Option<f64>,
+}
+
+fn default_ground() -> f64 {
+    500.0
+}
+fn default_ground_material() -> String {
+    "grass".into()
+}
+
+/// A building.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BuildingSpec {
+    /// Footprint centre north, east, m.
+    pub center_ne_m: [f64; 2],
+    /// Length (north) and width (east), m.
+    pub size_m: [f64; 2],
+    /// Roof height, m.
+    pub height_m: f64,
+    /// Yaw, degrees.
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// Wall thickness, m.
+    #[serde(default = "default_wall")]
+    pub wall_thickness_m: f64,
+    /// Rooms along the length.
+    #[serde(default = "one")]
+    pub rooms: u32,
+    /// Door openings.
+    #[serde(default)]
+    pub doors: Vec<DoorSpec>,
+    /// Material.
+    #[serde(default = "default_building_material")]
+    pub material: String,
+}
+fn default_wall() -> f64 {
+    0.3
+}
+fn one() -> u32 {
+    1
+}
+fn default_building_material() -> String {
+    "concrete".into()
+}
+
+/// A door.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DoorSpec {
+    /// "north", "south", "east" or "west".
+    pub wall: String,
+    /// Offset along the wall from its centre, m.
+    #[serde(default)]
+    pub offset_m: f64,
+    /// Width, m.
+    pub width_m: f64,
+    /// Height, m.
+    pub height_m: f64,
+}
+
+/// A box.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxSpec {
+    /// Centre north, east, up, m.
+    pub center_neu_m: [f64; 3],
+    /// Size north, east, up, m.
+    pub size_m: [f64; 3],
+    /// Yaw, degrees.
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// Material.
+    #[serde(default = "default_building_material")]
+    pub material: String,
+}
+
+/// Vehicle overrides of the LIFT IV defaults.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSpec {
+    /// Take-off mass, kg.
+    pub mass_kg: Option<f64>,
+    /// Battery capacity, mAh.
+    pub battery_capacity_mah: Option<f64>,
+    /// Initial charge, 0..1.
+    pub battery_charge_frac: Option<f64>,
+    /// Start position north, east, m.
+    #[serde(default)]
+    pub start_ne_m: [f64; 2],
+    /// Start heading, degrees.
+    #[serde(default)]
+    pub start_yaw_deg: f64,
+}
+
+/// Wind.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct WindSpec {
+    /// Mean wind speed, m/s.
+    #[serde(default)]
+    pub speed_mps: f64,
+    /// Direction the wind blows from, degrees clockwise from north.
+    #[serde(default)]
+    pub from_deg: f64,
+    /// Gust standard deviation, m/s.
+    #[serde(default)]
+    pub gust_sigma_mps: f64,
+    /// Turbulence length scale, m.
+    #[serde(default = "default_scale")]
+    pub length_scale_m: f64,
+}
+fn default_scale() -> f64 {
+    50.0
+}
+
+/// In-memory link properties.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkSpec {
+    /// One-way latency, ms.
+    pub latency_ms: f64,
+    /// Frame loss probability, 0..1.
+    pub loss: f64,
+    /// Bandwidth, bytes per second (0: unlimited).
+    pub bandwidth_bytes_s: f64,
+    /// Sign the companion link with this 64-hex-digit key.
+    pub sign_key_hex: Option<String>,
+}
+impl Default for LinkSpec {
+    fn default() -> LinkSpec {
+        LinkSpec { latency_ms: 2.0, loss: 0.0, bandwidth_bytes_s: 11_520.0 * 10.0, sign_key_hex: None }
+    }
+}
+
+/// The copilot's job.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CopilotSpec {
+    /// "mission" (upload and fly the mission) or "monitor" (a GCS flies).
+    pub mode: String,
+}
+impl Default for CopilotSpec {
+    fn default() -> CopilotSpec {
+        CopilotSpec { mode: "mission".into() }
+    }
+}
+
+/// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionSpec {
+    /// Take-off altitude above home, m (0: no take-off item).
+    pub takeoff_alt_m: f64,
+    /// Horizontal speed, m/s (0: WPNAV_SPEED).
+    pub speed_mps: f64,
+    /// Explicit waypoints.
+    pub waypoints: Vec<WaypointSpec>,
+    /// A generated survey pattern.
+    pub lawnmower: Option<LawnmowerSpec>,
+    /// "rtl", "land" or "hold".
+    pub end: String,
+}
+impl Default for MissionSpec {
+    fn default() -> MissionSpec {
+        MissionSpec { takeoff_alt_m: 10.0, speed_mps: 0.0, waypoints: Vec::new(), lawnmower: None, end: "rtl".into() }
+    }
+}
+
+/// A waypoint.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WaypointSpec {
+    /// North, east of the origin, m (or give lat/lon).
+    pub ne_m: Option<[f64; 2]>,
+    /// Latitude, degrees.
+    pub lat_deg: Option<f64>,
+    /// Longitude, degrees.
+    pub lon_deg: Option<f64>,
+    /// Altitude above home, m.
+    pub alt_m: f64,
+    /// Hold time, s.
+    #[serde(default)]
+    pub hold_s: f64,
+    /// Acceptance radius, m (0: WPNAV_RADIUS).
+    #[serde(default)]
+    pub acceptance_m: f64,
+}
+
+/// A boustrophedon survey over a polygon.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LawnmowerSpec {
+    /// Polygon vertices north, east, m.
+    pub polygon_ne_m: Vec<[f64; 2]>,
+    /// Altitude above home, m.
+    pub alt_m: f64,
+    /// Line spacing, m.
+    pub spacing_m: f64,
+    /// Direction of the lines, degrees clockwise from north.
+    #[serde(default)]
+    pub angle_deg: f64,
+}
+
+/// A timed event.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EventSpec {
+    /// When, s.
+    pub at_s: f64,
+    /// "link_loss" (both directions) or "param" (set a parameter).
+    pub kind: String,
+    /// Which link: "companion" or "gcs".
+    #[serde(default)]
+    pub link: Option<String>,
+    /// How long, s (0: for the rest of the run).
+    #[serde(default)]
+    pub duration_s: f64,
+    /// Parameter name (kind = "param").
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Parameter value (kind = "param").
+    #[serde(default)]
+    pub value: Option<f32>,
+}
+
+/// Pass/fail criteria; each present key is one check.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct ExpectSpec {
+    /// Landed and disarmed within this horizontal distance of home, m.
+    pub landed_within_m_of_home: Option<f64>,
+    /// Every mission waypoint passed within this distance (3D), m.
+    pub waypoints_within_m: Option<f64>,
+    /// No collision with anything but the ground.
+    pub no_collision: Option<bool>,
+    /// Finished (landed and disarmed) before this time, s.
+    pub finished_before_s: Option<f64>,
+    /// A failsafe by name: "companion", "gcs", "battery_low", "battery_critical", "fence".
+    pub failsafe: Option<String>,
+    /// Hover-hold check.
+    pub hover: Option<HoverExpect>,
+}
+
+/// Hover-hold check over a time window.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoverExpect {
+    /// Window start, s.
+    pub from_s: f64,
+    /// Window end, s.
+    pub to_s: f64,
+    /// Altitude above home the vehicle should hold, m.
+    pub alt_m: f64,
+    /// Largest altitude error allowed, m.
+    pub alt_within_m: f64,
+    /// Largest horizontal drift from the window's first position... from home, m.
+    pub pos_within_m: f64,
+}
+
+/// One problem found in a scenario file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// Dotted key path.
+    pub path: String,
+    /// 1-based line in the file, when known.
+    pub line: Option<usize>,
+    /// What was expected.
+    pub message: String,
+}
+
+/// Parsing or validation failed: every problem, with the file name.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}", render(.file, .problems))]
+pub struct ScenarioError {
+    /// File name as given.
+    pub file: String,
+    /// Problems found.
+    pub problems: Vec<Problem>,
+}
+
+fn render(file: &str, problems: &[Problem]) -> String {
+    problems
+        .iter()
+        .map(|p| match p.line {
+            Some(l) => format!("{file}:{l}: {}: {}", p.path, p.message),
+            None => format!("{file}: {}: {}", p.path, p.message),
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn line_of(src: &str, offset: usize) -> usize {
+    src[..offset.min(src.len())].bytes().filter(|&b| b == b'\n').count() + 1
+}
+
+/// Finds the line of a dotted path like `mission.waypoints[2].alt_m` in the source.
+fn line_of_path(src: &str, doc: &toml_edit::Document<&str>, path: &str) -> Option<usize> {
+    let mut item: Option<&toml_edit::Item> = None;
+    let mut span = None;
+    for part in path.split('.') {
+        let (key, idx) = match part.find('[') {
+            Some(i) => (&part[..i], part[i + 1..part.len().saturating_sub(1)].parse::<usize>().ok()),
+            None => (part, None),
+        };
+        let next = match item {
+            None => doc.as_table().get(key),
+            Some(it) => it.get(key),
+        }?;
+        let next = match idx {
+            Some(i) => next.get(i)?,
+            None => next,
+        };
+        if let Some(s) = next.span() {
+            span = Some(s);
+        } else if let Some(t) = next.as_table() {
+            span = t.span().or(span);
+        }
+        item = Some(next);
+    }
+    span.map(|s| line_of(src, s.start))
+}
+
+/// Parses and validates a scenario. `file` names it in messages.
+pub fn parse(file: &str, src: &str) -> Result<Scenario, ScenarioError> {
+    let scenario: Scenario = match toml::from_str(src) {
+        Ok(s) => s,
+        Err(e) => {
+            let line = e.span().map(|s| line_of(src, s.start));
+            let message = e.message().trim().to_string();
+            let path = "scenario".to_string();
+            return Err(ScenarioError { file: file.into(), problems: vec![Problem { path, line, message }] });
+        }
+    };
+    let mut problems = validate(&scenario);
+    if !problems.is_empty() {
+        if let Ok(doc) = toml_edit::Document::parse(src) {
+            for p in &mut problems {
+                p.line = line_of_path(src, &doc, &p.path);
+            }
+        }
+        return Err(ScenarioError { file: file.into(), problems });
+    }
+    Ok(scenario)
+}
+
+/// Semantic checks (ranges, names, consistency); returns every problem.
+pub fn validate(s: &Scenario) -> Vec<Problem> {
+    let mut out = Vec::new();
+    let mut bad = |path: String, message: String| out.push(Problem { path, line: None, message });
+    let pos = |x: f64| x.is_finite() && x > 0.0;
+    if s.name.trim().is_empty() || !s.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        bad("name".into(), format!("expected letters, digits, '_' or '-', got '{}'", s.name));
+    }
+    let r = &s.run;
+    if !(pos(r.duration_s) && r.duration_s <= 86_400.0) {
+        bad("run.duration_s".into(), format!("expected 0 < duration <= 86400 s, got {}", r.duration_s));
+    }
+    if !(100.0..=10_000.0).contains(&r.physics_rate_hz) {
+        bad("run.physics_rate_hz".into(), format!("expected 100..10000 Hz, got {}", r.physics_rate_hz));
+    }
+    if !(50.0..=2_000.0).contains(&r.autopilot_rate_hz) || r.autopilot_rate_hz > r.physics_rate_hz {
+        bad("run.autopilot_rate_hz".into(), format!("expected 50..2000 Hz and at most the physics rate, got {}", r.autopilot_rate_hz));
+    }
+    if !(1.0..=400.0).contains(&r.copilot_rate_hz) {
+        bad("run.copilot_rate_hz".into(), format!("expected 1..400 Hz, got {}", r.copilot_rate_hz));
+    }
+    if !(1.0..=1000.0).contains(&r.record_rate_hz) {
+        bad("run.record_rate_hz".into(), format!("expected 1..1000 Hz, got {}", r.record_rate_hz));
+    }
+    let o = &s.world.origin;
+    if !(o.lat_deg.abs() <= 89.0) {
+        bad("world.origin.lat_deg".into(), format!("expected -89..89 degrees, got {}", o.lat_deg));
+    }
+    if !(o.lon_deg.abs() <= 180.0) {
+        bad("world.origin.lon_deg".into(), format!("expected -180..180 degrees, got {}", o.lon_deg));
+    }
+    if !(-500.0..=9000.0).contains(&o.alt_m) {
+        bad("world.origin.alt_m".into(), format!("expected -500..9000 m, got {}", o.alt_m));
+    }
+    if s.world.ground_half_size_m < 0.0 {
+        bad("world.ground_half_size_m".into(), format!("expected >= 0 m, got {}", s.world.ground_half_size_m));
+    }
+    for (i, b) in s.world.buildings.iter().enumerate() {
+        if !(pos(b.size_m[0]) && pos(b.size_m[1]) && pos(b.height_m)) {
+            bad(format!("world.buildings[{i}].size_m"), "expected positive length, width and height_m".into());
+        }
+        for (j, d) in b.doors.iter().enumerate() {
+            if !["north", "south", "east", "west"].contains(&d.wall.as_str()) {
+                bad(format!("world.buildings[{i}].doors[{j}].wall"), format!("expected north, south, east or west, got '{}'", d.wall));
+            }
+        }
+    }
+    for (i, b) in s.world.boxes.iter().enumerate() {
+        if !b.size_m.iter().all(|&x| pos(x)) {
+            bad(format!("world.boxes[{i}].size_m"), format!("expected three positive sizes, got {:?}", b.size_m));
+        }
+    }
+    let v = &s.vehicle;
+    if let Some(m) = v.mass_kg {
+        if !(1.0..=8.1).contains(&m) {
+            bad("vehicle.mass_kg".into(), format!("expected 1..8.1 kg (4.3 kg airframe + 3.8 kg payload), got {m}"));
+        }
+    }
+    if let Some(c) = v.battery_charge_frac {
+        if !(0.0..=1.0).contains(&c) {
+            bad("vehicle.battery_charge_frac".into(), format!("expected 0..1, got {c}"));
+        }
+    }
+    if let Some(c) = v.battery_capacity_mah {
+        if !pos(c) {
+            bad("vehicle.battery_capacity_mah".into(), format!("expected a positive capacity, got {c}"));
+        }
+    }
+    let w = &s.wind;
+    if !(0.0..=30.0).contains(&w.speed_mps) {
+        bad("wind.speed_mps".into(), format!("expected 0..30 m/s, got {}", w.speed_mps));
+    }
+    if !(0.0..=10.0).contains(&w.gust_sigma_mps) {
+        bad("wind.gust_sigma_mps".into(), format!("expected 0..10 m/s, got {}", w.gust_sigma_mps));
+    }
+    let mut params = flight::Params::default();
+    for (k, val) in &s.params {
+        if let Err(e) = params.set(k, *val) {
+            bad(format!("params.{k}"), e.to_string());
+        }
+    }
+    let l = &s.link;
+    if !(0.0..=5000.0).contains(&l.latency_ms) {
+        bad("link.latency_ms".into(), format!("expected 0..5000 ms, got {}", l.latency_ms));
+    }
+    if !(0.0..=1.0).contains(&l.loss) {
+        bad("link.loss".into(), format!("expected a probability 0..1, got {}", l.loss));
+    }
+    if l.bandwidth_bytes_s < 0.0 {
+        bad("link.bandwidth_bytes_s".into(), format!("expected >= 0, got {}", l.bandwidth_bytes_s));
+    }
+    if let Some(k) = &l.sign_key_hex {
+        if let Err(e) = msgs::mav::SigningKey::from_hex(k) {
+            bad("link.sign_key_hex".into(), e.to_string());
+        }
+    }
+    if !["mission", "monitor"].contains(&s.copilot.mode.as_str()) {
+        bad("copilot.mode".into(), format!("expected \"mission\" or \"monitor\", got \"{}\"", s.copilot.mode));
+    }
+    let m = &s.mission;
+    if !(0.0..=500.0).contains(&m.takeoff_alt_m) {
+        bad("mission.takeoff_alt_m".into(), format!("expected 0..500 m, got {}", m.takeoff_alt_m));
+    }
+    if !(0.0..=20.0).contains(&m.speed_mps) {
+        bad("mission.speed_mps".into(), format!("expected 0..20 m/s, got {}", m.speed_mps));
+    }
+    if !["rtl", "land", "hold"].contains(&m.end.as_str()) {
+        bad("mission.end".into(), format!("expected \"rtl\", \"land\" or \"hold\", got \"{}\"", m.end));
+    }
+    for (i, wp) in m.waypoints.iter().enumerate() {
+        let has_ne = wp.ne_m.is_some();
+        let has_ll = wp.lat_deg.is_some() && wp.lon_deg.is_some();
+        if has_ne == has_ll {
+            bad(format!("mission.waypoints[{i}]"), "expected either ne_m = [north, east] or both lat_deg and lon_deg".into());
+        }
+        if !(0.5..=500.0).contains(&wp.alt_m) {
+            bad(format!("mission.waypoints[{i}].alt_m"), format!("expected 0.5..500 m above home, got {}", wp.alt_m));
+        }
+        if wp.hold_s < 0.0 || wp.acceptance_m < 0.0 {
+            bad(format!("mission.waypoints[{i}]"), "hold_s and acceptance_m must not be negative".into());
+        }
+    }
+    if let Some(lm) = &m.lawnmower {
+        if lm.polygon_ne_m.len() < 3 {
+            bad("mission.lawnmower.polygon_ne_m".into(), format!("expected at least 3 vertices, got {}", lm.polygon_ne_m.len()));
+        }
+        if !(pos(lm.spacing_m) && lm.spacing_m >= 1.0) {
+            bad("mission.lawnmower.spacing_m".into(), format!("expected at least 1 m, got {}", lm.spacing_m));
+        }
+        if !(0.5..=500.0).contains(&lm.alt_m) {
+            bad("mission.lawnmower.alt_m".into(), format!("expected 0.5..500 m, got {}", lm.alt_m));
+        }
+    }
+    for (i, e) in s.events.iter().enumerate() {
+        if !(e.at_s >= 0.0 && e.at_s <= r.duration_s) {
+            bad(format!("events[{i}].at_s"), format!("expected 0..run.duration_s ({}), got {}", r.duration_s, e.at_s));
+        }
+        match e.kind.as_str() {
+            "link_loss" => {
+                if !matches!(e.link.as_deref(), Some("companion") | Some("gcs")) {
+                    bad(format!("events[{i}].link"), "expected \"companion\" or \"gcs\" for a link_loss".into());
+                }
+            }
+            "param" => match (&e.name, e.value) {
+                (Some(n), Some(v)) => {
+                    if let Err(err) = flight::Params::default().set(n, v) {
+                        bad(format!("events[{i}].name"), err.to_string());
+                    }
+                }
+                _ => bad(format!("events[{i}]"), "a param event needs name and value".into()),
+            },
+            other => bad(format!("events[{i}].kind"), format!("expected \"link_loss\" or \"param\", got \"{other}\"")),
+        }
+    }
+    if let Some(f) = &s.expect.failsafe {
+        if !["companion", "gcs", "battery_low", "battery_critical", "fence"].contains(&f.as_str()) {
+            bad("expect.failsafe".into(), format!("expected companion, gcs, battery_low, battery_critical or fence, got \"{f}\""));
+        }
+    }
+    if let Some(h) = &s.expect.hover {
+        if !(h.from_s < h.to_s && h.to_s <= r.duration_s) {
+            bad("expect.hover".into(), format!("expected from_s < to_s <= run.duration_s, got {}..{}", h.from_s, h.to_s));
+        }
+    }
+    out
+}

@@ -1,0 +1,1 @@
+//! End-to-end scenario tests (see the files in tests/).

@@ -1,0 +1,126 @@
+//! Bad input never panics: malformed scenarios are reported with their line; random,
+//! truncated and mutated MAVLink bytes never crash the autopilot endpoint.
+
+use flight::{Autopilot, AutopilotConfig, LinkConfig, TruthWithErrors};
+use msgs::geo::Lla;
+use msgs::mav::{encode, SigningKey};
+use msgs::state::TruthState;
+use msgs::SimTime;
+use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const GOOD: &str = include_str!("../scenarios/hover.toml");
+
+#[test]
+fn a_type_error_names_the_line() {
+    let bad = GOOD.replace("duration_s = 120", "duration_s = \"long\"");
+    let err = scenarios::schema::parse("x.toml", &bad).expect_err("must fail");
+    let line = bad.lines().position(|l| l.contains("\"long\"")).expect("line") + 1;
+    let msg = err.to_string();
+    assert!(msg.starts_with(&format!("x.toml:{line}:")), "{msg}");
+}
+
+#[test]
+fn an_unknown_key_is_refused_with_its_line() {
+    let bad = GOOD.replace("seed = 1", "seed = 1\nsped = 3");
+    let msg = scenarios::schema::parse("x.toml", &bad).expect_err("must fail").to_string();
+    let line = bad.lines().position(|l| l.starts_with("sped")).expect("line") + 1;
+    assert!(msg.contains(&format!("x.toml:{line}:")) && msg.contains("sped"), "{msg}");
+}
+
+#[test]
+fn every_semantic_problem_is_reported_with_its_line() {
+    let bad = GOOD
+        .replace("lat_deg = 41.4977", "lat_deg = 141.0")
+        .replace("takeoff_alt_m = 10.0", "takeoff_alt_m = -3.0")
+        .replace("[expect]", "[params]\nRTL_ALT = 5\n\n[expect]");
+    let err = scenarios::schema::parse("x.toml", &bad).expect_err("must fail");
+    assert_eq!(err.problems.len(), 3, "{err}");
+    for p in &err.problems {
+        let line = p.line.expect("each problem has a line");
+        let text = bad.lines().nth(line - 1).expect("line exists");
+        let key = p.path.rsplit('.').next().expect("key");
+        assert!(text.contains(key), "{}: line {line} is '{text}'", p.path);
+    }
+}
+
+fn autopilot(signing: Option<SigningKey>) -> (Autopilot, usize) {
+    let cfg = AutopilotConfig { origin: Lla::from_deg(41.0, 2.0, 100.0), gravity_mps2: 9.80, param_overrides: vec![], signing_epoch_ts: 1 };
+    let mut ap = Autopilot::new(cfg, Box::new(TruthWithErrors::new(Default::default(), 1))).expect("autopilot");
+    let l = ap.add_link(LinkConfig { name: "gcs".into(), signing, link_id: 1 });
+    (ap, l)
+}
+
+#[test]
+fn random_truncated_and_mutated_mavlink_bytes_never_crash_the_endpoint() {
+    let (mut ap, l) = autopilot(None);
+    let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -0.25));
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let arm = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+        command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        param1: 1.0,
+        target_system: 1,
+        target_component: 1,
+        ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+    });
+    let good = encode(&arm, 0, 255, 190, None);
+    for i in 0..20_000u64 {
+        let t = SimTime(i * 2_500_000);
+        let bytes: Vec<u8> = match i % 3 {
+            0 => (0..rng.random_range(0..300)).map(|_| rng.random::<u8>()).collect(),
+            1 => good[..rng.random_range(0..good.len())].to_vec(),
+            _ => {
+                let mut b = good.clone();
+                let k = rng.random_range(0..b.len());
+                b[k] ^= 1 << rng.random_range(0..8);
+                b
+            }
+        };
+        ap.receive(l, &bytes, t);
+        if i % 10 == 0 {
+            ap.update(t, &truth);
+            ap.take_outgoing(l);
+        }
+    }
+    // Still alive and still parsing: a clean command after the garbage is handled.
+    ap.update(SimTime(60_000_000_000), &truth);
+    ap.receive(l, &[0xFD; 3], SimTime(60_000_000_000));
+    ap.receive(l, &good, SimTime(60_000_000_000));
+    ap.receive(l, &good, SimTime(60_000_000_000));
+    assert!(ap.link_stats(l).expect("stats").frames_in > 0);
+}
+
+#[test]
+fn signing_refuses_unsigned_and_wrongly_signed_commands() {
+    let key = SigningKey::from_passphrase("sartwin-test");
+    let (mut ap, l) = autopilot(Some(key.clone()));
+    let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -0.25));
+    ap.update(SimTime(1_000_000), &truth);
+    let arm = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+        command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        param1: 1.0,
+        target_system: 1,
+        target_component: 1,
+        ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+    });
+    // Unsigned and wrong-key commands are refused: no arming.
+    ap.receive(l, &encode(&arm, 0, 255, 190, None), SimTime(2_000_000));
+    ap.receive(l, &encode(&arm, 1, 255, 190, Some((&SigningKey::from_passphrase("wrong"), 0, 100))), SimTime(2_000_000));
+    ap.update(SimTime(3_000_000), &truth);
+    assert!(!ap.status().armed);
+    assert_eq!(ap.link_stats(l).expect("stats").refused_signature, 2);
+    // Switch to a mode that needs no RC, then a signed arm is accepted.
+    let guided = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+        command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MODE,
+        param1: 1.0,
+        param2: 4.0,
+        target_system: 1,
+        target_component: 1,
+        ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+    });
+    ap.receive(l, &encode(&guided, 2, 255, 190, Some((&key, 0, 200))), SimTime(4_000_000));
+    ap.receive(l, &encode(&arm, 3, 255, 190, Some((&key, 0, 300))), SimTime(4_000_000));
+    ap.update(SimTime(5_000_000), &truth);
+    assert!(ap.status().armed, "signed arm accepted");
+}

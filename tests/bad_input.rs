@@ -2,10 +2,10 @@
 //! truncated and mutated MAVLink bytes never crash the autopilot endpoint.
 
 use flight::{Autopilot, AutopilotConfig, LinkConfig, TruthWithErrors};
-use msgs::geo::Lla;
-use msgs::mav::{encode, SigningKey};
-use msgs::state::TruthState;
 use msgs::SimTime;
+use msgs::geo::Lla;
+use msgs::mav::{SigningKey, encode};
+use msgs::state::TruthState;
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -16,7 +16,11 @@ const GOOD: &str = include_str!("../scenarios/hover.toml");
 fn a_type_error_names_the_line() {
     let bad = GOOD.replace("duration_s = 120", "duration_s = \"long\"");
     let err = scenarios::schema::parse("x.toml", &bad).expect_err("must fail");
-    let line = bad.lines().position(|l| l.contains("\"long\"")).expect("line") + 1;
+    let line = bad
+        .lines()
+        .position(|l| l.contains("\"long\""))
+        .expect("line")
+        + 1;
     let msg = err.to_string();
     assert!(msg.starts_with(&format!("x.toml:{line}:")), "{msg}");
 }
@@ -24,9 +28,18 @@ fn a_type_error_names_the_line() {
 #[test]
 fn an_unknown_key_is_refused_with_its_line() {
     let bad = GOOD.replace("seed = 1", "seed = 1\nsped = 3");
-    let msg = scenarios::schema::parse("x.toml", &bad).expect_err("must fail").to_string();
-    let line = bad.lines().position(|l| l.starts_with("sped")).expect("line") + 1;
-    assert!(msg.contains(&format!("x.toml:{line}:")) && msg.contains("sped"), "{msg}");
+    let msg = scenarios::schema::parse("x.toml", &bad)
+        .expect_err("must fail")
+        .to_string();
+    let line = bad
+        .lines()
+        .position(|l| l.starts_with("sped"))
+        .expect("line")
+        + 1;
+    assert!(
+        msg.contains(&format!("x.toml:{line}:")) && msg.contains("sped"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -46,9 +59,19 @@ fn every_semantic_problem_is_reported_with_its_line() {
 }
 
 fn autopilot(signing: Option<SigningKey>) -> (Autopilot, usize) {
-    let cfg = AutopilotConfig { origin: Lla::from_deg(41.0, 2.0, 100.0), gravity_mps2: 9.80, param_overrides: vec![], signing_epoch_ts: 1 };
-    let mut ap = Autopilot::new(cfg, Box::new(TruthWithErrors::new(Default::default(), 1))).expect("autopilot");
-    let l = ap.add_link(LinkConfig { name: "gcs".into(), signing, link_id: 1 });
+    let cfg = AutopilotConfig {
+        origin: Lla::from_deg(41.0, 2.0, 100.0),
+        gravity_mps2: 9.80,
+        param_overrides: vec![],
+        signing_epoch_ts: 1,
+    };
+    let mut ap = Autopilot::new(cfg, Box::new(TruthWithErrors::new(Default::default(), 1)))
+        .expect("autopilot");
+    let l = ap.add_link(LinkConfig {
+        name: "gcs".into(),
+        signing,
+        link_id: 1,
+    });
     (ap, l)
 }
 
@@ -57,18 +80,22 @@ fn random_truncated_and_mutated_mavlink_bytes_never_crash_the_endpoint() {
     let (mut ap, l) = autopilot(None);
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -0.25));
     let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let arm = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
-        command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        param1: 1.0,
-        target_system: 1,
-        target_component: 1,
-        ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
-    });
+    let arm = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(
+        mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+            command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: 1.0,
+            target_system: 1,
+            target_component: 1,
+            ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+        },
+    );
     let good = encode(&arm, 0, 255, 190, None);
     for i in 0..20_000u64 {
         let t = SimTime(i * 2_500_000);
         let bytes: Vec<u8> = match i % 3 {
-            0 => (0..rng.random_range(0..300)).map(|_| rng.random::<u8>()).collect(),
+            0 => (0..rng.random_range(0..300))
+                .map(|_| rng.random::<u8>())
+                .collect(),
             1 => good[..rng.random_range(0..good.len())].to_vec(),
             _ => {
                 let mut b = good.clone();
@@ -97,30 +124,52 @@ fn signing_refuses_unsigned_and_wrongly_signed_commands() {
     let (mut ap, l) = autopilot(Some(key.clone()));
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -0.25));
     ap.update(SimTime(1_000_000), &truth);
-    let arm = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
-        command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        param1: 1.0,
-        target_system: 1,
-        target_component: 1,
-        ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
-    });
+    let arm = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(
+        mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+            command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: 1.0,
+            target_system: 1,
+            target_component: 1,
+            ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+        },
+    );
     // Unsigned and wrong-key commands are refused: no arming.
     ap.receive(l, &encode(&arm, 0, 255, 190, None), SimTime(2_000_000));
-    ap.receive(l, &encode(&arm, 1, 255, 190, Some((&SigningKey::from_passphrase("wrong"), 0, 100))), SimTime(2_000_000));
+    ap.receive(
+        l,
+        &encode(
+            &arm,
+            1,
+            255,
+            190,
+            Some((&SigningKey::from_passphrase("wrong"), 0, 100)),
+        ),
+        SimTime(2_000_000),
+    );
     ap.update(SimTime(3_000_000), &truth);
     assert!(!ap.status().armed);
     assert_eq!(ap.link_stats(l).expect("stats").refused_signature, 2);
     // Switch to a mode that needs no RC, then a signed arm is accepted.
-    let guided = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
-        command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MODE,
-        param1: 1.0,
-        param2: 4.0,
-        target_system: 1,
-        target_component: 1,
-        ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
-    });
-    ap.receive(l, &encode(&guided, 2, 255, 190, Some((&key, 0, 200))), SimTime(4_000_000));
-    ap.receive(l, &encode(&arm, 3, 255, 190, Some((&key, 0, 300))), SimTime(4_000_000));
+    let guided = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(
+        mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+            command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MODE,
+            param1: 1.0,
+            param2: 4.0,
+            target_system: 1,
+            target_component: 1,
+            ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+        },
+    );
+    ap.receive(
+        l,
+        &encode(&guided, 2, 255, 190, Some((&key, 0, 200))),
+        SimTime(4_000_000),
+    );
+    ap.receive(
+        l,
+        &encode(&arm, 3, 255, 190, Some((&key, 0, 300))),
+        SimTime(4_000_000),
+    );
     ap.update(SimTime(5_000_000), &truth);
     assert!(ap.status().armed, "signed arm accepted");
 }

@@ -5,7 +5,11 @@ use sartwin_tests::fly;
 fn assert_all_pass(checks: &[scenarios::eval::Check]) {
     assert!(!checks.is_empty(), "scenario has expectations");
     for c in checks {
-        assert!(c.passed, "{}: measured {}, required {}", c.name, c.measured, c.required);
+        assert!(
+            c.passed,
+            "{}: measured {}, required {}",
+            c.name, c.measured, c.required
+        );
     }
 }
 
@@ -33,7 +37,21 @@ fn waypoint_mission_reaches_every_waypoint_and_lands_at_home() {
 fn companion_link_loss_triggers_the_failsafe_and_the_vehicle_lands_home() {
     let (d, checks) = fly("link_loss", None, "link_loss");
     assert_all_pass(&checks);
-    assert!(d.events.iter().any(|e| e.1.contains("Failsafe: companion link lost")), "{:?}", d.events);
-    let fs_at = d.events.iter().find(|e| e.1.contains("Failsafe")).map(|e| e.0).unwrap_or(0.0);
-    assert!((29.0..33.0).contains(&fs_at), "failsafe 5 s after the 25 s loss, got {fs_at}");
+    assert!(
+        d.events
+            .iter()
+            .any(|e| e.1.contains("Failsafe: companion link lost")),
+        "{:?}",
+        d.events
+    );
+    let fs_at = d
+        .events
+        .iter()
+        .find(|e| e.1.contains("Failsafe"))
+        .map(|e| e.0)
+        .unwrap_or(0.0);
+    assert!(
+        (29.0..33.0).contains(&fs_at),
+        "failsafe 5 s after the 25 s loss, got {fs_at}"
+    );
 }

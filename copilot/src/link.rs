@@ -5,7 +5,10 @@
 #![allow(deprecated)]
 
 use mavlink::dialects::ardupilotmega::*;
-use msgs::mav::{encode, CopterMode, FrameParser, SignatureVerifier, SigningKey, COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER};
+use msgs::mav::{
+    COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, CopterMode, FrameParser, SignatureVerifier,
+    SigningKey, encode,
+};
 use msgs::mission::MissionItem;
 use msgs::{SimDuration, SimTime};
 
@@ -90,8 +93,15 @@ impl CompanionLink {
     /// A client for autopilot `sysid` that will fly `mission` (in [`CompanionMode::Mission`]).
     /// With `signing`, frames are signed with the key (timestamps counted from the given
     /// epoch, 10 us units since 2015) and incoming frames must be signed.
-    pub fn new(mode: CompanionMode, sysid: u8, mission: Vec<MissionItem>, signing: Option<(SigningKey, u64)>) -> CompanionLink {
-        let verifier = signing.as_ref().map(|(k, _)| SignatureVerifier::new(k.clone()));
+    pub fn new(
+        mode: CompanionMode,
+        sysid: u8,
+        mission: Vec<MissionItem>,
+        signing: Option<(SigningKey, u64)>,
+    ) -> CompanionLink {
+        let verifier = signing
+            .as_ref()
+            .map(|(k, _)| SignatureVerifier::new(k.clone()));
         CompanionLink {
             mode,
             sysid,
@@ -135,7 +145,8 @@ impl CompanionLink {
 
     fn set_state(&mut self, s: LinkState) {
         if s != self.state {
-            self.events.push((self.now, format!("copilot: {:?} -> {:?}", self.state, s)));
+            self.events
+                .push((self.now, format!("copilot: {:?} -> {:?}", self.state, s)));
             self.state = s;
             self.step_started = self.now;
             self.last_try = None;
@@ -151,7 +162,13 @@ impl CompanionLink {
         if let Some((_, _, ts)) = sign {
             self.last_sign_ts = ts;
         }
-        self.out.push(encode(msg, self.seq, self.sysid, COMP_ID_ONBOARD_COMPUTER, sign));
+        self.out.push(encode(
+            msg,
+            self.seq,
+            self.sysid,
+            COMP_ID_ONBOARD_COMPUTER,
+            sign,
+        ));
         self.seq = self.seq.wrapping_add(1);
     }
 
@@ -196,30 +213,48 @@ impl CompanionLink {
                 self.last_ap_hb = Some(self.now);
                 if self.heartbeat_lost {
                     self.heartbeat_lost = false;
-                    self.events.push((self.now, "copilot: autopilot heartbeat back".into()));
+                    self.events
+                        .push((self.now, "copilot: autopilot heartbeat back".into()));
                 }
                 self.progress.autopilot_mode = CopterMode::from_custom_mode(hb.custom_mode);
-                self.progress.autopilot_armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                self.progress.autopilot_armed = hb
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 if self.progress.autopilot_armed {
                     self.flown = true;
                 }
             }
-            MavMessage::MISSION_REQUEST_INT(r) if self.state == LinkState::Uploading => self.send_item(r.seq),
-            MavMessage::MISSION_REQUEST(r) if self.state == LinkState::Uploading => self.send_item(r.seq),
+            MavMessage::MISSION_REQUEST_INT(r) if self.state == LinkState::Uploading => {
+                self.send_item(r.seq)
+            }
+            MavMessage::MISSION_REQUEST(r) if self.state == LinkState::Uploading => {
+                self.send_item(r.seq)
+            }
             MavMessage::MISSION_ACK(a) if self.state == LinkState::Uploading => {
                 if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
                     self.set_state(LinkState::SettingGuided);
                 } else {
-                    self.set_state(LinkState::Failed(format!("mission upload refused: {:?}", a.mavtype)));
+                    self.set_state(LinkState::Failed(format!(
+                        "mission upload refused: {:?}",
+                        a.mavtype
+                    )));
                 }
             }
             MavMessage::COMMAND_ACK(a) => {
-                let refused = !matches!(a.result, MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS);
+                let refused = !matches!(
+                    a.result,
+                    MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS
+                );
                 if refused {
                     let what = format!("{:?} refused: {:?}", a.command, a.result);
                     self.events.push((self.now, format!("copilot: {what}")));
                     if self.tries >= MAX_TRIES {
-                        let last = self.progress.statustexts.last().map(|(_, t)| t.clone()).unwrap_or_default();
+                        let last = self
+                            .progress
+                            .statustexts
+                            .last()
+                            .map(|(_, t)| t.clone())
+                            .unwrap_or_default();
                         self.set_state(LinkState::Failed(format!("{what} ({last})")));
                     }
                 }
@@ -239,7 +274,11 @@ impl CompanionLink {
     }
 
     fn send_item(&mut self, seq: u16) {
-        let item = if seq == 0 { Some(MissionItem::waypoint(0, 0, 0.0, 0.0, 0.0)) } else { self.mission.get(seq as usize - 1).copied() };
+        let item = if seq == 0 {
+            Some(MissionItem::waypoint(0, 0, 0.0, 0.0, 0.0))
+        } else {
+            self.mission.get(seq as usize - 1).copied()
+        };
         let Some(it) = item else { return };
         self.send(&MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
             param1: it.params[0],
@@ -272,7 +311,10 @@ impl CompanionLink {
     /// Runs the state machine at `now` (call at 10 Hz or faster).
     pub fn update(&mut self, now: SimTime) {
         self.now = self.now.max(now);
-        if self.last_hb_sent.is_none_or(|t| now.since(t) >= SimDuration::from_millis(1000)) {
+        if self
+            .last_hb_sent
+            .is_none_or(|t| now.since(t) >= SimDuration::from_millis(1000))
+        {
             self.last_hb_sent = Some(now);
             self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
                 custom_mode: 0,
@@ -286,7 +328,8 @@ impl CompanionLink {
         if let Some(t) = self.last_ap_hb {
             if !self.heartbeat_lost && now.since(t).as_secs_f64() > HEARTBEAT_TIMEOUT_S {
                 self.heartbeat_lost = true;
-                self.events.push((now, "copilot: autopilot heartbeat lost".into()));
+                self.events
+                    .push((now, "copilot: autopilot heartbeat lost".into()));
             }
         }
         if self.heartbeat_lost {
@@ -297,12 +340,18 @@ impl CompanionLink {
         match self.state.clone() {
             LinkState::WaitingForAutopilot => {
                 if self.last_ap_hb.is_some() {
-                    self.set_state(if self.mode == CompanionMode::Monitor { LinkState::Monitoring } else { LinkState::Uploading });
+                    self.set_state(if self.mode == CompanionMode::Monitor {
+                        LinkState::Monitoring
+                    } else {
+                        LinkState::Uploading
+                    });
                 }
             }
             LinkState::Uploading => {
                 if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
-                    self.set_state(LinkState::Failed("mission upload: no answer from the autopilot".into()));
+                    self.set_state(LinkState::Failed(
+                        "mission upload: no answer from the autopilot".into(),
+                    ));
                 } else if self.due() {
                     let count = self.mission.len() as u16 + 1;
                     self.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
@@ -317,28 +366,55 @@ impl CompanionLink {
             LinkState::SettingGuided => {
                 if mode == Some(CopterMode::Guided) {
                     self.set_state(LinkState::Arming);
-                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
+                } else if self.tries >= MAX_TRIES
+                    && self.last_try.is_some_and(|t| now.since(t) >= RETRY)
+                {
                     self.set_state(LinkState::Failed("GUIDED refused".into()));
                 } else if self.due() {
-                    self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, CopterMode::Guided as u32 as f32, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                    self.command(
+                        MavCmd::MAV_CMD_DO_SET_MODE,
+                        [
+                            1.0,
+                            CopterMode::Guided as u32 as f32,
+                            0.0,
+                            0.0,
+                            0.0,
+                            0.0,
+                            0.0,
+                        ],
+                    );
                 }
             }
             LinkState::Arming => {
                 if armed {
                     self.set_state(LinkState::Starting);
-                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
-                    let last = self.progress.statustexts.last().map(|(_, t)| t.clone()).unwrap_or_default();
+                } else if self.tries >= MAX_TRIES
+                    && self.last_try.is_some_and(|t| now.since(t) >= RETRY)
+                {
+                    let last = self
+                        .progress
+                        .statustexts
+                        .last()
+                        .map(|(_, t)| t.clone())
+                        .unwrap_or_default();
                     self.set_state(LinkState::Failed(format!("arming refused: {last}")));
                 } else if self.due() {
-                    self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                    self.command(
+                        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    );
                 }
             }
             LinkState::Starting => {
                 if mode == Some(CopterMode::Auto) {
                     self.set_state(LinkState::Flying);
                 } else if !armed {
-                    self.set_state(LinkState::Failed("disarmed before the mission started".into()));
-                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
+                    self.set_state(LinkState::Failed(
+                        "disarmed before the mission started".into(),
+                    ));
+                } else if self.tries >= MAX_TRIES
+                    && self.last_try.is_some_and(|t| now.since(t) >= RETRY)
+                {
                     self.set_state(LinkState::Failed("mission start refused".into()));
                 } else if self.due() {
                     self.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]);
@@ -359,5 +435,6 @@ fn num_traits_cmd(c: u16) -> MavCmd {
 }
 
 fn num_traits_frame(f: u8) -> MavFrame {
-    <MavFrame as num_traits::FromPrimitive>::from_u8(f).unwrap_or(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    <MavFrame as num_traits::FromPrimitive>::from_u8(f)
+        .unwrap_or(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 }

@@ -3,14 +3,17 @@
 //! The autopilot proper: modes, arming, mission execution, failsafes, fence, and the
 //! handling of every MAVLink message it understands.
 
-use crate::control::{accel_to_attitude, mix_quad_x, sqrt_controller, AttitudeController, RateController, VelocityController};
+use crate::control::{
+    AttitudeController, RateController, VelocityController, accel_to_attitude, mix_quad_x,
+    sqrt_controller,
+};
 use crate::estimator::{NavSolution, StateEstimator};
 use crate::link::{Link, LinkConfig};
 use crate::mission::{self as mstore, Mission, Upload};
 use crate::params::Params;
 use mavlink::dialects::ardupilotmega::*;
 use msgs::geo::{Lla, LocalFrame};
-use msgs::mav::{CopterMode, Frame, COMP_ID_ONBOARD_COMPUTER};
+use msgs::mav::{COMP_ID_ONBOARD_COMPUTER, CopterMode, Frame};
 use msgs::mission::{self as mi, MissionItem};
 use msgs::state::{MotorCommands, TruthState};
 use msgs::{SimDuration, SimTime};
@@ -77,10 +80,23 @@ enum RtlPhase {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum NavCmd {
     None,
-    Takeoff { z: f64 },
-    Waypoint { p: Vector3<f64>, hold_s: f64, accept_m: f64, arrived: Option<SimTime> },
-    LoiterTime { p: Vector3<f64>, time_s: f64, arrived: Option<SimTime> },
-    Land { p: Option<Vector3<f64>> },
+    Takeoff {
+        z: f64,
+    },
+    Waypoint {
+        p: Vector3<f64>,
+        hold_s: f64,
+        accept_m: f64,
+        arrived: Option<SimTime>,
+    },
+    LoiterTime {
+        p: Vector3<f64>,
+        time_s: f64,
+        arrived: Option<SimTime>,
+    },
+    Land {
+        p: Option<Vector3<f64>>,
+    },
     Rtl(RtlPhase),
     Done,
 }
@@ -88,9 +104,18 @@ enum NavCmd {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum GuidedTarget {
     Hold,
-    Takeoff { z: f64 },
-    Position { p: Vector3<f64>, yaw: Option<f64> },
-    Velocity { v: Vector3<f64>, since: SimTime, yaw: Option<f64> },
+    Takeoff {
+        z: f64,
+    },
+    Position {
+        p: Vector3<f64>,
+        yaw: Option<f64>,
+    },
+    Velocity {
+        v: Vector3<f64>,
+        since: SimTime,
+        yaw: Option<f64>,
+    },
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -147,7 +172,10 @@ const MAV_CMD_SET_MESSAGE_INTERVAL: u32 = 511;
 
 impl Autopilot {
     /// A disarmed autopilot in STABILIZE, with parameter overrides applied.
-    pub fn new(cfg: AutopilotConfig, estimator: Box<dyn StateEstimator>) -> Result<Autopilot, crate::params::ParamError> {
+    pub fn new(
+        cfg: AutopilotConfig,
+        estimator: Box<dyn StateEstimator>,
+    ) -> Result<Autopilot, crate::params::ParamError> {
         let mut params = Params::default();
         for (name, v) in &cfg.param_overrides {
             params.set(name, *v)?;
@@ -179,7 +207,10 @@ impl Autopilot {
             att: AttitudeController,
             rate: RateController::default(),
             thrust: 0.0,
-            rc: Rc { ch: [1500, 1500, 1000, 1500], at: None },
+            rc: Rc {
+                ch: [1500, 1500, 1000, 1500],
+                at: None,
+            },
             gcs_last_hb: None,
             cpn_last_hb: None,
             fs_gcs: false,
@@ -217,7 +248,10 @@ impl Autopilot {
 
     /// Takes the frames queued for a link's transport.
     pub fn take_outgoing(&mut self, link: LinkId) -> Vec<Vec<u8>> {
-        self.links.get_mut(link).map(|l| l.take_out()).unwrap_or_default()
+        self.links
+            .get_mut(link)
+            .map(|l| l.take_out())
+            .unwrap_or_default()
     }
 
     /// Link counters.
@@ -262,9 +296,18 @@ impl Autopilot {
 
     fn say(&mut self, severity: MavSeverity, text: impl Into<String>) {
         let text: String = text.into();
-        self.events.push(AutopilotEvent { time: self.now, severity: severity as u8, text: text.clone() });
+        self.events.push(AutopilotEvent {
+            time: self.now,
+            severity: severity as u8,
+            text: text.clone(),
+        });
         self.statustext_id = self.statustext_id.wrapping_add(1);
-        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text.as_str().into(), id: 0, chunk_seq: 0 });
+        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity,
+            text: text.as_str().into(),
+            id: 0,
+            chunk_seq: 0,
+        });
         self.broadcast(&msg);
     }
 
@@ -340,12 +383,16 @@ impl Autopilot {
                 }
             }
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system) => {
-                let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
                 let result = self.command(link, c.command, p, None);
                 self.ack(link, c.command, result, sysid, compid);
             }
             MavMessage::COMMAND_INT(c) if self.for_us(c.target_system) => {
-                let p = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
                 let result = self.command(link, c.command, p, Some((c.frame, c.x, c.y, c.z)));
                 self.ack(link, c.command, result, sysid, compid);
             }
@@ -374,7 +421,10 @@ impl Autopilot {
                 let name = s.param_id.to_str().unwrap_or("").to_string();
                 match self.params.set(&name, s.param_value) {
                     Ok(_) => {}
-                    Err(e) => self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Param set failed: {e}")),
+                    Err(e) => self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        format!("Param set failed: {e}"),
+                    ),
                 }
                 if let Some(i) = self.params.index_of(&name) {
                     let (sys, now) = (self.sysid(), self.now);
@@ -385,7 +435,9 @@ impl Autopilot {
                     }
                 }
             }
-            MavMessage::MISSION_COUNT(c) if self.for_us(c.target_system) => self.mission_count(link, sysid, compid, c),
+            MavMessage::MISSION_COUNT(c) if self.for_us(c.target_system) => {
+                self.mission_count(link, sysid, compid, c)
+            }
             MavMessage::MISSION_ITEM_INT(it) if self.for_us(it.target_system) => {
                 let item = MissionItem {
                     command: it.command as u16,
@@ -411,7 +463,11 @@ impl Autopilot {
                 self.mission_item(link, sysid, compid, it.seq, item);
             }
             MavMessage::MISSION_REQUEST_LIST(r) if self.for_us(r.target_system) => {
-                let count = if r.mission_type == MavMissionType::MAV_MISSION_TYPE_MISSION { self.mission.count_with_home() } else { 0 };
+                let count = if r.mission_type == MavMissionType::MAV_MISSION_TYPE_MISSION {
+                    self.mission.count_with_home()
+                } else {
+                    0
+                };
                 self.send(
                     link,
                     &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
@@ -423,8 +479,12 @@ impl Autopilot {
                     }),
                 );
             }
-            MavMessage::MISSION_REQUEST_INT(r) if self.for_us(r.target_system) => self.send_mission_item(link, sysid, compid, r.seq, true),
-            MavMessage::MISSION_REQUEST(r) if self.for_us(r.target_system) => self.send_mission_item(link, sysid, compid, r.seq, false),
+            MavMessage::MISSION_REQUEST_INT(r) if self.for_us(r.target_system) => {
+                self.send_mission_item(link, sysid, compid, r.seq, true)
+            }
+            MavMessage::MISSION_REQUEST(r) if self.for_us(r.target_system) => {
+                self.send_mission_item(link, sysid, compid, r.seq, false)
+            }
             MavMessage::MISSION_CLEAR_ALL(r) if self.for_us(r.target_system) => {
                 let result = if r.mission_type != MavMissionType::MAV_MISSION_TYPE_MISSION {
                     MavMissionResult::MAV_MISSION_ACCEPTED
@@ -447,8 +507,12 @@ impl Autopilot {
                     self.broadcast(&m);
                 }
             }
-            MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) if self.for_us(t.target_system) => self.position_target_local(t),
-            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(t) if self.for_us(t.target_system) => self.position_target_global(t),
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) if self.for_us(t.target_system) => {
+                self.position_target_local(t)
+            }
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(t) if self.for_us(t.target_system) => {
+                self.position_target_global(t)
+            }
             MavMessage::RC_CHANNELS_OVERRIDE(r) if self.for_us(r.target_system) => {
                 let raw = [r.chan1_raw, r.chan2_raw, r.chan3_raw, r.chan4_raw];
                 let mut any = false;
@@ -473,7 +537,11 @@ impl Autopilot {
                     _ => &[],
                 };
                 for &id in ids {
-                    let us = if r.start_stop == 0 || r.req_message_rate == 0 { -1.0 } else { 1e6 / r.req_message_rate as f32 };
+                    let us = if r.start_stop == 0 || r.req_message_rate == 0 {
+                        -1.0
+                    } else {
+                        1e6 / r.req_message_rate as f32
+                    };
                     self.links[link].set_interval(id, us);
                 }
             }
@@ -484,18 +552,35 @@ impl Autopilot {
     fn ack(&mut self, link: LinkId, command: MavCmd, result: MavResult, sysid: u8, compid: u8) {
         self.send(
             link,
-            &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result, progress: 0, result_param2: 0, target_system: sysid, target_component: compid }),
+            &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command,
+                result,
+                progress: 0,
+                result_param2: 0,
+                target_system: sysid,
+                target_component: compid,
+            }),
         );
     }
 
     // ------------------------------------------------------------------ commands
 
-    fn command(&mut self, link: LinkId, cmd: MavCmd, p: [f32; 7], int_pos: Option<(MavFrame, i32, i32, f32)>) -> MavResult {
+    fn command(
+        &mut self,
+        link: LinkId,
+        cmd: MavCmd,
+        p: [f32; 7],
+        int_pos: Option<(MavFrame, i32, i32, f32)>,
+    ) -> MavResult {
         use MavResult::*;
         match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 let force = (p[1] - 21196.0).abs() < 0.5;
-                if p[0] > 0.5 { self.arm(force) } else { self.disarm(force) }
+                if p[0] > 0.5 {
+                    self.arm(force)
+                } else {
+                    self.disarm(force)
+                }
             }
             MavCmd::MAV_CMD_DO_SET_MODE => match CopterMode::from_custom_mode(p[1] as u32) {
                 Some(m) => self.set_mode(m, "GCS"),
@@ -503,10 +588,15 @@ impl Autopilot {
             },
             MavCmd::MAV_CMD_NAV_TAKEOFF => {
                 if self.mode != CopterMode::Guided || !self.armed || !self.landed {
-                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Takeoff refused: needs GUIDED, armed and landed");
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Takeoff refused: needs GUIDED, armed and landed",
+                    );
                     return MAV_RESULT_DENIED;
                 }
-                let Some(nav) = self.nav else { return MAV_RESULT_FAILED };
+                let Some(nav) = self.nav else {
+                    return MAV_RESULT_FAILED;
+                };
                 let home_z = self.home.map_or(nav.p_in_ned.z, |h| h.z);
                 let alt = p[6].max(1.0) as f64;
                 self.guided = GuidedTarget::Takeoff { z: home_z - alt };
@@ -518,15 +608,26 @@ impl Autopilot {
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.set_mode(CopterMode::Rtl, "GCS"),
             MavCmd::MAV_CMD_MISSION_START => {
                 if self.mission.items.is_empty() {
-                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission start refused: no mission");
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Mission start refused: no mission",
+                    );
                     return MAV_RESULT_DENIED;
                 }
                 if !self.armed {
-                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission start refused: not armed");
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Mission start refused: not armed",
+                    );
                     return MAV_RESULT_DENIED;
                 }
                 let first = p[0] as u16;
-                self.mission_current = if first >= 1 && (first as usize) <= self.mission.items.len() { first } else { 1 };
+                self.mission_current = if first >= 1 && (first as usize) <= self.mission.items.len()
+                {
+                    first
+                } else {
+                    1
+                };
                 let r = self.set_mode(CopterMode::Auto, "GCS");
                 if r == MAV_RESULT_ACCEPTED && self.mode == CopterMode::Auto {
                     self.start_item();
@@ -542,7 +643,11 @@ impl Autopilot {
                 }
             }
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
-                if self.links[link].set_interval(p[0] as u32, p[1]) { MAV_RESULT_ACCEPTED } else { MAV_RESULT_DENIED }
+                if self.links[link].set_interval(p[0] as u32, p[1]) {
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_DENIED
+                }
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => match self.message_by_id(p[0] as u32) {
                 Some(m) => {
@@ -574,11 +679,18 @@ impl Autopilot {
         if self.params.get("ARMING_CHECK") < 0.5 {
             return Ok(());
         }
-        let Some(nav) = self.nav else { return Err("PreArm: Waiting for estimator".into()) };
-        if matches!(self.mode, CopterMode::Auto | CopterMode::Rtl | CopterMode::Land) {
+        let Some(nav) = self.nav else {
+            return Err("PreArm: Waiting for estimator".into());
+        };
+        if matches!(
+            self.mode,
+            CopterMode::Auto | CopterMode::Rtl | CopterMode::Land
+        ) {
             return Err(format!("Arm: Mode {} not armable", self.mode.name()));
         }
-        if matches!(self.mode, CopterMode::Loiter | CopterMode::Guided) && (!nav.position_ok || nav.gps_fix_type < 3) {
+        if matches!(self.mode, CopterMode::Loiter | CopterMode::Guided)
+            && (!nav.position_ok || nav.gps_fix_type < 3)
+        {
             return Err("PreArm: Need Position Estimate".into());
         }
         if self.mode == CopterMode::Stabilize && self.rc_active() && self.rc.ch[2] > 1100 {
@@ -587,14 +699,19 @@ impl Autopilot {
         let b = &self.truth_battery;
         let low_v = self.params.get("BATT_LOW_VOLT") as f64;
         if low_v > 0.0 && b.voltage_v > 0.0 && b.voltage_v < low_v {
-            return Err(format!("PreArm: Battery 1 low voltage {:.1} V", b.voltage_v));
+            return Err(format!(
+                "PreArm: Battery 1 low voltage {:.1} V",
+                b.voltage_v
+            ));
         }
         let low_mah = self.params.get("BATT_LOW_MAH") as f64;
         let cap = self.params.get("BATT_CAPACITY") as f64;
         if low_mah > 0.0 && cap - b.consumed_mah < low_mah {
             return Err("PreArm: Battery 1 below minimum capacity".into());
         }
-        if self.params.get("FENCE_ENABLE") > 0.5 && self.fence_breach_of(&nav.p_in_ned, &nav.p_in_ned).is_some() {
+        if self.params.get("FENCE_ENABLE") > 0.5
+            && self.fence_breach_of(&nav.p_in_ned, &nav.p_in_ned).is_some()
+        {
             return Err("PreArm: Vehicle breaching fence".into());
         }
         Ok(())
@@ -610,7 +727,9 @@ impl Autopilot {
                 return MavResult::MAV_RESULT_FAILED;
             }
         }
-        let Some(nav) = self.nav else { return MavResult::MAV_RESULT_FAILED };
+        let Some(nav) = self.nav else {
+            return MavResult::MAV_RESULT_FAILED;
+        };
         self.armed = true;
         self.landed = true;
         self.idle_landed_s = 0.0;
@@ -632,7 +751,10 @@ impl Autopilot {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
         if !force && !self.landed {
-            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Disarm refused: not landed");
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Disarm refused: not landed",
+            );
             return MavResult::MAV_RESULT_DENIED;
         }
         self.armed = false;
@@ -642,13 +764,25 @@ impl Autopilot {
 
     /// Mode change with ArduCopter's preconditions.
     fn set_mode(&mut self, mode: CopterMode, reason: &str) -> MavResult {
-        let Some(nav) = self.nav else { return MavResult::MAV_RESULT_FAILED };
-        if matches!(mode, CopterMode::Auto | CopterMode::Guided | CopterMode::Loiter | CopterMode::Rtl) && !nav.position_ok {
-            self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Mode change to {} failed: requires position", mode.name()));
+        let Some(nav) = self.nav else {
+            return MavResult::MAV_RESULT_FAILED;
+        };
+        if matches!(
+            mode,
+            CopterMode::Auto | CopterMode::Guided | CopterMode::Loiter | CopterMode::Rtl
+        ) && !nav.position_ok
+        {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                format!("Mode change to {} failed: requires position", mode.name()),
+            );
             return MavResult::MAV_RESULT_DENIED;
         }
         if mode == CopterMode::Auto && self.mission.items.is_empty() {
-            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mode change to AUTO failed: no mission");
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Mode change to AUTO failed: no mission",
+            );
             return MavResult::MAV_RESULT_DENIED;
         }
         if mode == self.mode {
@@ -659,7 +793,9 @@ impl Autopilot {
         self.yaw_target = nav.ned_from_body.euler_angles().2;
         match mode {
             CopterMode::Auto => {
-                if self.mission_current == 0 || self.mission_current as usize > self.mission.items.len() {
+                if self.mission_current == 0
+                    || self.mission_current as usize > self.mission.items.len()
+                {
                     self.mission_current = 1;
                 }
                 self.start_item();
@@ -669,7 +805,11 @@ impl Autopilot {
             CopterMode::Guided => self.guided = GuidedTarget::Hold,
             _ => {}
         }
-        self.events.push(AutopilotEvent { time: self.now, severity: 6, text: format!("Mode {} ({reason})", mode.name()) });
+        self.events.push(AutopilotEvent {
+            time: self.now,
+            severity: 6,
+            text: format!("Mode {} ({reason})", mode.name()),
+        });
         let hb = self.heartbeat();
         self.broadcast(&hb);
         MavResult::MAV_RESULT_ACCEPTED
@@ -678,7 +818,10 @@ impl Autopilot {
     // ------------------------------------------------------------------ parameters
 
     fn param_value_msg(&self, i: usize) -> MavMessage {
-        let (d, v) = self.params.by_index(i).unwrap_or((&crate::params::DEFS[0], 0.0));
+        let (d, v) = self
+            .params
+            .by_index(i)
+            .unwrap_or((&crate::params::DEFS[0], 0.0));
         MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
             param_value: v,
             param_count: self.params.len() as u16,
@@ -695,10 +838,23 @@ impl Autopilot {
 
     // ------------------------------------------------------------------ missions
 
-    fn mission_ack(&mut self, link: LinkId, sysid: u8, compid: u8, result: MavMissionResult, mission_type: MavMissionType) {
+    fn mission_ack(
+        &mut self,
+        link: LinkId,
+        sysid: u8,
+        compid: u8,
+        result: MavMissionResult,
+        mission_type: MavMissionType,
+    ) {
         self.send(
             link,
-            &MavMessage::MISSION_ACK(MISSION_ACK_DATA { target_system: sysid, target_component: compid, mavtype: result, mission_type, opaque_id: 0 }),
+            &MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+                target_system: sysid,
+                target_component: compid,
+                mavtype: result,
+                mission_type,
+                opaque_id: 0,
+            }),
         );
     }
 
@@ -716,26 +872,51 @@ impl Autopilot {
 
     fn mission_count(&mut self, link: LinkId, sysid: u8, compid: u8, c: MISSION_COUNT_DATA) {
         if c.mission_type != MavMissionType::MAV_MISSION_TYPE_MISSION {
-            let r = if c.count == 0 { MavMissionResult::MAV_MISSION_ACCEPTED } else { MavMissionResult::MAV_MISSION_UNSUPPORTED };
+            let r = if c.count == 0 {
+                MavMissionResult::MAV_MISSION_ACCEPTED
+            } else {
+                MavMissionResult::MAV_MISSION_UNSUPPORTED
+            };
             self.mission_ack(link, sysid, compid, r, c.mission_type);
             return;
         }
         if c.count == 0 {
             self.mission = Mission::default();
             self.mission_current = 0;
-            self.mission_ack(link, sysid, compid, MavMissionResult::MAV_MISSION_ACCEPTED, c.mission_type);
+            self.mission_ack(
+                link,
+                sysid,
+                compid,
+                MavMissionResult::MAV_MISSION_ACCEPTED,
+                c.mission_type,
+            );
             return;
         }
         if c.count > 700 {
-            self.mission_ack(link, sysid, compid, MavMissionResult::MAV_MISSION_NO_SPACE, c.mission_type);
+            self.mission_ack(
+                link,
+                sysid,
+                compid,
+                MavMissionResult::MAV_MISSION_NO_SPACE,
+                c.mission_type,
+            );
             return;
         }
-        self.upload = Some(Upload { link, partner: (sysid, compid), count: c.count, items: Vec::new(), last_request: self.now, retries: 0 });
+        self.upload = Some(Upload {
+            link,
+            partner: (sysid, compid),
+            count: c.count,
+            items: Vec::new(),
+            last_request: self.now,
+            retries: 0,
+        });
         self.request_item(link, (sysid, compid), 0);
     }
 
     fn mission_item(&mut self, link: LinkId, sysid: u8, compid: u8, seq: u16, item: MissionItem) {
-        let Some(up) = self.upload.as_mut() else { return };
+        let Some(up) = self.upload.as_mut() else {
+            return;
+        };
         if up.link != link || up.partner != (sysid, compid) {
             return;
         }
@@ -746,21 +927,45 @@ impl Autopilot {
             self.request_item(link, partner, expected);
             return;
         }
-        if seq > 0 && !(mstore::supported(item.command) && (item.frame == mi::FRAME_MISSION && !item.is_nav() || mstore::supported_frame(item.frame))) {
+        if seq > 0
+            && !(mstore::supported(item.command)
+                && (item.frame == mi::FRAME_MISSION && !item.is_nav()
+                    || mstore::supported_frame(item.frame)))
+        {
             self.upload = None;
-            self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Mission item {seq}: command {} unsupported", item.command));
-            self.mission_ack(link, sysid, compid, MavMissionResult::MAV_MISSION_UNSUPPORTED, MavMissionType::MAV_MISSION_TYPE_MISSION);
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                format!("Mission item {seq}: command {} unsupported", item.command),
+            );
+            self.mission_ack(
+                link,
+                sysid,
+                compid,
+                MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+            );
             return;
         }
         up.items.push(item);
         up.retries = 0;
         up.last_request = self.now;
         if up.items.len() as u16 == up.count {
-            let Some(done) = self.upload.take() else { return };
+            let Some(done) = self.upload.take() else {
+                return;
+            };
             self.mission.items = done.items.into_iter().skip(1).collect();
             self.mission_current = if self.mission.items.is_empty() { 0 } else { 1 };
-            self.say(MavSeverity::MAV_SEVERITY_INFO, format!("Flight plan received ({} items)", self.mission.items.len()));
-            self.mission_ack(link, sysid, compid, MavMissionResult::MAV_MISSION_ACCEPTED, MavMissionType::MAV_MISSION_TYPE_MISSION);
+            self.say(
+                MavSeverity::MAV_SEVERITY_INFO,
+                format!("Flight plan received ({} items)", self.mission.items.len()),
+            );
+            self.mission_ack(
+                link,
+                sysid,
+                compid,
+                MavMissionResult::MAV_MISSION_ACCEPTED,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+            );
         } else {
             let next = up.items.len() as u16;
             let partner = up.partner;
@@ -783,9 +988,19 @@ impl Autopilot {
     }
 
     fn send_mission_item(&mut self, link: LinkId, sysid: u8, compid: u8, seq: u16, int: bool) {
-        let item = if seq == 0 { Some(self.home_item()) } else { self.mission.get(seq).copied() };
+        let item = if seq == 0 {
+            Some(self.home_item())
+        } else {
+            self.mission.get(seq).copied()
+        };
         let Some(it) = item else {
-            self.mission_ack(link, sysid, compid, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE, MavMissionType::MAV_MISSION_TYPE_MISSION);
+            self.mission_ack(
+                link,
+                sysid,
+                compid,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+            );
             return;
         };
         let command = num_cmd(it.command);
@@ -836,7 +1051,11 @@ impl Autopilot {
         let (n, e) = if it.lat_e7 == 0 && it.lon_e7 == 0 {
             (fallback.x, fallback.y)
         } else {
-            let p = self.frame.ned_from_lla(&Lla::from_deg(it.lat_e7 as f64 * 1e-7, it.lon_e7 as f64 * 1e-7, self.cfg.origin.alt_m));
+            let p = self.frame.ned_from_lla(&Lla::from_deg(
+                it.lat_e7 as f64 * 1e-7,
+                it.lon_e7 as f64 * 1e-7,
+                self.cfg.origin.alt_m,
+            ));
             (p.x, p.y)
         };
         let z = match it.frame {
@@ -859,17 +1078,31 @@ impl Autopilot {
             self.nav_cmd = match it.command {
                 mi::CMD_NAV_TAKEOFF => {
                     let home_z = self.home.map_or(nav.p_in_ned.z, |h| h.z);
-                    self.hold_p = Vector3::new(nav.p_in_ned.x, nav.p_in_ned.y, home_z - it.alt_m.max(1.0) as f64);
+                    self.hold_p = Vector3::new(
+                        nav.p_in_ned.x,
+                        nav.p_in_ned.y,
+                        home_z - it.alt_m.max(1.0) as f64,
+                    );
                     NavCmd::Takeoff { z: self.hold_p.z }
                 }
                 mi::CMD_NAV_WAYPOINT => NavCmd::Waypoint {
                     p: pos,
                     hold_s: it.params[0].max(0.0) as f64,
-                    accept_m: if it.params[1] > 0.0 { it.params[1] as f64 } else { self.params.get("WPNAV_RADIUS") as f64 / 100.0 },
+                    accept_m: if it.params[1] > 0.0 {
+                        it.params[1] as f64
+                    } else {
+                        self.params.get("WPNAV_RADIUS") as f64 / 100.0
+                    },
                     arrived: None,
                 },
-                mi::CMD_NAV_LOITER_TIME => NavCmd::LoiterTime { p: pos, time_s: it.params[0].max(0.0) as f64, arrived: None },
-                mi::CMD_NAV_LAND => NavCmd::Land { p: it.has_position().then_some(pos) },
+                mi::CMD_NAV_LOITER_TIME => NavCmd::LoiterTime {
+                    p: pos,
+                    time_s: it.params[0].max(0.0) as f64,
+                    arrived: None,
+                },
+                mi::CMD_NAV_LAND => NavCmd::Land {
+                    p: it.has_position().then_some(pos),
+                },
                 mi::CMD_NAV_RETURN_TO_LAUNCH => NavCmd::Rtl(RtlPhase::Climb),
                 mi::CMD_DO_CHANGE_SPEED => {
                     if it.params[1] > 0.0 {
@@ -891,8 +1124,14 @@ impl Autopilot {
 
     fn item_reached(&mut self) {
         let seq = self.mission_current;
-        self.broadcast(&MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }));
-        self.events.push(AutopilotEvent { time: self.now, severity: 6, text: format!("Reached command #{seq}") });
+        self.broadcast(&MavMessage::MISSION_ITEM_REACHED(
+            MISSION_ITEM_REACHED_DATA { seq },
+        ));
+        self.events.push(AutopilotEvent {
+            time: self.now,
+            severity: 6,
+            text: format!("Reached command #{seq}"),
+        });
         self.mission_current += 1;
         if self.mission.get(self.mission_current).is_none() {
             self.mission_current = seq;
@@ -913,7 +1152,12 @@ impl Autopilot {
         let m = t.type_mask.bits();
         let yaw = (m & 1024 == 0).then_some(t.yaw as f64);
         let cur_yaw = nav.ned_from_body.euler_angles().2;
-        let rot = |x: f64, y: f64| -> (f64, f64) { (cur_yaw.cos() * x - cur_yaw.sin() * y, cur_yaw.sin() * x + cur_yaw.cos() * y) };
+        let rot = |x: f64, y: f64| -> (f64, f64) {
+            (
+                cur_yaw.cos() * x - cur_yaw.sin() * y,
+                cur_yaw.sin() * x + cur_yaw.cos() * y,
+            )
+        };
         let pos_given = m & 0b111 == 0;
         let vel_given = m & 0b111000 == 0;
         let (px, py, pz) = (t.x as f64, t.y as f64, t.z as f64);
@@ -923,7 +1167,9 @@ impl Autopilot {
             let p = match frame {
                 MavFrame::MAV_FRAME_LOCAL_NED => Vector3::new(px, py, pz),
                 MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => nav.p_in_ned + Vector3::new(px, py, pz),
-                MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED | MavFrame::MAV_FRAME_BODY_FRD => {
+                MavFrame::MAV_FRAME_BODY_NED
+                | MavFrame::MAV_FRAME_BODY_OFFSET_NED
+                | MavFrame::MAV_FRAME_BODY_FRD => {
                     let (n, e) = rot(px, py);
                     nav.p_in_ned + Vector3::new(n, e, pz)
                 }
@@ -933,14 +1179,22 @@ impl Autopilot {
             self.landed = false;
         } else if vel_given {
             let v = match frame {
-                MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => Vector3::new(vx, vy, vz),
-                MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED | MavFrame::MAV_FRAME_BODY_FRD => {
+                MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => {
+                    Vector3::new(vx, vy, vz)
+                }
+                MavFrame::MAV_FRAME_BODY_NED
+                | MavFrame::MAV_FRAME_BODY_OFFSET_NED
+                | MavFrame::MAV_FRAME_BODY_FRD => {
                     let (n, e) = rot(vx, vy);
                     Vector3::new(n, e, vz)
                 }
                 _ => return,
             };
-            self.guided = GuidedTarget::Velocity { v, since: self.now, yaw };
+            self.guided = GuidedTarget::Velocity {
+                v,
+                since: self.now,
+                yaw,
+            };
             self.landed = false;
         }
     }
@@ -955,14 +1209,24 @@ impl Autopilot {
             return;
         }
         let yaw = (m & 1024 == 0).then_some(t.yaw as f64);
-        let ne = self.frame.ned_from_lla(&Lla::from_deg(t.lat_int as f64 * 1e-7, t.lon_int as f64 * 1e-7, self.cfg.origin.alt_m));
+        let ne = self.frame.ned_from_lla(&Lla::from_deg(
+            t.lat_int as f64 * 1e-7,
+            t.lon_int as f64 * 1e-7,
+            self.cfg.origin.alt_m,
+        ));
         let home_z = self.home.map_or(nav.p_in_ned.z, |h| h.z);
         let z = match t.coordinate_frame {
-            MavFrame::MAV_FRAME_GLOBAL_INT | MavFrame::MAV_FRAME_GLOBAL => -(t.alt as f64 - self.cfg.origin.alt_m),
-            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT => home_z - t.alt as f64,
+            MavFrame::MAV_FRAME_GLOBAL_INT | MavFrame::MAV_FRAME_GLOBAL => {
+                -(t.alt as f64 - self.cfg.origin.alt_m)
+            }
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT => home_z - t.alt as f64,
             _ => return,
         };
-        self.guided = GuidedTarget::Position { p: Vector3::new(ne.x, ne.y, z), yaw };
+        self.guided = GuidedTarget::Position {
+            p: Vector3::new(ne.x, ne.y, z),
+            yaw,
+        };
         self.landed = false;
     }
 
@@ -980,16 +1244,26 @@ impl Autopilot {
     /// read centred, and the throttle reads low in STABILIZE and centred elsewhere.
     fn sticks(&self) -> (f64, f64, f64, f64) {
         if !self.rc_active() {
-            let thr = if self.mode == CopterMode::Stabilize { 0.0 } else { 0.5 };
+            let thr = if self.mode == CopterMode::Stabilize {
+                0.0
+            } else {
+                0.5
+            };
             return (0.0, 0.0, thr, 0.0);
         }
         let n = |v: u16| ((v as f64 - 1500.0) / 500.0).clamp(-1.0, 1.0);
         let dz = |x: f64| if x.abs() < 0.05 { 0.0 } else { x };
-        (dz(n(self.rc.ch[0])), dz(n(self.rc.ch[1])), ((self.rc.ch[2] as f64 - 1000.0) / 1000.0).clamp(0.0, 1.0), dz(n(self.rc.ch[3])))
+        (
+            dz(n(self.rc.ch[0])),
+            dz(n(self.rc.ch[1])),
+            ((self.rc.ch[2] as f64 - 1000.0) / 1000.0).clamp(0.0, 1.0),
+            dz(n(self.rc.ch[3])),
+        )
     }
 
     fn wp_speed(&self) -> f64 {
-        self.speed_override_mps.unwrap_or(self.params.get("WPNAV_SPEED") as f64 / 100.0)
+        self.speed_override_mps
+            .unwrap_or(self.params.get("WPNAV_SPEED") as f64 / 100.0)
     }
 
     /// Velocity target to reach `target` (NED) with the waypoint speed limits.
@@ -999,7 +1273,11 @@ impl Autopilot {
         let exy = Vector3::new(e.x, e.y, 0.0);
         let d = exy.norm();
         let accel = p.get("WPNAV_ACCEL") as f64 / 100.0;
-        let vxy = if d > 1e-6 { exy / d * sqrt_controller(d, p.get("PSC_POSXY_P") as f64, accel).min(max_xy) } else { Vector3::zeros() };
+        let vxy = if d > 1e-6 {
+            exy / d * sqrt_controller(d, p.get("PSC_POSXY_P") as f64, accel).min(max_xy)
+        } else {
+            Vector3::zeros()
+        };
         let up = p.get("WPNAV_SPEED_UP") as f64 / 100.0;
         let dn = p.get("WPNAV_SPEED_DN") as f64 / 100.0;
         let vz = sqrt_controller(e.z, p.get("PSC_POSZ_P") as f64, 2.5).clamp(-up, dn);
@@ -1024,13 +1302,20 @@ impl Autopilot {
             v if v > 0.0 => v as f64 / 100.0,
             _ => p.get("WPNAV_SPEED_DN") as f64 / 100.0,
         };
-        if alt > p.get("LAND_ALT_LOW") as f64 / 100.0 { high } else { p.get("LAND_SPEED") as f64 / 100.0 }
+        if alt > p.get("LAND_ALT_LOW") as f64 / 100.0 {
+            high
+        } else {
+            p.get("LAND_SPEED") as f64 / 100.0
+        }
     }
 
     /// One autopilot loop with the latest truth (for the estimator) at `now`; returns the
     /// motor commands to apply until the next call.
     pub fn update(&mut self, now: SimTime, truth: &TruthState) -> MotorCommands {
-        let dt_s = self.last_update.map_or(0.0025, |l| now.since(l).as_secs_f64()).clamp(1e-4, 0.05);
+        let dt_s = self
+            .last_update
+            .map_or(0.0025, |l| now.since(l).as_secs_f64())
+            .clamp(1e-4, 0.05);
         self.last_update = Some(now);
         self.now = now;
         self.truth_battery = truth.battery;
@@ -1043,7 +1328,9 @@ impl Autopilot {
         }
         self.check_failsafes(&nav);
         self.check_upload_timeout();
-        let cmd = if self.armed { self.fly(&nav, dt_s) } else {
+        let cmd = if self.armed {
+            self.fly(&nav, dt_s)
+        } else {
             self.vel.reset();
             self.rate.reset();
             self.thrust = 0.0;
@@ -1054,13 +1341,24 @@ impl Autopilot {
     }
 
     fn check_upload_timeout(&mut self) {
-        let Some(up) = self.upload.as_mut() else { return };
+        let Some(up) = self.upload.as_mut() else {
+            return;
+        };
         if self.now.since(up.last_request) > SimDuration::from_millis(1500) {
             if up.retries >= 5 {
                 let (link, partner) = (up.link, up.partner);
                 self.upload = None;
-                self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission upload timed out");
-                self.mission_ack(link, partner.0, partner.1, MavMissionResult::MAV_MISSION_OPERATION_CANCELLED, MavMissionType::MAV_MISSION_TYPE_MISSION);
+                self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    "Mission upload timed out",
+                );
+                self.mission_ack(
+                    link,
+                    partner.0,
+                    partner.1,
+                    MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
+                    MavMissionType::MAV_MISSION_TYPE_MISSION,
+                );
             } else {
                 up.retries += 1;
                 up.last_request = self.now;
@@ -1093,9 +1391,15 @@ impl Autopilot {
         let gcs_en = self.params.get("FS_GCS_ENABLE");
         if gcs_en > 0.0 && !self.fs_gcs {
             if let Some(last) = self.gcs_last_hb {
-                if now.since(last).as_secs_f64() > self.params.get("FS_GCS_TIMEOUT") as f64 && self.armed && !self.landed {
+                if now.since(last).as_secs_f64() > self.params.get("FS_GCS_TIMEOUT") as f64
+                    && self.armed
+                    && !self.landed
+                {
                     self.fs_gcs = true;
-                    self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: GCS link lost");
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Failsafe: GCS link lost",
+                    );
                     self.failsafe_action(gcs_en, "GCS failsafe");
                 }
             }
@@ -1104,9 +1408,15 @@ impl Autopilot {
         let cpn_en = self.params.get("FS_CPN_ENABLE");
         if cpn_en > 0.0 && !self.fs_cpn {
             if let Some(last) = self.cpn_last_hb {
-                if now.since(last).as_secs_f64() > self.params.get("FS_CPN_TIMEOUT") as f64 && self.armed && !self.landed {
+                if now.since(last).as_secs_f64() > self.params.get("FS_CPN_TIMEOUT") as f64
+                    && self.armed
+                    && !self.landed
+                {
                     self.fs_cpn = true;
-                    self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: companion link lost");
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Failsafe: companion link lost",
+                    );
                     self.failsafe_action(cpn_en, "companion failsafe");
                 }
             }
@@ -1129,18 +1439,36 @@ impl Autopilot {
         let low_v = below(self.params.get("BATT_LOW_VOLT"), &mut self.batt_low_since);
         let crit_mah = self.params.get("BATT_CRT_MAH");
         let low_mah = self.params.get("BATT_LOW_MAH");
-        if !self.fs_batt_crit && (crit_v || (crit_mah > 0.0 && remaining_mah < crit_mah as f64)) && self.armed {
+        if !self.fs_batt_crit
+            && (crit_v || (crit_mah > 0.0 && remaining_mah < crit_mah as f64))
+            && self.armed
+        {
             self.fs_batt_crit = true;
             self.fs_batt_low = true;
-            self.say(MavSeverity::MAV_SEVERITY_CRITICAL, format!("Battery 1 is critical {:.2}V used {:.0} mAh", b.voltage_v, b.consumed_mah));
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                format!(
+                    "Battery 1 is critical {:.2}V used {:.0} mAh",
+                    b.voltage_v, b.consumed_mah
+                ),
+            );
             match self.params.get("BATT_FS_CRT_ACT") as i32 {
                 1 => self.failsafe_action(5.0, "battery critical"),
                 2 => self.failsafe_action(1.0, "battery critical"),
                 _ => {}
             }
-        } else if !self.fs_batt_low && (low_v || (low_mah > 0.0 && remaining_mah < low_mah as f64)) && self.armed {
+        } else if !self.fs_batt_low
+            && (low_v || (low_mah > 0.0 && remaining_mah < low_mah as f64))
+            && self.armed
+        {
             self.fs_batt_low = true;
-            self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Battery 1 is low {:.2}V used {:.0} mAh", b.voltage_v, b.consumed_mah));
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                format!(
+                    "Battery 1 is low {:.2}V used {:.0} mAh",
+                    b.voltage_v, b.consumed_mah
+                ),
+            );
             match self.params.get("BATT_FS_LOW_ACT") as i32 {
                 1 => self.failsafe_action(5.0, "battery low"),
                 2 => self.failsafe_action(1.0, "battery low"),
@@ -1153,7 +1481,10 @@ impl Autopilot {
                 if let Some(why) = self.fence_breach_of(&nav.p_in_ned, &home) {
                     if !self.fence_breached {
                         self.fence_breached = true;
-                        self.say(MavSeverity::MAV_SEVERITY_CRITICAL, format!("Fence breached: {why}"));
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_CRITICAL,
+                            format!("Fence breached: {why}"),
+                        );
                         match self.params.get("FENCE_ACTION") as i32 {
                             1 if self.mode != CopterMode::Rtl => {
                                 self.set_mode(CopterMode::Rtl, "fence");
@@ -1192,7 +1523,10 @@ impl Autopilot {
         let mut yaw_rate_cmd = 0.0;
         let mut landing = false;
         let pilot_up = p.get("PILOT_SPEED_UP") as f64 / 100.0;
-        let pilot_dn = match p.get("PILOT_SPEED_DN") { v if v > 0.0 => v as f64 / 100.0, _ => pilot_up };
+        let pilot_dn = match p.get("PILOT_SPEED_DN") {
+            v if v > 0.0 => v as f64 / 100.0,
+            _ => pilot_up,
+        };
         let angle_max = (p.get("ANGLE_MAX") as f64 / 100.0).to_radians();
         // Either a velocity target for the cascade or a direct attitude + throttle (STABILIZE).
         let mut v_target: Option<Vector3<f64>> = None;
@@ -1209,7 +1543,11 @@ impl Autopilot {
                 if self.mode == CopterMode::Stabilize {
                     // Throttle curve: mid stick = hover.
                     let hover = p.get("MOT_THST_HOVER") as f64;
-                    let t = if sticks.2 < 0.5 { sticks.2 * 2.0 * hover } else { hover + (sticks.2 - 0.5) * 2.0 * (1.0 - hover) };
+                    let t = if sticks.2 < 0.5 {
+                        sticks.2 * 2.0 * hover
+                    } else {
+                        hover + (sticks.2 - 0.5) * 2.0 * (1.0 - hover)
+                    };
                     manual = Some((q, t));
                     if sticks.2 > 0.1 {
                         self.landed = false;
@@ -1218,9 +1556,21 @@ impl Autopilot {
                     let climb = stick_climb(sticks.2, pilot_up, pilot_dn);
                     let vz = climb;
                     // Hold horizontal attitude from the sticks; vertical from the climb rate.
-                    let a = self.vel.update(&p, &Vector3::new(nav.v_in_ned.x, nav.v_in_ned.y, vz), &nav.v_in_ned, dt_s, self.landed);
+                    let a = self.vel.update(
+                        &p,
+                        &Vector3::new(nav.v_in_ned.x, nav.v_in_ned.y, vz),
+                        &nav.v_in_ned,
+                        dt_s,
+                        self.landed,
+                    );
                     let hover = p.get("MOT_THST_HOVER") as f64;
-                    let (_, t) = accel_to_attitude(&p, &Vector3::new(0.0, 0.0, a.z), self.yaw_target, hover, g);
+                    let (_, t) = accel_to_attitude(
+                        &p,
+                        &Vector3::new(0.0, 0.0, a.z),
+                        self.yaw_target,
+                        hover,
+                        g,
+                    );
                     manual = Some((q, t));
                     if vz < -0.1 {
                         self.landed = false;
@@ -1312,13 +1662,39 @@ impl Autopilot {
         };
         // Land detector: low thrust and little motion while descent is wanted.
         let slow = nav.v_in_ned.norm() < 0.3;
-        if !self.landed && (landing || self.mode == CopterMode::Stabilize) && slow && thrust < 0.6 * hover {
+        if !self.landed
+            && (landing || self.mode == CopterMode::Stabilize)
+            && slow
+            && thrust < 0.6 * hover
+        {
             self.landed_timer_s += dt_s;
             if self.landed_timer_s > 1.0 {
                 self.landed = true;
                 self.landed_timer_s = 0.0;
-                self.events.push(AutopilotEvent { time: self.now, severity: 6, text: "Landed".into() });
-                if matches!(self.mode, CopterMode::Land | CopterMode::Rtl | CopterMode::Auto) {
+                self.events.push(AutopilotEvent {
+                    time: self.now,
+                    severity: 6,
+                    text: "Landed".into(),
+                });
+                if matches!(
+                    self.mode,
+                    CopterMode::Land | CopterMode::Rtl | CopterMode::Auto
+                ) {
+                    if self.mode == CopterMode::Auto
+                        && matches!(self.nav_cmd, NavCmd::Land { .. } | NavCmd::Rtl(_))
+                    {
+                        // The landing item completes on touchdown.
+                        let seq = self.mission_current;
+                        self.broadcast(&MavMessage::MISSION_ITEM_REACHED(
+                            MISSION_ITEM_REACHED_DATA { seq },
+                        ));
+                        self.events.push(AutopilotEvent {
+                            time: self.now,
+                            severity: 6,
+                            text: format!("Reached command #{seq}"),
+                        });
+                        self.nav_cmd = NavCmd::Done;
+                    }
                     self.armed = false;
                     self.say(MavSeverity::MAV_SEVERITY_INFO, "Disarming motors");
                     return MotorCommands::default();
@@ -1344,11 +1720,16 @@ impl Autopilot {
             self.thrust = 0.0;
             let spin = p.get("MOT_SPIN_ARM") as f64;
             // Allow lift-off: pass the demanded thrust once it rises above idle.
-            if thrust <= 0.9 * hover || (matches!(self.mode, CopterMode::AltHold | CopterMode::Loiter) && !self.rc_active()) {
+            if thrust <= 0.9 * hover
+                || (matches!(self.mode, CopterMode::AltHold | CopterMode::Loiter)
+                    && !self.rc_active())
+            {
                 self.hold_p.x = nav.p_in_ned.x;
                 self.hold_p.y = nav.p_in_ned.y;
                 self.yaw_target = yaw_now;
-                return MotorCommands { throttle: [spin; 4] };
+                return MotorCommands {
+                    throttle: [spin; 4],
+                };
             }
         } else {
             self.idle_landed_s = 0.0;
@@ -1360,13 +1741,24 @@ impl Autopilot {
             let _ = self.params.set("MOT_THST_HOVER", learned as f32);
         }
         self.thrust = thrust;
-        let w_target = self.att.update(&p, &nav.ned_from_body, &q_target, yaw_rate_cmd);
-        let out = self.rate.update(&p, &w_target, &nav.omega_in_body_rad_s, dt_s, self.landed);
-        MotorCommands { throttle: mix_quad_x(thrust, &out, p.get("MOT_SPIN_MIN") as f64) }
+        let w_target = self
+            .att
+            .update(&p, &nav.ned_from_body, &q_target, yaw_rate_cmd);
+        let out = self
+            .rate
+            .update(&p, &w_target, &nav.omega_in_body_rad_s, dt_s, self.landed);
+        MotorCommands {
+            throttle: mix_quad_x(thrust, &out, p.get("MOT_SPIN_MIN") as f64),
+        }
     }
 
     /// Velocity target for AUTO, RTL and LAND; also says whether descent to land is wanted.
-    fn auto_nav(&mut self, nav: &NavSolution, home: Vector3<f64>, max_xy: f64) -> (Vector3<f64>, bool) {
+    fn auto_nav(
+        &mut self,
+        nav: &NavSolution,
+        home: Vector3<f64>,
+        max_xy: f64,
+    ) -> (Vector3<f64>, bool) {
         let now = self.now;
         let p = self.params.clone();
         match self.nav_cmd {
@@ -1380,7 +1772,12 @@ impl Autopilot {
                 }
                 (self.pos_to_vel(nav, &t, max_xy), false)
             }
-            NavCmd::Waypoint { p: t, hold_s, accept_m, arrived } => {
+            NavCmd::Waypoint {
+                p: t,
+                hold_s,
+                accept_m,
+                arrived,
+            } => {
                 self.face(nav, &t);
                 self.hold_p = t;
                 let d = (t - nav.p_in_ned).norm();
@@ -1389,7 +1786,12 @@ impl Autopilot {
                         if hold_s <= 0.0 {
                             self.item_reached();
                         } else {
-                            self.nav_cmd = NavCmd::Waypoint { p: t, hold_s, accept_m, arrived: Some(now) };
+                            self.nav_cmd = NavCmd::Waypoint {
+                                p: t,
+                                hold_s,
+                                accept_m,
+                                arrived: Some(now),
+                            };
                         }
                     }
                     Some(at) if now.since(at).as_secs_f64() >= hold_s => self.item_reached(),
@@ -1397,12 +1799,22 @@ impl Autopilot {
                 }
                 (self.pos_to_vel(nav, &t, max_xy), false)
             }
-            NavCmd::LoiterTime { p: t, time_s, arrived } => {
+            NavCmd::LoiterTime {
+                p: t,
+                time_s,
+                arrived,
+            } => {
                 self.face(nav, &t);
                 self.hold_p = t;
                 let d = (t - nav.p_in_ned).norm();
                 match arrived {
-                    None if d <= p.get("WPNAV_RADIUS") as f64 / 100.0 => self.nav_cmd = NavCmd::LoiterTime { p: t, time_s, arrived: Some(now) },
+                    None if d <= p.get("WPNAV_RADIUS") as f64 / 100.0 => {
+                        self.nav_cmd = NavCmd::LoiterTime {
+                            p: t,
+                            time_s,
+                            arrived: Some(now),
+                        }
+                    }
                     Some(at) if now.since(at).as_secs_f64() >= time_s => self.item_reached(),
                     _ => {}
                 }
@@ -1418,13 +1830,17 @@ impl Autopilot {
                     return (self.pos_to_vel(nav, &t, max_xy), false);
                 }
                 self.hold_p = Vector3::new(spot.x, spot.y, nav.p_in_ned.z);
-                let mut v = self.pos_to_vel(nav, &Vector3::new(spot.x, spot.y, nav.p_in_ned.z), max_xy);
+                let mut v =
+                    self.pos_to_vel(nav, &Vector3::new(spot.x, spot.y, nav.p_in_ned.z), max_xy);
                 v.z = self.land_speed(nav);
                 (v, true)
             }
             NavCmd::Rtl(phase) => {
                 let rtl_alt = p.get("RTL_ALT") as f64 / 100.0;
-                let speed = match p.get("RTL_SPEED") { v if v > 0.0 => v as f64 / 100.0, _ => max_xy };
+                let speed = match p.get("RTL_SPEED") {
+                    v if v > 0.0 => v as f64 / 100.0,
+                    _ => max_xy,
+                };
                 let z_ret = (home.z - rtl_alt).min(nav.p_in_ned.z.min(self.hold_p.z));
                 match phase {
                     RtlPhase::Climb => {
@@ -1445,17 +1861,30 @@ impl Autopilot {
                     }
                     RtlPhase::Loiter(since) => {
                         let t = Vector3::new(home.x, home.y, self.hold_p.z);
-                        if now.since(since).as_secs_f64() * 1000.0 >= p.get("RTL_LOIT_TIME") as f64 {
-                            self.nav_cmd = NavCmd::Rtl(if p.get("RTL_ALT_FINAL") > 0.0 { RtlPhase::Descend } else { RtlPhase::Land });
+                        if now.since(since).as_secs_f64() * 1000.0 >= p.get("RTL_LOIT_TIME") as f64
+                        {
+                            self.nav_cmd = NavCmd::Rtl(if p.get("RTL_ALT_FINAL") > 0.0 {
+                                RtlPhase::Descend
+                            } else {
+                                RtlPhase::Land
+                            });
                         }
                         (self.pos_to_vel(nav, &t, speed), false)
                     }
                     RtlPhase::Descend => {
-                        let t = Vector3::new(home.x, home.y, home.z - p.get("RTL_ALT_FINAL") as f64 / 100.0);
+                        let t = Vector3::new(
+                            home.x,
+                            home.y,
+                            home.z - p.get("RTL_ALT_FINAL") as f64 / 100.0,
+                        );
                         (self.pos_to_vel(nav, &t, speed), false)
                     }
                     RtlPhase::Land => {
-                        let mut v = self.pos_to_vel(nav, &Vector3::new(home.x, home.y, nav.p_in_ned.z), speed);
+                        let mut v = self.pos_to_vel(
+                            nav,
+                            &Vector3::new(home.x, home.y, nav.p_in_ned.z),
+                            speed,
+                        );
                         v.z = self.land_speed(nav);
                         (v, true)
                     }
@@ -1485,8 +1914,13 @@ impl Autopilot {
     }
 
     fn heartbeat(&self) -> MavMessage {
-        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED;
-        if matches!(self.mode, CopterMode::Guided | CopterMode::Auto | CopterMode::Rtl | CopterMode::Land) {
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED;
+        if matches!(
+            self.mode,
+            CopterMode::Guided | CopterMode::Auto | CopterMode::Rtl | CopterMode::Land
+        ) {
             base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
         }
         if self.mode == CopterMode::Auto {
@@ -1573,7 +2007,11 @@ impl Autopilot {
         let gs = nav.v_in_ned.xy().norm();
         let b = self.truth_battery;
         let cap = self.params.get("BATT_CAPACITY") as f64;
-        let remaining = if cap > 0.0 { ((1.0 - b.consumed_mah / cap) * 100.0).clamp(0.0, 100.0) as i8 } else { -1 };
+        let remaining = if cap > 0.0 {
+            ((1.0 - b.consumed_mah / cap) * 100.0).clamp(0.0, 100.0) as i8
+        } else {
+            -1
+        };
         Some(match id {
             0 => self.heartbeat(),
             1 => {
@@ -1588,7 +2026,11 @@ impl Autopilot {
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: s,
                     onboard_control_sensors_enabled: s,
-                    onboard_control_sensors_health: if self.fs_batt_low { s & !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY } else { s },
+                    onboard_control_sensors_health: if self.fs_batt_low {
+                        s & !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY
+                    } else {
+                        s
+                    },
                     load: 100,
                     voltage_battery: (b.voltage_v * 1000.0).round().clamp(0.0, 65534.0) as u16,
                     current_battery: (b.current_a * 100.0).round().clamp(-1.0, 32767.0) as i16,
@@ -1677,9 +2119,19 @@ impl Autopilot {
                 vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
                 landed_state: if !self.armed || self.landed {
                     MavLandedState::MAV_LANDED_STATE_ON_GROUND
-                } else if matches!(self.nav_cmd, NavCmd::Land { .. } | NavCmd::Rtl(RtlPhase::Land)) && matches!(self.mode, CopterMode::Land | CopterMode::Rtl | CopterMode::Auto) {
+                } else if matches!(
+                    self.nav_cmd,
+                    NavCmd::Land { .. } | NavCmd::Rtl(RtlPhase::Land)
+                ) && matches!(
+                    self.mode,
+                    CopterMode::Land | CopterMode::Rtl | CopterMode::Auto
+                ) {
                     MavLandedState::MAV_LANDED_STATE_LANDING
-                } else if matches!(self.nav_cmd, NavCmd::Takeoff { .. }) && self.mode == CopterMode::Auto || matches!(self.guided, GuidedTarget::Takeoff { .. }) && self.mode == CopterMode::Guided {
+                } else if matches!(self.nav_cmd, NavCmd::Takeoff { .. })
+                    && self.mode == CopterMode::Auto
+                    || matches!(self.guided, GuidedTarget::Takeoff { .. })
+                        && self.mode == CopterMode::Guided
+                {
                     MavLandedState::MAV_LANDED_STATE_TAKEOFF
                 } else {
                     MavLandedState::MAV_LANDED_STATE_IN_AIR
@@ -1694,7 +2146,13 @@ impl Autopilot {
 fn stick_climb(throttle: f64, up: f64, dn: f64) -> f64 {
     // Dead band around mid stick; NED: negative is up.
     let x = (throttle - 0.5) * 2.0;
-    if x.abs() < 0.1 { 0.0 } else if x > 0.0 { -(x - 0.1) / 0.9 * up } else { -(x + 0.1) / 0.9 * dn }
+    if x.abs() < 0.1 {
+        0.0
+    } else if x > 0.0 {
+        -(x - 0.1) / 0.9 * up
+    } else {
+        -(x + 0.1) / 0.9 * dn
+    }
 }
 
 fn wrap(a: f64) -> f64 {

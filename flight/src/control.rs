@@ -36,7 +36,14 @@ impl VelocityController {
         self.integ_z = 0.0;
     }
     /// Acceleration demand (NED, m/s^2) to follow `v_target` from `v`.
-    pub fn update(&mut self, p: &Params, v_target: &Vector3<f64>, v: &Vector3<f64>, dt_s: f64, freeze_integrators: bool) -> Vector3<f64> {
+    pub fn update(
+        &mut self,
+        p: &Params,
+        v_target: &Vector3<f64>,
+        v: &Vector3<f64>,
+        dt_s: f64,
+        freeze_integrators: bool,
+    ) -> Vector3<f64> {
         let e = v_target - v;
         let exy = Vector3::new(e.x, e.y, 0.0);
         if !freeze_integrators {
@@ -45,7 +52,8 @@ impl VelocityController {
             if n > 3.0 {
                 self.integ_xy *= 3.0 / n;
             }
-            self.integ_z = (self.integ_z + e.z * p.get("PSC_VELZ_I") as f64 * dt_s).clamp(-4.0, 4.0);
+            self.integ_z =
+                (self.integ_z + e.z * p.get("PSC_VELZ_I") as f64 * dt_s).clamp(-4.0, 4.0);
         }
         let axy = exy * p.get("PSC_VELXY_P") as f64 + self.integ_xy;
         let az = e.z * p.get("PSC_VELZ_P") as f64 + self.integ_z;
@@ -55,7 +63,13 @@ impl VelocityController {
 
 /// Converts an acceleration demand and a yaw into an attitude target and a collective thrust
 /// fraction, respecting ANGLE_MAX. `hover` is the thrust fraction that holds 1 g.
-pub fn accel_to_attitude(p: &Params, accel_in_ned: &Vector3<f64>, yaw_rad: f64, hover: f64, g: f64) -> (UnitQuaternion<f64>, f64) {
+pub fn accel_to_attitude(
+    p: &Params,
+    accel_in_ned: &Vector3<f64>,
+    yaw_rad: f64,
+    hover: f64,
+    g: f64,
+) -> (UnitQuaternion<f64>, f64) {
     let angle_max = (p.get("ANGLE_MAX") as f64 / 100.0).to_radians();
     // Specific force the thrust must produce: a - g (NED, gravity +z).
     let mut fz = accel_in_ned.z - g;
@@ -81,7 +95,13 @@ pub struct AttitudeController;
 
 impl AttitudeController {
     /// Body-rate target (rad/s) to rotate from `q` to `q_target`, with a feed-forward yaw rate.
-    pub fn update(&self, p: &Params, q: &UnitQuaternion<f64>, q_target: &UnitQuaternion<f64>, yaw_rate_ff: f64) -> Vector3<f64> {
+    pub fn update(
+        &self,
+        p: &Params,
+        q: &UnitQuaternion<f64>,
+        q_target: &UnitQuaternion<f64>,
+        yaw_rate_ff: f64,
+    ) -> Vector3<f64> {
         let q_err = q.inverse() * q_target;
         let e = q_err.scaled_axis();
         let mut w = Vector3::new(
@@ -93,7 +113,11 @@ impl AttitudeController {
         w += q.inverse() * Vector3::new(0.0, 0.0, yaw_rate_ff);
         let lim_rp = 3.0;
         let lim_y = 1.6;
-        Vector3::new(w.x.clamp(-lim_rp, lim_rp), w.y.clamp(-lim_rp, lim_rp), w.z.clamp(-lim_y, lim_y))
+        Vector3::new(
+            w.x.clamp(-lim_rp, lim_rp),
+            w.y.clamp(-lim_rp, lim_rp),
+            w.z.clamp(-lim_y, lim_y),
+        )
     }
 }
 
@@ -111,11 +135,30 @@ impl RateController {
         self.integ = Vector3::zeros();
     }
     /// Outputs for a rate target.
-    pub fn update(&mut self, p: &Params, w_target: &Vector3<f64>, w: &Vector3<f64>, dt_s: f64, freeze: bool) -> Vector3<f64> {
+    pub fn update(
+        &mut self,
+        p: &Params,
+        w_target: &Vector3<f64>,
+        w: &Vector3<f64>,
+        dt_s: f64,
+        freeze: bool,
+    ) -> Vector3<f64> {
         let e = w_target - w;
-        let kp = Vector3::new(p.get("ATC_RAT_RLL_P") as f64, p.get("ATC_RAT_PIT_P") as f64, p.get("ATC_RAT_YAW_P") as f64);
-        let ki = Vector3::new(p.get("ATC_RAT_RLL_I") as f64, p.get("ATC_RAT_PIT_I") as f64, p.get("ATC_RAT_YAW_I") as f64);
-        let kd = Vector3::new(p.get("ATC_RAT_RLL_D") as f64, p.get("ATC_RAT_PIT_D") as f64, 0.0);
+        let kp = Vector3::new(
+            p.get("ATC_RAT_RLL_P") as f64,
+            p.get("ATC_RAT_PIT_P") as f64,
+            p.get("ATC_RAT_YAW_P") as f64,
+        );
+        let ki = Vector3::new(
+            p.get("ATC_RAT_RLL_I") as f64,
+            p.get("ATC_RAT_PIT_I") as f64,
+            p.get("ATC_RAT_YAW_I") as f64,
+        );
+        let kd = Vector3::new(
+            p.get("ATC_RAT_RLL_D") as f64,
+            p.get("ATC_RAT_PIT_D") as f64,
+            0.0,
+        );
         if !freeze {
             self.integ += e.component_mul(&ki) * dt_s;
             self.integ = self.integ.map(|x| x.clamp(-0.3, 0.3));
@@ -145,10 +188,15 @@ pub fn mix_quad_x(thrust: f64, rpy: &Vector3<f64>, spin_min: f64) -> [f64; 4] {
     let pch = rpy.y.clamp(-1.0, 1.0);
     let mut y = rpy.z.clamp(-1.0, 1.0);
     let rp: Vec<f64> = (0..4).map(|i| ROLL[i] * r + PITCH[i] * pch).collect();
-    let rp_span = rp.iter().cloned().fold(f64::MIN, f64::max) - rp.iter().cloned().fold(f64::MAX, f64::min);
+    let rp_span =
+        rp.iter().cloned().fold(f64::MIN, f64::max) - rp.iter().cloned().fold(f64::MAX, f64::min);
     let room = (1.0 - floor).max(0.0);
     // Shrink roll/pitch if it alone cannot fit.
-    let rp_scale = if rp_span > room && rp_span > 0.0 { room / rp_span } else { 1.0 };
+    let rp_scale = if rp_span > room && rp_span > 0.0 {
+        room / rp_span
+    } else {
+        1.0
+    };
     // Limit yaw to what is left.
     let yaw_room = ((room - rp_span * rp_scale) / 2.0).max(0.0).min(0.5);
     y = y.clamp(-yaw_room * 2.0, yaw_room * 2.0);
@@ -172,7 +220,9 @@ mod tests {
     fn sqrt_controller_is_continuous_and_limited() {
         let (p, a) = (1.0, 2.0);
         let lin = a / (p * p);
-        assert!((sqrt_controller(lin + 1e-9, p, a) - sqrt_controller(lin - 1e-9, p, a)).abs() < 1e-6);
+        assert!(
+            (sqrt_controller(lin + 1e-9, p, a) - sqrt_controller(lin - 1e-9, p, a)).abs() < 1e-6
+        );
         assert!(sqrt_controller(100.0, p, a) < (2.0 * a * 100.0_f64).sqrt());
         assert_eq!(sqrt_controller(-0.5, p, a), -0.5);
     }

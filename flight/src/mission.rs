@@ -1,8 +1,8 @@
 //! Mission storage and the upload side of the mission protocol. Item 0 is home, as in
 //! ArduPilot: uploads carry a placeholder at seq 0 and downloads return the current home.
 
-use msgs::mission::{self, MissionItem};
 use msgs::SimTime;
+use msgs::mission::{self, MissionItem};
 
 /// Commands this autopilot can fly.
 pub fn supported(cmd: u16) -> bool {
@@ -21,7 +21,11 @@ pub fn supported(cmd: u16) -> bool {
 pub fn supported_frame(frame: u8) -> bool {
     matches!(
         frame,
-        mission::FRAME_GLOBAL | mission::FRAME_MISSION | mission::FRAME_GLOBAL_RELATIVE_ALT | mission::FRAME_GLOBAL_INT | mission::FRAME_GLOBAL_RELATIVE_ALT_INT
+        mission::FRAME_GLOBAL
+            | mission::FRAME_MISSION
+            | mission::FRAME_GLOBAL_RELATIVE_ALT
+            | mission::FRAME_GLOBAL_INT
+            | mission::FRAME_GLOBAL_RELATIVE_ALT_INT
     )
 }
 
@@ -56,6 +60,10 @@ impl Mission {
     }
     /// Item by wire seq (1-based); seq 0 is home.
     pub fn get(&self, seq: u16) -> Option<&MissionItem> {
-        if seq == 0 { None } else { self.items.get(seq as usize - 1) }
+        if seq == 0 {
+            None
+        } else {
+            self.items.get(seq as usize - 1)
+        }
     }
 }

@@ -23,14 +23,21 @@ pub fn stream_seed(seed: u64, name: &str) -> u64 {
 
 /// The scenario's origin.
 pub fn origin(s: &Scenario) -> Lla {
-    Lla::from_deg(s.world.origin.lat_deg, s.world.origin.lon_deg, s.world.origin.alt_m)
+    Lla::from_deg(
+        s.world.origin.lat_deg,
+        s.world.origin.lon_deg,
+        s.world.origin.alt_m,
+    )
 }
 
 /// The sim's world spec.
 pub fn world_spec(s: &Scenario) -> WorldSpec {
     let mut shapes = Vec::new();
     if s.world.ground_half_size_m > 0.0 {
-        shapes.push(Shape::Ground { half_size_m: s.world.ground_half_size_m, material: s.world.ground_material.clone() });
+        shapes.push(Shape::Ground {
+            half_size_m: s.world.ground_half_size_m,
+            material: s.world.ground_material.clone(),
+        });
     }
     for b in &s.world.buildings {
         shapes.push(Shape::Building {
@@ -40,12 +47,26 @@ pub fn world_spec(s: &Scenario) -> WorldSpec {
             yaw_deg: b.yaw_deg,
             wall_thickness_m: b.wall_thickness_m,
             rooms: b.rooms,
-            doors: b.doors.iter().map(|d| sim::Door { wall: d.wall.clone(), offset_m: d.offset_m, width_m: d.width_m, height_m: d.height_m }).collect(),
+            doors: b
+                .doors
+                .iter()
+                .map(|d| sim::Door {
+                    wall: d.wall.clone(),
+                    offset_m: d.offset_m,
+                    width_m: d.width_m,
+                    height_m: d.height_m,
+                })
+                .collect(),
             material: b.material.clone(),
         });
     }
     for b in &s.world.boxes {
-        shapes.push(Shape::Box { center_neu_m: b.center_neu_m, size_m: b.size_m, yaw_deg: b.yaw_deg, material: b.material.clone() });
+        shapes.push(Shape::Box {
+            center_neu_m: b.center_neu_m,
+            size_m: b.size_m,
+            yaw_deg: b.yaw_deg,
+            material: b.material.clone(),
+        });
     }
     if let Some(level_m) = s.world.water_level_m {
         shapes.push(Shape::Water { level_m });
@@ -138,7 +159,11 @@ pub fn lawnmower(polygon: &[[f64; 2]], spacing_m: f64, angle_deg: f64) -> Vec<[f
 
 /// Mission items from the spec, plus where each waypoint is for evaluation. `home` is the
 /// vehicle's start position (NED).
-pub fn mission(m: &MissionSpec, frame: &LocalFrame, home: &Vector3<f64>) -> (Vec<MissionItem>, Vec<PlannedWaypoint>) {
+pub fn mission(
+    m: &MissionSpec,
+    frame: &LocalFrame,
+    home: &Vector3<f64>,
+) -> (Vec<MissionItem>, Vec<PlannedWaypoint>) {
     let mut items = Vec::new();
     let mut planned = Vec::new();
     if m.takeoff_alt_m > 0.0 {
@@ -147,13 +172,27 @@ pub fn mission(m: &MissionSpec, frame: &LocalFrame, home: &Vector3<f64>) -> (Vec
     if m.speed_mps > 0.0 {
         items.push(MissionItem::change_speed(m.speed_mps as f32));
     }
-    let mut push_wp = |items: &mut Vec<MissionItem>, n: f64, e: f64, alt: f64, hold: f64, acc: f64| {
-        let lla = frame.lla_from_ned(&Vector3::new(n, e, 0.0));
-        items.push(MissionItem::waypoint(lla.lat_e7(), lla.lon_e7(), alt as f32, hold as f32, acc as f32));
-        // Evaluate against where the autopilot will aim: the e7-rounded position.
-        let back = frame.ned_from_lla(&msgs::geo::Lla::from_deg(lla.lat_e7() as f64 * 1e-7, lla.lon_e7() as f64 * 1e-7, frame.origin().alt_m));
-        planned.push(PlannedWaypoint { p_in_ned: Vector3::new(back.x, back.y, home.z - alt), seq: items.len() as u16 });
-    };
+    let mut push_wp =
+        |items: &mut Vec<MissionItem>, n: f64, e: f64, alt: f64, hold: f64, acc: f64| {
+            let lla = frame.lla_from_ned(&Vector3::new(n, e, 0.0));
+            items.push(MissionItem::waypoint(
+                lla.lat_e7(),
+                lla.lon_e7(),
+                alt as f32,
+                hold as f32,
+                acc as f32,
+            ));
+            // Evaluate against where the autopilot will aim: the e7-rounded position.
+            let back = frame.ned_from_lla(&msgs::geo::Lla::from_deg(
+                lla.lat_e7() as f64 * 1e-7,
+                lla.lon_e7() as f64 * 1e-7,
+                frame.origin().alt_m,
+            ));
+            planned.push(PlannedWaypoint {
+                p_in_ned: Vector3::new(back.x, back.y, home.z - alt),
+                seq: items.len() as u16,
+            });
+        };
     for wp in &m.waypoints {
         let (n, e) = match (wp.ne_m, wp.lat_deg, wp.lon_deg) {
             (Some(ne), _, _) => (ne[0], ne[1]),

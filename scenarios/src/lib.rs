@@ -31,7 +31,8 @@ pub const DEFAULT_SCENARIO: &str = "waypoints";
 pub fn load(name_or_path: &str) -> Result<(String, schema::Scenario), LoadError> {
     let path = Path::new(name_or_path);
     if path.exists() || name_or_path.ends_with(".toml") {
-        let src = std::fs::read_to_string(path).map_err(|e| LoadError::Io(name_or_path.to_string(), e.to_string()))?;
+        let src = std::fs::read_to_string(path)
+            .map_err(|e| LoadError::Io(name_or_path.to_string(), e.to_string()))?;
         let s = schema::parse(name_or_path, &src)?;
         return Ok((name_or_path.to_string(), s));
     }

@@ -25,7 +25,16 @@ pub struct Pipe {
 impl Pipe {
     /// A pipe with its own RNG stream.
     pub fn new(latency: SimDuration, loss: f64, bandwidth_bytes_s: f64, seed: u64) -> Pipe {
-        Pipe { queue: VecDeque::new(), latency, loss, bandwidth_bytes_s, next_free: SimTime::ZERO, rng: ChaCha8Rng::seed_from_u64(seed), dropped: 0, delivered: 0 }
+        Pipe {
+            queue: VecDeque::new(),
+            latency,
+            loss,
+            bandwidth_bytes_s,
+            next_free: SimTime::ZERO,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            dropped: 0,
+            delivered: 0,
+        }
     }
     /// Sends one frame at `now`; `down` drops it (an outage).
     pub fn send(&mut self, now: SimTime, frame: Vec<u8>, down: bool) {
@@ -35,7 +44,11 @@ impl Pipe {
             return;
         }
         let start = now.max(self.next_free);
-        let tx = if self.bandwidth_bytes_s > 0.0 { SimDuration::from_secs_f64(frame.len() as f64 / self.bandwidth_bytes_s) } else { SimDuration::ZERO };
+        let tx = if self.bandwidth_bytes_s > 0.0 {
+            SimDuration::from_secs_f64(frame.len() as f64 / self.bandwidth_bytes_s)
+        } else {
+            SimDuration::ZERO
+        };
         self.next_free = start + tx;
         self.queue.push_back((start + tx + self.latency, frame));
     }

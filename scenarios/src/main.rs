@@ -11,7 +11,11 @@ use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 
 #[derive(Parser)]
-#[command(name = "sartwin", version, about = "Search-and-rescue MAV digital twin: headless scenarios, SITL autopilot over MAVLink, MCAP recording")]
+#[command(
+    name = "sartwin",
+    version,
+    about = "Search-and-rescue MAV digital twin: headless scenarios, SITL autopilot over MAVLink, MCAP recording"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Option<Cmd>,
@@ -28,6 +32,11 @@ enum Cmd {
     },
     /// List the shipped scenarios.
     List,
+    /// Geodesy filter (for reference checks): reads lines `lat0 lon0 h0 lat lon h` (degrees,
+    /// metres) and prints `n e d lat' lon' h'`: the NED of the point at the origin and the
+    /// point recovered from that NED.
+    #[command(hide = true)]
+    Geo,
     /// Time the waypoint scenario (physics + autopilot + copilot link + recording).
     Bench {
         /// Repetitions.
@@ -67,7 +76,9 @@ struct RunArgs {
 }
 
 fn parse_gcs(s: &str) -> Result<SocketAddr, String> {
-    let rest = s.strip_prefix("udp:").ok_or_else(|| format!("--gcs '{s}': expected udp:HOST:PORT"))?;
+    let rest = s
+        .strip_prefix("udp:")
+        .ok_or_else(|| format!("--gcs '{s}': expected udp:HOST:PORT"))?;
     rest.to_socket_addrs()
         .map_err(|e| format!("--gcs '{s}': {e}"))?
         .next()
@@ -76,10 +87,15 @@ fn parse_gcs(s: &str) -> Result<SocketAddr, String> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.cmd.unwrap_or(Cmd::Run(RunArgs { speed: 1.0, ..Default::default() })) {
+    match cli.cmd.unwrap_or(Cmd::Run(RunArgs {
+        speed: 1.0,
+        ..Default::default()
+    })) {
         Cmd::List => {
             for (name, src) in scenarios::SHIPPED {
-                let desc = scenarios::schema::parse(name, src).map(|s| s.description).unwrap_or_default();
+                let desc = scenarios::schema::parse(name, src)
+                    .map(|s| s.description)
+                    .unwrap_or_default();
                 println!("{name:<14} {desc}");
             }
             ExitCode::SUCCESS
@@ -95,6 +111,7 @@ fn main() -> ExitCode {
             }
         },
         Cmd::Run(args) => run(args),
+        Cmd::Geo => geo(),
         Cmd::Bench { runs, scenario } => match bench(runs, &scenario) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
@@ -106,7 +123,10 @@ fn main() -> ExitCode {
 }
 
 fn run(args: RunArgs) -> ExitCode {
-    let name = args.scenario.clone().unwrap_or_else(|| scenarios::DEFAULT_SCENARIO.to_string());
+    let name = args
+        .scenario
+        .clone()
+        .unwrap_or_else(|| scenarios::DEFAULT_SCENARIO.to_string());
     let (_file, scenario) = match scenarios::load(&name) {
         Ok(x) => x,
         Err(e) => {
@@ -129,14 +149,22 @@ fn run(args: RunArgs) -> ExitCode {
         eprintln!("error: --speed {}: expected 0 < speed <= 100", args.speed);
         return ExitCode::from(2);
     }
-    let key = match args.sign_key.as_deref().map(msgs::mav::SigningKey::from_hex).transpose() {
+    let key = match args
+        .sign_key
+        .as_deref()
+        .map(msgs::mav::SigningKey::from_hex)
+        .transpose()
+    {
         Ok(k) => k,
         Err(e) => {
             eprintln!("error: --sign-key: {e}");
             return ExitCode::from(2);
         }
     };
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&scenario.name));
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&scenario.name));
     let mut opts = runner::RunOptions::headless(out.clone());
     opts.seed = args.seed;
     opts.realtime = args.realtime;
@@ -153,7 +181,11 @@ fn run(args: RunArgs) -> ExitCode {
     match run_and_write(&scenario, &opts) {
         Ok(passed) => {
             println!("outputs in {}", out.display());
-            if passed { ExitCode::SUCCESS } else { ExitCode::from(1) }
+            if passed {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            }
         }
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -162,7 +194,10 @@ fn run(args: RunArgs) -> ExitCode {
     }
 }
 
-fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> anyhow::Result<bool> {
+fn run_and_write(
+    s: &scenarios::schema::Scenario,
+    opts: &runner::RunOptions,
+) -> anyhow::Result<bool> {
     let data = runner::run(s, opts)?;
     let checks = eval::evaluate(s, &data);
     let passed = checks.iter().all(|c| c.passed);
@@ -186,12 +221,63 @@ fn bench(runs: u32, name: &str) -> anyhow::Result<()> {
         opts.plots = false;
         let d = runner::run(&s, &opts)?;
         let rtf = d.sim_time_s / d.wall_time_s;
-        println!("run {}: simulated {:.1} s in {:.3} s: {:.0}x real time, {:.2} ms wall per simulated second", i + 1, d.sim_time_s, d.wall_time_s, rtf, d.wall_time_s / d.sim_time_s * 1000.0);
+        println!(
+            "run {}: simulated {:.1} s in {:.3} s: {:.0}x real time, {:.2} ms wall per simulated second",
+            i + 1,
+            d.sim_time_s,
+            d.wall_time_s,
+            rtf,
+            d.wall_time_s / d.sim_time_s * 1000.0
+        );
         best = best.min(d.wall_time_s / d.sim_time_s);
         total_sim += d.sim_time_s;
         total_wall += d.wall_time_s;
     }
     let _ = std::fs::remove_dir_all(&dir);
-    println!("mean: {:.0}x real time ({:.2} ms per simulated second); best {:.0}x; target 300x: {}", total_sim / total_wall, total_wall / total_sim * 1000.0, 1.0 / best, if total_sim / total_wall >= 300.0 { "met" } else { "NOT met" });
+    println!(
+        "mean: {:.0}x real time ({:.2} ms per simulated second); best {:.0}x; target 300x: {}",
+        total_sim / total_wall,
+        total_wall / total_sim * 1000.0,
+        1.0 / best,
+        if total_sim / total_wall >= 300.0 {
+            "met"
+        } else {
+            "NOT met"
+        }
+    );
     Ok(())
+}
+
+fn geo() -> ExitCode {
+    use std::io::BufRead;
+    for (i, line) in std::io::stdin().lock().lines().enumerate() {
+        let Ok(line) = line else {
+            return ExitCode::from(2);
+        };
+        let v: Result<Vec<f64>, _> = line.split_whitespace().map(str::parse::<f64>).collect();
+        match v {
+            Ok(v) if v.len() == 6 => {
+                let f = msgs::geo::LocalFrame::new(msgs::geo::Lla::from_deg(v[0], v[1], v[2]));
+                let ned = f.ned_from_lla(&msgs::geo::Lla::from_deg(v[3], v[4], v[5]));
+                let back = f.lla_from_ned(&ned);
+                println!(
+                    "{:.9} {:.9} {:.9} {:.12} {:.12} {:.9}",
+                    ned.x,
+                    ned.y,
+                    ned.z,
+                    back.lat_deg(),
+                    back.lon_deg(),
+                    back.alt_m
+                );
+            }
+            _ => {
+                eprintln!(
+                    "stdin line {}: expected six numbers 'lat0 lon0 h0 lat lon h'",
+                    i + 1
+                );
+                return ExitCode::from(2);
+            }
+        }
+    }
+    ExitCode::SUCCESS
 }

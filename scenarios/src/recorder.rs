@@ -69,7 +69,10 @@ pub struct Stamp {
 impl Stamp {
     /// From nanoseconds since the Unix epoch.
     pub fn from_ns(ns: u64) -> Stamp {
-        Stamp { sec: ns / 1_000_000_000, nsec: (ns % 1_000_000_000) as u32 }
+        Stamp {
+            sec: ns / 1_000_000_000,
+            nsec: (ns % 1_000_000_000) as u32,
+        }
     }
 }
 
@@ -85,16 +88,51 @@ pub struct Recorder {
 /// The channels a run writes: (topic, schema name, schema JSON or None, message encoding).
 fn channel_defs(links: &[&str]) -> Vec<(String, String, Option<String>, &'static str)> {
     let mut v = vec![
-        ("/truth/pose".to_string(), "foxglove.PoseInFrame".to_string(), Some(pose_in_frame_schema()), "json"),
-        ("/tf".to_string(), "foxglove.FrameTransforms".to_string(), Some(frame_transforms_schema()), "json"),
-        ("/truth/fix".to_string(), "foxglove.LocationFix".to_string(), Some(location_fix_schema()), "json"),
-        ("/world".to_string(), "foxglove.SceneUpdate".to_string(), Some(scene_update_schema()), "json"),
-        ("/autopilot/status".to_string(), "sartwin.AutopilotStatus".to_string(), Some(GENERIC_OBJECT.to_string()), "json"),
-        ("/events".to_string(), "sartwin.Event".to_string(), Some(GENERIC_OBJECT.to_string()), "json"),
+        (
+            "/truth/pose".to_string(),
+            "foxglove.PoseInFrame".to_string(),
+            Some(pose_in_frame_schema()),
+            "json",
+        ),
+        (
+            "/tf".to_string(),
+            "foxglove.FrameTransforms".to_string(),
+            Some(frame_transforms_schema()),
+            "json",
+        ),
+        (
+            "/truth/fix".to_string(),
+            "foxglove.LocationFix".to_string(),
+            Some(location_fix_schema()),
+            "json",
+        ),
+        (
+            "/world".to_string(),
+            "foxglove.SceneUpdate".to_string(),
+            Some(scene_update_schema()),
+            "json",
+        ),
+        (
+            "/autopilot/status".to_string(),
+            "sartwin.AutopilotStatus".to_string(),
+            Some(GENERIC_OBJECT.to_string()),
+            "json",
+        ),
+        (
+            "/events".to_string(),
+            "sartwin.Event".to_string(),
+            Some(GENERIC_OBJECT.to_string()),
+            "json",
+        ),
     ];
     for l in links {
         v.push((format!("/mavlink/{l}/raw"), String::new(), None, "mavlink2"));
-        v.push((format!("/mavlink/{l}/decoded"), "sartwin.MavlinkMessage".to_string(), Some(GENERIC_OBJECT.to_string()), "json"));
+        v.push((
+            format!("/mavlink/{l}/decoded"),
+            "sartwin.MavlinkMessage".to_string(),
+            Some(GENERIC_OBJECT.to_string()),
+            "json",
+        ));
     }
     v
 }
@@ -109,7 +147,9 @@ impl Recorder {
             .chunk_size(Some(256 * 1024))
             .profile("")
             .library("sartwin");
-        let mut writer = opts.create(BufWriter::new(file)).context("starting the MCAP file")?;
+        let mut writer = opts
+            .create(BufWriter::new(file))
+            .context("starting the MCAP file")?;
         let mut channels = BTreeMap::new();
         for (topic, schema_name, schema, enc) in channel_defs(links) {
             let schema_id = match schema {
@@ -119,21 +159,46 @@ impl Recorder {
             let id = writer.add_channel(schema_id, &topic, enc, &BTreeMap::new())?;
             channels.insert(topic, id);
         }
-        Ok(Recorder { writer, channels, seq: BTreeMap::new(), messages: 0 })
+        Ok(Recorder {
+            writer,
+            channels,
+            seq: BTreeMap::new(),
+            messages: 0,
+        })
     }
 
     /// Writes raw bytes on a topic at `log_time_ns`.
-    pub fn write_bytes(&mut self, topic: &str, log_time_ns: u64, data: &[u8]) -> anyhow::Result<()> {
-        let Some(&channel_id) = self.channels.get(topic) else { anyhow::bail!("no channel {topic}") };
+    pub fn write_bytes(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        data: &[u8],
+    ) -> anyhow::Result<()> {
+        let Some(&channel_id) = self.channels.get(topic) else {
+            anyhow::bail!("no channel {topic}")
+        };
         let seq = self.seq.entry(channel_id).or_insert(0);
         *seq += 1;
-        self.writer.write_to_known_channel(&MessageHeader { channel_id, sequence: *seq, log_time: log_time_ns, publish_time: log_time_ns }, data)?;
+        self.writer.write_to_known_channel(
+            &MessageHeader {
+                channel_id,
+                sequence: *seq,
+                log_time: log_time_ns,
+                publish_time: log_time_ns,
+            },
+            data,
+        )?;
         self.messages += 1;
         Ok(())
     }
 
     /// Writes a JSON-serialisable value on a topic.
-    pub fn write_json<T: Serialize>(&mut self, topic: &str, log_time_ns: u64, value: &T) -> anyhow::Result<()> {
+    pub fn write_json<T: Serialize>(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        value: &T,
+    ) -> anyhow::Result<()> {
         let data = serde_json::to_vec(value)?;
         self.write_bytes(topic, log_time_ns, &data)
     }

@@ -4,14 +4,14 @@
 //! through real MAVLink 2 bytes over an in-memory [`Pipe`] pair; a ground station can join
 //! over UDP in real-time runs. Only the real-time pacing and the UDP edge read wall time.
 
-use crate::build::{self, stream_seed, PlannedWaypoint};
+use crate::build::{self, PlannedWaypoint, stream_seed};
 use crate::link::Pipe;
 use crate::recorder::{Recorder, Stamp};
 use crate::schema::Scenario;
 use anyhow::Context;
 use copilot::{CompanionLink, CompanionMode, LinkState};
 use flight::{Autopilot, AutopilotConfig, LinkConfig, TruthWithErrors};
-use msgs::geo::{normal_gravity_mps2, LocalFrame};
+use msgs::geo::{LocalFrame, normal_gravity_mps2};
 use msgs::mav::{FrameParser, SigningKey};
 use msgs::state::{MotorCommands, TruthState};
 use msgs::{SimDuration, SimTime};
@@ -20,8 +20,8 @@ use serde::Serialize;
 use serde_json::json;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// How to run.
@@ -141,7 +141,13 @@ fn log_ns(utc_start_s: u64, t: SimTime) -> u64 {
     utc_start_s * 1_000_000_000 + t.as_nanos()
 }
 
-fn record_frames(rec: &mut Option<Recorder>, link: &str, dir: &str, t_ns: u64, frames: &[Vec<u8>]) -> anyhow::Result<()> {
+fn record_frames(
+    rec: &mut Option<Recorder>,
+    link: &str,
+    dir: &str,
+    t_ns: u64,
+    frames: &[Vec<u8>],
+) -> anyhow::Result<()> {
     let Some(r) = rec.as_mut() else { return Ok(()) };
     let raw = format!("/mavlink/{link}/raw");
     let dec = format!("/mavlink/{link}/decoded");
@@ -180,14 +186,25 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     let wind = sim::Wind::new(build::wind_params(s), stream_seed(seed, "wind"));
     let battery = sim::Battery::new(build::battery_params(s));
     let start = Vector3::new(s.vehicle.start_ne_m[0], s.vehicle.start_ne_m[1], 0.0);
-    let mut simu = sim::Sim::new(world, qp, wind, battery, start, s.vehicle.start_yaw_deg.to_radians(), s.run.physics_rate_hz)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut simu = sim::Sim::new(
+        world,
+        qp,
+        wind,
+        battery,
+        start,
+        s.vehicle.start_yaw_deg.to_radians(),
+        s.run.physics_rate_hz,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     let home = simu.truth().p_in_ned;
 
     // Signing epochs: the scenario's UTC in lockstep runs; the wall clock in real time, where
     // a ground station compares our timestamps with its own.
     let utc_start_s = if opts.realtime {
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(s.run.utc_start_unix_s)
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(s.run.utc_start_unix_s)
     } else {
         s.run.utc_start_unix_s
     };
@@ -199,33 +216,81 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         signing_epoch_ts: signing_epoch,
     };
     let estimator = TruthWithErrors::new(s.estimator.clone(), stream_seed(seed, "estimator"));
-    let mut ap = Autopilot::new(cfg, Box::new(estimator)).map_err(|e| anyhow::anyhow!("params: {e}"))?;
-    let companion_key = s.link.sign_key_hex.as_deref().map(SigningKey::from_hex).transpose().map_err(|e| anyhow::anyhow!("link.sign_key_hex: {e}"))?;
-    let cpn = ap.add_link(LinkConfig { name: "companion".into(), signing: companion_key.clone(), link_id: 0 });
-    let gcs_link = opts.gcs.map(|_| ap.add_link(LinkConfig { name: "gcs".into(), signing: opts.gcs_sign_key.clone(), link_id: 1 }));
+    let mut ap =
+        Autopilot::new(cfg, Box::new(estimator)).map_err(|e| anyhow::anyhow!("params: {e}"))?;
+    let companion_key = s
+        .link
+        .sign_key_hex
+        .as_deref()
+        .map(SigningKey::from_hex)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("link.sign_key_hex: {e}"))?;
+    let cpn = ap.add_link(LinkConfig {
+        name: "companion".into(),
+        signing: companion_key.clone(),
+        link_id: 0,
+    });
+    let gcs_link = opts.gcs.map(|_| {
+        ap.add_link(LinkConfig {
+            name: "gcs".into(),
+            signing: opts.gcs_sign_key.clone(),
+            link_id: 1,
+        })
+    });
     let (items, planned) = build::mission(&s.mission, &frame, &home);
-    let mode = if s.copilot.mode == "monitor" { CompanionMode::Monitor } else { CompanionMode::Mission };
-    let mut copilot = CompanionLink::new(mode, ap.sysid(), items, companion_key.map(|k| (k, signing_epoch)));
+    let mode = if s.copilot.mode == "monitor" {
+        CompanionMode::Monitor
+    } else {
+        CompanionMode::Mission
+    };
+    let mut copilot = CompanionLink::new(
+        mode,
+        ap.sysid(),
+        items,
+        companion_key.map(|k| (k, signing_epoch)),
+    );
 
     let lat = SimDuration::from_secs_f64(s.link.latency_ms / 1000.0);
-    let mut to_ap = Pipe::new(lat, s.link.loss, s.link.bandwidth_bytes_s, stream_seed(seed, "link/to_autopilot"));
-    let mut to_cp = Pipe::new(lat, s.link.loss, s.link.bandwidth_bytes_s, stream_seed(seed, "link/to_copilot"));
+    let mut to_ap = Pipe::new(
+        lat,
+        s.link.loss,
+        s.link.bandwidth_bytes_s,
+        stream_seed(seed, "link/to_autopilot"),
+    );
+    let mut to_cp = Pipe::new(
+        lat,
+        s.link.loss,
+        s.link.bandwidth_bytes_s,
+        stream_seed(seed, "link/to_copilot"),
+    );
 
     let mut udp = match opts.gcs {
         Some(peer) => {
-            let socket = UdpSocket::bind(if peer.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).context("binding the GCS UDP socket")?;
-            socket.set_nonblocking(true).context("making the GCS socket non-blocking")?;
+            let socket = UdpSocket::bind(if peer.is_ipv4() {
+                "0.0.0.0:0"
+            } else {
+                "[::]:0"
+            })
+            .context("binding the GCS UDP socket")?;
+            socket
+                .set_nonblocking(true)
+                .context("making the GCS socket non-blocking")?;
             Some(Udp { socket, peer })
         }
         None => None,
     };
 
-    std::fs::create_dir_all(&opts.out_dir).with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    std::fs::create_dir_all(&opts.out_dir)
+        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
     let mut links = vec!["companion"];
     if gcs_link.is_some() {
         links.push("gcs");
     }
-    let mut rec = if opts.record { Some(Recorder::create(&opts.out_dir.join("run.mcap"), &links)?) } else { None };
+    let mut rec = if opts.record {
+        Some(Recorder::create(&opts.out_dir.join("run.mcap"), &links)?)
+    } else {
+        None
+    };
     if let Some(r) = rec.as_mut() {
         write_world(r, &simu, log_ns(utc_start_s, SimTime::ZERO))?;
     }
@@ -235,8 +300,18 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     let dt_rec = SimDuration::from_rate_hz(s.run.record_rate_hz);
     let flush_every = SimDuration::from_millis(5000);
     let end = SimTime::from_secs_f64(s.run.duration_s);
-    let (mut next_ap, mut next_cp, mut next_rec, mut next_flush) = (SimTime::ZERO, SimTime::ZERO, SimTime::ZERO, SimTime::ZERO + flush_every);
-    let mut events: Vec<(f64, usize)> = s.events.iter().enumerate().map(|(i, e)| (e.at_s, i)).collect();
+    let (mut next_ap, mut next_cp, mut next_rec, mut next_flush) = (
+        SimTime::ZERO,
+        SimTime::ZERO,
+        SimTime::ZERO,
+        SimTime::ZERO + flush_every,
+    );
+    let mut events: Vec<(f64, usize)> = s
+        .events
+        .iter()
+        .enumerate()
+        .map(|(i, e)| (e.at_s, i))
+        .collect();
     events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut next_event = 0;
     let mut cpn_down_until: Option<SimTime> = None;
@@ -249,7 +324,10 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         sim_time_s: 0.0,
         wall_time_s: 0.0,
         home: [home.x, home.y, home.z],
-        waypoints: planned.iter().map(|w: &PlannedWaypoint| ([w.p_in_ned.x, w.p_in_ned.y, w.p_in_ned.z], f64::INFINITY)).collect(),
+        waypoints: planned
+            .iter()
+            .map(|w: &PlannedWaypoint| ([w.p_in_ned.x, w.p_in_ned.y, w.p_in_ned.z], f64::INFINITY))
+            .collect(),
         samples: Vec::new(),
         collisions: 0,
         ditched: false,
@@ -283,7 +361,11 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         while next_event < events.len() && SimTime::from_secs_f64(events[next_event].0) <= t {
             let e = &s.events[events[next_event].1];
             next_event += 1;
-            let until = if e.duration_s > 0.0 { SimTime::from_secs_f64(e.at_s + e.duration_s) } else { SimTime(u64::MAX) };
+            let until = if e.duration_s > 0.0 {
+                SimTime::from_secs_f64(e.at_s + e.duration_s)
+            } else {
+                SimTime(u64::MAX)
+            };
             let text = match e.kind.as_str() {
                 "link_loss" if e.link.as_deref() == Some("gcs") => {
                     gcs_down_until = Some(until);
@@ -321,7 +403,13 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                             }
                             u.peer = from;
                             let bytes = buf[..n].to_vec();
-                            record_frames(&mut rec, "gcs", "to_autopilot", log_ns(utc_start_s, t), &split_frames(&bytes))?;
+                            record_frames(
+                                &mut rec,
+                                "gcs",
+                                "to_autopilot",
+                                log_ns(utc_start_s, t),
+                                &split_frames(&bytes),
+                            )?;
                             ap.receive(l, &bytes, t);
                         }
                         Err(_) => break,
@@ -330,7 +418,13 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             }
             motors = ap.update(t, &truth);
             let out = ap.take_outgoing(cpn);
-            record_frames(&mut rec, "companion", "to_copilot", log_ns(utc_start_s, t), &out)?;
+            record_frames(
+                &mut rec,
+                "companion",
+                "to_copilot",
+                log_ns(utc_start_s, t),
+                &out,
+            )?;
             for f in out {
                 to_cp.send(t, f, cpn_down);
             }
@@ -346,7 +440,11 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             for e in ap.take_events() {
                 data.events.push((e.time.as_secs_f64(), e.text.clone()));
                 if let Some(r) = rec.as_mut() {
-                    r.write_json("/events", log_ns(utc_start_s, e.time), &json!({"source": "autopilot", "severity": e.severity, "text": e.text}))?;
+                    r.write_json(
+                        "/events",
+                        log_ns(utc_start_s, e.time),
+                        &json!({"source": "autopilot", "severity": e.severity, "text": e.text}),
+                    )?;
                 }
             }
             let st = ap.status();
@@ -380,14 +478,24 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             }
             copilot.update(t);
             let out = copilot.take_outgoing();
-            record_frames(&mut rec, "companion", "to_autopilot", log_ns(utc_start_s, t), &out)?;
+            record_frames(
+                &mut rec,
+                "companion",
+                "to_autopilot",
+                log_ns(utc_start_s, t),
+                &out,
+            )?;
             for f in out {
                 to_ap.send(t, f, cpn_down);
             }
             for (et, text) in copilot.take_events() {
                 data.events.push((et.as_secs_f64(), text.clone()));
                 if let Some(r) = rec.as_mut() {
-                    r.write_json("/events", log_ns(utc_start_s, et), &json!({"source": "copilot", "severity": 6, "text": text}))?;
+                    r.write_json(
+                        "/events",
+                        log_ns(utc_start_s, et),
+                        &json!({"source": "copilot", "severity": 6, "text": text}),
+                    )?;
                 }
             }
         }
@@ -444,11 +552,17 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             data.interrupted = true;
             break;
         }
-        if s.run.stop_when_landed && data.finished_at_s.is_some_and(|f| t.as_secs_f64() > f + 1.0) && !opts.realtime {
+        if s.run.stop_when_landed
+            && data
+                .finished_at_s
+                .is_some_and(|f| t.as_secs_f64() > f + 1.0)
+            && !opts.realtime
+        {
             break;
         }
         if opts.realtime {
-            let target = wall0 + std::time::Duration::from_secs_f64(t.as_secs_f64() / opts.speed.max(0.01));
+            let target =
+                wall0 + std::time::Duration::from_secs_f64(t.as_secs_f64() / opts.speed.max(0.01));
             let now = Instant::now();
             if target > now + std::time::Duration::from_millis(2) {
                 std::thread::sleep(target - now);
@@ -459,7 +573,12 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                 last_bar = Instant::now();
                 b.set_position((t.as_secs_f64() * 10.0) as u64);
                 let rtf = t.as_secs_f64() / wall0.elapsed().as_secs_f64().max(1e-9);
-                b.set_message(format!("{:.0}x real time, {}, {}", rtf, ap.status().mode.name(), state_name(copilot.state())));
+                b.set_message(format!(
+                    "{:.0}x real time, {}, {}",
+                    rtf,
+                    ap.status().mode.name(),
+                    state_name(copilot.state())
+                ));
             }
         }
     }
@@ -477,7 +596,9 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     data.items_reached = copilot.progress.reached.clone();
     data.battery_used_mah = truth.battery.consumed_mah;
     data.companion_frames = (to_ap.delivered, to_cp.delivered);
-    data.gcs_refused_signature = gcs_link.and_then(|l| ap.link_stats(l)).map_or(0, |s| s.refused_signature);
+    data.gcs_refused_signature = gcs_link
+        .and_then(|l| ap.link_stats(l))
+        .map_or(0, |s| s.refused_signature);
     if let Some(r) = rec {
         data.mcap_messages = r.messages;
         r.finish()?;
@@ -510,7 +631,9 @@ fn make_bar(opts: &RunOptions, duration_s: f64) -> Option<indicatif::ProgressBar
         return None;
     }
     let b = indicatif::ProgressBar::new((duration_s * 10.0) as u64);
-    if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:30} sim {pos:>6}/{len} ds  {msg}") {
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{bar:30} sim {pos:>6}/{len} ds  {msg}")
+    {
         b.set_style(style);
     }
     Some(b)

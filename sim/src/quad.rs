@@ -91,7 +91,10 @@ impl QuadParams {
         ];
         for (what, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(SimError::BadParameter { what: what.into(), why: format!("must be a positive number, got {v}") });
+                return Err(SimError::BadParameter {
+                    what: what.into(),
+                    why: format!("must be a positive number, got {v}"),
+                });
             }
         }
         if self.max_thrust_n() < self.mass_kg * 9.81 * 1.2 {
@@ -113,7 +116,12 @@ impl QuadParams {
     /// Motor positions in body FRD (x forward, y right), ArduCopter quad-X order.
     pub fn motor_positions_m(&self) -> [Vector3<f64>; 4] {
         let d = self.arm_length_m * std::f64::consts::FRAC_1_SQRT_2;
-        [Vector3::new(d, d, 0.0), Vector3::new(-d, -d, 0.0), Vector3::new(d, -d, 0.0), Vector3::new(-d, d, 0.0)]
+        [
+            Vector3::new(d, d, 0.0),
+            Vector3::new(-d, -d, 0.0),
+            Vector3::new(d, -d, 0.0),
+            Vector3::new(-d, d, 0.0),
+        ]
     }
     /// Spin direction per motor: +1 when the rotor's reaction torque is +z body (CCW seen
     /// from above turns the body CW, i.e. positive yaw in FRD).
@@ -143,11 +151,19 @@ pub struct Rotors {
 impl Rotors {
     /// Stopped rotors.
     pub fn new(_params: &QuadParams) -> Rotors {
-        Rotors { speed_rad_s: [0.0; 4] }
+        Rotors {
+            speed_rad_s: [0.0; 4],
+        }
     }
 
     /// Advances rotor speeds by `dt_s` towards the commands and returns the forces.
-    pub fn step(&mut self, p: &QuadParams, cmd: &MotorCommands, supply_v: f64, dt_s: f64) -> RotorOutput {
+    pub fn step(
+        &mut self,
+        p: &QuadParams,
+        cmd: &MotorCommands,
+        supply_v: f64,
+        dt_s: f64,
+    ) -> RotorOutput {
         let volt_scale = (supply_v / p.rated_voltage_v).clamp(0.0, 1.1);
         let alpha = 1.0 - (-dt_s / p.motor_time_constant_s).exp();
         let pos = p.motor_positions_m();
@@ -156,7 +172,11 @@ impl Rotors {
         let mut torque = Vector3::zeros();
         let mut shaft_power = 0.0;
         for i in 0..4 {
-            let u = if cmd.throttle[i].is_finite() { cmd.throttle[i].clamp(0.0, 1.0) } else { 0.0 };
+            let u = if cmd.throttle[i].is_finite() {
+                cmd.throttle[i].clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let target = u * p.max_rotor_speed_rad_s * volt_scale;
             self.speed_rad_s[i] += alpha * (target - self.speed_rad_s[i]);
             let w = self.speed_rad_s[i];

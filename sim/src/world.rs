@@ -130,14 +130,29 @@ impl World {
         for (index, shape) in spec.shapes.iter().enumerate() {
             let err = |why: String| WorldError { index, why };
             match shape {
-                Shape::Ground { half_size_m, material } => {
+                Shape::Ground {
+                    half_size_m,
+                    material,
+                } => {
                     if !(*half_size_m > 0.0) {
-                        return Err(err(format!("ground half_size_m must be positive, got {half_size_m}")));
+                        return Err(err(format!(
+                            "ground half_size_m must be positive, got {half_size_m}"
+                        )));
                     }
-                    let h = w.add_box(Vector3::new(0.0, 0.0, 1.0), Vector3::new(*half_size_m, *half_size_m, 1.0), 0.0, material);
+                    let h = w.add_box(
+                        Vector3::new(0.0, 0.0, 1.0),
+                        Vector3::new(*half_size_m, *half_size_m, 1.0),
+                        0.0,
+                        material,
+                    );
                     w.ground.push(h);
                 }
-                Shape::Box { center_neu_m, size_m, yaw_deg, material } => {
+                Shape::Box {
+                    center_neu_m,
+                    size_m,
+                    yaw_deg,
+                    material,
+                } => {
                     if size_m.iter().any(|s| !(*s > 0.0)) {
                         return Err(err(format!("box size_m must be positive, got {size_m:?}")));
                     }
@@ -145,9 +160,27 @@ impl World {
                     let he = Vector3::new(size_m[0], size_m[1], size_m[2]) / 2.0;
                     w.add_box(c, he, yaw_deg.to_radians(), material);
                 }
-                Shape::Building { center_ne_m, size_m, height_m, yaw_deg, wall_thickness_m, rooms, doors, material } => {
-                    w.add_building(*center_ne_m, *size_m, *height_m, yaw_deg.to_radians(), *wall_thickness_m, *rooms, doors, material)
-                        .map_err(err)?;
+                Shape::Building {
+                    center_ne_m,
+                    size_m,
+                    height_m,
+                    yaw_deg,
+                    wall_thickness_m,
+                    rooms,
+                    doors,
+                    material,
+                } => {
+                    w.add_building(
+                        *center_ne_m,
+                        *size_m,
+                        *height_m,
+                        yaw_deg.to_radians(),
+                        *wall_thickness_m,
+                        *rooms,
+                        doors,
+                        material,
+                    )
+                    .map_err(err)?;
                 }
                 Shape::Water { level_m } => {
                     w.water_level_z_m = Some(-level_m);
@@ -170,7 +203,13 @@ impl World {
         (self.materials.len() - 1) as u128
     }
 
-    fn add_box(&mut self, center: Vector3<f64>, half: Vector3<f64>, yaw_rad: f64, material: &str) -> ColliderHandle {
+    fn add_box(
+        &mut self,
+        center: Vector3<f64>,
+        half: Vector3<f64>,
+        yaw_rad: f64,
+        material: &str,
+    ) -> ColliderHandle {
         let m = self.material_index(material);
         let c = ColliderBuilder::cuboid(half.x as f32, half.y as f32, half.z as f32)
             .translation(crate::v3(center))
@@ -178,7 +217,12 @@ impl World {
             .friction(0.8)
             .user_data(m)
             .build();
-        self.boxes.push(PlacedBox { center_in_ned: center, half_extents_m: half, yaw_rad, material: material.to_string() });
+        self.boxes.push(PlacedBox {
+            center_in_ned: center,
+            half_extents_m: half,
+            yaw_rad,
+            material: material.to_string(),
+        });
         self.physics.colliders.insert(c)
     }
 
@@ -204,26 +248,51 @@ impl World {
             return Err("building rooms must be at least 1".into());
         }
         let (s, c) = yaw.sin_cos();
-        let to_world = |x: f64, y: f64, up: f64| Vector3::new(center_ne[0] + c * x - s * y, center_ne[1] + s * x + c * y, -up);
+        let to_world = |x: f64, y: f64, up: f64| {
+            Vector3::new(
+                center_ne[0] + c * x - s * y,
+                center_ne[1] + s * x + c * y,
+                -up,
+            )
+        };
         // A wall piece in the building frame: along x (axis 0) or y (axis 1).
         let mut pieces: Vec<(f64, f64, f64, f64, f64, f64)> = Vec::new(); // cx, cy, cz_up, hx, hy, hz
         let wall_height = height - t;
-        let wall = |along_x: bool, fixed: f64, from: f64, to: f64, gaps: &[(f64, f64, f64)], pieces: &mut Vec<_>| {
+        let wall = |along_x: bool,
+                    fixed: f64,
+                    from: f64,
+                    to: f64,
+                    gaps: &[(f64, f64, f64)],
+                    pieces: &mut Vec<_>| {
             // gaps: (centre, width, height) along the wall.
             let mut cuts: Vec<(f64, f64, f64)> = gaps.to_vec();
             cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
             let mut start = from;
-            let emit = |a: f64, b: f64, z0: f64, z1: f64, pieces: &mut Vec<(f64, f64, f64, f64, f64, f64)>| {
+            let emit = |a: f64,
+                        b: f64,
+                        z0: f64,
+                        z1: f64,
+                        pieces: &mut Vec<(f64, f64, f64, f64, f64, f64)>| {
                 if b - a > 1e-3 && z1 - z0 > 1e-3 {
                     let mid = (a + b) / 2.0;
-                    let (cx, cy, hx, hy) = if along_x { (mid, fixed, (b - a) / 2.0, t / 2.0) } else { (fixed, mid, t / 2.0, (b - a) / 2.0) };
+                    let (cx, cy, hx, hy) = if along_x {
+                        (mid, fixed, (b - a) / 2.0, t / 2.0)
+                    } else {
+                        (fixed, mid, t / 2.0, (b - a) / 2.0)
+                    };
                     pieces.push((cx, cy, (z0 + z1) / 2.0, hx, hy, (z1 - z0) / 2.0));
                 }
             };
             for (gc, gw, gh) in cuts {
                 let (a, b) = (gc - gw / 2.0, gc + gw / 2.0);
                 emit(start, a.max(start), 0.0, wall_height, pieces);
-                emit(a.max(from), b.min(to), gh.min(wall_height), wall_height, pieces);
+                emit(
+                    a.max(from),
+                    b.min(to),
+                    gh.min(wall_height),
+                    wall_height,
+                    pieces,
+                );
                 start = b.max(start);
             }
             emit(start, to, 0.0, wall_height, pieces);
@@ -231,8 +300,13 @@ impl World {
         let gaps_for = |name: &str, span: f64| -> Result<Vec<(f64, f64, f64)>, String> {
             let mut v = Vec::new();
             for d in doors.iter().filter(|d| d.wall == name) {
-                if !(d.width_m > 0.0 && d.height_m > 0.0) || d.offset_m.abs() + d.width_m / 2.0 > span / 2.0 - t {
-                    return Err(format!("door on the {name} wall (offset {} m, width {} m) does not fit the wall", d.offset_m, d.width_m));
+                if !(d.width_m > 0.0 && d.height_m > 0.0)
+                    || d.offset_m.abs() + d.width_m / 2.0 > span / 2.0 - t
+                {
+                    return Err(format!(
+                        "door on the {name} wall (offset {} m, width {} m) does not fit the wall",
+                        d.offset_m, d.width_m
+                    ));
                 }
                 v.push((d.offset_m, d.width_m, d.height_m));
             }
@@ -240,7 +314,10 @@ impl World {
         };
         for d in doors {
             if !["north", "south", "east", "west"].contains(&d.wall.as_str()) {
-                return Err(format!("door wall '{}' is not one of north, south, east, west", d.wall));
+                return Err(format!(
+                    "door wall '{}' is not one of north, south, east, west",
+                    d.wall
+                ));
             }
         }
         let (hl, hw) = (len / 2.0, wid / 2.0);
@@ -261,7 +338,12 @@ impl World {
         // Roof slab.
         pieces.push((0.0, 0.0, height - t / 2.0, hl, hw, t / 2.0));
         for (cx, cy, cz, hx, hy, hz) in pieces {
-            self.add_box(to_world(cx, cy, cz), Vector3::new(hx, hy, hz), yaw, material);
+            self.add_box(
+                to_world(cx, cy, cz),
+                Vector3::new(hx, hy, hz),
+                yaw,
+                material,
+            );
         }
         Ok(())
     }

@@ -1,12 +1,14 @@
 //! Helpers for sartwin's end-to-end tests: run a shipped scenario into a fresh folder and
 //! read back what it recorded.
 
-use scenarios::runner::{run, RunData, RunOptions};
+use scenarios::runner::{RunData, RunOptions, run};
 use std::path::PathBuf;
 
 /// The folder of one test's run under the target directory.
 pub fn run_dir(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/test-runs").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../target/test-runs")
+        .join(name)
 }
 
 /// A fresh, empty [`run_dir`].

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The project's one test command (README.md): Rust unit and end-to-end tests, then the
+# Python reference checks (pymavlink over UDP, pymap3d geodesy, the mcap reader) in a
+# virtual environment that this script creates on first use (.venv, from PyPI).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+cargo fmt --all -- --check
+cargo build --release --workspace --all-targets
+cargo test --release --workspace
+
+if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import pymavlink, pymap3d, mcap, pytest" 2>/dev/null; then
+  python3 -m venv .venv
+  .venv/bin/pip install --quiet --upgrade pip
+  .venv/bin/pip install --quiet -r tests/py/requirements.txt
+fi
+cd tests/py
+MAVLINK20=1 ../../.venv/bin/python -m pytest -q -p no:cacheprovider

@@ -10,7 +10,7 @@ use crate::control::{
 use crate::estimator::{NavSolution, StateEstimator};
 use crate::link::{Link, LinkConfig};
 use crate::mission::{self as mstore, Mission, Upload};
-use crate::params::Params;
+use crate::params::{Params, id};
 use mavlink::dialects::ardupilotmega::*;
 use msgs::geo::{Lla, LocalFrame};
 use msgs::mav::{COMP_ID_ONBOARD_COMPUTER, CopterMode, Frame};
@@ -84,6 +84,7 @@ enum NavCmd {
         z: f64,
     },
     Waypoint {
+        origin: Vector3<f64>,
         p: Vector3<f64>,
         hold_s: f64,
         accept_m: f64,
@@ -153,6 +154,7 @@ pub struct Autopilot {
     att: AttitudeController,
     rate: RateController,
     thrust: f64,
+    v_shaped: Vector3<f64>,
     rc: Rc,
     gcs_last_hb: Option<SimTime>,
     cpn_last_hb: Option<SimTime>,
@@ -207,6 +209,7 @@ impl Autopilot {
             att: AttitudeController,
             rate: RateController::default(),
             thrust: 0.0,
+            v_shaped: Vector3::zeros(),
             rc: Rc {
                 ch: [1500, 1500, 1000, 1500],
                 at: None,
@@ -243,7 +246,7 @@ impl Autopilot {
 
     /// This vehicle's system id.
     pub fn sysid(&self) -> u8 {
-        self.params.get("SYSID_THISMAV") as u8
+        self.params.at(id::SYSID_THISMAV) as u8
     }
 
     /// Takes the frames queued for a link's transport.
@@ -368,7 +371,7 @@ impl Autopilot {
         let now = self.now;
         match msg {
             MavMessage::HEARTBEAT(_) => {
-                if sysid as f32 == self.params.get("SYSID_MYGCS") {
+                if sysid as f32 == self.params.at(id::SYSID_MYGCS) {
                     self.gcs_last_hb = Some(now);
                     if self.fs_gcs {
                         self.fs_gcs = false;
@@ -676,7 +679,7 @@ impl Autopilot {
     }
 
     fn arming_check(&self) -> Result<(), String> {
-        if self.params.get("ARMING_CHECK") < 0.5 {
+        if self.params.at(id::ARMING_CHECK) < 0.5 {
             return Ok(());
         }
         let Some(nav) = self.nav else {
@@ -697,19 +700,19 @@ impl Autopilot {
             return Err("Arm: Throttle too high".into());
         }
         let b = &self.truth_battery;
-        let low_v = self.params.get("BATT_LOW_VOLT") as f64;
+        let low_v = self.params.at(id::BATT_LOW_VOLT) as f64;
         if low_v > 0.0 && b.voltage_v > 0.0 && b.voltage_v < low_v {
             return Err(format!(
                 "PreArm: Battery 1 low voltage {:.1} V",
                 b.voltage_v
             ));
         }
-        let low_mah = self.params.get("BATT_LOW_MAH") as f64;
-        let cap = self.params.get("BATT_CAPACITY") as f64;
+        let low_mah = self.params.at(id::BATT_LOW_MAH) as f64;
+        let cap = self.params.at(id::BATT_CAPACITY) as f64;
         if low_mah > 0.0 && cap - b.consumed_mah < low_mah {
             return Err("PreArm: Battery 1 below minimum capacity".into());
         }
-        if self.params.get("FENCE_ENABLE") > 0.5
+        if self.params.at(id::FENCE_ENABLE) > 0.5
             && self.fence_breach_of(&nav.p_in_ned, &nav.p_in_ned).is_some()
         {
             return Err("PreArm: Vehicle breaching fence".into());
@@ -1086,12 +1089,13 @@ impl Autopilot {
                     NavCmd::Takeoff { z: self.hold_p.z }
                 }
                 mi::CMD_NAV_WAYPOINT => NavCmd::Waypoint {
+                    origin: self.hold_p,
                     p: pos,
                     hold_s: it.params[0].max(0.0) as f64,
                     accept_m: if it.params[1] > 0.0 {
                         it.params[1] as f64
                     } else {
-                        self.params.get("WPNAV_RADIUS") as f64 / 100.0
+                        self.params.at(id::WPNAV_RADIUS) as f64 / 100.0
                     },
                     arrived: None,
                 },
@@ -1233,7 +1237,7 @@ impl Autopilot {
     // ------------------------------------------------------------------ the loop
 
     fn rc_active(&self) -> bool {
-        let timeout = self.params.get("RC_OVERRIDE_TIME") as f64;
+        let timeout = self.params.at(id::RC_OVERRIDE_TIME) as f64;
         match self.rc.at {
             Some(at) => timeout < 0.0 || self.now.since(at).as_secs_f64() < timeout,
             None => false,
@@ -1263,7 +1267,7 @@ impl Autopilot {
 
     fn wp_speed(&self) -> f64 {
         self.speed_override_mps
-            .unwrap_or(self.params.get("WPNAV_SPEED") as f64 / 100.0)
+            .unwrap_or(self.params.at(id::WPNAV_SPEED) as f64 / 100.0)
     }
 
     /// Velocity target to reach `target` (NED) with the waypoint speed limits.
@@ -1272,20 +1276,66 @@ impl Autopilot {
         let e = target - nav.p_in_ned;
         let exy = Vector3::new(e.x, e.y, 0.0);
         let d = exy.norm();
-        let accel = p.get("WPNAV_ACCEL") as f64 / 100.0;
+        let accel = p.at(id::WPNAV_ACCEL) as f64 / 100.0;
         let vxy = if d > 1e-6 {
-            exy / d * sqrt_controller(d, p.get("PSC_POSXY_P") as f64, accel).min(max_xy)
+            exy / d * sqrt_controller(d, p.at(id::PSC_POSXY_P) as f64, accel).min(max_xy)
         } else {
             Vector3::zeros()
         };
-        let up = p.get("WPNAV_SPEED_UP") as f64 / 100.0;
-        let dn = p.get("WPNAV_SPEED_DN") as f64 / 100.0;
-        let vz = sqrt_controller(e.z, p.get("PSC_POSZ_P") as f64, 2.5).clamp(-up, dn);
+        let up = p.at(id::WPNAV_SPEED_UP) as f64 / 100.0;
+        let dn = p.at(id::WPNAV_SPEED_DN) as f64 / 100.0;
+        let vz = sqrt_controller(e.z, p.at(id::PSC_POSZ_P) as f64, 2.5).clamp(-up, dn);
         Vector3::new(vxy.x, vxy.y, vz)
     }
 
+    /// Velocity target along the straight leg `origin -> dest` (ArduPilot's WPNAV keeps to the
+    /// line between waypoints): an along-track speed that decelerates into `dest` at
+    /// WPNAV_ACCEL, plus a correction towards the closest point of the line.
+    fn track_to_vel(
+        &self,
+        nav: &NavSolution,
+        origin: &Vector3<f64>,
+        dest: &Vector3<f64>,
+        max_xy: f64,
+    ) -> Vector3<f64> {
+        let seg = dest - origin;
+        let len = seg.norm();
+        if len < 0.5 {
+            return self.pos_to_vel(nav, dest, max_xy);
+        }
+        let u = seg / len;
+        let along = (nav.p_in_ned - origin).dot(&u).clamp(0.0, len);
+        let closest = origin + u * along;
+        let p = &self.params;
+        let accel = p.at(id::WPNAV_ACCEL) as f64 / 100.0;
+        let up = p.at(id::WPNAV_SPEED_UP) as f64 / 100.0;
+        let dn = p.at(id::WPNAV_SPEED_DN) as f64 / 100.0;
+        // Largest along-track speed that respects the horizontal and vertical limits.
+        let uxy = u.xy().norm();
+        let mut vmax = if uxy > 1e-6 {
+            max_xy / uxy
+        } else {
+            f64::INFINITY
+        };
+        if u.z > 1e-6 {
+            vmax = vmax.min(dn / u.z);
+        } else if u.z < -1e-6 {
+            vmax = vmax.min(up / -u.z);
+        }
+        let remaining = (dest - nav.p_in_ned).dot(&u).max(0.0);
+        let speed = sqrt_controller(remaining, p.at(id::PSC_POSXY_P) as f64, accel).min(vmax);
+        let cross = self.pos_to_vel(nav, &closest, max_xy);
+        // The cross-track part only corrects sideways: drop its component along the track.
+        let cross = cross - u * cross.dot(&u);
+        let mut v = u * speed + cross;
+        if remaining < 0.5 {
+            v = self.pos_to_vel(nav, dest, max_xy);
+        }
+        v
+    }
+
     fn face(&mut self, nav: &NavSolution, target: &Vector3<f64>) {
-        if self.params.get("WP_YAW_BEHAVIOR") < 0.5 {
+        if self.params.at(id::WP_YAW_BEHAVIOR) < 0.5 {
             return;
         }
         let d = target - nav.p_in_ned;
@@ -1298,14 +1348,14 @@ impl Autopilot {
         let p = &self.params;
         let home_z = self.home.map_or(nav.p_in_ned.z, |h| h.z);
         let alt = home_z - nav.p_in_ned.z;
-        let high = match p.get("LAND_SPEED_HIGH") {
+        let high = match p.at(id::LAND_SPEED_HIGH) {
             v if v > 0.0 => v as f64 / 100.0,
-            _ => p.get("WPNAV_SPEED_DN") as f64 / 100.0,
+            _ => p.at(id::WPNAV_SPEED_DN) as f64 / 100.0,
         };
-        if alt > p.get("LAND_ALT_LOW") as f64 / 100.0 {
+        if alt > p.at(id::LAND_ALT_LOW) as f64 / 100.0 {
             high
         } else {
-            p.get("LAND_SPEED") as f64 / 100.0
+            p.at(id::LAND_SPEED) as f64 / 100.0
         }
     }
 
@@ -1388,10 +1438,10 @@ impl Autopilot {
     fn check_failsafes(&mut self, nav: &NavSolution) {
         let now = self.now;
         // GCS link.
-        let gcs_en = self.params.get("FS_GCS_ENABLE");
+        let gcs_en = self.params.at(id::FS_GCS_ENABLE);
         if gcs_en > 0.0 && !self.fs_gcs {
             if let Some(last) = self.gcs_last_hb {
-                if now.since(last).as_secs_f64() > self.params.get("FS_GCS_TIMEOUT") as f64
+                if now.since(last).as_secs_f64() > self.params.at(id::FS_GCS_TIMEOUT) as f64
                     && self.armed
                     && !self.landed
                 {
@@ -1405,10 +1455,10 @@ impl Autopilot {
             }
         }
         // Companion link.
-        let cpn_en = self.params.get("FS_CPN_ENABLE");
+        let cpn_en = self.params.at(id::FS_CPN_ENABLE);
         if cpn_en > 0.0 && !self.fs_cpn {
             if let Some(last) = self.cpn_last_hb {
-                if now.since(last).as_secs_f64() > self.params.get("FS_CPN_TIMEOUT") as f64
+                if now.since(last).as_secs_f64() > self.params.at(id::FS_CPN_TIMEOUT) as f64
                     && self.armed
                     && !self.landed
                 {
@@ -1423,9 +1473,9 @@ impl Autopilot {
         }
         // Battery.
         let b = self.truth_battery;
-        let cap = self.params.get("BATT_CAPACITY") as f64;
+        let cap = self.params.at(id::BATT_CAPACITY) as f64;
         let remaining_mah = cap - b.consumed_mah;
-        let timer = self.params.get("BATT_LOW_TIMER") as f64;
+        let timer = self.params.at(id::BATT_LOW_TIMER) as f64;
         let below = |v: f32, since: &mut Option<SimTime>| -> bool {
             if v > 0.0 && b.voltage_v < v as f64 {
                 let s = *since.get_or_insert(now);
@@ -1435,10 +1485,10 @@ impl Autopilot {
                 false
             }
         };
-        let crit_v = below(self.params.get("BATT_CRT_VOLT"), &mut self.batt_crit_since);
-        let low_v = below(self.params.get("BATT_LOW_VOLT"), &mut self.batt_low_since);
-        let crit_mah = self.params.get("BATT_CRT_MAH");
-        let low_mah = self.params.get("BATT_LOW_MAH");
+        let crit_v = below(self.params.at(id::BATT_CRT_VOLT), &mut self.batt_crit_since);
+        let low_v = below(self.params.at(id::BATT_LOW_VOLT), &mut self.batt_low_since);
+        let crit_mah = self.params.at(id::BATT_CRT_MAH);
+        let low_mah = self.params.at(id::BATT_LOW_MAH);
         if !self.fs_batt_crit
             && (crit_v || (crit_mah > 0.0 && remaining_mah < crit_mah as f64))
             && self.armed
@@ -1452,7 +1502,7 @@ impl Autopilot {
                     b.voltage_v, b.consumed_mah
                 ),
             );
-            match self.params.get("BATT_FS_CRT_ACT") as i32 {
+            match self.params.at(id::BATT_FS_CRT_ACT) as i32 {
                 1 => self.failsafe_action(5.0, "battery critical"),
                 2 => self.failsafe_action(1.0, "battery critical"),
                 _ => {}
@@ -1469,14 +1519,14 @@ impl Autopilot {
                     b.voltage_v, b.consumed_mah
                 ),
             );
-            match self.params.get("BATT_FS_LOW_ACT") as i32 {
+            match self.params.at(id::BATT_FS_LOW_ACT) as i32 {
                 1 => self.failsafe_action(5.0, "battery low"),
                 2 => self.failsafe_action(1.0, "battery low"),
                 _ => {}
             }
         }
         // Fence.
-        if self.params.get("FENCE_ENABLE") > 0.5 && self.armed && !self.landed {
+        if self.params.at(id::FENCE_ENABLE) > 0.5 && self.armed && !self.landed {
             if let Some(home) = self.home {
                 if let Some(why) = self.fence_breach_of(&nav.p_in_ned, &home) {
                     if !self.fence_breached {
@@ -1485,7 +1535,7 @@ impl Autopilot {
                             MavSeverity::MAV_SEVERITY_CRITICAL,
                             format!("Fence breached: {why}"),
                         );
-                        match self.params.get("FENCE_ACTION") as i32 {
+                        match self.params.at(id::FENCE_ACTION) as i32 {
                             1 if self.mode != CopterMode::Rtl => {
                                 self.set_mode(CopterMode::Rtl, "fence");
                             }
@@ -1504,12 +1554,12 @@ impl Autopilot {
     }
 
     fn fence_breach_of(&self, p: &Vector3<f64>, home: &Vector3<f64>) -> Option<&'static str> {
-        let ft = self.params.get("FENCE_TYPE") as i32;
+        let ft = self.params.at(id::FENCE_TYPE) as i32;
         let d = (p - home).xy().norm();
-        if ft & 2 != 0 && d > self.params.get("FENCE_RADIUS") as f64 {
+        if ft & 2 != 0 && d > self.params.at(id::FENCE_RADIUS) as f64 {
             return Some("circle");
         }
-        if ft & 1 != 0 && home.z - p.z > self.params.get("FENCE_ALT_MAX") as f64 {
+        if ft & 1 != 0 && home.z - p.z > self.params.at(id::FENCE_ALT_MAX) as f64 {
             return Some("ceiling");
         }
         None
@@ -1522,12 +1572,12 @@ impl Autopilot {
         let sticks = self.sticks();
         let mut yaw_rate_cmd = 0.0;
         let mut landing = false;
-        let pilot_up = p.get("PILOT_SPEED_UP") as f64 / 100.0;
-        let pilot_dn = match p.get("PILOT_SPEED_DN") {
+        let pilot_up = p.at(id::PILOT_SPEED_UP) as f64 / 100.0;
+        let pilot_dn = match p.at(id::PILOT_SPEED_DN) {
             v if v > 0.0 => v as f64 / 100.0,
             _ => pilot_up,
         };
-        let angle_max = (p.get("ANGLE_MAX") as f64 / 100.0).to_radians();
+        let angle_max = (p.at(id::ANGLE_MAX) as f64 / 100.0).to_radians();
         // Either a velocity target for the cascade or a direct attitude + throttle (STABILIZE).
         let mut v_target: Option<Vector3<f64>> = None;
         let mut manual: Option<(UnitQuaternion<f64>, f64)> = None;
@@ -1542,7 +1592,7 @@ impl Autopilot {
                 let q = UnitQuaternion::from_euler_angles(roll, pitch, self.yaw_target);
                 if self.mode == CopterMode::Stabilize {
                     // Throttle curve: mid stick = hover.
-                    let hover = p.get("MOT_THST_HOVER") as f64;
+                    let hover = p.at(id::MOT_THST_HOVER) as f64;
                     let t = if sticks.2 < 0.5 {
                         sticks.2 * 2.0 * hover
                     } else {
@@ -1563,7 +1613,7 @@ impl Autopilot {
                         dt_s,
                         self.landed,
                     );
-                    let hover = p.get("MOT_THST_HOVER") as f64;
+                    let hover = p.at(id::MOT_THST_HOVER) as f64;
                     let (_, t) = accel_to_attitude(
                         &p,
                         &Vector3::new(0.0, 0.0, a.z),
@@ -1581,7 +1631,7 @@ impl Autopilot {
             CopterMode::Loiter => {
                 yaw_rate_cmd = sticks.3 * 90f64.to_radians();
                 self.yaw_target = wrap(self.yaw_target + yaw_rate_cmd * dt_s);
-                let lspeed = p.get("LOIT_SPEED") as f64 / 100.0;
+                let lspeed = p.at(id::LOIT_SPEED) as f64 / 100.0;
                 let (c, s) = (yaw_now.cos(), yaw_now.sin());
                 let fwd = sticks.1 * -lspeed;
                 let right = sticks.0 * lspeed;
@@ -1651,11 +1701,27 @@ impl Autopilot {
         }
 
         // Cascade to attitude and thrust.
-        let hover = p.get("MOT_THST_HOVER") as f64;
+        let hover = p.at(id::MOT_THST_HOVER) as f64;
         let (q_target, thrust) = match manual {
             Some(m) => m,
             None => {
-                let v = v_target.unwrap_or_default();
+                // Shape the velocity target: change it no faster than WPNAV_ACCEL
+                // horizontally and 2.5 m/s^2 vertically, so speed steps do not overshoot.
+                let v_cmd = v_target.unwrap_or_default();
+                let a_xy = p.at(id::WPNAV_ACCEL) as f64 / 100.0 * 2.0;
+                let mut dv = v_cmd - self.v_shaped;
+                let dxy = dv.xy().norm();
+                if dxy > a_xy * dt_s {
+                    let k = a_xy * dt_s / dxy;
+                    dv.x *= k;
+                    dv.y *= k;
+                }
+                dv.z = dv.z.clamp(-2.5 * dt_s, 2.5 * dt_s);
+                self.v_shaped += dv;
+                if self.landed {
+                    self.v_shaped = nav.v_in_ned;
+                }
+                let v = self.v_shaped;
                 let a = self.vel.update(&p, &v, &nav.v_in_ned, dt_s, self.landed);
                 accel_to_attitude(&p, &a, self.yaw_target, hover, g)
             }
@@ -1711,14 +1777,14 @@ impl Autopilot {
             self.vel.reset();
             self.rate.reset();
             self.idle_landed_s += dt_s;
-            let delay = p.get("DISARM_DELAY") as f64;
+            let delay = p.at(id::DISARM_DELAY) as f64;
             if delay > 0.0 && self.idle_landed_s > delay {
                 self.armed = false;
                 self.say(MavSeverity::MAV_SEVERITY_INFO, "Disarming motors (auto)");
                 return MotorCommands::default();
             }
             self.thrust = 0.0;
-            let spin = p.get("MOT_SPIN_ARM") as f64;
+            let spin = p.at(id::MOT_SPIN_ARM) as f64;
             // Allow lift-off: pass the demanded thrust once it rises above idle.
             if thrust <= 0.9 * hover
                 || (matches!(self.mode, CopterMode::AltHold | CopterMode::Loiter)
@@ -1748,7 +1814,7 @@ impl Autopilot {
             .rate
             .update(&p, &w_target, &nav.omega_in_body_rad_s, dt_s, self.landed);
         MotorCommands {
-            throttle: mix_quad_x(thrust, &out, p.get("MOT_SPIN_MIN") as f64),
+            throttle: mix_quad_x(thrust, &out, p.at(id::MOT_SPIN_MIN) as f64),
         }
     }
 
@@ -1773,6 +1839,7 @@ impl Autopilot {
                 (self.pos_to_vel(nav, &t, max_xy), false)
             }
             NavCmd::Waypoint {
+                origin,
                 p: t,
                 hold_s,
                 accept_m,
@@ -1787,6 +1854,7 @@ impl Autopilot {
                             self.item_reached();
                         } else {
                             self.nav_cmd = NavCmd::Waypoint {
+                                origin,
                                 p: t,
                                 hold_s,
                                 accept_m,
@@ -1797,7 +1865,12 @@ impl Autopilot {
                     Some(at) if now.since(at).as_secs_f64() >= hold_s => self.item_reached(),
                     _ => {}
                 }
-                (self.pos_to_vel(nav, &t, max_xy), false)
+                let v = if arrived.is_some() {
+                    self.pos_to_vel(nav, &t, max_xy)
+                } else {
+                    self.track_to_vel(nav, &origin, &t, max_xy)
+                };
+                (v, false)
             }
             NavCmd::LoiterTime {
                 p: t,
@@ -1808,7 +1881,7 @@ impl Autopilot {
                 self.hold_p = t;
                 let d = (t - nav.p_in_ned).norm();
                 match arrived {
-                    None if d <= p.get("WPNAV_RADIUS") as f64 / 100.0 => {
+                    None if d <= p.at(id::WPNAV_RADIUS) as f64 / 100.0 => {
                         self.nav_cmd = NavCmd::LoiterTime {
                             p: t,
                             time_s,
@@ -1836,8 +1909,8 @@ impl Autopilot {
                 (v, true)
             }
             NavCmd::Rtl(phase) => {
-                let rtl_alt = p.get("RTL_ALT") as f64 / 100.0;
-                let speed = match p.get("RTL_SPEED") {
+                let rtl_alt = p.at(id::RTL_ALT) as f64 / 100.0;
+                let speed = match p.at(id::RTL_SPEED) {
                     v if v > 0.0 => v as f64 / 100.0,
                     _ => max_xy,
                 };
@@ -1861,9 +1934,9 @@ impl Autopilot {
                     }
                     RtlPhase::Loiter(since) => {
                         let t = Vector3::new(home.x, home.y, self.hold_p.z);
-                        if now.since(since).as_secs_f64() * 1000.0 >= p.get("RTL_LOIT_TIME") as f64
+                        if now.since(since).as_secs_f64() * 1000.0 >= p.at(id::RTL_LOIT_TIME) as f64
                         {
-                            self.nav_cmd = NavCmd::Rtl(if p.get("RTL_ALT_FINAL") > 0.0 {
+                            self.nav_cmd = NavCmd::Rtl(if p.at(id::RTL_ALT_FINAL) > 0.0 {
                                 RtlPhase::Descend
                             } else {
                                 RtlPhase::Land
@@ -1875,7 +1948,7 @@ impl Autopilot {
                         let t = Vector3::new(
                             home.x,
                             home.y,
-                            home.z - p.get("RTL_ALT_FINAL") as f64 / 100.0,
+                            home.z - p.at(id::RTL_ALT_FINAL) as f64 / 100.0,
                         );
                         (self.pos_to_vel(nav, &t, speed), false)
                     }
@@ -2006,7 +2079,7 @@ impl Autopilot {
         let hdg_deg = wrap_360(yaw.to_degrees());
         let gs = nav.v_in_ned.xy().norm();
         let b = self.truth_battery;
-        let cap = self.params.get("BATT_CAPACITY") as f64;
+        let cap = self.params.at(id::BATT_CAPACITY) as f64;
         let remaining = if cap > 0.0 {
             ((1.0 - b.consumed_mah / cap) * 100.0).clamp(0.0, 100.0) as i8
         } else {

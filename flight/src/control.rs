@@ -3,7 +3,7 @@
 //! with a pure `update`; gains come from the parameter store each call, so a PARAM_SET
 //! takes effect at once.
 
-use crate::params::Params;
+use crate::params::{Params, id};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 /// ArduPilot's square-root controller: proportional near the target, constant-deceleration
@@ -46,17 +46,21 @@ impl VelocityController {
     ) -> Vector3<f64> {
         let e = v_target - v;
         let exy = Vector3::new(e.x, e.y, 0.0);
-        if !freeze_integrators {
-            self.integ_xy += exy * p.get("PSC_VELXY_I") as f64 * dt_s;
+        // Integrate only small errors (steady disturbances such as drag and wind), not the
+        // transients of a speed change: a simple anti-windup.
+        if !freeze_integrators && exy.norm() < 1.0 {
+            self.integ_xy += exy * p.at(id::PSC_VELXY_I) as f64 * dt_s;
             let n = self.integ_xy.norm();
             if n > 3.0 {
                 self.integ_xy *= 3.0 / n;
             }
-            self.integ_z =
-                (self.integ_z + e.z * p.get("PSC_VELZ_I") as f64 * dt_s).clamp(-4.0, 4.0);
         }
-        let axy = exy * p.get("PSC_VELXY_P") as f64 + self.integ_xy;
-        let az = e.z * p.get("PSC_VELZ_P") as f64 + self.integ_z;
+        if !freeze_integrators && e.z.abs() < 1.0 {
+            self.integ_z =
+                (self.integ_z + e.z * p.at(id::PSC_VELZ_I) as f64 * dt_s).clamp(-4.0, 4.0);
+        }
+        let axy = exy * p.at(id::PSC_VELXY_P) as f64 + self.integ_xy;
+        let az = e.z * p.at(id::PSC_VELZ_P) as f64 + self.integ_z;
         Vector3::new(axy.x, axy.y, az)
     }
 }
@@ -70,7 +74,7 @@ pub fn accel_to_attitude(
     hover: f64,
     g: f64,
 ) -> (UnitQuaternion<f64>, f64) {
-    let angle_max = (p.get("ANGLE_MAX") as f64 / 100.0).to_radians();
+    let angle_max = (p.at(id::ANGLE_MAX) as f64 / 100.0).to_radians();
     // Specific force the thrust must produce: a - g (NED, gravity +z).
     let mut fz = accel_in_ned.z - g;
     fz = fz.min(-0.2 * g); // never ask for less than 0.2 g up
@@ -102,12 +106,28 @@ impl AttitudeController {
         q_target: &UnitQuaternion<f64>,
         yaw_rate_ff: f64,
     ) -> Vector3<f64> {
-        let q_err = q.inverse() * q_target;
-        let e = q_err.scaled_axis();
+        // Thrust-vector first, then heading (as ArduCopter's attitude controller does): the
+        // tilt error is the rotation taking the body z axis onto the target's, and only what
+        // remains is yaw. A slow yaw then never tilts the thrust the wrong way.
+        let z_body = q * Vector3::z();
+        let z_target = q_target * Vector3::z();
+        let axis = z_body.cross(&z_target);
+        let angle = z_body.dot(&z_target).clamp(-1.0, 1.0).acos();
+        let tilt = if axis.norm() > 1e-9 {
+            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle)
+        } else {
+            UnitQuaternion::identity()
+        };
+        let tilt_in_body = q.inverse() * (tilt.scaled_axis());
+        let rest = (tilt * q).inverse() * q_target;
+        let yaw_err = 2.0 * rest.k.atan2(rest.w);
+        let yaw_err = (yaw_err + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+            - std::f64::consts::PI;
+        let e = Vector3::new(tilt_in_body.x, tilt_in_body.y, yaw_err);
         let mut w = Vector3::new(
-            e.x * p.get("ATC_ANG_RLL_P") as f64,
-            e.y * p.get("ATC_ANG_PIT_P") as f64,
-            e.z * p.get("ATC_ANG_YAW_P") as f64,
+            e.x * p.at(id::ATC_ANG_RLL_P) as f64,
+            e.y * p.at(id::ATC_ANG_PIT_P) as f64,
+            e.z * p.at(id::ATC_ANG_YAW_P) as f64,
         );
         // Yaw feed-forward expressed in body axes.
         w += q.inverse() * Vector3::new(0.0, 0.0, yaw_rate_ff);
@@ -145,18 +165,18 @@ impl RateController {
     ) -> Vector3<f64> {
         let e = w_target - w;
         let kp = Vector3::new(
-            p.get("ATC_RAT_RLL_P") as f64,
-            p.get("ATC_RAT_PIT_P") as f64,
-            p.get("ATC_RAT_YAW_P") as f64,
+            p.at(id::ATC_RAT_RLL_P) as f64,
+            p.at(id::ATC_RAT_PIT_P) as f64,
+            p.at(id::ATC_RAT_YAW_P) as f64,
         );
         let ki = Vector3::new(
-            p.get("ATC_RAT_RLL_I") as f64,
-            p.get("ATC_RAT_PIT_I") as f64,
-            p.get("ATC_RAT_YAW_I") as f64,
+            p.at(id::ATC_RAT_RLL_I) as f64,
+            p.at(id::ATC_RAT_PIT_I) as f64,
+            p.at(id::ATC_RAT_YAW_I) as f64,
         );
         let kd = Vector3::new(
-            p.get("ATC_RAT_RLL_D") as f64,
-            p.get("ATC_RAT_PIT_D") as f64,
+            p.at(id::ATC_RAT_RLL_D) as f64,
+            p.at(id::ATC_RAT_PIT_D) as f64,
             0.0,
         );
         if !freeze {

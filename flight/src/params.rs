@@ -485,6 +485,70 @@ pub const DEFS: &[ParamDef] = &[
     ),
 ];
 
+/// Indices into [`DEFS`] for fast access in the control loop (checked by a test).
+#[allow(missing_docs)]
+pub mod id {
+    pub const ANGLE_MAX: usize = 0;
+    pub const ARMING_CHECK: usize = 1;
+    pub const ATC_ANG_PIT_P: usize = 2;
+    pub const ATC_ANG_RLL_P: usize = 3;
+    pub const ATC_ANG_YAW_P: usize = 4;
+    pub const ATC_RAT_PIT_D: usize = 5;
+    pub const ATC_RAT_PIT_I: usize = 6;
+    pub const ATC_RAT_PIT_P: usize = 7;
+    pub const ATC_RAT_RLL_D: usize = 8;
+    pub const ATC_RAT_RLL_I: usize = 9;
+    pub const ATC_RAT_RLL_P: usize = 10;
+    pub const ATC_RAT_YAW_I: usize = 11;
+    pub const ATC_RAT_YAW_P: usize = 12;
+    pub const BATT_CAPACITY: usize = 13;
+    pub const BATT_CRT_MAH: usize = 14;
+    pub const BATT_CRT_VOLT: usize = 15;
+    pub const BATT_FS_CRT_ACT: usize = 16;
+    pub const BATT_FS_LOW_ACT: usize = 17;
+    pub const BATT_LOW_MAH: usize = 18;
+    pub const BATT_LOW_TIMER: usize = 19;
+    pub const BATT_LOW_VOLT: usize = 20;
+    pub const DISARM_DELAY: usize = 21;
+    pub const FENCE_ACTION: usize = 22;
+    pub const FENCE_ALT_MAX: usize = 23;
+    pub const FENCE_ENABLE: usize = 24;
+    pub const FENCE_RADIUS: usize = 25;
+    pub const FENCE_TYPE: usize = 26;
+    pub const FS_CPN_ENABLE: usize = 27;
+    pub const FS_CPN_TIMEOUT: usize = 28;
+    pub const FS_GCS_ENABLE: usize = 29;
+    pub const FS_GCS_TIMEOUT: usize = 30;
+    pub const LAND_ALT_LOW: usize = 31;
+    pub const LAND_SPEED: usize = 32;
+    pub const LAND_SPEED_HIGH: usize = 33;
+    pub const LOIT_SPEED: usize = 34;
+    pub const MOT_SPIN_ARM: usize = 35;
+    pub const MOT_SPIN_MIN: usize = 36;
+    pub const MOT_THST_HOVER: usize = 37;
+    pub const PILOT_SPEED_DN: usize = 38;
+    pub const PILOT_SPEED_UP: usize = 39;
+    pub const PSC_POSXY_P: usize = 40;
+    pub const PSC_POSZ_P: usize = 41;
+    pub const PSC_VELXY_I: usize = 42;
+    pub const PSC_VELXY_P: usize = 43;
+    pub const PSC_VELZ_I: usize = 44;
+    pub const PSC_VELZ_P: usize = 45;
+    pub const RC_OVERRIDE_TIME: usize = 46;
+    pub const RTL_ALT: usize = 47;
+    pub const RTL_ALT_FINAL: usize = 48;
+    pub const RTL_LOIT_TIME: usize = 49;
+    pub const RTL_SPEED: usize = 50;
+    pub const SYSID_MYGCS: usize = 51;
+    pub const SYSID_THISMAV: usize = 52;
+    pub const WPNAV_ACCEL: usize = 53;
+    pub const WPNAV_RADIUS: usize = 54;
+    pub const WPNAV_SPEED: usize = 55;
+    pub const WPNAV_SPEED_DN: usize = 56;
+    pub const WPNAV_SPEED_UP: usize = 57;
+    pub const WP_YAW_BEHAVIOR: usize = 58;
+}
+
 /// Why a parameter could not be set.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
@@ -540,6 +604,11 @@ impl Params {
             None => panic!("parameter {name} is not defined"),
         }
     }
+    /// Value by index (see [`id`]); the fast path of the control loop.
+    #[inline]
+    pub fn at(&self, i: usize) -> f32 {
+        self.values[i]
+    }
     /// Value and definition by index.
     pub fn by_index(&self, i: usize) -> Option<(&'static ParamDef, f32)> {
         DEFS.get(i).map(|d| (d, self.values[i]))
@@ -591,6 +660,14 @@ mod tests {
                 d.name
             );
         }
+    }
+
+    #[test]
+    fn ids_match_definitions() {
+        assert_eq!(DEFS[id::WPNAV_SPEED].name, "WPNAV_SPEED");
+        assert_eq!(DEFS[id::ANGLE_MAX].name, "ANGLE_MAX");
+        assert_eq!(DEFS[id::WP_YAW_BEHAVIOR].name, "WP_YAW_BEHAVIOR");
+        assert_eq!(id::WP_YAW_BEHAVIOR, DEFS.len() - 1);
     }
 
     #[test]

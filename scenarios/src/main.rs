@@ -233,6 +233,16 @@ fn bench(runs: u32, name: &str) -> anyhow::Result<()> {
         total_sim += d.sim_time_s;
         total_wall += d.wall_time_s;
     }
+    // The same loop without recording, to show what the MCAP writer costs.
+    let mut opts = runner::RunOptions::headless(dir.clone());
+    opts.plots = false;
+    opts.record = false;
+    let d = runner::run(&s, &opts)?;
+    println!(
+        "without recording: {:.0}x real time ({:.2} ms per simulated second)",
+        d.sim_time_s / d.wall_time_s,
+        d.wall_time_s / d.sim_time_s * 1000.0
+    );
     let _ = std::fs::remove_dir_all(&dir);
     println!(
         "mean: {:.0}x real time ({:.2} ms per simulated second); best {:.0}x; target 300x: {}",

@@ -100,7 +100,6 @@ impl Sim {
                 v3(params.inertia_kg_m2),
             ))
             .can_sleep(false)
-            .ccd_enabled(true)
             .build();
         let quad_body = world.physics.bodies.insert(body);
         let half = params.collision_half_extents_m;

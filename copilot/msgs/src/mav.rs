@@ -158,7 +158,12 @@ pub fn crc_accumulate(mut crc: u16, bytes: &[u8]) -> u16 {
 
 /// The CRC_EXTRA byte of a message id, or `None` when the id is not in the dialect.
 pub fn crc_extra(msgid: u32) -> Option<u8> {
-    MavMessage::default_message_from_id(msgid).map(|_| MavMessage::extra_crc(msgid))
+    // `extra_crc` answers 0 for unknown ids; a few real messages also have 0, so only then
+    // ask the (slower) dialect table.
+    match MavMessage::extra_crc(msgid) {
+        0 => MavMessage::default_message_from_id(msgid).map(|_| 0),
+        x => Some(x),
+    }
 }
 
 /// Counters a parser keeps about what it rejected.

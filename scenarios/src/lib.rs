@@ -30,7 +30,10 @@ pub const DEFAULT_SCENARIO: &str = "waypoints";
 /// the parsed scenario.
 pub fn load(name_or_path: &str) -> Result<(String, schema::Scenario), LoadError> {
     let path = Path::new(name_or_path);
-    if path.exists() || name_or_path.ends_with(".toml") {
+    if path.is_file()
+        || name_or_path.ends_with(".toml")
+        || name_or_path.contains(std::path::MAIN_SEPARATOR)
+    {
         let src = std::fs::read_to_string(path)
             .map_err(|e| LoadError::Io(name_or_path.to_string(), e.to_string()))?;
         let s = schema::parse(name_or_path, &src)?;

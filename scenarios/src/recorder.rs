@@ -76,11 +76,98 @@ impl Stamp {
     }
 }
 
+/// Typed forms of the JSON messages written every recording tick (cheaper than building
+/// `serde_json::Value` trees). Field names follow Foxglove's schemas.
+pub mod fox {
+    use super::Stamp;
+    use serde::Serialize;
+
+    /// foxglove.Vector3 / Point3.
+    #[derive(Serialize, Clone, Copy)]
+    pub struct V3 {
+        /// x.
+        pub x: f64,
+        /// y.
+        pub y: f64,
+        /// z.
+        pub z: f64,
+    }
+    /// foxglove.Quaternion.
+    #[derive(Serialize, Clone, Copy)]
+    pub struct Q {
+        /// x.
+        pub x: f64,
+        /// y.
+        pub y: f64,
+        /// z.
+        pub z: f64,
+        /// w.
+        pub w: f64,
+    }
+    /// foxglove.Pose.
+    #[derive(Serialize, Clone, Copy)]
+    pub struct Pose {
+        /// Position.
+        pub position: V3,
+        /// Orientation.
+        pub orientation: Q,
+    }
+    /// foxglove.PoseInFrame.
+    #[derive(Serialize)]
+    pub struct PoseInFrame<'a> {
+        /// Time.
+        pub timestamp: Stamp,
+        /// Frame.
+        pub frame_id: &'a str,
+        /// Pose.
+        pub pose: Pose,
+    }
+    /// foxglove.FrameTransform.
+    #[derive(Serialize)]
+    pub struct FrameTransform<'a> {
+        /// Time.
+        pub timestamp: Stamp,
+        /// Parent frame.
+        pub parent_frame_id: &'a str,
+        /// Child frame.
+        pub child_frame_id: &'a str,
+        /// Translation.
+        pub translation: V3,
+        /// Rotation.
+        pub rotation: Q,
+    }
+    /// foxglove.FrameTransforms.
+    #[derive(Serialize)]
+    pub struct FrameTransforms<'a> {
+        /// Transforms.
+        pub transforms: [FrameTransform<'a>; 1],
+    }
+    /// foxglove.LocationFix.
+    #[derive(Serialize)]
+    pub struct LocationFix<'a> {
+        /// Time.
+        pub timestamp: Stamp,
+        /// Frame.
+        pub frame_id: &'a str,
+        /// Degrees.
+        pub latitude: f64,
+        /// Degrees.
+        pub longitude: f64,
+        /// Metres above the ellipsoid.
+        pub altitude: f64,
+        /// Row-major ENU covariance, m^2.
+        pub position_covariance: [f64; 9],
+        /// 0 unknown, 1 approximated, 2 diagonal known, 3 known.
+        pub position_covariance_type: u8,
+    }
+}
+
 /// The recorder.
 pub struct Recorder {
     writer: Writer<BufWriter<File>>,
     channels: BTreeMap<String, u16>,
     seq: BTreeMap<u16, u32>,
+    scratch: Vec<u8>,
     /// Messages written.
     pub messages: u64,
 }
@@ -144,6 +231,7 @@ impl Recorder {
         let opts = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(0)
+            .compression_level(1)
             .chunk_size(Some(256 * 1024))
             .profile("")
             .library("sartwin");
@@ -163,6 +251,7 @@ impl Recorder {
             writer,
             channels,
             seq: BTreeMap::new(),
+            scratch: Vec::with_capacity(4096),
             messages: 0,
         })
     }
@@ -199,8 +288,12 @@ impl Recorder {
         log_time_ns: u64,
         value: &T,
     ) -> anyhow::Result<()> {
-        let data = serde_json::to_vec(value)?;
-        self.write_bytes(topic, log_time_ns, &data)
+        let mut buf = std::mem::take(&mut self.scratch);
+        buf.clear();
+        serde_json::to_writer(&mut buf, value)?;
+        let r = self.write_bytes(topic, log_time_ns, &buf);
+        self.scratch = buf;
+        r
     }
 
     /// Closes the current chunk and flushes it to disk.

@@ -6,7 +6,7 @@
 
 use crate::build::{self, PlannedWaypoint, stream_seed};
 use crate::link::Pipe;
-use crate::recorder::{Recorder, Stamp};
+use crate::recorder::{Recorder, Stamp, fox};
 use crate::schema::Scenario;
 use anyhow::Context;
 use copilot::{CompanionLink, CompanionMode, LinkState};
@@ -157,20 +157,63 @@ fn record_frames(
         p.push(f);
         if let Some(fr) = p.next_frame() {
             if let Ok(m) = fr.decode() {
-                r.write_json(&dec, t_ns, &json!({"direction": dir, "sysid": fr.sysid, "compid": fr.compid, "seq": fr.seq, "msgid": fr.msgid, "signed": fr.signature.is_some(), "message": m}))?;
+                let d = DecodedFrame {
+                    direction: dir,
+                    sysid: fr.sysid,
+                    compid: fr.compid,
+                    seq: fr.seq,
+                    msgid: fr.msgid,
+                    signed: fr.signature.is_some(),
+                    message: &m,
+                };
+                r.write_json(&dec, t_ns, &d)?;
             }
         }
     }
     Ok(())
 }
 
-fn pose_json(stamp: Stamp, t: &TruthState) -> serde_json::Value {
+/// `sartwin.MavlinkMessage`: one frame as it crossed a link, decoded.
+#[derive(Serialize)]
+struct DecodedFrame<'a> {
+    direction: &'a str,
+    sysid: u8,
+    compid: u8,
+    seq: u8,
+    msgid: u32,
+    signed: bool,
+    message: &'a mavlink::dialects::ardupilotmega::MavMessage,
+}
+
+/// `sartwin.AutopilotStatus`.
+#[derive(Serialize)]
+struct StatusMsg<'a> {
+    mode: &'a str,
+    armed: bool,
+    landed: bool,
+    mission_current: u16,
+    failsafes: &'a [&'a str],
+    thrust: f64,
+    motors: [f64; 4],
+    battery_v: f64,
+    battery_used_mah: f64,
+}
+
+fn fox_pose(t: &TruthState) -> fox::Pose {
     let q = t.ned_from_body.quaternion();
-    json!({
-        "timestamp": stamp, "frame_id": "ned",
-        "pose": {"position": {"x": t.p_in_ned.x, "y": t.p_in_ned.y, "z": t.p_in_ned.z},
-                 "orientation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w}}
-    })
+    fox::Pose {
+        position: fox::V3 {
+            x: t.p_in_ned.x,
+            y: t.p_in_ned.y,
+            z: t.p_in_ned.z,
+        },
+        orientation: fox::Q {
+            x: q.i,
+            y: q.j,
+            z: q.k,
+            w: q.w,
+        },
+    }
 }
 
 /// Runs a scenario to the end (or until stopped) and returns what it measured. Writes
@@ -515,29 +558,48 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             if let Some(r) = rec.as_mut() {
                 let ns = log_ns(utc_start_s, t);
                 let stamp = Stamp::from_ns(ns);
-                r.write_json("/truth/pose", ns, &pose_json(stamp, &truth))?;
+                let pose = fox_pose(&truth);
                 r.write_json(
-                    "/tf",
+                    "/truth/pose",
                     ns,
-                    &json!({"transforms": [{"timestamp": stamp, "parent_frame_id": "ned", "child_frame_id": "base_link",
-                        "translation": {"x": truth.p_in_ned.x, "y": truth.p_in_ned.y, "z": truth.p_in_ned.z},
-                        "rotation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w}}]}),
+                    &fox::PoseInFrame {
+                        timestamp: stamp,
+                        frame_id: "ned",
+                        pose,
+                    },
                 )?;
+                let tf = fox::FrameTransform {
+                    timestamp: stamp,
+                    parent_frame_id: "ned",
+                    child_frame_id: "base_link",
+                    translation: pose.position,
+                    rotation: pose.orientation,
+                };
+                r.write_json("/tf", ns, &fox::FrameTransforms { transforms: [tf] })?;
                 let lla = frame.lla_from_ned(&truth.p_in_ned);
-                r.write_json(
-                    "/truth/fix",
-                    ns,
-                    &json!({"timestamp": stamp, "frame_id": "ned", "latitude": lla.lat_deg(), "longitude": lla.lon_deg(), "altitude": lla.alt_m,
-                        "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "position_covariance_type": 0}),
-                )?;
+                let fix = fox::LocationFix {
+                    timestamp: stamp,
+                    frame_id: "ned",
+                    latitude: lla.lat_deg(),
+                    longitude: lla.lon_deg(),
+                    altitude: lla.alt_m,
+                    position_covariance: [0.0; 9],
+                    position_covariance_type: 0,
+                };
+                r.write_json("/truth/fix", ns, &fix)?;
                 let st = ap.status();
-                r.write_json(
-                    "/autopilot/status",
-                    ns,
-                    &json!({"mode": st.mode.name(), "armed": st.armed, "landed": st.landed, "mission_current": st.mission_current,
-                        "failsafes": st.failsafes, "thrust": st.thrust, "motors": motors.throttle,
-                        "battery_v": truth.battery.voltage_v, "battery_used_mah": truth.battery.consumed_mah}),
-                )?;
+                let status = StatusMsg {
+                    mode: st.mode.name(),
+                    armed: st.armed,
+                    landed: st.landed,
+                    mission_current: st.mission_current,
+                    failsafes: &st.failsafes,
+                    thrust: st.thrust,
+                    motors: motors.throttle,
+                    battery_v: truth.battery.voltage_v,
+                    battery_used_mah: truth.battery.consumed_mah,
+                };
+                r.write_json("/autopilot/status", ns, &status)?;
             }
         }
         if t >= next_flush {

@@ -89,6 +89,10 @@ impl Sim {
         let gravity_mps2 = world.gravity_mps2;
         let dt = SimDuration::from_rate_hz(physics_rate_hz);
         world.physics.integration_parameters.dt = dt.as_secs_f64() as f32;
+        // Rapier's default of 4 solver iterations (substeps) is tuned for 60 Hz steps; at the
+        // 1 kHz we step, one is as accurate for a vehicle resting on or bumping into static
+        // geometry, and four times cheaper.
+        world.physics.integration_parameters.num_solver_iterations = 1;
         world.physics.gravity = Vector::new(0.0, 0.0, gravity_mps2 as f32);
         let centre = start_in_ned - Vector3::new(0.0, 0.0, params.gear_height_m);
         let body = RigidBodyBuilder::dynamic()

@@ -118,6 +118,7 @@ def test_pymavlink_flies_a_mission_over_udp(sartwin, tmp_path):
     try:
         mav = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
         fly_mission(mav)
+        mav.close()
     finally:
         out = stop(proc)
     assert (tmp_path / "run.mcap").exists(), out
@@ -140,5 +141,6 @@ def test_signed_link_refuses_unsigned_commands(sartwin, tmp_path):
         # Signed with the right key: the whole flight works.
         mav.setup_signing(bytes.fromhex(KEY_HEX), sign_outgoing=True)
         fly_mission(mav)
+        mav.close()
     finally:
         stop(proc)

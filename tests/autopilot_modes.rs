@@ -1,0 +1,454 @@
+//! The autopilot as a ground station sees it: GUIDED targets, RC overrides in LOITER and
+//! STABILIZE, arming checks, geofence, battery and GCS failsafes, the mission and parameter
+//! protocols and message intervals, all through MAVLink bytes against the Rapier vehicle.
+
+#![allow(deprecated)] // MISSION_SET_CURRENT and the *_INT frames are what ground stations send
+
+use mavlink::dialects::ardupilotmega::*;
+use msgs::mav::CopterMode;
+use nalgebra::Vector3;
+use sartwin_tests::harness::Harness;
+
+const GUIDED: u32 = 4;
+const LOITER: u32 = 5;
+const STABILIZE: u32 = 0;
+
+fn takeoff(h: &mut Harness, alt: f32) {
+    h.run(0.5);
+    h.set_mode(GUIDED);
+    h.command(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        h.last_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        None,
+        "acks come out on the next loop"
+    );
+    h.run(0.1);
+    assert_eq!(
+        h.last_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        Some(MavResult::MAV_RESULT_ACCEPTED),
+        "{:?}",
+        h.texts()
+    );
+    h.command(
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt],
+    );
+    h.run(15.0);
+    assert_eq!(
+        h.last_ack(MavCmd::MAV_CMD_NAV_TAKEOFF),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+}
+
+fn position_target(h: &mut Harness, n: f32, e: f32, d: f32) {
+    h.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            x: n,
+            y: e,
+            z: d,
+            type_mask: PositionTargetTypemask::from_bits_truncate(0b110111111000),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::DEFAULT
+        },
+    ));
+}
+
+#[test]
+fn guided_takeoff_local_and_global_targets_then_land() {
+    let mut h = Harness::new(&[], 1.0);
+    takeoff(&mut h, 10.0);
+    assert!((h.alt_m() - 10.0).abs() < 0.3, "altitude {}", h.alt_m());
+    position_target(&mut h, 20.0, 10.0, -12.0);
+    h.run(20.0);
+    let p = h.truth().p_in_ned;
+    assert!(
+        (p - Vector3::new(20.0, 10.0, -12.0)).norm() < 0.5,
+        "at {p:?}"
+    );
+    // A global target 30 m north of the origin at 8 m above home.
+    let lla = h.frame.lla_from_ned(&Vector3::new(30.0, 0.0, 0.0));
+    h.send(&MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
+        SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            lat_int: lla.lat_e7(),
+            lon_int: lla.lon_e7(),
+            alt: 8.0,
+            type_mask: PositionTargetTypemask::from_bits_truncate(0b110111111000),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ..SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
+        },
+    ));
+    h.run(20.0);
+    let p = h.truth().p_in_ned;
+    assert!(
+        (p.x - 30.0).abs() < 0.5 && p.y.abs() < 0.5 && (h.alt_m() - 8.0).abs() < 0.3,
+        "at {p:?}, alt {}",
+        h.alt_m()
+    );
+    h.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
+    h.run(30.0);
+    let st = h.ap.status();
+    assert!(!st.armed && st.landed, "{st:?}");
+    assert!(h.alt_m().abs() < 0.1);
+}
+
+#[test]
+fn loiter_climbs_and_moves_with_rc_override_and_holds_when_released() {
+    let mut h = Harness::new(&[], 1.0);
+    takeoff(&mut h, 10.0);
+    h.set_mode(LOITER);
+    let rc = |h: &mut Harness, roll: u16, thr: u16| {
+        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(
+            RC_CHANNELS_OVERRIDE_DATA {
+                chan1_raw: roll,
+                chan2_raw: 1500,
+                chan3_raw: thr,
+                chan4_raw: 1500,
+                target_system: 1,
+                target_component: 1,
+                ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+            },
+        ))
+    };
+    for _ in 0..30 {
+        rc(&mut h, 1500, 1900);
+        h.run(0.1);
+    }
+    let climbed = h.alt_m();
+    assert!(climbed > 14.0, "climbed to {climbed}");
+    for _ in 0..30 {
+        rc(&mut h, 1800, 1500);
+        h.run(0.1);
+    }
+    let east = h.truth().p_in_ned.y;
+    assert!(east > 5.0, "moved east {east}");
+    for _ in 0..50 {
+        rc(&mut h, 1500, 1500);
+        h.run(0.1);
+    }
+    let held = h.truth().p_in_ned;
+    h.run(5.0); // override times out (RC_OVERRIDE_TIME 3 s): sticks centred, position held
+    assert!((h.truth().p_in_ned - held).norm() < 0.5);
+    assert_eq!(h.ap.status().mode, CopterMode::Loiter);
+}
+
+#[test]
+fn stabilize_refuses_to_arm_with_throttle_up_and_flies_on_the_sticks() {
+    let mut h = Harness::new(&[], 1.0);
+    h.run(0.5);
+    h.set_mode(STABILIZE);
+    let rc = |h: &mut Harness, thr: u16| {
+        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(
+            RC_CHANNELS_OVERRIDE_DATA {
+                chan1_raw: 1500,
+                chan2_raw: 1500,
+                chan3_raw: thr,
+                chan4_raw: 1500,
+                target_system: 1,
+                target_component: 1,
+                ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+            },
+        ))
+    };
+    rc(&mut h, 1600);
+    h.command(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    h.run(0.1);
+    assert_eq!(
+        h.last_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        Some(MavResult::MAV_RESULT_FAILED)
+    );
+    assert!(
+        h.texts().iter().any(|t| t.contains("Throttle too high")),
+        "{:?}",
+        h.texts()
+    );
+    rc(&mut h, 1000);
+    h.command(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    h.run(0.1);
+    assert!(h.ap.status().armed);
+    for _ in 0..30 {
+        rc(&mut h, 1750);
+        h.run(0.1);
+    }
+    assert!(h.alt_m() > 1.0, "throttle above mid climbs: {}", h.alt_m());
+}
+
+#[test]
+fn arming_in_auto_is_refused_with_a_reason() {
+    let mut h = Harness::new(&[], 1.0);
+    h.run(0.5);
+    h.set_mode(3); // AUTO without a mission: refused
+    h.run(0.1);
+    assert_eq!(
+        h.last_ack(MavCmd::MAV_CMD_DO_SET_MODE),
+        Some(MavResult::MAV_RESULT_DENIED)
+    );
+    assert!(h.texts().iter().any(|t| t.contains("no mission")));
+}
+
+#[test]
+fn fence_breach_returns_home_and_lands() {
+    let mut h = Harness::new(&[("FENCE_ENABLE", 1.0), ("FENCE_RADIUS", 30.0)], 1.0);
+    takeoff(&mut h, 10.0);
+    position_target(&mut h, 60.0, 0.0, -10.0);
+    h.run(15.0);
+    assert!(h.ap.status().mode == CopterMode::Rtl, "{:?}", h.ap.status());
+    assert!(h.texts().iter().any(|t| t.contains("Fence breached")));
+    h.run(60.0);
+    let p = h.truth().p_in_ned;
+    assert!(!h.ap.status().armed && p.xy().norm() < 1.0, "at {p:?}");
+}
+
+#[test]
+fn low_battery_triggers_rtl() {
+    // 21% charge: below BATT_LOW_MAH (20% of 14 Ah) after a short flight.
+    let mut h = Harness::new(&[], 0.205);
+    takeoff(&mut h, 10.0);
+    position_target(&mut h, 40.0, 0.0, -10.0);
+    h.run(40.0);
+    let st = h.ap.status();
+    assert!(st.failsafes.contains(&"battery_low"), "{st:?}");
+    assert!(h.texts().iter().any(|t| t.contains("Battery 1 is low")));
+    h.run(60.0);
+    assert!(!h.ap.status().armed && h.truth().p_in_ned.xy().norm() < 1.0);
+}
+
+#[test]
+fn gcs_heartbeat_loss_triggers_rtl_when_enabled() {
+    let mut h = Harness::new(&[("FS_GCS_ENABLE", 1.0)], 1.0);
+    takeoff(&mut h, 10.0);
+    position_target(&mut h, 20.0, 0.0, -10.0);
+    h.run(8.0);
+    h.heartbeats = false;
+    h.run(7.0);
+    assert!(h.ap.status().failsafes.contains(&"gcs"));
+    assert_eq!(h.ap.status().mode, CopterMode::Rtl);
+    assert!(h.texts().iter().any(|t| t.contains("GCS link lost")));
+}
+
+fn upload(h: &mut Harness, items: &[(MavCmd, i32, i32, f32)]) -> MavMissionResult {
+    let t0 = h.now();
+    h.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: items.len() as u16,
+        target_system: 1,
+        target_component: 1,
+        ..MISSION_COUNT_DATA::DEFAULT
+    }));
+    for _ in 0..200 {
+        h.run(0.01);
+        let reqs: Vec<u16> = h
+            .since(t0)
+            .filter_map(|m| {
+                if let MavMessage::MISSION_REQUEST_INT(r) = m {
+                    Some(r.seq)
+                } else {
+                    None
+                }
+            })
+            .collect();
+        if let Some(ack) = h.since(t0).find_map(|m| {
+            if let MavMessage::MISSION_ACK(a) = m {
+                Some(a.mavtype)
+            } else {
+                None
+            }
+        }) {
+            return ack;
+        }
+        if let Some(&seq) = reqs.last() {
+            let (cmd, x, y, z) = items[seq as usize];
+            h.send(&MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+                seq,
+                command: cmd,
+                x,
+                y,
+                z,
+                frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                autocontinue: 1,
+                target_system: 1,
+                target_component: 1,
+                ..MISSION_ITEM_INT_DATA::DEFAULT
+            }));
+        }
+    }
+    panic!("no MISSION_ACK");
+}
+
+#[test]
+fn mission_upload_download_set_current_and_clear() {
+    let mut h = Harness::new(&[], 1.0);
+    h.run(0.5);
+    let wp = h.frame.lla_from_ned(&Vector3::new(10.0, 5.0, 0.0));
+    let items = [
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0, 0, 0.0),
+        (MavCmd::MAV_CMD_NAV_TAKEOFF, 0, 0, 5.0),
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, wp.lat_e7(), wp.lon_e7(), 5.0),
+        (MavCmd::MAV_CMD_NAV_LAND, 0, 0, 0.0),
+    ];
+    assert_eq!(
+        upload(&mut h, &items),
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    // An unsupported command is refused.
+    let bad = [
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0, 0, 0.0),
+        (MavCmd::MAV_CMD_NAV_LOITER_TURNS, 0, 0, 5.0),
+    ];
+    assert_eq!(
+        upload(&mut h, &bad),
+        MavMissionResult::MAV_MISSION_UNSUPPORTED
+    );
+    // Download: count includes home, item 2 comes back as sent.
+    let t0 = h.now();
+    h.send(&MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            ..MISSION_REQUEST_LIST_DATA::DEFAULT
+        },
+    ));
+    h.run(0.05);
+    let count = h.since(t0).find_map(|m| {
+        if let MavMessage::MISSION_COUNT(c) = m {
+            Some(c.count)
+        } else {
+            None
+        }
+    });
+    assert_eq!(count, Some(4));
+    h.send(&MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+        seq: 2,
+        target_system: 1,
+        target_component: 1,
+        ..MISSION_REQUEST_INT_DATA::DEFAULT
+    }));
+    h.run(0.05);
+    let item = h
+        .since(t0)
+        .find_map(|m| {
+            if let MavMessage::MISSION_ITEM_INT(i) = m {
+                Some(i.clone())
+            } else {
+                None
+            }
+        })
+        .expect("item");
+    assert_eq!(
+        (item.seq, item.command, item.x, item.y, item.z),
+        (
+            2,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            wp.lat_e7(),
+            wp.lon_e7(),
+            5.0
+        )
+    );
+    h.send(&MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA {
+        seq: 2,
+        target_system: 1,
+        target_component: 1,
+    }));
+    h.run(0.05);
+    assert_eq!(h.ap.status().mission_current, 2);
+    h.send(&MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+        target_system: 1,
+        target_component: 1,
+        ..MISSION_CLEAR_ALL_DATA::DEFAULT
+    }));
+    h.run(0.05);
+    assert_eq!(h.ap.status().mission_count, 1);
+}
+
+#[test]
+fn parameters_read_set_and_range_checks() {
+    let mut h = Harness::new(&[], 1.0);
+    h.run(0.2);
+    let set = |h: &mut Harness, name: &str, v: f32| {
+        h.send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: v,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }));
+        h.run(0.05);
+    };
+    set(&mut h, "WPNAV_SPEED", 800.0);
+    assert_eq!(h.ap.params.get("WPNAV_SPEED"), 800.0);
+    set(&mut h, "WPNAV_SPEED", 99_999.0);
+    assert_eq!(
+        h.ap.params.get("WPNAV_SPEED"),
+        800.0,
+        "out of range refused"
+    );
+    assert!(h.texts().iter().any(|t| t.contains("WPNAV_SPEED")));
+    let t0 = h.now();
+    h.send(&MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: "RTL_ALT".into(),
+    }));
+    h.run(0.05);
+    let v = h.since(t0).find_map(|m| match m {
+        MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("RTL_ALT") => Some(p.param_value),
+        _ => None,
+    });
+    assert_eq!(v, Some(1500.0));
+}
+
+#[test]
+fn message_intervals_follow_set_message_interval() {
+    let mut h = Harness::new(&[], 1.0);
+    h.run(0.5);
+    let count = |h: &Harness, t0| {
+        h.since(t0)
+            .filter(|m| matches!(m, MavMessage::ATTITUDE(_)))
+            .count()
+    };
+    let t0 = h.now();
+    h.run(2.0);
+    let default = count(&h, t0);
+    assert!(
+        (19..=21).contains(&default),
+        "default ATTITUDE 10 Hz, got {default} in 2 s"
+    );
+    h.command(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [30.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let t1 = h.now();
+    h.run(2.0);
+    let fast = count(&h, t1);
+    assert!((98..=102).contains(&fast), "50 Hz asked, got {fast} in 2 s");
+    h.command(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [30.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    h.run(0.01);
+    let t2 = h.now();
+    h.run(1.0);
+    assert_eq!(count(&h, t2), 0);
+    let t3 = h.now();
+    h.command(
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    h.run(0.01);
+    assert!(
+        h.since(t3)
+            .any(|m| matches!(m, MavMessage::AUTOPILOT_VERSION(_)))
+    );
+}

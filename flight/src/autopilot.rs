@@ -342,13 +342,21 @@ impl Autopilot {
         }
     }
 
+    /// Feeds one datagram (UDP): frames never span datagrams, so whatever is left of a
+    /// datagram after its last whole frame is dropped rather than glued to the next one.
+    pub fn receive_datagram(&mut self, link: LinkId, bytes: &[u8], now: SimTime) {
+        self.receive(link, bytes, now);
+        if let Some(l) = self.links.get_mut(link) {
+            l.parser.clear();
+        }
+    }
+
     fn handle_frame(&mut self, link: LinkId, f: &Frame) {
-        if let Some(v) = self.links[link].verifier.as_mut() {
-            if v.verify(f).is_err() {
+        if let Some(v) = self.links[link].verifier.as_mut()
+            && v.verify(f).is_err() {
                 self.links[link].stats.refused_signature += 1;
                 return;
             }
-        }
         let msg = match f.decode() {
             Ok(m) => m,
             Err(_) => {
@@ -500,8 +508,8 @@ impl Autopilot {
                 };
                 self.mission_ack(link, sysid, compid, result, r.mission_type);
             }
-            MavMessage::MISSION_SET_CURRENT(r) if self.for_us(r.target_system) => {
-                if r.seq >= 1 && (r.seq as usize) <= self.mission.items.len() {
+            MavMessage::MISSION_SET_CURRENT(r) if self.for_us(r.target_system)
+                && r.seq >= 1 && (r.seq as usize) <= self.mission.items.len() => {
                     self.mission_current = r.seq;
                     if self.mode == CopterMode::Auto {
                         self.start_item();
@@ -509,7 +517,6 @@ impl Autopilot {
                     let m = self.mission_current_msg();
                     self.broadcast(&m);
                 }
-            }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) if self.for_us(t.target_system) => {
                 self.position_target_local(t)
             }
@@ -724,12 +731,11 @@ impl Autopilot {
         if self.armed {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
-        if !force {
-            if let Err(why) = self.arming_check() {
+        if !force
+            && let Err(why) = self.arming_check() {
                 self.say(MavSeverity::MAV_SEVERITY_CRITICAL, why);
                 return MavResult::MAV_RESULT_FAILED;
             }
-        }
         let Some(nav) = self.nav else {
             return MavResult::MAV_RESULT_FAILED;
         };
@@ -1439,9 +1445,9 @@ impl Autopilot {
         let now = self.now;
         // GCS link.
         let gcs_en = self.params.at(id::FS_GCS_ENABLE);
-        if gcs_en > 0.0 && !self.fs_gcs {
-            if let Some(last) = self.gcs_last_hb {
-                if now.since(last).as_secs_f64() > self.params.at(id::FS_GCS_TIMEOUT) as f64
+        if gcs_en > 0.0 && !self.fs_gcs
+            && let Some(last) = self.gcs_last_hb
+                && now.since(last).as_secs_f64() > self.params.at(id::FS_GCS_TIMEOUT) as f64
                     && self.armed
                     && !self.landed
                 {
@@ -1452,13 +1458,11 @@ impl Autopilot {
                     );
                     self.failsafe_action(gcs_en, "GCS failsafe");
                 }
-            }
-        }
         // Companion link.
         let cpn_en = self.params.at(id::FS_CPN_ENABLE);
-        if cpn_en > 0.0 && !self.fs_cpn {
-            if let Some(last) = self.cpn_last_hb {
-                if now.since(last).as_secs_f64() > self.params.at(id::FS_CPN_TIMEOUT) as f64
+        if cpn_en > 0.0 && !self.fs_cpn
+            && let Some(last) = self.cpn_last_hb
+                && now.since(last).as_secs_f64() > self.params.at(id::FS_CPN_TIMEOUT) as f64
                     && self.armed
                     && !self.landed
                 {
@@ -1469,8 +1473,6 @@ impl Autopilot {
                     );
                     self.failsafe_action(cpn_en, "companion failsafe");
                 }
-            }
-        }
         // Battery.
         let b = self.truth_battery;
         let cap = self.params.at(id::BATT_CAPACITY) as f64;
@@ -1526,8 +1528,8 @@ impl Autopilot {
             }
         }
         // Fence.
-        if self.params.at(id::FENCE_ENABLE) > 0.5 && self.armed && !self.landed {
-            if let Some(home) = self.home {
+        if self.params.at(id::FENCE_ENABLE) > 0.5 && self.armed && !self.landed
+            && let Some(home) = self.home {
                 if let Some(why) = self.fence_breach_of(&nav.p_in_ned, &home) {
                     if !self.fence_breached {
                         self.fence_breached = true;
@@ -1550,7 +1552,6 @@ impl Autopilot {
                     self.say(MavSeverity::MAV_SEVERITY_INFO, "Fence breach cleared");
                 }
             }
-        }
     }
 
     fn fence_breach_of(&self, p: &Vector3<f64>, home: &Vector3<f64>) -> Option<&'static str> {
@@ -2065,7 +2066,7 @@ impl Autopilot {
             | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST;
         MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
             capabilities: caps,
-            flight_sw_version: (4 << 24) | (5 << 16) | (0 << 8) | 255,
+            flight_sw_version: ((4 << 24) | (5 << 16)) | 255,
             uid: 0x5a47_0001,
             ..AUTOPILOT_VERSION_DATA::DEFAULT
         })
@@ -2096,18 +2097,29 @@ impl Autopilot {
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY
                     | MavSysStatusSensor::MAV_SYS_STATUS_AHRS;
+                // The geofence is always present; enabled with FENCE_ENABLE, unhealthy while
+                // breached (ground stations print "fence breach" from this bit).
+                let fence = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
+                let enabled = if self.params.at(id::FENCE_ENABLE) > 0.5 { s | fence } else { s };
+                let mut health = s | fence;
+                if self.fs_batt_low {
+                    health &= !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
+                }
+                if self.fence_breached {
+                    health &= !fence;
+                }
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
-                    onboard_control_sensors_present: s,
-                    onboard_control_sensors_enabled: s,
-                    onboard_control_sensors_health: if self.fs_batt_low {
-                        s & !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY
-                    } else {
-                        s
-                    },
+                    onboard_control_sensors_present: s | fence,
+                    onboard_control_sensors_enabled: enabled,
+                    onboard_control_sensors_health: health,
                     load: 100,
                     voltage_battery: (b.voltage_v * 1000.0).round().clamp(0.0, 65534.0) as u16,
                     current_battery: (b.current_a * 100.0).round().clamp(-1.0, 32767.0) as i16,
                     battery_remaining: remaining,
+                    // The generated DEFAULT of a bitmask is its first flag, not empty.
+                    onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+                    onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+                    onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
                     ..SYS_STATUS_DATA::DEFAULT
                 })
             }
@@ -2183,6 +2195,14 @@ impl Autopilot {
                     battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
                     mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
                     battery_remaining: remaining,
+                    charge_state: if self.fs_batt_crit {
+                        MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_CRITICAL
+                    } else if self.fs_batt_low {
+                        MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW
+                    } else {
+                        MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK
+                    },
+                    fault_bitmask: MavBatteryFault::empty(),
                     ..BATTERY_STATUS_DATA::DEFAULT
                 })
             }

@@ -218,7 +218,7 @@ pub fn mix_quad_x(thrust: f64, rpy: &Vector3<f64>, spin_min: f64) -> [f64; 4] {
         1.0
     };
     // Limit yaw to what is left.
-    let yaw_room = ((room - rp_span * rp_scale) / 2.0).max(0.0).min(0.5);
+    let yaw_room = ((room - rp_span * rp_scale) / 2.0).clamp(0.0, 0.5);
     y = y.clamp(-yaw_room * 2.0, yaw_room * 2.0);
     let att: Vec<f64> = (0..4).map(|i| rp[i] * rp_scale + YAW[i] * y).collect();
     let hi = att.iter().cloned().fold(f64::MIN, f64::max);

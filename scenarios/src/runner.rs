@@ -155,8 +155,8 @@ fn record_frames(
         r.write_bytes(&raw, t_ns, f)?;
         let mut p = FrameParser::new();
         p.push(f);
-        if let Some(fr) = p.next_frame() {
-            if let Ok(m) = fr.decode() {
+        if let Some(fr) = p.next_frame()
+            && let Ok(m) = fr.decode() {
                 let d = DecodedFrame {
                     direction: dir,
                     sysid: fr.sysid,
@@ -168,7 +168,6 @@ fn record_frames(
                 };
                 r.write_json(&dec, t_ns, &d)?;
             }
-        }
     }
     Ok(())
 }
@@ -438,25 +437,15 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                 ap.receive(cpn, &f, t);
             }
             if let (Some(u), Some(l)) = (udp.as_mut(), gcs_link) {
-                loop {
-                    match u.socket.recv_from(&mut buf) {
-                        Ok((n, from)) => {
-                            if gcs_down {
-                                continue;
-                            }
-                            u.peer = from;
-                            let bytes = buf[..n].to_vec();
-                            record_frames(
-                                &mut rec,
-                                "gcs",
-                                "to_autopilot",
-                                log_ns(utc_start_s, t),
-                                &split_frames(&bytes),
-                            )?;
-                            ap.receive(l, &bytes, t);
-                        }
-                        Err(_) => break,
+                // Non-blocking: take every datagram that has arrived (WouldBlock ends it).
+                while let Ok((n, from)) = u.socket.recv_from(&mut buf) {
+                    if gcs_down {
+                        continue;
                     }
+                    u.peer = from;
+                    let bytes = &buf[..n];
+                    record_frames(&mut rec, "gcs", "to_autopilot", log_ns(utc_start_s, t), &split_frames(bytes))?;
+                    ap.receive_datagram(l, bytes, t);
                 }
             }
             motors = ap.update(t, &truth);
@@ -630,8 +619,8 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                 std::thread::sleep(target - now);
             }
         }
-        if let Some(b) = &bar {
-            if last_bar.elapsed().as_millis() > 200 {
+        if let Some(b) = &bar
+            && last_bar.elapsed().as_millis() > 200 {
                 last_bar = Instant::now();
                 b.set_position((t.as_secs_f64() * 10.0) as u64);
                 let rtf = t.as_secs_f64() / wall0.elapsed().as_secs_f64().max(1e-9);
@@ -642,7 +631,6 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                     state_name(copilot.state())
                 ));
             }
-        }
     }
     if let Some(b) = bar {
         b.finish_and_clear();

@@ -551,13 +551,13 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         );
     }
     let o = &s.world.origin;
-    if !(o.lat_deg.abs() <= 89.0) {
+    if o.lat_deg.is_nan() || o.lat_deg.abs() > 89.0 {
         bad(
             "world.origin.lat_deg".into(),
             format!("expected -89..89 degrees, got {}", o.lat_deg),
         );
     }
-    if !(o.lon_deg.abs() <= 180.0) {
+    if o.lon_deg.is_nan() || o.lon_deg.abs() > 180.0 {
         bad(
             "world.origin.lon_deg".into(),
             format!("expected -180..180 degrees, got {}", o.lon_deg),
@@ -600,30 +600,27 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         }
     }
     let v = &s.vehicle;
-    if let Some(m) = v.mass_kg {
-        if !(1.0..=8.1).contains(&m) {
+    if let Some(m) = v.mass_kg
+        && !(1.0..=8.1).contains(&m) {
             bad(
                 "vehicle.mass_kg".into(),
                 format!("expected 1..8.1 kg (4.3 kg airframe + 3.8 kg payload), got {m}"),
             );
         }
-    }
-    if let Some(c) = v.battery_charge_frac {
-        if !(0.0..=1.0).contains(&c) {
+    if let Some(c) = v.battery_charge_frac
+        && !(0.0..=1.0).contains(&c) {
             bad(
                 "vehicle.battery_charge_frac".into(),
                 format!("expected 0..1, got {c}"),
             );
         }
-    }
-    if let Some(c) = v.battery_capacity_mah {
-        if !pos(c) {
+    if let Some(c) = v.battery_capacity_mah
+        && !pos(c) {
             bad(
                 "vehicle.battery_capacity_mah".into(),
                 format!("expected a positive capacity, got {c}"),
             );
         }
-    }
     let w = &s.wind;
     if !(0.0..=30.0).contains(&w.speed_mps) {
         bad(
@@ -662,11 +659,10 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             format!("expected >= 0, got {}", l.bandwidth_bytes_s),
         );
     }
-    if let Some(k) = &l.sign_key_hex {
-        if let Err(e) = msgs::mav::SigningKey::from_hex(k) {
+    if let Some(k) = &l.sign_key_hex
+        && let Err(e) = msgs::mav::SigningKey::from_hex(k) {
             bad("link.sign_key_hex".into(), e.to_string());
         }
-    }
     if !["mission", "monitor"].contains(&s.copilot.mode.as_str()) {
         bad(
             "copilot.mode".into(),
@@ -776,8 +772,8 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             ),
         }
     }
-    if let Some(f) = &s.expect.failsafe {
-        if ![
+    if let Some(f) = &s.expect.failsafe
+        && ![
             "companion",
             "gcs",
             "battery_low",
@@ -793,9 +789,8 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
                 ),
             );
         }
-    }
-    if let Some(h) = &s.expect.hover {
-        if !(h.from_s < h.to_s && h.to_s <= r.duration_s) {
+    if let Some(h) = &s.expect.hover
+        && !(h.from_s < h.to_s && h.to_s <= r.duration_s) {
             bad(
                 "expect.hover".into(),
                 format!(
@@ -804,6 +799,5 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
                 ),
             );
         }
-    }
     out
 }

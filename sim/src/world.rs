@@ -134,7 +134,7 @@ impl World {
                     half_size_m,
                     material,
                 } => {
-                    if !(*half_size_m > 0.0) {
+                    if half_size_m.is_nan() || *half_size_m <= 0.0 {
                         return Err(err(format!(
                             "ground half_size_m must be positive, got {half_size_m}"
                         )));
@@ -153,7 +153,7 @@ impl World {
                     yaw_deg,
                     material,
                 } => {
-                    if size_m.iter().any(|s| !(*s > 0.0)) {
+                    if size_m.iter().any(|s| s.is_nan() || *s <= 0.0) {
                         return Err(err(format!("box size_m must be positive, got {size_m:?}")));
                     }
                     let c = Vector3::new(center_neu_m[0], center_neu_m[1], -center_neu_m[2]);

@@ -195,6 +195,13 @@ impl FrameParser {
         FrameParser::default()
     }
 
+    /// Drops buffered bytes that have not formed a frame yet.
+    pub fn clear(&mut self) {
+        self.stats.bytes_skipped += (self.buf.len() - self.start) as u64;
+        self.buf.clear();
+        self.start = 0;
+    }
+
     /// Appends received bytes.
     pub fn push(&mut self, bytes: &[u8]) {
         if self.start > 4096 {

@@ -55,3 +55,87 @@ fn companion_link_loss_triggers_the_failsafe_and_the_vehicle_lands_home() {
         "failsafe 5 s after the 25 s loss, got {fs_at}"
     );
 }
+
+fn fly_inline(
+    src: &str,
+    dir: &str,
+    record: bool,
+) -> (scenarios::runner::RunData, Vec<scenarios::eval::Check>) {
+    let s = scenarios::schema::parse("inline.toml", src).expect("inline scenario is valid");
+    let mut opts = scenarios::runner::RunOptions::headless(sartwin_tests::test_dir(dir));
+    opts.plots = false;
+    opts.record = record;
+    let d = scenarios::runner::run(&s, &opts).expect("run");
+    let checks = scenarios::eval::evaluate(&s, &d);
+    (d, checks)
+}
+
+#[test]
+fn hover_holds_in_35_kmh_wind_with_gusts_by_leaning_into_it() {
+    let src = include_str!("../scenarios/hover.toml")
+        .replace("name = \"hover\"", "name = \"windy\"")
+        .replace(
+            "alt_within_m = 0.2, pos_within_m = 0.5",
+            "alt_within_m = 0.5, pos_within_m = 1.0",
+        )
+        .replace(
+            "[expect]",
+            "[wind]\nspeed_mps = 9.7\nfrom_deg = 300\ngust_sigma_mps = 1.5\n\n[expect]",
+        );
+    let (d, checks) = fly_inline(&src, "windy", false);
+    assert_all_pass(&checks);
+    // The wind is really there: holding station takes a steady lean of several degrees.
+    let window: Vec<_> = d
+        .samples
+        .iter()
+        .filter(|s| s.t_s > 20.0 && s.t_s < 45.0)
+        .collect();
+    let mean_tilt_deg = window
+        .iter()
+        .map(|s| {
+            let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                s.q[3], s.q[0], s.q[1], s.q[2],
+            ));
+            (q * nalgebra::Vector3::z())
+                .z
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees()
+        })
+        .sum::<f64>()
+        / window.len() as f64;
+    assert!(
+        mean_tilt_deg > 2.0,
+        "mean tilt {mean_tilt_deg:.2} deg in a 9.7 m/s wind"
+    );
+}
+
+#[test]
+fn endurance_is_about_35_minutes_of_hover_until_the_low_battery_failsafe() {
+    // Hover at 10 m until BATT_LOW_MAH (20% left) sends the vehicle home.
+    let src = include_str!("../scenarios/hover.toml")
+        .replace("name = \"hover\"", "name = \"endurance\"")
+        .replace("duration_s = 120", "duration_s = 3600")
+        .replace("hold_s = 40.0", "hold_s = 3500.0")
+        .replace("hover = { from_s = 20.0, to_s = 45.0, alt_m = 10.0, alt_within_m = 0.2, pos_within_m = 0.5 }", "failsafe = \"battery_low\"");
+    let (d, checks) = fly_inline(&src, "endurance", false);
+    assert_all_pass(&checks);
+    let t_low = d
+        .events
+        .iter()
+        .find(|e| e.1.contains("Battery 1 is low"))
+        .map(|e| e.0)
+        .expect("low battery event");
+    let minutes_to_low = t_low / 60.0;
+    // Thesis 2.1: "endurance (35 minutes approx.)", read as usable flight time down to the
+    // 20% reserve: 80% of the 6S 14 Ah pack at about 440 W of hover.
+    assert!(
+        (31.0..39.0).contains(&minutes_to_low),
+        "low battery after {minutes_to_low:.1} min"
+    );
+    let mean_power_w = d.battery_used_mah / 1000.0 * 22.8 / (d.sim_time_s / 3600.0);
+    assert!(
+        (380.0..500.0).contains(&mean_power_w),
+        "mean electrical power {mean_power_w:.0} W"
+    );
+}

@@ -197,9 +197,10 @@ impl CompanionLink {
                 continue;
             }
             if let Some(v) = self.verifier.as_mut()
-                && v.verify(&f).is_err() {
-                    continue;
-                }
+                && v.verify(&f).is_err()
+            {
+                continue;
+            }
             if let Ok(m) = f.decode() {
                 self.handle(m);
             }
@@ -259,10 +260,9 @@ impl CompanionLink {
                 }
             }
             MavMessage::MISSION_CURRENT(c) => self.progress.current = c.seq,
-            MavMessage::MISSION_ITEM_REACHED(r)
-                if self.progress.reached.last() != Some(&r.seq) => {
-                    self.progress.reached.push(r.seq);
-                }
+            MavMessage::MISSION_ITEM_REACHED(r) if self.progress.reached.last() != Some(&r.seq) => {
+                self.progress.reached.push(r.seq);
+            }
             MavMessage::STATUSTEXT(t) => {
                 let text = t.text.to_str().unwrap_or("").to_string();
                 self.progress.statustexts.push((self.now, text));
@@ -324,11 +324,13 @@ impl CompanionLink {
             }));
         }
         if let Some(t) = self.last_ap_hb
-            && !self.heartbeat_lost && now.since(t).as_secs_f64() > HEARTBEAT_TIMEOUT_S {
-                self.heartbeat_lost = true;
-                self.events
-                    .push((now, "copilot: autopilot heartbeat lost".into()));
-            }
+            && !self.heartbeat_lost
+            && now.since(t).as_secs_f64() > HEARTBEAT_TIMEOUT_S
+        {
+            self.heartbeat_lost = true;
+            self.events
+                .push((now, "copilot: autopilot heartbeat lost".into()));
+        }
         if self.heartbeat_lost {
             return;
         }

@@ -353,10 +353,11 @@ impl Autopilot {
 
     fn handle_frame(&mut self, link: LinkId, f: &Frame) {
         if let Some(v) = self.links[link].verifier.as_mut()
-            && v.verify(f).is_err() {
-                self.links[link].stats.refused_signature += 1;
-                return;
-            }
+            && v.verify(f).is_err()
+        {
+            self.links[link].stats.refused_signature += 1;
+            return;
+        }
         let msg = match f.decode() {
             Ok(m) => m,
             Err(_) => {
@@ -508,15 +509,18 @@ impl Autopilot {
                 };
                 self.mission_ack(link, sysid, compid, result, r.mission_type);
             }
-            MavMessage::MISSION_SET_CURRENT(r) if self.for_us(r.target_system)
-                && r.seq >= 1 && (r.seq as usize) <= self.mission.items.len() => {
-                    self.mission_current = r.seq;
-                    if self.mode == CopterMode::Auto {
-                        self.start_item();
-                    }
-                    let m = self.mission_current_msg();
-                    self.broadcast(&m);
+            MavMessage::MISSION_SET_CURRENT(r)
+                if self.for_us(r.target_system)
+                    && r.seq >= 1
+                    && (r.seq as usize) <= self.mission.items.len() =>
+            {
+                self.mission_current = r.seq;
+                if self.mode == CopterMode::Auto {
+                    self.start_item();
                 }
+                let m = self.mission_current_msg();
+                self.broadcast(&m);
+            }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) if self.for_us(t.target_system) => {
                 self.position_target_local(t)
             }
@@ -731,11 +735,10 @@ impl Autopilot {
         if self.armed {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
-        if !force
-            && let Err(why) = self.arming_check() {
-                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, why);
-                return MavResult::MAV_RESULT_FAILED;
-            }
+        if !force && let Err(why) = self.arming_check() {
+            self.say(MavSeverity::MAV_SEVERITY_CRITICAL, why);
+            return MavResult::MAV_RESULT_FAILED;
+        }
         let Some(nav) = self.nav else {
             return MavResult::MAV_RESULT_FAILED;
         };
@@ -1445,34 +1448,36 @@ impl Autopilot {
         let now = self.now;
         // GCS link.
         let gcs_en = self.params.at(id::FS_GCS_ENABLE);
-        if gcs_en > 0.0 && !self.fs_gcs
+        if gcs_en > 0.0
+            && !self.fs_gcs
             && let Some(last) = self.gcs_last_hb
-                && now.since(last).as_secs_f64() > self.params.at(id::FS_GCS_TIMEOUT) as f64
-                    && self.armed
-                    && !self.landed
-                {
-                    self.fs_gcs = true;
-                    self.say(
-                        MavSeverity::MAV_SEVERITY_CRITICAL,
-                        "Failsafe: GCS link lost",
-                    );
-                    self.failsafe_action(gcs_en, "GCS failsafe");
-                }
+            && now.since(last).as_secs_f64() > self.params.at(id::FS_GCS_TIMEOUT) as f64
+            && self.armed
+            && !self.landed
+        {
+            self.fs_gcs = true;
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "Failsafe: GCS link lost",
+            );
+            self.failsafe_action(gcs_en, "GCS failsafe");
+        }
         // Companion link.
         let cpn_en = self.params.at(id::FS_CPN_ENABLE);
-        if cpn_en > 0.0 && !self.fs_cpn
+        if cpn_en > 0.0
+            && !self.fs_cpn
             && let Some(last) = self.cpn_last_hb
-                && now.since(last).as_secs_f64() > self.params.at(id::FS_CPN_TIMEOUT) as f64
-                    && self.armed
-                    && !self.landed
-                {
-                    self.fs_cpn = true;
-                    self.say(
-                        MavSeverity::MAV_SEVERITY_CRITICAL,
-                        "Failsafe: companion link lost",
-                    );
-                    self.failsafe_action(cpn_en, "companion failsafe");
-                }
+            && now.since(last).as_secs_f64() > self.params.at(id::FS_CPN_TIMEOUT) as f64
+            && self.armed
+            && !self.landed
+        {
+            self.fs_cpn = true;
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "Failsafe: companion link lost",
+            );
+            self.failsafe_action(cpn_en, "companion failsafe");
+        }
         // Battery.
         let b = self.truth_battery;
         let cap = self.params.at(id::BATT_CAPACITY) as f64;
@@ -1528,30 +1533,33 @@ impl Autopilot {
             }
         }
         // Fence.
-        if self.params.at(id::FENCE_ENABLE) > 0.5 && self.armed && !self.landed
-            && let Some(home) = self.home {
-                if let Some(why) = self.fence_breach_of(&nav.p_in_ned, &home) {
-                    if !self.fence_breached {
-                        self.fence_breached = true;
-                        self.say(
-                            MavSeverity::MAV_SEVERITY_CRITICAL,
-                            format!("Fence breached: {why}"),
-                        );
-                        match self.params.at(id::FENCE_ACTION) as i32 {
-                            1 if self.mode != CopterMode::Rtl => {
-                                self.set_mode(CopterMode::Rtl, "fence");
-                            }
-                            1 | 2 => {
-                                self.set_mode(CopterMode::Land, "fence");
-                            }
-                            _ => {}
+        if self.params.at(id::FENCE_ENABLE) > 0.5
+            && self.armed
+            && !self.landed
+            && let Some(home) = self.home
+        {
+            if let Some(why) = self.fence_breach_of(&nav.p_in_ned, &home) {
+                if !self.fence_breached {
+                    self.fence_breached = true;
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        format!("Fence breached: {why}"),
+                    );
+                    match self.params.at(id::FENCE_ACTION) as i32 {
+                        1 if self.mode != CopterMode::Rtl => {
+                            self.set_mode(CopterMode::Rtl, "fence");
                         }
+                        1 | 2 => {
+                            self.set_mode(CopterMode::Land, "fence");
+                        }
+                        _ => {}
                     }
-                } else if self.fence_breached {
-                    self.fence_breached = false;
-                    self.say(MavSeverity::MAV_SEVERITY_INFO, "Fence breach cleared");
                 }
+            } else if self.fence_breached {
+                self.fence_breached = false;
+                self.say(MavSeverity::MAV_SEVERITY_INFO, "Fence breach cleared");
             }
+        }
     }
 
     fn fence_breach_of(&self, p: &Vector3<f64>, home: &Vector3<f64>) -> Option<&'static str> {
@@ -2100,7 +2108,11 @@ impl Autopilot {
                 // The geofence is always present; enabled with FENCE_ENABLE, unhealthy while
                 // breached (ground stations print "fence breach" from this bit).
                 let fence = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
-                let enabled = if self.params.at(id::FENCE_ENABLE) > 0.5 { s | fence } else { s };
+                let enabled = if self.params.at(id::FENCE_ENABLE) > 0.5 {
+                    s | fence
+                } else {
+                    s
+                };
                 let mut health = s | fence;
                 if self.fs_batt_low {
                     health &= !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;

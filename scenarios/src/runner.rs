@@ -156,18 +156,19 @@ fn record_frames(
         let mut p = FrameParser::new();
         p.push(f);
         if let Some(fr) = p.next_frame()
-            && let Ok(m) = fr.decode() {
-                let d = DecodedFrame {
-                    direction: dir,
-                    sysid: fr.sysid,
-                    compid: fr.compid,
-                    seq: fr.seq,
-                    msgid: fr.msgid,
-                    signed: fr.signature.is_some(),
-                    message: &m,
-                };
-                r.write_json(&dec, t_ns, &d)?;
-            }
+            && let Ok(m) = fr.decode()
+        {
+            let d = DecodedFrame {
+                direction: dir,
+                sysid: fr.sysid,
+                compid: fr.compid,
+                seq: fr.seq,
+                msgid: fr.msgid,
+                signed: fr.signature.is_some(),
+                message: &m,
+            };
+            r.write_json(&dec, t_ns, &d)?;
+        }
     }
     Ok(())
 }
@@ -444,7 +445,13 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                     }
                     u.peer = from;
                     let bytes = &buf[..n];
-                    record_frames(&mut rec, "gcs", "to_autopilot", log_ns(utc_start_s, t), &split_frames(bytes))?;
+                    record_frames(
+                        &mut rec,
+                        "gcs",
+                        "to_autopilot",
+                        log_ns(utc_start_s, t),
+                        &split_frames(bytes),
+                    )?;
                     ap.receive_datagram(l, bytes, t);
                 }
             }
@@ -620,17 +627,18 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             }
         }
         if let Some(b) = &bar
-            && last_bar.elapsed().as_millis() > 200 {
-                last_bar = Instant::now();
-                b.set_position((t.as_secs_f64() * 10.0) as u64);
-                let rtf = t.as_secs_f64() / wall0.elapsed().as_secs_f64().max(1e-9);
-                b.set_message(format!(
-                    "{:.0}x real time, {}, {}",
-                    rtf,
-                    ap.status().mode.name(),
-                    state_name(copilot.state())
-                ));
-            }
+            && last_bar.elapsed().as_millis() > 200
+        {
+            last_bar = Instant::now();
+            b.set_position((t.as_secs_f64() * 10.0) as u64);
+            let rtf = t.as_secs_f64() / wall0.elapsed().as_secs_f64().max(1e-9);
+            b.set_message(format!(
+                "{:.0}x real time, {}, {}",
+                rtf,
+                ap.status().mode.name(),
+                state_name(copilot.state())
+            ));
+        }
     }
     if let Some(b) = bar {
         b.finish_and_clear();

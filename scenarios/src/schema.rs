@@ -601,26 +601,29 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
     }
     let v = &s.vehicle;
     if let Some(m) = v.mass_kg
-        && !(1.0..=8.1).contains(&m) {
-            bad(
-                "vehicle.mass_kg".into(),
-                format!("expected 1..8.1 kg (4.3 kg airframe + 3.8 kg payload), got {m}"),
-            );
-        }
+        && !(1.0..=8.1).contains(&m)
+    {
+        bad(
+            "vehicle.mass_kg".into(),
+            format!("expected 1..8.1 kg (4.3 kg airframe + 3.8 kg payload), got {m}"),
+        );
+    }
     if let Some(c) = v.battery_charge_frac
-        && !(0.0..=1.0).contains(&c) {
-            bad(
-                "vehicle.battery_charge_frac".into(),
-                format!("expected 0..1, got {c}"),
-            );
-        }
+        && !(0.0..=1.0).contains(&c)
+    {
+        bad(
+            "vehicle.battery_charge_frac".into(),
+            format!("expected 0..1, got {c}"),
+        );
+    }
     if let Some(c) = v.battery_capacity_mah
-        && !pos(c) {
-            bad(
-                "vehicle.battery_capacity_mah".into(),
-                format!("expected a positive capacity, got {c}"),
-            );
-        }
+        && !pos(c)
+    {
+        bad(
+            "vehicle.battery_capacity_mah".into(),
+            format!("expected a positive capacity, got {c}"),
+        );
+    }
     let w = &s.wind;
     if !(0.0..=30.0).contains(&w.speed_mps) {
         bad(
@@ -660,9 +663,10 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         );
     }
     if let Some(k) = &l.sign_key_hex
-        && let Err(e) = msgs::mav::SigningKey::from_hex(k) {
-            bad("link.sign_key_hex".into(), e.to_string());
-        }
+        && let Err(e) = msgs::mav::SigningKey::from_hex(k)
+    {
+        bad("link.sign_key_hex".into(), e.to_string());
+    }
     if !["mission", "monitor"].contains(&s.copilot.mode.as_str()) {
         bad(
             "copilot.mode".into(),
@@ -781,23 +785,22 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             "fence",
         ]
         .contains(&f.as_str())
-        {
-            bad(
-                "expect.failsafe".into(),
-                format!(
-                    "expected companion, gcs, battery_low, battery_critical or fence, got \"{f}\""
-                ),
-            );
-        }
+    {
+        bad(
+            "expect.failsafe".into(),
+            format!("expected companion, gcs, battery_low, battery_critical or fence, got \"{f}\""),
+        );
+    }
     if let Some(h) = &s.expect.hover
-        && !(h.from_s < h.to_s && h.to_s <= r.duration_s) {
-            bad(
-                "expect.hover".into(),
-                format!(
-                    "expected from_s < to_s <= run.duration_s, got {}..{}",
-                    h.from_s, h.to_s
-                ),
-            );
-        }
+        && !(h.from_s < h.to_s && h.to_s <= r.duration_s)
+    {
+        bad(
+            "expect.hover".into(),
+            format!(
+                "expected from_s < to_s <= run.duration_s, got {}..{}",
+                h.from_s, h.to_s
+            ),
+        );
+    }
     out
 }

@@ -226,9 +226,10 @@ impl Sim {
         self.touching = now_touching;
         let (p_after, _, q_after, _) = self.body_state();
         if let Some(level) = self.world.water_level_z_m
-            && p_after.z + self.params.gear_height_m > level {
-                self.in_water = true;
-            }
+            && p_after.z + self.params.gear_height_m > level
+        {
+            self.in_water = true;
+        }
         let contact_force = contact_impulse / dt_s;
         let total_in_ned = q * force_in_body + contact_force;
         self.specific_force_in_body = q_after.inverse() * (total_in_ned / self.params.mass_kg);

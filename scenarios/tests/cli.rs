@@ -1,0 +1,115 @@
+//! The `sartwin` binary: exit codes (0 pass, 1 expectations fail, 2 bad input) and messages
+//! that name what is wrong and where.
+
+use std::process::Command;
+
+fn sartwin(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_sartwin"))
+        .args(args)
+        .env("CI", "true")
+        .output()
+        .expect("runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+#[test]
+fn list_names_every_shipped_scenario() {
+    let (code, out, _) = sartwin(&["list"]);
+    assert_eq!(code, 0);
+    for n in ["waypoints", "hover", "link_loss", "gcs_sandbox"] {
+        assert!(out.contains(n), "{out}");
+    }
+}
+
+#[test]
+fn a_malformed_scenario_exits_2_with_its_line() {
+    let d = tmp("malformed");
+    let f = d.join("bad.toml");
+    std::fs::write(&f, "name = \"bad\"\n[world]\norigin = { lat_deg = 41.0, lon_deg = 2.0, alt_m = 10.0 }\n[run]\nduration_s = -5\n").expect("write");
+    let path = f.to_str().expect("utf8");
+    let (code, _, err) = sartwin(&["validate", path]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains(&format!("{path}:5: run.duration_s")), "{err}");
+    let (code, _, err) = sartwin(&["run", path]);
+    assert_eq!(code, 2, "{err}");
+    std::fs::write(&f, "name = \"bad\"\n[world\n").expect("write");
+    let (code, _, err) = sartwin(&["validate", path]);
+    assert_eq!(code, 2);
+    assert!(err.contains(&format!("{path}:2:")), "{err}");
+}
+
+#[test]
+fn bad_arguments_exit_2() {
+    assert_eq!(sartwin(&["run", "no_such_scenario"]).0, 2);
+    assert_eq!(
+        sartwin(&["run", "hover", "--gcs", "tcp:1.2.3.4:5", "--realtime"]).0,
+        2
+    );
+    assert_eq!(
+        sartwin(&["run", "hover", "--gcs", "udp:127.0.0.1:14550"]).0,
+        2,
+        "--gcs needs --realtime"
+    );
+    let (code, _, err) = sartwin(&["run", "hover", "--sign-key", "abc"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("64 hexadecimal digits"), "{err}");
+    assert_eq!(sartwin(&["run", "--seed", "x"]).0, 2);
+}
+
+#[test]
+fn a_run_writes_its_outputs_and_exits_0_when_expectations_hold() {
+    let d = tmp("hover_run");
+    let (code, out, err) = sartwin(&["run", "hover", "--out", d.to_str().expect("utf8")]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(
+        out.contains("PASSED") && out.contains("hover_altitude"),
+        "{out}"
+    );
+    for f in [
+        "run.mcap",
+        "summary.json",
+        "truth.tum",
+        "track.png",
+        "altitude_speed.png",
+    ] {
+        let len = std::fs::metadata(d.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 100, "{f}: {len} bytes");
+    }
+    let tum = std::fs::read_to_string(d.join("truth.tum")).expect("tum");
+    let first: Vec<f64> = tum
+        .lines()
+        .next()
+        .expect("a line")
+        .split(' ')
+        .map(|x| x.parse().expect("number"))
+        .collect();
+    assert_eq!(first.len(), 8);
+}
+
+#[test]
+fn failing_expectations_exit_1() {
+    let d = tmp("failing");
+    let src = include_str!("../hover.toml").replace("alt_within_m = 0.2", "alt_within_m = 0.0001");
+    let f = d.join("strict.toml");
+    std::fs::write(&f, src).expect("write");
+    let (code, out, _) = sartwin(&[
+        "run",
+        f.to_str().expect("utf8"),
+        "--out",
+        d.join("out").to_str().expect("utf8"),
+        "--no-plots",
+    ]);
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("FAIL") && out.contains("FAILED"), "{out}");
+}

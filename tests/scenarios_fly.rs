@@ -139,3 +139,35 @@ fn endurance_is_about_35_minutes_of_hover_until_the_low_battery_failsafe() {
         "mean electrical power {mean_power_w:.0} W"
     );
 }
+
+#[test]
+fn a_slow_lossy_companion_link_still_flies_the_mission() {
+    // 80 ms latency, 10% frame loss, 5.7 kB/s (a 57600-baud telemetry radio).
+    let src = include_str!("../scenarios/waypoints.toml")
+        .replace("name = \"waypoints\"", "name = \"lossy\"")
+        .replace(
+            "[params]",
+            "[link]\nlatency_ms = 80\nloss = 0.1\nbandwidth_bytes_s = 5760\n\n[params]",
+        );
+    let (d, checks) = fly_inline(&src, "lossy", false);
+    assert_all_pass(&checks);
+    assert_eq!(d.copilot_state, "Complete");
+}
+
+#[test]
+fn a_refused_arm_leaves_the_copilot_failed_with_the_autopilots_reason() {
+    let src = include_str!("../scenarios/waypoints.toml")
+        .replace("name = \"waypoints\"", "name = \"flat\"")
+        .replace("duration_s = 240", "duration_s = 30")
+        .replace(
+            "[params]",
+            "[vehicle]\nbattery_charge_frac = 0.15\n\n[params]",
+        );
+    let (d, _) = fly_inline(&src, "flat_battery", false);
+    assert!(!d.flew);
+    assert!(
+        d.copilot_state.starts_with("Failed:") && d.copilot_state.contains("PreArm: Battery"),
+        "{}",
+        d.copilot_state
+    );
+}

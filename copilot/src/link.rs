@@ -88,6 +88,8 @@ pub struct CompanionLink {
 pub const HEARTBEAT_TIMEOUT_S: f64 = 3.0;
 const RETRY: SimDuration = SimDuration::from_millis(1000);
 const MAX_TRIES: u32 = 5;
+/// An upload with no request from the autopilot for this long is restarted.
+const UPLOAD_STALL: SimDuration = SimDuration::from_millis(3000);
 
 impl CompanionLink {
     /// A client for autopilot `sysid` that will fly `mission` (in [`CompanionMode::Mission`]).
@@ -225,9 +227,11 @@ impl CompanionLink {
                 }
             }
             MavMessage::MISSION_REQUEST_INT(r) if self.state == LinkState::Uploading => {
+                self.last_try = Some(self.now); // progress: the stall timer restarts
                 self.send_item(r.seq)
             }
             MavMessage::MISSION_REQUEST(r) if self.state == LinkState::Uploading => {
+                self.last_try = Some(self.now);
                 self.send_item(r.seq)
             }
             MavMessage::MISSION_ACK(a) if self.state == LinkState::Uploading => {
@@ -347,11 +351,16 @@ impl CompanionLink {
                 }
             }
             LinkState::Uploading => {
-                if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
+                // Restart the upload only when it has stalled: the autopilot re-requests a
+                // lost item itself, and a fresh MISSION_COUNT would throw away its progress.
+                let stalled = self.last_try.is_none_or(|t| now.since(t) >= UPLOAD_STALL);
+                if stalled && self.tries >= MAX_TRIES {
                     self.set_state(LinkState::Failed(
                         "mission upload: no answer from the autopilot".into(),
                     ));
-                } else if self.due() {
+                } else if stalled {
+                    self.last_try = Some(now);
+                    self.tries += 1;
                     let count = self.mission.len() as u16 + 1;
                     self.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
                         count,

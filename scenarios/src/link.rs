@@ -7,6 +7,9 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 
+/// Longest queueing delay before a frame is dropped (tail drop).
+pub const MAX_BACKLOG: SimDuration = SimDuration::from_millis(1000);
+
 /// One direction of a link.
 #[derive(Debug)]
 pub struct Pipe {
@@ -44,6 +47,11 @@ impl Pipe {
             return;
         }
         let start = now.max(self.next_free);
+        // A radio's buffer holds about a second of backlog; beyond that frames are dropped.
+        if start.since(now) > MAX_BACKLOG {
+            self.dropped += 1;
+            return;
+        }
         let tx = if self.bandwidth_bytes_s > 0.0 {
             SimDuration::from_secs_f64(frame.len() as f64 / self.bandwidth_bytes_s)
         } else {
@@ -65,5 +73,38 @@ impl Pipe {
             }
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_and_bandwidth_delay_frames_in_order() {
+        let mut p = Pipe::new(SimDuration::from_millis(10), 0.0, 1000.0, 1);
+        p.send(SimTime::ZERO, vec![1; 100], false); // 100 ms on the wire
+        p.send(SimTime::ZERO, vec![2; 100], false);
+        assert!(p.receive(SimTime(109_000_000)).is_empty());
+        assert_eq!(p.receive(SimTime(110_000_000)), vec![vec![1; 100]]);
+        assert!(p.receive(SimTime(209_000_000)).is_empty());
+        assert_eq!(p.receive(SimTime(210_000_000)), vec![vec![2; 100]]);
+    }
+
+    #[test]
+    fn a_full_buffer_drops_and_loss_is_about_the_configured_rate() {
+        let mut p = Pipe::new(SimDuration::ZERO, 0.0, 100.0, 1);
+        for _ in 0..20 {
+            p.send(SimTime::ZERO, vec![0; 50], false); // 0.5 s each: only 3 fit in 1 s of backlog
+        }
+        assert_eq!(p.dropped, 17);
+        let mut q = Pipe::new(SimDuration::ZERO, 0.1, 0.0, 7);
+        for i in 0..10_000u64 {
+            q.send(SimTime(i), vec![0], false);
+        }
+        assert!((900..1100).contains(&q.dropped), "dropped {}", q.dropped);
+        let mut r = Pipe::new(SimDuration::ZERO, 0.0, 0.0, 7);
+        r.send(SimTime::ZERO, vec![0], true);
+        assert_eq!((r.dropped, r.receive(SimTime(1)).len()), (1, 0));
     }
 }

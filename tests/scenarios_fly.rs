@@ -171,3 +171,35 @@ fn a_refused_arm_leaves_the_copilot_failed_with_the_autopilots_reason() {
         d.copilot_state
     );
 }
+
+#[test]
+fn terrain_and_mesh_buildings_take_off_from_a_slope_and_land_back_on_it() {
+    let (d, checks) = fly_inline(include_str!("hills.toml"), "hills", false);
+    assert_all_pass(&checks);
+    // Home is on the hillside, 1.7 m above the origin; the vehicle lands back on the same spot.
+    assert!(d.home[2] < -1.0, "home {:?}", d.home);
+    assert!(
+        (d.final_p[2] - d.home[2]).abs() < 0.1,
+        "final {:?} home {:?}",
+        d.final_p,
+        d.home
+    );
+}
+
+#[test]
+fn flying_into_a_building_counts_a_collision() {
+    let src = include_str!("hills.toml")
+        .replace("name = \"hills\"", "name = \"crash\"")
+        .replace(
+            "ne_m = [60.0, -20.0], alt_m = 25.0",
+            "ne_m = [40.0, 20.0], alt_m = 6.0",
+        )
+        .replace("duration_s = 200", "duration_s = 40");
+    let (d, checks) = fly_inline(&src, "crash", false);
+    assert!(d.collisions >= 1, "collisions {}", d.collisions);
+    let c = checks
+        .iter()
+        .find(|c| c.name == "no_collision")
+        .expect("check");
+    assert!(!c.passed);
+}

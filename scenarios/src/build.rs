@@ -30,10 +30,55 @@ pub fn origin(s: &Scenario) -> Lla {
     )
 }
 
-/// The sim's world spec.
-pub fn world_spec(s: &Scenario) -> WorldSpec {
+/// Heights of the generated terrain: `rows x cols` samples `cell_m` apart, a sum of four
+/// seeded sinusoids of about `wavelength_m`, scaled to `amplitude_m` and shifted so the
+/// centre is at 0 m.
+pub fn terrain_heights(t: &crate::schema::TerrainSpec, seed: u64) -> (Vec<f64>, usize) {
+    let n = (2.0 * t.half_size_m / t.cell_m).round() as usize + 1;
+    let mut waves = Vec::new();
+    let mut x = stream_seed(seed, "terrain");
+    let mut next = || {
+        x = stream_seed(x, "terrain/next");
+        (x >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..4 {
+        let dir = next() * std::f64::consts::TAU;
+        let lambda = t.wavelength_m * (0.6 + 0.8 * next());
+        let phase = next() * std::f64::consts::TAU;
+        waves.push((dir.cos(), dir.sin(), std::f64::consts::TAU / lambda, phase));
+    }
+    let f = |north: f64, east: f64| {
+        waves
+            .iter()
+            .map(|(c, s, k, p)| ((north * c + east * s) * k + p).sin())
+            .sum::<f64>()
+            / 4.0
+    };
+    let centre = f(0.0, 0.0);
+    let half = (n - 1) as f64 * t.cell_m / 2.0;
+    let mut h = Vec::with_capacity(n * n);
+    for i in 0..n {
+        for j in 0..n {
+            let (north, east) = (j as f64 * t.cell_m - half, i as f64 * t.cell_m - half);
+            h.push(t.amplitude_m * (f(north, east) - centre));
+        }
+    }
+    (h, n)
+}
+
+/// The sim's world spec (`seed` shapes the generated terrain).
+pub fn world_spec(s: &Scenario, seed: u64) -> WorldSpec {
     let mut shapes = Vec::new();
-    if s.world.ground_half_size_m > 0.0 {
+    if let Some(t) = &s.world.terrain {
+        let (heights_m, n) = terrain_heights(t, seed);
+        shapes.push(Shape::Terrain {
+            heights_m,
+            rows: n,
+            cols: n,
+            cell_m: t.cell_m,
+            material: t.material.clone(),
+        });
+    } else if s.world.ground_half_size_m > 0.0 {
         shapes.push(Shape::Ground {
             half_size_m: s.world.ground_half_size_m,
             material: s.world.ground_material.clone(),
@@ -66,6 +111,13 @@ pub fn world_spec(s: &Scenario) -> WorldSpec {
             size_m: b.size_m,
             yaw_deg: b.yaw_deg,
             material: b.material.clone(),
+        });
+    }
+    for x in &s.world.extrusions {
+        shapes.push(Shape::Extrusion {
+            footprint_ne_m: x.footprint_ne_m.clone(),
+            height_m: x.height_m,
+            material: x.material.clone(),
         });
     }
     if let Some(level_m) = s.world.water_level_m {

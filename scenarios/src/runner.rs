@@ -224,11 +224,19 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     let origin = build::origin(s);
     let frame = LocalFrame::new(origin);
     let g = normal_gravity_mps2(&origin);
-    let world = sim::World::build(&build::world_spec(s), g).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let world =
+        sim::World::build(&build::world_spec(s, seed), g).map_err(|e| anyhow::anyhow!("{e}"))?;
     let qp = build::quad_params(s);
     let wind = sim::Wind::new(build::wind_params(s), stream_seed(seed, "wind"));
     let battery = sim::Battery::new(build::battery_params(s));
-    let start = Vector3::new(s.vehicle.start_ne_m[0], s.vehicle.start_ne_m[1], 0.0);
+    let [sn, se] = s.vehicle.start_ne_m;
+    // On the highest surface under the start point (terrain, a roof), unless the scenario
+    // names the height (e.g. 0 to start on the floor inside a building).
+    let ground_up = s
+        .vehicle
+        .start_up_m
+        .unwrap_or_else(|| world.surface_height_m(sn, se, 10_000.0).unwrap_or(0.0));
+    let start = Vector3::new(sn, se, -ground_up);
     let mut simu = sim::Sim::new(
         world,
         qp,
@@ -699,27 +707,86 @@ fn make_bar(opts: &RunOptions, duration_s: f64) -> Option<indicatif::ProgressBar
 
 fn write_world(r: &mut Recorder, simu: &sim::Sim, ns: u64) -> anyhow::Result<()> {
     let stamp = Stamp::from_ns(ns);
+    let grey = json!({"r": 0.6, "g": 0.6, "b": 0.65, "a": 0.9});
+    let green = json!({"r": 0.3, "g": 0.6, "b": 0.3, "a": 1.0});
     let cubes: Vec<_> = simu
         .world
         .boxes
         .iter()
         .map(|b| {
             let (s, c) = (b.yaw_rad / 2.0).sin_cos();
-            let color = match b.material.as_str() {
-                "grass" => json!({"r": 0.3, "g": 0.6, "b": 0.3, "a": 1.0}),
-                _ => json!({"r": 0.6, "g": 0.6, "b": 0.65, "a": 0.9}),
-            };
+            let color = if b.material == "grass" { &green } else { &grey };
             json!({"pose": {"position": {"x": b.center_in_ned.x, "y": b.center_in_ned.y, "z": b.center_in_ned.z},
                             "orientation": {"x": 0.0, "y": 0.0, "z": s, "w": c}},
                    "size": {"x": b.half_extents_m.x * 2.0, "y": b.half_extents_m.y * 2.0, "z": b.half_extents_m.z * 2.0},
                    "color": color})
         })
         .collect();
+    let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+    let mut triangles = Vec::new();
+    // Extruded footprints: walls and roof as triangle lists.
+    for (footprint, height, _) in &simu.world.extrusions {
+        let n = footprint.len();
+        let mut pts = Vec::new();
+        let mut push = |p: [f64; 2], up: f64| pts.push(json!({"x": p[0], "y": p[1], "z": -up}));
+        for i in 0..n {
+            let (a, b) = (footprint[i], footprint[(i + 1) % n]);
+            for (p, up) in [
+                (a, 0.0),
+                (b, 0.0),
+                (b, *height),
+                (a, 0.0),
+                (b, *height),
+                (a, *height),
+            ] {
+                push(p, up);
+            }
+        }
+        for t in sim::world::triangulate(footprint).unwrap_or_default() {
+            for k in t {
+                push(footprint[k], *height);
+            }
+        }
+        triangles.push(
+            json!({"pose": identity, "points": pts, "color": grey, "colors": [], "indices": []}),
+        );
+    }
+    // Terrain, decimated to at most 128 x 128 samples.
+    if let Some(t) = &simu.world.terrain {
+        let step = (t.rows.max(t.cols) / 128).max(1);
+        let (rs, cs): (Vec<usize>, Vec<usize>) = (
+            (0..t.rows).step_by(step).collect(),
+            (0..t.cols).step_by(step).collect(),
+        );
+        let half_n = (t.cols - 1) as f64 * t.cell_m / 2.0;
+        let half_e = (t.rows - 1) as f64 * t.cell_m / 2.0;
+        let mut pts = Vec::new();
+        for &i in &rs {
+            for &j in &cs {
+                let (north, east) = (j as f64 * t.cell_m - half_n, i as f64 * t.cell_m - half_e);
+                pts.push(json!({"x": north, "y": east, "z": -t.heights_m[i * t.cols + j]}));
+            }
+        }
+        let w = cs.len();
+        let mut indices = Vec::new();
+        for a in 0..rs.len().saturating_sub(1) {
+            for b in 0..w.saturating_sub(1) {
+                let (p, q, r2, s2) = (
+                    a * w + b,
+                    a * w + b + 1,
+                    (a + 1) * w + b,
+                    (a + 1) * w + b + 1,
+                );
+                indices.extend_from_slice(&[p, q, s2, p, s2, r2]);
+            }
+        }
+        triangles.push(json!({"pose": identity, "points": pts, "color": green, "colors": [], "indices": indices}));
+    }
     r.write_json(
         "/world",
         ns,
         &json!({"deletions": [], "entities": [{"timestamp": stamp, "frame_id": "ned", "id": "world", "frame_locked": true,
             "lifetime": {"sec": 0, "nsec": 0}, "metadata": [], "arrows": [], "cubes": cubes, "spheres": [], "cylinders": [],
-            "lines": [], "triangles": [], "texts": [], "models": []}]}),
+            "lines": [], "triangles": triangles, "texts": [], "models": []}]}),
     )
 }

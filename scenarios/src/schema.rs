@@ -117,6 +117,45 @@ pub struct WorldSpec {
     pub boxes: Vec<BoxSpec>,
     /// Water surface height above the origin, m.
     pub water_level_m: Option<f64>,
+    /// Buildings or heaps extruded from footprint polygons (triangle meshes).
+    #[serde(default)]
+    pub extrusions: Vec<ExtrusionSpec>,
+    /// Rolling terrain (a Rapier heightfield); replaces the flat ground slab.
+    pub terrain: Option<TerrainSpec>,
+}
+
+/// A prism extruded from a footprint polygon.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtrusionSpec {
+    /// Footprint vertices north, east, m (concave allowed, not self-crossing).
+    pub footprint_ne_m: Vec<[f64; 2]>,
+    /// Height, m.
+    pub height_m: f64,
+    /// Material.
+    #[serde(default = "default_building_material")]
+    pub material: String,
+}
+
+/// Generated rolling terrain: a sum of seeded sinusoids, flat (0 m) at the centre.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainSpec {
+    /// Half the side of the square terrain, m.
+    pub half_size_m: f64,
+    /// Grid spacing, m.
+    #[serde(default = "default_cell")]
+    pub cell_m: f64,
+    /// Peak height variation, m.
+    pub amplitude_m: f64,
+    /// Typical hill wavelength, m.
+    pub wavelength_m: f64,
+    /// Material.
+    #[serde(default = "default_ground_material")]
+    pub material: String,
+}
+fn default_cell() -> f64 {
+    5.0
 }
 
 fn default_ground() -> f64 {
@@ -209,6 +248,9 @@ pub struct VehicleSpec {
     /// Start heading, degrees.
     #[serde(default)]
     pub start_yaw_deg: f64,
+    /// Height of the surface the vehicle starts on, m up (default: the highest surface
+    /// under `start_ne_m`, found by a ray cast; give 0 to start on the floor of a building).
+    pub start_up_m: Option<f64>,
 }
 
 /// Wind.
@@ -589,6 +631,49 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
                     format!("expected north, south, east or west, got '{}'", d.wall),
                 );
             }
+        }
+    }
+    for (i, x) in s.world.extrusions.iter().enumerate() {
+        if x.footprint_ne_m.len() < 3 || sim::world::triangulate(&x.footprint_ne_m).is_none() {
+            bad(
+                format!("world.extrusions[{i}].footprint_ne_m"),
+                "expected at least 3 vertices of a simple (not self-crossing) polygon".into(),
+            );
+        }
+        if !pos(x.height_m) {
+            bad(
+                format!("world.extrusions[{i}].height_m"),
+                format!("expected a positive height, got {}", x.height_m),
+            );
+        }
+    }
+    if let Some(t) = &s.world.terrain {
+        if !(pos(t.half_size_m) && t.half_size_m <= 5000.0) {
+            bad(
+                "world.terrain.half_size_m".into(),
+                format!("expected 0 < half_size_m <= 5000 m, got {}", t.half_size_m),
+            );
+        }
+        if !(t.cell_m >= 0.5 && t.cell_m <= t.half_size_m) || t.half_size_m / t.cell_m > 1000.0 {
+            bad(
+                "world.terrain.cell_m".into(),
+                format!(
+                    "expected 0.5 m <= cell_m <= half_size_m and at most 2000 cells a side, got {}",
+                    t.cell_m
+                ),
+            );
+        }
+        if !(0.0..=200.0).contains(&t.amplitude_m) {
+            bad(
+                "world.terrain.amplitude_m".into(),
+                format!("expected 0..200 m, got {}", t.amplitude_m),
+            );
+        }
+        if !(t.wavelength_m >= 2.0 * t.cell_m) {
+            bad(
+                "world.terrain.wavelength_m".into(),
+                format!("expected at least twice cell_m, got {}", t.wavelength_m),
+            );
         }
     }
     for (i, b) in s.world.boxes.iter().enumerate() {

@@ -63,6 +63,32 @@ pub enum Shape {
         /// Material name.
         material: String,
     },
+    /// A prism extruded from a footprint polygon (a triangle-mesh collider): city blocks,
+    /// irregular buildings, rubble heaps. The footprint may be concave but must not cross
+    /// itself.
+    Extrusion {
+        /// Footprint vertices north, east (m), in order (either winding).
+        footprint_ne_m: Vec<[f64; 2]>,
+        /// Height of the top above the ground (m).
+        height_m: f64,
+        /// Material name.
+        material: String,
+    },
+    /// Terrain as a height grid (Rapier heightfield), counted as ground. `heights_m` is
+    /// row-major, `rows` rows along east and `cols` columns along north, centred on the
+    /// origin, `cell_m` apart; heights are metres up.
+    Terrain {
+        /// Heights, metres up, row-major (row = east index, column = north index).
+        heights_m: Vec<f64>,
+        /// Rows (east samples).
+        rows: usize,
+        /// Columns (north samples).
+        cols: usize,
+        /// Grid spacing (m).
+        cell_m: f64,
+        /// Material name.
+        material: String,
+    },
     /// A water surface at a height above the origin (m). The vehicle touching it is ditched.
     Water {
         /// Height of the water surface (m, up).
@@ -102,7 +128,50 @@ pub struct World {
     pub water_level_z_m: Option<f64>,
     /// Gravity magnitude, m/s^2.
     pub gravity_mps2: f64,
+    /// The terrain grid, when there is one.
+    pub terrain: Option<TerrainGrid>,
+    /// Extruded footprints (vertices, height, material), for recording.
+    pub extrusions: Vec<(Vec<[f64; 2]>, f64, String)>,
     ground: Vec<ColliderHandle>,
+}
+
+/// A terrain height grid (see [`Shape::Terrain`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TerrainGrid {
+    /// Heights, metres up, row-major (row = east index, column = north index).
+    pub heights_m: Vec<f64>,
+    /// Rows (east samples).
+    pub rows: usize,
+    /// Columns (north samples).
+    pub cols: usize,
+    /// Grid spacing, m.
+    pub cell_m: f64,
+}
+
+impl TerrainGrid {
+    /// Height of the surface (m, up) at a north/east point, interpolated as Rapier's
+    /// triangles do (bilinear is within centimetres of them on smooth terrain); 0 outside.
+    pub fn height_m(&self, north_m: f64, east_m: f64) -> f64 {
+        let half_n = (self.cols - 1) as f64 * self.cell_m / 2.0;
+        let half_e = (self.rows - 1) as f64 * self.cell_m / 2.0;
+        let (u, v) = (
+            (north_m + half_n) / self.cell_m,
+            (east_m + half_e) / self.cell_m,
+        );
+        if !(u >= 0.0 && v >= 0.0 && u <= (self.cols - 1) as f64 && v <= (self.rows - 1) as f64) {
+            return 0.0;
+        }
+        let (j, i) = (
+            (u.floor() as usize).min(self.cols - 2),
+            (v.floor() as usize).min(self.rows - 2),
+        );
+        let (fu, fv) = (u - j as f64, v - i as f64);
+        let h = |i: usize, j: usize| self.heights_m[i * self.cols + j];
+        h(i, j) * (1.0 - fu) * (1.0 - fv)
+            + h(i, j + 1) * fu * (1.0 - fv)
+            + h(i + 1, j) * (1.0 - fu) * fv
+            + h(i + 1, j + 1) * fu * fv
+    }
 }
 
 /// Why a world spec cannot be built.
@@ -125,6 +194,8 @@ impl World {
             boxes: Vec::new(),
             water_level_z_m: None,
             gravity_mps2,
+            terrain: None,
+            extrusions: Vec::new(),
             ground: Vec::new(),
         };
         for (index, shape) in spec.shapes.iter().enumerate() {
@@ -185,9 +256,94 @@ impl World {
                 Shape::Water { level_m } => {
                     w.water_level_z_m = Some(-level_m);
                 }
+                Shape::Extrusion {
+                    footprint_ne_m,
+                    height_m,
+                    material,
+                } => {
+                    w.add_extrusion(footprint_ne_m, *height_m, material)
+                        .map_err(err)?;
+                }
+                Shape::Terrain {
+                    heights_m,
+                    rows,
+                    cols,
+                    cell_m,
+                    material,
+                } => {
+                    if *rows < 2 || *cols < 2 || heights_m.len() != rows * cols || !(*cell_m > 0.0)
+                    {
+                        return Err(err(format!(
+                            "terrain needs rows, cols >= 2, rows * cols heights and a positive cell; got {rows} x {cols}, {} heights, cell {cell_m}",
+                            heights_m.len()
+                        )));
+                    }
+                    if heights_m.iter().any(|h| !h.is_finite()) {
+                        return Err(err("terrain heights must be finite".into()));
+                    }
+                    let m = w.material_index(material);
+                    // Parry's heightfield is Y-up with columns along x and rows along z;
+                    // rotating -90 deg about x maps x -> north, z -> east, y -> up.
+                    // Parry's Array2 is column-major: element (i, j) at i + j * rows.
+                    let mut data = vec![0.0f32; rows * cols];
+                    for i in 0..*rows {
+                        for j in 0..*cols {
+                            data[i + j * rows] = heights_m[i * cols + j] as f32;
+                        }
+                    }
+                    let hf = rapier3d::parry::utils::Array2::new(*rows, *cols, data);
+                    let scale = Vector::new(
+                        ((*cols - 1) as f64 * cell_m) as f32,
+                        1.0,
+                        ((*rows - 1) as f64 * cell_m) as f32,
+                    );
+                    let c = ColliderBuilder::heightfield(hf, scale)
+                        .rotation(Vector::new(-std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                        .friction(0.8)
+                        .user_data(m)
+                        .build();
+                    let h = w.physics.colliders.insert(c);
+                    w.ground.push(h);
+                    w.terrain = Some(TerrainGrid {
+                        heights_m: heights_m.clone(),
+                        rows: *rows,
+                        cols: *cols,
+                        cell_m: *cell_m,
+                    });
+                }
             }
         }
+        // Fill the broad phase so that scene queries work before the first step.
+        w.physics.detect_collisions(&(), &());
         Ok(w)
+    }
+
+    /// Height (m, up) of the highest static surface below `from_up_m` at a north/east
+    /// point, by a ray cast straight down through the colliders; `None` over the void.
+    pub fn surface_height_m(&self, north_m: f64, east_m: f64, from_up_m: f64) -> Option<f64> {
+        let ray = Ray::new(
+            Vector::new(north_m as f32, east_m as f32, -from_up_m as f32),
+            Vector::new(0.0, 0.0, 1.0),
+        );
+        let filter = QueryFilter::exclude_dynamic();
+        let hit = |ray: &Ray| {
+            self.physics
+                .cast_ray(ray, 1.0e5, true, filter)
+                .map(|(_, toi)| from_up_m - toi as f64)
+        };
+        // Parry's heightfield can miss a ray that passes exactly through a grid vertex: try
+        // again a millimetre away before calling it void.
+        hit(&ray).or_else(|| {
+            let nudged = Ray::new(
+                Vector::new(
+                    north_m as f32 + 1e-3,
+                    east_m as f32 + 1e-3,
+                    -from_up_m as f32,
+                ),
+                ray.dir,
+            );
+            hit(&nudged)
+        })
     }
 
     /// True for colliders that are ground (contacts with them are not collisions).
@@ -201,6 +357,54 @@ impl World {
         }
         self.materials.push(material.to_string());
         (self.materials.len() - 1) as u128
+    }
+
+    fn add_extrusion(
+        &mut self,
+        footprint: &[[f64; 2]],
+        height: f64,
+        material: &str,
+    ) -> Result<(), String> {
+        let n = footprint.len();
+        if n < 3 {
+            return Err(format!(
+                "an extrusion needs at least 3 footprint vertices, got {n}"
+            ));
+        }
+        if height.is_nan() || height <= 0.0 || footprint.iter().flatten().any(|x| !x.is_finite()) {
+            return Err(format!(
+                "extrusion height must be positive and vertices finite, got height {height}"
+            ));
+        }
+        let tris = triangulate(footprint)
+            .ok_or_else(|| "the footprint polygon crosses itself or is degenerate".to_string())?;
+        let mut vertices = Vec::with_capacity(2 * n);
+        for p in footprint {
+            vertices.push(Vector::new(p[0] as f32, p[1] as f32, 0.0));
+        }
+        for p in footprint {
+            vertices.push(Vector::new(p[0] as f32, p[1] as f32, -height as f32));
+        }
+        let mut indices: Vec<[u32; 3]> = Vec::new();
+        for t in &tris {
+            indices.push([t[0] as u32, t[2] as u32, t[1] as u32]); // bottom
+            indices.push([(t[0] + n) as u32, (t[1] + n) as u32, (t[2] + n) as u32]); // top
+        }
+        for i in 0..n {
+            let j = (i + 1) % n;
+            indices.push([i as u32, j as u32, (j + n) as u32]);
+            indices.push([i as u32, (j + n) as u32, (i + n) as u32]);
+        }
+        let m = self.material_index(material);
+        let c = ColliderBuilder::trimesh(vertices, indices)
+            .map_err(|e| format!("triangle mesh: {e:?}"))?
+            .friction(0.8)
+            .user_data(m)
+            .build();
+        self.physics.colliders.insert(c);
+        self.extrusions
+            .push((footprint.to_vec(), height, material.to_string()));
+        Ok(())
     }
 
     fn add_box(
@@ -346,5 +550,166 @@ impl World {
             );
         }
         Ok(())
+    }
+}
+
+/// Ear-clipping triangulation of a simple polygon (either winding); `None` when it fails
+/// (self-crossing or degenerate).
+pub fn triangulate(poly: &[[f64; 2]]) -> Option<Vec<[usize; 3]>> {
+    let n = poly.len();
+    let twice_area: f64 = (0..n)
+        .map(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum();
+    if twice_area.abs() < 1e-9 {
+        return None;
+    }
+    let sign = twice_area.signum();
+    let cross = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| {
+        (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+    };
+    let mut idx: Vec<usize> = (0..n).collect();
+    let mut out = Vec::new();
+    while idx.len() > 3 {
+        let m = idx.len();
+        let ear = (0..m).find(|&k| {
+            let (ia, ib, ic) = (idx[(k + m - 1) % m], idx[k], idx[(k + 1) % m]);
+            let (a, b, c) = (poly[ia], poly[ib], poly[ic]);
+            if cross(a, b, c) * sign <= 1e-12 {
+                return false; // reflex or flat corner
+            }
+            !idx.iter().any(|&q| {
+                let p = poly[q];
+                q != ia
+                    && q != ib
+                    && q != ic
+                    && cross(a, b, p) * sign >= 0.0
+                    && cross(b, c, p) * sign >= 0.0
+                    && cross(c, a, p) * sign >= 0.0
+            })
+        })?;
+        out.push([idx[(ear + m - 1) % m], idx[ear], idx[(ear + 1) % m]]);
+        idx.remove(ear);
+    }
+    out.push([idx[0], idx[1], idx[2]]);
+    // A self-crossing polygon can still be clipped: its ears then cover more than its area.
+    let covered: f64 = out
+        .iter()
+        .map(|t| cross(poly[t[0]], poly[t[1]], poly[t[2]]).abs())
+        .sum();
+    if (covered - twice_area.abs()).abs() > 1e-6 * twice_area.abs().max(1.0) {
+        return None;
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn triangulates_a_concave_l_shape_into_n_minus_2_triangles() {
+        let l = [
+            [0.0, 0.0],
+            [10.0, 0.0],
+            [10.0, 4.0],
+            [4.0, 4.0],
+            [4.0, 10.0],
+            [0.0, 10.0],
+        ];
+        let t = triangulate(&l).expect("simple polygon");
+        assert_eq!(t.len(), 4);
+        let mut rev = l;
+        rev.reverse();
+        assert_eq!(triangulate(&rev).map(|t| t.len()), Some(4));
+        assert!(
+            triangulate(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]).is_none(),
+            "degenerate"
+        );
+        assert!(
+            triangulate(&[[0.0, 0.0], [10.0, 10.0], [10.0, 0.0], [0.0, 10.0]]).is_none(),
+            "bow tie"
+        );
+    }
+
+    #[test]
+    fn rapier_heightfield_matches_the_grid_orientation() {
+        // A plane tilted up towards the north-east: h = 0.1 n + 0.3 e.
+        let (rows, cols, cell) = (21usize, 31usize, 2.0);
+        let mut h = Vec::new();
+        for i in 0..rows {
+            for j in 0..cols {
+                let (n, e) = (j as f64 * cell - 30.0, i as f64 * cell - 20.0);
+                h.push(0.1 * n + 0.3 * e);
+            }
+        }
+        let spec = WorldSpec {
+            shapes: vec![Shape::Terrain {
+                heights_m: h,
+                rows,
+                cols,
+                cell_m: cell,
+                material: "soil".into(),
+            }],
+        };
+        let w = World::build(&spec, 9.8).expect("world");
+        let grid = w.terrain.clone().expect("grid");
+        for &(n, e) in &[(0.0, 0.0), (20.0, -10.0), (-25.0, 15.0), (7.3, 3.1)] {
+            let want = 0.1 * n + 0.3 * e;
+            let ray = w
+                .surface_height_m(n, e, 100.0)
+                .unwrap_or_else(|| panic!("no hit at ({n}, {e})"));
+            assert!(
+                (ray - want).abs() < 1e-3,
+                "ray at ({n}, {e}): {ray} vs {want}"
+            );
+            assert!((grid.height_m(n, e) - want).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn an_extruded_l_building_stops_rays_on_its_roof_but_not_in_its_notch() {
+        let l = vec![
+            [0.0, 0.0],
+            [10.0, 0.0],
+            [10.0, 4.0],
+            [4.0, 4.0],
+            [4.0, 10.0],
+            [0.0, 10.0],
+        ];
+        let spec = WorldSpec {
+            shapes: vec![
+                Shape::Ground {
+                    half_size_m: 50.0,
+                    material: "grass".into(),
+                },
+                Shape::Extrusion {
+                    footprint_ne_m: l,
+                    height_m: 12.0,
+                    material: "concrete".into(),
+                },
+            ],
+        };
+        let w = World::build(&spec, 9.8).expect("world");
+        assert!((w.surface_height_m(2.0, 2.0, 50.0).expect("roof") - 12.0).abs() < 1e-3);
+        assert!(
+            w.surface_height_m(8.0, 8.0, 50.0).expect("ground").abs() < 1e-3,
+            "the notch of the L is open"
+        );
+    }
+
+    #[test]
+    fn terrain_height_interpolates_and_is_zero_outside() {
+        let g = TerrainGrid {
+            heights_m: vec![0.0, 2.0, 4.0, 6.0],
+            rows: 2,
+            cols: 2,
+            cell_m: 10.0,
+        };
+        assert!((g.height_m(0.0, 0.0) - 3.0).abs() < 1e-12);
+        assert!((g.height_m(5.0, -5.0) - 2.0).abs() < 1e-12);
+        assert_eq!(g.height_m(100.0, 0.0), 0.0);
     }
 }

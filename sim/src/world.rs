@@ -271,7 +271,11 @@ impl World {
                     cell_m,
                     material,
                 } => {
-                    if *rows < 2 || *cols < 2 || heights_m.len() != rows * cols || !(*cell_m > 0.0)
+                    if *rows < 2
+                        || *cols < 2
+                        || heights_m.len() != rows * cols
+                        || cell_m.is_nan()
+                        || *cell_m <= 0.0
                     {
                         return Err(err(format!(
                             "terrain needs rows, cols >= 2, rows * cols heights and a positive cell; got {rows} x {cols}, {} heights, cell {cell_m}",

@@ -452,3 +452,126 @@ fn message_intervals_follow_set_message_interval() {
             .any(|m| matches!(m, MavMessage::AUTOPILOT_VERSION(_)))
     );
 }
+
+#[test]
+fn auto_flies_takeoff_loiter_time_and_land_started_with_command_int_and_set_mode() {
+    let mut h = Harness::new(&[], 1.0);
+    h.run(0.5);
+    let here = h.frame.lla_from_ned(&Vector3::new(15.0, 0.0, 0.0));
+    let items = [
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0, 0, 0.0),
+        (MavCmd::MAV_CMD_NAV_TAKEOFF, 0, 0, 6.0),
+        (
+            MavCmd::MAV_CMD_NAV_LOITER_TIME,
+            here.lat_e7(),
+            here.lon_e7(),
+            6.0,
+        ),
+        (MavCmd::MAV_CMD_NAV_LAND, 0, 0, 0.0),
+    ];
+    assert_eq!(
+        upload(&mut h, &items),
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    // LOITER_TIME's time is param1; set it through a second upload of the same plan with
+    // the field filled (the helper sends zero params), using MISSION_ITEM_INT directly.
+    let t0 = h.now();
+    h.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 4,
+        target_system: 1,
+        target_component: 1,
+        ..MISSION_COUNT_DATA::DEFAULT
+    }));
+    for _ in 0..100 {
+        h.run(0.01);
+        let last = h
+            .since(t0)
+            .filter_map(|m| {
+                if let MavMessage::MISSION_REQUEST_INT(r) = m {
+                    Some(r.seq)
+                } else {
+                    None
+                }
+            })
+            .last();
+        if h.since(t0).any(|m| matches!(m, MavMessage::MISSION_ACK(_))) {
+            break;
+        }
+        if let Some(seq) = last {
+            let (cmd, x, y, z) = items[seq as usize];
+            h.send(&MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+                seq,
+                command: cmd,
+                param1: if seq == 2 { 8.0 } else { 0.0 },
+                x,
+                y,
+                z,
+                frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                autocontinue: 1,
+                target_system: 1,
+                target_component: 1,
+                ..MISSION_ITEM_INT_DATA::DEFAULT
+            }));
+        }
+    }
+    // GUIDED by the (deprecated, still common) SET_MODE message, arm by COMMAND_INT.
+    h.send(&MavMessage::SET_MODE(SET_MODE_DATA {
+        custom_mode: GUIDED,
+        target_system: 1,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    }));
+    h.send(&MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        param1: 1.0,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_INT_DATA::DEFAULT
+    }));
+    h.run(0.1);
+    assert!(h.ap.status().armed, "{:?}", h.texts());
+    h.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]);
+    let start = h.now();
+    h.run(60.0);
+    let reached: Vec<(f64, u16)> = h
+        .received
+        .iter()
+        .filter(|(t, _)| *t >= start)
+        .filter_map(|(t, m)| {
+            if let MavMessage::MISSION_ITEM_REACHED(r) = m {
+                Some((t.as_secs_f64(), r.seq))
+            } else {
+                None
+            }
+        })
+        .collect();
+    let seqs: Vec<u16> = reached.iter().map(|r| r.1).collect();
+    assert_eq!(seqs, vec![1, 2, 3], "{reached:?}");
+    let st = h.ap.status();
+    assert!(!st.armed, "{st:?}");
+    let p = h.truth().p_in_ned;
+    assert!(
+        (p.x - 15.0).abs() < 1.0 && p.y.abs() < 1.0,
+        "landed at {p:?}"
+    );
+    let loiter_end = reached[1].0;
+    // Arrival as the autopilot counts it: within WPNAV_RADIUS (2 m), from GLOBAL_POSITION_INT (4 Hz).
+    let arrival = h
+        .received
+        .iter()
+        .find(|(t, m)| {
+            *t >= start
+                && matches!(m, MavMessage::GLOBAL_POSITION_INT(g) if {
+                    let dn = (g.lat - here.lat_e7()) as f64 * 0.011_132;
+                    let de = (g.lon - here.lon_e7()) as f64 * 0.011_132 * here.lat_rad.cos();
+                    let du = g.relative_alt as f64 / 1000.0 - 6.0;
+                    (dn * dn + de * de + du * du).sqrt() < 2.0
+                })
+        })
+        .map(|(t, _)| t.as_secs_f64())
+        .expect("arrived");
+    let loitered = loiter_end - arrival;
+    assert!(
+        (7.7..9.0).contains(&loitered),
+        "loitered {loitered:.2} s for LOITER_TIME 8 s"
+    );
+}

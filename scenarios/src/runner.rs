@@ -640,11 +640,16 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             last_bar = Instant::now();
             b.set_position((t.as_secs_f64() * 10.0) as u64);
             let rtf = t.as_secs_f64() / wall0.elapsed().as_secs_f64().max(1e-9);
+            let st = ap.status();
             b.set_message(format!(
-                "{:.0}x real time, {}, {}",
+                "t {:.1} / {:.0} s  {:.0}x real time  {}{}  alt {:.1} m  copilot {}",
+                t.as_secs_f64(),
+                s.run.duration_s,
                 rtf,
-                ap.status().mode.name(),
-                state_name(copilot.state())
+                st.mode.name(),
+                if st.armed { " armed" } else { "" },
+                home.z - truth.p_in_ned.z,
+                copilot_state(&copilot)
             ));
         }
     }
@@ -658,7 +663,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     data.ditched = simu.ditched();
     data.final_p = [truth.p_in_ned.x, truth.p_in_ned.y, truth.p_in_ned.z];
     data.final_mode = ap.status().mode.name().to_string();
-    data.copilot_state = state_name(copilot.state());
+    data.copilot_state = copilot_state(&copilot);
     data.items_reached = copilot.progress.reached.clone();
     data.battery_used_mah = truth.battery.consumed_mah;
     data.companion_frames = (to_ap.delivered, to_cp.delivered);
@@ -683,6 +688,16 @@ fn split_frames(bytes: &[u8]) -> Vec<Vec<u8>> {
     v
 }
 
+/// The copilot's state, with a note when the autopilot's heartbeat is missing.
+fn copilot_state(c: &CompanionLink) -> String {
+    let s = state_name(c.state());
+    if c.heartbeat_lost() {
+        format!("{s} (no autopilot heartbeat)")
+    } else {
+        s
+    }
+}
+
 /// A readable name of a copilot state.
 pub fn state_name(s: &LinkState) -> String {
     match s {
@@ -697,9 +712,7 @@ fn make_bar(opts: &RunOptions, duration_s: f64) -> Option<indicatif::ProgressBar
         return None;
     }
     let b = indicatif::ProgressBar::new((duration_s * 10.0) as u64);
-    if let Ok(style) =
-        indicatif::ProgressStyle::with_template("{bar:30} sim {pos:>6}/{len} ds  {msg}")
-    {
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:30} {msg}") {
         b.set_style(style);
     }
     Some(b)

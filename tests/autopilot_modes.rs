@@ -238,7 +238,9 @@ fn gcs_heartbeat_loss_triggers_rtl_when_enabled() {
     assert!(h.texts().iter().any(|t| t.contains("GCS link lost")));
 }
 
-fn upload(h: &mut Harness, items: &[(MavCmd, i32, i32, f32)]) -> MavMissionResult {
+/// Uploads items `(command, param1, lat_e7, lon_e7, alt_m)` the way a GCS does: MISSION_COUNT,
+/// then each MISSION_ITEM_INT the autopilot requests; returns its MISSION_ACK.
+fn upload(h: &mut Harness, items: &[(MavCmd, f32, i32, i32, f32)]) -> MavMissionResult {
     let t0 = h.now();
     h.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
         count: items.len() as u16,
@@ -268,10 +270,11 @@ fn upload(h: &mut Harness, items: &[(MavCmd, i32, i32, f32)]) -> MavMissionResul
             return ack;
         }
         if let Some(&seq) = reqs.last() {
-            let (cmd, x, y, z) = items[seq as usize];
+            let (cmd, param1, x, y, z) = items[seq as usize];
             h.send(&MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
                 seq,
                 command: cmd,
+                param1,
                 x,
                 y,
                 z,
@@ -292,10 +295,16 @@ fn mission_upload_download_set_current_and_clear() {
     h.run(0.5);
     let wp = h.frame.lla_from_ned(&Vector3::new(10.0, 5.0, 0.0));
     let items = [
-        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0, 0, 0.0),
-        (MavCmd::MAV_CMD_NAV_TAKEOFF, 0, 0, 5.0),
-        (MavCmd::MAV_CMD_NAV_WAYPOINT, wp.lat_e7(), wp.lon_e7(), 5.0),
-        (MavCmd::MAV_CMD_NAV_LAND, 0, 0, 0.0),
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0, 0, 0.0),
+        (MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0, 0, 5.0),
+        (
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            0.0,
+            wp.lat_e7(),
+            wp.lon_e7(),
+            5.0,
+        ),
+        (MavCmd::MAV_CMD_NAV_LAND, 0.0, 0, 0, 0.0),
     ];
     assert_eq!(
         upload(&mut h, &items),
@@ -303,8 +312,8 @@ fn mission_upload_download_set_current_and_clear() {
     );
     // An unsupported command is refused.
     let bad = [
-        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0, 0, 0.0),
-        (MavCmd::MAV_CMD_NAV_LOITER_TURNS, 0, 0, 5.0),
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0, 0, 0.0),
+        (MavCmd::MAV_CMD_NAV_LOITER_TURNS, 0.0, 0, 0, 5.0),
     ];
     assert_eq!(
         upload(&mut h, &bad),
@@ -459,61 +468,21 @@ fn auto_flies_takeoff_loiter_time_and_land_started_with_command_int_and_set_mode
     h.run(0.5);
     let here = h.frame.lla_from_ned(&Vector3::new(15.0, 0.0, 0.0));
     let items = [
-        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0, 0, 0.0),
-        (MavCmd::MAV_CMD_NAV_TAKEOFF, 0, 0, 6.0),
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0, 0, 0.0),
+        (MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0, 0, 6.0),
         (
             MavCmd::MAV_CMD_NAV_LOITER_TIME,
+            8.0,
             here.lat_e7(),
             here.lon_e7(),
             6.0,
         ),
-        (MavCmd::MAV_CMD_NAV_LAND, 0, 0, 0.0),
+        (MavCmd::MAV_CMD_NAV_LAND, 0.0, 0, 0, 0.0),
     ];
     assert_eq!(
         upload(&mut h, &items),
         MavMissionResult::MAV_MISSION_ACCEPTED
     );
-    // LOITER_TIME's time is param1; set it through a second upload of the same plan with
-    // the field filled (the helper sends zero params), using MISSION_ITEM_INT directly.
-    let t0 = h.now();
-    h.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-        count: 4,
-        target_system: 1,
-        target_component: 1,
-        ..MISSION_COUNT_DATA::DEFAULT
-    }));
-    for _ in 0..100 {
-        h.run(0.01);
-        let last = h
-            .since(t0)
-            .filter_map(|m| {
-                if let MavMessage::MISSION_REQUEST_INT(r) = m {
-                    Some(r.seq)
-                } else {
-                    None
-                }
-            })
-            .last();
-        if h.since(t0).any(|m| matches!(m, MavMessage::MISSION_ACK(_))) {
-            break;
-        }
-        if let Some(seq) = last {
-            let (cmd, x, y, z) = items[seq as usize];
-            h.send(&MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
-                seq,
-                command: cmd,
-                param1: if seq == 2 { 8.0 } else { 0.0 },
-                x,
-                y,
-                z,
-                frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                autocontinue: 1,
-                target_system: 1,
-                target_component: 1,
-                ..MISSION_ITEM_INT_DATA::DEFAULT
-            }));
-        }
-    }
     // GUIDED by the (deprecated, still common) SET_MODE message, arm by COMMAND_INT.
     h.send(&MavMessage::SET_MODE(SET_MODE_DATA {
         custom_mode: GUIDED,

@@ -58,6 +58,23 @@ fn every_semantic_problem_is_reported_with_its_line() {
     }
 }
 
+fn command_long(
+    command: mavlink::dialects::ardupilotmega::MavCmd,
+    param1: f32,
+    param2: f32,
+) -> mavlink::dialects::ardupilotmega::MavMessage {
+    mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(
+        mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+            command,
+            param1,
+            param2,
+            target_system: 1,
+            target_component: 1,
+            ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+        },
+    )
+}
+
 fn autopilot(signing: Option<SigningKey>) -> (Autopilot, usize) {
     let cfg = AutopilotConfig {
         origin: Lla::from_deg(41.0, 2.0, 100.0),
@@ -80,14 +97,10 @@ fn random_truncated_and_mutated_mavlink_bytes_never_crash_the_endpoint() {
     let (mut ap, l) = autopilot(None);
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -0.25));
     let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let arm = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(
-        mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
-            command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            param1: 1.0,
-            target_system: 1,
-            target_component: 1,
-            ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
-        },
+    let arm = command_long(
+        mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        1.0,
+        0.0,
     );
     let good = encode(&arm, 0, 255, 190, None);
     for i in 0..20_000u64 {
@@ -124,14 +137,10 @@ fn signing_refuses_unsigned_and_wrongly_signed_commands() {
     let (mut ap, l) = autopilot(Some(key.clone()));
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -0.25));
     ap.update(SimTime(1_000_000), &truth);
-    let arm = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(
-        mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
-            command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            param1: 1.0,
-            target_system: 1,
-            target_component: 1,
-            ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
-        },
+    let arm = command_long(
+        mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        1.0,
+        0.0,
     );
     // Unsigned and wrong-key commands are refused: no arming.
     ap.receive(l, &encode(&arm, 0, 255, 190, None), SimTime(2_000_000));
@@ -150,15 +159,10 @@ fn signing_refuses_unsigned_and_wrongly_signed_commands() {
     assert!(!ap.status().armed);
     assert_eq!(ap.link_stats(l).expect("stats").refused_signature, 2);
     // Switch to a mode that needs no RC, then a signed arm is accepted.
-    let guided = mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(
-        mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
-            command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MODE,
-            param1: 1.0,
-            param2: 4.0,
-            target_system: 1,
-            target_component: 1,
-            ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
-        },
+    let guided = command_long(
+        mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MODE,
+        1.0,
+        4.0,
     );
     ap.receive(
         l,

@@ -253,12 +253,7 @@ impl CompanionLink {
                     let what = format!("{:?} refused: {:?}", a.command, a.result);
                     self.events.push((self.now, format!("copilot: {what}")));
                     if self.tries >= MAX_TRIES {
-                        let last = self
-                            .progress
-                            .statustexts
-                            .last()
-                            .map(|(_, t)| t.clone())
-                            .unwrap_or_default();
+                        let last = self.last_text();
                         self.set_state(LinkState::Failed(format!("{what} ({last})")));
                     }
                 }
@@ -273,6 +268,15 @@ impl CompanionLink {
             }
             _ => {}
         }
+    }
+
+    /// The autopilot's last STATUSTEXT (its reason for a refusal, usually).
+    fn last_text(&self) -> String {
+        self.progress
+            .statustexts
+            .last()
+            .map(|(_, t)| t.clone())
+            .unwrap_or_default()
     }
 
     fn send_item(&mut self, seq: u16) {
@@ -399,12 +403,7 @@ impl CompanionLink {
                 } else if self.tries >= MAX_TRIES
                     && self.last_try.is_some_and(|t| now.since(t) >= RETRY)
                 {
-                    let last = self
-                        .progress
-                        .statustexts
-                        .last()
-                        .map(|(_, t)| t.clone())
-                        .unwrap_or_default();
+                    let last = self.last_text();
                     self.set_state(LinkState::Failed(format!("arming refused: {last}")));
                 } else if self.due() {
                     self.command(

@@ -1444,16 +1444,20 @@ impl Autopilot {
         }
     }
 
+    /// In flight, a link seen once and silent for longer than the timeout parameter.
+    fn heartbeat_lost(&self, last: Option<SimTime>, timeout_param: usize) -> bool {
+        self.armed
+            && !self.landed
+            && last.is_some_and(|l| {
+                self.now.since(l).as_secs_f64() > self.params.at(timeout_param) as f64
+            })
+    }
+
     fn check_failsafes(&mut self, nav: &NavSolution) {
         let now = self.now;
         // GCS link.
         let gcs_en = self.params.at(id::FS_GCS_ENABLE);
-        if gcs_en > 0.0
-            && !self.fs_gcs
-            && let Some(last) = self.gcs_last_hb
-            && now.since(last).as_secs_f64() > self.params.at(id::FS_GCS_TIMEOUT) as f64
-            && self.armed
-            && !self.landed
+        if gcs_en > 0.0 && !self.fs_gcs && self.heartbeat_lost(self.gcs_last_hb, id::FS_GCS_TIMEOUT)
         {
             self.fs_gcs = true;
             self.say(
@@ -1464,12 +1468,7 @@ impl Autopilot {
         }
         // Companion link.
         let cpn_en = self.params.at(id::FS_CPN_ENABLE);
-        if cpn_en > 0.0
-            && !self.fs_cpn
-            && let Some(last) = self.cpn_last_hb
-            && now.since(last).as_secs_f64() > self.params.at(id::FS_CPN_TIMEOUT) as f64
-            && self.armed
-            && !self.landed
+        if cpn_en > 0.0 && !self.fs_cpn && self.heartbeat_lost(self.cpn_last_hb, id::FS_CPN_TIMEOUT)
         {
             self.fs_cpn = true;
             self.say(

@@ -170,8 +170,6 @@ pub struct Autopilot {
     statustext_id: u16,
 }
 
-const MAV_CMD_SET_MESSAGE_INTERVAL: u32 = 511;
-
 impl Autopilot {
     /// A disarmed autopilot in STABILIZE, with parameter overrides applied.
     pub fn new(
@@ -233,15 +231,6 @@ impl Autopilot {
     pub fn add_link(&mut self, cfg: LinkConfig) -> LinkId {
         self.links.push(Link::new(cfg, self.cfg.signing_epoch_ts));
         self.links.len() - 1
-    }
-
-    /// Changes the signing epoch of every link (the runner sets it to wall-clock time in
-    /// real-time runs, where a ground station compares signatures with its own clock).
-    pub fn set_signing_epoch(&mut self, ts: u64) {
-        self.cfg.signing_epoch_ts = ts;
-        for l in &mut self.links {
-            *l = Link::new(l.cfg.clone(), ts);
-        }
     }
 
     /// This vehicle's system id.
@@ -398,14 +387,14 @@ impl Autopilot {
                 let p = [
                     c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                 ];
-                let result = self.command(link, c.command, p, None);
+                let result = self.command(link, c.command, p);
                 self.ack(link, c.command, result, sysid, compid);
             }
             MavMessage::COMMAND_INT(c) if self.for_us(c.target_system) => {
                 let p = [
                     c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                 ];
-                let result = self.command(link, c.command, p, Some((c.frame, c.x, c.y, c.z)));
+                let result = self.command(link, c.command, p);
                 self.ack(link, c.command, result, sysid, compid);
             }
             MavMessage::SET_MODE(m) if self.for_us(m.target_system) => {
@@ -579,13 +568,7 @@ impl Autopilot {
 
     // ------------------------------------------------------------------ commands
 
-    fn command(
-        &mut self,
-        link: LinkId,
-        cmd: MavCmd,
-        p: [f32; 7],
-        int_pos: Option<(MavFrame, i32, i32, f32)>,
-    ) -> MavResult {
+    fn command(&mut self, link: LinkId, cmd: MavCmd, p: [f32; 7]) -> MavResult {
         use MavResult::*;
         match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
@@ -682,10 +665,7 @@ impl Autopilot {
                 }
                 None => MAV_RESULT_FAILED,
             },
-            _ => {
-                let _ = (int_pos, MAV_CMD_SET_MESSAGE_INTERVAL);
-                MAV_RESULT_UNSUPPORTED
-            }
+            _ => MAV_RESULT_UNSUPPORTED,
         }
     }
 
@@ -2241,7 +2221,6 @@ impl Autopilot {
                     MavLandedState::MAV_LANDED_STATE_IN_AIR
                 },
             }),
-            0x7fff_ffff => return None,
             _ => return None,
         })
     }

@@ -113,3 +113,26 @@ fn failing_expectations_exit_1() {
     assert_eq!(code, 1, "{out}");
     assert!(out.contains("FAIL") && out.contains("FAILED"), "{out}");
 }
+
+#[test]
+fn two_processes_with_one_seed_write_byte_identical_recordings() {
+    // Guards against per-process randomness (hash-map seeds, addresses) reaching the output.
+    let d = tmp("two_processes");
+    let mut files = Vec::new();
+    for k in 0..2 {
+        let out = d.join(format!("run{k}"));
+        let (code, o, e) = sartwin(&[
+            "run",
+            "link_loss",
+            "--seed",
+            "5",
+            "--out",
+            out.to_str().expect("utf8"),
+            "--no-plots",
+        ]);
+        assert_eq!(code, 0, "{o}{e}");
+        files.push(std::fs::read(out.join("run.mcap")).expect("mcap"));
+    }
+    assert!(files[0].len() > 100_000);
+    assert!(files[0] == files[1], "recordings differ between processes");
+}

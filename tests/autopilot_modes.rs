@@ -544,3 +544,41 @@ fn auto_flies_takeoff_loiter_time_and_land_started_with_command_int_and_set_mode
         "loitered {loitered:.2} s for LOITER_TIME 8 s"
     );
 }
+
+#[test]
+fn alt_hold_keeps_altitude_with_centred_sticks_and_climbs_on_throttle() {
+    let mut h = Harness::new(&[], 1.0);
+    takeoff(&mut h, 8.0);
+    h.set_mode(2); // ALT_HOLD
+    h.run(0.1);
+    assert_eq!(h.ap.status().mode, CopterMode::AltHold);
+    let mut worst: f64 = 0.0;
+    for _ in 0..100 {
+        h.run(0.1);
+        worst = worst.max((h.alt_m() - 8.0).abs());
+    }
+    assert!(
+        worst < 0.3,
+        "altitude wandered {worst:.2} m with centred sticks"
+    );
+    for _ in 0..30 {
+        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(
+            RC_CHANNELS_OVERRIDE_DATA {
+                chan1_raw: 1500,
+                chan2_raw: 1500,
+                chan3_raw: 2000,
+                chan4_raw: 1500,
+                target_system: 1,
+                target_component: 1,
+                ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+            },
+        ));
+        h.run(0.1);
+    }
+    // Full throttle climbs at about PILOT_SPEED_UP (2.5 m/s).
+    assert!(
+        (13.0..17.0).contains(&h.alt_m()),
+        "after 3 s of full throttle: {:.1} m",
+        h.alt_m()
+    );
+}

@@ -190,6 +190,14 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
         "final mode {}  copilot {}  battery used {:.0} mAh  MCAP messages {}",
         d.final_mode, d.copilot_state, d.battery_used_mah, d.mcap_messages
     );
+    if !d.sensor_samples.is_empty() {
+        let list: Vec<String> = d
+            .sensor_samples
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect();
+        let _ = writeln!(s, "sensor samples: {}", list.join(", "));
+    }
     let _ = writeln!(
         s,
         "{:<26} {:<6} {:<52} required",

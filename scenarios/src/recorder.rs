@@ -173,7 +173,10 @@ pub struct Recorder {
 }
 
 /// The channels a run writes: (topic, schema name, schema JSON or None, message encoding).
-fn channel_defs(links: &[&str]) -> Vec<(String, String, Option<String>, &'static str)> {
+fn channel_defs(
+    links: &[&str],
+    sensors: &[&str],
+) -> Vec<(String, String, Option<String>, &'static str)> {
     let mut v = vec![
         (
             "/truth/pose".to_string(),
@@ -212,6 +215,19 @@ fn channel_defs(links: &[&str]) -> Vec<(String, String, Option<String>, &'static
             "json",
         ),
     ];
+    for s in sensors {
+        let schema = match *s {
+            "imu" => "sartwin.ImuSample",
+            "baro" => "sartwin.BaroSample",
+            _ => "sartwin.MagSample",
+        };
+        v.push((
+            format!("/{s}"),
+            schema.to_string(),
+            Some(GENERIC_OBJECT.to_string()),
+            "json",
+        ));
+    }
     for l in links {
         v.push((format!("/mavlink/{l}/raw"), String::new(), None, "mavlink2"));
         v.push((
@@ -225,8 +241,8 @@ fn channel_defs(links: &[&str]) -> Vec<(String, String, Option<String>, &'static
 }
 
 impl Recorder {
-    /// Creates `path` with the channels for the named links.
-    pub fn create(path: &Path, links: &[&str]) -> anyhow::Result<Recorder> {
+    /// Creates `path` with the channels for the named links and sensors.
+    pub fn create(path: &Path, links: &[&str], sensors: &[&str]) -> anyhow::Result<Recorder> {
         let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let opts = WriteOptions::new()
             .compression(Some(Compression::Zstd))
@@ -239,7 +255,7 @@ impl Recorder {
             .create(BufWriter::new(file))
             .context("starting the MCAP file")?;
         let mut channels = BTreeMap::new();
-        for (topic, schema_name, schema, enc) in channel_defs(links) {
+        for (topic, schema_name, schema, enc) in channel_defs(links, sensors) {
             let schema_id = match schema {
                 Some(s) => writer.add_schema(&schema_name, "jsonschema", s.as_bytes())?,
                 None => 0,

@@ -130,6 +130,29 @@ pub struct RunData {
     pub gcs_refused_signature: u64,
     /// Stopped early by the user.
     pub interrupted: bool,
+    /// Samples produced per sensor (name -> count).
+    pub sensor_samples: std::collections::BTreeMap<String, u64>,
+}
+
+fn sensor_names(s: &Scenario) -> Vec<&'static str> {
+    let mut v = Vec::new();
+    if s.sensors.imu.is_some() {
+        v.push("imu");
+    }
+    if s.sensors.baro.is_some() {
+        v.push("baro");
+    }
+    if s.sensors.mag.is_some() {
+        v.push("mag");
+    }
+    v
+}
+
+/// The simulated sensors a scenario switched on.
+struct Sensors {
+    imu: Option<sensors_sim::imu::Imu>,
+    baro: Option<sensors_sim::baro::Baro>,
+    mag: Option<sensors_sim::mag::Mag>,
 }
 
 struct Udp {
@@ -338,7 +361,11 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         links.push("gcs");
     }
     let mut rec = if opts.record {
-        Some(Recorder::create(&opts.out_dir.join("run.mcap"), &links)?)
+        Some(Recorder::create(
+            &opts.out_dir.join("run.mcap"),
+            &links,
+            &sensor_names(s),
+        )?)
     } else {
         None
     };
@@ -395,7 +422,26 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         companion_frames: (0, 0),
         gcs_refused_signature: 0,
         interrupted: false,
+        sensor_samples: Default::default(),
     };
+    let mut sensors = Sensors {
+        imu: s
+            .sensors
+            .imu
+            .clone()
+            .map(|p| sensors_sim::imu::Imu::new(p, stream_seed(seed, "imu"))),
+        baro: s
+            .sensors
+            .baro
+            .clone()
+            .map(|p| sensors_sim::baro::Baro::new(p, stream_seed(seed, "baro"))),
+        mag: s
+            .sensors
+            .mag
+            .clone()
+            .map(|p| sensors_sim::mag::Mag::new(p, stream_seed(seed, "mag"))),
+    };
+    let dt_phys_s = simu.dt().as_secs_f64();
     let wall0 = Instant::now();
     let bar = make_bar(opts, s.run.duration_s);
     let mut last_bar = Instant::now();
@@ -435,6 +481,36 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                 }
             };
             data.events.push((t.as_secs_f64(), text));
+        }
+        // Sensors: the IMU integrates every physics step; each samples at its own rate.
+        let ns_now = log_ns(utc_start_s, t);
+        if let Some(imu) = sensors.imu.as_mut() {
+            imu.accumulate(&truth, dt_phys_s);
+            if imu.due(t) {
+                let sample = imu.sample(t);
+                *data.sensor_samples.entry("imu".into()).or_default() += 1;
+                if let Some(r) = rec.as_mut() {
+                    r.write_json("/imu", ns_now, &sample)?;
+                }
+            }
+        }
+        if let Some(baro) = sensors.baro.as_mut()
+            && baro.due(t)
+        {
+            let sample = baro.sample(t, origin.alt_m - truth.p_in_ned.z);
+            *data.sensor_samples.entry("baro".into()).or_default() += 1;
+            if let Some(r) = rec.as_mut() {
+                r.write_json("/baro", ns_now, &sample)?;
+            }
+        }
+        if let Some(mag) = sensors.mag.as_mut()
+            && mag.due(t)
+        {
+            let sample = mag.sample(t, &truth.ned_from_body);
+            *data.sensor_samples.entry("mag".into()).or_default() += 1;
+            if let Some(r) = rec.as_mut() {
+                r.write_json("/mag", ns_now, &sample)?;
+            }
         }
         let cpn_down = cpn_down_until.is_some_and(|u| t < u);
         let gcs_down = gcs_down_until.is_some_and(|u| t < u);

@@ -40,12 +40,28 @@ pub struct Scenario {
     /// The mission.
     #[serde(default)]
     pub mission: MissionSpec,
+    /// Simulated sensors; each table present switches that sensor on.
+    #[serde(default)]
+    pub sensors: SensorsSpec,
     /// Timed events.
     #[serde(default)]
     pub events: Vec<EventSpec>,
     /// Pass/fail criteria.
     #[serde(default)]
     pub expect: ExpectSpec,
+}
+
+/// Sensor tables: `[sensors.imu]`, `[sensors.baro]`, `[sensors.mag]` (keys and defaults in
+/// `sensors_sim`'s parameter structs; an empty table takes every default).
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SensorsSpec {
+    /// The IMU (ADIS16448 defaults).
+    pub imu: Option<sensors_sim::imu::ImuParams>,
+    /// The barometer (MS5611-like defaults).
+    pub baro: Option<sensors_sim::baro::BaroParams>,
+    /// The magnetometer.
+    pub mag: Option<sensors_sim::mag::MagParams>,
 }
 
 /// Run control.
@@ -727,6 +743,30 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         if let Err(e) = params.set(k, *val) {
             bad(format!("params.{k}"), e.to_string());
         }
+    }
+    let sensor_problems = [
+        ("sensors.imu", s.sensors.imu.as_ref().map(|p| p.validate())),
+        (
+            "sensors.baro",
+            s.sensors.baro.as_ref().map(|p| p.validate()),
+        ),
+        ("sensors.mag", s.sensors.mag.as_ref().map(|p| p.validate())),
+    ];
+    for (table, problems) in sensor_problems {
+        for e in problems.unwrap_or_default() {
+            bad(format!("{table}.{}", e.key), e.why);
+        }
+    }
+    if let Some(imu) = &s.sensors.imu
+        && imu.rate_hz > r.physics_rate_hz
+    {
+        bad(
+            "sensors.imu.rate_hz".into(),
+            format!(
+                "expected at most run.physics_rate_hz ({}), got {}",
+                r.physics_rate_hz, imu.rate_hz
+            ),
+        );
     }
     let l = &s.link;
     if !(0.0..=5000.0).contains(&l.latency_ms) {

@@ -1,3 +1,44 @@
-//! `sensors_sim`: sensor models reading truth and world geometry (IMU, baro, GNSS with
-//! shadowing, laser, stereo, thermal). Issue 3 fills it; today it holds no model.
+//! `sensors_sim`: sensor models that read the simulator's truth and produce the messages a
+//! real driver would ([`msgs::sensors`]).
+//!
+//! Today: the IMU ([`imu`], the VI-sensor's ADIS16448 of thesis 2.3.1), the barometer
+//! ([`baro`], MS5611-like) and the magnetometer ([`mag`]), plus the overlapping Allan
+//! deviation ([`allan`]) used to check the IMU's noise. Every model owns its RNG stream
+//! (seeded from the scenario seed and the sensor's name), so adding a sensor never changes
+//! another's noise. GNSS, lasers, stereo and fault injection come next (issue 3).
+//!
 //! Depends on `msgs` and `sim`.
+
+pub mod allan;
+pub mod baro;
+pub mod imu;
+pub mod mag;
+
+/// A configuration value out of range: which key and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key}: {why}")]
+pub struct ConfigError {
+    /// Key (relative to the sensor's table).
+    pub key: String,
+    /// What was expected.
+    pub why: String,
+}
+
+pub(crate) fn check(key: &str, ok: bool, why: impl Into<String>, out: &mut Vec<ConfigError>) {
+    if !ok {
+        out.push(ConfigError {
+            key: key.into(),
+            why: why.into(),
+        });
+    }
+}
+
+pub(crate) fn gauss3(rng: &mut rand_chacha::ChaCha8Rng, sigma: f64) -> nalgebra::Vector3<f64> {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut v = nalgebra::Vector3::zeros();
+    for i in 0..3 {
+        let n: f64 = StandardNormal.sample(rng);
+        v[i] = n * sigma;
+    }
+    v
+}

@@ -2,7 +2,8 @@
 //!
 //! Everything that crosses a crate boundary is defined here: simulation time ([`SimTime`],
 //! integer nanoseconds), WGS84 geodesy ([`geo`]), vehicle truth and actuator messages
-//! ([`state`]), mission items ([`mission`]) and MAVLink 2 framing and signing ([`mav`]),
+//! ([`state`]), sensor samples ([`sensors`]), mission items ([`mission`]) and MAVLink 2
+//! framing and signing ([`mav`]),
 //! which both the autopilot and the copilot speak.
 //!
 //! This crate depends on none of ours; every other crate depends on it.
@@ -10,6 +11,7 @@
 pub mod geo;
 pub mod mav;
 pub mod mission;
+pub mod sensors;
 pub mod state;
 pub mod time;
 

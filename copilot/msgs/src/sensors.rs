@@ -1,0 +1,74 @@
+//! Sensor messages: what a real driver would publish, whatever produced it (the simulator,
+//! a recording, a real sensor).
+
+use crate::SimTime;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// One IMU sample: integrated increments over the sample interval (thesis Eq. 3.1-3.2 work
+/// on these) and the mean rates over it, in the IMU's sensor frame (FRD-aligned mount).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ImuSample {
+    /// End of the interval.
+    pub time: SimTime,
+    /// Length of the interval, s.
+    pub dt_s: f64,
+    /// Delta-theta: integrated angular rate, rad.
+    pub delta_theta_rad: Vector3<f64>,
+    /// Delta-v: integrated specific force, m/s.
+    pub delta_v_mps: Vector3<f64>,
+    /// Mean angular rate over the interval, rad/s.
+    pub gyro_rad_s: Vector3<f64>,
+    /// Mean specific force over the interval, m/s^2.
+    pub accel_mps2: Vector3<f64>,
+}
+
+/// One barometer sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BaroSample {
+    /// When.
+    pub time: SimTime,
+    /// Static pressure, Pa.
+    pub pressure_pa: f64,
+    /// Sensor temperature, degrees C.
+    pub temperature_c: f64,
+}
+
+/// One magnetometer sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MagSample {
+    /// When.
+    pub time: SimTime,
+    /// Magnetic field in the sensor (body FRD) frame, microtesla.
+    pub field_ut: Vector3<f64>,
+}
+
+/// Pressure of the ICAO standard atmosphere at a geopotential altitude (troposphere), Pa.
+pub fn isa_pressure_pa(alt_m: f64) -> f64 {
+    101_325.0 * (1.0 - 2.255_77e-5 * alt_m).max(0.0).powf(5.255_88)
+}
+
+/// Altitude of the ICAO standard atmosphere at a pressure (inverse of [`isa_pressure_pa`]), m.
+pub fn isa_altitude_m(pressure_pa: f64) -> f64 {
+    (1.0 - (pressure_pa.max(1.0) / 101_325.0).powf(1.0 / 5.255_88)) / 2.255_77e-5
+}
+
+/// Temperature of the standard atmosphere at an altitude, degrees C.
+pub fn isa_temperature_c(alt_m: f64) -> f64 {
+    15.0 - 0.0065 * alt_m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn isa_round_trips_and_matches_tables() {
+        assert!((isa_pressure_pa(0.0) - 101_325.0).abs() < 1e-6);
+        // ICAO table: 1000 m -> 89 874.6 Pa.
+        assert!((isa_pressure_pa(1000.0) - 89_874.6).abs() < 5.0);
+        for h in [-100.0, 0.0, 150.0, 3000.0] {
+            assert!((isa_altitude_m(isa_pressure_pa(h)) - h).abs() < 1e-6);
+        }
+    }
+}

@@ -16,15 +16,8 @@ const STABILIZE: u32 = 0;
 fn takeoff(h: &mut Harness, alt: f32) {
     h.run(0.5);
     h.set_mode(GUIDED);
-    h.command(
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
-    assert_eq!(
-        h.last_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
-        None,
-        "acks come out on the next loop"
-    );
+    h.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    assert_eq!(h.last_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), None, "acks come out on the next loop");
     h.run(0.1);
     assert_eq!(
         h.last_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
@@ -32,30 +25,22 @@ fn takeoff(h: &mut Harness, alt: f32) {
         "{:?}",
         h.texts()
     );
-    h.command(
-        MavCmd::MAV_CMD_NAV_TAKEOFF,
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt],
-    );
+    h.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt]);
     h.run(15.0);
-    assert_eq!(
-        h.last_ack(MavCmd::MAV_CMD_NAV_TAKEOFF),
-        Some(MavResult::MAV_RESULT_ACCEPTED)
-    );
+    assert_eq!(h.last_ack(MavCmd::MAV_CMD_NAV_TAKEOFF), Some(MavResult::MAV_RESULT_ACCEPTED));
 }
 
 fn position_target(h: &mut Harness, n: f32, e: f32, d: f32) {
-    h.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
-        SET_POSITION_TARGET_LOCAL_NED_DATA {
-            x: n,
-            y: e,
-            z: d,
-            type_mask: PositionTargetTypemask::from_bits_truncate(0b110111111000),
-            target_system: 1,
-            target_component: 1,
-            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-            ..SET_POSITION_TARGET_LOCAL_NED_DATA::DEFAULT
-        },
-    ));
+    h.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        x: n,
+        y: e,
+        z: d,
+        type_mask: PositionTargetTypemask::from_bits_truncate(0b110111111000),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        ..SET_POSITION_TARGET_LOCAL_NED_DATA::DEFAULT
+    }));
 }
 
 #[test]
@@ -66,24 +51,19 @@ fn guided_takeoff_local_and_global_targets_then_land() {
     position_target(&mut h, 20.0, 10.0, -12.0);
     h.run(20.0);
     let p = h.truth().p_in_ned;
-    assert!(
-        (p - Vector3::new(20.0, 10.0, -12.0)).norm() < 0.5,
-        "at {p:?}"
-    );
+    assert!((p - Vector3::new(20.0, 10.0, -12.0)).norm() < 0.5, "at {p:?}");
     // A global target 30 m north of the origin at 8 m above home.
     let lla = h.frame.lla_from_ned(&Vector3::new(30.0, 0.0, 0.0));
-    h.send(&MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
-        SET_POSITION_TARGET_GLOBAL_INT_DATA {
-            lat_int: lla.lat_e7(),
-            lon_int: lla.lon_e7(),
-            alt: 8.0,
-            type_mask: PositionTargetTypemask::from_bits_truncate(0b110111111000),
-            target_system: 1,
-            target_component: 1,
-            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            ..SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
-        },
-    ));
+    h.send(&MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        lat_int: lla.lat_e7(),
+        lon_int: lla.lon_e7(),
+        alt: 8.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(0b110111111000),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        ..SET_POSITION_TARGET_GLOBAL_INT_DATA::DEFAULT
+    }));
     h.run(20.0);
     let p = h.truth().p_in_ned;
     assert!(
@@ -104,17 +84,15 @@ fn loiter_climbs_and_moves_with_rc_override_and_holds_when_released() {
     takeoff(&mut h, 10.0);
     h.set_mode(LOITER);
     let rc = |h: &mut Harness, roll: u16, thr: u16| {
-        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(
-            RC_CHANNELS_OVERRIDE_DATA {
-                chan1_raw: roll,
-                chan2_raw: 1500,
-                chan3_raw: thr,
-                chan4_raw: 1500,
-                target_system: 1,
-                target_component: 1,
-                ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
-            },
-        ))
+        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: roll,
+            chan2_raw: 1500,
+            chan3_raw: thr,
+            chan4_raw: 1500,
+            target_system: 1,
+            target_component: 1,
+            ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+        }))
     };
     for _ in 0..30 {
         rc(&mut h, 1500, 1900);
@@ -144,38 +122,23 @@ fn stabilize_refuses_to_arm_with_throttle_up_and_flies_on_the_sticks() {
     h.run(0.5);
     h.set_mode(STABILIZE);
     let rc = |h: &mut Harness, thr: u16| {
-        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(
-            RC_CHANNELS_OVERRIDE_DATA {
-                chan1_raw: 1500,
-                chan2_raw: 1500,
-                chan3_raw: thr,
-                chan4_raw: 1500,
-                target_system: 1,
-                target_component: 1,
-                ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
-            },
-        ))
+        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: 1500,
+            chan2_raw: 1500,
+            chan3_raw: thr,
+            chan4_raw: 1500,
+            target_system: 1,
+            target_component: 1,
+            ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+        }))
     };
     rc(&mut h, 1600);
-    h.command(
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    h.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     h.run(0.1);
-    assert_eq!(
-        h.last_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
-        Some(MavResult::MAV_RESULT_FAILED)
-    );
-    assert!(
-        h.texts().iter().any(|t| t.contains("Throttle too high")),
-        "{:?}",
-        h.texts()
-    );
+    assert_eq!(h.last_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), Some(MavResult::MAV_RESULT_FAILED));
+    assert!(h.texts().iter().any(|t| t.contains("Throttle too high")), "{:?}", h.texts());
     rc(&mut h, 1000);
-    h.command(
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    h.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     h.run(0.1);
     assert!(h.ap.status().armed);
     for _ in 0..30 {
@@ -191,10 +154,7 @@ fn arming_in_auto_is_refused_with_a_reason() {
     h.run(0.5);
     h.set_mode(3); // AUTO without a mission: refused
     h.run(0.1);
-    assert_eq!(
-        h.last_ack(MavCmd::MAV_CMD_DO_SET_MODE),
-        Some(MavResult::MAV_RESULT_DENIED)
-    );
+    assert_eq!(h.last_ack(MavCmd::MAV_CMD_DO_SET_MODE), Some(MavResult::MAV_RESULT_DENIED));
     assert!(h.texts().iter().any(|t| t.contains("no mission")));
 }
 
@@ -252,21 +212,11 @@ fn upload(h: &mut Harness, items: &[(MavCmd, f32, i32, i32, f32)]) -> MavMission
         h.run(0.01);
         let reqs: Vec<u16> = h
             .since(t0)
-            .filter_map(|m| {
-                if let MavMessage::MISSION_REQUEST_INT(r) = m {
-                    Some(r.seq)
-                } else {
-                    None
-                }
-            })
+            .filter_map(|m| if let MavMessage::MISSION_REQUEST_INT(r) = m { Some(r.seq) } else { None })
             .collect();
-        if let Some(ack) = h.since(t0).find_map(|m| {
-            if let MavMessage::MISSION_ACK(a) = m {
-                Some(a.mavtype)
-            } else {
-                None
-            }
-        }) {
+        if let Some(ack) =
+            h.since(t0).find_map(|m| if let MavMessage::MISSION_ACK(a) = m { Some(a.mavtype) } else { None })
+        {
             return ack;
         }
         if let Some(&seq) = reqs.last() {
@@ -297,45 +247,22 @@ fn mission_upload_download_set_current_and_clear() {
     let items = [
         (MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0, 0, 0.0),
         (MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0, 0, 5.0),
-        (
-            MavCmd::MAV_CMD_NAV_WAYPOINT,
-            0.0,
-            wp.lat_e7(),
-            wp.lon_e7(),
-            5.0,
-        ),
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, wp.lat_e7(), wp.lon_e7(), 5.0),
         (MavCmd::MAV_CMD_NAV_LAND, 0.0, 0, 0, 0.0),
     ];
-    assert_eq!(
-        upload(&mut h, &items),
-        MavMissionResult::MAV_MISSION_ACCEPTED
-    );
+    assert_eq!(upload(&mut h, &items), MavMissionResult::MAV_MISSION_ACCEPTED);
     // An unsupported command is refused.
-    let bad = [
-        (MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0, 0, 0.0),
-        (MavCmd::MAV_CMD_NAV_LOITER_TURNS, 0.0, 0, 0, 5.0),
-    ];
-    assert_eq!(
-        upload(&mut h, &bad),
-        MavMissionResult::MAV_MISSION_UNSUPPORTED
-    );
+    let bad = [(MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0, 0, 0.0), (MavCmd::MAV_CMD_NAV_LOITER_TURNS, 0.0, 0, 0, 5.0)];
+    assert_eq!(upload(&mut h, &bad), MavMissionResult::MAV_MISSION_UNSUPPORTED);
     // Download: count includes home, item 2 comes back as sent.
     let t0 = h.now();
-    h.send(&MavMessage::MISSION_REQUEST_LIST(
-        MISSION_REQUEST_LIST_DATA {
-            target_system: 1,
-            target_component: 1,
-            ..MISSION_REQUEST_LIST_DATA::DEFAULT
-        },
-    ));
+    h.send(&MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 1,
+        ..MISSION_REQUEST_LIST_DATA::DEFAULT
+    }));
     h.run(0.05);
-    let count = h.since(t0).find_map(|m| {
-        if let MavMessage::MISSION_COUNT(c) = m {
-            Some(c.count)
-        } else {
-            None
-        }
-    });
+    let count = h.since(t0).find_map(|m| if let MavMessage::MISSION_COUNT(c) = m { Some(c.count) } else { None });
     assert_eq!(count, Some(4));
     h.send(&MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
         seq: 2,
@@ -346,23 +273,11 @@ fn mission_upload_download_set_current_and_clear() {
     h.run(0.05);
     let item = h
         .since(t0)
-        .find_map(|m| {
-            if let MavMessage::MISSION_ITEM_INT(i) = m {
-                Some(i.clone())
-            } else {
-                None
-            }
-        })
+        .find_map(|m| if let MavMessage::MISSION_ITEM_INT(i) = m { Some(i.clone()) } else { None })
         .expect("item");
     assert_eq!(
         (item.seq, item.command, item.x, item.y, item.z),
-        (
-            2,
-            MavCmd::MAV_CMD_NAV_WAYPOINT,
-            wp.lat_e7(),
-            wp.lon_e7(),
-            5.0
-        )
+        (2, MavCmd::MAV_CMD_NAV_WAYPOINT, wp.lat_e7(), wp.lon_e7(), 5.0)
     );
     h.send(&MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA {
         seq: 2,
@@ -397,11 +312,7 @@ fn parameters_read_set_and_range_checks() {
     set(&mut h, "WPNAV_SPEED", 800.0);
     assert_eq!(h.ap.params.get("WPNAV_SPEED"), 800.0);
     set(&mut h, "WPNAV_SPEED", 99_999.0);
-    assert_eq!(
-        h.ap.params.get("WPNAV_SPEED"),
-        800.0,
-        "out of range refused"
-    );
+    assert_eq!(h.ap.params.get("WPNAV_SPEED"), 800.0, "out of range refused");
     assert!(h.texts().iter().any(|t| t.contains("WPNAV_SPEED")));
     let t0 = h.now();
     h.send(&MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
@@ -422,44 +333,25 @@ fn parameters_read_set_and_range_checks() {
 fn message_intervals_follow_set_message_interval() {
     let mut h = Harness::new(&[], 1.0);
     h.run(0.5);
-    let count = |h: &Harness, t0| {
-        h.since(t0)
-            .filter(|m| matches!(m, MavMessage::ATTITUDE(_)))
-            .count()
-    };
+    let count = |h: &Harness, t0| h.since(t0).filter(|m| matches!(m, MavMessage::ATTITUDE(_))).count();
     let t0 = h.now();
     h.run(2.0);
     let default = count(&h, t0);
-    assert!(
-        (19..=21).contains(&default),
-        "default ATTITUDE 10 Hz, got {default} in 2 s"
-    );
-    h.command(
-        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-        [30.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    assert!((19..=21).contains(&default), "default ATTITUDE 10 Hz, got {default} in 2 s");
+    h.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [30.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let t1 = h.now();
     h.run(2.0);
     let fast = count(&h, t1);
     assert!((98..=102).contains(&fast), "50 Hz asked, got {fast} in 2 s");
-    h.command(
-        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-        [30.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    h.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [30.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     h.run(0.01);
     let t2 = h.now();
     h.run(1.0);
     assert_eq!(count(&h, t2), 0);
     let t3 = h.now();
-    h.command(
-        MavCmd::MAV_CMD_REQUEST_MESSAGE,
-        [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    h.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     h.run(0.01);
-    assert!(
-        h.since(t3)
-            .any(|m| matches!(m, MavMessage::AUTOPILOT_VERSION(_)))
-    );
+    assert!(h.since(t3).any(|m| matches!(m, MavMessage::AUTOPILOT_VERSION(_))));
 }
 
 #[test]
@@ -470,19 +362,10 @@ fn auto_flies_takeoff_loiter_time_and_land_started_with_command_int_and_set_mode
     let items = [
         (MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0, 0, 0.0),
         (MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0, 0, 6.0),
-        (
-            MavCmd::MAV_CMD_NAV_LOITER_TIME,
-            8.0,
-            here.lat_e7(),
-            here.lon_e7(),
-            6.0,
-        ),
+        (MavCmd::MAV_CMD_NAV_LOITER_TIME, 8.0, here.lat_e7(), here.lon_e7(), 6.0),
         (MavCmd::MAV_CMD_NAV_LAND, 0.0, 0, 0, 0.0),
     ];
-    assert_eq!(
-        upload(&mut h, &items),
-        MavMissionResult::MAV_MISSION_ACCEPTED
-    );
+    assert_eq!(upload(&mut h, &items), MavMissionResult::MAV_MISSION_ACCEPTED);
     // GUIDED by the (deprecated, still common) SET_MODE message, arm by COMMAND_INT.
     h.send(&MavMessage::SET_MODE(SET_MODE_DATA {
         custom_mode: GUIDED,
@@ -505,23 +388,18 @@ fn auto_flies_takeoff_loiter_time_and_land_started_with_command_int_and_set_mode
         .received
         .iter()
         .filter(|(t, _)| *t >= start)
-        .filter_map(|(t, m)| {
-            if let MavMessage::MISSION_ITEM_REACHED(r) = m {
-                Some((t.as_secs_f64(), r.seq))
-            } else {
-                None
-            }
-        })
+        .filter_map(
+            |(t, m)| {
+                if let MavMessage::MISSION_ITEM_REACHED(r) = m { Some((t.as_secs_f64(), r.seq)) } else { None }
+            },
+        )
         .collect();
     let seqs: Vec<u16> = reached.iter().map(|r| r.1).collect();
     assert_eq!(seqs, vec![1, 2, 3], "{reached:?}");
     let st = h.ap.status();
     assert!(!st.armed, "{st:?}");
     let p = h.truth().p_in_ned;
-    assert!(
-        (p.x - 15.0).abs() < 1.0 && p.y.abs() < 1.0,
-        "landed at {p:?}"
-    );
+    assert!((p.x - 15.0).abs() < 1.0 && p.y.abs() < 1.0, "landed at {p:?}");
     let loiter_end = reached[1].0;
     // Arrival as the autopilot counts it: within WPNAV_RADIUS (2 m), from GLOBAL_POSITION_INT (4 Hz).
     let arrival = h
@@ -539,10 +417,7 @@ fn auto_flies_takeoff_loiter_time_and_land_started_with_command_int_and_set_mode
         .map(|(t, _)| t.as_secs_f64())
         .expect("arrived");
     let loitered = loiter_end - arrival;
-    assert!(
-        (7.7..9.0).contains(&loitered),
-        "loitered {loitered:.2} s for LOITER_TIME 8 s"
-    );
+    assert!((7.7..9.0).contains(&loitered), "loitered {loitered:.2} s for LOITER_TIME 8 s");
 }
 
 #[test]
@@ -557,28 +432,19 @@ fn alt_hold_keeps_altitude_with_centred_sticks_and_climbs_on_throttle() {
         h.run(0.1);
         worst = worst.max((h.alt_m() - 8.0).abs());
     }
-    assert!(
-        worst < 0.3,
-        "altitude wandered {worst:.2} m with centred sticks"
-    );
+    assert!(worst < 0.3, "altitude wandered {worst:.2} m with centred sticks");
     for _ in 0..30 {
-        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(
-            RC_CHANNELS_OVERRIDE_DATA {
-                chan1_raw: 1500,
-                chan2_raw: 1500,
-                chan3_raw: 2000,
-                chan4_raw: 1500,
-                target_system: 1,
-                target_component: 1,
-                ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
-            },
-        ));
+        h.send(&MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: 1500,
+            chan2_raw: 1500,
+            chan3_raw: 2000,
+            chan4_raw: 1500,
+            target_system: 1,
+            target_component: 1,
+            ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+        }));
         h.run(0.1);
     }
     // Full throttle climbs at about PILOT_SPEED_UP (2.5 m/s).
-    assert!(
-        (13.0..17.0).contains(&h.alt_m()),
-        "after 3 s of full throttle: {:.1} m",
-        h.alt_m()
-    );
+    assert!((13.0..17.0).contains(&h.alt_m()), "after 3 s of full throttle: {:.1} m", h.alt_m());
 }

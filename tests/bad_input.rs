@@ -16,11 +16,7 @@ const GOOD: &str = include_str!("../scenarios/hover.toml");
 fn a_type_error_names_the_line() {
     let bad = GOOD.replace("duration_s = 120", "duration_s = \"long\"");
     let err = scenarios::schema::parse("x.toml", &bad).expect_err("must fail");
-    let line = bad
-        .lines()
-        .position(|l| l.contains("\"long\""))
-        .expect("line")
-        + 1;
+    let line = bad.lines().position(|l| l.contains("\"long\"")).expect("line") + 1;
     let msg = err.to_string();
     assert!(msg.starts_with(&format!("x.toml:{line}:")), "{msg}");
 }
@@ -28,18 +24,9 @@ fn a_type_error_names_the_line() {
 #[test]
 fn an_unknown_key_is_refused_with_its_line() {
     let bad = GOOD.replace("seed = 1", "seed = 1\nsped = 3");
-    let msg = scenarios::schema::parse("x.toml", &bad)
-        .expect_err("must fail")
-        .to_string();
-    let line = bad
-        .lines()
-        .position(|l| l.starts_with("sped"))
-        .expect("line")
-        + 1;
-    assert!(
-        msg.contains(&format!("x.toml:{line}:")) && msg.contains("sped"),
-        "{msg}"
-    );
+    let msg = scenarios::schema::parse("x.toml", &bad).expect_err("must fail").to_string();
+    let line = bad.lines().position(|l| l.starts_with("sped")).expect("line") + 1;
+    assert!(msg.contains(&format!("x.toml:{line}:")) && msg.contains("sped"), "{msg}");
 }
 
 #[test]
@@ -63,16 +50,14 @@ fn command_long(
     param1: f32,
     param2: f32,
 ) -> mavlink::dialects::ardupilotmega::MavMessage {
-    mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(
-        mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
-            command,
-            param1,
-            param2,
-            target_system: 1,
-            target_component: 1,
-            ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
-        },
-    )
+    mavlink::dialects::ardupilotmega::MavMessage::COMMAND_LONG(mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+        command,
+        param1,
+        param2,
+        target_system: 1,
+        target_component: 1,
+        ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+    })
 }
 
 fn autopilot(signing: Option<SigningKey>) -> (Autopilot, usize) {
@@ -82,13 +67,8 @@ fn autopilot(signing: Option<SigningKey>) -> (Autopilot, usize) {
         param_overrides: vec![],
         signing_epoch_ts: 1,
     };
-    let mut ap = Autopilot::new(cfg, Box::new(TruthWithErrors::new(Default::default(), 1)))
-        .expect("autopilot");
-    let l = ap.add_link(LinkConfig {
-        name: "gcs".into(),
-        signing,
-        link_id: 1,
-    });
+    let mut ap = Autopilot::new(cfg, Box::new(TruthWithErrors::new(Default::default(), 1))).expect("autopilot");
+    let l = ap.add_link(LinkConfig { name: "gcs".into(), signing, link_id: 1 });
     (ap, l)
 }
 
@@ -97,18 +77,12 @@ fn random_truncated_and_mutated_mavlink_bytes_never_crash_the_endpoint() {
     let (mut ap, l) = autopilot(None);
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -0.25));
     let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let arm = command_long(
-        mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        1.0,
-        0.0,
-    );
+    let arm = command_long(mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0);
     let good = encode(&arm, 0, 255, 190, None);
     for i in 0..20_000u64 {
         let t = SimTime(i * 2_500_000);
         let bytes: Vec<u8> = match i % 3 {
-            0 => (0..rng.random_range(0..300))
-                .map(|_| rng.random::<u8>())
-                .collect(),
+            0 => (0..rng.random_range(0..300)).map(|_| rng.random::<u8>()).collect(),
             1 => good[..rng.random_range(0..good.len())].to_vec(),
             _ => {
                 let mut b = good.clone();
@@ -137,43 +111,21 @@ fn signing_refuses_unsigned_and_wrongly_signed_commands() {
     let (mut ap, l) = autopilot(Some(key.clone()));
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -0.25));
     ap.update(SimTime(1_000_000), &truth);
-    let arm = command_long(
-        mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        1.0,
-        0.0,
-    );
+    let arm = command_long(mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0);
     // Unsigned and wrong-key commands are refused: no arming.
     ap.receive(l, &encode(&arm, 0, 255, 190, None), SimTime(2_000_000));
     ap.receive(
         l,
-        &encode(
-            &arm,
-            1,
-            255,
-            190,
-            Some((&SigningKey::from_passphrase("wrong"), 0, 100)),
-        ),
+        &encode(&arm, 1, 255, 190, Some((&SigningKey::from_passphrase("wrong"), 0, 100))),
         SimTime(2_000_000),
     );
     ap.update(SimTime(3_000_000), &truth);
     assert!(!ap.status().armed);
     assert_eq!(ap.link_stats(l).expect("stats").refused_signature, 2);
     // Switch to a mode that needs no RC, then a signed arm is accepted.
-    let guided = command_long(
-        mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MODE,
-        1.0,
-        4.0,
-    );
-    ap.receive(
-        l,
-        &encode(&guided, 2, 255, 190, Some((&key, 0, 200))),
-        SimTime(4_000_000),
-    );
-    ap.receive(
-        l,
-        &encode(&arm, 3, 255, 190, Some((&key, 0, 300))),
-        SimTime(4_000_000),
-    );
+    let guided = command_long(mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0);
+    ap.receive(l, &encode(&guided, 2, 255, 190, Some((&key, 0, 200))), SimTime(4_000_000));
+    ap.receive(l, &encode(&arm, 3, 255, 190, Some((&key, 0, 300))), SimTime(4_000_000));
     ap.update(SimTime(5_000_000), &truth);
     assert!(ap.status().armed, "signed arm accepted");
 }

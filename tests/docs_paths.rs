@@ -9,25 +9,11 @@ fn root() -> PathBuf {
 
 /// Backticked spans that look like paths inside the repository.
 fn paths_in(text: &str) -> Vec<String> {
-    let tops = [
-        "copilot/",
-        "sim/",
-        "sensors_sim/",
-        "flight/",
-        "scenarios/",
-        "tests/",
-        "assets/",
-        ".ci/",
-    ];
+    let tops = ["copilot/", "sim/", "sensors_sim/", "flight/", "scenarios/", "tests/", "assets/", ".ci/"];
     text.split('`')
         .skip(1)
         .step_by(2)
-        .filter(|s| {
-            !s.contains(' ')
-                && !s.contains('<')
-                && !s.contains('*')
-                && tops.iter().any(|t| s.starts_with(t))
-        })
+        .filter(|s| !s.contains(' ') && !s.contains('<') && !s.contains('*') && tops.iter().any(|t| s.starts_with(t)))
         .map(|s| s.trim_end_matches(['.', ',', ':']).to_string())
         .collect()
 }
@@ -51,11 +37,7 @@ fn rust_sources(dir: &Path, out: &mut Vec<PathBuf>) {
 fn every_documented_path_exists() {
     let root = root();
     let mut docs: Vec<(String, String)> = Vec::new();
-    for f in [
-        "README.md",
-        "scenarios/README.md",
-        "assets/schemas/README.md",
-    ] {
+    for f in ["README.md", "scenarios/README.md", "assets/schemas/README.md"] {
         let text = std::fs::read_to_string(root.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         docs.push((f.to_string(), text));
     }
@@ -80,9 +62,6 @@ fn every_documented_path_exists() {
             }
         }
     }
-    assert!(
-        checked >= 10,
-        "only {checked} paths found: the scan is broken"
-    );
+    assert!(checked >= 10, "only {checked} paths found: the scan is broken");
     assert!(missing.is_empty(), "missing paths:\n{}", missing.join("\n"));
 }

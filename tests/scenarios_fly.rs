@@ -5,11 +5,7 @@ use sartwin_tests::fly;
 fn assert_all_pass(checks: &[scenarios::eval::Check]) {
     assert!(!checks.is_empty(), "scenario has expectations");
     for c in checks {
-        assert!(
-            c.passed,
-            "{}: measured {}, required {}",
-            c.name, c.measured, c.required
-        );
+        assert!(c.passed, "{}: measured {}, required {}", c.name, c.measured, c.required);
     }
 }
 
@@ -37,30 +33,12 @@ fn waypoint_mission_reaches_every_waypoint_and_lands_at_home() {
 fn companion_link_loss_triggers_the_failsafe_and_the_vehicle_lands_home() {
     let (d, checks) = fly("link_loss", None, "link_loss");
     assert_all_pass(&checks);
-    assert!(
-        d.events
-            .iter()
-            .any(|e| e.1.contains("Failsafe: companion link lost")),
-        "{:?}",
-        d.events
-    );
-    let fs_at = d
-        .events
-        .iter()
-        .find(|e| e.1.contains("Failsafe"))
-        .map(|e| e.0)
-        .unwrap_or(0.0);
-    assert!(
-        (29.0..33.0).contains(&fs_at),
-        "failsafe 5 s after the 25 s loss, got {fs_at}"
-    );
+    assert!(d.events.iter().any(|e| e.1.contains("Failsafe: companion link lost")), "{:?}", d.events);
+    let fs_at = d.events.iter().find(|e| e.1.contains("Failsafe")).map(|e| e.0).unwrap_or(0.0);
+    assert!((29.0..33.0).contains(&fs_at), "failsafe 5 s after the 25 s loss, got {fs_at}");
 }
 
-fn fly_inline(
-    src: &str,
-    dir: &str,
-    record: bool,
-) -> (scenarios::runner::RunData, Vec<scenarios::eval::Check>) {
+fn fly_inline(src: &str, dir: &str, record: bool) -> (scenarios::runner::RunData, Vec<scenarios::eval::Check>) {
     let s = scenarios::schema::parse("inline.toml", src).expect("inline scenario is valid");
     let mut opts = scenarios::runner::RunOptions::headless(sartwin_tests::test_dir(dir));
     opts.plots = false;
@@ -74,40 +52,22 @@ fn fly_inline(
 fn hover_holds_in_35_kmh_wind_with_gusts_by_leaning_into_it() {
     let src = include_str!("../scenarios/hover.toml")
         .replace("name = \"hover\"", "name = \"windy\"")
-        .replace(
-            "alt_within_m = 0.2, pos_within_m = 0.5",
-            "alt_within_m = 0.5, pos_within_m = 1.0",
-        )
-        .replace(
-            "[expect]",
-            "[wind]\nspeed_mps = 9.7\nfrom_deg = 300\ngust_sigma_mps = 1.5\n\n[expect]",
-        );
+        .replace("alt_within_m = 0.2, pos_within_m = 0.5", "alt_within_m = 0.5, pos_within_m = 1.0")
+        .replace("[expect]", "[wind]\nspeed_mps = 9.7\nfrom_deg = 300\ngust_sigma_mps = 1.5\n\n[expect]");
     let (d, checks) = fly_inline(&src, "windy", false);
     assert_all_pass(&checks);
     // The wind is really there: holding station takes a steady lean of several degrees.
-    let window: Vec<_> = d
-        .samples
-        .iter()
-        .filter(|s| s.t_s > 20.0 && s.t_s < 45.0)
-        .collect();
+    let window: Vec<_> = d.samples.iter().filter(|s| s.t_s > 20.0 && s.t_s < 45.0).collect();
     let mean_tilt_deg = window
         .iter()
         .map(|s| {
-            let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                s.q[3], s.q[0], s.q[1], s.q[2],
-            ));
-            (q * nalgebra::Vector3::z())
-                .z
-                .clamp(-1.0, 1.0)
-                .acos()
-                .to_degrees()
+            let q =
+                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(s.q[3], s.q[0], s.q[1], s.q[2]));
+            (q * nalgebra::Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees()
         })
         .sum::<f64>()
         / window.len() as f64;
-    assert!(
-        mean_tilt_deg > 2.0,
-        "mean tilt {mean_tilt_deg:.2} deg in a 9.7 m/s wind"
-    );
+    assert!(mean_tilt_deg > 2.0, "mean tilt {mean_tilt_deg:.2} deg in a 9.7 m/s wind");
 }
 
 #[test]
@@ -117,27 +77,19 @@ fn endurance_is_about_35_minutes_of_hover_until_the_low_battery_failsafe() {
         .replace("name = \"hover\"", "name = \"endurance\"")
         .replace("duration_s = 120", "duration_s = 3600")
         .replace("hold_s = 40.0", "hold_s = 3500.0")
-        .replace("hover = { from_s = 20.0, to_s = 45.0, alt_m = 10.0, alt_within_m = 0.2, pos_within_m = 0.5 }", "failsafe = \"battery_low\"");
+        .replace(
+            "hover = { from_s = 20.0, to_s = 45.0, alt_m = 10.0, alt_within_m = 0.2, pos_within_m = 0.5 }",
+            "failsafe = \"battery_low\"",
+        );
     let (d, checks) = fly_inline(&src, "endurance", false);
     assert_all_pass(&checks);
-    let t_low = d
-        .events
-        .iter()
-        .find(|e| e.1.contains("Battery 1 is low"))
-        .map(|e| e.0)
-        .expect("low battery event");
+    let t_low = d.events.iter().find(|e| e.1.contains("Battery 1 is low")).map(|e| e.0).expect("low battery event");
     let minutes_to_low = t_low / 60.0;
     // Thesis 2.1: "endurance (35 minutes approx.)", read as usable flight time down to the
     // 20% reserve: 80% of the 6S 14 Ah pack at about 440 W of hover.
-    assert!(
-        (31.0..39.0).contains(&minutes_to_low),
-        "low battery after {minutes_to_low:.1} min"
-    );
+    assert!((31.0..39.0).contains(&minutes_to_low), "low battery after {minutes_to_low:.1} min");
     let mean_power_w = d.battery_used_mah / 1000.0 * 22.8 / (d.sim_time_s / 3600.0);
-    assert!(
-        (380.0..500.0).contains(&mean_power_w),
-        "mean electrical power {mean_power_w:.0} W"
-    );
+    assert!((380.0..500.0).contains(&mean_power_w), "mean electrical power {mean_power_w:.0} W");
 }
 
 #[test]
@@ -145,10 +97,7 @@ fn a_slow_lossy_companion_link_still_flies_the_mission() {
     // 80 ms latency, 10% frame loss, 5.7 kB/s (a 57600-baud telemetry radio).
     let src = include_str!("../scenarios/waypoints.toml")
         .replace("name = \"waypoints\"", "name = \"lossy\"")
-        .replace(
-            "[params]",
-            "[link]\nlatency_ms = 80\nloss = 0.1\nbandwidth_bytes_s = 5760\n\n[params]",
-        );
+        .replace("[params]", "[link]\nlatency_ms = 80\nloss = 0.1\nbandwidth_bytes_s = 5760\n\n[params]");
     let (d, checks) = fly_inline(&src, "lossy", false);
     assert_all_pass(&checks);
     assert_eq!(d.copilot_state, "Complete");
@@ -159,10 +108,7 @@ fn a_refused_arm_leaves_the_copilot_failed_with_the_autopilots_reason() {
     let src = include_str!("../scenarios/waypoints.toml")
         .replace("name = \"waypoints\"", "name = \"flat\"")
         .replace("duration_s = 240", "duration_s = 30")
-        .replace(
-            "[params]",
-            "[vehicle]\nbattery_charge_frac = 0.15\n\n[params]",
-        );
+        .replace("[params]", "[vehicle]\nbattery_charge_frac = 0.15\n\n[params]");
     let (d, _) = fly_inline(&src, "flat_battery", false);
     assert!(!d.flew);
     assert!(
@@ -178,28 +124,17 @@ fn terrain_and_mesh_buildings_take_off_from_a_slope_and_land_back_on_it() {
     assert_all_pass(&checks);
     // Home is on the hillside, 1.7 m above the origin; the vehicle lands back on the same spot.
     assert!(d.home[2] < -1.0, "home {:?}", d.home);
-    assert!(
-        (d.final_p[2] - d.home[2]).abs() < 0.1,
-        "final {:?} home {:?}",
-        d.final_p,
-        d.home
-    );
+    assert!((d.final_p[2] - d.home[2]).abs() < 0.1, "final {:?} home {:?}", d.final_p, d.home);
 }
 
 #[test]
 fn flying_into_a_building_counts_a_collision() {
     let src = include_str!("hills.toml")
         .replace("name = \"hills\"", "name = \"crash\"")
-        .replace(
-            "ne_m = [60.0, -20.0], alt_m = 25.0",
-            "ne_m = [40.0, 20.0], alt_m = 6.0",
-        )
+        .replace("ne_m = [60.0, -20.0], alt_m = 25.0", "ne_m = [40.0, 20.0], alt_m = 6.0")
         .replace("duration_s = 200", "duration_s = 40");
     let (d, checks) = fly_inline(&src, "crash", false);
     assert!(d.collisions >= 1, "collisions {}", d.collisions);
-    let c = checks
-        .iter()
-        .find(|c| c.name == "no_collision")
-        .expect("check");
+    let c = checks.iter().find(|c| c.name == "no_collision").expect("check");
     assert!(!c.passed);
 }

@@ -5,10 +5,7 @@
 use sartwin_tests::{fly, mcap_messages, run_dir};
 
 fn field(v: &serde_json::Value, key: &str) -> Vec<f64> {
-    v[key]
-        .as_array()
-        .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
-        .unwrap_or_default()
+    v[key].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default()
 }
 
 #[test]
@@ -18,12 +15,7 @@ fn hover_recording_has_imu_baro_and_mag_that_agree_with_the_flight() {
     let parse = |topic: &str| -> Vec<(f64, serde_json::Value)> {
         msgs.iter()
             .filter(|m| m.0 == topic)
-            .map(|m| {
-                (
-                    m.1 as f64 * 1e-9,
-                    serde_json::from_slice(&m.2).expect("json"),
-                )
-            })
+            .map(|m| (m.1 as f64 * 1e-9, serde_json::from_slice(&m.2).expect("json")))
             .collect()
     };
     let imu = parse("/imu");
@@ -32,24 +24,13 @@ fn hover_recording_has_imu_baro_and_mag_that_agree_with_the_flight() {
     let t0 = imu.first().expect("imu samples").0 - 0.005;
     // 200 Hz IMU, 50 Hz baro and mag, over the whole run.
     let expect = |rate: f64| (d.sim_time_s * rate) as i64;
-    assert!(
-        (imu.len() as i64 - expect(200.0)).abs() <= 2,
-        "{} imu samples in {} s",
-        imu.len(),
-        d.sim_time_s
-    );
-    assert!(
-        (baro.len() as i64 - expect(50.0)).abs() <= 2
-            && (mag.len() as i64 - expect(50.0)).abs() <= 2
-    );
+    assert!((imu.len() as i64 - expect(200.0)).abs() <= 2, "{} imu samples in {} s", imu.len(), d.sim_time_s);
+    assert!((baro.len() as i64 - expect(50.0)).abs() <= 2 && (mag.len() as i64 - expect(50.0)).abs() <= 2);
     assert_eq!(d.sensor_samples.get("imu").copied(), Some(imu.len() as u64));
 
     let mean = |v: &[(f64, serde_json::Value)], key: &str, i: usize, from: f64, to: f64| -> f64 {
-        let xs: Vec<f64> = v
-            .iter()
-            .filter(|(t, _)| *t - t0 >= from && *t - t0 <= to)
-            .map(|(_, m)| field(m, key)[i])
-            .collect();
+        let xs: Vec<f64> =
+            v.iter().filter(|(t, _)| *t - t0 >= from && *t - t0 <= to).map(|(_, m)| field(m, key)[i]).collect();
         xs.iter().sum::<f64>() / xs.len() as f64
     };
     // On the ground before arming the accelerometer reads the ground's push: about -g on z.
@@ -59,10 +40,7 @@ fn hover_recording_has_imu_baro_and_mag_that_agree_with_the_flight() {
     // In hover, thrust replaces the ground: still about -g, and the gyro reads only its bias.
     let fz_hover = mean(&imu, "accel_mps2", 2, 20.0, 45.0);
     assert!((fz_hover + g).abs() < 0.7, "in hover: {fz_hover}");
-    assert!(
-        (fz_hover - fz_ground).abs() < 0.1,
-        "the same bias on the ground and in hover"
-    );
+    assert!((fz_hover - fz_ground).abs() < 0.1, "the same bias on the ground and in hover");
     for axis in 0..3 {
         assert!(mean(&imu, "gyro_rad_s", axis, 20.0, 45.0).abs() < 0.04);
     }
@@ -71,12 +49,9 @@ fn hover_recording_has_imu_baro_and_mag_that_agree_with_the_flight() {
     let dt = s["dt_s"].as_f64().expect("dt");
     assert!((field(s, "delta_theta_rad")[0] - field(s, "gyro_rad_s")[0] * dt).abs() < 1e-12);
     // The barometer sees the 10 m climb.
-    let p_ground = baro
-        .iter()
-        .filter(|(t, _)| *t - t0 < 0.5)
-        .map(|(_, m)| m["pressure_pa"].as_f64().unwrap_or(0.0))
-        .sum::<f64>()
-        / baro.iter().filter(|(t, _)| *t - t0 < 0.5).count() as f64;
+    let p_ground =
+        baro.iter().filter(|(t, _)| *t - t0 < 0.5).map(|(_, m)| m["pressure_pa"].as_f64().unwrap_or(0.0)).sum::<f64>()
+            / baro.iter().filter(|(t, _)| *t - t0 < 0.5).count() as f64;
     let hover: Vec<f64> = baro
         .iter()
         .filter(|(t, _)| *t - t0 > 20.0 && *t - t0 < 45.0)
@@ -89,4 +64,53 @@ fn hover_recording_has_imu_baro_and_mag_that_agree_with_the_flight() {
     let b = field(&mag[10].1, "field_ut");
     let norm = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
     assert!((norm - 45.0).abs() < 1.5, "|B| = {norm}");
+}
+
+#[test]
+fn hall_lasers_see_the_far_wall_ahead_and_the_floor_below() {
+    let (d, checks) = fly("hall", None, "hall_lasers");
+    assert!(checks.iter().all(|c| c.passed), "{checks:?}");
+    let msgs = mcap_messages(&run_dir("hall_lasers").join("run.mcap"));
+    let scans = |topic: &str| -> Vec<(f64, Vec<f64>)> {
+        msgs.iter()
+            .filter(|m| m.0 == topic)
+            .map(|m| {
+                let v: serde_json::Value = serde_json::from_slice(&m.2).expect("json");
+                (m.1 as f64 * 1e-9, field(&v, "ranges"))
+            })
+            .collect()
+    };
+    let fwd = scans("/laser/forward");
+    let down = scans("/laser/down");
+    assert_eq!(fwd.len() as u64, d.sensor_samples["laser_forward"]);
+    assert!(fwd.iter().all(|s| s.1.len() == 1081));
+    // While holding at the first waypoint (2 m north, 3 m up, facing north; the hold ends
+    // with "Reached command #3"), the centre beam meets the partition between the rooms:
+    // it stands at 5 m north, 0.3 m thick, so its south face is at 4.85 m, and at 3 m up
+    // the beam passes above its 2.1 m door. The laser sits 0.15 m ahead of the centre.
+    let t_rel = |t: f64| t - (fwd[0].0 - 1.0 / 40.0);
+    let hold_end = d.events.iter().find(|e| e.1 == "Reached command #3").map(|e| e.0).expect("first waypoint reached");
+    let window = |s: &&(f64, Vec<f64>)| t_rel(s.0) > hold_end - 4.0 && t_rel(s.0) < hold_end - 0.5;
+    let ahead: Vec<&(f64, Vec<f64>)> = fwd.iter().filter(window).collect();
+    assert!(ahead.len() > 100, "{} scans in the hold", ahead.len());
+    let mean_at =
+        |scans: &[&(f64, Vec<f64>)], beam: usize| scans.iter().map(|s| s.1[beam]).sum::<f64>() / scans.len() as f64;
+    // Where the vehicle truly was over the window (truth at 50 Hz).
+    let truth: Vec<_> = d.samples.iter().filter(|s| s.t_s > hold_end - 4.0 && s.t_s < hold_end - 0.5).collect();
+    let north = truth.iter().map(|s| s.p[0]).sum::<f64>() / truth.len() as f64;
+    let east_pos = truth.iter().map(|s| s.p[1]).sum::<f64>() / truth.len() as f64;
+    assert!((north - 2.0).abs() < 0.3, "holding at {north:.2} m north");
+    let ahead_m = 4.85 - north - 0.15;
+    let centre = mean_at(&ahead, 540);
+    assert!((centre - ahead_m).abs() < 0.03, "forward centre beam {centre:.3} m, geometry {ahead_m:.3} m");
+    // 20 degrees to the right the same wall is ahead / cos 20 away.
+    let right = mean_at(&ahead, 540 + 80);
+    assert!((right - ahead_m / 20f64.to_radians().cos()).abs() < 0.05, "beam at +20 deg {right:.3} m");
+    // 90 degrees to the right: the east wall's inside face at 8 - 0.3 = 7.7 m east.
+    let east = mean_at(&ahead, 540 + 360);
+    assert!((east - (7.7 - east_pos)).abs() < 0.05, "beam at +90 deg {east:.3} m");
+    // The downward centre beam sees the floor about 3 m below (minus the mount offset).
+    let below_scans: Vec<&(f64, Vec<f64>)> = down.iter().filter(window).collect();
+    let below = mean_at(&below_scans, 540);
+    assert!((below - (3.0 + 0.25 - 0.12)).abs() < 0.15, "down centre beam {below:.2} m");
 }

@@ -6,8 +6,7 @@
 
 use mavlink::dialects::ardupilotmega::*;
 use msgs::mav::{
-    COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, CopterMode, FrameParser, SignatureVerifier,
-    SigningKey, encode,
+    COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, CopterMode, FrameParser, SignatureVerifier, SigningKey, encode,
 };
 use msgs::mission::MissionItem;
 use msgs::{SimDuration, SimTime};
@@ -101,9 +100,7 @@ impl CompanionLink {
         mission: Vec<MissionItem>,
         signing: Option<(SigningKey, u64)>,
     ) -> CompanionLink {
-        let verifier = signing
-            .as_ref()
-            .map(|(k, _)| SignatureVerifier::new(k.clone()));
+        let verifier = signing.as_ref().map(|(k, _)| SignatureVerifier::new(k.clone()));
         CompanionLink {
             mode,
             sysid,
@@ -147,8 +144,7 @@ impl CompanionLink {
 
     fn set_state(&mut self, s: LinkState) {
         if s != self.state {
-            self.events
-                .push((self.now, format!("copilot: {:?} -> {:?}", self.state, s)));
+            self.events.push((self.now, format!("copilot: {:?} -> {:?}", self.state, s)));
             self.state = s;
             self.step_started = self.now;
             self.last_try = None;
@@ -164,13 +160,7 @@ impl CompanionLink {
         if let Some((_, _, ts)) = sign {
             self.last_sign_ts = ts;
         }
-        self.out.push(encode(
-            msg,
-            self.seq,
-            self.sysid,
-            COMP_ID_ONBOARD_COMPUTER,
-            sign,
-        ));
+        self.out.push(encode(msg, self.seq, self.sysid, COMP_ID_ONBOARD_COMPUTER, sign));
         self.seq = self.seq.wrapping_add(1);
     }
 
@@ -215,13 +205,10 @@ impl CompanionLink {
                 self.last_ap_hb = Some(self.now);
                 if self.heartbeat_lost {
                     self.heartbeat_lost = false;
-                    self.events
-                        .push((self.now, "copilot: autopilot heartbeat back".into()));
+                    self.events.push((self.now, "copilot: autopilot heartbeat back".into()));
                 }
                 self.progress.autopilot_mode = CopterMode::from_custom_mode(hb.custom_mode);
-                self.progress.autopilot_armed = hb
-                    .base_mode
-                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                self.progress.autopilot_armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 if self.progress.autopilot_armed {
                     self.flown = true;
                 }
@@ -238,17 +225,11 @@ impl CompanionLink {
                 if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
                     self.set_state(LinkState::SettingGuided);
                 } else {
-                    self.set_state(LinkState::Failed(format!(
-                        "mission upload refused: {:?}",
-                        a.mavtype
-                    )));
+                    self.set_state(LinkState::Failed(format!("mission upload refused: {:?}", a.mavtype)));
                 }
             }
             MavMessage::COMMAND_ACK(a) => {
-                let refused = !matches!(
-                    a.result,
-                    MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS
-                );
+                let refused = !matches!(a.result, MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS);
                 if refused {
                     let what = format!("{:?} refused: {:?}", a.command, a.result);
                     self.events.push((self.now, format!("copilot: {what}")));
@@ -272,11 +253,7 @@ impl CompanionLink {
 
     /// The autopilot's last STATUSTEXT (its reason for a refusal, usually).
     fn last_text(&self) -> String {
-        self.progress
-            .statustexts
-            .last()
-            .map(|(_, t)| t.clone())
-            .unwrap_or_default()
+        self.progress.statustexts.last().map(|(_, t)| t.clone()).unwrap_or_default()
     }
 
     fn send_item(&mut self, seq: u16) {
@@ -317,10 +294,7 @@ impl CompanionLink {
     /// Runs the state machine at `now` (call at 10 Hz or faster).
     pub fn update(&mut self, now: SimTime) {
         self.now = self.now.max(now);
-        if self
-            .last_hb_sent
-            .is_none_or(|t| now.since(t) >= SimDuration::from_millis(1000))
-        {
+        if self.last_hb_sent.is_none_or(|t| now.since(t) >= SimDuration::from_millis(1000)) {
             self.last_hb_sent = Some(now);
             self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
                 custom_mode: 0,
@@ -336,8 +310,7 @@ impl CompanionLink {
             && now.since(t).as_secs_f64() > HEARTBEAT_TIMEOUT_S
         {
             self.heartbeat_lost = true;
-            self.events
-                .push((now, "copilot: autopilot heartbeat lost".into()));
+            self.events.push((now, "copilot: autopilot heartbeat lost".into()));
         }
         if self.heartbeat_lost {
             return;
@@ -359,9 +332,7 @@ impl CompanionLink {
                 // lost item itself, and a fresh MISSION_COUNT would throw away its progress.
                 let stalled = self.last_try.is_none_or(|t| now.since(t) >= UPLOAD_STALL);
                 if stalled && self.tries >= MAX_TRIES {
-                    self.set_state(LinkState::Failed(
-                        "mission upload: no answer from the autopilot".into(),
-                    ));
+                    self.set_state(LinkState::Failed("mission upload: no answer from the autopilot".into()));
                 } else if stalled {
                     self.last_try = Some(now);
                     self.tries += 1;
@@ -378,50 +349,31 @@ impl CompanionLink {
             LinkState::SettingGuided => {
                 if mode == Some(CopterMode::Guided) {
                     self.set_state(LinkState::Arming);
-                } else if self.tries >= MAX_TRIES
-                    && self.last_try.is_some_and(|t| now.since(t) >= RETRY)
-                {
+                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
                     self.set_state(LinkState::Failed("GUIDED refused".into()));
                 } else if self.due() {
                     self.command(
                         MavCmd::MAV_CMD_DO_SET_MODE,
-                        [
-                            1.0,
-                            CopterMode::Guided as u32 as f32,
-                            0.0,
-                            0.0,
-                            0.0,
-                            0.0,
-                            0.0,
-                        ],
+                        [1.0, CopterMode::Guided as u32 as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
                     );
                 }
             }
             LinkState::Arming => {
                 if armed {
                     self.set_state(LinkState::Starting);
-                } else if self.tries >= MAX_TRIES
-                    && self.last_try.is_some_and(|t| now.since(t) >= RETRY)
-                {
+                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
                     let last = self.last_text();
                     self.set_state(LinkState::Failed(format!("arming refused: {last}")));
                 } else if self.due() {
-                    self.command(
-                        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                    );
+                    self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
                 }
             }
             LinkState::Starting => {
                 if mode == Some(CopterMode::Auto) {
                     self.set_state(LinkState::Flying);
                 } else if !armed {
-                    self.set_state(LinkState::Failed(
-                        "disarmed before the mission started".into(),
-                    ));
-                } else if self.tries >= MAX_TRIES
-                    && self.last_try.is_some_and(|t| now.since(t) >= RETRY)
-                {
+                    self.set_state(LinkState::Failed("disarmed before the mission started".into()));
+                } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
                     self.set_state(LinkState::Failed("mission start refused".into()));
                 } else if self.due() {
                     self.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]);
@@ -442,6 +394,5 @@ fn num_traits_cmd(c: u16) -> MavCmd {
 }
 
 fn num_traits_frame(f: u8) -> MavFrame {
-    <MavFrame as num_traits::FromPrimitive>::from_u8(f)
-        .unwrap_or(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    <MavFrame as num_traits::FromPrimitive>::from_u8(f).unwrap_or(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 }

@@ -4,8 +4,7 @@
 //! handling of every MAVLink message it understands.
 
 use crate::control::{
-    AttitudeController, RateController, VelocityController, accel_to_attitude, mix_quad_x,
-    sqrt_controller,
+    AttitudeController, RateController, VelocityController, accel_to_attitude, mix_quad_x, sqrt_controller,
 };
 use crate::estimator::{NavSolution, StateEstimator};
 use crate::link::{Link, LinkConfig};
@@ -80,24 +79,10 @@ enum RtlPhase {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum NavCmd {
     None,
-    Takeoff {
-        z: f64,
-    },
-    Waypoint {
-        origin: Vector3<f64>,
-        p: Vector3<f64>,
-        hold_s: f64,
-        accept_m: f64,
-        arrived: Option<SimTime>,
-    },
-    LoiterTime {
-        p: Vector3<f64>,
-        time_s: f64,
-        arrived: Option<SimTime>,
-    },
-    Land {
-        p: Option<Vector3<f64>>,
-    },
+    Takeoff { z: f64 },
+    Waypoint { origin: Vector3<f64>, p: Vector3<f64>, hold_s: f64, accept_m: f64, arrived: Option<SimTime> },
+    LoiterTime { p: Vector3<f64>, time_s: f64, arrived: Option<SimTime> },
+    Land { p: Option<Vector3<f64>> },
     Rtl(RtlPhase),
     Done,
 }
@@ -105,18 +90,9 @@ enum NavCmd {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum GuidedTarget {
     Hold,
-    Takeoff {
-        z: f64,
-    },
-    Position {
-        p: Vector3<f64>,
-        yaw: Option<f64>,
-    },
-    Velocity {
-        v: Vector3<f64>,
-        since: SimTime,
-        yaw: Option<f64>,
-    },
+    Takeoff { z: f64 },
+    Position { p: Vector3<f64>, yaw: Option<f64> },
+    Velocity { v: Vector3<f64>, since: SimTime, yaw: Option<f64> },
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -208,10 +184,7 @@ impl Autopilot {
             rate: RateController::default(),
             thrust: 0.0,
             v_shaped: Vector3::zeros(),
-            rc: Rc {
-                ch: [1500, 1500, 1000, 1500],
-                at: None,
-            },
+            rc: Rc { ch: [1500, 1500, 1000, 1500], at: None },
             gcs_last_hb: None,
             cpn_last_hb: None,
             fs_gcs: false,
@@ -240,10 +213,7 @@ impl Autopilot {
 
     /// Takes the frames queued for a link's transport.
     pub fn take_outgoing(&mut self, link: LinkId) -> Vec<Vec<u8>> {
-        self.links
-            .get_mut(link)
-            .map(|l| l.take_out())
-            .unwrap_or_default()
+        self.links.get_mut(link).map(|l| l.take_out()).unwrap_or_default()
     }
 
     /// Link counters.
@@ -288,18 +258,9 @@ impl Autopilot {
 
     fn say(&mut self, severity: MavSeverity, text: impl Into<String>) {
         let text: String = text.into();
-        self.events.push(AutopilotEvent {
-            time: self.now,
-            severity: severity as u8,
-            text: text.clone(),
-        });
+        self.events.push(AutopilotEvent { time: self.now, severity: severity as u8, text: text.clone() });
         self.statustext_id = self.statustext_id.wrapping_add(1);
-        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-            severity,
-            text: text.as_str().into(),
-            id: 0,
-            chunk_seq: 0,
-        });
+        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text.as_str().into(), id: 0, chunk_seq: 0 });
         self.broadcast(&msg);
     }
 
@@ -384,16 +345,12 @@ impl Autopilot {
                 }
             }
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system) => {
-                let p = [
-                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
-                ];
+                let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
                 let result = self.command(link, c.command, p);
                 self.ack(link, c.command, result, sysid, compid);
             }
             MavMessage::COMMAND_INT(c) if self.for_us(c.target_system) => {
-                let p = [
-                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
-                ];
+                let p = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
                 let result = self.command(link, c.command, p);
                 self.ack(link, c.command, result, sysid, compid);
             }
@@ -422,10 +379,7 @@ impl Autopilot {
                 let name = s.param_id.to_str().unwrap_or("").to_string();
                 match self.params.set(&name, s.param_value) {
                     Ok(_) => {}
-                    Err(e) => self.say(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        format!("Param set failed: {e}"),
-                    ),
+                    Err(e) => self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Param set failed: {e}")),
                 }
                 if let Some(i) = self.params.index_of(&name) {
                     let (sys, now) = (self.sysid(), self.now);
@@ -436,9 +390,7 @@ impl Autopilot {
                     }
                 }
             }
-            MavMessage::MISSION_COUNT(c) if self.for_us(c.target_system) => {
-                self.mission_count(link, sysid, compid, c)
-            }
+            MavMessage::MISSION_COUNT(c) if self.for_us(c.target_system) => self.mission_count(link, sysid, compid, c),
             MavMessage::MISSION_ITEM_INT(it) if self.for_us(it.target_system) => {
                 let item = MissionItem {
                     command: it.command as u16,
@@ -499,9 +451,7 @@ impl Autopilot {
                 self.mission_ack(link, sysid, compid, result, r.mission_type);
             }
             MavMessage::MISSION_SET_CURRENT(r)
-                if self.for_us(r.target_system)
-                    && r.seq >= 1
-                    && (r.seq as usize) <= self.mission.items.len() =>
+                if self.for_us(r.target_system) && r.seq >= 1 && (r.seq as usize) <= self.mission.items.len() =>
             {
                 self.mission_current = r.seq;
                 if self.mode == CopterMode::Auto {
@@ -573,11 +523,7 @@ impl Autopilot {
         match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 let force = (p[1] - 21196.0).abs() < 0.5;
-                if p[0] > 0.5 {
-                    self.arm(force)
-                } else {
-                    self.disarm(force)
-                }
+                if p[0] > 0.5 { self.arm(force) } else { self.disarm(force) }
             }
             MavCmd::MAV_CMD_DO_SET_MODE => match CopterMode::from_custom_mode(p[1] as u32) {
                 Some(m) => self.set_mode(m, "GCS"),
@@ -585,10 +531,7 @@ impl Autopilot {
             },
             MavCmd::MAV_CMD_NAV_TAKEOFF => {
                 if self.mode != CopterMode::Guided || !self.armed || !self.landed {
-                    self.say(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        "Takeoff refused: needs GUIDED, armed and landed",
-                    );
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Takeoff refused: needs GUIDED, armed and landed");
                     return MAV_RESULT_DENIED;
                 }
                 let Some(nav) = self.nav else {
@@ -605,26 +548,16 @@ impl Autopilot {
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.set_mode(CopterMode::Rtl, "GCS"),
             MavCmd::MAV_CMD_MISSION_START => {
                 if self.mission.items.is_empty() {
-                    self.say(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        "Mission start refused: no mission",
-                    );
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission start refused: no mission");
                     return MAV_RESULT_DENIED;
                 }
                 if !self.armed {
-                    self.say(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        "Mission start refused: not armed",
-                    );
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission start refused: not armed");
                     return MAV_RESULT_DENIED;
                 }
                 let first = p[0] as u16;
-                self.mission_current = if first >= 1 && (first as usize) <= self.mission.items.len()
-                {
-                    first
-                } else {
-                    1
-                };
+                self.mission_current =
+                    if first >= 1 && (first as usize) <= self.mission.items.len() { first } else { 1 };
                 let r = self.set_mode(CopterMode::Auto, "GCS");
                 if r == MAV_RESULT_ACCEPTED && self.mode == CopterMode::Auto {
                     self.start_item();
@@ -676,15 +609,10 @@ impl Autopilot {
         let Some(nav) = self.nav else {
             return Err("PreArm: Waiting for estimator".into());
         };
-        if matches!(
-            self.mode,
-            CopterMode::Auto | CopterMode::Rtl | CopterMode::Land
-        ) {
+        if matches!(self.mode, CopterMode::Auto | CopterMode::Rtl | CopterMode::Land) {
             return Err(format!("Arm: Mode {} not armable", self.mode.name()));
         }
-        if matches!(self.mode, CopterMode::Loiter | CopterMode::Guided)
-            && (!nav.position_ok || nav.gps_fix_type < 3)
-        {
+        if matches!(self.mode, CopterMode::Loiter | CopterMode::Guided) && (!nav.position_ok || nav.gps_fix_type < 3) {
             return Err("PreArm: Need Position Estimate".into());
         }
         if self.mode == CopterMode::Stabilize && self.rc_active() && self.rc.ch[2] > 1100 {
@@ -693,19 +621,14 @@ impl Autopilot {
         let b = &self.truth_battery;
         let low_v = self.params.at(id::BATT_LOW_VOLT) as f64;
         if low_v > 0.0 && b.voltage_v > 0.0 && b.voltage_v < low_v {
-            return Err(format!(
-                "PreArm: Battery 1 low voltage {:.1} V",
-                b.voltage_v
-            ));
+            return Err(format!("PreArm: Battery 1 low voltage {:.1} V", b.voltage_v));
         }
         let low_mah = self.params.at(id::BATT_LOW_MAH) as f64;
         let cap = self.params.at(id::BATT_CAPACITY) as f64;
         if low_mah > 0.0 && cap - b.consumed_mah < low_mah {
             return Err("PreArm: Battery 1 below minimum capacity".into());
         }
-        if self.params.at(id::FENCE_ENABLE) > 0.5
-            && self.fence_breach_of(&nav.p_in_ned, &nav.p_in_ned).is_some()
-        {
+        if self.params.at(id::FENCE_ENABLE) > 0.5 && self.fence_breach_of(&nav.p_in_ned, &nav.p_in_ned).is_some() {
             return Err("PreArm: Vehicle breaching fence".into());
         }
         Ok(())
@@ -743,10 +666,7 @@ impl Autopilot {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
         if !force && !self.landed {
-            self.say(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "Disarm refused: not landed",
-            );
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Disarm refused: not landed");
             return MavResult::MAV_RESULT_DENIED;
         }
         self.armed = false;
@@ -759,10 +679,8 @@ impl Autopilot {
         let Some(nav) = self.nav else {
             return MavResult::MAV_RESULT_FAILED;
         };
-        if matches!(
-            mode,
-            CopterMode::Auto | CopterMode::Guided | CopterMode::Loiter | CopterMode::Rtl
-        ) && !nav.position_ok
+        if matches!(mode, CopterMode::Auto | CopterMode::Guided | CopterMode::Loiter | CopterMode::Rtl)
+            && !nav.position_ok
         {
             self.say(
                 MavSeverity::MAV_SEVERITY_WARNING,
@@ -771,10 +689,7 @@ impl Autopilot {
             return MavResult::MAV_RESULT_DENIED;
         }
         if mode == CopterMode::Auto && self.mission.items.is_empty() {
-            self.say(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "Mode change to AUTO failed: no mission",
-            );
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mode change to AUTO failed: no mission");
             return MavResult::MAV_RESULT_DENIED;
         }
         if mode == self.mode {
@@ -785,9 +700,7 @@ impl Autopilot {
         self.yaw_target = nav.ned_from_body.euler_angles().2;
         match mode {
             CopterMode::Auto => {
-                if self.mission_current == 0
-                    || self.mission_current as usize > self.mission.items.len()
-                {
+                if self.mission_current == 0 || self.mission_current as usize > self.mission.items.len() {
                     self.mission_current = 1;
                 }
                 self.start_item();
@@ -810,10 +723,7 @@ impl Autopilot {
     // ------------------------------------------------------------------ parameters
 
     fn param_value_msg(&self, i: usize) -> MavMessage {
-        let (d, v) = self
-            .params
-            .by_index(i)
-            .unwrap_or((&crate::params::DEFS[0], 0.0));
+        let (d, v) = self.params.by_index(i).unwrap_or((&crate::params::DEFS[0], 0.0));
         MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
             param_value: v,
             param_count: self.params.len() as u16,
@@ -875,23 +785,11 @@ impl Autopilot {
         if c.count == 0 {
             self.mission = Mission::default();
             self.mission_current = 0;
-            self.mission_ack(
-                link,
-                sysid,
-                compid,
-                MavMissionResult::MAV_MISSION_ACCEPTED,
-                c.mission_type,
-            );
+            self.mission_ack(link, sysid, compid, MavMissionResult::MAV_MISSION_ACCEPTED, c.mission_type);
             return;
         }
         if c.count > 700 {
-            self.mission_ack(
-                link,
-                sysid,
-                compid,
-                MavMissionResult::MAV_MISSION_NO_SPACE,
-                c.mission_type,
-            );
+            self.mission_ack(link, sysid, compid, MavMissionResult::MAV_MISSION_NO_SPACE, c.mission_type);
             return;
         }
         self.upload = Some(Upload {
@@ -921,8 +819,7 @@ impl Autopilot {
         }
         if seq > 0
             && !(mstore::supported(item.command)
-                && (item.frame == mi::FRAME_MISSION && !item.is_nav()
-                    || mstore::supported_frame(item.frame)))
+                && (item.frame == mi::FRAME_MISSION && !item.is_nav() || mstore::supported_frame(item.frame)))
         {
             self.upload = None;
             self.say(
@@ -980,11 +877,7 @@ impl Autopilot {
     }
 
     fn send_mission_item(&mut self, link: LinkId, sysid: u8, compid: u8, seq: u16, int: bool) {
-        let item = if seq == 0 {
-            Some(self.home_item())
-        } else {
-            self.mission.get(seq).copied()
-        };
+        let item = if seq == 0 { Some(self.home_item()) } else { self.mission.get(seq).copied() };
         let Some(it) = item else {
             self.mission_ack(
                 link,
@@ -1070,11 +963,7 @@ impl Autopilot {
             self.nav_cmd = match it.command {
                 mi::CMD_NAV_TAKEOFF => {
                     let home_z = self.home.map_or(nav.p_in_ned.z, |h| h.z);
-                    self.hold_p = Vector3::new(
-                        nav.p_in_ned.x,
-                        nav.p_in_ned.y,
-                        home_z - it.alt_m.max(1.0) as f64,
-                    );
+                    self.hold_p = Vector3::new(nav.p_in_ned.x, nav.p_in_ned.y, home_z - it.alt_m.max(1.0) as f64);
                     NavCmd::Takeoff { z: self.hold_p.z }
                 }
                 mi::CMD_NAV_WAYPOINT => NavCmd::Waypoint {
@@ -1088,14 +977,10 @@ impl Autopilot {
                     },
                     arrived: None,
                 },
-                mi::CMD_NAV_LOITER_TIME => NavCmd::LoiterTime {
-                    p: pos,
-                    time_s: it.params[0].max(0.0) as f64,
-                    arrived: None,
-                },
-                mi::CMD_NAV_LAND => NavCmd::Land {
-                    p: it.has_position().then_some(pos),
-                },
+                mi::CMD_NAV_LOITER_TIME => {
+                    NavCmd::LoiterTime { p: pos, time_s: it.params[0].max(0.0) as f64, arrived: None }
+                }
+                mi::CMD_NAV_LAND => NavCmd::Land { p: it.has_position().then_some(pos) },
                 mi::CMD_NAV_RETURN_TO_LAUNCH => NavCmd::Rtl(RtlPhase::Climb),
                 mi::CMD_DO_CHANGE_SPEED => {
                     if it.params[1] > 0.0 {
@@ -1117,14 +1002,8 @@ impl Autopilot {
 
     fn item_reached(&mut self) {
         let seq = self.mission_current;
-        self.broadcast(&MavMessage::MISSION_ITEM_REACHED(
-            MISSION_ITEM_REACHED_DATA { seq },
-        ));
-        self.events.push(AutopilotEvent {
-            time: self.now,
-            severity: 6,
-            text: format!("Reached command #{seq}"),
-        });
+        self.broadcast(&MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }));
+        self.events.push(AutopilotEvent { time: self.now, severity: 6, text: format!("Reached command #{seq}") });
         self.mission_current += 1;
         if self.mission.get(self.mission_current).is_none() {
             self.mission_current = seq;
@@ -1146,10 +1025,7 @@ impl Autopilot {
         let yaw = (m & 1024 == 0).then_some(t.yaw as f64);
         let cur_yaw = nav.ned_from_body.euler_angles().2;
         let rot = |x: f64, y: f64| -> (f64, f64) {
-            (
-                cur_yaw.cos() * x - cur_yaw.sin() * y,
-                cur_yaw.sin() * x + cur_yaw.cos() * y,
-            )
+            (cur_yaw.cos() * x - cur_yaw.sin() * y, cur_yaw.sin() * x + cur_yaw.cos() * y)
         };
         let pos_given = m & 0b111 == 0;
         let vel_given = m & 0b111000 == 0;
@@ -1160,9 +1036,7 @@ impl Autopilot {
             let p = match frame {
                 MavFrame::MAV_FRAME_LOCAL_NED => Vector3::new(px, py, pz),
                 MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => nav.p_in_ned + Vector3::new(px, py, pz),
-                MavFrame::MAV_FRAME_BODY_NED
-                | MavFrame::MAV_FRAME_BODY_OFFSET_NED
-                | MavFrame::MAV_FRAME_BODY_FRD => {
+                MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED | MavFrame::MAV_FRAME_BODY_FRD => {
                     let (n, e) = rot(px, py);
                     nav.p_in_ned + Vector3::new(n, e, pz)
                 }
@@ -1172,22 +1046,14 @@ impl Autopilot {
             self.landed = false;
         } else if vel_given {
             let v = match frame {
-                MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => {
-                    Vector3::new(vx, vy, vz)
-                }
-                MavFrame::MAV_FRAME_BODY_NED
-                | MavFrame::MAV_FRAME_BODY_OFFSET_NED
-                | MavFrame::MAV_FRAME_BODY_FRD => {
+                MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => Vector3::new(vx, vy, vz),
+                MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED | MavFrame::MAV_FRAME_BODY_FRD => {
                     let (n, e) = rot(vx, vy);
                     Vector3::new(n, e, vz)
                 }
                 _ => return,
             };
-            self.guided = GuidedTarget::Velocity {
-                v,
-                since: self.now,
-                yaw,
-            };
+            self.guided = GuidedTarget::Velocity { v, since: self.now, yaw };
             self.landed = false;
         }
     }
@@ -1209,17 +1075,13 @@ impl Autopilot {
         ));
         let home_z = self.home.map_or(nav.p_in_ned.z, |h| h.z);
         let z = match t.coordinate_frame {
-            MavFrame::MAV_FRAME_GLOBAL_INT | MavFrame::MAV_FRAME_GLOBAL => {
-                -(t.alt as f64 - self.cfg.origin.alt_m)
+            MavFrame::MAV_FRAME_GLOBAL_INT | MavFrame::MAV_FRAME_GLOBAL => -(t.alt as f64 - self.cfg.origin.alt_m),
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT => {
+                home_z - t.alt as f64
             }
-            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT => home_z - t.alt as f64,
             _ => return,
         };
-        self.guided = GuidedTarget::Position {
-            p: Vector3::new(ne.x, ne.y, z),
-            yaw,
-        };
+        self.guided = GuidedTarget::Position { p: Vector3::new(ne.x, ne.y, z), yaw };
         self.landed = false;
     }
 
@@ -1237,11 +1099,7 @@ impl Autopilot {
     /// read centred, and the throttle reads low in STABILIZE and centred elsewhere.
     fn sticks(&self) -> (f64, f64, f64, f64) {
         if !self.rc_active() {
-            let thr = if self.mode == CopterMode::Stabilize {
-                0.0
-            } else {
-                0.5
-            };
+            let thr = if self.mode == CopterMode::Stabilize { 0.0 } else { 0.5 };
             return (0.0, 0.0, thr, 0.0);
         }
         let n = |v: u16| ((v as f64 - 1500.0) / 500.0).clamp(-1.0, 1.0);
@@ -1255,8 +1113,7 @@ impl Autopilot {
     }
 
     fn wp_speed(&self) -> f64 {
-        self.speed_override_mps
-            .unwrap_or(self.params.at(id::WPNAV_SPEED) as f64 / 100.0)
+        self.speed_override_mps.unwrap_or(self.params.at(id::WPNAV_SPEED) as f64 / 100.0)
     }
 
     /// Velocity target to reach `target` (NED) with the waypoint speed limits.
@@ -1280,13 +1137,7 @@ impl Autopilot {
     /// Velocity target along the straight leg `origin -> dest` (ArduPilot's WPNAV keeps to the
     /// line between waypoints): an along-track speed that decelerates into `dest` at
     /// WPNAV_ACCEL, plus a correction towards the closest point of the line.
-    fn track_to_vel(
-        &self,
-        nav: &NavSolution,
-        origin: &Vector3<f64>,
-        dest: &Vector3<f64>,
-        max_xy: f64,
-    ) -> Vector3<f64> {
+    fn track_to_vel(&self, nav: &NavSolution, origin: &Vector3<f64>, dest: &Vector3<f64>, max_xy: f64) -> Vector3<f64> {
         let seg = dest - origin;
         let len = seg.norm();
         if len < 0.5 {
@@ -1301,11 +1152,7 @@ impl Autopilot {
         let dn = p.at(id::WPNAV_SPEED_DN) as f64 / 100.0;
         // Largest along-track speed that respects the horizontal and vertical limits.
         let uxy = u.xy().norm();
-        let mut vmax = if uxy > 1e-6 {
-            max_xy / uxy
-        } else {
-            f64::INFINITY
-        };
+        let mut vmax = if uxy > 1e-6 { max_xy / uxy } else { f64::INFINITY };
         if u.z > 1e-6 {
             vmax = vmax.min(dn / u.z);
         } else if u.z < -1e-6 {
@@ -1341,20 +1188,13 @@ impl Autopilot {
             v if v > 0.0 => v as f64 / 100.0,
             _ => p.at(id::WPNAV_SPEED_DN) as f64 / 100.0,
         };
-        if alt > p.at(id::LAND_ALT_LOW) as f64 / 100.0 {
-            high
-        } else {
-            p.at(id::LAND_SPEED) as f64 / 100.0
-        }
+        if alt > p.at(id::LAND_ALT_LOW) as f64 / 100.0 { high } else { p.at(id::LAND_SPEED) as f64 / 100.0 }
     }
 
     /// One autopilot loop with the latest truth (for the estimator) at `now`; returns the
     /// motor commands to apply until the next call.
     pub fn update(&mut self, now: SimTime, truth: &TruthState) -> MotorCommands {
-        let dt_s = self
-            .last_update
-            .map_or(0.0025, |l| now.since(l).as_secs_f64())
-            .clamp(1e-4, 0.05);
+        let dt_s = self.last_update.map_or(0.0025, |l| now.since(l).as_secs_f64()).clamp(1e-4, 0.05);
         self.last_update = Some(now);
         self.now = now;
         self.truth_battery = truth.battery;
@@ -1387,10 +1227,7 @@ impl Autopilot {
             if up.retries >= 5 {
                 let (link, partner) = (up.link, up.partner);
                 self.upload = None;
-                self.say(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    "Mission upload timed out",
-                );
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission upload timed out");
                 self.mission_ack(
                     link,
                     partner.0,
@@ -1428,33 +1265,23 @@ impl Autopilot {
     fn heartbeat_lost(&self, last: Option<SimTime>, timeout_param: usize) -> bool {
         self.armed
             && !self.landed
-            && last.is_some_and(|l| {
-                self.now.since(l).as_secs_f64() > self.params.at(timeout_param) as f64
-            })
+            && last.is_some_and(|l| self.now.since(l).as_secs_f64() > self.params.at(timeout_param) as f64)
     }
 
     fn check_failsafes(&mut self, nav: &NavSolution) {
         let now = self.now;
         // GCS link.
         let gcs_en = self.params.at(id::FS_GCS_ENABLE);
-        if gcs_en > 0.0 && !self.fs_gcs && self.heartbeat_lost(self.gcs_last_hb, id::FS_GCS_TIMEOUT)
-        {
+        if gcs_en > 0.0 && !self.fs_gcs && self.heartbeat_lost(self.gcs_last_hb, id::FS_GCS_TIMEOUT) {
             self.fs_gcs = true;
-            self.say(
-                MavSeverity::MAV_SEVERITY_CRITICAL,
-                "Failsafe: GCS link lost",
-            );
+            self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: GCS link lost");
             self.failsafe_action(gcs_en, "GCS failsafe");
         }
         // Companion link.
         let cpn_en = self.params.at(id::FS_CPN_ENABLE);
-        if cpn_en > 0.0 && !self.fs_cpn && self.heartbeat_lost(self.cpn_last_hb, id::FS_CPN_TIMEOUT)
-        {
+        if cpn_en > 0.0 && !self.fs_cpn && self.heartbeat_lost(self.cpn_last_hb, id::FS_CPN_TIMEOUT) {
             self.fs_cpn = true;
-            self.say(
-                MavSeverity::MAV_SEVERITY_CRITICAL,
-                "Failsafe: companion link lost",
-            );
+            self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: companion link lost");
             self.failsafe_action(cpn_en, "companion failsafe");
         }
         // Battery.
@@ -1475,35 +1302,23 @@ impl Autopilot {
         let low_v = below(self.params.at(id::BATT_LOW_VOLT), &mut self.batt_low_since);
         let crit_mah = self.params.at(id::BATT_CRT_MAH);
         let low_mah = self.params.at(id::BATT_LOW_MAH);
-        if !self.fs_batt_crit
-            && (crit_v || (crit_mah > 0.0 && remaining_mah < crit_mah as f64))
-            && self.armed
-        {
+        if !self.fs_batt_crit && (crit_v || (crit_mah > 0.0 && remaining_mah < crit_mah as f64)) && self.armed {
             self.fs_batt_crit = true;
             self.fs_batt_low = true;
             self.say(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
-                format!(
-                    "Battery 1 is critical {:.2}V used {:.0} mAh",
-                    b.voltage_v, b.consumed_mah
-                ),
+                format!("Battery 1 is critical {:.2}V used {:.0} mAh", b.voltage_v, b.consumed_mah),
             );
             match self.params.at(id::BATT_FS_CRT_ACT) as i32 {
                 1 => self.failsafe_action(5.0, "battery critical"),
                 2 => self.failsafe_action(1.0, "battery critical"),
                 _ => {}
             }
-        } else if !self.fs_batt_low
-            && (low_v || (low_mah > 0.0 && remaining_mah < low_mah as f64))
-            && self.armed
-        {
+        } else if !self.fs_batt_low && (low_v || (low_mah > 0.0 && remaining_mah < low_mah as f64)) && self.armed {
             self.fs_batt_low = true;
             self.say(
                 MavSeverity::MAV_SEVERITY_WARNING,
-                format!(
-                    "Battery 1 is low {:.2}V used {:.0} mAh",
-                    b.voltage_v, b.consumed_mah
-                ),
+                format!("Battery 1 is low {:.2}V used {:.0} mAh", b.voltage_v, b.consumed_mah),
             );
             match self.params.at(id::BATT_FS_LOW_ACT) as i32 {
                 1 => self.failsafe_action(5.0, "battery low"),
@@ -1520,10 +1335,7 @@ impl Autopilot {
             if let Some(why) = self.fence_breach_of(&nav.p_in_ned, &home) {
                 if !self.fence_breached {
                     self.fence_breached = true;
-                    self.say(
-                        MavSeverity::MAV_SEVERITY_CRITICAL,
-                        format!("Fence breached: {why}"),
-                    );
+                    self.say(MavSeverity::MAV_SEVERITY_CRITICAL, format!("Fence breached: {why}"));
                     match self.params.at(id::FENCE_ACTION) as i32 {
                         1 if self.mode != CopterMode::Rtl => {
                             self.set_mode(CopterMode::Rtl, "fence");
@@ -1602,13 +1414,7 @@ impl Autopilot {
                         self.landed,
                     );
                     let hover = p.at(id::MOT_THST_HOVER) as f64;
-                    let (_, t) = accel_to_attitude(
-                        &p,
-                        &Vector3::new(0.0, 0.0, a.z),
-                        self.yaw_target,
-                        hover,
-                        g,
-                    );
+                    let (_, t) = accel_to_attitude(&p, &Vector3::new(0.0, 0.0, a.z), self.yaw_target, hover, g);
                     manual = Some((q, t));
                     if vz < -0.1 {
                         self.landed = false;
@@ -1716,32 +1522,17 @@ impl Autopilot {
         };
         // Land detector: low thrust and little motion while descent is wanted.
         let slow = nav.v_in_ned.norm() < 0.3;
-        if !self.landed
-            && (landing || self.mode == CopterMode::Stabilize)
-            && slow
-            && thrust < 0.6 * hover
-        {
+        if !self.landed && (landing || self.mode == CopterMode::Stabilize) && slow && thrust < 0.6 * hover {
             self.landed_timer_s += dt_s;
             if self.landed_timer_s > 1.0 {
                 self.landed = true;
                 self.landed_timer_s = 0.0;
-                self.events.push(AutopilotEvent {
-                    time: self.now,
-                    severity: 6,
-                    text: "Landed".into(),
-                });
-                if matches!(
-                    self.mode,
-                    CopterMode::Land | CopterMode::Rtl | CopterMode::Auto
-                ) {
-                    if self.mode == CopterMode::Auto
-                        && matches!(self.nav_cmd, NavCmd::Land { .. } | NavCmd::Rtl(_))
-                    {
+                self.events.push(AutopilotEvent { time: self.now, severity: 6, text: "Landed".into() });
+                if matches!(self.mode, CopterMode::Land | CopterMode::Rtl | CopterMode::Auto) {
+                    if self.mode == CopterMode::Auto && matches!(self.nav_cmd, NavCmd::Land { .. } | NavCmd::Rtl(_)) {
                         // The landing item completes on touchdown.
                         let seq = self.mission_current;
-                        self.broadcast(&MavMessage::MISSION_ITEM_REACHED(
-                            MISSION_ITEM_REACHED_DATA { seq },
-                        ));
+                        self.broadcast(&MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }));
                         self.events.push(AutopilotEvent {
                             time: self.now,
                             severity: 6,
@@ -1775,15 +1566,12 @@ impl Autopilot {
             let spin = p.at(id::MOT_SPIN_ARM) as f64;
             // Allow lift-off: pass the demanded thrust once it rises above idle.
             if thrust <= 0.9 * hover
-                || (matches!(self.mode, CopterMode::AltHold | CopterMode::Loiter)
-                    && !self.rc_active())
+                || (matches!(self.mode, CopterMode::AltHold | CopterMode::Loiter) && !self.rc_active())
             {
                 self.hold_p.x = nav.p_in_ned.x;
                 self.hold_p.y = nav.p_in_ned.y;
                 self.yaw_target = yaw_now;
-                return MotorCommands {
-                    throttle: [spin; 4],
-                };
+                return MotorCommands { throttle: [spin; 4] };
             }
         } else {
             self.idle_landed_s = 0.0;
@@ -1795,24 +1583,13 @@ impl Autopilot {
             let _ = self.params.set("MOT_THST_HOVER", learned as f32);
         }
         self.thrust = thrust;
-        let w_target = self
-            .att
-            .update(&p, &nav.ned_from_body, &q_target, yaw_rate_cmd);
-        let out = self
-            .rate
-            .update(&p, &w_target, &nav.omega_in_body_rad_s, dt_s, self.landed);
-        MotorCommands {
-            throttle: mix_quad_x(thrust, &out, p.at(id::MOT_SPIN_MIN) as f64),
-        }
+        let w_target = self.att.update(&p, &nav.ned_from_body, &q_target, yaw_rate_cmd);
+        let out = self.rate.update(&p, &w_target, &nav.omega_in_body_rad_s, dt_s, self.landed);
+        MotorCommands { throttle: mix_quad_x(thrust, &out, p.at(id::MOT_SPIN_MIN) as f64) }
     }
 
     /// Velocity target for AUTO, RTL and LAND; also says whether descent to land is wanted.
-    fn auto_nav(
-        &mut self,
-        nav: &NavSolution,
-        home: Vector3<f64>,
-        max_xy: f64,
-    ) -> (Vector3<f64>, bool) {
+    fn auto_nav(&mut self, nav: &NavSolution, home: Vector3<f64>, max_xy: f64) -> (Vector3<f64>, bool) {
         let now = self.now;
         let p = self.params.clone();
         match self.nav_cmd {
@@ -1826,13 +1603,7 @@ impl Autopilot {
                 }
                 (self.pos_to_vel(nav, &t, max_xy), false)
             }
-            NavCmd::Waypoint {
-                origin,
-                p: t,
-                hold_s,
-                accept_m,
-                arrived,
-            } => {
+            NavCmd::Waypoint { origin, p: t, hold_s, accept_m, arrived } => {
                 self.face(nav, &t);
                 self.hold_p = t;
                 let d = (t - nav.p_in_ned).norm();
@@ -1841,13 +1612,7 @@ impl Autopilot {
                         if hold_s <= 0.0 {
                             self.item_reached();
                         } else {
-                            self.nav_cmd = NavCmd::Waypoint {
-                                origin,
-                                p: t,
-                                hold_s,
-                                accept_m,
-                                arrived: Some(now),
-                            };
+                            self.nav_cmd = NavCmd::Waypoint { origin, p: t, hold_s, accept_m, arrived: Some(now) };
                         }
                     }
                     Some(at) if now.since(at).as_secs_f64() >= hold_s => self.item_reached(),
@@ -1860,21 +1625,13 @@ impl Autopilot {
                 };
                 (v, false)
             }
-            NavCmd::LoiterTime {
-                p: t,
-                time_s,
-                arrived,
-            } => {
+            NavCmd::LoiterTime { p: t, time_s, arrived } => {
                 self.face(nav, &t);
                 self.hold_p = t;
                 let d = (t - nav.p_in_ned).norm();
                 match arrived {
                     None if d <= p.at(id::WPNAV_RADIUS) as f64 / 100.0 => {
-                        self.nav_cmd = NavCmd::LoiterTime {
-                            p: t,
-                            time_s,
-                            arrived: Some(now),
-                        }
+                        self.nav_cmd = NavCmd::LoiterTime { p: t, time_s, arrived: Some(now) }
                     }
                     Some(at) if now.since(at).as_secs_f64() >= time_s => self.item_reached(),
                     _ => {}
@@ -1891,8 +1648,7 @@ impl Autopilot {
                     return (self.pos_to_vel(nav, &t, max_xy), false);
                 }
                 self.hold_p = Vector3::new(spot.x, spot.y, nav.p_in_ned.z);
-                let mut v =
-                    self.pos_to_vel(nav, &Vector3::new(spot.x, spot.y, nav.p_in_ned.z), max_xy);
+                let mut v = self.pos_to_vel(nav, &Vector3::new(spot.x, spot.y, nav.p_in_ned.z), max_xy);
                 v.z = self.land_speed(nav);
                 (v, true)
             }
@@ -1922,8 +1678,7 @@ impl Autopilot {
                     }
                     RtlPhase::Loiter(since) => {
                         let t = Vector3::new(home.x, home.y, self.hold_p.z);
-                        if now.since(since).as_secs_f64() * 1000.0 >= p.at(id::RTL_LOIT_TIME) as f64
-                        {
+                        if now.since(since).as_secs_f64() * 1000.0 >= p.at(id::RTL_LOIT_TIME) as f64 {
                             self.nav_cmd = NavCmd::Rtl(if p.at(id::RTL_ALT_FINAL) > 0.0 {
                                 RtlPhase::Descend
                             } else {
@@ -1933,19 +1688,11 @@ impl Autopilot {
                         (self.pos_to_vel(nav, &t, speed), false)
                     }
                     RtlPhase::Descend => {
-                        let t = Vector3::new(
-                            home.x,
-                            home.y,
-                            home.z - p.at(id::RTL_ALT_FINAL) as f64 / 100.0,
-                        );
+                        let t = Vector3::new(home.x, home.y, home.z - p.at(id::RTL_ALT_FINAL) as f64 / 100.0);
                         (self.pos_to_vel(nav, &t, speed), false)
                     }
                     RtlPhase::Land => {
-                        let mut v = self.pos_to_vel(
-                            nav,
-                            &Vector3::new(home.x, home.y, nav.p_in_ned.z),
-                            speed,
-                        );
+                        let mut v = self.pos_to_vel(nav, &Vector3::new(home.x, home.y, nav.p_in_ned.z), speed);
                         v.z = self.land_speed(nav);
                         (v, true)
                     }
@@ -1978,10 +1725,7 @@ impl Autopilot {
         let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
             | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED;
-        if matches!(
-            self.mode,
-            CopterMode::Guided | CopterMode::Auto | CopterMode::Rtl | CopterMode::Land
-        ) {
+        if matches!(self.mode, CopterMode::Guided | CopterMode::Auto | CopterMode::Rtl | CopterMode::Land) {
             base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
         }
         if self.mode == CopterMode::Auto {
@@ -2068,11 +1812,7 @@ impl Autopilot {
         let gs = nav.v_in_ned.xy().norm();
         let b = self.truth_battery;
         let cap = self.params.at(id::BATT_CAPACITY) as f64;
-        let remaining = if cap > 0.0 {
-            ((1.0 - b.consumed_mah / cap) * 100.0).clamp(0.0, 100.0) as i8
-        } else {
-            -1
-        };
+        let remaining = if cap > 0.0 { ((1.0 - b.consumed_mah / cap) * 100.0).clamp(0.0, 100.0) as i8 } else { -1 };
         Some(match id {
             0 => self.heartbeat(),
             1 => {
@@ -2087,11 +1827,7 @@ impl Autopilot {
                 // The geofence is always present; enabled with FENCE_ENABLE, unhealthy while
                 // breached (ground stations print "fence breach" from this bit).
                 let fence = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
-                let enabled = if self.params.at(id::FENCE_ENABLE) > 0.5 {
-                    s | fence
-                } else {
-                    s
-                };
+                let enabled = if self.params.at(id::FENCE_ENABLE) > 0.5 { s | fence } else { s };
                 let mut health = s | fence;
                 if self.fs_batt_low {
                     health &= !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
@@ -2203,18 +1939,12 @@ impl Autopilot {
                 vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
                 landed_state: if !self.armed || self.landed {
                     MavLandedState::MAV_LANDED_STATE_ON_GROUND
-                } else if matches!(
-                    self.nav_cmd,
-                    NavCmd::Land { .. } | NavCmd::Rtl(RtlPhase::Land)
-                ) && matches!(
-                    self.mode,
-                    CopterMode::Land | CopterMode::Rtl | CopterMode::Auto
-                ) {
+                } else if matches!(self.nav_cmd, NavCmd::Land { .. } | NavCmd::Rtl(RtlPhase::Land))
+                    && matches!(self.mode, CopterMode::Land | CopterMode::Rtl | CopterMode::Auto)
+                {
                     MavLandedState::MAV_LANDED_STATE_LANDING
-                } else if matches!(self.nav_cmd, NavCmd::Takeoff { .. })
-                    && self.mode == CopterMode::Auto
-                    || matches!(self.guided, GuidedTarget::Takeoff { .. })
-                        && self.mode == CopterMode::Guided
+                } else if matches!(self.nav_cmd, NavCmd::Takeoff { .. }) && self.mode == CopterMode::Auto
+                    || matches!(self.guided, GuidedTarget::Takeoff { .. }) && self.mode == CopterMode::Guided
                 {
                     MavLandedState::MAV_LANDED_STATE_TAKEOFF
                 } else {

@@ -56,8 +56,7 @@ impl VelocityController {
             }
         }
         if !freeze_integrators && e.z.abs() < 1.0 {
-            self.integ_z =
-                (self.integ_z + e.z * p.at(id::PSC_VELZ_I) as f64 * dt_s).clamp(-4.0, 4.0);
+            self.integ_z = (self.integ_z + e.z * p.at(id::PSC_VELZ_I) as f64 * dt_s).clamp(-4.0, 4.0);
         }
         let axy = exy * p.at(id::PSC_VELXY_P) as f64 + self.integ_xy;
         let az = e.z * p.at(id::PSC_VELZ_P) as f64 + self.integ_z;
@@ -121,8 +120,7 @@ impl AttitudeController {
         let tilt_in_body = q.inverse() * (tilt.scaled_axis());
         let rest = (tilt * q).inverse() * q_target;
         let yaw_err = 2.0 * rest.k.atan2(rest.w);
-        let yaw_err = (yaw_err + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
-            - std::f64::consts::PI;
+        let yaw_err = (yaw_err + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
         let e = Vector3::new(tilt_in_body.x, tilt_in_body.y, yaw_err);
         let mut w = Vector3::new(
             e.x * p.at(id::ATC_ANG_RLL_P) as f64,
@@ -133,11 +131,7 @@ impl AttitudeController {
         w += q.inverse() * Vector3::new(0.0, 0.0, yaw_rate_ff);
         let lim_rp = 3.0;
         let lim_y = 1.6;
-        Vector3::new(
-            w.x.clamp(-lim_rp, lim_rp),
-            w.y.clamp(-lim_rp, lim_rp),
-            w.z.clamp(-lim_y, lim_y),
-        )
+        Vector3::new(w.x.clamp(-lim_rp, lim_rp), w.y.clamp(-lim_rp, lim_rp), w.z.clamp(-lim_y, lim_y))
     }
 }
 
@@ -174,11 +168,7 @@ impl RateController {
             p.at(id::ATC_RAT_PIT_I) as f64,
             p.at(id::ATC_RAT_YAW_I) as f64,
         );
-        let kd = Vector3::new(
-            p.at(id::ATC_RAT_RLL_D) as f64,
-            p.at(id::ATC_RAT_PIT_D) as f64,
-            0.0,
-        );
+        let kd = Vector3::new(p.at(id::ATC_RAT_RLL_D) as f64, p.at(id::ATC_RAT_PIT_D) as f64, 0.0);
         if !freeze {
             self.integ += e.component_mul(&ki) * dt_s;
             self.integ = self.integ.map(|x| x.clamp(-0.3, 0.3));
@@ -208,15 +198,10 @@ pub fn mix_quad_x(thrust: f64, rpy: &Vector3<f64>, spin_min: f64) -> [f64; 4] {
     let pch = rpy.y.clamp(-1.0, 1.0);
     let mut y = rpy.z.clamp(-1.0, 1.0);
     let rp: Vec<f64> = (0..4).map(|i| ROLL[i] * r + PITCH[i] * pch).collect();
-    let rp_span =
-        rp.iter().cloned().fold(f64::MIN, f64::max) - rp.iter().cloned().fold(f64::MAX, f64::min);
+    let rp_span = rp.iter().cloned().fold(f64::MIN, f64::max) - rp.iter().cloned().fold(f64::MAX, f64::min);
     let room = (1.0 - floor).max(0.0);
     // Shrink roll/pitch if it alone cannot fit.
-    let rp_scale = if rp_span > room && rp_span > 0.0 {
-        room / rp_span
-    } else {
-        1.0
-    };
+    let rp_scale = if rp_span > room && rp_span > 0.0 { room / rp_span } else { 1.0 };
     // Limit yaw to what is left.
     let yaw_room = ((room - rp_span * rp_scale) / 2.0).clamp(0.0, 0.5);
     y = y.clamp(-yaw_room * 2.0, yaw_room * 2.0);
@@ -240,9 +225,7 @@ mod tests {
     fn sqrt_controller_is_continuous_and_limited() {
         let (p, a) = (1.0, 2.0);
         let lin = a / (p * p);
-        assert!(
-            (sqrt_controller(lin + 1e-9, p, a) - sqrt_controller(lin - 1e-9, p, a)).abs() < 1e-6
-        );
+        assert!((sqrt_controller(lin + 1e-9, p, a) - sqrt_controller(lin - 1e-9, p, a)).abs() < 1e-6);
         assert!(sqrt_controller(100.0, p, a) < (2.0 * a * 100.0_f64).sqrt());
         assert_eq!(sqrt_controller(-0.5, p, a), -0.5);
     }

@@ -118,20 +118,8 @@ impl StateEstimator for TruthWithErrors {
         if dt_s > 0.0 {
             let ps = Vector3::new(m.position_sigma_m, m.position_sigma_m, m.altitude_sigma_m);
             Self::gm(&mut self.rng, &mut self.pos_err, ps, m.position_tau_s, dt_s);
-            Self::gm(
-                &mut self.rng,
-                &mut self.vel_err,
-                Vector3::repeat(m.velocity_sigma_mps),
-                1.0,
-                dt_s,
-            );
-            Self::gm(
-                &mut self.rng,
-                &mut self.att_err,
-                Vector3::repeat(m.attitude_sigma_deg.to_radians()),
-                10.0,
-                dt_s,
-            );
+            Self::gm(&mut self.rng, &mut self.vel_err, Vector3::repeat(m.velocity_sigma_mps), 1.0, dt_s);
+            Self::gm(&mut self.rng, &mut self.att_err, Vector3::repeat(m.attitude_sigma_deg.to_radians()), 10.0, dt_s);
         }
         NavSolution {
             time: truth.time,

@@ -76,10 +76,7 @@ impl Link {
     /// time zero.
     pub fn new(cfg: LinkConfig, signing_epoch_ts: u64) -> Link {
         let verifier = cfg.signing.clone().map(SignatureVerifier::new);
-        let intervals = DEFAULT_STREAMS
-            .iter()
-            .map(|&(id, ms)| (id, Some(SimDuration::from_millis(ms))))
-            .collect();
+        let intervals = DEFAULT_STREAMS.iter().map(|&(id, ms)| (id, Some(SimDuration::from_millis(ms)))).collect();
         Link {
             cfg,
             parser: FrameParser::new(),
@@ -99,8 +96,7 @@ impl Link {
     pub fn send(&mut self, now: SimTime, sysid: u8, compid: u8, msg: &MavMessage) {
         let sign = match &self.cfg.signing {
             Some(key) => {
-                let ts =
-                    (self.signing_epoch_ts + now.as_nanos() / 10_000).max(self.last_sign_ts + 1);
+                let ts = (self.signing_epoch_ts + now.as_nanos() / 10_000).max(self.last_sign_ts + 1);
                 self.last_sign_ts = ts;
                 Some((key, self.cfg.link_id, ts))
             }
@@ -120,10 +116,7 @@ impl Link {
         let v = if interval_us < 0.0 {
             None
         } else if interval_us == 0.0 {
-            DEFAULT_STREAMS
-                .iter()
-                .find(|d| d.0 == msgid)
-                .map(|&(_, ms)| SimDuration::from_millis(ms))
+            DEFAULT_STREAMS.iter().find(|d| d.0 == msgid).map(|&(_, ms)| SimDuration::from_millis(ms))
         } else {
             Some(SimDuration::from_micros(interval_us as u64).max(SimDuration::from_millis(2)))
         };
@@ -140,11 +133,7 @@ impl Link {
             let next = self.next_due.entry(id).or_insert(now);
             if now >= *next {
                 due.push(id);
-                *next = if now.since(*next) > *iv {
-                    now + *iv
-                } else {
-                    *next + *iv
-                };
+                *next = if now.since(*next) > *iv { now + *iv } else { *next + *iv };
             }
         }
         due

@@ -60,10 +60,6 @@ impl Mission {
     }
     /// Item by wire seq (1-based); seq 0 is home.
     pub fn get(&self, seq: u16) -> Option<&MissionItem> {
-        if seq == 0 {
-            None
-        } else {
-            self.items.get(seq as usize - 1)
-        }
+        if seq == 0 { None } else { self.items.get(seq as usize - 1) }
     }
 }

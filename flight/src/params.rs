@@ -33,200 +33,39 @@ pub struct ParamDef {
 
 macro_rules! p {
     ($n:literal, $d:expr, $lo:expr, $hi:expr, $k:ident, $doc:literal) => {
-        ParamDef {
-            name: $n,
-            default: $d,
-            min: $lo,
-            max: $hi,
-            kind: ParamKind::$k,
-            doc: $doc,
-        }
+        ParamDef { name: $n, default: $d, min: $lo, max: $hi, kind: ParamKind::$k, doc: $doc }
     };
 }
 
 /// Every parameter (sorted by name).
 pub const DEFS: &[ParamDef] = &[
-    p!(
-        "ANGLE_MAX",
-        3000.0,
-        1000.0,
-        8000.0,
-        Int,
-        "maximum lean angle, centidegrees"
-    ),
-    p!(
-        "ARMING_CHECK",
-        1.0,
-        0.0,
-        1.0,
-        Int,
-        "1: run pre-arm checks, 0: skip them"
-    ),
-    p!(
-        "ATC_ANG_PIT_P",
-        4.5,
-        1.0,
-        12.0,
-        Real,
-        "pitch angle P gain, (rad/s)/rad"
-    ),
-    p!(
-        "ATC_ANG_RLL_P",
-        4.5,
-        1.0,
-        12.0,
-        Real,
-        "roll angle P gain, (rad/s)/rad"
-    ),
-    p!(
-        "ATC_ANG_YAW_P",
-        3.0,
-        0.5,
-        12.0,
-        Real,
-        "yaw angle P gain, (rad/s)/rad"
-    ),
+    p!("ANGLE_MAX", 3000.0, 1000.0, 8000.0, Int, "maximum lean angle, centidegrees"),
+    p!("ARMING_CHECK", 1.0, 0.0, 1.0, Int, "1: run pre-arm checks, 0: skip them"),
+    p!("ATC_ANG_PIT_P", 4.5, 1.0, 12.0, Real, "pitch angle P gain, (rad/s)/rad"),
+    p!("ATC_ANG_RLL_P", 4.5, 1.0, 12.0, Real, "roll angle P gain, (rad/s)/rad"),
+    p!("ATC_ANG_YAW_P", 3.0, 0.5, 12.0, Real, "yaw angle P gain, (rad/s)/rad"),
     p!("ATC_RAT_PIT_D", 0.004, 0.0, 0.05, Real, "pitch rate D gain"),
     p!("ATC_RAT_PIT_I", 0.08, 0.0, 2.0, Real, "pitch rate I gain"),
-    p!(
-        "ATC_RAT_PIT_P",
-        0.12,
-        0.01,
-        0.5,
-        Real,
-        "pitch rate P gain, output per rad/s"
-    ),
+    p!("ATC_RAT_PIT_P", 0.12, 0.01, 0.5, Real, "pitch rate P gain, output per rad/s"),
     p!("ATC_RAT_RLL_D", 0.004, 0.0, 0.05, Real, "roll rate D gain"),
     p!("ATC_RAT_RLL_I", 0.08, 0.0, 2.0, Real, "roll rate I gain"),
-    p!(
-        "ATC_RAT_RLL_P",
-        0.12,
-        0.01,
-        0.5,
-        Real,
-        "roll rate P gain, output per rad/s"
-    ),
+    p!("ATC_RAT_RLL_P", 0.12, 0.01, 0.5, Real, "roll rate P gain, output per rad/s"),
     p!("ATC_RAT_YAW_I", 0.05, 0.0, 1.0, Real, "yaw rate I gain"),
-    p!(
-        "ATC_RAT_YAW_P",
-        0.6,
-        0.05,
-        2.5,
-        Real,
-        "yaw rate P gain, output per rad/s"
-    ),
-    p!(
-        "BATT_CAPACITY",
-        14000.0,
-        0.0,
-        200000.0,
-        Int,
-        "battery capacity, mAh"
-    ),
-    p!(
-        "BATT_CRT_MAH",
-        1400.0,
-        0.0,
-        200000.0,
-        Int,
-        "critical remaining capacity, mAh (0: off)"
-    ),
-    p!(
-        "BATT_CRT_VOLT",
-        20.4,
-        0.0,
-        100.0,
-        Real,
-        "critical voltage, V (0: off)"
-    ),
-    p!(
-        "BATT_FS_CRT_ACT",
-        1.0,
-        0.0,
-        2.0,
-        Int,
-        "critical battery action: 0 none, 1 LAND, 2 RTL"
-    ),
-    p!(
-        "BATT_FS_LOW_ACT",
-        2.0,
-        0.0,
-        2.0,
-        Int,
-        "low battery action: 0 none, 1 LAND, 2 RTL"
-    ),
-    p!(
-        "BATT_LOW_MAH",
-        2800.0,
-        0.0,
-        200000.0,
-        Int,
-        "low remaining capacity, mAh (0: off)"
-    ),
-    p!(
-        "BATT_LOW_TIMER",
-        10.0,
-        0.0,
-        120.0,
-        Int,
-        "seconds below a voltage threshold before the failsafe"
-    ),
-    p!(
-        "BATT_LOW_VOLT",
-        21.0,
-        0.0,
-        100.0,
-        Real,
-        "low voltage, V (0: off)"
-    ),
-    p!(
-        "DISARM_DELAY",
-        10.0,
-        0.0,
-        127.0,
-        Int,
-        "auto-disarm after this many seconds landed at idle (0: never)"
-    ),
-    p!(
-        "FENCE_ACTION",
-        1.0,
-        0.0,
-        2.0,
-        Int,
-        "fence breach action: 0 report only, 1 RTL (LAND if RTL breaches), 2 LAND"
-    ),
-    p!(
-        "FENCE_ALT_MAX",
-        100.0,
-        10.0,
-        1000.0,
-        Real,
-        "fence ceiling above home, m"
-    ),
-    p!(
-        "FENCE_ENABLE",
-        0.0,
-        0.0,
-        1.0,
-        Int,
-        "1: cylinder geofence on"
-    ),
-    p!(
-        "FENCE_RADIUS",
-        300.0,
-        30.0,
-        10000.0,
-        Real,
-        "fence radius around home, m"
-    ),
-    p!(
-        "FENCE_TYPE",
-        3.0,
-        0.0,
-        3.0,
-        Int,
-        "bit 0: ceiling, bit 1: circle"
-    ),
+    p!("ATC_RAT_YAW_P", 0.6, 0.05, 2.5, Real, "yaw rate P gain, output per rad/s"),
+    p!("BATT_CAPACITY", 14000.0, 0.0, 200000.0, Int, "battery capacity, mAh"),
+    p!("BATT_CRT_MAH", 1400.0, 0.0, 200000.0, Int, "critical remaining capacity, mAh (0: off)"),
+    p!("BATT_CRT_VOLT", 20.4, 0.0, 100.0, Real, "critical voltage, V (0: off)"),
+    p!("BATT_FS_CRT_ACT", 1.0, 0.0, 2.0, Int, "critical battery action: 0 none, 1 LAND, 2 RTL"),
+    p!("BATT_FS_LOW_ACT", 2.0, 0.0, 2.0, Int, "low battery action: 0 none, 1 LAND, 2 RTL"),
+    p!("BATT_LOW_MAH", 2800.0, 0.0, 200000.0, Int, "low remaining capacity, mAh (0: off)"),
+    p!("BATT_LOW_TIMER", 10.0, 0.0, 120.0, Int, "seconds below a voltage threshold before the failsafe"),
+    p!("BATT_LOW_VOLT", 21.0, 0.0, 100.0, Real, "low voltage, V (0: off)"),
+    p!("DISARM_DELAY", 10.0, 0.0, 127.0, Int, "auto-disarm after this many seconds landed at idle (0: never)"),
+    p!("FENCE_ACTION", 1.0, 0.0, 2.0, Int, "fence breach action: 0 report only, 1 RTL (LAND if RTL breaches), 2 LAND"),
+    p!("FENCE_ALT_MAX", 100.0, 10.0, 1000.0, Real, "fence ceiling above home, m"),
+    p!("FENCE_ENABLE", 0.0, 0.0, 1.0, Int, "1: cylinder geofence on"),
+    p!("FENCE_RADIUS", 300.0, 30.0, 10000.0, Real, "fence radius around home, m"),
+    p!("FENCE_TYPE", 3.0, 0.0, 3.0, Int, "bit 0: ceiling, bit 1: circle"),
     p!(
         "FS_CPN_ENABLE",
         1.0,
@@ -235,254 +74,37 @@ pub const DEFS: &[ParamDef] = &[
         Int,
         "companion link failsafe (sartwin): 0 off, 1 RTL, 2 continue AUTO else RTL, 5 LAND"
     ),
-    p!(
-        "FS_CPN_TIMEOUT",
-        5.0,
-        1.0,
-        120.0,
-        Real,
-        "seconds without companion heartbeat before its failsafe"
-    ),
-    p!(
-        "FS_GCS_ENABLE",
-        0.0,
-        0.0,
-        5.0,
-        Int,
-        "GCS failsafe: 0 off, 1 RTL, 2 continue AUTO else RTL, 5 LAND"
-    ),
-    p!(
-        "FS_GCS_TIMEOUT",
-        5.0,
-        2.0,
-        120.0,
-        Real,
-        "seconds without GCS heartbeat before its failsafe"
-    ),
-    p!(
-        "LAND_ALT_LOW",
-        1000.0,
-        100.0,
-        10000.0,
-        Int,
-        "altitude below which LAND_SPEED applies, cm"
-    ),
-    p!(
-        "LAND_SPEED",
-        50.0,
-        30.0,
-        200.0,
-        Int,
-        "final descent speed, cm/s"
-    ),
-    p!(
-        "LAND_SPEED_HIGH",
-        0.0,
-        0.0,
-        500.0,
-        Int,
-        "descent speed above LAND_ALT_LOW, cm/s (0: WPNAV_SPEED_DN)"
-    ),
-    p!(
-        "LOIT_SPEED",
-        1250.0,
-        20.0,
-        3500.0,
-        Real,
-        "LOITER maximum horizontal speed, cm/s"
-    ),
-    p!(
-        "MOT_SPIN_ARM",
-        0.10,
-        0.0,
-        0.2,
-        Real,
-        "motor command when armed and idle"
-    ),
-    p!(
-        "MOT_SPIN_MIN",
-        0.15,
-        0.0,
-        0.3,
-        Real,
-        "lowest motor command in flight"
-    ),
-    p!(
-        "MOT_THST_HOVER",
-        0.42,
-        0.125,
-        0.6875,
-        Real,
-        "thrust fraction to hover (learned in flight)"
-    ),
-    p!(
-        "PILOT_SPEED_DN",
-        0.0,
-        0.0,
-        500.0,
-        Int,
-        "pilot maximum descent rate, cm/s (0: PILOT_SPEED_UP)"
-    ),
-    p!(
-        "PILOT_SPEED_UP",
-        250.0,
-        50.0,
-        500.0,
-        Int,
-        "pilot maximum climb rate, cm/s"
-    ),
-    p!(
-        "PSC_POSXY_P",
-        1.0,
-        0.5,
-        2.0,
-        Real,
-        "horizontal position P gain, (m/s)/m"
-    ),
-    p!(
-        "PSC_POSZ_P",
-        1.0,
-        1.0,
-        3.0,
-        Real,
-        "vertical position P gain, (m/s)/m"
-    ),
-    p!(
-        "PSC_VELXY_I",
-        0.5,
-        0.0,
-        2.0,
-        Real,
-        "horizontal velocity I gain"
-    ),
-    p!(
-        "PSC_VELXY_P",
-        2.0,
-        0.1,
-        6.0,
-        Real,
-        "horizontal velocity P gain, (m/s^2)/(m/s)"
-    ),
-    p!(
-        "PSC_VELZ_I",
-        1.0,
-        0.0,
-        3.0,
-        Real,
-        "vertical velocity I gain"
-    ),
-    p!(
-        "PSC_VELZ_P",
-        4.0,
-        1.0,
-        8.0,
-        Real,
-        "vertical velocity P gain, (m/s^2)/(m/s)"
-    ),
-    p!(
-        "RC_OVERRIDE_TIME",
-        3.0,
-        -1.0,
-        120.0,
-        Real,
-        "seconds an RC override lasts without refresh"
-    ),
-    p!(
-        "RTL_ALT",
-        1500.0,
-        200.0,
-        30000.0,
-        Int,
-        "RTL return altitude above home, cm"
-    ),
-    p!(
-        "RTL_ALT_FINAL",
-        0.0,
-        0.0,
-        1000.0,
-        Int,
-        "altitude to hold at home after RTL, cm (0: land)"
-    ),
-    p!(
-        "RTL_LOIT_TIME",
-        5000.0,
-        0.0,
-        60000.0,
-        Int,
-        "hover time above home before descending, ms"
-    ),
-    p!(
-        "RTL_SPEED",
-        0.0,
-        0.0,
-        2000.0,
-        Int,
-        "RTL horizontal speed, cm/s (0: WPNAV_SPEED)"
-    ),
-    p!(
-        "SYSID_MYGCS",
-        255.0,
-        1.0,
-        255.0,
-        Int,
-        "system id of the ground station"
-    ),
-    p!(
-        "SYSID_THISMAV",
-        1.0,
-        1.0,
-        255.0,
-        Int,
-        "this vehicle's system id"
-    ),
-    p!(
-        "WPNAV_ACCEL",
-        250.0,
-        50.0,
-        500.0,
-        Real,
-        "waypoint horizontal acceleration, cm/s^2"
-    ),
-    p!(
-        "WPNAV_RADIUS",
-        200.0,
-        5.0,
-        1000.0,
-        Real,
-        "waypoint acceptance radius, cm"
-    ),
-    p!(
-        "WPNAV_SPEED",
-        500.0,
-        20.0,
-        2000.0,
-        Real,
-        "waypoint horizontal speed, cm/s"
-    ),
-    p!(
-        "WPNAV_SPEED_DN",
-        150.0,
-        10.0,
-        500.0,
-        Real,
-        "waypoint descent speed, cm/s"
-    ),
-    p!(
-        "WPNAV_SPEED_UP",
-        250.0,
-        10.0,
-        1000.0,
-        Real,
-        "waypoint climb speed, cm/s"
-    ),
-    p!(
-        "WP_YAW_BEHAVIOR",
-        1.0,
-        0.0,
-        1.0,
-        Int,
-        "0: keep heading, 1: face the next waypoint"
-    ),
+    p!("FS_CPN_TIMEOUT", 5.0, 1.0, 120.0, Real, "seconds without companion heartbeat before its failsafe"),
+    p!("FS_GCS_ENABLE", 0.0, 0.0, 5.0, Int, "GCS failsafe: 0 off, 1 RTL, 2 continue AUTO else RTL, 5 LAND"),
+    p!("FS_GCS_TIMEOUT", 5.0, 2.0, 120.0, Real, "seconds without GCS heartbeat before its failsafe"),
+    p!("LAND_ALT_LOW", 1000.0, 100.0, 10000.0, Int, "altitude below which LAND_SPEED applies, cm"),
+    p!("LAND_SPEED", 50.0, 30.0, 200.0, Int, "final descent speed, cm/s"),
+    p!("LAND_SPEED_HIGH", 0.0, 0.0, 500.0, Int, "descent speed above LAND_ALT_LOW, cm/s (0: WPNAV_SPEED_DN)"),
+    p!("LOIT_SPEED", 1250.0, 20.0, 3500.0, Real, "LOITER maximum horizontal speed, cm/s"),
+    p!("MOT_SPIN_ARM", 0.10, 0.0, 0.2, Real, "motor command when armed and idle"),
+    p!("MOT_SPIN_MIN", 0.15, 0.0, 0.3, Real, "lowest motor command in flight"),
+    p!("MOT_THST_HOVER", 0.42, 0.125, 0.6875, Real, "thrust fraction to hover (learned in flight)"),
+    p!("PILOT_SPEED_DN", 0.0, 0.0, 500.0, Int, "pilot maximum descent rate, cm/s (0: PILOT_SPEED_UP)"),
+    p!("PILOT_SPEED_UP", 250.0, 50.0, 500.0, Int, "pilot maximum climb rate, cm/s"),
+    p!("PSC_POSXY_P", 1.0, 0.5, 2.0, Real, "horizontal position P gain, (m/s)/m"),
+    p!("PSC_POSZ_P", 1.0, 1.0, 3.0, Real, "vertical position P gain, (m/s)/m"),
+    p!("PSC_VELXY_I", 0.5, 0.0, 2.0, Real, "horizontal velocity I gain"),
+    p!("PSC_VELXY_P", 2.0, 0.1, 6.0, Real, "horizontal velocity P gain, (m/s^2)/(m/s)"),
+    p!("PSC_VELZ_I", 1.0, 0.0, 3.0, Real, "vertical velocity I gain"),
+    p!("PSC_VELZ_P", 4.0, 1.0, 8.0, Real, "vertical velocity P gain, (m/s^2)/(m/s)"),
+    p!("RC_OVERRIDE_TIME", 3.0, -1.0, 120.0, Real, "seconds an RC override lasts without refresh"),
+    p!("RTL_ALT", 1500.0, 200.0, 30000.0, Int, "RTL return altitude above home, cm"),
+    p!("RTL_ALT_FINAL", 0.0, 0.0, 1000.0, Int, "altitude to hold at home after RTL, cm (0: land)"),
+    p!("RTL_LOIT_TIME", 5000.0, 0.0, 60000.0, Int, "hover time above home before descending, ms"),
+    p!("RTL_SPEED", 0.0, 0.0, 2000.0, Int, "RTL horizontal speed, cm/s (0: WPNAV_SPEED)"),
+    p!("SYSID_MYGCS", 255.0, 1.0, 255.0, Int, "system id of the ground station"),
+    p!("SYSID_THISMAV", 1.0, 1.0, 255.0, Int, "this vehicle's system id"),
+    p!("WPNAV_ACCEL", 250.0, 50.0, 500.0, Real, "waypoint horizontal acceleration, cm/s^2"),
+    p!("WPNAV_RADIUS", 200.0, 5.0, 1000.0, Real, "waypoint acceptance radius, cm"),
+    p!("WPNAV_SPEED", 500.0, 20.0, 2000.0, Real, "waypoint horizontal speed, cm/s"),
+    p!("WPNAV_SPEED_DN", 150.0, 10.0, 500.0, Real, "waypoint descent speed, cm/s"),
+    p!("WPNAV_SPEED_UP", 250.0, 10.0, 1000.0, Real, "waypoint climb speed, cm/s"),
+    p!("WP_YAW_BEHAVIOR", 1.0, 0.0, 1.0, Int, "0: keep heading, 1: face the next waypoint"),
 ];
 
 /// Indices into [`DEFS`] for fast access in the control loop (checked by a test).
@@ -577,9 +199,7 @@ pub struct Params {
 
 impl Default for Params {
     fn default() -> Params {
-        Params {
-            values: DEFS.iter().map(|d| d.default).collect(),
-        }
+        Params { values: DEFS.iter().map(|d| d.default).collect() }
     }
 }
 
@@ -615,22 +235,11 @@ impl Params {
     }
     /// Sets a value after checking its range; integers are rounded.
     pub fn set(&mut self, name: &str, value: f32) -> Result<f32, ParamError> {
-        let i = self
-            .index_of(name)
-            .ok_or_else(|| ParamError::Unknown(name.to_string()))?;
+        let i = self.index_of(name).ok_or_else(|| ParamError::Unknown(name.to_string()))?;
         let d = &DEFS[i];
-        let v = if d.kind == ParamKind::Int {
-            value.round()
-        } else {
-            value
-        };
+        let v = if d.kind == ParamKind::Int { value.round() } else { value };
         if !(v >= d.min && v <= d.max) {
-            return Err(ParamError::OutOfRange {
-                name: name.to_string(),
-                value,
-                min: d.min,
-                max: d.max,
-            });
+            return Err(ParamError::OutOfRange { name: name.to_string(), value, min: d.min, max: d.max });
         }
         self.values[i] = v;
         Ok(v)
@@ -654,11 +263,7 @@ mod tests {
             assert!(w[0].name < w[1].name, "{} before {}", w[0].name, w[1].name);
         }
         for d in DEFS {
-            assert!(
-                d.name.len() <= 16 && d.default >= d.min && d.default <= d.max,
-                "{}",
-                d.name
-            );
+            assert!(d.name.len() <= 16 && d.default >= d.min && d.default <= d.max, "{}", d.name);
         }
     }
 
@@ -674,10 +279,7 @@ mod tests {
     fn set_checks_range_and_rounds_integers() {
         let mut p = Params::default();
         assert_eq!(p.set("RTL_ALT", 2000.4), Ok(2000.0));
-        assert!(matches!(
-            p.set("RTL_ALT", 10.0),
-            Err(ParamError::OutOfRange { .. })
-        ));
+        assert!(matches!(p.set("RTL_ALT", 10.0), Err(ParamError::OutOfRange { .. })));
         assert!(matches!(p.set("NOPE", 1.0), Err(ParamError::Unknown(_))));
     }
 }

@@ -23,11 +23,7 @@ pub fn stream_seed(seed: u64, name: &str) -> u64 {
 
 /// The scenario's origin.
 pub fn origin(s: &Scenario) -> Lla {
-    Lla::from_deg(
-        s.world.origin.lat_deg,
-        s.world.origin.lon_deg,
-        s.world.origin.alt_m,
-    )
+    Lla::from_deg(s.world.origin.lat_deg, s.world.origin.lon_deg, s.world.origin.alt_m)
 }
 
 /// Heights of the generated terrain: `rows x cols` samples `cell_m` apart, a sum of four
@@ -48,11 +44,7 @@ pub fn terrain_heights(t: &crate::schema::TerrainSpec, seed: u64) -> (Vec<f64>, 
         waves.push((dir.cos(), dir.sin(), std::f64::consts::TAU / lambda, phase));
     }
     let f = |north: f64, east: f64| {
-        waves
-            .iter()
-            .map(|(c, s, k, p)| ((north * c + east * s) * k + p).sin())
-            .sum::<f64>()
-            / 4.0
+        waves.iter().map(|(c, s, k, p)| ((north * c + east * s) * k + p).sin()).sum::<f64>() / 4.0
     };
     let centre = f(0.0, 0.0);
     let half = (n - 1) as f64 * t.cell_m / 2.0;
@@ -71,18 +63,10 @@ pub fn world_spec(s: &Scenario, seed: u64) -> WorldSpec {
     let mut shapes = Vec::new();
     if let Some(t) = &s.world.terrain {
         let (heights_m, n) = terrain_heights(t, seed);
-        shapes.push(Shape::Terrain {
-            heights_m,
-            rows: n,
-            cols: n,
-            cell_m: t.cell_m,
-            material: t.material.clone(),
-        });
+        shapes.push(Shape::Terrain { heights_m, rows: n, cols: n, cell_m: t.cell_m, material: t.material.clone() });
     } else if s.world.ground_half_size_m > 0.0 {
-        shapes.push(Shape::Ground {
-            half_size_m: s.world.ground_half_size_m,
-            material: s.world.ground_material.clone(),
-        });
+        shapes
+            .push(Shape::Ground { half_size_m: s.world.ground_half_size_m, material: s.world.ground_material.clone() });
     }
     for b in &s.world.buildings {
         shapes.push(Shape::Building {
@@ -211,11 +195,7 @@ pub fn lawnmower(polygon: &[[f64; 2]], spacing_m: f64, angle_deg: f64) -> Vec<[f
 
 /// Mission items from the spec, plus where each waypoint is for evaluation. `home` is the
 /// vehicle's start position (NED).
-pub fn mission(
-    m: &MissionSpec,
-    frame: &LocalFrame,
-    home: &Vector3<f64>,
-) -> (Vec<MissionItem>, Vec<PlannedWaypoint>) {
+pub fn mission(m: &MissionSpec, frame: &LocalFrame, home: &Vector3<f64>) -> (Vec<MissionItem>, Vec<PlannedWaypoint>) {
     let mut items = Vec::new();
     let mut planned = Vec::new();
     if m.takeoff_alt_m > 0.0 {
@@ -224,27 +204,17 @@ pub fn mission(
     if m.speed_mps > 0.0 {
         items.push(MissionItem::change_speed(m.speed_mps as f32));
     }
-    let mut push_wp =
-        |items: &mut Vec<MissionItem>, n: f64, e: f64, alt: f64, hold: f64, acc: f64| {
-            let lla = frame.lla_from_ned(&Vector3::new(n, e, 0.0));
-            items.push(MissionItem::waypoint(
-                lla.lat_e7(),
-                lla.lon_e7(),
-                alt as f32,
-                hold as f32,
-                acc as f32,
-            ));
-            // Evaluate against where the autopilot will aim: the e7-rounded position.
-            let back = frame.ned_from_lla(&msgs::geo::Lla::from_deg(
-                lla.lat_e7() as f64 * 1e-7,
-                lla.lon_e7() as f64 * 1e-7,
-                frame.origin().alt_m,
-            ));
-            planned.push(PlannedWaypoint {
-                p_in_ned: Vector3::new(back.x, back.y, home.z - alt),
-                seq: items.len() as u16,
-            });
-        };
+    let mut push_wp = |items: &mut Vec<MissionItem>, n: f64, e: f64, alt: f64, hold: f64, acc: f64| {
+        let lla = frame.lla_from_ned(&Vector3::new(n, e, 0.0));
+        items.push(MissionItem::waypoint(lla.lat_e7(), lla.lon_e7(), alt as f32, hold as f32, acc as f32));
+        // Evaluate against where the autopilot will aim: the e7-rounded position.
+        let back = frame.ned_from_lla(&msgs::geo::Lla::from_deg(
+            lla.lat_e7() as f64 * 1e-7,
+            lla.lon_e7() as f64 * 1e-7,
+            frame.origin().alt_m,
+        ));
+        planned.push(PlannedWaypoint { p_in_ned: Vector3::new(back.x, back.y, home.z - alt), seq: items.len() as u16 });
+    };
     for wp in &m.waypoints {
         let (n, e) = match (wp.ne_m, wp.lat_deg, wp.lon_deg) {
             (Some(ne), _, _) => (ne[0], ne[1]),

@@ -45,10 +45,7 @@ pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
         out.push(Check {
             name: "waypoints_within_m".into(),
             passed: !d.waypoints.is_empty() && missed == 0,
-            measured: format!(
-                "{} waypoints, worst closest approach {worst:.2} m, {missed} missed",
-                d.waypoints.len()
-            ),
+            measured: format!("{} waypoints, worst closest approach {worst:.2} m, {missed} missed", d.waypoints.len()),
             required: format!("every waypoint within {r} m"),
         });
     }
@@ -56,11 +53,7 @@ pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
         out.push(Check {
             name: "no_collision".into(),
             passed: d.collisions == 0 && !d.ditched,
-            measured: format!(
-                "{} collisions{}",
-                d.collisions,
-                if d.ditched { ", ditched in water" } else { "" }
-            ),
+            measured: format!("{} collisions{}", d.collisions, if d.ditched { ", ditched in water" } else { "" }),
             required: "none".into(),
         });
     }
@@ -68,9 +61,7 @@ pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
         out.push(Check {
             name: "finished_before_s".into(),
             passed: d.finished_at_s.is_some_and(|f| f <= tmax),
-            measured: d
-                .finished_at_s
-                .map_or("did not finish".into(), |f| format!("finished at {f:.1} s")),
+            measured: d.finished_at_s.map_or("did not finish".into(), |f| format!("finished at {f:.1} s")),
             required: format!("landed and disarmed by {tmax} s"),
         });
     }
@@ -78,39 +69,19 @@ pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
         out.push(Check {
             name: "failsafe".into(),
             passed: d.failsafes.iter().any(|x| x == f),
-            measured: if d.failsafes.is_empty() {
-                "no failsafe".into()
-            } else {
-                d.failsafes.join(", ")
-            },
+            measured: if d.failsafes.is_empty() { "no failsafe".into() } else { d.failsafes.join(", ") },
             required: format!("{f} failsafe triggered"),
         });
     }
     if let Some(h) = &e.hover {
-        let window: Vec<_> = d
-            .samples
-            .iter()
-            .filter(|s| s.t_s >= h.from_s && s.t_s <= h.to_s)
-            .collect();
-        let alt_err = window
-            .iter()
-            .map(|s| (s.alt_m - h.alt_m).abs())
-            .fold(0.0, f64::max);
-        let pos_err = window
-            .iter()
-            .map(|s| horiz(&s.p, &d.home))
-            .fold(0.0, f64::max);
+        let window: Vec<_> = d.samples.iter().filter(|s| s.t_s >= h.from_s && s.t_s <= h.to_s).collect();
+        let alt_err = window.iter().map(|s| (s.alt_m - h.alt_m).abs()).fold(0.0, f64::max);
+        let pos_err = window.iter().map(|s| horiz(&s.p, &d.home)).fold(0.0, f64::max);
         out.push(Check {
             name: "hover_altitude".into(),
             passed: !window.is_empty() && alt_err <= h.alt_within_m,
-            measured: format!(
-                "largest altitude error {alt_err:.3} m over {} samples",
-                window.len()
-            ),
-            required: format!(
-                "within {} m of {} m from {} to {} s",
-                h.alt_within_m, h.alt_m, h.from_s, h.to_s
-            ),
+            measured: format!("largest altitude error {alt_err:.3} m over {} samples", window.len()),
+            required: format!("within {} m of {} m from {} to {} s", h.alt_within_m, h.alt_m, h.from_s, h.to_s),
         });
         out.push(Check {
             name: "hover_position".into(),

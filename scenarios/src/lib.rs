@@ -20,6 +20,7 @@ pub const SHIPPED: &[(&str, &str)] = &[
     ("waypoints", include_str!("../waypoints.toml")),
     ("hover", include_str!("../hover.toml")),
     ("link_loss", include_str!("../link_loss.toml")),
+    ("hall", include_str!("../hall.toml")),
     ("gcs_sandbox", include_str!("../gcs_sandbox.toml")),
 ];
 
@@ -30,12 +31,8 @@ pub const DEFAULT_SCENARIO: &str = "waypoints";
 /// the parsed scenario.
 pub fn load(name_or_path: &str) -> Result<(String, schema::Scenario), LoadError> {
     let path = Path::new(name_or_path);
-    if path.is_file()
-        || name_or_path.ends_with(".toml")
-        || name_or_path.contains(std::path::MAIN_SEPARATOR)
-    {
-        let src = std::fs::read_to_string(path)
-            .map_err(|e| LoadError::Io(name_or_path.to_string(), e.to_string()))?;
+    if path.is_file() || name_or_path.ends_with(".toml") || name_or_path.contains(std::path::MAIN_SEPARATOR) {
+        let src = std::fs::read_to_string(path).map_err(|e| LoadError::Io(name_or_path.to_string(), e.to_string()))?;
         let s = schema::parse(name_or_path, &src)?;
         return Ok((name_or_path.to_string(), s));
     }

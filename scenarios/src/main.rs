@@ -76,9 +76,7 @@ struct RunArgs {
 }
 
 fn parse_gcs(s: &str) -> Result<SocketAddr, String> {
-    let rest = s
-        .strip_prefix("udp:")
-        .ok_or_else(|| format!("--gcs '{s}': expected udp:HOST:PORT"))?;
+    let rest = s.strip_prefix("udp:").ok_or_else(|| format!("--gcs '{s}': expected udp:HOST:PORT"))?;
     rest.to_socket_addrs()
         .map_err(|e| format!("--gcs '{s}': {e}"))?
         .next()
@@ -87,15 +85,10 @@ fn parse_gcs(s: &str) -> Result<SocketAddr, String> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.cmd.unwrap_or(Cmd::Run(RunArgs {
-        speed: 1.0,
-        ..Default::default()
-    })) {
+    match cli.cmd.unwrap_or(Cmd::Run(RunArgs { speed: 1.0, ..Default::default() })) {
         Cmd::List => {
             for (name, src) in scenarios::SHIPPED {
-                let desc = scenarios::schema::parse(name, src)
-                    .map(|s| s.description)
-                    .unwrap_or_default();
+                let desc = scenarios::schema::parse(name, src).map(|s| s.description).unwrap_or_default();
                 println!("{name:<14} {desc}");
             }
             ExitCode::SUCCESS
@@ -123,10 +116,7 @@ fn main() -> ExitCode {
 }
 
 fn run(args: RunArgs) -> ExitCode {
-    let name = args
-        .scenario
-        .clone()
-        .unwrap_or_else(|| scenarios::DEFAULT_SCENARIO.to_string());
+    let name = args.scenario.clone().unwrap_or_else(|| scenarios::DEFAULT_SCENARIO.to_string());
     let (_file, scenario) = match scenarios::load(&name) {
         Ok(x) => x,
         Err(e) => {
@@ -149,22 +139,14 @@ fn run(args: RunArgs) -> ExitCode {
         eprintln!("error: --speed {}: expected 0 < speed <= 100", args.speed);
         return ExitCode::from(2);
     }
-    let key = match args
-        .sign_key
-        .as_deref()
-        .map(msgs::mav::SigningKey::from_hex)
-        .transpose()
-    {
+    let key = match args.sign_key.as_deref().map(msgs::mav::SigningKey::from_hex).transpose() {
         Ok(k) => k,
         Err(e) => {
             eprintln!("error: --sign-key: {e}");
             return ExitCode::from(2);
         }
     };
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(&scenario.name));
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&scenario.name));
     let mut opts = runner::RunOptions::headless(out.clone());
     opts.seed = args.seed;
     opts.realtime = args.realtime;
@@ -181,11 +163,7 @@ fn run(args: RunArgs) -> ExitCode {
     match run_and_write(&scenario, &opts) {
         Ok(passed) => {
             println!("outputs in {}", out.display());
-            if passed {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            }
+            if passed { ExitCode::SUCCESS } else { ExitCode::from(1) }
         }
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -194,10 +172,7 @@ fn run(args: RunArgs) -> ExitCode {
     }
 }
 
-fn run_and_write(
-    s: &scenarios::schema::Scenario,
-    opts: &runner::RunOptions,
-) -> anyhow::Result<bool> {
+fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> anyhow::Result<bool> {
     let data = runner::run(s, opts)?;
     let checks = eval::evaluate(s, &data);
     let passed = checks.iter().all(|c| c.passed);
@@ -245,16 +220,19 @@ fn bench(runs: u32, name: &str) -> anyhow::Result<()> {
     );
     let _ = std::fs::remove_dir_all(&dir);
     println!(
-        "mean: {:.0}x real time ({:.2} ms per simulated second); best {:.0}x; target 300x: {}",
+        "mean: {:.0}x real time ({:.2} ms per simulated second); best {:.0}x",
         total_sim / total_wall,
         total_wall / total_sim * 1000.0,
         1.0 / best,
-        if total_sim / total_wall >= 300.0 {
-            "met"
-        } else {
-            "NOT met"
-        }
     );
+    // The targets the issues set: 300x for the bare loop (the waypoint scenario, no
+    // sensors) and 100x with the sensor suite on.
+    let target = if s.sensors.imu.is_some() || s.sensors.laser_forward.is_some() || s.sensors.laser_down.is_some() {
+        100.0
+    } else {
+        300.0
+    };
+    println!("target {target:.0}x real time: {}", if total_sim / total_wall >= target { "met" } else { "NOT met" });
     Ok(())
 }
 
@@ -281,10 +259,7 @@ fn geo() -> ExitCode {
                 );
             }
             _ => {
-                eprintln!(
-                    "stdin line {}: expected six numbers 'lat0 lon0 h0 lat lon h'",
-                    i + 1
-                );
+                eprintln!("stdin line {}: expected six numbers 'lat0 lon0 h0 lat lon h'", i + 1);
                 return ExitCode::from(2);
             }
         }

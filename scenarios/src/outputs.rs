@@ -12,17 +12,11 @@ use std::path::Path;
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// Writes summary.json.
-pub fn write_summary(
-    dir: &Path,
-    d: &RunData,
-    checks: &[Check],
-    passed: bool,
-) -> anyhow::Result<()> {
+pub fn write_summary(dir: &Path, d: &RunData, checks: &[Check], passed: bool) -> anyhow::Result<()> {
     let v = serde_json::json!({"passed": passed, "checks": checks, "run": d,
         "real_time_factor": if d.wall_time_s > 0.0 { d.sim_time_s / d.wall_time_s } else { 0.0 }});
     let path = dir.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&v)?)
-        .with_context(|| format!("writing {}", path.display()))
+    std::fs::write(&path, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Writes the truth trajectory in TUM format.
@@ -65,44 +59,25 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
         let half = ((x1 - x0).max(y1 - y0) / 2.0).max(5.0) * 1.1;
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
         let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!("{}: track (seed {})", d.scenario, d.seed),
-                ("sans-serif", 24),
-            )
+            .caption(format!("{}: track (seed {})", d.scenario, d.seed), ("sans-serif", 24))
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(50)
             .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart.configure_mesh().x_desc("east (m)").y_desc("north (m)").draw().map_err(|e| anyhow::anyhow!("{e}"))?;
         chart
-            .configure_mesh()
-            .x_desc("east (m)")
-            .y_desc("north (m)")
-            .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        chart
-            .draw_series(LineSeries::new(
-                d.samples.iter().map(|s| (s.p[1], s.p[0])),
-                &BLUE,
-            ))
+            .draw_series(LineSeries::new(d.samples.iter().map(|s| (s.p[1], s.p[0])), &BLUE))
             .map_err(|e| anyhow::anyhow!("{e}"))?
             .label("truth")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
         chart
-            .draw_series(
-                d.waypoints
-                    .iter()
-                    .map(|w| Circle::new((w.0[1], w.0[0]), 6, RED.stroke_width(2))),
-            )
+            .draw_series(d.waypoints.iter().map(|w| Circle::new((w.0[1], w.0[0]), 6, RED.stroke_width(2))))
             .map_err(|e| anyhow::anyhow!("{e}"))?
             .label("waypoints")
             .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.stroke_width(2)));
         chart
-            .draw_series(std::iter::once(TriangleMarker::new(
-                (d.home[1], d.home[0]),
-                9,
-                GREEN.filled(),
-            )))
+            .draw_series(std::iter::once(TriangleMarker::new((d.home[1], d.home[0]), 9, GREEN.filled())))
             .map_err(|e| anyhow::anyhow!("{e}"))?
             .label("home")
             .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, GREEN.filled()));
@@ -127,12 +102,7 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
                 (|s: &crate::runner::Sample| s.alt_m) as fn(&crate::runner::Sample) -> f64,
                 "m",
             ),
-            (
-                &bottom,
-                "ground speed",
-                |s: &crate::runner::Sample| s.speed_mps,
-                "m/s",
-            ),
+            (&bottom, "ground speed", |s: &crate::runner::Sample| s.speed_mps, "m/s"),
         ] {
             let vals: Vec<f64> = d.samples.iter().map(f).collect();
             let (lo, hi) = bounds(&vals);
@@ -144,17 +114,9 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
                 .y_label_area_size(50)
                 .build_cartesian_2d(0.0..tmax, (lo - pad)..(hi + pad))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
+            chart.configure_mesh().x_desc("time (s)").y_desc(unit).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
             chart
-                .configure_mesh()
-                .x_desc("time (s)")
-                .y_desc(unit)
-                .draw()
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            chart
-                .draw_series(LineSeries::new(
-                    d.samples.iter().map(|s| (s.t_s, f(s))),
-                    &BLUE,
-                ))
+                .draw_series(LineSeries::new(d.samples.iter().map(|s| (s.t_s, f(s))), &BLUE))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
         }
         root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -165,21 +127,13 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
 fn bounds(v: &[f64]) -> (f64, f64) {
     let lo = v.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    if lo.is_finite() && hi.is_finite() {
-        (lo, hi)
-    } else {
-        (0.0, 1.0)
-    }
+    if lo.is_finite() && hi.is_finite() { (lo, hi) } else { (0.0, 1.0) }
 }
 
 /// The end-of-run table for the terminal.
 pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
     let mut s = String::new();
-    let rtf = if d.wall_time_s > 0.0 {
-        d.sim_time_s / d.wall_time_s
-    } else {
-        0.0
-    };
+    let rtf = if d.wall_time_s > 0.0 { d.sim_time_s / d.wall_time_s } else { 0.0 };
     let _ = writeln!(
         s,
         "scenario {}  seed {}  simulated {:.1} s in {:.2} s ({:.0}x real time)",
@@ -191,18 +145,10 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
         d.final_mode, d.copilot_state, d.battery_used_mah, d.mcap_messages
     );
     if !d.sensor_samples.is_empty() {
-        let list: Vec<String> = d
-            .sensor_samples
-            .iter()
-            .map(|(k, v)| format!("{k} {v}"))
-            .collect();
+        let list: Vec<String> = d.sensor_samples.iter().map(|(k, v)| format!("{k} {v}")).collect();
         let _ = writeln!(s, "sensor samples: {}", list.join(", "));
     }
-    let _ = writeln!(
-        s,
-        "{:<26} {:<6} {:<52} required",
-        "check", "result", "measured"
-    );
+    let _ = writeln!(s, "{:<26} {:<6} {:<52} required", "check", "result", "measured");
     for c in checks {
         let _ = writeln!(
             s,

@@ -56,6 +56,14 @@ fn scene_update_schema() -> String {
         q = quat_schema()
     )
 }
+fn laser_scan_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.LaserScan","type":"object","properties":{{"timestamp":{t},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{v},"orientation":{q}}}}},"start_angle":{{"type":"number"}},"end_angle":{{"type":"number"}},"ranges":{{"type":"array","items":{{"type":"number"}}}},"intensities":{{"type":"array","items":{{"type":"number"}}}}}}}}"#,
+        t = TIME_SCHEMA,
+        v = vec3_schema(),
+        q = quat_schema()
+    )
+}
 const GENERIC_OBJECT: &str = r#"{"type":"object"}"#;
 
 /// A Foxglove time.
@@ -69,10 +77,7 @@ pub struct Stamp {
 impl Stamp {
     /// From nanoseconds since the Unix epoch.
     pub fn from_ns(ns: u64) -> Stamp {
-        Stamp {
-            sec: ns / 1_000_000_000,
-            nsec: (ns % 1_000_000_000) as u32,
-        }
+        Stamp { sec: ns / 1_000_000_000, nsec: (ns % 1_000_000_000) as u32 }
     }
 }
 
@@ -142,6 +147,24 @@ pub mod fox {
         /// Transforms.
         pub transforms: [FrameTransform<'a>; 1],
     }
+    /// foxglove.LaserScan.
+    #[derive(Serialize)]
+    pub struct LaserScan<'a> {
+        /// Time.
+        pub timestamp: Stamp,
+        /// Frame the pose is in.
+        pub frame_id: &'a str,
+        /// Scanner origin in that frame.
+        pub pose: Pose,
+        /// First beam angle, rad.
+        pub start_angle: f64,
+        /// Last beam angle, rad.
+        pub end_angle: f64,
+        /// Ranges, m (0: no return).
+        pub ranges: &'a [f32],
+        /// Intensities (none).
+        pub intensities: &'a [f32],
+    }
     /// foxglove.LocationFix.
     #[derive(Serialize)]
     pub struct LocationFix<'a> {
@@ -173,60 +196,28 @@ pub struct Recorder {
 }
 
 /// The channels a run writes: (topic, schema name, schema JSON or None, message encoding).
-fn channel_defs(
-    links: &[&str],
-    sensors: &[&str],
-) -> Vec<(String, String, Option<String>, &'static str)> {
+fn channel_defs(links: &[&str], sensors: &[&str]) -> Vec<(String, String, Option<String>, &'static str)> {
     let mut v = vec![
-        (
-            "/truth/pose".to_string(),
-            "foxglove.PoseInFrame".to_string(),
-            Some(pose_in_frame_schema()),
-            "json",
-        ),
-        (
-            "/tf".to_string(),
-            "foxglove.FrameTransforms".to_string(),
-            Some(frame_transforms_schema()),
-            "json",
-        ),
-        (
-            "/truth/fix".to_string(),
-            "foxglove.LocationFix".to_string(),
-            Some(location_fix_schema()),
-            "json",
-        ),
-        (
-            "/world".to_string(),
-            "foxglove.SceneUpdate".to_string(),
-            Some(scene_update_schema()),
-            "json",
-        ),
+        ("/truth/pose".to_string(), "foxglove.PoseInFrame".to_string(), Some(pose_in_frame_schema()), "json"),
+        ("/tf".to_string(), "foxglove.FrameTransforms".to_string(), Some(frame_transforms_schema()), "json"),
+        ("/truth/fix".to_string(), "foxglove.LocationFix".to_string(), Some(location_fix_schema()), "json"),
+        ("/world".to_string(), "foxglove.SceneUpdate".to_string(), Some(scene_update_schema()), "json"),
         (
             "/autopilot/status".to_string(),
             "sartwin.AutopilotStatus".to_string(),
             Some(GENERIC_OBJECT.to_string()),
             "json",
         ),
-        (
-            "/events".to_string(),
-            "sartwin.Event".to_string(),
-            Some(GENERIC_OBJECT.to_string()),
-            "json",
-        ),
+        ("/events".to_string(), "sartwin.Event".to_string(), Some(GENERIC_OBJECT.to_string()), "json"),
     ];
     for s in sensors {
-        let schema = match *s {
-            "imu" => "sartwin.ImuSample",
-            "baro" => "sartwin.BaroSample",
-            _ => "sartwin.MagSample",
+        let (schema, json) = match *s {
+            "imu" => ("sartwin.ImuSample", GENERIC_OBJECT.to_string()),
+            "baro" => ("sartwin.BaroSample", GENERIC_OBJECT.to_string()),
+            "mag" => ("sartwin.MagSample", GENERIC_OBJECT.to_string()),
+            _ => ("foxglove.LaserScan", laser_scan_schema()),
         };
-        v.push((
-            format!("/{s}"),
-            schema.to_string(),
-            Some(GENERIC_OBJECT.to_string()),
-            "json",
-        ));
+        v.push((format!("/{s}"), schema.to_string(), Some(json), "json"));
     }
     for l in links {
         v.push((format!("/mavlink/{l}/raw"), String::new(), None, "mavlink2"));
@@ -251,9 +242,7 @@ impl Recorder {
             .chunk_size(Some(256 * 1024))
             .profile("")
             .library("sartwin");
-        let mut writer = opts
-            .create(BufWriter::new(file))
-            .context("starting the MCAP file")?;
+        let mut writer = opts.create(BufWriter::new(file)).context("starting the MCAP file")?;
         let mut channels = BTreeMap::new();
         for (topic, schema_name, schema, enc) in channel_defs(links, sensors) {
             let schema_id = match schema {
@@ -263,34 +252,16 @@ impl Recorder {
             let id = writer.add_channel(schema_id, &topic, enc, &BTreeMap::new())?;
             channels.insert(topic, id);
         }
-        Ok(Recorder {
-            writer,
-            channels,
-            seq: BTreeMap::new(),
-            scratch: Vec::with_capacity(4096),
-            messages: 0,
-        })
+        Ok(Recorder { writer, channels, seq: BTreeMap::new(), scratch: Vec::with_capacity(4096), messages: 0 })
     }
 
     /// Writes raw bytes on a topic at `log_time_ns`.
-    pub fn write_bytes(
-        &mut self,
-        topic: &str,
-        log_time_ns: u64,
-        data: &[u8],
-    ) -> anyhow::Result<()> {
-        let Some(&channel_id) = self.channels.get(topic) else {
-            anyhow::bail!("no channel {topic}")
-        };
+    pub fn write_bytes(&mut self, topic: &str, log_time_ns: u64, data: &[u8]) -> anyhow::Result<()> {
+        let Some(&channel_id) = self.channels.get(topic) else { anyhow::bail!("no channel {topic}") };
         let seq = self.seq.entry(channel_id).or_insert(0);
         *seq += 1;
         self.writer.write_to_known_channel(
-            &MessageHeader {
-                channel_id,
-                sequence: *seq,
-                log_time: log_time_ns,
-                publish_time: log_time_ns,
-            },
+            &MessageHeader { channel_id, sequence: *seq, log_time: log_time_ns, publish_time: log_time_ns },
             data,
         )?;
         self.messages += 1;
@@ -298,12 +269,7 @@ impl Recorder {
     }
 
     /// Writes a JSON-serialisable value on a topic.
-    pub fn write_json<T: Serialize>(
-        &mut self,
-        topic: &str,
-        log_time_ns: u64,
-        value: &T,
-    ) -> anyhow::Result<()> {
+    pub fn write_json<T: Serialize>(&mut self, topic: &str, log_time_ns: u64, value: &T) -> anyhow::Result<()> {
         let mut buf = std::mem::take(&mut self.scratch);
         buf.clear();
         serde_json::to_writer(&mut buf, value)?;

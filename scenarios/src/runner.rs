@@ -145,6 +145,12 @@ fn sensor_names(s: &Scenario) -> Vec<&'static str> {
     if s.sensors.mag.is_some() {
         v.push("mag");
     }
+    if s.sensors.laser_forward.is_some() {
+        v.push("laser/forward");
+    }
+    if s.sensors.laser_down.is_some() {
+        v.push("laser/down");
+    }
     v
 }
 
@@ -153,6 +159,7 @@ struct Sensors {
     imu: Option<sensors_sim::imu::Imu>,
     baro: Option<sensors_sim::baro::Baro>,
     mag: Option<sensors_sim::mag::Mag>,
+    lasers: Vec<sensors_sim::laser::Laser>,
 }
 
 struct Udp {
@@ -225,17 +232,8 @@ struct StatusMsg<'a> {
 fn fox_pose(t: &TruthState) -> fox::Pose {
     let q = t.ned_from_body.quaternion();
     fox::Pose {
-        position: fox::V3 {
-            x: t.p_in_ned.x,
-            y: t.p_in_ned.y,
-            z: t.p_in_ned.z,
-        },
-        orientation: fox::Q {
-            x: q.i,
-            y: q.j,
-            z: q.k,
-            w: q.w,
-        },
+        position: fox::V3 { x: t.p_in_ned.x, y: t.p_in_ned.y, z: t.p_in_ned.z },
+        orientation: fox::Q { x: q.i, y: q.j, z: q.k, w: q.w },
     }
 }
 
@@ -247,29 +245,18 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     let origin = build::origin(s);
     let frame = LocalFrame::new(origin);
     let g = normal_gravity_mps2(&origin);
-    let world =
-        sim::World::build(&build::world_spec(s, seed), g).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let world = sim::World::build(&build::world_spec(s, seed), g).map_err(|e| anyhow::anyhow!("{e}"))?;
     let qp = build::quad_params(s);
     let wind = sim::Wind::new(build::wind_params(s), stream_seed(seed, "wind"));
     let battery = sim::Battery::new(build::battery_params(s));
     let [sn, se] = s.vehicle.start_ne_m;
     // On the highest surface under the start point (terrain, a roof), unless the scenario
     // names the height (e.g. 0 to start on the floor inside a building).
-    let ground_up = s
-        .vehicle
-        .start_up_m
-        .unwrap_or_else(|| world.surface_height_m(sn, se, 10_000.0).unwrap_or(0.0));
+    let ground_up = s.vehicle.start_up_m.unwrap_or_else(|| world.surface_height_m(sn, se, 10_000.0).unwrap_or(0.0));
     let start = Vector3::new(sn, se, -ground_up);
-    let mut simu = sim::Sim::new(
-        world,
-        qp,
-        wind,
-        battery,
-        start,
-        s.vehicle.start_yaw_deg.to_radians(),
-        s.run.physics_rate_hz,
-    )
-    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut simu =
+        sim::Sim::new(world, qp, wind, battery, start, s.vehicle.start_yaw_deg.to_radians(), s.run.physics_rate_hz)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
     let home = simu.truth().p_in_ned;
 
     // Signing epochs: the scenario's UTC in lockstep runs; the wall clock in real time, where
@@ -290,8 +277,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         signing_epoch_ts: signing_epoch,
     };
     let estimator = TruthWithErrors::new(s.estimator.clone(), stream_seed(seed, "estimator"));
-    let mut ap =
-        Autopilot::new(cfg, Box::new(estimator)).map_err(|e| anyhow::anyhow!("params: {e}"))?;
+    let mut ap = Autopilot::new(cfg, Box::new(estimator)).map_err(|e| anyhow::anyhow!("params: {e}"))?;
     let companion_key = s
         .link
         .sign_key_hex
@@ -299,73 +285,35 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         .map(SigningKey::from_hex)
         .transpose()
         .map_err(|e| anyhow::anyhow!("link.sign_key_hex: {e}"))?;
-    let cpn = ap.add_link(LinkConfig {
-        name: "companion".into(),
-        signing: companion_key.clone(),
-        link_id: 0,
-    });
-    let gcs_link = opts.gcs.map(|_| {
-        ap.add_link(LinkConfig {
-            name: "gcs".into(),
-            signing: opts.gcs_sign_key.clone(),
-            link_id: 1,
-        })
-    });
+    let cpn = ap.add_link(LinkConfig { name: "companion".into(), signing: companion_key.clone(), link_id: 0 });
+    let gcs_link = opts
+        .gcs
+        .map(|_| ap.add_link(LinkConfig { name: "gcs".into(), signing: opts.gcs_sign_key.clone(), link_id: 1 }));
     let (items, planned) = build::mission(&s.mission, &frame, &home);
-    let mode = if s.copilot.mode == "monitor" {
-        CompanionMode::Monitor
-    } else {
-        CompanionMode::Mission
-    };
-    let mut copilot = CompanionLink::new(
-        mode,
-        ap.sysid(),
-        items,
-        companion_key.map(|k| (k, signing_epoch)),
-    );
+    let mode = if s.copilot.mode == "monitor" { CompanionMode::Monitor } else { CompanionMode::Mission };
+    let mut copilot = CompanionLink::new(mode, ap.sysid(), items, companion_key.map(|k| (k, signing_epoch)));
 
     let lat = SimDuration::from_secs_f64(s.link.latency_ms / 1000.0);
-    let mut to_ap = Pipe::new(
-        lat,
-        s.link.loss,
-        s.link.bandwidth_bytes_s,
-        stream_seed(seed, "link/to_autopilot"),
-    );
-    let mut to_cp = Pipe::new(
-        lat,
-        s.link.loss,
-        s.link.bandwidth_bytes_s,
-        stream_seed(seed, "link/to_copilot"),
-    );
+    let mut to_ap = Pipe::new(lat, s.link.loss, s.link.bandwidth_bytes_s, stream_seed(seed, "link/to_autopilot"));
+    let mut to_cp = Pipe::new(lat, s.link.loss, s.link.bandwidth_bytes_s, stream_seed(seed, "link/to_copilot"));
 
     let mut udp = match opts.gcs {
         Some(peer) => {
-            let socket = UdpSocket::bind(if peer.is_ipv4() {
-                "0.0.0.0:0"
-            } else {
-                "[::]:0"
-            })
-            .context("binding the GCS UDP socket")?;
-            socket
-                .set_nonblocking(true)
-                .context("making the GCS socket non-blocking")?;
+            let socket = UdpSocket::bind(if peer.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" })
+                .context("binding the GCS UDP socket")?;
+            socket.set_nonblocking(true).context("making the GCS socket non-blocking")?;
             Some(Udp { socket, peer })
         }
         None => None,
     };
 
-    std::fs::create_dir_all(&opts.out_dir)
-        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    std::fs::create_dir_all(&opts.out_dir).with_context(|| format!("creating {}", opts.out_dir.display()))?;
     let mut links = vec!["companion"];
     if gcs_link.is_some() {
         links.push("gcs");
     }
     let mut rec = if opts.record {
-        Some(Recorder::create(
-            &opts.out_dir.join("run.mcap"),
-            &links,
-            &sensor_names(s),
-        )?)
+        Some(Recorder::create(&opts.out_dir.join("run.mcap"), &links, &sensor_names(s))?)
     } else {
         None
     };
@@ -378,18 +326,9 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     let dt_rec = SimDuration::from_rate_hz(s.run.record_rate_hz);
     let flush_every = SimDuration::from_millis(5000);
     let end = SimTime::from_secs_f64(s.run.duration_s);
-    let (mut next_ap, mut next_cp, mut next_rec, mut next_flush) = (
-        SimTime::ZERO,
-        SimTime::ZERO,
-        SimTime::ZERO,
-        SimTime::ZERO + flush_every,
-    );
-    let mut events: Vec<(f64, usize)> = s
-        .events
-        .iter()
-        .enumerate()
-        .map(|(i, e)| (e.at_s, i))
-        .collect();
+    let (mut next_ap, mut next_cp, mut next_rec, mut next_flush) =
+        (SimTime::ZERO, SimTime::ZERO, SimTime::ZERO, SimTime::ZERO + flush_every);
+    let mut events: Vec<(f64, usize)> = s.events.iter().enumerate().map(|(i, e)| (e.at_s, i)).collect();
     events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut next_event = 0;
     let mut cpn_down_until: Option<SimTime> = None;
@@ -425,22 +364,18 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         sensor_samples: Default::default(),
     };
     let mut sensors = Sensors {
-        imu: s
-            .sensors
-            .imu
-            .clone()
-            .map(|p| sensors_sim::imu::Imu::new(p, stream_seed(seed, "imu"))),
-        baro: s
-            .sensors
-            .baro
-            .clone()
-            .map(|p| sensors_sim::baro::Baro::new(p, stream_seed(seed, "baro"))),
-        mag: s
-            .sensors
-            .mag
-            .clone()
-            .map(|p| sensors_sim::mag::Mag::new(p, stream_seed(seed, "mag"))),
+        imu: s.sensors.imu.clone().map(|p| sensors_sim::imu::Imu::new(p, stream_seed(seed, "imu"))),
+        baro: s.sensors.baro.clone().map(|p| sensors_sim::baro::Baro::new(p, stream_seed(seed, "baro"))),
+        mag: s.sensors.mag.clone().map(|p| sensors_sim::mag::Mag::new(p, stream_seed(seed, "mag"))),
+        lasers: Vec::new(),
     };
+    if let Some(p) = s.sensors.laser_forward.clone() {
+        sensors.lasers.push(sensors_sim::laser::Laser::new("forward", p, stream_seed(seed, "laser/forward")));
+    }
+    if let Some(p) = s.sensors.laser_down_params() {
+        let p = p.map_err(|e| anyhow::anyhow!("sensors.laser_down: {e}"))?;
+        sensors.lasers.push(sensors_sim::laser::Laser::new("down", p, stream_seed(seed, "laser/down")));
+    }
     let dt_phys_s = simu.dt().as_secs_f64();
     let wall0 = Instant::now();
     let bar = make_bar(opts, s.run.duration_s);
@@ -458,11 +393,8 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         while next_event < events.len() && SimTime::from_secs_f64(events[next_event].0) <= t {
             let e = &s.events[events[next_event].1];
             next_event += 1;
-            let until = if e.duration_s > 0.0 {
-                SimTime::from_secs_f64(e.at_s + e.duration_s)
-            } else {
-                SimTime(u64::MAX)
-            };
+            let until =
+                if e.duration_s > 0.0 { SimTime::from_secs_f64(e.at_s + e.duration_s) } else { SimTime(u64::MAX) };
             let text = match e.kind.as_str() {
                 "link_loss" if e.link.as_deref() == Some("gcs") => {
                     gcs_down_until = Some(until);
@@ -512,6 +444,30 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                 r.write_json("/mag", ns_now, &sample)?;
             }
         }
+        for laser in sensors.lasers.iter_mut() {
+            if laser.due(t) {
+                let scan = laser.scan(t, &truth, &simu.world);
+                *data.sensor_samples.entry(format!("laser_{}", scan.frame_id)).or_default() += 1;
+                if let Some(r) = rec.as_mut() {
+                    let p = laser.params();
+                    let q = p.body_from_mount();
+                    let msg = fox::LaserScan {
+                        timestamp: Stamp::from_ns(ns_now),
+                        frame_id: "base_link",
+                        pose: fox::Pose {
+                            position: fox::V3 { x: p.position_m[0], y: p.position_m[1], z: p.position_m[2] },
+                            orientation: fox::Q { x: q.i, y: q.j, z: q.k, w: q.w },
+                        },
+                        start_angle: scan.angle_min_rad,
+                        end_angle: scan.angle_min_rad
+                            + scan.angle_increment_rad * (scan.ranges_m.len().max(1) - 1) as f64,
+                        ranges: &scan.ranges_m,
+                        intensities: &[],
+                    };
+                    r.write_json(&format!("/laser/{}", scan.frame_id), ns_now, &msg)?;
+                }
+            }
+        }
         let cpn_down = cpn_down_until.is_some_and(|u| t < u);
         let gcs_down = gcs_down_until.is_some_and(|u| t < u);
 
@@ -529,25 +485,13 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                     }
                     u.peer = from;
                     let bytes = &buf[..n];
-                    record_frames(
-                        &mut rec,
-                        "gcs",
-                        "to_autopilot",
-                        log_ns(utc_start_s, t),
-                        &split_frames(bytes),
-                    )?;
+                    record_frames(&mut rec, "gcs", "to_autopilot", log_ns(utc_start_s, t), &split_frames(bytes))?;
                     ap.receive_datagram(l, bytes, t);
                 }
             }
             motors = ap.update(t, &truth);
             let out = ap.take_outgoing(cpn);
-            record_frames(
-                &mut rec,
-                "companion",
-                "to_copilot",
-                log_ns(utc_start_s, t),
-                &out,
-            )?;
+            record_frames(&mut rec, "companion", "to_copilot", log_ns(utc_start_s, t), &out)?;
             for f in out {
                 to_cp.send(t, f, cpn_down);
             }
@@ -601,13 +545,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             }
             copilot.update(t);
             let out = copilot.take_outgoing();
-            record_frames(
-                &mut rec,
-                "companion",
-                "to_autopilot",
-                log_ns(utc_start_s, t),
-                &out,
-            )?;
+            record_frames(&mut rec, "companion", "to_autopilot", log_ns(utc_start_s, t), &out)?;
             for f in out {
                 to_ap.send(t, f, cpn_down);
             }
@@ -639,15 +577,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                 let ns = log_ns(utc_start_s, t);
                 let stamp = Stamp::from_ns(ns);
                 let pose = fox_pose(&truth);
-                r.write_json(
-                    "/truth/pose",
-                    ns,
-                    &fox::PoseInFrame {
-                        timestamp: stamp,
-                        frame_id: "ned",
-                        pose,
-                    },
-                )?;
+                r.write_json("/truth/pose", ns, &fox::PoseInFrame { timestamp: stamp, frame_id: "ned", pose })?;
                 let tf = fox::FrameTransform {
                     timestamp: stamp,
                     parent_frame_id: "ned",
@@ -694,17 +624,11 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             data.interrupted = true;
             break;
         }
-        if s.run.stop_when_landed
-            && data
-                .finished_at_s
-                .is_some_and(|f| t.as_secs_f64() > f + 1.0)
-            && !opts.realtime
-        {
+        if s.run.stop_when_landed && data.finished_at_s.is_some_and(|f| t.as_secs_f64() > f + 1.0) && !opts.realtime {
             break;
         }
         if opts.realtime {
-            let target =
-                wall0 + std::time::Duration::from_secs_f64(t.as_secs_f64() / opts.speed.max(0.01));
+            let target = wall0 + std::time::Duration::from_secs_f64(t.as_secs_f64() / opts.speed.max(0.01));
             let now = Instant::now();
             if target > now + std::time::Duration::from_millis(2) {
                 std::thread::sleep(target - now);
@@ -743,9 +667,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     data.items_reached = copilot.progress.reached.clone();
     data.battery_used_mah = truth.battery.consumed_mah;
     data.companion_frames = (to_ap.delivered, to_cp.delivered);
-    data.gcs_refused_signature = gcs_link
-        .and_then(|l| ap.link_stats(l))
-        .map_or(0, |s| s.refused_signature);
+    data.gcs_refused_signature = gcs_link.and_then(|l| ap.link_stats(l)).map_or(0, |s| s.refused_signature);
     if let Some(r) = rec {
         data.mcap_messages = r.messages;
         r.finish()?;
@@ -767,11 +689,7 @@ fn split_frames(bytes: &[u8]) -> Vec<Vec<u8>> {
 /// The copilot's state, with a note when the autopilot's heartbeat is missing.
 fn copilot_state(c: &CompanionLink) -> String {
     let s = state_name(c.state());
-    if c.heartbeat_lost() {
-        format!("{s} (no autopilot heartbeat)")
-    } else {
-        s
-    }
+    if c.heartbeat_lost() { format!("{s} (no autopilot heartbeat)") } else { s }
 }
 
 /// A readable name of a copilot state.
@@ -811,7 +729,8 @@ fn write_world(r: &mut Recorder, simu: &sim::Sim, ns: u64) -> anyhow::Result<()>
                    "color": color})
         })
         .collect();
-    let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+    let identity =
+        json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
     let mut triangles = Vec::new();
     // Extruded footprints: walls and roof as triangle lists.
     for (footprint, height, _) in &simu.world.extrusions {
@@ -820,14 +739,7 @@ fn write_world(r: &mut Recorder, simu: &sim::Sim, ns: u64) -> anyhow::Result<()>
         let mut push = |p: [f64; 2], up: f64| pts.push(json!({"x": p[0], "y": p[1], "z": -up}));
         for i in 0..n {
             let (a, b) = (footprint[i], footprint[(i + 1) % n]);
-            for (p, up) in [
-                (a, 0.0),
-                (b, 0.0),
-                (b, *height),
-                (a, 0.0),
-                (b, *height),
-                (a, *height),
-            ] {
+            for (p, up) in [(a, 0.0), (b, 0.0), (b, *height), (a, 0.0), (b, *height), (a, *height)] {
                 push(p, up);
             }
         }
@@ -836,17 +748,13 @@ fn write_world(r: &mut Recorder, simu: &sim::Sim, ns: u64) -> anyhow::Result<()>
                 push(footprint[k], *height);
             }
         }
-        triangles.push(
-            json!({"pose": identity, "points": pts, "color": grey, "colors": [], "indices": []}),
-        );
+        triangles.push(json!({"pose": identity, "points": pts, "color": grey, "colors": [], "indices": []}));
     }
     // Terrain, decimated to at most 128 x 128 samples.
     if let Some(t) = &simu.world.terrain {
         let step = (t.rows.max(t.cols) / 128).max(1);
-        let (rs, cs): (Vec<usize>, Vec<usize>) = (
-            (0..t.rows).step_by(step).collect(),
-            (0..t.cols).step_by(step).collect(),
-        );
+        let (rs, cs): (Vec<usize>, Vec<usize>) =
+            ((0..t.rows).step_by(step).collect(), (0..t.cols).step_by(step).collect());
         let half_n = (t.cols - 1) as f64 * t.cell_m / 2.0;
         let half_e = (t.rows - 1) as f64 * t.cell_m / 2.0;
         let mut pts = Vec::new();
@@ -860,12 +768,7 @@ fn write_world(r: &mut Recorder, simu: &sim::Sim, ns: u64) -> anyhow::Result<()>
         let mut indices = Vec::new();
         for a in 0..rs.len().saturating_sub(1) {
             for b in 0..w.saturating_sub(1) {
-                let (p, q, r2, s2) = (
-                    a * w + b,
-                    a * w + b + 1,
-                    (a + 1) * w + b,
-                    (a + 1) * w + b + 1,
-                );
+                let (p, q, r2, s2) = (a * w + b, a * w + b + 1, (a + 1) * w + b, (a + 1) * w + b + 1);
                 indices.extend_from_slice(&[p, q, s2, p, s2, r2]);
             }
         }

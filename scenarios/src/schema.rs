@@ -62,6 +62,27 @@ pub struct SensorsSpec {
     pub baro: Option<sensors_sim::baro::BaroParams>,
     /// The magnetometer.
     pub mag: Option<sensors_sim::mag::MagParams>,
+    /// The forward-horizontal 2D laser (Hokuyo UTM-30LX defaults).
+    pub laser_forward: Option<sensors_sim::laser::LaserParams>,
+    /// The downward-vertical cross-track 2D laser: the same keys, with the down mount as
+    /// the default (see [`SensorsSpec::laser_down_params`]).
+    pub laser_down: Option<toml::Table>,
+}
+
+impl SensorsSpec {
+    /// The down laser's parameters: [`sensors_sim::laser::LaserParams::down`] with the
+    /// table's keys on top; `None` when there is no `[sensors.laser_down]`.
+    pub fn laser_down_params(&self) -> Option<Result<sensors_sim::laser::LaserParams, String>> {
+        let user = self.laser_down.as_ref()?;
+        let mut table = match toml::Table::try_from(sensors_sim::laser::LaserParams::down()) {
+            Ok(t) => t,
+            Err(e) => return Some(Err(e.to_string())),
+        };
+        for (k, v) in user {
+            table.insert(k.clone(), v.clone());
+        }
+        Some(table.try_into::<sensors_sim::laser::LaserParams>().map_err(|e| e.message().trim().to_string()))
+    }
 }
 
 /// Run control.
@@ -305,12 +326,7 @@ pub struct LinkSpec {
 }
 impl Default for LinkSpec {
     fn default() -> LinkSpec {
-        LinkSpec {
-            latency_ms: 2.0,
-            loss: 0.0,
-            bandwidth_bytes_s: 11_520.0 * 10.0,
-            sign_key_hex: None,
-        }
+        LinkSpec { latency_ms: 2.0, loss: 0.0, bandwidth_bytes_s: 11_520.0 * 10.0, sign_key_hex: None }
     }
 }
 
@@ -323,9 +339,7 @@ pub struct CopilotSpec {
 }
 impl Default for CopilotSpec {
     fn default() -> CopilotSpec {
-        CopilotSpec {
-            mode: "mission".into(),
-        }
+        CopilotSpec { mode: "mission".into() }
     }
 }
 
@@ -346,13 +360,7 @@ pub struct MissionSpec {
 }
 impl Default for MissionSpec {
     fn default() -> MissionSpec {
-        MissionSpec {
-            takeoff_alt_m: 10.0,
-            speed_mps: 0.0,
-            waypoints: Vec::new(),
-            lawnmower: None,
-            end: "rtl".into(),
-        }
+        MissionSpec { takeoff_alt_m: 10.0, speed_mps: 0.0, waypoints: Vec::new(), lawnmower: None, end: "rtl".into() }
     }
 }
 
@@ -480,11 +488,7 @@ fn render(file: &str, problems: &[Problem]) -> String {
 }
 
 fn line_of(src: &str, offset: usize) -> usize {
-    src[..offset.min(src.len())]
-        .bytes()
-        .filter(|&b| b == b'\n')
-        .count()
-        + 1
+    src[..offset.min(src.len())].bytes().filter(|&b| b == b'\n').count() + 1
 }
 
 /// Finds the line of a dotted path like `mission.waypoints[2].alt_m` in the source.
@@ -493,12 +497,7 @@ fn line_of_path(src: &str, doc: &toml_edit::Document<&str>, path: &str) -> Optio
     let mut span = None;
     for part in path.split('.') {
         let (key, idx) = match part.find('[') {
-            Some(i) => (
-                &part[..i],
-                part[i + 1..part.len().saturating_sub(1)]
-                    .parse::<usize>()
-                    .ok(),
-            ),
+            Some(i) => (&part[..i], part[i + 1..part.len().saturating_sub(1)].parse::<usize>().ok()),
             None => (part, None),
         };
         let next = match item {
@@ -527,14 +526,7 @@ pub fn parse(file: &str, src: &str) -> Result<Scenario, ScenarioError> {
             let line = e.span().map(|s| line_of(src, s.start));
             let message = e.message().trim().to_string();
             let path = "scenario".to_string();
-            return Err(ScenarioError {
-                file: file.into(),
-                problems: vec![Problem {
-                    path,
-                    line,
-                    message,
-                }],
-            });
+            return Err(ScenarioError { file: file.into(), problems: vec![Problem { path, line, message }] });
         }
     };
     let mut problems = validate(&scenario);
@@ -544,10 +536,7 @@ pub fn parse(file: &str, src: &str) -> Result<Scenario, ScenarioError> {
                 p.line = line_of_path(src, &doc, &p.path);
             }
         }
-        return Err(ScenarioError {
-            file: file.into(),
-            problems,
-        });
+        return Err(ScenarioError { file: file.into(), problems });
     }
     Ok(scenario)
 }
@@ -555,90 +544,46 @@ pub fn parse(file: &str, src: &str) -> Result<Scenario, ScenarioError> {
 /// Semantic checks (ranges, names, consistency); returns every problem.
 pub fn validate(s: &Scenario) -> Vec<Problem> {
     let mut out = Vec::new();
-    let mut bad = |path: String, message: String| {
-        out.push(Problem {
-            path,
-            line: None,
-            message,
-        })
-    };
+    let mut bad = |path: String, message: String| out.push(Problem { path, line: None, message });
     let pos = |x: f64| x.is_finite() && x > 0.0;
-    if s.name.trim().is_empty()
-        || !s
-            .name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-    {
-        bad(
-            "name".into(),
-            format!("expected letters, digits, '_' or '-', got '{}'", s.name),
-        );
+    if s.name.trim().is_empty() || !s.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        bad("name".into(), format!("expected letters, digits, '_' or '-', got '{}'", s.name));
     }
     let r = &s.run;
     if !(pos(r.duration_s) && r.duration_s <= 86_400.0) {
-        bad(
-            "run.duration_s".into(),
-            format!("expected 0 < duration <= 86400 s, got {}", r.duration_s),
-        );
+        bad("run.duration_s".into(), format!("expected 0 < duration <= 86400 s, got {}", r.duration_s));
     }
     if !(100.0..=10_000.0).contains(&r.physics_rate_hz) {
-        bad(
-            "run.physics_rate_hz".into(),
-            format!("expected 100..10000 Hz, got {}", r.physics_rate_hz),
-        );
+        bad("run.physics_rate_hz".into(), format!("expected 100..10000 Hz, got {}", r.physics_rate_hz));
     }
     if !(50.0..=2_000.0).contains(&r.autopilot_rate_hz) || r.autopilot_rate_hz > r.physics_rate_hz {
         bad(
             "run.autopilot_rate_hz".into(),
-            format!(
-                "expected 50..2000 Hz and at most the physics rate, got {}",
-                r.autopilot_rate_hz
-            ),
+            format!("expected 50..2000 Hz and at most the physics rate, got {}", r.autopilot_rate_hz),
         );
     }
     if !(1.0..=400.0).contains(&r.copilot_rate_hz) {
-        bad(
-            "run.copilot_rate_hz".into(),
-            format!("expected 1..400 Hz, got {}", r.copilot_rate_hz),
-        );
+        bad("run.copilot_rate_hz".into(), format!("expected 1..400 Hz, got {}", r.copilot_rate_hz));
     }
     if !(1.0..=1000.0).contains(&r.record_rate_hz) {
-        bad(
-            "run.record_rate_hz".into(),
-            format!("expected 1..1000 Hz, got {}", r.record_rate_hz),
-        );
+        bad("run.record_rate_hz".into(), format!("expected 1..1000 Hz, got {}", r.record_rate_hz));
     }
     let o = &s.world.origin;
     if o.lat_deg.is_nan() || o.lat_deg.abs() > 89.0 {
-        bad(
-            "world.origin.lat_deg".into(),
-            format!("expected -89..89 degrees, got {}", o.lat_deg),
-        );
+        bad("world.origin.lat_deg".into(), format!("expected -89..89 degrees, got {}", o.lat_deg));
     }
     if o.lon_deg.is_nan() || o.lon_deg.abs() > 180.0 {
-        bad(
-            "world.origin.lon_deg".into(),
-            format!("expected -180..180 degrees, got {}", o.lon_deg),
-        );
+        bad("world.origin.lon_deg".into(), format!("expected -180..180 degrees, got {}", o.lon_deg));
     }
     if !(-500.0..=9000.0).contains(&o.alt_m) {
-        bad(
-            "world.origin.alt_m".into(),
-            format!("expected -500..9000 m, got {}", o.alt_m),
-        );
+        bad("world.origin.alt_m".into(), format!("expected -500..9000 m, got {}", o.alt_m));
     }
     if s.world.ground_half_size_m < 0.0 {
-        bad(
-            "world.ground_half_size_m".into(),
-            format!("expected >= 0 m, got {}", s.world.ground_half_size_m),
-        );
+        bad("world.ground_half_size_m".into(), format!("expected >= 0 m, got {}", s.world.ground_half_size_m));
     }
     for (i, b) in s.world.buildings.iter().enumerate() {
         if !(pos(b.size_m[0]) && pos(b.size_m[1]) && pos(b.height_m)) {
-            bad(
-                format!("world.buildings[{i}].size_m"),
-                "expected positive length, width and height_m".into(),
-            );
+            bad(format!("world.buildings[{i}].size_m"), "expected positive length, width and height_m".into());
         }
         for (j, d) in b.doors.iter().enumerate() {
             if !["north", "south", "east", "west"].contains(&d.wall.as_str()) {
@@ -657,10 +602,7 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             );
         }
         if !pos(x.height_m) {
-            bad(
-                format!("world.extrusions[{i}].height_m"),
-                format!("expected a positive height, got {}", x.height_m),
-            );
+            bad(format!("world.extrusions[{i}].height_m"), format!("expected a positive height, got {}", x.height_m));
         }
     }
     if let Some(t) = &s.world.terrain {
@@ -673,70 +615,43 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         if !(t.cell_m >= 0.5 && t.cell_m <= t.half_size_m) || t.half_size_m / t.cell_m > 1000.0 {
             bad(
                 "world.terrain.cell_m".into(),
-                format!(
-                    "expected 0.5 m <= cell_m <= half_size_m and at most 2000 cells a side, got {}",
-                    t.cell_m
-                ),
+                format!("expected 0.5 m <= cell_m <= half_size_m and at most 2000 cells a side, got {}", t.cell_m),
             );
         }
         if !(0.0..=200.0).contains(&t.amplitude_m) {
-            bad(
-                "world.terrain.amplitude_m".into(),
-                format!("expected 0..200 m, got {}", t.amplitude_m),
-            );
+            bad("world.terrain.amplitude_m".into(), format!("expected 0..200 m, got {}", t.amplitude_m));
         }
         if !(t.wavelength_m >= 2.0 * t.cell_m) {
-            bad(
-                "world.terrain.wavelength_m".into(),
-                format!("expected at least twice cell_m, got {}", t.wavelength_m),
-            );
+            bad("world.terrain.wavelength_m".into(), format!("expected at least twice cell_m, got {}", t.wavelength_m));
         }
     }
     for (i, b) in s.world.boxes.iter().enumerate() {
         if !b.size_m.iter().all(|&x| pos(x)) {
-            bad(
-                format!("world.boxes[{i}].size_m"),
-                format!("expected three positive sizes, got {:?}", b.size_m),
-            );
+            bad(format!("world.boxes[{i}].size_m"), format!("expected three positive sizes, got {:?}", b.size_m));
         }
     }
     let v = &s.vehicle;
     if let Some(m) = v.mass_kg
         && !(1.0..=8.1).contains(&m)
     {
-        bad(
-            "vehicle.mass_kg".into(),
-            format!("expected 1..8.1 kg (4.3 kg airframe + 3.8 kg payload), got {m}"),
-        );
+        bad("vehicle.mass_kg".into(), format!("expected 1..8.1 kg (4.3 kg airframe + 3.8 kg payload), got {m}"));
     }
     if let Some(c) = v.battery_charge_frac
         && !(0.0..=1.0).contains(&c)
     {
-        bad(
-            "vehicle.battery_charge_frac".into(),
-            format!("expected 0..1, got {c}"),
-        );
+        bad("vehicle.battery_charge_frac".into(), format!("expected 0..1, got {c}"));
     }
     if let Some(c) = v.battery_capacity_mah
         && !pos(c)
     {
-        bad(
-            "vehicle.battery_capacity_mah".into(),
-            format!("expected a positive capacity, got {c}"),
-        );
+        bad("vehicle.battery_capacity_mah".into(), format!("expected a positive capacity, got {c}"));
     }
     let w = &s.wind;
     if !(0.0..=30.0).contains(&w.speed_mps) {
-        bad(
-            "wind.speed_mps".into(),
-            format!("expected 0..30 m/s, got {}", w.speed_mps),
-        );
+        bad("wind.speed_mps".into(), format!("expected 0..30 m/s, got {}", w.speed_mps));
     }
     if !(0.0..=10.0).contains(&w.gust_sigma_mps) {
-        bad(
-            "wind.gust_sigma_mps".into(),
-            format!("expected 0..10 m/s, got {}", w.gust_sigma_mps),
-        );
+        bad("wind.gust_sigma_mps".into(), format!("expected 0..10 m/s, got {}", w.gust_sigma_mps));
     }
     let mut params = flight::Params::default();
     for (k, val) in &s.params {
@@ -746,11 +661,9 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
     }
     let sensor_problems = [
         ("sensors.imu", s.sensors.imu.as_ref().map(|p| p.validate())),
-        (
-            "sensors.baro",
-            s.sensors.baro.as_ref().map(|p| p.validate()),
-        ),
+        ("sensors.baro", s.sensors.baro.as_ref().map(|p| p.validate())),
         ("sensors.mag", s.sensors.mag.as_ref().map(|p| p.validate())),
+        ("sensors.laser_forward", s.sensors.laser_forward.as_ref().map(|p| p.validate())),
     ];
     for (table, problems) in sensor_problems {
         for e in problems.unwrap_or_default() {
@@ -762,30 +675,27 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
     {
         bad(
             "sensors.imu.rate_hz".into(),
-            format!(
-                "expected at most run.physics_rate_hz ({}), got {}",
-                r.physics_rate_hz, imu.rate_hz
-            ),
+            format!("expected at most run.physics_rate_hz ({}), got {}", r.physics_rate_hz, imu.rate_hz),
         );
+    }
+    match s.sensors.laser_down_params() {
+        Some(Ok(p)) => {
+            for e in p.validate() {
+                bad(format!("sensors.laser_down.{}", e.key), e.why);
+            }
+        }
+        Some(Err(why)) => bad("sensors.laser_down".into(), why),
+        None => {}
     }
     let l = &s.link;
     if !(0.0..=5000.0).contains(&l.latency_ms) {
-        bad(
-            "link.latency_ms".into(),
-            format!("expected 0..5000 ms, got {}", l.latency_ms),
-        );
+        bad("link.latency_ms".into(), format!("expected 0..5000 ms, got {}", l.latency_ms));
     }
     if !(0.0..=1.0).contains(&l.loss) {
-        bad(
-            "link.loss".into(),
-            format!("expected a probability 0..1, got {}", l.loss),
-        );
+        bad("link.loss".into(), format!("expected a probability 0..1, got {}", l.loss));
     }
     if l.bandwidth_bytes_s < 0.0 {
-        bad(
-            "link.bandwidth_bytes_s".into(),
-            format!("expected >= 0, got {}", l.bandwidth_bytes_s),
-        );
+        bad("link.bandwidth_bytes_s".into(), format!("expected >= 0, got {}", l.bandwidth_bytes_s));
     }
     if let Some(k) = &l.sign_key_hex
         && let Err(e) = msgs::mav::SigningKey::from_hex(k)
@@ -793,32 +703,17 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         bad("link.sign_key_hex".into(), e.to_string());
     }
     if !["mission", "monitor"].contains(&s.copilot.mode.as_str()) {
-        bad(
-            "copilot.mode".into(),
-            format!(
-                "expected \"mission\" or \"monitor\", got \"{}\"",
-                s.copilot.mode
-            ),
-        );
+        bad("copilot.mode".into(), format!("expected \"mission\" or \"monitor\", got \"{}\"", s.copilot.mode));
     }
     let m = &s.mission;
     if !(0.0..=500.0).contains(&m.takeoff_alt_m) {
-        bad(
-            "mission.takeoff_alt_m".into(),
-            format!("expected 0..500 m, got {}", m.takeoff_alt_m),
-        );
+        bad("mission.takeoff_alt_m".into(), format!("expected 0..500 m, got {}", m.takeoff_alt_m));
     }
     if !(0.0..=20.0).contains(&m.speed_mps) {
-        bad(
-            "mission.speed_mps".into(),
-            format!("expected 0..20 m/s, got {}", m.speed_mps),
-        );
+        bad("mission.speed_mps".into(), format!("expected 0..20 m/s, got {}", m.speed_mps));
     }
     if !["rtl", "land", "hold"].contains(&m.end.as_str()) {
-        bad(
-            "mission.end".into(),
-            format!("expected \"rtl\", \"land\" or \"hold\", got \"{}\"", m.end),
-        );
+        bad("mission.end".into(), format!("expected \"rtl\", \"land\" or \"hold\", got \"{}\"", m.end));
     }
     for (i, wp) in m.waypoints.iter().enumerate() {
         let has_ne = wp.ne_m.is_some();
@@ -830,58 +725,34 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             );
         }
         if !(0.5..=500.0).contains(&wp.alt_m) {
-            bad(
-                format!("mission.waypoints[{i}].alt_m"),
-                format!("expected 0.5..500 m above home, got {}", wp.alt_m),
-            );
+            bad(format!("mission.waypoints[{i}].alt_m"), format!("expected 0.5..500 m above home, got {}", wp.alt_m));
         }
         if wp.hold_s < 0.0 || wp.acceptance_m < 0.0 {
-            bad(
-                format!("mission.waypoints[{i}]"),
-                "hold_s and acceptance_m must not be negative".into(),
-            );
+            bad(format!("mission.waypoints[{i}]"), "hold_s and acceptance_m must not be negative".into());
         }
     }
     if let Some(lm) = &m.lawnmower {
         if lm.polygon_ne_m.len() < 3 {
             bad(
                 "mission.lawnmower.polygon_ne_m".into(),
-                format!(
-                    "expected at least 3 vertices, got {}",
-                    lm.polygon_ne_m.len()
-                ),
+                format!("expected at least 3 vertices, got {}", lm.polygon_ne_m.len()),
             );
         }
         if !(pos(lm.spacing_m) && lm.spacing_m >= 1.0) {
-            bad(
-                "mission.lawnmower.spacing_m".into(),
-                format!("expected at least 1 m, got {}", lm.spacing_m),
-            );
+            bad("mission.lawnmower.spacing_m".into(), format!("expected at least 1 m, got {}", lm.spacing_m));
         }
         if !(0.5..=500.0).contains(&lm.alt_m) {
-            bad(
-                "mission.lawnmower.alt_m".into(),
-                format!("expected 0.5..500 m, got {}", lm.alt_m),
-            );
+            bad("mission.lawnmower.alt_m".into(), format!("expected 0.5..500 m, got {}", lm.alt_m));
         }
     }
     for (i, e) in s.events.iter().enumerate() {
         if !(e.at_s >= 0.0 && e.at_s <= r.duration_s) {
-            bad(
-                format!("events[{i}].at_s"),
-                format!(
-                    "expected 0..run.duration_s ({}), got {}",
-                    r.duration_s, e.at_s
-                ),
-            );
+            bad(format!("events[{i}].at_s"), format!("expected 0..run.duration_s ({}), got {}", r.duration_s, e.at_s));
         }
         match e.kind.as_str() {
             "link_loss" => {
                 if !matches!(e.link.as_deref(), Some("companion") | Some("gcs")) {
-                    bad(
-                        format!("events[{i}].link"),
-                        "expected \"companion\" or \"gcs\" for a link_loss".into(),
-                    );
+                    bad(format!("events[{i}].link"), "expected \"companion\" or \"gcs\" for a link_loss".into());
                 }
             }
             "param" => match (&e.name, e.value) {
@@ -890,26 +761,13 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
                         bad(format!("events[{i}].name"), err.to_string());
                     }
                 }
-                _ => bad(
-                    format!("events[{i}]"),
-                    "a param event needs name and value".into(),
-                ),
+                _ => bad(format!("events[{i}]"), "a param event needs name and value".into()),
             },
-            other => bad(
-                format!("events[{i}].kind"),
-                format!("expected \"link_loss\" or \"param\", got \"{other}\""),
-            ),
+            other => bad(format!("events[{i}].kind"), format!("expected \"link_loss\" or \"param\", got \"{other}\"")),
         }
     }
     if let Some(f) = &s.expect.failsafe
-        && ![
-            "companion",
-            "gcs",
-            "battery_low",
-            "battery_critical",
-            "fence",
-        ]
-        .contains(&f.as_str())
+        && !["companion", "gcs", "battery_low", "battery_critical", "fence"].contains(&f.as_str())
     {
         bad(
             "expect.failsafe".into(),
@@ -919,13 +777,7 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
     if let Some(h) = &s.expect.hover
         && !(h.from_s < h.to_s && h.to_s <= r.duration_s)
     {
-        bad(
-            "expect.hover".into(),
-            format!(
-                "expected from_s < to_s <= run.duration_s, got {}..{}",
-                h.from_s, h.to_s
-            ),
-        );
+        bad("expect.hover".into(), format!("expected from_s < to_s <= run.duration_s, got {}..{}", h.from_s, h.to_s));
     }
     out
 }

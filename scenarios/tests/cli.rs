@@ -4,11 +4,7 @@
 use std::process::Command;
 
 fn sartwin(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_sartwin"))
-        .args(args)
-        .env("CI", "true")
-        .output()
-        .expect("runs");
+    let out = Command::new(env!("CARGO_BIN_EXE_sartwin")).args(args).env("CI", "true").output().expect("runs");
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -36,7 +32,11 @@ fn list_names_every_shipped_scenario() {
 fn a_malformed_scenario_exits_2_with_its_line() {
     let d = tmp("malformed");
     let f = d.join("bad.toml");
-    std::fs::write(&f, "name = \"bad\"\n[world]\norigin = { lat_deg = 41.0, lon_deg = 2.0, alt_m = 10.0 }\n[run]\nduration_s = -5\n").expect("write");
+    std::fs::write(
+        &f,
+        "name = \"bad\"\n[world]\norigin = { lat_deg = 41.0, lon_deg = 2.0, alt_m = 10.0 }\n[run]\nduration_s = -5\n",
+    )
+    .expect("write");
     let path = f.to_str().expect("utf8");
     let (code, _, err) = sartwin(&["validate", path]);
     assert_eq!(code, 2, "{err}");
@@ -52,15 +52,8 @@ fn a_malformed_scenario_exits_2_with_its_line() {
 #[test]
 fn bad_arguments_exit_2() {
     assert_eq!(sartwin(&["run", "no_such_scenario"]).0, 2);
-    assert_eq!(
-        sartwin(&["run", "hover", "--gcs", "tcp:1.2.3.4:5", "--realtime"]).0,
-        2
-    );
-    assert_eq!(
-        sartwin(&["run", "hover", "--gcs", "udp:127.0.0.1:14550"]).0,
-        2,
-        "--gcs needs --realtime"
-    );
+    assert_eq!(sartwin(&["run", "hover", "--gcs", "tcp:1.2.3.4:5", "--realtime"]).0, 2);
+    assert_eq!(sartwin(&["run", "hover", "--gcs", "udp:127.0.0.1:14550"]).0, 2, "--gcs needs --realtime");
     let (code, _, err) = sartwin(&["run", "hover", "--sign-key", "abc"]);
     assert_eq!(code, 2);
     assert!(err.contains("64 hexadecimal digits"), "{err}");
@@ -72,28 +65,13 @@ fn a_run_writes_its_outputs_and_exits_0_when_expectations_hold() {
     let d = tmp("hover_run");
     let (code, out, err) = sartwin(&["run", "hover", "--out", d.to_str().expect("utf8")]);
     assert_eq!(code, 0, "{out}{err}");
-    assert!(
-        out.contains("PASSED") && out.contains("hover_altitude"),
-        "{out}"
-    );
-    for f in [
-        "run.mcap",
-        "summary.json",
-        "truth.tum",
-        "track.png",
-        "altitude_speed.png",
-    ] {
+    assert!(out.contains("PASSED") && out.contains("hover_altitude"), "{out}");
+    for f in ["run.mcap", "summary.json", "truth.tum", "track.png", "altitude_speed.png"] {
         let len = std::fs::metadata(d.join(f)).map(|m| m.len()).unwrap_or(0);
         assert!(len > 100, "{f}: {len} bytes");
     }
     let tum = std::fs::read_to_string(d.join("truth.tum")).expect("tum");
-    let first: Vec<f64> = tum
-        .lines()
-        .next()
-        .expect("a line")
-        .split(' ')
-        .map(|x| x.parse().expect("number"))
-        .collect();
+    let first: Vec<f64> = tum.lines().next().expect("a line").split(' ').map(|x| x.parse().expect("number")).collect();
     assert_eq!(first.len(), 8);
 }
 
@@ -103,13 +81,8 @@ fn failing_expectations_exit_1() {
     let src = include_str!("../hover.toml").replace("alt_within_m = 0.2", "alt_within_m = 0.0001");
     let f = d.join("strict.toml");
     std::fs::write(&f, src).expect("write");
-    let (code, out, _) = sartwin(&[
-        "run",
-        f.to_str().expect("utf8"),
-        "--out",
-        d.join("out").to_str().expect("utf8"),
-        "--no-plots",
-    ]);
+    let (code, out, _) =
+        sartwin(&["run", f.to_str().expect("utf8"), "--out", d.join("out").to_str().expect("utf8"), "--no-plots"]);
     assert_eq!(code, 1, "{out}");
     assert!(out.contains("FAIL") && out.contains("FAILED"), "{out}");
 }
@@ -121,15 +94,8 @@ fn two_processes_with_one_seed_write_byte_identical_recordings() {
     let mut files = Vec::new();
     for k in 0..2 {
         let out = d.join(format!("run{k}"));
-        let (code, o, e) = sartwin(&[
-            "run",
-            "link_loss",
-            "--seed",
-            "5",
-            "--out",
-            out.to_str().expect("utf8"),
-            "--no-plots",
-        ]);
+        let (code, o, e) =
+            sartwin(&["run", "link_loss", "--seed", "5", "--out", out.to_str().expect("utf8"), "--no-plots"]);
         assert_eq!(code, 0, "{o}{e}");
         files.push(std::fs::read(out.join("run.mcap")).expect("mcap"));
     }

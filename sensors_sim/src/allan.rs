@@ -47,16 +47,11 @@ mod tests {
         let density = 0.01; // units / sqrt(Hz)
         let sigma = density * f64::sqrt(rate);
         let y: Vec<f64> = (0..1_000_000)
-            .map(|_| {
-                sigma * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut rng)
-            })
+            .map(|_| sigma * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut rng))
             .collect();
         for (tau, adev) in overlapping_adev(&y, rate, &[0.1, 1.0, 10.0, 100.0]) {
             let want = density / tau.sqrt();
-            assert!(
-                (adev / want - 1.0).abs() < 0.08,
-                "tau {tau}: {adev} vs {want}"
-            );
+            assert!((adev / want - 1.0).abs() < 0.08, "tau {tau}: {adev} vs {want}");
         }
     }
 }

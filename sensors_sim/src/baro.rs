@@ -54,12 +54,7 @@ impl BaroParams {
             ("turn_on_offset_sigma_pa", self.turn_on_offset_sigma_pa),
             ("drift_sigma_pa", self.drift_sigma_pa),
         ] {
-            check(
-                k,
-                v.is_finite() && v >= 0.0,
-                format!("expected a finite value >= 0, got {v}"),
-                &mut e,
-            );
+            check(k, v.is_finite() && v >= 0.0, format!("expected a finite value >= 0, got {v}"), &mut e);
         }
         check(
             "drift_tau_s",
@@ -87,14 +82,7 @@ impl Baro {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let n: f64 = StandardNormal.sample(&mut rng);
         let period = SimDuration::from_rate_hz(p.rate_hz);
-        Baro {
-            offset_pa: n * p.turn_on_offset_sigma_pa,
-            p,
-            rng,
-            period,
-            next: SimTime::ZERO,
-            drift_pa: 0.0,
-        }
+        Baro { offset_pa: n * p.turn_on_offset_sigma_pa, p, rng, period, next: SimTime::ZERO, drift_pa: 0.0 }
     }
     /// True when a sample is due.
     pub fn due(&self, t: SimTime) -> bool {
@@ -110,10 +98,7 @@ impl Baro {
         let n: f64 = StandardNormal.sample(&mut self.rng);
         BaroSample {
             time: t,
-            pressure_pa: isa_pressure_pa(alt_amsl_m)
-                + self.offset_pa
-                + self.drift_pa
-                + n * self.p.noise_sigma_pa,
+            pressure_pa: isa_pressure_pa(alt_amsl_m) + self.offset_pa + self.drift_pa + n * self.p.noise_sigma_pa,
             temperature_c: isa_temperature_c(alt_amsl_m),
         }
     }
@@ -126,20 +111,10 @@ mod tests {
 
     #[test]
     fn altitude_changes_show_up_at_centimetre_level_noise() {
-        let p = BaroParams {
-            turn_on_offset_sigma_pa: 0.0,
-            drift_sigma_pa: 0.0,
-            ..Default::default()
-        };
+        let p = BaroParams { turn_on_offset_sigma_pa: 0.0, drift_sigma_pa: 0.0, ..Default::default() };
         let mut b = Baro::new(p, 1);
-        let lo: f64 = (0..50)
-            .map(|k| isa_altitude_m(b.sample(SimTime(k), 150.0).pressure_pa))
-            .sum::<f64>()
-            / 50.0;
-        let hi: f64 = (0..50)
-            .map(|k| isa_altitude_m(b.sample(SimTime(k), 160.0).pressure_pa))
-            .sum::<f64>()
-            / 50.0;
+        let lo: f64 = (0..50).map(|k| isa_altitude_m(b.sample(SimTime(k), 150.0).pressure_pa)).sum::<f64>() / 50.0;
+        let hi: f64 = (0..50).map(|k| isa_altitude_m(b.sample(SimTime(k), 160.0).pressure_pa)).sum::<f64>() / 50.0;
         assert!((hi - lo - 10.0).abs() < 0.1, "{}", hi - lo);
     }
 }

@@ -82,57 +82,22 @@ impl ImuParams {
             &mut e,
         );
         for (k, v) in [
-            (
-                "gyro_noise_density_rad_s_sqrt_hz",
-                self.gyro_noise_density_rad_s_sqrt_hz,
-            ),
-            (
-                "gyro_bias_random_walk_rad_s2_sqrt_hz",
-                self.gyro_bias_random_walk_rad_s2_sqrt_hz,
-            ),
-            (
-                "gyro_turn_on_bias_sigma_rad_s",
-                self.gyro_turn_on_bias_sigma_rad_s,
-            ),
-            (
-                "accel_noise_density_mps2_sqrt_hz",
-                self.accel_noise_density_mps2_sqrt_hz,
-            ),
-            (
-                "accel_bias_random_walk_mps3_sqrt_hz",
-                self.accel_bias_random_walk_mps3_sqrt_hz,
-            ),
-            (
-                "accel_turn_on_bias_sigma_mps2",
-                self.accel_turn_on_bias_sigma_mps2,
-            ),
+            ("gyro_noise_density_rad_s_sqrt_hz", self.gyro_noise_density_rad_s_sqrt_hz),
+            ("gyro_bias_random_walk_rad_s2_sqrt_hz", self.gyro_bias_random_walk_rad_s2_sqrt_hz),
+            ("gyro_turn_on_bias_sigma_rad_s", self.gyro_turn_on_bias_sigma_rad_s),
+            ("accel_noise_density_mps2_sqrt_hz", self.accel_noise_density_mps2_sqrt_hz),
+            ("accel_bias_random_walk_mps3_sqrt_hz", self.accel_bias_random_walk_mps3_sqrt_hz),
+            ("accel_turn_on_bias_sigma_mps2", self.accel_turn_on_bias_sigma_mps2),
             ("scale_factor_sigma", self.scale_factor_sigma),
             ("misalignment_sigma_rad", self.misalignment_sigma_rad),
         ] {
-            check(
-                k,
-                v.is_finite() && v >= 0.0,
-                format!("expected a finite value >= 0, got {v}"),
-                &mut e,
-            );
+            check(k, v.is_finite() && v >= 0.0, format!("expected a finite value >= 0, got {v}"), &mut e);
         }
-        check(
-            "gyro_range_rad_s",
-            self.gyro_range_rad_s > 0.0,
-            "expected a positive range",
-            &mut e,
-        );
-        check(
-            "accel_range_mps2",
-            self.accel_range_mps2 > 0.0,
-            "expected a positive range",
-            &mut e,
-        );
+        check("gyro_range_rad_s", self.gyro_range_rad_s > 0.0, "expected a positive range", &mut e);
+        check("accel_range_mps2", self.accel_range_mps2 > 0.0, "expected a positive range", &mut e);
         check(
             "lever_arm_m",
-            self.lever_arm_m
-                .iter()
-                .all(|x| x.is_finite() && x.abs() < 5.0),
+            self.lever_arm_m.iter().all(|x| x.is_finite() && x.abs() < 5.0),
             "expected finite values within 5 m",
             &mut e,
         );
@@ -168,17 +133,7 @@ impl Imu {
             let s = gauss3(rng, p.scale_factor_sigma);
             let m = gauss3(rng, p.misalignment_sigma_rad);
             // Small-angle misalignment (skew part) plus scale factors on the diagonal.
-            Matrix3::new(
-                1.0 + s.x,
-                -m.z,
-                m.y,
-                m.z,
-                1.0 + s.y,
-                -m.x,
-                -m.y,
-                m.x,
-                1.0 + s.z,
-            )
+            Matrix3::new(1.0 + s.x, -m.z, m.y, m.z, 1.0 + s.y, -m.x, -m.y, m.x, 1.0 + s.z)
         };
         let gyro_m = errors(&mut rng);
         let accel_m = errors(&mut rng);
@@ -233,22 +188,10 @@ impl Imu {
         self.acc_s = 0.0;
         let sqrt_dt = dt.sqrt();
         // Bias random walk over the interval.
-        self.gyro_bias += gauss3(
-            &mut self.rng,
-            self.p.gyro_bias_random_walk_rad_s2_sqrt_hz * sqrt_dt,
-        );
-        self.accel_bias += gauss3(
-            &mut self.rng,
-            self.p.accel_bias_random_walk_mps3_sqrt_hz * sqrt_dt,
-        );
-        let n_g = gauss3(
-            &mut self.rng,
-            self.p.gyro_noise_density_rad_s_sqrt_hz / sqrt_dt,
-        );
-        let n_a = gauss3(
-            &mut self.rng,
-            self.p.accel_noise_density_mps2_sqrt_hz / sqrt_dt,
-        );
+        self.gyro_bias += gauss3(&mut self.rng, self.p.gyro_bias_random_walk_rad_s2_sqrt_hz * sqrt_dt);
+        self.accel_bias += gauss3(&mut self.rng, self.p.accel_bias_random_walk_mps3_sqrt_hz * sqrt_dt);
+        let n_g = gauss3(&mut self.rng, self.p.gyro_noise_density_rad_s_sqrt_hz / sqrt_dt);
+        let n_a = gauss3(&mut self.rng, self.p.accel_noise_density_mps2_sqrt_hz / sqrt_dt);
         let mut gyro = self.gyro_m * (w_true + self.gyro_bias) + n_g;
         let mut accel = self.accel_m * (f_true + self.accel_bias) + n_a;
         let (gr, ar) = (self.p.gyro_range_rad_s, self.p.accel_range_mps2);
@@ -316,40 +259,23 @@ mod tests {
         ] {
             let (mut n2, mut k2) = (0.0, 0.0);
             for axis in 0..3 {
-                let y: Vec<f64> = rec
-                    .iter()
-                    .map(|s| {
-                        if name == "gyro" {
-                            s.gyro_rad_s[axis]
-                        } else {
-                            s.accel_mps2[axis]
-                        }
-                    })
-                    .collect();
+                let y: Vec<f64> =
+                    rec.iter().map(|s| if name == "gyro" { s.gyro_rad_s[axis] } else { s.accel_mps2[axis] }).collect();
                 let a = overlapping_adev(&y, p.rate_hz, &taus_n);
                 let n_axis2 = a[0].1 * a[0].1 * a[0].0; // N^2 = sigma^2 tau
                 n2 += n_axis2 / 3.0;
                 let b = overlapping_adev(&y, p.rate_hz, &k_taus);
                 // sigma^2 = N^2 / tau + K^2 tau / 3  =>  K^2 = 3 (sigma^2 - N^2 / tau) / tau
-                let kk: f64 = b
-                    .iter()
-                    .map(|(tau, s)| 3.0 * (s * s - n_axis2 / tau) / tau)
-                    .sum::<f64>()
-                    / b.len() as f64;
+                let kk: f64 =
+                    b.iter().map(|(tau, s)| 3.0 * (s * s - n_axis2 / tau) / tau).sum::<f64>() / b.len() as f64;
                 k2 += kk / 3.0;
             }
             let (n_got, k_got) = (n2.sqrt(), k2.sqrt());
             eprintln!(
                 "{name}: noise density {n_got:.4e} (set {n_want:.4e}), bias random walk {k_got:.4e} (set {k_want:.4e})"
             );
-            assert!(
-                (n_got / n_want - 1.0).abs() < 0.10,
-                "{name} noise density {n_got:.4e} vs {n_want:.4e}"
-            );
-            assert!(
-                (k_got / k_want - 1.0).abs() < 0.10,
-                "{name} bias random walk {k_got:.4e} vs {k_want:.4e}"
-            );
+            assert!((n_got / n_want - 1.0).abs() < 0.10, "{name} noise density {n_got:.4e} vs {n_want:.4e}");
+            assert!((k_got / k_want - 1.0).abs() < 0.10, "{name} bias random walk {k_got:.4e} vs {k_want:.4e}");
         }
     }
 
@@ -376,11 +302,7 @@ mod tests {
         }
         let s = imu.sample(SimTime(5_000_000));
         assert!((s.gyro_rad_s.z - (5.0 + bg.z)).abs() < 1e-9);
-        assert!(
-            (s.accel_mps2.x - (-2.5 + ba.x)).abs() < 1e-9,
-            "{}",
-            s.accel_mps2.x
-        );
+        assert!((s.accel_mps2.x - (-2.5 + ba.x)).abs() < 1e-9, "{}", s.accel_mps2.x);
         assert!((s.delta_theta_rad.z - s.gyro_rad_s.z * 0.005).abs() < 1e-12);
         // Beyond 1000 deg/s the gyro clips.
         truth.omega_in_body_rad_s = Vector3::new(30.0, 0.0, 0.0);

@@ -12,6 +12,7 @@
 pub mod allan;
 pub mod baro;
 pub mod imu;
+pub mod laser;
 pub mod mag;
 
 /// A configuration value out of range: which key and why.
@@ -26,10 +27,7 @@ pub struct ConfigError {
 
 pub(crate) fn check(key: &str, ok: bool, why: impl Into<String>, out: &mut Vec<ConfigError>) {
     if !ok {
-        out.push(ConfigError {
-            key: key.into(),
-            why: why.into(),
-        });
+        out.push(ConfigError { key: key.into(), why: why.into() });
     }
 }
 

@@ -76,9 +76,7 @@ impl MagParams {
         );
         check(
             "hard_iron_ut",
-            self.hard_iron_ut
-                .iter()
-                .all(|x| x.is_finite() && x.abs() < 1000.0),
+            self.hard_iron_ut.iter().all(|x| x.is_finite() && x.abs() < 1000.0),
             "expected finite values within 1000 uT",
             &mut e,
         );
@@ -86,10 +84,7 @@ impl MagParams {
     }
     /// The field in NED, microtesla.
     pub fn field_in_ned_ut(&self) -> Vector3<f64> {
-        let (d, i) = (
-            self.declination_deg.to_radians(),
-            self.inclination_deg.to_radians(),
-        );
+        let (d, i) = (self.declination_deg.to_radians(), self.inclination_deg.to_radians());
         self.intensity_ut * Vector3::new(i.cos() * d.cos(), i.cos() * d.sin(), i.sin())
     }
 }
@@ -107,13 +102,7 @@ impl Mag {
     /// A magnetometer with its own RNG stream.
     pub fn new(p: MagParams, seed: u64) -> Mag {
         let period = SimDuration::from_rate_hz(p.rate_hz);
-        Mag {
-            field_in_ned: p.field_in_ned_ut(),
-            p,
-            rng: ChaCha8Rng::seed_from_u64(seed),
-            period,
-            next: SimTime::ZERO,
-        }
+        Mag { field_in_ned: p.field_in_ned_ut(), p, rng: ChaCha8Rng::seed_from_u64(seed), period, next: SimTime::ZERO }
     }
     /// True when a sample is due.
     pub fn due(&self, t: SimTime) -> bool {
@@ -125,10 +114,7 @@ impl Mag {
         let b = ned_from_body.inverse() * self.field_in_ned
             + Vector3::from(self.p.hard_iron_ut)
             + gauss3(&mut self.rng, self.p.noise_sigma_ut);
-        MagSample {
-            time: t,
-            field_ut: b,
-        }
+        MagSample { time: t, field_ut: b }
     }
 }
 
@@ -138,16 +124,10 @@ mod tests {
 
     #[test]
     fn heading_from_the_field_recovers_yaw_plus_declination() {
-        let p = MagParams {
-            noise_sigma_ut: 0.0,
-            ..Default::default()
-        };
+        let p = MagParams { noise_sigma_ut: 0.0, ..Default::default() };
         let mut m = Mag::new(p.clone(), 1);
         let yaw = 0.7;
-        let s = m.sample(
-            SimTime::ZERO,
-            &UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-        );
+        let s = m.sample(SimTime::ZERO, &UnitQuaternion::from_euler_angles(0.0, 0.0, yaw));
         // Level: magnetic heading = -atan2(By, Bx); true heading = magnetic + declination.
         let heading = (-s.field_ut.y).atan2(s.field_ut.x) + p.declination_deg.to_radians();
         assert!((heading - yaw).abs() < 1e-9);

@@ -20,12 +20,7 @@ pub struct BatteryParams {
 
 impl Default for BatteryParams {
     fn default() -> BatteryParams {
-        BatteryParams {
-            cells: 6,
-            capacity_mah: 14_000.0,
-            internal_resistance_ohm: 0.02,
-            initial_charge_frac: 1.0,
-        }
+        BatteryParams { cells: 6, capacity_mah: 14_000.0, internal_resistance_ohm: 0.02, initial_charge_frac: 1.0 }
     }
 }
 
@@ -42,12 +37,7 @@ impl Battery {
     /// A battery at its initial charge.
     pub fn new(params: BatteryParams) -> Battery {
         let consumed_mah = params.capacity_mah * (1.0 - params.initial_charge_frac.clamp(0.0, 1.0));
-        Battery {
-            params,
-            consumed_mah,
-            consumed_wh: 0.0,
-            current_a: 0.0,
-        }
+        Battery { params, consumed_mah, consumed_wh: 0.0, current_a: 0.0 }
     }
     /// Remaining charge, 0..1.
     pub fn remaining_frac(&self) -> f64 {
@@ -70,11 +60,7 @@ impl Battery {
         // Solve P = I (ocv - I R) for the smaller root.
         let r = self.params.internal_resistance_ohm;
         let disc = ocv * ocv - 4.0 * r * power_w;
-        self.current_a = if r > 0.0 && disc > 0.0 {
-            (ocv - disc.sqrt()) / (2.0 * r)
-        } else {
-            power_w / ocv.max(1.0)
-        };
+        self.current_a = if r > 0.0 && disc > 0.0 { (ocv - disc.sqrt()) / (2.0 * r) } else { power_w / ocv.max(1.0) };
         self.consumed_mah += self.current_a * dt_s / 3.6;
         self.consumed_wh += power_w * dt_s / 3600.0;
     }

@@ -108,21 +108,14 @@ impl Sim {
         let quad_body = world.physics.bodies.insert(body);
         let half = params.collision_half_extents_m;
         let collider = ColliderBuilder::cuboid(half.x as f32, half.y as f32, half.z as f32)
-            .translation(Vector::new(
-                0.0,
-                0.0,
-                (params.gear_height_m - half.z) as f32,
-            ))
+            .translation(Vector::new(0.0, 0.0, (params.gear_height_m - half.z) as f32))
             .density(0.0)
             .friction(0.8)
             .restitution(0.05)
             .active_events(ActiveEvents::COLLISION_EVENTS)
             .build();
         let World { physics, .. } = &mut world;
-        let quad_collider =
-            physics
-                .colliders
-                .insert_with_parent(collider, quad_body, &mut physics.bodies);
+        let quad_collider = physics.colliders.insert_with_parent(collider, quad_body, &mut physics.bodies);
         let rotors = Rotors::new(&params);
         Ok(Sim {
             world,
@@ -195,25 +188,12 @@ impl Sim {
         // Contacts: count new touches of anything but the ground as collisions.
         let mut contact_impulse = Vector3::zeros();
         let mut now_touching = Vec::new();
-        for pair in self
-            .world
-            .physics
-            .narrow_phase
-            .contact_pairs_with(self.quad_collider)
-        {
+        for pair in self.world.physics.narrow_phase.contact_pairs_with(self.quad_collider) {
             if !pair.has_any_active_contact() {
                 continue;
             }
-            let other = if pair.collider1 == self.quad_collider {
-                pair.collider2
-            } else {
-                pair.collider1
-            };
-            let sign = if pair.collider1 == self.quad_collider {
-                -1.0
-            } else {
-                1.0
-            };
+            let other = if pair.collider1 == self.quad_collider { pair.collider2 } else { pair.collider1 };
+            let sign = if pair.collider1 == self.quad_collider { -1.0 } else { 1.0 };
             contact_impulse += sign * na(pair.total_impulse());
             now_touching.push(other);
         }
@@ -235,21 +215,13 @@ impl Sim {
         self.specific_force_in_body = q_after.inverse() * (total_in_ned / self.params.mass_kg);
     }
 
-    fn body_state(
-        &self,
-    ) -> (
-        Vector3<f64>,
-        Vector3<f64>,
-        UnitQuaternion<f64>,
-        Vector3<f64>,
-    ) {
+    fn body_state(&self) -> (Vector3<f64>, Vector3<f64>, UnitQuaternion<f64>, Vector3<f64>) {
         let body = &self.world.physics.bodies[self.quad_body];
         let p = na(body.translation());
         let v = na(body.linvel());
         let r = body.rotation();
-        let q = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
-            r.w as f64, r.x as f64, r.y as f64, r.z as f64,
-        ));
+        let q =
+            UnitQuaternion::new_normalize(nalgebra::Quaternion::new(r.w as f64, r.x as f64, r.y as f64, r.z as f64));
         let w_in_ned = na(body.angvel());
         (p, v, q, q.inverse() * w_in_ned)
     }

@@ -116,12 +116,7 @@ impl QuadParams {
     /// Motor positions in body FRD (x forward, y right), ArduCopter quad-X order.
     pub fn motor_positions_m(&self) -> [Vector3<f64>; 4] {
         let d = self.arm_length_m * std::f64::consts::FRAC_1_SQRT_2;
-        [
-            Vector3::new(d, d, 0.0),
-            Vector3::new(-d, -d, 0.0),
-            Vector3::new(d, -d, 0.0),
-            Vector3::new(-d, d, 0.0),
-        ]
+        [Vector3::new(d, d, 0.0), Vector3::new(-d, -d, 0.0), Vector3::new(d, -d, 0.0), Vector3::new(-d, d, 0.0)]
     }
     /// Spin direction per motor: +1 when the rotor's reaction torque is +z body (CCW seen
     /// from above turns the body CW, i.e. positive yaw in FRD).
@@ -151,19 +146,11 @@ pub struct Rotors {
 impl Rotors {
     /// Stopped rotors.
     pub fn new(_params: &QuadParams) -> Rotors {
-        Rotors {
-            speed_rad_s: [0.0; 4],
-        }
+        Rotors { speed_rad_s: [0.0; 4] }
     }
 
     /// Advances rotor speeds by `dt_s` towards the commands and returns the forces.
-    pub fn step(
-        &mut self,
-        p: &QuadParams,
-        cmd: &MotorCommands,
-        supply_v: f64,
-        dt_s: f64,
-    ) -> RotorOutput {
+    pub fn step(&mut self, p: &QuadParams, cmd: &MotorCommands, supply_v: f64, dt_s: f64) -> RotorOutput {
         let volt_scale = (supply_v / p.rated_voltage_v).clamp(0.0, 1.1);
         let alpha = 1.0 - (-dt_s / p.motor_time_constant_s).exp();
         let pos = p.motor_positions_m();
@@ -172,11 +159,7 @@ impl Rotors {
         let mut torque = Vector3::zeros();
         let mut shaft_power = 0.0;
         for i in 0..4 {
-            let u = if cmd.throttle[i].is_finite() {
-                cmd.throttle[i].clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
+            let u = if cmd.throttle[i].is_finite() { cmd.throttle[i].clamp(0.0, 1.0) } else { 0.0 };
             let target = u * p.max_rotor_speed_rad_s * volt_scale;
             self.speed_rad_s[i] += alpha * (target - self.speed_rad_s[i]);
             let w = self.speed_rad_s[i];

@@ -35,12 +35,7 @@ pub struct Wind {
 impl Wind {
     /// A wind field with its own RNG stream.
     pub fn new(params: WindParams, seed: u64) -> Wind {
-        Wind {
-            current: params.mean_in_ned_mps,
-            params,
-            gust: Vector3::zeros(),
-            rng: ChaCha8Rng::seed_from_u64(seed),
-        }
+        Wind { current: params.mean_in_ned_mps, params, gust: Vector3::zeros(), rng: ChaCha8Rng::seed_from_u64(seed) }
     }
     /// Calm air.
     pub fn calm() -> Wind {
@@ -58,11 +53,7 @@ impl Wind {
             let tau = (p.length_scale_m.max(1.0)) / speed;
             let a = (-dt_s / tau).exp();
             let b = (1.0 - a * a).sqrt();
-            let sig = [
-                p.gust_sigma_horizontal_mps,
-                p.gust_sigma_horizontal_mps,
-                p.gust_sigma_vertical_mps,
-            ];
+            let sig = [p.gust_sigma_horizontal_mps, p.gust_sigma_horizontal_mps, p.gust_sigma_vertical_mps];
             for (i, s) in sig.iter().enumerate() {
                 let n: f64 = StandardNormal.sample(&mut self.rng);
                 self.gust[i] = a * self.gust[i] + b * s * n;

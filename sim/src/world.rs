@@ -154,17 +154,11 @@ impl TerrainGrid {
     pub fn height_m(&self, north_m: f64, east_m: f64) -> f64 {
         let half_n = (self.cols - 1) as f64 * self.cell_m / 2.0;
         let half_e = (self.rows - 1) as f64 * self.cell_m / 2.0;
-        let (u, v) = (
-            (north_m + half_n) / self.cell_m,
-            (east_m + half_e) / self.cell_m,
-        );
+        let (u, v) = ((north_m + half_n) / self.cell_m, (east_m + half_e) / self.cell_m);
         if !(u >= 0.0 && v >= 0.0 && u <= (self.cols - 1) as f64 && v <= (self.rows - 1) as f64) {
             return 0.0;
         }
-        let (j, i) = (
-            (u.floor() as usize).min(self.cols - 2),
-            (v.floor() as usize).min(self.rows - 2),
-        );
+        let (j, i) = ((u.floor() as usize).min(self.cols - 2), (v.floor() as usize).min(self.rows - 2));
         let (fu, fv) = (u - j as f64, v - i as f64);
         let h = |i: usize, j: usize| self.heights_m[i * self.cols + j];
         h(i, j) * (1.0 - fu) * (1.0 - fv)
@@ -201,14 +195,9 @@ impl World {
         for (index, shape) in spec.shapes.iter().enumerate() {
             let err = |why: String| WorldError { index, why };
             match shape {
-                Shape::Ground {
-                    half_size_m,
-                    material,
-                } => {
+                Shape::Ground { half_size_m, material } => {
                     if half_size_m.is_nan() || *half_size_m <= 0.0 {
-                        return Err(err(format!(
-                            "ground half_size_m must be positive, got {half_size_m}"
-                        )));
+                        return Err(err(format!("ground half_size_m must be positive, got {half_size_m}")));
                     }
                     let h = w.add_box(
                         Vector3::new(0.0, 0.0, 1.0),
@@ -218,12 +207,7 @@ impl World {
                     );
                     w.ground.push(h);
                 }
-                Shape::Box {
-                    center_neu_m,
-                    size_m,
-                    yaw_deg,
-                    material,
-                } => {
+                Shape::Box { center_neu_m, size_m, yaw_deg, material } => {
                     if size_m.iter().any(|s| s.is_nan() || *s <= 0.0) {
                         return Err(err(format!("box size_m must be positive, got {size_m:?}")));
                     }
@@ -256,27 +240,11 @@ impl World {
                 Shape::Water { level_m } => {
                     w.water_level_z_m = Some(-level_m);
                 }
-                Shape::Extrusion {
-                    footprint_ne_m,
-                    height_m,
-                    material,
-                } => {
-                    w.add_extrusion(footprint_ne_m, *height_m, material)
-                        .map_err(err)?;
+                Shape::Extrusion { footprint_ne_m, height_m, material } => {
+                    w.add_extrusion(footprint_ne_m, *height_m, material).map_err(err)?;
                 }
-                Shape::Terrain {
-                    heights_m,
-                    rows,
-                    cols,
-                    cell_m,
-                    material,
-                } => {
-                    if *rows < 2
-                        || *cols < 2
-                        || heights_m.len() != rows * cols
-                        || cell_m.is_nan()
-                        || *cell_m <= 0.0
-                    {
+                Shape::Terrain { heights_m, rows, cols, cell_m, material } => {
+                    if *rows < 2 || *cols < 2 || heights_m.len() != rows * cols || cell_m.is_nan() || *cell_m <= 0.0 {
                         return Err(err(format!(
                             "terrain needs rows, cols >= 2, rows * cols heights and a positive cell; got {rows} x {cols}, {} heights, cell {cell_m}",
                             heights_m.len()
@@ -296,11 +264,8 @@ impl World {
                         }
                     }
                     let hf = rapier3d::parry::utils::Array2::new(*rows, *cols, data);
-                    let scale = Vector::new(
-                        ((*cols - 1) as f64 * cell_m) as f32,
-                        1.0,
-                        ((*rows - 1) as f64 * cell_m) as f32,
-                    );
+                    let scale =
+                        Vector::new(((*cols - 1) as f64 * cell_m) as f32, 1.0, ((*rows - 1) as f64 * cell_m) as f32);
                     let c = ColliderBuilder::heightfield(hf, scale)
                         .rotation(Vector::new(-std::f32::consts::FRAC_PI_2, 0.0, 0.0))
                         .friction(0.8)
@@ -308,12 +273,8 @@ impl World {
                         .build();
                     let h = w.physics.colliders.insert(c);
                     w.ground.push(h);
-                    w.terrain = Some(TerrainGrid {
-                        heights_m: heights_m.clone(),
-                        rows: *rows,
-                        cols: *cols,
-                        cell_m: *cell_m,
-                    });
+                    w.terrain =
+                        Some(TerrainGrid { heights_m: heights_m.clone(), rows: *rows, cols: *cols, cell_m: *cell_m });
                 }
             }
         }
@@ -325,29 +286,35 @@ impl World {
     /// Height (m, up) of the highest static surface below `from_up_m` at a north/east
     /// point, by a ray cast straight down through the colliders; `None` over the void.
     pub fn surface_height_m(&self, north_m: f64, east_m: f64, from_up_m: f64) -> Option<f64> {
-        let ray = Ray::new(
-            Vector::new(north_m as f32, east_m as f32, -from_up_m as f32),
-            Vector::new(0.0, 0.0, 1.0),
-        );
+        let ray = Ray::new(Vector::new(north_m as f32, east_m as f32, -from_up_m as f32), Vector::new(0.0, 0.0, 1.0));
         let filter = QueryFilter::exclude_dynamic();
-        let hit = |ray: &Ray| {
-            self.physics
-                .cast_ray(ray, 1.0e5, true, filter)
-                .map(|(_, toi)| from_up_m - toi as f64)
-        };
+        let hit = |ray: &Ray| self.physics.cast_ray(ray, 1.0e5, true, filter).map(|(_, toi)| from_up_m - toi as f64);
         // Parry's heightfield can miss a ray that passes exactly through a grid vertex: try
         // again a millimetre away before calling it void.
         hit(&ray).or_else(|| {
-            let nudged = Ray::new(
-                Vector::new(
-                    north_m as f32 + 1e-3,
-                    east_m as f32 + 1e-3,
-                    -from_up_m as f32,
-                ),
-                ray.dir,
-            );
+            let nudged = Ray::new(Vector::new(north_m as f32 + 1e-3, east_m as f32 + 1e-3, -from_up_m as f32), ray.dir);
             hit(&nudged)
         })
+    }
+
+    /// Distance (m) along a ray from `origin` (NED) in direction `dir` (unit, NED) to the
+    /// first static surface within `max_m`.
+    pub fn cast_ray_m(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_m: f64) -> Option<f64> {
+        let ray = Ray::new(crate::v3(*origin), crate::v3(*dir));
+        self.physics.cast_ray(&ray, max_m as f32, true, QueryFilter::exclude_dynamic()).map(|(_, toi)| toi as f64)
+    }
+
+    /// Like [`World::cast_ray_m`] for many directions from one origin, with one query
+    /// pipeline for all of them (what a scanning sensor needs).
+    pub fn cast_rays_m(
+        &self,
+        origin: &Vector3<f64>,
+        dirs: impl Iterator<Item = Vector3<f64>>,
+        max_m: f64,
+    ) -> Vec<Option<f64>> {
+        let qp = self.physics.query_pipeline_with_filter(QueryFilter::exclude_dynamic());
+        let o = crate::v3(*origin);
+        dirs.map(|d| qp.cast_ray(&Ray::new(o, crate::v3(d)), max_m as f32, true).map(|(_, toi)| toi as f64)).collect()
     }
 
     /// True for colliders that are ground (contacts with them are not collisions).
@@ -363,22 +330,13 @@ impl World {
         (self.materials.len() - 1) as u128
     }
 
-    fn add_extrusion(
-        &mut self,
-        footprint: &[[f64; 2]],
-        height: f64,
-        material: &str,
-    ) -> Result<(), String> {
+    fn add_extrusion(&mut self, footprint: &[[f64; 2]], height: f64, material: &str) -> Result<(), String> {
         let n = footprint.len();
         if n < 3 {
-            return Err(format!(
-                "an extrusion needs at least 3 footprint vertices, got {n}"
-            ));
+            return Err(format!("an extrusion needs at least 3 footprint vertices, got {n}"));
         }
         if height.is_nan() || height <= 0.0 || footprint.iter().flatten().any(|x| !x.is_finite()) {
-            return Err(format!(
-                "extrusion height must be positive and vertices finite, got height {height}"
-            ));
+            return Err(format!("extrusion height must be positive and vertices finite, got height {height}"));
         }
         let tris = triangulate(footprint)
             .ok_or_else(|| "the footprint polygon crosses itself or is degenerate".to_string())?;
@@ -406,18 +364,11 @@ impl World {
             .user_data(m)
             .build();
         self.physics.colliders.insert(c);
-        self.extrusions
-            .push((footprint.to_vec(), height, material.to_string()));
+        self.extrusions.push((footprint.to_vec(), height, material.to_string()));
         Ok(())
     }
 
-    fn add_box(
-        &mut self,
-        center: Vector3<f64>,
-        half: Vector3<f64>,
-        yaw_rad: f64,
-        material: &str,
-    ) -> ColliderHandle {
+    fn add_box(&mut self, center: Vector3<f64>, half: Vector3<f64>, yaw_rad: f64, material: &str) -> ColliderHandle {
         let m = self.material_index(material);
         let c = ColliderBuilder::cuboid(half.x as f32, half.y as f32, half.z as f32)
             .translation(crate::v3(center))
@@ -448,39 +399,23 @@ impl World {
     ) -> Result<(), String> {
         let [len, wid] = size;
         if !(len > 2.0 * t && wid > 2.0 * t && height > t && t > 0.0) {
-            return Err(format!(
-                "building size {len} x {wid} x {height} m must exceed twice its wall thickness {t} m"
-            ));
+            return Err(format!("building size {len} x {wid} x {height} m must exceed twice its wall thickness {t} m"));
         }
         if rooms == 0 {
             return Err("building rooms must be at least 1".into());
         }
         let (s, c) = yaw.sin_cos();
-        let to_world = |x: f64, y: f64, up: f64| {
-            Vector3::new(
-                center_ne[0] + c * x - s * y,
-                center_ne[1] + s * x + c * y,
-                -up,
-            )
-        };
+        let to_world =
+            |x: f64, y: f64, up: f64| Vector3::new(center_ne[0] + c * x - s * y, center_ne[1] + s * x + c * y, -up);
         // A wall piece in the building frame: along x (axis 0) or y (axis 1).
         let mut pieces: Vec<(f64, f64, f64, f64, f64, f64)> = Vec::new(); // cx, cy, cz_up, hx, hy, hz
         let wall_height = height - t;
-        let wall = |along_x: bool,
-                    fixed: f64,
-                    from: f64,
-                    to: f64,
-                    gaps: &[(f64, f64, f64)],
-                    pieces: &mut Vec<_>| {
+        let wall = |along_x: bool, fixed: f64, from: f64, to: f64, gaps: &[(f64, f64, f64)], pieces: &mut Vec<_>| {
             // gaps: (centre, width, height) along the wall.
             let mut cuts: Vec<(f64, f64, f64)> = gaps.to_vec();
             cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
             let mut start = from;
-            let emit = |a: f64,
-                        b: f64,
-                        z0: f64,
-                        z1: f64,
-                        pieces: &mut Vec<(f64, f64, f64, f64, f64, f64)>| {
+            let emit = |a: f64, b: f64, z0: f64, z1: f64, pieces: &mut Vec<(f64, f64, f64, f64, f64, f64)>| {
                 if b - a > 1e-3 && z1 - z0 > 1e-3 {
                     let mid = (a + b) / 2.0;
                     let (cx, cy, hx, hy) = if along_x {
@@ -494,13 +429,7 @@ impl World {
             for (gc, gw, gh) in cuts {
                 let (a, b) = (gc - gw / 2.0, gc + gw / 2.0);
                 emit(start, a.max(start), 0.0, wall_height, pieces);
-                emit(
-                    a.max(from),
-                    b.min(to),
-                    gh.min(wall_height),
-                    wall_height,
-                    pieces,
-                );
+                emit(a.max(from), b.min(to), gh.min(wall_height), wall_height, pieces);
                 start = b.max(start);
             }
             emit(start, to, 0.0, wall_height, pieces);
@@ -508,9 +437,7 @@ impl World {
         let gaps_for = |name: &str, span: f64| -> Result<Vec<(f64, f64, f64)>, String> {
             let mut v = Vec::new();
             for d in doors.iter().filter(|d| d.wall == name) {
-                if !(d.width_m > 0.0 && d.height_m > 0.0)
-                    || d.offset_m.abs() + d.width_m / 2.0 > span / 2.0 - t
-                {
+                if !(d.width_m > 0.0 && d.height_m > 0.0) || d.offset_m.abs() + d.width_m / 2.0 > span / 2.0 - t {
                     return Err(format!(
                         "door on the {name} wall (offset {} m, width {} m) does not fit the wall",
                         d.offset_m, d.width_m
@@ -522,10 +449,7 @@ impl World {
         };
         for d in doors {
             if !["north", "south", "east", "west"].contains(&d.wall.as_str()) {
-                return Err(format!(
-                    "door wall '{}' is not one of north, south, east, west",
-                    d.wall
-                ));
+                return Err(format!("door wall '{}' is not one of north, south, east, west", d.wall));
             }
         }
         let (hl, hw) = (len / 2.0, wid / 2.0);
@@ -546,12 +470,7 @@ impl World {
         // Roof slab.
         pieces.push((0.0, 0.0, height - t / 2.0, hl, hw, t / 2.0));
         for (cx, cy, cz, hx, hy, hz) in pieces {
-            self.add_box(
-                to_world(cx, cy, cz),
-                Vector3::new(hx, hy, hz),
-                yaw,
-                material,
-            );
+            self.add_box(to_world(cx, cy, cz), Vector3::new(hx, hy, hz), yaw, material);
         }
         Ok(())
     }
@@ -571,9 +490,7 @@ pub fn triangulate(poly: &[[f64; 2]]) -> Option<Vec<[usize; 3]>> {
         return None;
     }
     let sign = twice_area.signum();
-    let cross = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| {
-        (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-    };
+    let cross = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
     let mut idx: Vec<usize> = (0..n).collect();
     let mut out = Vec::new();
     while idx.len() > 3 {
@@ -599,10 +516,7 @@ pub fn triangulate(poly: &[[f64; 2]]) -> Option<Vec<[usize; 3]>> {
     }
     out.push([idx[0], idx[1], idx[2]]);
     // A self-crossing polygon can still be clipped: its ears then cover more than its area.
-    let covered: f64 = out
-        .iter()
-        .map(|t| cross(poly[t[0]], poly[t[1]], poly[t[2]]).abs())
-        .sum();
+    let covered: f64 = out.iter().map(|t| cross(poly[t[0]], poly[t[1]], poly[t[2]]).abs()).sum();
     if (covered - twice_area.abs()).abs() > 1e-6 * twice_area.abs().max(1.0) {
         return None;
     }
@@ -615,27 +529,14 @@ mod tests {
 
     #[test]
     fn triangulates_a_concave_l_shape_into_n_minus_2_triangles() {
-        let l = [
-            [0.0, 0.0],
-            [10.0, 0.0],
-            [10.0, 4.0],
-            [4.0, 4.0],
-            [4.0, 10.0],
-            [0.0, 10.0],
-        ];
+        let l = [[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [4.0, 4.0], [4.0, 10.0], [0.0, 10.0]];
         let t = triangulate(&l).expect("simple polygon");
         assert_eq!(t.len(), 4);
         let mut rev = l;
         rev.reverse();
         assert_eq!(triangulate(&rev).map(|t| t.len()), Some(4));
-        assert!(
-            triangulate(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]).is_none(),
-            "degenerate"
-        );
-        assert!(
-            triangulate(&[[0.0, 0.0], [10.0, 10.0], [10.0, 0.0], [0.0, 10.0]]).is_none(),
-            "bow tie"
-        );
+        assert!(triangulate(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]).is_none(), "degenerate");
+        assert!(triangulate(&[[0.0, 0.0], [10.0, 10.0], [10.0, 0.0], [0.0, 10.0]]).is_none(), "bow tie");
     }
 
     #[test]
@@ -650,68 +551,35 @@ mod tests {
             }
         }
         let spec = WorldSpec {
-            shapes: vec![Shape::Terrain {
-                heights_m: h,
-                rows,
-                cols,
-                cell_m: cell,
-                material: "soil".into(),
-            }],
+            shapes: vec![Shape::Terrain { heights_m: h, rows, cols, cell_m: cell, material: "soil".into() }],
         };
         let w = World::build(&spec, 9.8).expect("world");
         let grid = w.terrain.clone().expect("grid");
         for &(n, e) in &[(0.0, 0.0), (20.0, -10.0), (-25.0, 15.0), (7.3, 3.1)] {
             let want = 0.1 * n + 0.3 * e;
-            let ray = w
-                .surface_height_m(n, e, 100.0)
-                .unwrap_or_else(|| panic!("no hit at ({n}, {e})"));
-            assert!(
-                (ray - want).abs() < 1e-3,
-                "ray at ({n}, {e}): {ray} vs {want}"
-            );
+            let ray = w.surface_height_m(n, e, 100.0).unwrap_or_else(|| panic!("no hit at ({n}, {e})"));
+            assert!((ray - want).abs() < 1e-3, "ray at ({n}, {e}): {ray} vs {want}");
             assert!((grid.height_m(n, e) - want).abs() < 1e-9);
         }
     }
 
     #[test]
     fn an_extruded_l_building_stops_rays_on_its_roof_but_not_in_its_notch() {
-        let l = vec![
-            [0.0, 0.0],
-            [10.0, 0.0],
-            [10.0, 4.0],
-            [4.0, 4.0],
-            [4.0, 10.0],
-            [0.0, 10.0],
-        ];
+        let l = vec![[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [4.0, 4.0], [4.0, 10.0], [0.0, 10.0]];
         let spec = WorldSpec {
             shapes: vec![
-                Shape::Ground {
-                    half_size_m: 50.0,
-                    material: "grass".into(),
-                },
-                Shape::Extrusion {
-                    footprint_ne_m: l,
-                    height_m: 12.0,
-                    material: "concrete".into(),
-                },
+                Shape::Ground { half_size_m: 50.0, material: "grass".into() },
+                Shape::Extrusion { footprint_ne_m: l, height_m: 12.0, material: "concrete".into() },
             ],
         };
         let w = World::build(&spec, 9.8).expect("world");
         assert!((w.surface_height_m(2.0, 2.0, 50.0).expect("roof") - 12.0).abs() < 1e-3);
-        assert!(
-            w.surface_height_m(8.0, 8.0, 50.0).expect("ground").abs() < 1e-3,
-            "the notch of the L is open"
-        );
+        assert!(w.surface_height_m(8.0, 8.0, 50.0).expect("ground").abs() < 1e-3, "the notch of the L is open");
     }
 
     #[test]
     fn terrain_height_interpolates_and_is_zero_outside() {
-        let g = TerrainGrid {
-            heights_m: vec![0.0, 2.0, 4.0, 6.0],
-            rows: 2,
-            cols: 2,
-            cell_m: 10.0,
-        };
+        let g = TerrainGrid { heights_m: vec![0.0, 2.0, 4.0, 6.0], rows: 2, cols: 2, cell_m: 10.0 };
         assert!((g.height_m(0.0, 0.0) - 3.0).abs() < 1e-12);
         assert!((g.height_m(5.0, -5.0) - 2.0).abs() < 1e-12);
         assert_eq!(g.height_m(100.0, 0.0), 0.0);

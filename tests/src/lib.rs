@@ -6,9 +6,7 @@ use std::path::PathBuf;
 
 /// The folder of one test's run under the target directory.
 pub fn run_dir(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../target/test-runs")
-        .join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/test-runs").join(name)
 }
 
 /// A fresh, empty [`run_dir`].
@@ -83,17 +81,10 @@ pub mod harness {
         /// A vehicle at rest at the origin; `params` override autopilot parameters and
         /// `charge` sets the battery's initial charge (0..1).
         pub fn new(params: &[(&str, f32)], charge: f64) -> Harness {
-            let spec = sim::WorldSpec {
-                shapes: vec![sim::Shape::Ground {
-                    half_size_m: 500.0,
-                    material: "grass".into(),
-                }],
-            };
+            let spec =
+                sim::WorldSpec { shapes: vec![sim::Shape::Ground { half_size_m: 500.0, material: "grass".into() }] };
             let world = sim::World::build(&spec, 9.80).expect("world");
-            let battery = sim::Battery::new(sim::BatteryParams {
-                initial_charge_frac: charge,
-                ..Default::default()
-            });
+            let battery = sim::Battery::new(sim::BatteryParams { initial_charge_frac: charge, ..Default::default() });
             let sim = sim::Sim::new(
                 world,
                 sim::QuadParams::default(),
@@ -110,13 +101,8 @@ pub mod harness {
                 param_overrides: params.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
                 signing_epoch_ts: 0,
             };
-            let mut ap = Autopilot::new(cfg, Box::new(TruthWithErrors::new(Default::default(), 3)))
-                .expect("autopilot");
-            let link = ap.add_link(LinkConfig {
-                name: "gcs".into(),
-                signing: None,
-                link_id: 1,
-            });
+            let mut ap = Autopilot::new(cfg, Box::new(TruthWithErrors::new(Default::default(), 3))).expect("autopilot");
+            let link = ap.add_link(LinkConfig { name: "gcs".into(), signing: None, link_id: 1 });
             Harness {
                 sim,
                 ap,
@@ -169,10 +155,7 @@ pub mod harness {
 
         /// Sets a mode by ArduCopter number.
         pub fn set_mode(&mut self, custom: u32) {
-            self.command(
-                MavCmd::MAV_CMD_DO_SET_MODE,
-                [1.0, custom as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
-            );
+            self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, custom as f32, 0.0, 0.0, 0.0, 0.0, 0.0]);
         }
 
         /// Runs for `secs` of simulated time.
@@ -216,10 +199,7 @@ pub mod harness {
 
         /// Messages received after `since` that match.
         pub fn since<'a>(&'a self, since: SimTime) -> impl Iterator<Item = &'a MavMessage> + 'a {
-            self.received
-                .iter()
-                .filter(move |(t, _)| *t >= since)
-                .map(|(_, m)| m)
+            self.received.iter().filter(move |(t, _)| *t >= since).map(|(_, m)| m)
         }
 
         /// The last COMMAND_ACK for a command.

@@ -33,11 +33,7 @@ pub struct Lla {
 impl Lla {
     /// From degrees and metres.
     pub fn from_deg(lat_deg: f64, lon_deg: f64, alt_m: f64) -> Lla {
-        Lla {
-            lat_rad: lat_deg.to_radians(),
-            lon_rad: lon_deg.to_radians(),
-            alt_m,
-        }
+        Lla { lat_rad: lat_deg.to_radians(), lon_rad: lon_deg.to_radians(), alt_m }
     }
     /// Latitude in degrees.
     pub fn lat_deg(&self) -> f64 {
@@ -62,11 +58,7 @@ pub fn ecef_from_lla(p: &Lla) -> Vector3<f64> {
     let (sl, cl) = p.lat_rad.sin_cos();
     let (so, co) = p.lon_rad.sin_cos();
     let n = WGS84_A_M / (1.0 - WGS84_E2 * sl * sl).sqrt();
-    Vector3::new(
-        (n + p.alt_m) * cl * co,
-        (n + p.alt_m) * cl * so,
-        (n * (1.0 - WGS84_E2) + p.alt_m) * sl,
-    )
+    Vector3::new((n + p.alt_m) * cl * co, (n + p.alt_m) * cl * so, (n * (1.0 - WGS84_E2) + p.alt_m) * sl)
 }
 
 /// Geodetic position of an ECEF point (iterative, converged to well below 0.1 mm for any
@@ -89,28 +81,14 @@ pub fn lla_from_ecef(r: &Vector3<f64>) -> Lla {
     }
     let (sl, cl) = lat.sin_cos();
     let alt = p * cl + r.z * sl - WGS84_A_M * (1.0 - WGS84_E2 * sl * sl).sqrt();
-    Lla {
-        lat_rad: lat,
-        lon_rad: lon,
-        alt_m: alt,
-    }
+    Lla { lat_rad: lat, lon_rad: lon, alt_m: alt }
 }
 
 /// Rotation taking ECEF vectors into the NED frame at geodetic latitude/longitude.
 pub fn ned_from_ecef_rotation(lat_rad: f64, lon_rad: f64) -> Matrix3<f64> {
     let (sl, cl) = lat_rad.sin_cos();
     let (so, co) = lon_rad.sin_cos();
-    Matrix3::new(
-        -sl * co,
-        -sl * so,
-        cl,
-        -so,
-        co,
-        0.0,
-        -cl * co,
-        -cl * so,
-        -sl,
-    )
+    Matrix3::new(-sl * co, -sl * so, cl, -so, co, 0.0, -cl * co, -cl * so, -sl)
 }
 
 /// A local NED tangent plane at a geodetic origin (the scenario's world frame).
@@ -150,8 +128,7 @@ pub fn haversine_m(a: &Lla, b: &Lla) -> f64 {
     let dlat = b.lat_rad - a.lat_rad;
     let dlon = b.lon_rad - a.lon_rad;
     // Eq. 4.1
-    let h =
-        (dlat / 2.0).sin().powi(2) + a.lat_rad.cos() * b.lat_rad.cos() * (dlon / 2.0).sin().powi(2);
+    let h = (dlat / 2.0).sin().powi(2) + a.lat_rad.cos() * b.lat_rad.cos() * (dlon / 2.0).sin().powi(2);
     // Eq. 4.2
     let c = 2.0 * h.sqrt().atan2((1.0 - h).max(0.0).sqrt());
     // Eq. 4.3
@@ -167,8 +144,7 @@ pub fn normal_gravity_mps2(p: &Lla) -> f64 {
     let s2 = p.lat_rad.sin().powi(2);
     let g0 = GAMMA_E * (1.0 + K * s2) / (1.0 - WGS84_E2 * s2).sqrt();
     let h = p.alt_m;
-    g0 * (1.0 - 2.0 / WGS84_A_M * (1.0 + WGS84_F + M - 2.0 * WGS84_F * s2) * h
-        + 3.0 * h * h / (WGS84_A_M * WGS84_A_M))
+    g0 * (1.0 - 2.0 / WGS84_A_M * (1.0 + WGS84_F + M - 2.0 * WGS84_F * s2) * h + 3.0 * h * h / (WGS84_A_M * WGS84_A_M))
 }
 
 #[cfg(test)]
@@ -177,22 +153,14 @@ mod tests {
 
     #[test]
     fn ecef_round_trip_is_sub_millimetre() {
-        for &(lat, lon, alt) in &[
-            (41.39, 2.17, 120.0),
-            (-33.9, 151.2, -20.0),
-            (89.99, 10.0, 5000.0),
-            (0.0, -179.9, 0.0),
-        ] {
+        for &(lat, lon, alt) in
+            &[(41.39, 2.17, 120.0), (-33.9, 151.2, -20.0), (89.99, 10.0, 5000.0), (0.0, -179.9, 0.0)]
+        {
             let p = Lla::from_deg(lat, lon, alt);
             let q = lla_from_ecef(&ecef_from_lla(&p));
             assert!((q.lat_rad - p.lat_rad).abs() * WGS84_A_M < 1e-6);
             assert!((q.lon_rad - p.lon_rad).abs() * WGS84_A_M < 1e-6);
-            assert!(
-                (q.alt_m - p.alt_m).abs() < 1e-6,
-                "{} vs {}",
-                q.alt_m,
-                p.alt_m
-            );
+            assert!((q.alt_m - p.alt_m).abs() < 1e-6, "{} vs {}", q.alt_m, p.alt_m);
         }
     }
 
@@ -207,10 +175,7 @@ mod tests {
 
     #[test]
     fn haversine_quarter_meridian() {
-        let d = haversine_m(
-            &Lla::from_deg(0.0, 0.0, 0.0),
-            &Lla::from_deg(90.0, 0.0, 0.0),
-        );
+        let d = haversine_m(&Lla::from_deg(0.0, 0.0, 0.0), &Lla::from_deg(90.0, 0.0, 0.0));
         assert!((d - std::f64::consts::FRAC_PI_2 * MEAN_EARTH_RADIUS_M).abs() < 1e-6);
     }
 

@@ -130,19 +130,13 @@ pub enum DecodeError {
 impl Frame {
     /// Decodes the payload into a dialect message.
     pub fn decode(&self) -> Result<MavMessage, DecodeError> {
-        let version = if self.v1 {
-            MavlinkVersion::V1
-        } else {
-            MavlinkVersion::V2
-        };
+        let version = if self.v1 { MavlinkVersion::V1 } else { MavlinkVersion::V2 };
         // Zero-extend truncated payloads, as the protocol requires of receivers.
         let mut buf = [0u8; 255];
         let n = self.payload.len().min(255);
         buf[..n].copy_from_slice(&self.payload[..n]);
-        MavMessage::parse(version, self.msgid, &buf).map_err(|e| DecodeError::Payload {
-            msgid: self.msgid,
-            reason: e.to_string(),
-        })
+        MavMessage::parse(version, self.msgid, &buf)
+            .map_err(|e| DecodeError::Payload { msgid: self.msgid, reason: e.to_string() })
     }
 }
 
@@ -260,13 +254,7 @@ fn try_frame(b: &[u8]) -> Attempt {
     let (incompat, seq, sysid, compid, msgid) = if v1 {
         (0u8, b[2], b[3], b[4], b[5] as u32)
     } else {
-        (
-            b[2],
-            b[4],
-            b[5],
-            b[6],
-            b[7] as u32 | (b[8] as u32) << 8 | (b[9] as u32) << 16,
-        )
+        (b[2], b[4], b[5], b[6], b[7] as u32 | (b[8] as u32) << 8 | (b[9] as u32) << 16)
     };
     if !v1 && incompat & !IFLAG_SIGNED != 0 {
         return Attempt::Bad(false);
@@ -291,11 +279,7 @@ fn try_frame(b: &[u8]) -> Attempt {
         ts[..6].copy_from_slice(&s[1..7]);
         let mut bytes = [0u8; 6];
         bytes.copy_from_slice(&s[7..13]);
-        Signature {
-            link_id: s[0],
-            timestamp: u64::from_le_bytes(ts),
-            bytes,
-        }
+        Signature { link_id: s[0], timestamp: u64::from_le_bytes(ts), bytes }
     });
     let frame = Frame {
         v1,
@@ -371,13 +355,7 @@ pub fn signing_timestamp_from_unix_us(unix_us: u64) -> u64 {
 
 /// Encodes a message as a MAVLink 2 frame; signs it when `sign` gives a key, link id and
 /// timestamp.
-pub fn encode(
-    msg: &MavMessage,
-    seq: u8,
-    sysid: u8,
-    compid: u8,
-    sign: Option<(&SigningKey, u8, u64)>,
-) -> Vec<u8> {
+pub fn encode(msg: &MavMessage, seq: u8, sysid: u8, compid: u8, sign: Option<(&SigningKey, u8, u64)>) -> Vec<u8> {
     let mut payload = [0u8; 255];
     let plen = msg.ser(MavlinkVersion::V2, &mut payload);
     let msgid = msg.message_id();
@@ -436,11 +414,7 @@ pub struct SignatureVerifier {
 impl SignatureVerifier {
     /// A verifier for `key`.
     pub fn new(key: SigningKey) -> SignatureVerifier {
-        SignatureVerifier {
-            key,
-            streams: BTreeMap::new(),
-            newest: 0,
-        }
+        SignatureVerifier { key, streams: BTreeMap::new(), newest: 0 }
     }
     /// Accepts the frame or says why not.
     pub fn verify(&mut self, f: &Frame) -> Result<(), SignatureError> {
@@ -448,11 +422,7 @@ impl SignatureVerifier {
             return Err(SignatureError::Unsigned);
         };
         let signed_len = f.raw.len() - 13;
-        if self
-            .key
-            .signature(&f.raw[..signed_len], sig.link_id, sig.timestamp)
-            != sig.bytes
-        {
+        if self.key.signature(&f.raw[..signed_len], sig.link_id, sig.timestamp) != sig.bytes {
             return Err(SignatureError::Wrong);
         }
         let stream = (f.sysid, f.compid, sig.link_id);
@@ -470,9 +440,7 @@ impl SignatureVerifier {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::ardupilotmega::{
-        HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
-    };
+    use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType};
 
     fn heartbeat() -> MavMessage {
         MavMessage::HEARTBEAT(HEARTBEAT_DATA {
@@ -512,28 +480,16 @@ mod tests {
         assert_eq!(v.verify(&f), Err(SignatureError::Replay));
         let wrong = SigningKey::from_passphrase("other");
         p.push(&encode(&heartbeat(), 0, 255, 190, Some((&wrong, 0, 2000))));
-        assert_eq!(
-            v.verify(&p.next_frame().expect("frame")),
-            Err(SignatureError::Wrong)
-        );
+        assert_eq!(v.verify(&p.next_frame().expect("frame")), Err(SignatureError::Wrong));
         p.push(&encode(&heartbeat(), 0, 255, 190, None));
-        assert_eq!(
-            v.verify(&p.next_frame().expect("frame")),
-            Err(SignatureError::Unsigned)
-        );
+        assert_eq!(v.verify(&p.next_frame().expect("frame")), Err(SignatureError::Unsigned));
     }
 
     #[test]
     fn key_parsing_reports_what_is_wrong() {
-        assert!(matches!(
-            SigningKey::from_hex("abc"),
-            Err(KeyError::Length(3))
-        ));
+        assert!(matches!(SigningKey::from_hex("abc"), Err(KeyError::Length(3))));
         let bad = "g".repeat(64);
-        assert!(matches!(
-            SigningKey::from_hex(&bad),
-            Err(KeyError::Digit('g'))
-        ));
+        assert!(matches!(SigningKey::from_hex(&bad), Err(KeyError::Digit('g'))));
         assert!(SigningKey::from_hex(&"0f".repeat(32)).is_ok());
     }
 }

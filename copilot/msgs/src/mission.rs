@@ -48,44 +48,16 @@ pub struct MissionItem {
 }
 
 impl MissionItem {
-    fn new(
-        command: u16,
-        frame: u8,
-        params: [f32; 4],
-        lat_e7: i32,
-        lon_e7: i32,
-        alt_m: f32,
-    ) -> MissionItem {
-        MissionItem {
-            command,
-            frame,
-            params,
-            lat_e7,
-            lon_e7,
-            alt_m,
-            autocontinue: true,
-        }
+    fn new(command: u16, frame: u8, params: [f32; 4], lat_e7: i32, lon_e7: i32, alt_m: f32) -> MissionItem {
+        MissionItem { command, frame, params, lat_e7, lon_e7, alt_m, autocontinue: true }
     }
     /// Take off vertically to `alt_m` above home.
     pub fn takeoff(alt_m: f32) -> MissionItem {
-        MissionItem::new(
-            CMD_NAV_TAKEOFF,
-            FRAME_GLOBAL_RELATIVE_ALT_INT,
-            [0.0; 4],
-            0,
-            0,
-            alt_m,
-        )
+        MissionItem::new(CMD_NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT_INT, [0.0; 4], 0, 0, alt_m)
     }
     /// Fly to a point at `alt_m` above home; `hold_s` is the time to wait there and
     /// `acceptance_m` the radius within which it counts as reached (0 = WPNAV_RADIUS).
-    pub fn waypoint(
-        lat_e7: i32,
-        lon_e7: i32,
-        alt_m: f32,
-        hold_s: f32,
-        acceptance_m: f32,
-    ) -> MissionItem {
+    pub fn waypoint(lat_e7: i32, lon_e7: i32, alt_m: f32, hold_s: f32, acceptance_m: f32) -> MissionItem {
         MissionItem::new(
             CMD_NAV_WAYPOINT,
             FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -108,14 +80,7 @@ impl MissionItem {
     }
     /// Land at a point (lat/lon 0: where the vehicle is).
     pub fn land(lat_e7: i32, lon_e7: i32) -> MissionItem {
-        MissionItem::new(
-            CMD_NAV_LAND,
-            FRAME_GLOBAL_RELATIVE_ALT_INT,
-            [0.0; 4],
-            lat_e7,
-            lon_e7,
-            0.0,
-        )
+        MissionItem::new(CMD_NAV_LAND, FRAME_GLOBAL_RELATIVE_ALT_INT, [0.0; 4], lat_e7, lon_e7, 0.0)
     }
     /// Return to launch (RTL_ALT, then land at home).
     pub fn return_to_launch() -> MissionItem {
@@ -123,14 +88,7 @@ impl MissionItem {
     }
     /// Change the horizontal speed to `speed_mps` (DO_CHANGE_SPEED, ground speed).
     pub fn change_speed(speed_mps: f32) -> MissionItem {
-        MissionItem::new(
-            CMD_DO_CHANGE_SPEED,
-            FRAME_MISSION,
-            [1.0, speed_mps, -1.0, 0.0],
-            0,
-            0,
-            0.0,
-        )
+        MissionItem::new(CMD_DO_CHANGE_SPEED, FRAME_MISSION, [1.0, speed_mps, -1.0, 0.0], 0, 0, 0.0)
     }
     /// True for commands that move the vehicle (NAV_*).
     pub fn is_nav(&self) -> bool {

@@ -72,3 +72,23 @@ mod tests {
         }
     }
 }
+
+/// One sweep of a 2D laser scanner (Hokuyo UTM-30LX-like), in the scanner's frame: beam `i`
+/// points at `angle_min_rad + i * angle_increment_rad` about the scanner's z axis, from x.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LaserScan {
+    /// When the sweep ended (the model treats a sweep as instantaneous).
+    pub time: SimTime,
+    /// Scanner name ("forward", "down").
+    pub frame_id: String,
+    /// Angle of the first beam, rad.
+    pub angle_min_rad: f64,
+    /// Angle between beams, rad.
+    pub angle_increment_rad: f64,
+    /// Shortest valid range, m.
+    pub range_min_m: f64,
+    /// Longest valid range, m.
+    pub range_max_m: f64,
+    /// Ranges, m; 0 means no return (nothing within range, or too close).
+    pub ranges_m: Vec<f32>,
+}

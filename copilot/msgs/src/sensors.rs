@@ -92,3 +92,78 @@ pub struct LaserScan {
     /// Ranges, m; 0 means no return (nothing within range, or too close).
     pub ranges_m: Vec<f32>,
 }
+
+/// How a satellite's signal reached the antenna (simulation truth, recorded for analysis;
+/// a real receiver cannot tell).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SignalPath {
+    /// Line of sight.
+    Direct,
+    /// Non-line-of-sight: only a reflection off a wall arrives.
+    Reflected,
+}
+
+/// One satellite's raw observables in an epoch (what thesis 3.6's tight coupling uses).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GnssObservation {
+    /// Satellite number (1-24 for the nominal GPS slots A1..F4).
+    pub prn: u8,
+    /// Pseudorange, m.
+    pub pseudorange_m: f64,
+    /// Carrier phase, cycles (L1), with an integer ambiguity fixed at lock.
+    pub carrier_phase_cycles: f64,
+    /// Doppler, Hz (positive when approaching).
+    pub doppler_hz: f64,
+    /// Carrier-to-noise density, dB-Hz.
+    pub cn0_dbhz: f64,
+    /// Time since the carrier was last acquired (a cycle slip resets it), s.
+    pub lock_time_s: f64,
+    /// Broadcast satellite position, ECEF m (with the ephemeris error).
+    pub sat_pos_ecef_m: [f64; 3],
+    /// Broadcast satellite velocity, ECEF m/s.
+    pub sat_vel_ecef_mps: [f64; 3],
+    /// Elevation, degrees.
+    pub elevation_deg: f64,
+    /// Azimuth, degrees from north.
+    pub azimuth_deg: f64,
+    /// Broadcast-model ionospheric delay a receiver would subtract, m.
+    pub iono_model_m: f64,
+    /// Model tropospheric delay a receiver would subtract, m.
+    pub tropo_model_m: f64,
+    /// How the signal arrived (simulation truth).
+    pub path: SignalPath,
+}
+
+/// The receiver's position fix.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GnssFix {
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Height above the ellipsoid, m.
+    pub alt_m: f64,
+    /// Receiver clock bias, m.
+    pub clock_bias_m: f64,
+    /// Satellites used.
+    pub satellites_used: u8,
+    /// Horizontal dilution of precision.
+    pub hdop: f64,
+    /// Vertical dilution of precision.
+    pub vdop: f64,
+}
+
+/// One GNSS epoch: every tracked satellite's observables and the fix (none under 4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GnssEpoch {
+    /// When.
+    pub time: SimTime,
+    /// GPS seconds of the epoch (the constellation's clock).
+    pub gps_time_s: f64,
+    /// Satellites above the elevation mask, whether tracked or not.
+    pub satellites_above_mask: u8,
+    /// Observations of the tracked satellites, by PRN.
+    pub observations: Vec<GnssObservation>,
+    /// The fix, when 4 or more satellites are tracked.
+    pub fix: Option<GnssFix>,
+}

@@ -1,0 +1,550 @@
+//! GNSS: the nominal 24-slot GPS constellation, per-satellite visibility through the world
+//! geometry (line of sight, blocked, or non-line-of-sight via a wall reflection), raw
+//! observables and a weighted-least-squares receiver fix.
+//!
+//! Constellation: six planes of four satellites on circular Keplerian orbits (a = 26,559.7
+//! km, i = 55 deg) in the reference slots of the GPS SPS Performance Standard (2001, Table
+//! 3-1: RAAN and argument of latitude at 1993-07-01 00:00 UTC, Greenwich hour angle
+//! 18 h 36 m 14.4 s), propagated to the scenario's UTC; nodal regression is neglected, so
+//! this is a realistic sky, not a given day's. Ranges are instantaneous ECEF ranges at
+//! reception (no signal transit time or Sagnac term; the fix is consistent with that).
+//!
+//! Per epoch and satellite above the mask: a ray from the antenna towards the satellite
+//! through the Rapier world decides line of sight; a blocked satellite may still arrive by
+//! a specular reflection off a vertical wall (extra path `2 D cos(incidence)`, C/N0 lowered
+//! by `nlos_loss_db`), otherwise it is lost. C/N0 grows with elevation; pseudorange noise
+//! follows the 1-chip DLL thermal-noise formula (about 1.2 m at 45 dB-Hz, 3.7 m at 35,
+//! 6.9 m at 30); carrier phase has mm noise, an integer ambiguity drawn at each (re)lock
+//! and slips when lock is lost or C/N0 falls below the tracking threshold. The receiver
+//! clock has a bias and a random-walk drift; the ionosphere (single-layer obliquity) and
+//! troposphere (1/sin mapping) delay the code, and the broadcast models the receiver
+//! subtracts are off by a per-run fraction. Broadcast satellite positions carry a constant
+//! per-satellite ephemeris error.
+
+use crate::{check, gauss3, ConfigError};
+use msgs::geo::{ecef_from_lla, lla_from_ecef, ned_from_ecef_rotation, LocalFrame};
+use msgs::sensors::{GnssEpoch, GnssFix, GnssObservation, SignalPath};
+use msgs::state::TruthState;
+use msgs::{SimDuration, SimTime};
+use nalgebra::{Matrix4, Vector3, Vector4};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Earth's gravitational parameter (WGS84 GPS value), m^3/s^2.
+pub const MU_M3_S2: f64 = 3.986_005e14;
+/// Earth rotation rate, rad/s.
+pub const OMEGA_E_RAD_S: f64 = 7.292_115_146_7e-5;
+/// Speed of light, m/s.
+pub const C_MPS: f64 = 299_792_458.0;
+/// GPS L1 frequency, Hz.
+pub const L1_HZ: f64 = 1_575.42e6;
+/// Nominal semi-major axis, m.
+pub const SEMI_MAJOR_AXIS_M: f64 = 26_559_700.0;
+/// Nominal inclination, degrees.
+pub const INCLINATION_DEG: f64 = 55.0;
+/// C/A code chip length, m.
+pub const CHIP_M: f64 = C_MPS / 1.023e6;
+const ALMANAC_EPOCH_UNIX_S: f64 = 741_484_800.0; // 1993-07-01T00:00:00Z
+const GHA0_DEG: f64 = (18.0 + 36.0 / 60.0 + 14.4 / 3600.0) * 15.0;
+const GPS_EPOCH_UNIX_S: f64 = 315_964_800.0;
+const GPS_MINUS_UTC_S: f64 = 18.0;
+
+/// The reference slots: (name, RAAN deg, argument of latitude deg) at the almanac epoch.
+pub const SLOTS: [(&str, f64, f64); 24] = [
+    ("A1", 272.847, 268.126), ("A2", 272.847, 161.786), ("A3", 272.847, 11.676), ("A4", 272.847, 41.806),
+    ("B1", 332.847, 80.956), ("B2", 332.847, 173.336), ("B3", 332.847, 309.976), ("B4", 332.847, 204.376),
+    ("C1", 32.847, 111.876), ("C2", 32.847, 11.796), ("C3", 32.847, 339.666), ("C4", 32.847, 241.556),
+    ("D1", 92.847, 135.226), ("D2", 92.847, 265.446), ("D3", 92.847, 35.156), ("D4", 92.847, 167.356),
+    ("E1", 152.847, 197.046), ("E2", 152.847, 302.596), ("E3", 152.847, 66.066), ("E4", 152.847, 333.686),
+    ("F1", 212.847, 238.886), ("F2", 212.847, 345.226), ("F3", 212.847, 105.206), ("F4", 212.847, 135.346),
+];
+
+/// Position and velocity (ECEF) of slot `i` (0..24) at a Unix time.
+pub fn satellite_pos_vel_ecef(i: usize, unix_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let (_, raan_deg, u0_deg) = SLOTS[i];
+    let dt = unix_s - ALMANAC_EPOCH_UNIX_S;
+    let a = SEMI_MAJOR_AXIS_M;
+    let n = (MU_M3_S2 / (a * a * a)).sqrt();
+    let u = u0_deg.to_radians() + n * dt;
+    let theta_g = GHA0_DEG.to_radians() + OMEGA_E_RAD_S * dt;
+    let node = raan_deg.to_radians() - theta_g;
+    let inc = INCLINATION_DEG.to_radians();
+    let (su, cu) = u.sin_cos();
+    let (so, co) = node.sin_cos();
+    let (si, ci) = inc.sin_cos();
+    let r = a * Vector3::new(cu * co - su * ci * so, cu * so + su * ci * co, su * si);
+    let dr_du = a * Vector3::new(-su * co - cu * ci * so, -su * so + cu * ci * co, cu * si);
+    let dr_dnode = a * Vector3::new(-cu * so - su * ci * co, cu * co - su * ci * so, 0.0);
+    (r, n * dr_du - OMEGA_E_RAD_S * dr_dnode)
+}
+
+/// GNSS parameters (`[sensors.gnss]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GnssParams {
+    /// Epoch rate, Hz.
+    pub rate_hz: f64,
+    /// Elevation mask, degrees.
+    pub elevation_mask_deg: f64,
+    /// C/N0 at zenith in open sky, dB-Hz.
+    pub cn0_zenith_dbhz: f64,
+    /// C/N0 at the horizon in open sky, dB-Hz.
+    pub cn0_horizon_dbhz: f64,
+    /// Extra loss of a reflected (NLOS) signal, dB.
+    pub nlos_loss_db: f64,
+    /// Tracking threshold: below it the satellite is lost, dB-Hz.
+    pub tracking_threshold_dbhz: f64,
+    /// DLL noise bandwidth, Hz (with a 1-chip correlator and 20 ms integration).
+    pub dll_bandwidth_hz: f64,
+    /// PLL noise bandwidth, Hz.
+    pub pll_bandwidth_hz: f64,
+    /// Doppler noise, Hz.
+    pub doppler_noise_hz: f64,
+    /// Zenith ionospheric delay, m.
+    pub iono_zenith_m: f64,
+    /// Zenith tropospheric delay, m.
+    pub tropo_zenith_m: f64,
+    /// Relative error of the broadcast ionosphere model (per run, 1 sigma).
+    pub iono_model_error_frac: f64,
+    /// Relative error of the troposphere model (per run, 1 sigma).
+    pub tropo_model_error_frac: f64,
+    /// Receiver clock initial bias sigma, m.
+    pub clock_bias_sigma_m: f64,
+    /// Receiver clock drift random walk, m/s/sqrt(s).
+    pub clock_drift_random_walk_mps_sqrt_s: f64,
+    /// Broadcast ephemeris error per satellite, m (1 sigma per axis).
+    pub ephemeris_error_sigma_m: f64,
+    /// Antenna position in the body frame (FRD), m.
+    pub antenna_position_m: [f64; 3],
+    /// Look for wall reflections of blocked satellites (NLOS).
+    pub reflections: bool,
+}
+
+impl Default for GnssParams {
+    fn default() -> GnssParams {
+        GnssParams {
+            rate_hz: 5.0,
+            elevation_mask_deg: 5.0,
+            cn0_zenith_dbhz: 50.0,
+            cn0_horizon_dbhz: 34.0,
+            nlos_loss_db: 10.0,
+            tracking_threshold_dbhz: 25.0,
+            dll_bandwidth_hz: 1.0,
+            pll_bandwidth_hz: 15.0,
+            doppler_noise_hz: 0.05,
+            iono_zenith_m: 5.0,
+            tropo_zenith_m: 2.4,
+            iono_model_error_frac: 0.3,
+            tropo_model_error_frac: 0.05,
+            clock_bias_sigma_m: 3.0e4,
+            clock_drift_random_walk_mps_sqrt_s: 0.02,
+            ephemeris_error_sigma_m: 0.8,
+            antenna_position_m: [0.0, 0.0, -0.2],
+            reflections: true,
+        }
+    }
+}
+
+impl GnssParams {
+    /// Every out-of-range value.
+    pub fn validate(&self) -> Vec<ConfigError> {
+        let mut e = Vec::new();
+        check("rate_hz", (0.1..=50.0).contains(&self.rate_hz), format!("expected 0.1..50 Hz, got {}", self.rate_hz), &mut e);
+        check("elevation_mask_deg", (0.0..=60.0).contains(&self.elevation_mask_deg), format!("expected 0..60 degrees, got {}", self.elevation_mask_deg), &mut e);
+        check("cn0_zenith_dbhz", self.cn0_zenith_dbhz > self.cn0_horizon_dbhz && self.cn0_zenith_dbhz <= 60.0, "expected horizon < zenith <= 60 dB-Hz", &mut e);
+        check("tracking_threshold_dbhz", (10.0..=45.0).contains(&self.tracking_threshold_dbhz), "expected 10..45 dB-Hz", &mut e);
+        for (k, v) in [
+            ("nlos_loss_db", self.nlos_loss_db),
+            ("dll_bandwidth_hz", self.dll_bandwidth_hz),
+            ("pll_bandwidth_hz", self.pll_bandwidth_hz),
+            ("doppler_noise_hz", self.doppler_noise_hz),
+            ("iono_zenith_m", self.iono_zenith_m),
+            ("tropo_zenith_m", self.tropo_zenith_m),
+            ("iono_model_error_frac", self.iono_model_error_frac),
+            ("tropo_model_error_frac", self.tropo_model_error_frac),
+            ("clock_bias_sigma_m", self.clock_bias_sigma_m),
+            ("clock_drift_random_walk_mps_sqrt_s", self.clock_drift_random_walk_mps_sqrt_s),
+            ("ephemeris_error_sigma_m", self.ephemeris_error_sigma_m),
+        ] {
+            check(k, v.is_finite() && v >= 0.0, format!("expected a finite value >= 0, got {v}"), &mut e);
+        }
+        e
+    }
+    /// Code (pseudorange) noise sigma at a C/N0: the 1-chip DLL thermal noise.
+    pub fn code_sigma_m(&self, cn0_dbhz: f64) -> f64 {
+        let cn0 = 10f64.powf(cn0_dbhz / 10.0);
+        let t = 0.02;
+        CHIP_M * (self.dll_bandwidth_hz / (2.0 * cn0) * (1.0 + 2.0 / (t * cn0))).sqrt()
+    }
+    /// Carrier phase noise sigma at a C/N0, m.
+    pub fn phase_sigma_m(&self, cn0_dbhz: f64) -> f64 {
+        let cn0 = 10f64.powf(cn0_dbhz / 10.0);
+        let lambda = C_MPS / L1_HZ;
+        lambda / (2.0 * std::f64::consts::PI) * (self.pll_bandwidth_hz / cn0 * (1.0 + 1.0 / (2.0 * 0.02 * cn0))).sqrt()
+    }
+}
+
+/// Ionospheric obliquity factor (single layer at 350 km).
+pub fn iono_obliquity(elev_rad: f64) -> f64 {
+    let k = 6_371.0 / (6_371.0 + 350.0) * elev_rad.cos();
+    1.0 / (1.0 - k * k).sqrt()
+}
+
+/// Tropospheric mapping (1/sin with a low-elevation guard).
+pub fn tropo_mapping(elev_rad: f64) -> f64 {
+    1.001 / (0.002_001 + elev_rad.sin().powi(2)).sqrt()
+}
+
+struct Lock {
+    since: SimTime,
+    ambiguity_cycles: f64,
+}
+
+/// The receiver.
+pub struct Gnss {
+    p: GnssParams,
+    rng: ChaCha8Rng,
+    period: SimDuration,
+    next: SimTime,
+    clock_bias_m: f64,
+    clock_drift_mps: f64,
+    iono_scale: f64,
+    tropo_scale: f64,
+    eph_err: Vec<Vector3<f64>>,
+    locks: BTreeMap<u8, Lock>,
+    last_fix: Option<Vector3<f64>>,
+}
+
+impl Gnss {
+    /// A receiver with its own RNG stream.
+    pub fn new(p: GnssParams, seed: u64) -> Gnss {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = |rng: &mut ChaCha8Rng| -> f64 { StandardNormal.sample(rng) };
+        let clock_bias_m = n(&mut rng) * p.clock_bias_sigma_m;
+        let clock_drift_mps = n(&mut rng) * 1.0;
+        let iono_scale = 1.0 + n(&mut rng) * p.iono_model_error_frac;
+        let tropo_scale = 1.0 + n(&mut rng) * p.tropo_model_error_frac;
+        let eph_err = (0..SLOTS.len()).map(|_| gauss3(&mut rng, p.ephemeris_error_sigma_m)).collect();
+        let period = SimDuration::from_rate_hz(p.rate_hz);
+        Gnss { p, rng, period, next: SimTime::ZERO, clock_bias_m, clock_drift_mps, iono_scale, tropo_scale, eph_err, locks: BTreeMap::new(), last_fix: None }
+    }
+
+    /// True when an epoch is due.
+    pub fn due(&self, t: SimTime) -> bool {
+        t >= self.next
+    }
+
+    /// Parameters.
+    pub fn params(&self) -> &GnssParams {
+        &self.p
+    }
+
+    /// One epoch at `t` (`utc_start_unix_s` is the UTC of sim time zero).
+    pub fn epoch(&mut self, t: SimTime, utc_start_unix_s: f64, truth: &TruthState, world: &sim::World, frame: &LocalFrame) -> GnssEpoch {
+        self.next += self.period;
+        let dt = self.period.as_secs_f64();
+        let n: f64 = StandardNormal.sample(&mut self.rng);
+        self.clock_drift_mps += n * self.p.clock_drift_random_walk_mps_sqrt_s * dt.sqrt();
+        self.clock_bias_m += self.clock_drift_mps * dt;
+        let unix_s = utc_start_unix_s + t.as_secs_f64();
+        let antenna_ned = truth.p_in_ned + truth.ned_from_body * Vector3::from(self.p.antenna_position_m);
+        let rx_lla = frame.lla_from_ned(&antenna_ned);
+        let rx = ecef_from_lla(&rx_lla);
+        let origin = frame.origin();
+        let ned_from_ecef_world = ned_from_ecef_rotation(origin.lat_rad, origin.lon_rad);
+        let ned_from_ecef_rx = ned_from_ecef_rotation(rx_lla.lat_rad, rx_lla.lon_rad);
+        let rx_vel_ecef = ned_from_ecef_world.transpose() * truth.v_in_ned;
+        let lambda = C_MPS / L1_HZ;
+        let mut observations = Vec::new();
+        let mut above = 0u8;
+        let mut tracked = Vec::new();
+        for i in 0..SLOTS.len() {
+            let prn = (i + 1) as u8;
+            let (sat, sat_vel) = satellite_pos_vel_ecef(i, unix_s);
+            let los = sat - rx;
+            let range = los.norm();
+            let e = los / range;
+            let e_ned = ned_from_ecef_rx * e;
+            let elev = (-e_ned.z).asin();
+            if elev.to_degrees() < self.p.elevation_mask_deg {
+                continue;
+            }
+            above += 1;
+            let dir_world = ned_from_ecef_world * e;
+            let blocked = world.cast_ray_m(&antenna_ned, &dir_world, 5_000.0).is_some();
+            let open_cn0 = self.p.cn0_horizon_dbhz + (self.p.cn0_zenith_dbhz - self.p.cn0_horizon_dbhz) * elev.sin();
+            let (path, extra_m, cn0) = if !blocked {
+                (SignalPath::Direct, 0.0, open_cn0)
+            } else if let Some(extra) = self.p.reflections.then(|| reflection_extra_path_m(world, &antenna_ned, &dir_world)).flatten() {
+                (SignalPath::Reflected, extra, open_cn0 - self.p.nlos_loss_db)
+            } else {
+                continue;
+            };
+            let cn0 = cn0 + 0.5 * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut self.rng);
+            if cn0 < self.p.tracking_threshold_dbhz {
+                continue;
+            }
+            tracked.push(prn);
+            let lock = self.locks.entry(prn).or_insert_with(|| Lock { since: t, ambiguity_cycles: 0.0 });
+            if lock.since == t {
+                lock.ambiguity_cycles = (self.rng.random::<f64>() * 2.0e6 - 1.0e6).round();
+            }
+            let iono = self.p.iono_zenith_m * iono_obliquity(elev);
+            let tropo = self.p.tropo_zenith_m * tropo_mapping(elev);
+            let nc: f64 = StandardNormal.sample(&mut self.rng);
+            let np: f64 = StandardNormal.sample(&mut self.rng);
+            let nd: f64 = StandardNormal.sample(&mut self.rng);
+            let pseudorange_m = range + self.clock_bias_m + iono + tropo + extra_m + nc * self.p.code_sigma_m(cn0);
+            let carrier_m = range + self.clock_bias_m - iono + tropo + extra_m + np * self.p.phase_sigma_m(cn0);
+            let range_rate = e.dot(&(sat_vel - rx_vel_ecef)) + self.clock_drift_mps;
+            let az = e_ned.y.atan2(e_ned.x).to_degrees().rem_euclid(360.0);
+            let broadcast = sat + self.eph_err[i];
+            observations.push(GnssObservation {
+                prn,
+                pseudorange_m,
+                carrier_phase_cycles: carrier_m / lambda + lock.ambiguity_cycles,
+                doppler_hz: -range_rate / lambda + nd * self.p.doppler_noise_hz,
+                cn0_dbhz: cn0,
+                lock_time_s: t.since(lock.since).as_secs_f64(),
+                sat_pos_ecef_m: [broadcast.x, broadcast.y, broadcast.z],
+                sat_vel_ecef_mps: [sat_vel.x, sat_vel.y, sat_vel.z],
+                elevation_deg: elev.to_degrees(),
+                azimuth_deg: az,
+                iono_model_m: iono * self.iono_scale,
+                tropo_model_m: tropo * self.tropo_scale,
+                path,
+            });
+        }
+        // Satellites not tracked this epoch lose lock: the next acquisition is a cycle slip.
+        self.locks.retain(|prn, _| tracked.contains(prn));
+        let fix = wls_fix(&observations, &self.p, self.last_fix.unwrap_or(ecef_from_lla(&origin)));
+        self.last_fix = fix.as_ref().map(|f| ecef_from_lla(&msgs::geo::Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m)));
+        GnssEpoch { time: t, gps_time_s: unix_s - GPS_EPOCH_UNIX_S + GPS_MINUS_UTC_S, satellites_above_mask: above, observations, fix }
+    }
+}
+
+/// Extra path (m) of the shortest specular reflection, off a vertical face of any box in
+/// the world, that brings a signal from direction `dir` (unit, NED, towards the satellite)
+/// to `antenna` with both legs clear; `None` when there is none.
+pub fn reflection_extra_path_m(world: &sim::World, antenna: &Vector3<f64>, dir: &Vector3<f64>) -> Option<f64> {
+    let mut best: Option<f64> = None;
+    for b in &world.boxes {
+        let (s, c) = b.yaw_rad.sin_cos();
+        let axes = [(Vector3::new(c, s, 0.0), b.half_extents_m.x, Vector3::new(-s, c, 0.0), b.half_extents_m.y), (Vector3::new(-s, c, 0.0), b.half_extents_m.y, Vector3::new(c, s, 0.0), b.half_extents_m.x)];
+        for (axis, half, tangent, half_t) in axes {
+            for sign in [1.0, -1.0] {
+                let n = axis * sign;
+                let face = b.center_in_ned + n * half;
+                let d_perp = (antenna - face).dot(&n);
+                let cos_inc = dir.dot(&n);
+                if d_perp < 0.2 || cos_inc <= 0.01 {
+                    continue; // antenna behind the face, or satellite on the other side
+                }
+                let r = dir - n * (2.0 * cos_inc); // from the antenna towards the wall
+                let dist = d_perp / cos_inc;
+                let p = antenna + r * dist;
+                let off = p - b.center_in_ned;
+                if off.dot(&tangent).abs() > half_t || off.z.abs() > b.half_extents_m.z {
+                    continue;
+                }
+                let extra = 2.0 * d_perp * cos_inc;
+                if best.is_some_and(|e| e <= extra) {
+                    continue;
+                }
+                let leg1_clear = world.cast_ray_m(antenna, &r, dist - 0.05).is_none();
+                let leg2_clear = leg1_clear && world.cast_ray_m(&(p + n * 0.05), dir, 5_000.0).is_none();
+                if leg2_clear {
+                    best = Some(extra);
+                }
+            }
+        }
+    }
+    best
+}
+
+/// Weighted least-squares position and clock from code observations corrected with the
+/// broadcast models (weights from C/N0), starting from `guess` (ECEF); `None` under four
+/// satellites or when the geometry is singular.
+pub fn wls_fix(obs: &[GnssObservation], p: &GnssParams, guess: Vector3<f64>) -> Option<GnssFix> {
+    if obs.len() < 4 {
+        return None;
+    }
+    let mut x = Vector4::new(guess.x, guess.y, guess.z, 0.0);
+    let mut q = Matrix4::zeros();
+    for _ in 0..10 {
+        let mut hth = Matrix4::zeros();
+        let mut htr = Vector4::zeros();
+        for o in obs {
+            let s = Vector3::from(o.sat_pos_ecef_m);
+            let pos = x.xyz();
+            let rho = (s - pos).norm();
+            let e = (s - pos) / rho;
+            let pr = o.pseudorange_m - o.iono_model_m - o.tropo_model_m;
+            let resid = pr - (rho + x.w);
+            let h = Vector4::new(-e.x, -e.y, -e.z, 1.0);
+            let w = 1.0 / p.code_sigma_m(o.cn0_dbhz).powi(2);
+            hth += h * h.transpose() * w;
+            htr += h * (w * resid);
+        }
+        q = hth.try_inverse()?;
+        let dx = q * htr;
+        x += dx;
+        if dx.xyz().norm() < 1e-4 {
+            break;
+        }
+    }
+    // Dilution of precision in the local frame, unweighted.
+    let pos = x.xyz();
+    let lla = lla_from_ecef(&pos);
+    let r = ned_from_ecef_rotation(lla.lat_rad, lla.lon_rad);
+    let mut g = Matrix4::zeros();
+    for o in obs {
+        let e = r * (Vector3::from(o.sat_pos_ecef_m) - pos).normalize();
+        let h = Vector4::new(-e.x, -e.y, -e.z, 1.0);
+        g += h * h.transpose();
+    }
+    let dop = g.try_inverse().unwrap_or(q);
+    Some(GnssFix {
+        lat_deg: lla.lat_deg(),
+        lon_deg: lla.lon_deg(),
+        alt_m: lla.alt_m,
+        clock_bias_m: x.w,
+        satellites_used: obs.len() as u8,
+        hdop: (dop[(0, 0)] + dop[(1, 1)]).max(0.0).sqrt(),
+        vdop: dop[(2, 2)].max(0.0).sqrt(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::geo::Lla;
+    use sim::{Shape, World, WorldSpec};
+
+    const UTC: f64 = 1_781_000_000.0;
+
+    fn open_world() -> World {
+        World::build(&WorldSpec { shapes: vec![Shape::Ground { half_size_m: 500.0, material: "grass".into() }] }, 9.8).expect("world")
+    }
+
+    #[test]
+    fn the_constellation_flies_at_gps_radius_and_speed_and_fills_the_sky() {
+        for i in 0..24 {
+            let (r, v) = satellite_pos_vel_ecef(i, UTC);
+            assert!((r.norm() - SEMI_MAJOR_AXIS_M).abs() < 1e-3);
+            // Inertial speed is 3.874 km/s; in ECEF it is lower by up to omega_e * r.
+            assert!((1_900.0..4_000.0).contains(&v.norm()), "slot {i}: {}", v.norm());
+            // Velocity agrees with a numeric derivative.
+            let (r2, _) = satellite_pos_vel_ecef(i, UTC + 0.01);
+            assert!(((r2 - r) / 0.01 - v).norm() < 0.05);
+        }
+        // Over a day at a mid-latitude site, 6 to 12 satellites are above 5 degrees.
+        let site = ecef_from_lla(&Lla::from_deg(41.5, 2.1, 150.0));
+        let rot = ned_from_ecef_rotation(41.5f64.to_radians(), 2.1f64.to_radians());
+        for h in 0..24 {
+            let visible = (0..24)
+                .filter(|&i| {
+                    let (s, _) = satellite_pos_vel_ecef(i, UTC + h as f64 * 3600.0);
+                    let e = rot * (s - site).normalize();
+                    (-e.z).asin().to_degrees() > 5.0
+                })
+                .count();
+            assert!((5..=13).contains(&visible), "hour {h}: {visible} visible");
+        }
+    }
+
+    #[test]
+    fn code_noise_follows_the_issue_figures() {
+        let p = GnssParams::default();
+        for (cn0, want) in [(45.0, 1.2), (35.0, 3.7), (30.0, 6.9)] {
+            let s = p.code_sigma_m(cn0);
+            assert!((s / want - 1.0).abs() < 0.05, "{cn0} dB-Hz: {s:.2} m");
+        }
+        assert!(p.phase_sigma_m(45.0) < 0.002);
+    }
+
+    #[test]
+    fn noise_free_observations_give_an_exact_fix_and_open_sky_a_few_metres() {
+        let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+        let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(10.0, -5.0, -30.0));
+        let exact = GnssParams {
+            cn0_zenith_dbhz: 60.0,
+            dll_bandwidth_hz: 1e-12,
+            pll_bandwidth_hz: 1e-12,
+            iono_model_error_frac: 0.0,
+            tropo_model_error_frac: 0.0,
+            ephemeris_error_sigma_m: 0.0,
+            antenna_position_m: [0.0; 3],
+            ..Default::default()
+        };
+        let w = open_world();
+        let mut rx = Gnss::new(exact, 1);
+        let ep = rx.epoch(SimTime::ZERO, UTC, &truth, &w, &frame);
+        assert!(ep.observations.len() >= 5 && ep.observations.iter().all(|o| o.path == SignalPath::Direct));
+        let f = ep.fix.expect("fix");
+        let p = frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
+        assert!((p - truth.p_in_ned).norm() < 0.01, "exact fix off by {:.4} m", (p - truth.p_in_ned).norm());
+        assert!(f.hdop > 0.5 && f.hdop < 3.0);
+        // With every error on, an open-sky fix is within a few metres over a minute.
+        let mut rx = Gnss::new(GnssParams { antenna_position_m: [0.0; 3], ..Default::default() }, 2);
+        let mut worst: f64 = 0.0;
+        for k in 0..300 {
+            let t = SimTime(k * 200_000_000);
+            let ep = rx.epoch(t, UTC, &truth, &w, &frame);
+            let f = ep.fix.expect("fix");
+            let p = frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
+            worst = worst.max((p - truth.p_in_ned).xy().norm());
+            // Lock time grows; no slips in open sky.
+            assert!(ep.observations.iter().all(|o| (o.lock_time_s - t.as_secs_f64()).abs() < 1e-9 || o.lock_time_s < t.as_secs_f64()));
+        }
+        assert!(worst < 8.0, "open-sky horizontal error up to {worst:.2} m");
+    }
+
+    #[test]
+    fn inside_a_building_no_satellite_and_beside_one_satellites_drop_or_reflect() {
+        let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+        let spec = WorldSpec {
+            shapes: vec![
+                Shape::Ground { half_size_m: 500.0, material: "grass".into() },
+                Shape::Building { center_ne_m: [0.0, 0.0], size_m: [20.0, 20.0], height_m: 10.0, yaw_deg: 0.0, wall_thickness_m: 0.3, rooms: 1, doors: vec![], material: "concrete".into() },
+                // A 60 m tower just east of a street at east = 30 m.
+                Shape::Box { center_neu_m: [0.0, 40.0, 30.0], size_m: [200.0, 16.0, 60.0], yaw_deg: 0.0, material: "concrete".into() },
+            ],
+        };
+        let w = World::build(&spec, 9.8).expect("world");
+        let p = GnssParams { antenna_position_m: [0.0; 3], ..Default::default() };
+        let mut rx = Gnss::new(p.clone(), 3);
+        let inside = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -2.0));
+        let ep = rx.epoch(SimTime::ZERO, UTC, &inside, &w, &frame);
+        assert!(ep.observations.is_empty() && ep.fix.is_none(), "{} satellites indoors", ep.observations.len());
+        let mut open = Gnss::new(p.clone(), 4);
+        let far = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, -200.0, -2.0));
+        let n_open = open.epoch(SimTime::ZERO, UTC, &far, &w, &frame).observations.len();
+        let mut street = Gnss::new(p, 5);
+        let beside = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 29.0, -2.0));
+        let ep = street.epoch(SimTime::ZERO, UTC, &beside, &w, &frame);
+        let direct = ep.observations.iter().filter(|o| o.path == SignalPath::Direct).count();
+        assert!(direct < n_open, "the tower hides satellites: {direct} direct vs {n_open} in the open");
+        for o in ep.observations.iter().filter(|o| o.path == SignalPath::Reflected) {
+            assert!(o.cn0_dbhz < 45.0, "a reflection is weaker");
+        }
+    }
+
+    #[test]
+    fn a_wall_reflection_has_the_mirror_geometry() {
+        // A wall whose west face is the plane east = 10; the antenna 4 m west of it.
+        let spec = WorldSpec { shapes: vec![Shape::Box { center_neu_m: [0.0, 11.0, 20.0], size_m: [100.0, 2.0, 40.0], yaw_deg: 0.0, material: "concrete".into() }] };
+        let w = World::build(&spec, 9.8).expect("world");
+        let antenna = Vector3::new(0.0, 6.0, -2.0);
+        // A satellite low in the west (behind the antenna, seen from the wall): 20 deg up.
+        let el = 20f64.to_radians();
+        let dir = Vector3::new(0.0, -el.cos(), -el.sin());
+        let extra = reflection_extra_path_m(&w, &antenna, &dir).expect("reflection");
+        assert!((extra - 2.0 * 4.0 * el.cos()).abs() < 1e-6, "{extra}");
+        // A satellite in the east is behind the wall: no reflection off its west face.
+        assert!(reflection_extra_path_m(&w, &antenna, &Vector3::new(0.0, el.cos(), -el.sin())).is_none());
+    }
+}

@@ -114,3 +114,29 @@ fn hall_lasers_see_the_far_wall_ahead_and_the_floor_below() {
     let below = mean_at(&below_scans, 540);
     assert!((below - (3.0 + 0.25 - 0.12)).abs() < 0.15, "down centre beam {below:.2} m");
 }
+
+#[test]
+fn urban_canyon_hides_and_reflects_satellites_then_open_sky_fixes_well() {
+    let (d, checks) = fly("urban_canyon", None, "urban_canyon");
+    assert!(checks.iter().all(|c| c.passed), "{checks:?}");
+    let stats = d.gnss_stats().expect("a receiver");
+    assert_eq!(stats.epochs as u64, d.sensor_samples["gnss"]);
+    // Down in the street (first ~50 s, below 15 m between 40-60 m blocks) the sky is mostly
+    // hidden; over the roofs (75 m) every satellite above the mask is in line of sight.
+    let canyon: Vec<_> = d.gnss.iter().filter(|g| g.t_s > 15.0 && g.t_s < 45.0).collect();
+    let roofs: Vec<_> = d.gnss.iter().filter(|g| g.t_s > 70.0 && g.t_s < 120.0).collect();
+    let mean = |v: &[&scenarios::runner::GnssRow], f: fn(&scenarios::runner::GnssRow) -> f64| {
+        v.iter().map(|g| f(g)).sum::<f64>() / v.len() as f64
+    };
+    let canyon_direct = mean(&canyon, |g| g.direct as f64);
+    let roof_direct = mean(&roofs, |g| g.direct as f64);
+    assert!(canyon_direct < roof_direct - 2.0, "direct satellites: canyon {canyon_direct:.1}, roofs {roof_direct:.1}");
+    assert!(roofs.iter().all(|g| g.direct == g.above_mask && g.fix_error_m.is_some()));
+    assert!(canyon.iter().any(|g| g.tracked > g.direct), "some satellites arrive only by reflection");
+    let canyon_fix = canyon.iter().filter(|g| g.fix_error_m.is_some()).count() as f64 / canyon.len() as f64;
+    assert!(canyon_fix < 0.5, "fix in the canyon {:.0}% of epochs", canyon_fix * 100.0);
+    // Open-sky fixes: a few metres horizontally, as a single-frequency receiver gives.
+    let h: Vec<f64> = roofs.iter().filter_map(|g| g.fix_error_m.map(|e| e.0)).collect();
+    let h_mean = h.iter().sum::<f64>() / h.len() as f64;
+    assert!(h_mean < 5.0, "open-sky horizontal error mean {h_mean:.2} m");
+}

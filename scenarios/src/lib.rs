@@ -21,6 +21,7 @@ pub const SHIPPED: &[(&str, &str)] = &[
     ("hover", include_str!("../hover.toml")),
     ("link_loss", include_str!("../link_loss.toml")),
     ("hall", include_str!("../hall.toml")),
+    ("urban_canyon", include_str!("../urban_canyon.toml")),
     ("gcs_sandbox", include_str!("../gcs_sandbox.toml")),
 ];
 

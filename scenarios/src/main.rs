@@ -45,6 +45,9 @@ enum Cmd {
         /// Scenario to time.
         #[arg(long, default_value = "waypoints")]
         scenario: String,
+        /// Also time each sensor model alone (per call and per simulated second).
+        #[arg(long)]
+        sensors: bool,
     },
 }
 
@@ -105,13 +108,15 @@ fn main() -> ExitCode {
         },
         Cmd::Run(args) => run(args),
         Cmd::Geo => geo(),
-        Cmd::Bench { runs, scenario } => match bench(runs, &scenario) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                ExitCode::from(2)
+        Cmd::Bench { runs, scenario, sensors } => {
+            match bench(runs, &scenario).and_then(|()| if sensors { bench_sensors() } else { Ok(()) }) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(2)
+                }
             }
-        },
+        }
     }
 }
 
@@ -180,6 +185,7 @@ fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> 
     outputs::write_tum(&opts.out_dir, &data)?;
     if opts.plots {
         outputs::write_plots(&opts.out_dir, &data).context("drawing plots")?;
+        outputs::write_gnss_plot(&opts.out_dir, &data).context("drawing the GNSS plot")?;
     }
     print!("{}", outputs::table(&data, &checks, passed));
     Ok(passed)
@@ -265,4 +271,63 @@ fn geo() -> ExitCode {
         }
     }
     ExitCode::SUCCESS
+}
+
+/// Times each sensor model alone in the urban-canyon world, at a street position where the
+/// GNSS receiver sees both blocked and reflected satellites.
+fn bench_sensors() -> anyhow::Result<()> {
+    use msgs::SimTime;
+    use msgs::state::TruthState;
+    use std::time::Instant;
+    let (_, s) = scenarios::load("urban_canyon")?;
+    let world = sim::World::build(&scenarios::build::world_spec(&s, 1), 9.8).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let frame = msgs::geo::LocalFrame::new(scenarios::build::origin(&s));
+    let mut truth = TruthState::at_rest(SimTime::ZERO, nalgebra::Vector3::new(60.0, 0.0, -12.0));
+    truth.specific_force_in_body_mps2 = nalgebra::Vector3::new(0.0, 0.0, -9.8);
+    let time = |name: &str, n: u32, rate_hz: f64, f: &mut dyn FnMut(u32)| {
+        let t0 = Instant::now();
+        for k in 0..n {
+            f(k);
+        }
+        let per_call_us = t0.elapsed().as_secs_f64() / n as f64 * 1e6;
+        println!(
+            "{name:<34} {per_call_us:>9.2} us per call at {rate_hz:>5} Hz: {:>7.3} ms per simulated second",
+            per_call_us * rate_hz / 1000.0
+        );
+    };
+    println!("sensor cost, urban canyon world ({} static boxes):", world.boxes.len());
+    let mut imu = sensors_sim::imu::Imu::new(Default::default(), 1);
+    time("imu (5 physics steps + 1 sample)", 100_000, 200.0, &mut |k| {
+        for _ in 0..5 {
+            imu.accumulate(&truth, 0.001);
+        }
+        std::hint::black_box(imu.sample(SimTime(k as u64 * 5_000_000)));
+    });
+    let mut baro = sensors_sim::baro::Baro::new(Default::default(), 1);
+    time("baro", 100_000, 50.0, &mut |k| {
+        std::hint::black_box(baro.sample(SimTime(k as u64), 52.0));
+    });
+    let mut mag = sensors_sim::mag::Mag::new(Default::default(), 1);
+    time("mag", 100_000, 50.0, &mut |k| {
+        std::hint::black_box(mag.sample(SimTime(k as u64), &truth.ned_from_body));
+    });
+    let mut laser = sensors_sim::laser::Laser::new("forward", Default::default(), 1);
+    time("laser (1081 beams)", 500, 40.0, &mut |k| {
+        std::hint::black_box(laser.scan(SimTime(k as u64), &truth, &world));
+    });
+    let mut gnss = sensors_sim::gnss::Gnss::new(Default::default(), 1);
+    let utc = s.run.utc_start_unix_s as f64;
+    let mut tracked = 0usize;
+    let mut above = 0usize;
+    time("gnss epoch (shadowing + reflections)", 2_000, 5.0, &mut |k| {
+        let ep = gnss.epoch(SimTime(k as u64 * 200_000_000), utc, &truth, &world, &frame);
+        tracked += ep.observations.len();
+        above += ep.satellites_above_mask as usize;
+    });
+    println!(
+        "  (gnss: {:.1} satellites above the mask, {:.1} tracked per epoch)",
+        above as f64 / 2000.0,
+        tracked as f64 / 2000.0
+    );
+    Ok(())
 }

@@ -13,7 +13,7 @@ static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// Writes summary.json.
 pub fn write_summary(dir: &Path, d: &RunData, checks: &[Check], passed: bool) -> anyhow::Result<()> {
-    let v = serde_json::json!({"passed": passed, "checks": checks, "run": d,
+    let v = serde_json::json!({"passed": passed, "checks": checks, "run": d, "gnss": d.gnss_stats(),
         "real_time_factor": if d.wall_time_s > 0.0 { d.sim_time_s / d.wall_time_s } else { 0.0 }});
     let path = dir.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", path.display()))
@@ -124,6 +124,73 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// gnss.png: satellites above the mask, tracked and in line of sight against time (thesis
+/// Fig. 18), and the fix error against time; written only for runs with a receiver.
+pub fn write_gnss_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
+    if d.gnss.is_empty() {
+        return Ok(());
+    }
+    register_font();
+    let path = dir.join("gnss.png");
+    let root = BitMapBackend::new(&path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (top, bottom) = root.split_vertically(350);
+    let tmax = d.gnss.last().map_or(1.0, |g| g.t_s).max(1.0);
+    let smax = d.gnss.iter().map(|g| g.above_mask).max().unwrap_or(1) as f64 + 1.0;
+    let mut chart = ChartBuilder::on(&top)
+        .caption(format!("{}: satellites", d.scenario), ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..tmax, 0.0..smax)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart.configure_mesh().x_desc("time (s)").y_desc("satellites").draw().map_err(|e| anyhow::anyhow!("{e}"))?;
+    for (label, colour, f) in [
+        ("above mask", BLACK, (|g: &crate::runner::GnssRow| g.above_mask) as fn(&crate::runner::GnssRow) -> u8),
+        ("tracked", BLUE, |g: &crate::runner::GnssRow| g.tracked),
+        ("line of sight", GREEN, |g: &crate::runner::GnssRow| g.direct),
+    ] {
+        chart
+            .draw_series(LineSeries::new(d.gnss.iter().map(|g| (g.t_s, f(g) as f64)), colour))
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let emax = d.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| e.0.max(e.1))).fold(1.0, f64::max) * 1.1;
+    let mut chart = ChartBuilder::on(&bottom)
+        .caption(format!("{}: fix error", d.scenario), ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..tmax, 0.0..emax)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart.configure_mesh().x_desc("time (s)").y_desc("m").draw().map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart
+        .draw_series(d.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| Circle::new((g.t_s, e.0), 2, BLUE.filled()))))
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .label("horizontal")
+        .legend(|(x, y)| Circle::new((x + 10, y), 3, BLUE.filled()));
+    chart
+        .draw_series(d.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| Circle::new((g.t_s, e.1), 2, RED.filled()))))
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .label("vertical")
+        .legend(|(x, y)| Circle::new((x + 10, y), 3, RED.filled()));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
 fn bounds(v: &[f64]) -> (f64, f64) {
     let lo = v.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
@@ -144,6 +211,20 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
         "final mode {}  copilot {}  battery used {:.0} mAh  MCAP messages {}",
         d.final_mode, d.copilot_state, d.battery_used_mah, d.mcap_messages
     );
+    if let Some(g) = d.gnss_stats() {
+        let _ = writeln!(
+            s,
+            "gnss: {} epochs, fix in {:.1}%, horizontal error mean {:.2} m, 95% {:.2} m, max {:.2} m; vertical mean {:.2} m; {}-{} satellites tracked",
+            g.epochs,
+            g.fix_fraction * 100.0,
+            g.horizontal_mean_m,
+            g.horizontal_p95_m,
+            g.horizontal_max_m,
+            g.vertical_mean_m,
+            g.tracked_min_max.0,
+            g.tracked_min_max.1
+        );
+    }
     if !d.sensor_samples.is_empty() {
         let list: Vec<String> = d.sensor_samples.iter().map(|(k, v)| format!("{k} {v}")).collect();
         let _ = writeln!(s, "sensor samples: {}", list.join(", "));

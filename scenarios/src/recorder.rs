@@ -215,6 +215,8 @@ fn channel_defs(links: &[&str], sensors: &[&str]) -> Vec<(String, String, Option
             "imu" => ("sartwin.ImuSample", GENERIC_OBJECT.to_string()),
             "baro" => ("sartwin.BaroSample", GENERIC_OBJECT.to_string()),
             "mag" => ("sartwin.MagSample", GENERIC_OBJECT.to_string()),
+            "gnss/raw" => ("sartwin.GnssEpoch", GENERIC_OBJECT.to_string()),
+            "gnss/fix" => ("foxglove.LocationFix", location_fix_schema()),
             _ => ("foxglove.LaserScan", laser_scan_schema()),
         };
         v.push((format!("/{s}"), schema.to_string(), Some(json), "json"));

@@ -132,6 +132,72 @@ pub struct RunData {
     pub interrupted: bool,
     /// Samples produced per sensor (name -> count).
     pub sensor_samples: std::collections::BTreeMap<String, u64>,
+    /// GNSS epochs: (time s, satellites above the mask, tracked, direct, fix error m if any).
+    pub gnss: Vec<GnssRow>,
+}
+
+/// One GNSS epoch as the summary and plots need it.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct GnssRow {
+    /// Time, s.
+    pub t_s: f64,
+    /// Satellites above the elevation mask.
+    pub above_mask: u8,
+    /// Satellites tracked (direct or reflected).
+    pub tracked: u8,
+    /// Satellites in line of sight.
+    pub direct: u8,
+    /// Horizontal and vertical fix error against truth, m, when there is a fix.
+    pub fix_error_m: Option<(f64, f64)>,
+    /// HDOP of the fix.
+    pub hdop: Option<f64>,
+}
+
+/// GNSS statistics over a run.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct GnssStats {
+    /// Epochs.
+    pub epochs: usize,
+    /// Fraction of epochs with a fix.
+    pub fix_fraction: f64,
+    /// Mean horizontal error of the fixes, m.
+    pub horizontal_mean_m: f64,
+    /// 95th percentile of the horizontal error, m.
+    pub horizontal_p95_m: f64,
+    /// Largest horizontal error, m.
+    pub horizontal_max_m: f64,
+    /// Mean vertical error, m.
+    pub vertical_mean_m: f64,
+    /// Fewest and most satellites tracked.
+    pub tracked_min_max: (u8, u8),
+}
+
+impl RunData {
+    /// GNSS statistics, when the run had a receiver.
+    pub fn gnss_stats(&self) -> Option<GnssStats> {
+        if self.gnss.is_empty() {
+            return None;
+        }
+        let mut h: Vec<f64> = self.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| e.0)).collect();
+        let v: Vec<f64> = self.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| e.1)).collect();
+        h.sort_by(|a, b| a.total_cmp(b));
+        let mean = |x: &[f64]| if x.is_empty() { f64::NAN } else { x.iter().sum::<f64>() / x.len() as f64 };
+        Some(GnssStats {
+            epochs: self.gnss.len(),
+            fix_fraction: h.len() as f64 / self.gnss.len() as f64,
+            horizontal_mean_m: mean(&h),
+            horizontal_p95_m: h
+                .get(((h.len() as f64 * 0.95) as usize).min(h.len().saturating_sub(1)))
+                .copied()
+                .unwrap_or(f64::NAN),
+            horizontal_max_m: h.last().copied().unwrap_or(f64::NAN),
+            vertical_mean_m: mean(&v),
+            tracked_min_max: (
+                self.gnss.iter().map(|g| g.tracked).min().unwrap_or(0),
+                self.gnss.iter().map(|g| g.tracked).max().unwrap_or(0),
+            ),
+        })
+    }
 }
 
 fn sensor_names(s: &Scenario) -> Vec<&'static str> {
@@ -144,6 +210,10 @@ fn sensor_names(s: &Scenario) -> Vec<&'static str> {
     }
     if s.sensors.mag.is_some() {
         v.push("mag");
+    }
+    if s.sensors.gnss.is_some() {
+        v.push("gnss/raw");
+        v.push("gnss/fix");
     }
     if s.sensors.laser_forward.is_some() {
         v.push("laser/forward");
@@ -160,6 +230,7 @@ struct Sensors {
     baro: Option<sensors_sim::baro::Baro>,
     mag: Option<sensors_sim::mag::Mag>,
     lasers: Vec<sensors_sim::laser::Laser>,
+    gnss: Option<sensors_sim::gnss::Gnss>,
 }
 
 struct Udp {
@@ -362,12 +433,14 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         gcs_refused_signature: 0,
         interrupted: false,
         sensor_samples: Default::default(),
+        gnss: Vec::new(),
     };
     let mut sensors = Sensors {
         imu: s.sensors.imu.clone().map(|p| sensors_sim::imu::Imu::new(p, stream_seed(seed, "imu"))),
         baro: s.sensors.baro.clone().map(|p| sensors_sim::baro::Baro::new(p, stream_seed(seed, "baro"))),
         mag: s.sensors.mag.clone().map(|p| sensors_sim::mag::Mag::new(p, stream_seed(seed, "mag"))),
         lasers: Vec::new(),
+        gnss: s.sensors.gnss.clone().map(|p| sensors_sim::gnss::Gnss::new(p, stream_seed(seed, "gnss"))),
     };
     if let Some(p) = s.sensors.laser_forward.clone() {
         sensors.lasers.push(sensors_sim::laser::Laser::new("forward", p, stream_seed(seed, "laser/forward")));
@@ -442,6 +515,44 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             *data.sensor_samples.entry("mag".into()).or_default() += 1;
             if let Some(r) = rec.as_mut() {
                 r.write_json("/mag", ns_now, &sample)?;
+            }
+        }
+        if let Some(gnss) = sensors.gnss.as_mut()
+            && gnss.due(t)
+        {
+            let ep = gnss.epoch(t, utc_start_s as f64, &truth, &simu.world, &frame);
+            *data.sensor_samples.entry("gnss".into()).or_default() += 1;
+            let antenna = truth.p_in_ned + truth.ned_from_body * Vector3::from(gnss.params().antenna_position_m);
+            let err = ep.fix.map(|f| {
+                let p = frame.ned_from_lla(&msgs::geo::Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
+                ((p - antenna).xy().norm(), (p.z - antenna.z).abs())
+            });
+            let direct = ep.observations.iter().filter(|o| o.path == msgs::sensors::SignalPath::Direct).count() as u8;
+            data.gnss.push(GnssRow {
+                t_s: t.as_secs_f64(),
+                above_mask: ep.satellites_above_mask,
+                tracked: ep.observations.len() as u8,
+                direct,
+                fix_error_m: err,
+                hdop: ep.fix.map(|f| f.hdop),
+            });
+            if let Some(r) = rec.as_mut() {
+                r.write_json("/gnss/raw", ns_now, &ep)?;
+                if let Some(f) = ep.fix {
+                    // Horizontal variance from HDOP and a 3 m user range error.
+                    let var_h = (f.hdop * 3.0).powi(2) / 2.0;
+                    let var_v = (f.vdop * 3.0).powi(2);
+                    let fix = fox::LocationFix {
+                        timestamp: Stamp::from_ns(ns_now),
+                        frame_id: "gnss",
+                        latitude: f.lat_deg,
+                        longitude: f.lon_deg,
+                        altitude: f.alt_m,
+                        position_covariance: [var_h, 0.0, 0.0, 0.0, var_h, 0.0, 0.0, 0.0, var_v],
+                        position_covariance_type: 1,
+                    };
+                    r.write_json("/gnss/fix", ns_now, &fix)?;
+                }
             }
         }
         for laser in sensors.lasers.iter_mut() {

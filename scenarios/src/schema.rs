@@ -62,6 +62,8 @@ pub struct SensorsSpec {
     pub baro: Option<sensors_sim::baro::BaroParams>,
     /// The magnetometer.
     pub mag: Option<sensors_sim::mag::MagParams>,
+    /// The GNSS receiver (nominal GPS constellation, shadowing by the world).
+    pub gnss: Option<sensors_sim::gnss::GnssParams>,
     /// The forward-horizontal 2D laser (Hokuyo UTM-30LX defaults).
     pub laser_forward: Option<sensors_sim::laser::LaserParams>,
     /// The downward-vertical cross-track 2D laser: the same keys, with the down mount as
@@ -664,6 +666,7 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         ("sensors.baro", s.sensors.baro.as_ref().map(|p| p.validate())),
         ("sensors.mag", s.sensors.mag.as_ref().map(|p| p.validate())),
         ("sensors.laser_forward", s.sensors.laser_forward.as_ref().map(|p| p.validate())),
+        ("sensors.gnss", s.sensors.gnss.as_ref().map(|p| p.validate())),
     ];
     for (table, problems) in sensor_problems {
         for e in problems.unwrap_or_default() {

@@ -21,8 +21,8 @@
 //! subtracts are off by a per-run fraction. Broadcast satellite positions carry a constant
 //! per-satellite ephemeris error.
 
-use crate::{check, gauss3, ConfigError};
-use msgs::geo::{ecef_from_lla, lla_from_ecef, ned_from_ecef_rotation, LocalFrame};
+use crate::{ConfigError, check, gauss3};
+use msgs::geo::{LocalFrame, ecef_from_lla, lla_from_ecef, ned_from_ecef_rotation};
 use msgs::sensors::{GnssEpoch, GnssFix, GnssObservation, SignalPath};
 use msgs::state::TruthState;
 use msgs::{SimDuration, SimTime};
@@ -54,12 +54,30 @@ const GPS_MINUS_UTC_S: f64 = 18.0;
 
 /// The reference slots: (name, RAAN deg, argument of latitude deg) at the almanac epoch.
 pub const SLOTS: [(&str, f64, f64); 24] = [
-    ("A1", 272.847, 268.126), ("A2", 272.847, 161.786), ("A3", 272.847, 11.676), ("A4", 272.847, 41.806),
-    ("B1", 332.847, 80.956), ("B2", 332.847, 173.336), ("B3", 332.847, 309.976), ("B4", 332.847, 204.376),
-    ("C1", 32.847, 111.876), ("C2", 32.847, 11.796), ("C3", 32.847, 339.666), ("C4", 32.847, 241.556),
-    ("D1", 92.847, 135.226), ("D2", 92.847, 265.446), ("D3", 92.847, 35.156), ("D4", 92.847, 167.356),
-    ("E1", 152.847, 197.046), ("E2", 152.847, 302.596), ("E3", 152.847, 66.066), ("E4", 152.847, 333.686),
-    ("F1", 212.847, 238.886), ("F2", 212.847, 345.226), ("F3", 212.847, 105.206), ("F4", 212.847, 135.346),
+    ("A1", 272.847, 268.126),
+    ("A2", 272.847, 161.786),
+    ("A3", 272.847, 11.676),
+    ("A4", 272.847, 41.806),
+    ("B1", 332.847, 80.956),
+    ("B2", 332.847, 173.336),
+    ("B3", 332.847, 309.976),
+    ("B4", 332.847, 204.376),
+    ("C1", 32.847, 111.876),
+    ("C2", 32.847, 11.796),
+    ("C3", 32.847, 339.666),
+    ("C4", 32.847, 241.556),
+    ("D1", 92.847, 135.226),
+    ("D2", 92.847, 265.446),
+    ("D3", 92.847, 35.156),
+    ("D4", 92.847, 167.356),
+    ("E1", 152.847, 197.046),
+    ("E2", 152.847, 302.596),
+    ("E3", 152.847, 66.066),
+    ("E4", 152.847, 333.686),
+    ("F1", 212.847, 238.886),
+    ("F2", 212.847, 345.226),
+    ("F3", 212.847, 105.206),
+    ("F4", 212.847, 135.346),
 ];
 
 /// Position and velocity (ECEF) of slot `i` (0..24) at a Unix time.
@@ -152,10 +170,30 @@ impl GnssParams {
     /// Every out-of-range value.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check("rate_hz", (0.1..=50.0).contains(&self.rate_hz), format!("expected 0.1..50 Hz, got {}", self.rate_hz), &mut e);
-        check("elevation_mask_deg", (0.0..=60.0).contains(&self.elevation_mask_deg), format!("expected 0..60 degrees, got {}", self.elevation_mask_deg), &mut e);
-        check("cn0_zenith_dbhz", self.cn0_zenith_dbhz > self.cn0_horizon_dbhz && self.cn0_zenith_dbhz <= 60.0, "expected horizon < zenith <= 60 dB-Hz", &mut e);
-        check("tracking_threshold_dbhz", (10.0..=45.0).contains(&self.tracking_threshold_dbhz), "expected 10..45 dB-Hz", &mut e);
+        check(
+            "rate_hz",
+            (0.1..=50.0).contains(&self.rate_hz),
+            format!("expected 0.1..50 Hz, got {}", self.rate_hz),
+            &mut e,
+        );
+        check(
+            "elevation_mask_deg",
+            (0.0..=60.0).contains(&self.elevation_mask_deg),
+            format!("expected 0..60 degrees, got {}", self.elevation_mask_deg),
+            &mut e,
+        );
+        check(
+            "cn0_zenith_dbhz",
+            self.cn0_zenith_dbhz > self.cn0_horizon_dbhz && self.cn0_zenith_dbhz <= 60.0,
+            "expected horizon < zenith <= 60 dB-Hz",
+            &mut e,
+        );
+        check(
+            "tracking_threshold_dbhz",
+            (10.0..=45.0).contains(&self.tracking_threshold_dbhz),
+            "expected 10..45 dB-Hz",
+            &mut e,
+        );
         for (k, v) in [
             ("nlos_loss_db", self.nlos_loss_db),
             ("dll_bandwidth_hz", self.dll_bandwidth_hz),
@@ -229,7 +267,19 @@ impl Gnss {
         let tropo_scale = 1.0 + n(&mut rng) * p.tropo_model_error_frac;
         let eph_err = (0..SLOTS.len()).map(|_| gauss3(&mut rng, p.ephemeris_error_sigma_m)).collect();
         let period = SimDuration::from_rate_hz(p.rate_hz);
-        Gnss { p, rng, period, next: SimTime::ZERO, clock_bias_m, clock_drift_mps, iono_scale, tropo_scale, eph_err, locks: BTreeMap::new(), last_fix: None }
+        Gnss {
+            p,
+            rng,
+            period,
+            next: SimTime::ZERO,
+            clock_bias_m,
+            clock_drift_mps,
+            iono_scale,
+            tropo_scale,
+            eph_err,
+            locks: BTreeMap::new(),
+            last_fix: None,
+        }
     }
 
     /// True when an epoch is due.
@@ -243,7 +293,14 @@ impl Gnss {
     }
 
     /// One epoch at `t` (`utc_start_unix_s` is the UTC of sim time zero).
-    pub fn epoch(&mut self, t: SimTime, utc_start_unix_s: f64, truth: &TruthState, world: &sim::World, frame: &LocalFrame) -> GnssEpoch {
+    pub fn epoch(
+        &mut self,
+        t: SimTime,
+        utc_start_unix_s: f64,
+        truth: &TruthState,
+        world: &sim::World,
+        frame: &LocalFrame,
+    ) -> GnssEpoch {
         self.next += self.period;
         let dt = self.period.as_secs_f64();
         let n: f64 = StandardNormal.sample(&mut self.rng);
@@ -278,7 +335,9 @@ impl Gnss {
             let open_cn0 = self.p.cn0_horizon_dbhz + (self.p.cn0_zenith_dbhz - self.p.cn0_horizon_dbhz) * elev.sin();
             let (path, extra_m, cn0) = if !blocked {
                 (SignalPath::Direct, 0.0, open_cn0)
-            } else if let Some(extra) = self.p.reflections.then(|| reflection_extra_path_m(world, &antenna_ned, &dir_world)).flatten() {
+            } else if let Some(extra) =
+                self.p.reflections.then(|| reflection_extra_path_m(world, &antenna_ned, &dir_world)).flatten()
+            {
                 (SignalPath::Reflected, extra, open_cn0 - self.p.nlos_loss_db)
             } else {
                 continue;
@@ -322,7 +381,13 @@ impl Gnss {
         self.locks.retain(|prn, _| tracked.contains(prn));
         let fix = wls_fix(&observations, &self.p, self.last_fix.unwrap_or(ecef_from_lla(&origin)));
         self.last_fix = fix.as_ref().map(|f| ecef_from_lla(&msgs::geo::Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m)));
-        GnssEpoch { time: t, gps_time_s: unix_s - GPS_EPOCH_UNIX_S + GPS_MINUS_UTC_S, satellites_above_mask: above, observations, fix }
+        GnssEpoch {
+            time: t,
+            gps_time_s: unix_s - GPS_EPOCH_UNIX_S + GPS_MINUS_UTC_S,
+            satellites_above_mask: above,
+            observations,
+            fix,
+        }
     }
 }
 
@@ -333,7 +398,10 @@ pub fn reflection_extra_path_m(world: &sim::World, antenna: &Vector3<f64>, dir: 
     let mut best: Option<f64> = None;
     for b in &world.boxes {
         let (s, c) = b.yaw_rad.sin_cos();
-        let axes = [(Vector3::new(c, s, 0.0), b.half_extents_m.x, Vector3::new(-s, c, 0.0), b.half_extents_m.y), (Vector3::new(-s, c, 0.0), b.half_extents_m.y, Vector3::new(c, s, 0.0), b.half_extents_m.x)];
+        let axes = [
+            (Vector3::new(c, s, 0.0), b.half_extents_m.x, Vector3::new(-s, c, 0.0), b.half_extents_m.y),
+            (Vector3::new(-s, c, 0.0), b.half_extents_m.y, Vector3::new(c, s, 0.0), b.half_extents_m.x),
+        ];
         for (axis, half, tangent, half_t) in axes {
             for sign in [1.0, -1.0] {
                 let n = axis * sign;
@@ -427,7 +495,8 @@ mod tests {
     const UTC: f64 = 1_781_000_000.0;
 
     fn open_world() -> World {
-        World::build(&WorldSpec { shapes: vec![Shape::Ground { half_size_m: 500.0, material: "grass".into() }] }, 9.8).expect("world")
+        World::build(&WorldSpec { shapes: vec![Shape::Ground { half_size_m: 500.0, material: "grass".into() }] }, 9.8)
+            .expect("world")
     }
 
     #[test]
@@ -498,7 +567,11 @@ mod tests {
             let p = frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
             worst = worst.max((p - truth.p_in_ned).xy().norm());
             // Lock time grows; no slips in open sky.
-            assert!(ep.observations.iter().all(|o| (o.lock_time_s - t.as_secs_f64()).abs() < 1e-9 || o.lock_time_s < t.as_secs_f64()));
+            assert!(
+                ep.observations
+                    .iter()
+                    .all(|o| (o.lock_time_s - t.as_secs_f64()).abs() < 1e-9 || o.lock_time_s < t.as_secs_f64())
+            );
         }
         assert!(worst < 8.0, "open-sky horizontal error up to {worst:.2} m");
     }
@@ -509,9 +582,23 @@ mod tests {
         let spec = WorldSpec {
             shapes: vec![
                 Shape::Ground { half_size_m: 500.0, material: "grass".into() },
-                Shape::Building { center_ne_m: [0.0, 0.0], size_m: [20.0, 20.0], height_m: 10.0, yaw_deg: 0.0, wall_thickness_m: 0.3, rooms: 1, doors: vec![], material: "concrete".into() },
+                Shape::Building {
+                    center_ne_m: [0.0, 0.0],
+                    size_m: [20.0, 20.0],
+                    height_m: 10.0,
+                    yaw_deg: 0.0,
+                    wall_thickness_m: 0.3,
+                    rooms: 1,
+                    doors: vec![],
+                    material: "concrete".into(),
+                },
                 // A 60 m tower just east of a street at east = 30 m.
-                Shape::Box { center_neu_m: [0.0, 40.0, 30.0], size_m: [200.0, 16.0, 60.0], yaw_deg: 0.0, material: "concrete".into() },
+                Shape::Box {
+                    center_neu_m: [0.0, 40.0, 30.0],
+                    size_m: [200.0, 16.0, 60.0],
+                    yaw_deg: 0.0,
+                    material: "concrete".into(),
+                },
             ],
         };
         let w = World::build(&spec, 9.8).expect("world");
@@ -536,7 +623,14 @@ mod tests {
     #[test]
     fn a_wall_reflection_has_the_mirror_geometry() {
         // A wall whose west face is the plane east = 10; the antenna 4 m west of it.
-        let spec = WorldSpec { shapes: vec![Shape::Box { center_neu_m: [0.0, 11.0, 20.0], size_m: [100.0, 2.0, 40.0], yaw_deg: 0.0, material: "concrete".into() }] };
+        let spec = WorldSpec {
+            shapes: vec![Shape::Box {
+                center_neu_m: [0.0, 11.0, 20.0],
+                size_m: [100.0, 2.0, 40.0],
+                yaw_deg: 0.0,
+                material: "concrete".into(),
+            }],
+        };
         let w = World::build(&spec, 9.8).expect("world");
         let antenna = Vector3::new(0.0, 6.0, -2.0);
         // A satellite low in the west (behind the antenna, seen from the wall): 20 deg up.

@@ -12,6 +12,7 @@ pub mod outputs;
 pub mod recorder;
 pub mod runner;
 pub mod schema;
+pub mod sensing;
 
 use std::path::Path;
 

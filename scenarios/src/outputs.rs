@@ -228,6 +228,10 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
     if !d.sensor_samples.is_empty() {
         let list: Vec<String> = d.sensor_samples.iter().map(|(k, v)| format!("{k} {v}")).collect();
         let _ = writeln!(s, "sensor samples: {}", list.join(", "));
+        if !d.sensor_dropouts.is_empty() {
+            let list: Vec<String> = d.sensor_dropouts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            let _ = writeln!(s, "sensor dropouts (faults): {}", list.join(", "));
+        }
     }
     let _ = writeln!(s, "{:<26} {:<6} {:<52} required", "check", "result", "measured");
     for c in checks {

@@ -130,8 +130,10 @@ pub struct RunData {
     pub gcs_refused_signature: u64,
     /// Stopped early by the user.
     pub interrupted: bool,
-    /// Samples produced per sensor (name -> count).
+    /// Samples delivered per sensor (name -> count).
     pub sensor_samples: std::collections::BTreeMap<String, u64>,
+    /// Samples lost to faults per sensor (unplugged, dropped).
+    pub sensor_dropouts: std::collections::BTreeMap<String, u64>,
     /// GNSS epochs: (time s, satellites above the mask, tracked, direct, fix error m if any).
     pub gnss: Vec<GnssRow>,
 }
@@ -222,15 +224,6 @@ fn sensor_names(s: &Scenario) -> Vec<&'static str> {
         v.push("laser/down");
     }
     v
-}
-
-/// The simulated sensors a scenario switched on.
-struct Sensors {
-    imu: Option<sensors_sim::imu::Imu>,
-    baro: Option<sensors_sim::baro::Baro>,
-    mag: Option<sensors_sim::mag::Mag>,
-    lasers: Vec<sensors_sim::laser::Laser>,
-    gnss: Option<sensors_sim::gnss::Gnss>,
 }
 
 struct Udp {
@@ -433,23 +426,10 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         gcs_refused_signature: 0,
         interrupted: false,
         sensor_samples: Default::default(),
+        sensor_dropouts: Default::default(),
         gnss: Vec::new(),
     };
-    let mut sensors = Sensors {
-        imu: s.sensors.imu.clone().map(|p| sensors_sim::imu::Imu::new(p, stream_seed(seed, "imu"))),
-        baro: s.sensors.baro.clone().map(|p| sensors_sim::baro::Baro::new(p, stream_seed(seed, "baro"))),
-        mag: s.sensors.mag.clone().map(|p| sensors_sim::mag::Mag::new(p, stream_seed(seed, "mag"))),
-        lasers: Vec::new(),
-        gnss: s.sensors.gnss.clone().map(|p| sensors_sim::gnss::Gnss::new(p, stream_seed(seed, "gnss"))),
-    };
-    if let Some(p) = s.sensors.laser_forward.clone() {
-        sensors.lasers.push(sensors_sim::laser::Laser::new("forward", p, stream_seed(seed, "laser/forward")));
-    }
-    if let Some(p) = s.sensors.laser_down_params() {
-        let p = p.map_err(|e| anyhow::anyhow!("sensors.laser_down: {e}"))?;
-        sensors.lasers.push(sensors_sim::laser::Laser::new("down", p, stream_seed(seed, "laser/down")));
-    }
-    let dt_phys_s = simu.dt().as_secs_f64();
+    let mut sensing = crate::sensing::Sensing::new(s, seed, utc_start_s, simu.dt())?;
     let wall0 = Instant::now();
     let bar = make_bar(opts, s.run.duration_s);
     let mut last_bar = Instant::now();
@@ -477,6 +457,12 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                     cpn_down_until = Some(until);
                     "event: companion link lost".to_string()
                 }
+                "sensor_fault" => format!(
+                    "event: {} fault on {} for {}",
+                    e.fault.as_ref().map_or("?".into(), |f| format!("{f:?}")),
+                    e.sensor.as_deref().unwrap_or("?"),
+                    if e.duration_s > 0.0 { format!("{} s", e.duration_s) } else { "the rest of the run".into() }
+                ),
                 _ => {
                     let (n, v) = (e.name.clone().unwrap_or_default(), e.value.unwrap_or(0.0));
                     match ap.params.set(&n, v) {
@@ -487,98 +473,8 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             };
             data.events.push((t.as_secs_f64(), text));
         }
-        // Sensors: the IMU integrates every physics step; each samples at its own rate.
-        let ns_now = log_ns(utc_start_s, t);
-        if let Some(imu) = sensors.imu.as_mut() {
-            imu.accumulate(&truth, dt_phys_s);
-            if imu.due(t) {
-                let sample = imu.sample(t);
-                *data.sensor_samples.entry("imu".into()).or_default() += 1;
-                if let Some(r) = rec.as_mut() {
-                    r.write_json("/imu", ns_now, &sample)?;
-                }
-            }
-        }
-        if let Some(baro) = sensors.baro.as_mut()
-            && baro.due(t)
-        {
-            let sample = baro.sample(t, origin.alt_m - truth.p_in_ned.z);
-            *data.sensor_samples.entry("baro".into()).or_default() += 1;
-            if let Some(r) = rec.as_mut() {
-                r.write_json("/baro", ns_now, &sample)?;
-            }
-        }
-        if let Some(mag) = sensors.mag.as_mut()
-            && mag.due(t)
-        {
-            let sample = mag.sample(t, &truth.ned_from_body);
-            *data.sensor_samples.entry("mag".into()).or_default() += 1;
-            if let Some(r) = rec.as_mut() {
-                r.write_json("/mag", ns_now, &sample)?;
-            }
-        }
-        if let Some(gnss) = sensors.gnss.as_mut()
-            && gnss.due(t)
-        {
-            let ep = gnss.epoch(t, utc_start_s as f64, &truth, &simu.world, &frame);
-            *data.sensor_samples.entry("gnss".into()).or_default() += 1;
-            let antenna = truth.p_in_ned + truth.ned_from_body * Vector3::from(gnss.params().antenna_position_m);
-            let err = ep.fix.map(|f| {
-                let p = frame.ned_from_lla(&msgs::geo::Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
-                ((p - antenna).xy().norm(), (p.z - antenna.z).abs())
-            });
-            let direct = ep.observations.iter().filter(|o| o.path == msgs::sensors::SignalPath::Direct).count() as u8;
-            data.gnss.push(GnssRow {
-                t_s: t.as_secs_f64(),
-                above_mask: ep.satellites_above_mask,
-                tracked: ep.observations.len() as u8,
-                direct,
-                fix_error_m: err,
-                hdop: ep.fix.map(|f| f.hdop),
-            });
-            if let Some(r) = rec.as_mut() {
-                r.write_json("/gnss/raw", ns_now, &ep)?;
-                if let Some(f) = ep.fix {
-                    // Horizontal variance from HDOP and a 3 m user range error.
-                    let var_h = (f.hdop * 3.0).powi(2) / 2.0;
-                    let var_v = (f.vdop * 3.0).powi(2);
-                    let fix = fox::LocationFix {
-                        timestamp: Stamp::from_ns(ns_now),
-                        frame_id: "gnss",
-                        latitude: f.lat_deg,
-                        longitude: f.lon_deg,
-                        altitude: f.alt_m,
-                        position_covariance: [var_h, 0.0, 0.0, 0.0, var_h, 0.0, 0.0, 0.0, var_v],
-                        position_covariance_type: 1,
-                    };
-                    r.write_json("/gnss/fix", ns_now, &fix)?;
-                }
-            }
-        }
-        for laser in sensors.lasers.iter_mut() {
-            if laser.due(t) {
-                let scan = laser.scan(t, &truth, &simu.world);
-                *data.sensor_samples.entry(format!("laser_{}", scan.frame_id)).or_default() += 1;
-                if let Some(r) = rec.as_mut() {
-                    let p = laser.params();
-                    let q = p.body_from_mount();
-                    let msg = fox::LaserScan {
-                        timestamp: Stamp::from_ns(ns_now),
-                        frame_id: "base_link",
-                        pose: fox::Pose {
-                            position: fox::V3 { x: p.position_m[0], y: p.position_m[1], z: p.position_m[2] },
-                            orientation: fox::Q { x: q.i, y: q.j, z: q.k, w: q.w },
-                        },
-                        start_angle: scan.angle_min_rad,
-                        end_angle: scan.angle_min_rad
-                            + scan.angle_increment_rad * (scan.ranges_m.len().max(1) - 1) as f64,
-                        ranges: &scan.ranges_m,
-                        intensities: &[],
-                    };
-                    r.write_json(&format!("/laser/{}", scan.frame_id), ns_now, &msg)?;
-                }
-            }
-        }
+        // Sensors: stepped with the truth, faults applied, due output delivered.
+        sensing.step(t, &truth, &simu.world, &frame, &mut rec, &mut data)?;
         let cpn_down = cpn_down_until.is_some_and(|u| t < u);
         let gcs_down = gcs_down_until.is_some_and(|u| t < u);
 

@@ -421,6 +421,12 @@ pub struct EventSpec {
     /// Parameter value (kind = "param").
     #[serde(default)]
     pub value: Option<f32>,
+    /// Sensor (kind = "sensor_fault"): imu, baro, mag, gnss, laser_forward, laser_down.
+    #[serde(default)]
+    pub sensor: Option<String>,
+    /// The fault (kind = "sensor_fault"), e.g. `{ type = "unplug" }`.
+    #[serde(default)]
+    pub fault: Option<sensors_sim::faults::FaultSpec>,
 }
 
 /// Pass/fail criteria; each present key is one check.
@@ -766,7 +772,33 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
                 }
                 _ => bad(format!("events[{i}]"), "a param event needs name and value".into()),
             },
-            other => bad(format!("events[{i}].kind"), format!("expected \"link_loss\" or \"param\", got \"{other}\"")),
+            "sensor_fault" => match (&e.sensor, &e.fault) {
+                (Some(sensor), Some(f)) => {
+                    if let Err(why) = f.validate(sensor) {
+                        bad(format!("events[{i}].fault"), why);
+                    }
+                    let on = match sensor.as_str() {
+                        "imu" => s.sensors.imu.is_some(),
+                        "baro" => s.sensors.baro.is_some(),
+                        "mag" => s.sensors.mag.is_some(),
+                        "gnss" => s.sensors.gnss.is_some(),
+                        "laser_forward" => s.sensors.laser_forward.is_some(),
+                        "laser_down" => s.sensors.laser_down.is_some(),
+                        _ => true,
+                    };
+                    if !on {
+                        bad(
+                            format!("events[{i}].sensor"),
+                            format!("sensor '{sensor}' is not switched on: add [sensors.{sensor}]"),
+                        );
+                    }
+                }
+                _ => bad(format!("events[{i}]"), "a sensor_fault event needs sensor and fault".into()),
+            },
+            other => bad(
+                format!("events[{i}].kind"),
+                format!("expected \"link_loss\", \"param\" or \"sensor_fault\", got \"{other}\""),
+            ),
         }
     }
     if let Some(f) = &s.expect.failsafe

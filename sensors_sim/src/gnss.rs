@@ -254,6 +254,8 @@ pub struct Gnss {
     eph_err: Vec<Vector3<f64>>,
     locks: BTreeMap<u8, Lock>,
     last_fix: Option<Vector3<f64>>,
+    jamming_db: f64,
+    spoof_offset_ned_m: Vector3<f64>,
 }
 
 impl Gnss {
@@ -279,12 +281,21 @@ impl Gnss {
             eph_err,
             locks: BTreeMap::new(),
             last_fix: None,
+            jamming_db: 0.0,
+            spoof_offset_ned_m: Vector3::zeros(),
         }
     }
 
     /// True when an epoch is due.
     pub fn due(&self, t: SimTime) -> bool {
         t >= self.next
+    }
+
+    /// Interference for the next epoch: C/N0 lost to jamming (dB) and a spoofer's position
+    /// offset (NED, m) that every pseudorange and carrier phase is made consistent with.
+    pub fn set_interference(&mut self, jamming_db: f64, spoof_offset_ned_m: Vector3<f64>) {
+        self.jamming_db = jamming_db.max(0.0);
+        self.spoof_offset_ned_m = spoof_offset_ned_m;
     }
 
     /// Parameters.
@@ -342,7 +353,8 @@ impl Gnss {
             } else {
                 continue;
             };
-            let cn0 = cn0 + 0.5 * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut self.rng);
+            let cn0 = cn0 - self.jamming_db
+                + 0.5 * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut self.rng);
             if cn0 < self.p.tracking_threshold_dbhz {
                 continue;
             }
@@ -356,8 +368,11 @@ impl Gnss {
             let nc: f64 = StandardNormal.sample(&mut self.rng);
             let np: f64 = StandardNormal.sample(&mut self.rng);
             let nd: f64 = StandardNormal.sample(&mut self.rng);
-            let pseudorange_m = range + self.clock_bias_m + iono + tropo + extra_m + nc * self.p.code_sigma_m(cn0);
-            let carrier_m = range + self.clock_bias_m - iono + tropo + extra_m + np * self.p.phase_sigma_m(cn0);
+            // A spoofer replays signals consistent with a receiver moved by the offset.
+            let spoof = -e.dot(&(ned_from_ecef_world.transpose() * self.spoof_offset_ned_m));
+            let pseudorange_m =
+                range + spoof + self.clock_bias_m + iono + tropo + extra_m + nc * self.p.code_sigma_m(cn0);
+            let carrier_m = range + spoof + self.clock_bias_m - iono + tropo + extra_m + np * self.p.phase_sigma_m(cn0);
             let range_rate = e.dot(&(sat_vel - rx_vel_ecef)) + self.clock_drift_mps;
             let az = e_ned.y.atan2(e_ned.x).to_degrees().rem_euclid(360.0);
             let broadcast = sat + self.eph_err[i];

@@ -154,6 +154,10 @@ impl Laser {
     pub fn due(&self, t: SimTime) -> bool {
         t >= self.next
     }
+    /// The scanner's name (its frame id).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
     /// Parameters.
     pub fn params(&self) -> &LaserParams {
         &self.p

@@ -11,6 +11,7 @@
 
 pub mod allan;
 pub mod baro;
+pub mod faults;
 pub mod gnss;
 pub mod imu;
 pub mod laser;

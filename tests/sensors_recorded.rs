@@ -140,3 +140,41 @@ fn urban_canyon_hides_and_reflects_satellites_then_open_sky_fixes_well() {
     let h_mean = h.iter().sum::<f64>() / h.len() as f64;
     assert!(h_mean < 5.0, "open-sky horizontal error mean {h_mean:.2} m");
 }
+
+#[test]
+fn hall_stereo_tracks_wall_features_across_frames() {
+    let (d, _) = fly("hall", None, "hall_stereo");
+    let msgs = mcap_messages(&run_dir("hall_stereo").join("run.mcap"));
+    let frames: Vec<serde_json::Value> =
+        msgs.iter().filter(|m| m.0 == "/stereo").map(|m| serde_json::from_slice(&m.2).expect("json")).collect();
+    assert_eq!(frames.len() as u64, d.sensor_samples["stereo"]);
+    let hold_end = d.events.iter().find(|e| e.1 == "Reached command #3").map(|e| e.0).expect("hold");
+    let in_hold: Vec<&serde_json::Value> = frames
+        .iter()
+        .filter(|f| {
+            let t = f["time"].as_u64().unwrap_or(0) as f64 * 1e-9;
+            t > hold_end - 4.0 && t < hold_end - 0.5
+        })
+        .collect();
+    assert!(in_hold.len() > 60);
+    let ids = |f: &serde_json::Value| -> Vec<u64> {
+        f["features"].as_array().expect("features").iter().filter_map(|x| x["track_id"].as_u64()).collect()
+    };
+    let mut kept = 0.0;
+    for w in in_hold.windows(2) {
+        let (a, b) = (ids(w[0]), ids(w[1]));
+        assert!(b.len() <= 150 && b.len() > 10, "{} features", b.len());
+        kept += b.iter().filter(|id| a.contains(id)).count() as f64 / b.len() as f64;
+    }
+    // Hovering, nearly every feature continues its track; the 2% random loss and the
+    // budget's turnover account for the rest.
+    let kept = kept / (in_hold.len() - 1) as f64;
+    assert!(kept > 0.9, "tracks kept frame to frame {:.1}%", kept * 100.0);
+    // Pixels are inside the 752 x 480 images.
+    for f in &in_hold {
+        for x in f["features"].as_array().expect("features") {
+            let l = field(x, "left_px");
+            assert!((0.0..752.0).contains(&l[0]) && (-2.0..482.0).contains(&l[1]));
+        }
+    }
+}

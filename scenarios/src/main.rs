@@ -315,6 +315,13 @@ fn bench_sensors() -> anyhow::Result<()> {
     time("laser (1081 beams)", 500, 40.0, &mut |k| {
         std::hint::black_box(laser.scan(SimTime(k as u64), &truth, &world));
     });
+    let mut stereo =
+        sensors_sim::stereo::Stereo::new(Default::default(), &sensors_sim::stereo::vi_sensor_calibration(), &world, 1);
+    let mut features = 0usize;
+    time("stereo frame (features, occlusion)", 200, 20.0, &mut |k| {
+        features += stereo.frame(SimTime(k as u64 * 50_000_000), &truth, &world).features.len();
+    });
+    println!("  (stereo: {:.0} features per frame)", features as f64 / 200.0);
     let mut gnss = sensors_sim::gnss::Gnss::new(Default::default(), 1);
     let utc = s.run.utc_start_unix_s as f64;
     let mut tracked = 0usize;

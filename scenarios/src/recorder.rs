@@ -217,6 +217,7 @@ fn channel_defs(links: &[&str], sensors: &[&str]) -> Vec<(String, String, Option
             "mag" => ("sartwin.MagSample", GENERIC_OBJECT.to_string()),
             "gnss/raw" => ("sartwin.GnssEpoch", GENERIC_OBJECT.to_string()),
             "gnss/fix" => ("foxglove.LocationFix", location_fix_schema()),
+            "stereo" => ("sartwin.StereoFeatures", GENERIC_OBJECT.to_string()),
             _ => ("foxglove.LaserScan", laser_scan_schema()),
         };
         v.push((format!("/{s}"), schema.to_string(), Some(json), "json"));

@@ -217,6 +217,9 @@ fn sensor_names(s: &Scenario) -> Vec<&'static str> {
         v.push("gnss/raw");
         v.push("gnss/fix");
     }
+    if s.sensors.stereo.is_some() {
+        v.push("stereo");
+    }
     if s.sensors.laser_forward.is_some() {
         v.push("laser/forward");
     }
@@ -429,7 +432,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         sensor_dropouts: Default::default(),
         gnss: Vec::new(),
     };
-    let mut sensing = crate::sensing::Sensing::new(s, seed, utc_start_s, simu.dt())?;
+    let mut sensing = crate::sensing::Sensing::new(s, seed, utc_start_s, simu.dt(), &simu.world)?;
     let wall0 = Instant::now();
     let bar = make_bar(opts, s.run.duration_s);
     let mut last_bar = Instant::now();

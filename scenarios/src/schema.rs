@@ -64,6 +64,8 @@ pub struct SensorsSpec {
     pub mag: Option<sensors_sim::mag::MagParams>,
     /// The GNSS receiver (nominal GPS constellation, shadowing by the world).
     pub gnss: Option<sensors_sim::gnss::GnssParams>,
+    /// The stereo camera (VI-sensor calibration from `assets/calibration/vi_sensor.toml`).
+    pub stereo: Option<sensors_sim::stereo::StereoParams>,
     /// The forward-horizontal 2D laser (Hokuyo UTM-30LX defaults).
     pub laser_forward: Option<sensors_sim::laser::LaserParams>,
     /// The downward-vertical cross-track 2D laser: the same keys, with the down mount as
@@ -673,6 +675,7 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         ("sensors.mag", s.sensors.mag.as_ref().map(|p| p.validate())),
         ("sensors.laser_forward", s.sensors.laser_forward.as_ref().map(|p| p.validate())),
         ("sensors.gnss", s.sensors.gnss.as_ref().map(|p| p.validate())),
+        ("sensors.stereo", s.sensors.stereo.as_ref().map(|p| p.validate())),
     ];
     for (table, problems) in sensor_problems {
         for e in problems.unwrap_or_default() {
@@ -784,6 +787,7 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
                         "gnss" => s.sensors.gnss.is_some(),
                         "laser_forward" => s.sensors.laser_forward.is_some(),
                         "laser_down" => s.sensors.laser_down.is_some(),
+                        "stereo" => s.sensors.stereo.is_some(),
                         _ => true,
                     };
                     if !on {

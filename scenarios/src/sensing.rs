@@ -11,7 +11,7 @@ use crate::recorder::{Recorder, Stamp, fox};
 use crate::runner::{GnssRow, RunData};
 use crate::schema::Scenario;
 use msgs::geo::{Lla, LocalFrame};
-use msgs::sensors::{BaroSample, GnssEpoch, ImuSample, LaserScan, MagSample, SignalPath};
+use msgs::sensors::{BaroSample, GnssEpoch, ImuSample, LaserScan, MagSample, SignalPath, StereoFeatures};
 use msgs::state::TruthState;
 use msgs::{SimDuration, SimTime};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -28,6 +28,7 @@ enum Msg {
     Mag(MagSample),
     Gnss(GnssEpoch),
     Laser(LaserScan),
+    Stereo(StereoFeatures),
 }
 
 impl Msg {
@@ -39,6 +40,7 @@ impl Msg {
             Msg::Mag(s) => s.time = t,
             Msg::Gnss(s) => s.time = t,
             Msg::Laser(s) => s.time = t,
+            Msg::Stereo(s) => s.time = t,
         }
         m
     }
@@ -86,6 +88,7 @@ pub struct Sensing {
     mag: Option<sensors_sim::mag::Mag>,
     gnss: Option<sensors_sim::gnss::Gnss>,
     lasers: Vec<(sensors_sim::laser::Laser, &'static str)>,
+    stereo: Option<sensors_sim::stereo::Stereo>,
     outlets: Vec<Outlet>,
     faults: Vec<ActiveFault>,
     utc_start_s: u64,
@@ -99,7 +102,13 @@ fn outlet_index(outlets: &[Outlet], name: &str) -> usize {
 
 impl Sensing {
     /// The sensors `s` switches on, with their faults.
-    pub fn new(s: &Scenario, seed: u64, utc_start_s: u64, dt_phys: SimDuration) -> anyhow::Result<Sensing> {
+    pub fn new(
+        s: &Scenario,
+        seed: u64,
+        utc_start_s: u64,
+        dt_phys: SimDuration,
+        world: &sim::World,
+    ) -> anyhow::Result<Sensing> {
         let mut outlets = Vec::new();
         let imu = s.sensors.imu.clone().map(|p| {
             outlets.push(Outlet::new("imu", seed));
@@ -131,6 +140,15 @@ impl Sensing {
             outlets.push(Outlet::new("laser_down", seed));
             lasers.push((sensors_sim::laser::Laser::new("down", p, stream_seed(seed, "laser/down")), "laser_down"));
         }
+        let stereo = s.sensors.stereo.clone().map(|p| {
+            outlets.push(Outlet::new("stereo", seed));
+            sensors_sim::stereo::Stereo::new(
+                p,
+                &sensors_sim::stereo::vi_sensor_calibration(),
+                world,
+                stream_seed(seed, "stereo"),
+            )
+        });
         let faults = s
             .events
             .iter()
@@ -152,6 +170,7 @@ impl Sensing {
             mag,
             gnss,
             lasers,
+            stereo,
             outlets,
             faults,
             utc_start_s,
@@ -279,6 +298,12 @@ impl Sensing {
         for (name, scan) in scans {
             self.offer(name, t, Msg::Laser(scan));
         }
+        if let Some(st) = self.stereo.as_mut()
+            && st.due(t)
+        {
+            let f = st.frame(t, truth, world);
+            self.offer("stereo", t, Msg::Stereo(f));
+        }
         self.deliver(t, truth, frame, rec, data)
     }
 
@@ -330,6 +355,7 @@ impl Sensing {
             Msg::Imu(s) => r.write_json("/imu", ns, s),
             Msg::Baro(s) => r.write_json("/baro", ns, s),
             Msg::Mag(s) => r.write_json("/mag", ns, s),
+            Msg::Stereo(s) => r.write_json("/stereo", ns, s),
             Msg::Gnss(ep) => {
                 r.write_json("/gnss/raw", ns, ep)?;
                 if let Some(f) = ep.fix {

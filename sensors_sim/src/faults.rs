@@ -66,7 +66,7 @@ pub enum FaultSpec {
 }
 
 /// Sensors a fault can name.
-pub const SENSORS: [&str; 6] = ["imu", "baro", "mag", "gnss", "laser_forward", "laser_down"];
+pub const SENSORS: [&str; 7] = ["imu", "baro", "mag", "gnss", "laser_forward", "laser_down", "stereo"];
 
 impl FaultSpec {
     /// Checks the fault's values and that it applies to `sensor`; returns what is wrong.

@@ -16,6 +16,7 @@ pub mod gnss;
 pub mod imu;
 pub mod laser;
 pub mod mag;
+pub mod stereo;
 
 /// A configuration value out of range: which key and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

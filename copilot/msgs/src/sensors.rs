@@ -167,3 +167,23 @@ pub struct GnssEpoch {
     /// The fix, when 4 or more satellites are tracked.
     pub fix: Option<GnssFix>,
 }
+
+/// One stereo feature: a landmark tracked in both images.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StereoFeature {
+    /// Track id: the same while the feature is tracked without a break.
+    pub track_id: u64,
+    /// Left (cam0) pixel, [u, v].
+    pub left_px: [f64; 2],
+    /// Right (cam1) pixel, [u, v].
+    pub right_px: [f64; 2],
+}
+
+/// The features of one stereo frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StereoFeatures {
+    /// When.
+    pub time: SimTime,
+    /// Tracked features (at most the budget).
+    pub features: Vec<StereoFeature>,
+}

@@ -1,0 +1,485 @@
+//! Feature-level stereo camera (the VI-sensor pair, thesis 2.3.2.3, calibration in
+//! `assets/calibration/vi_sensor.toml`), simulated the way estimator simulators do it:
+//! persistent landmarks seeded on the world's surfaces; each frame projects the visible
+//! ones into both cameras with occlusion checks (a ray cast from each camera centre),
+//! pixel noise, a feature budget, persistent track ids and realistic track loss.
+//!
+//! Landmarks: on the ground, generated lazily per 10 m cell from the cell's own seed (so
+//! an endless field costs nothing until seen), at `ground_density_per_m2`; on every face
+//! of every static box (walls, roofs), at `wall_density_per_m2`, generated at start.
+//! Tracks: a landmark keeps its track id while it stays in both images every frame; a
+//! frame out of view, an occlusion or a random loss (`track_loss_probability`) ends the
+//! track, and a later re-detection gets a new id. The budget keeps running tracks first,
+//! then new detections nearest the camera.
+
+use crate::{ConfigError, check};
+use msgs::sensors::{StereoFeature, StereoFeatures};
+use msgs::state::TruthState;
+use msgs::{SimDuration, SimTime};
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet};
+
+/// One camera's calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraCalibration {
+    /// Intrinsic matrix K (rows).
+    pub k: [[f64; 3]; 3],
+    /// Translation of T_cam_imu, m.
+    pub t_cam_imu_m: [f64; 3],
+    /// Rotation of T_cam_imu, quaternion [x, y, z, w].
+    pub q_cam_imu_xyzw: [f64; 4],
+}
+
+/// The stereo rig's calibration (the format of `assets/calibration/vi_sensor.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StereoCalibration {
+    /// Image width, px.
+    pub width_px: u32,
+    /// Image height, px.
+    pub height_px: u32,
+    /// Mount of the VI-sensor IMU frame on the body: roll, pitch, yaw (ZYX), degrees.
+    pub body_from_imu_rpy_deg: [f64; 3],
+    /// Position of the VI-sensor IMU in the body frame, m.
+    pub imu_position_m: [f64; 3],
+    /// Left camera.
+    pub cam0: CameraCalibration,
+    /// Right camera.
+    pub cam1: CameraCalibration,
+}
+
+/// The VI-sensor calibration shipped in `assets/calibration/vi_sensor.toml` (thesis Eq. 2.3-2.4).
+pub fn vi_sensor_calibration() -> StereoCalibration {
+    match toml::from_str(include_str!("../../assets/calibration/vi_sensor.toml")) {
+        Ok(c) => c,
+        Err(e) => panic!("assets/calibration/vi_sensor.toml is part of the build and must parse: {e}"),
+    }
+}
+
+/// Stereo parameters (`[sensors.stereo]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StereoParams {
+    /// Frame rate, Hz.
+    pub rate_hz: f64,
+    /// Most features reported per frame.
+    pub feature_budget: u32,
+    /// Pixel noise standard deviation, px.
+    pub pixel_noise_sigma_px: f64,
+    /// Farthest landmark considered, m.
+    pub max_range_m: f64,
+    /// Landmarks per square metre of ground.
+    pub ground_density_per_m2: f64,
+    /// Landmarks per square metre of wall and roof.
+    pub wall_density_per_m2: f64,
+    /// Chance per frame that a running track is lost, 0..1.
+    pub track_loss_probability: f64,
+}
+
+impl Default for StereoParams {
+    fn default() -> StereoParams {
+        StereoParams {
+            rate_hz: 20.0,
+            feature_budget: 150,
+            pixel_noise_sigma_px: 0.5,
+            max_range_m: 40.0,
+            ground_density_per_m2: 0.3,
+            wall_density_per_m2: 1.0,
+            track_loss_probability: 0.02,
+        }
+    }
+}
+
+impl StereoParams {
+    /// Every out-of-range value.
+    pub fn validate(&self) -> Vec<ConfigError> {
+        let mut e = Vec::new();
+        check(
+            "rate_hz",
+            (1.0..=100.0).contains(&self.rate_hz),
+            format!("expected 1..100 Hz, got {}", self.rate_hz),
+            &mut e,
+        );
+        check(
+            "feature_budget",
+            (1..=2000).contains(&self.feature_budget),
+            format!("expected 1..2000, got {}", self.feature_budget),
+            &mut e,
+        );
+        check("pixel_noise_sigma_px", (0.0..=10.0).contains(&self.pixel_noise_sigma_px), "expected 0..10 px", &mut e);
+        check("max_range_m", self.max_range_m > 0.5 && self.max_range_m <= 200.0, "expected 0.5..200 m", &mut e);
+        check(
+            "ground_density_per_m2",
+            (0.0..=5.0).contains(&self.ground_density_per_m2),
+            "expected 0..5 per m^2",
+            &mut e,
+        );
+        check("wall_density_per_m2", (0.0..=5.0).contains(&self.wall_density_per_m2), "expected 0..5 per m^2", &mut e);
+        check("track_loss_probability", (0.0..=1.0).contains(&self.track_loss_probability), "expected 0..1", &mut e);
+        e
+    }
+}
+
+struct Cam {
+    k: Matrix3<f64>,
+    /// Rotation taking body vectors into the camera frame.
+    cam_from_body: UnitQuaternion<f64>,
+    /// Camera centre in the body frame, m.
+    centre_in_body: Vector3<f64>,
+}
+
+impl Cam {
+    fn project(&self, p_in_cam: &Vector3<f64>) -> Option<[f64; 2]> {
+        if p_in_cam.z < 0.2 {
+            return None;
+        }
+        let u = self.k[(0, 0)] * p_in_cam.x / p_in_cam.z + self.k[(0, 2)];
+        let v = self.k[(1, 1)] * p_in_cam.y / p_in_cam.z + self.k[(1, 2)];
+        Some([u, v])
+    }
+}
+
+const CELL_M: f64 = 10.0;
+
+/// A landmark: id, position (NED), outward normal of its surface.
+type Landmark = (u64, Vector3<f64>, Vector3<f64>);
+/// Landmarks by 10 m cell.
+type LandmarkGrid = BTreeMap<(i64, i64), Vec<Landmark>>;
+/// A landmark seen in both images: id, distance, left and right pixels, position.
+type Candidate = (u64, f64, [f64; 2], [f64; 2], Vector3<f64>);
+
+fn cell_of(p: &Vector3<f64>) -> (i64, i64) {
+    ((p.x / CELL_M).floor() as i64, (p.y / CELL_M).floor() as i64)
+}
+
+/// The stereo camera.
+pub struct Stereo {
+    p: StereoParams,
+    width: f64,
+    height: f64,
+    cams: [Cam; 2],
+    rng: ChaCha8Rng,
+    seed: u64,
+    period: SimDuration,
+    next: SimTime,
+    /// Landmarks by 10 m cell: (id, position NED, outward normal of their surface). Ground
+    /// landmarks get ids from their cell.
+    landmarks: LandmarkGrid,
+    cells: BTreeSet<(i64, i64)>,
+    tracks: BTreeMap<u64, u64>, // landmark id -> track id
+    next_track: u64,
+}
+
+impl Stereo {
+    /// A stereo camera on `world` with its own RNG stream; wall and roof landmarks are
+    /// seeded now, ground landmarks as their cells come into range.
+    pub fn new(p: StereoParams, cal: &StereoCalibration, world: &sim::World, seed: u64) -> Stereo {
+        let [r, pch, y] = cal.body_from_imu_rpy_deg.map(f64::to_radians);
+        let body_from_imu = UnitQuaternion::from_euler_angles(r, pch, y);
+        let imu_pos = Vector3::from(cal.imu_position_m);
+        let cam = |c: &CameraCalibration| {
+            let [qx, qy, qz, qw] = c.q_cam_imu_xyzw;
+            let cam_from_imu = UnitQuaternion::from_quaternion(Quaternion::new(qw, qx, qy, qz));
+            let t = Vector3::from(c.t_cam_imu_m);
+            // Camera centre in the IMU frame: p_cam = R p_imu + t = 0.
+            let centre_in_imu = -(cam_from_imu.inverse() * t);
+            Cam {
+                k: Matrix3::from_row_slice(&c.k.concat()),
+                cam_from_body: cam_from_imu * body_from_imu.inverse(),
+                centre_in_body: imu_pos + body_from_imu * centre_in_imu,
+            }
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut landmarks = LandmarkGrid::new();
+        // Walls and roofs: every face of every box except the ground slabs.
+        let mut next_id: u64 = 1 << 62;
+        for b in world.boxes.iter().filter(|b| b.half_extents_m.z < 0.999 || b.center_in_ned.z < 0.999) {
+            let (s, c) = b.yaw_rad.sin_cos();
+            let ax = [Vector3::new(c, s, 0.0), Vector3::new(-s, c, 0.0), Vector3::new(0.0, 0.0, 1.0)];
+            let h = b.half_extents_m;
+            let he = [h.x, h.y, h.z];
+            for f in 0..3 {
+                let (u, v) = ((f + 1) % 3, (f + 2) % 3);
+                let area = 4.0 * he[u] * he[v];
+                let n = ((area * p.wall_density_per_m2).round() as usize).min(20_000);
+                for sign in [1.0, -1.0] {
+                    for _ in 0..n {
+                        let a = (rng.random::<f64>() * 2.0 - 1.0) * he[u];
+                        let bb = (rng.random::<f64>() * 2.0 - 1.0) * he[v];
+                        // Just outside the face so the occlusion ray reaches it.
+                        let normal = ax[f] * sign;
+                        let pt = b.center_in_ned + normal * (he[f] + 0.01) + ax[u] * a + ax[v] * bb;
+                        landmarks.entry(cell_of(&pt)).or_default().push((next_id, pt, normal));
+                        next_id += 1;
+                    }
+                }
+            }
+        }
+        let period = SimDuration::from_rate_hz(p.rate_hz);
+        Stereo {
+            width: cal.width_px as f64,
+            height: cal.height_px as f64,
+            cams: [cam(&cal.cam0), cam(&cal.cam1)],
+            p,
+            rng,
+            seed,
+            period,
+            next: SimTime::ZERO,
+            landmarks,
+            cells: BTreeSet::new(),
+            tracks: BTreeMap::new(),
+            next_track: 1,
+        }
+    }
+
+    /// The baseline between the camera centres, m.
+    pub fn baseline_m(&self) -> f64 {
+        (self.cams[1].centre_in_body - self.cams[0].centre_in_body).norm()
+    }
+
+    /// True when a frame is due.
+    pub fn due(&self, t: SimTime) -> bool {
+        t >= self.next
+    }
+
+    fn ensure_ground_cells(&mut self, world: &sim::World, centre: &Vector3<f64>) {
+        let r = self.p.max_range_m;
+        let (i0, i1) = (((centre.x - r) / CELL_M).floor() as i64, ((centre.x + r) / CELL_M).floor() as i64);
+        let (j0, j1) = (((centre.y - r) / CELL_M).floor() as i64, ((centre.y + r) / CELL_M).floor() as i64);
+        for i in i0..=i1 {
+            for j in j0..=j1 {
+                if !self.cells.insert((i, j)) {
+                    continue;
+                }
+                let cell_seed = self.seed
+                    ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                    ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+                let mut rng = ChaCha8Rng::seed_from_u64(cell_seed);
+                let n = (CELL_M * CELL_M * self.p.ground_density_per_m2).round() as u64;
+                for k in 0..n {
+                    let north = (i as f64 + rng.random::<f64>()) * CELL_M;
+                    let east = (j as f64 + rng.random::<f64>()) * CELL_M;
+                    // On the ground or terrain, also under roofs (floors are textured too);
+                    // nothing where there is no ground (water, void).
+                    let ground_up = world.terrain.as_ref().map_or(0.0, |t| t.height_m(north, east));
+                    if let Some(up) = world.surface_height_m(north, east, ground_up + 0.5)
+                        && (up - ground_up).abs() < 0.3
+                    {
+                        let id = ((i as u64 & 0xFFFFF) << 40) | ((j as u64 & 0xFFFFF) << 20) | k;
+                        let pt = Vector3::new(north, east, -up - 0.01);
+                        self.landmarks.entry(cell_of(&pt)).or_default().push((id, pt, -Vector3::z()));
+                    }
+                }
+            }
+        }
+    }
+
+    /// One frame at `t` from the vehicle's truth.
+    pub fn frame(&mut self, t: SimTime, truth: &TruthState, world: &sim::World) -> StereoFeatures {
+        self.next += self.period;
+        self.ensure_ground_cells(world, &truth.p_in_ned);
+        let q = truth.ned_from_body;
+        let centres: Vec<Vector3<f64>> = self.cams.iter().map(|c| truth.p_in_ned + q * c.centre_in_body).collect();
+        let r2 = self.p.max_range_m * self.p.max_range_m;
+        let forward = q * (self.cams[0].cam_from_body.inverse() * Vector3::z());
+        let mut visible: Vec<Candidate> = Vec::new();
+        let r = self.p.max_range_m;
+        let c = centres[0];
+        let (i0, i1) = (((c.x - r) / CELL_M).floor() as i64, ((c.x + r) / CELL_M).floor() as i64);
+        let (j0, j1) = (((c.y - r) / CELL_M).floor() as i64, ((c.y + r) / CELL_M).floor() as i64);
+        let near = (i0..=i1)
+            .flat_map(|i| (j0..=j1).map(move |j| (i, j)))
+            .filter_map(|cell| self.landmarks.get(&cell))
+            .flatten();
+        for &(id, lm, normal) in near {
+            let d0 = lm - centres[0];
+            // Too far, behind the camera, or on a face turned away from it.
+            if d0.dot(&forward) <= 0.2 || d0.norm_squared() > r2 || d0.dot(&normal) >= 0.0 {
+                continue;
+            }
+            let mut px = [[0.0; 2]; 2];
+            let mut ok = true;
+            for (k, cam) in self.cams.iter().enumerate() {
+                let d = lm - centres[k];
+                let p_cam = cam.cam_from_body * (q.inverse() * d);
+                match cam.project(&p_cam) {
+                    Some(uv) if uv[0] >= 0.0 && uv[0] < self.width && uv[1] >= 0.0 && uv[1] < self.height => px[k] = uv,
+                    _ => {
+                        ok = false;
+                        break;
+                    }
+                }
+            }
+            if ok {
+                visible.push((id, d0.norm(), px[0], px[1], lm));
+            }
+        }
+        // Running tracks first, then the nearest new detections, within the budget; each
+        // candidate must pass the occlusion check from both cameras.
+        visible.sort_by(|a, b| {
+            (!self.tracks.contains_key(&a.0))
+                .cmp(&!self.tracks.contains_key(&b.0))
+                .then(a.1.total_cmp(&b.1))
+                .then(a.0.cmp(&b.0))
+        });
+        let mut features = Vec::new();
+        let mut seen = BTreeMap::new();
+        for (id, _, l, r, lm) in visible {
+            if features.len() >= self.p.feature_budget as usize {
+                break;
+            }
+            let clear = centres.iter().all(|c| {
+                let d = lm - c;
+                let n = d.norm();
+                world.cast_ray_m(c, &(d / n), n - 0.02).is_none()
+            });
+            if !clear {
+                continue;
+            }
+            let running = self.tracks.get(&id).copied();
+            let lost = running.is_some() && self.rng.random::<f64>() < self.p.track_loss_probability;
+            let track_id = match running {
+                Some(tid) if !lost => tid,
+                _ => {
+                    self.next_track += 1;
+                    self.next_track - 1
+                }
+            };
+            let s = self.p.pixel_noise_sigma_px;
+            let mut noisy = |uv: [f64; 2]| {
+                let (a, b): (f64, f64) = (StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
+                [uv[0] + a * s, uv[1] + b * s]
+            };
+            features.push(StereoFeature { track_id, left_px: noisy(l), right_px: noisy(r) });
+            seen.insert(id, track_id);
+        }
+        // Tracks not seen this frame are over.
+        self.tracks = seen;
+        StereoFeatures { time: t, features }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sim::{Shape, World, WorldSpec};
+
+    fn calibration() -> StereoCalibration {
+        vi_sensor_calibration()
+    }
+
+    #[test]
+    fn the_thesis_calibration_gives_an_11_cm_baseline_looking_forward() {
+        let w = World::build(&WorldSpec::default(), 9.8).expect("world");
+        let s = Stereo::new(StereoParams::default(), &calibration(), &w, 1);
+        assert!((s.baseline_m() - 0.108).abs() < 0.002, "baseline {}", s.baseline_m());
+        // The optical axis (camera z) is body forward, image right is body right.
+        let fwd = s.cams[0].cam_from_body.inverse() * Vector3::z();
+        let right = s.cams[0].cam_from_body.inverse() * Vector3::x();
+        assert!(fwd.x > 0.99 && right.y > 0.99, "{fwd:?} {right:?}");
+        // cam1 is to the right of cam0.
+        assert!(s.cams[1].centre_in_body.y > s.cams[0].centre_in_body.y);
+    }
+
+    #[test]
+    fn a_wall_ahead_gives_features_with_the_disparity_of_its_distance_and_tracks_persist() {
+        // A wall 10 m ahead (north face at 10 m), vehicle at 3 m, facing north.
+        let spec = WorldSpec {
+            shapes: vec![
+                Shape::Ground { half_size_m: 200.0, material: "grass".into() },
+                Shape::Box {
+                    center_neu_m: [11.0, 0.0, 10.0],
+                    size_m: [2.0, 40.0, 20.0],
+                    yaw_deg: 0.0,
+                    material: "concrete".into(),
+                },
+            ],
+        };
+        let w = World::build(&spec, 9.8).expect("world");
+        let p = StereoParams {
+            pixel_noise_sigma_px: 0.0,
+            track_loss_probability: 0.0,
+            ground_density_per_m2: 0.0,
+            wall_density_per_m2: 2.0,
+            ..Default::default()
+        };
+        let mut s = Stereo::new(p, &calibration(), &w, 2);
+        let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -3.0));
+        let f1 = s.frame(SimTime::ZERO, &truth, &w);
+        // About 130 m^2 of wall in view at 2 per m^2: the 150-feature budget is full.
+        assert_eq!(f1.features.len(), 150);
+        // With an ideal rectified rig (same K, same rotation, 10.8 cm baseline) every
+        // feature's disparity gives the wall's depth exactly: Z = f b / (u_left - u_right).
+        let mut ideal = calibration();
+        let q = [0.0, 0.0, -std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2];
+        ideal.cam1.k = ideal.cam0.k;
+        ideal.cam0.q_cam_imu_xyzw = q;
+        ideal.cam1.q_cam_imu_xyzw = q;
+        // Centres at imu y = -0.054 (left) and +0.054: t = -R c, and R maps imu y to camera x
+        // (as in the thesis' values: cam0's t_x is positive, cam1's negative).
+        ideal.cam0.t_cam_imu_m = [0.054, 0.0, 0.0];
+        ideal.cam1.t_cam_imu_m = [-0.054, 0.0, 0.0];
+        let p_ideal = StereoParams {
+            pixel_noise_sigma_px: 0.0,
+            ground_density_per_m2: 0.0,
+            wall_density_per_m2: 2.0,
+            ..Default::default()
+        };
+        let mut rect = Stereo::new(p_ideal, &ideal, &w, 2);
+        assert!((rect.baseline_m() - 0.108).abs() < 1e-9);
+        let z = 10.0 - 0.01 - rect.cams[0].centre_in_body.x;
+        for f in rect.frame(SimTime::ZERO, &truth, &w).features {
+            let depth = 467.27 * 0.108 / (f.left_px[0] - f.right_px[0]);
+            assert!((depth / z - 1.0).abs() < 1e-6, "depth {depth:.3} m vs {z:.3} m");
+            assert!((f.left_px[1] - f.right_px[1]).abs() < 1e-9, "rectified rows");
+        }
+        // The next frame keeps the same track ids (no loss configured).
+        let f2 = s.frame(SimTime(50_000_000), &truth, &w);
+        let ids1: BTreeSet<u64> = f1.features.iter().map(|f| f.track_id).collect();
+        let kept = f2.features.iter().filter(|f| ids1.contains(&f.track_id)).count();
+        assert_eq!(kept, f2.features.len());
+        // Turn around: the wall is behind, its tracks end; a later look gives new ids.
+        let mut away = truth;
+        away.ned_from_body = UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI);
+        let f3 = s.frame(SimTime(100_000_000), &away, &w);
+        assert!(f3.features.iter().all(|f| !ids1.contains(&f.track_id)));
+        let f4 = s.frame(SimTime(150_000_000), &truth, &w);
+        assert!(!f4.features.is_empty() && f4.features.iter().all(|f| !ids1.contains(&f.track_id)));
+    }
+
+    #[test]
+    fn a_wall_hides_the_landmarks_behind_it() {
+        // Ground landmarks ahead, and a wall between the camera and most of them.
+        let spec = WorldSpec {
+            shapes: vec![
+                Shape::Ground { half_size_m: 200.0, material: "grass".into() },
+                Shape::Box {
+                    center_neu_m: [6.0, 0.0, 5.0],
+                    size_m: [0.5, 60.0, 10.0],
+                    yaw_deg: 0.0,
+                    material: "concrete".into(),
+                },
+            ],
+        };
+        let w = World::build(&spec, 9.8).expect("world");
+        let p = StereoParams {
+            wall_density_per_m2: 0.0,
+            ground_density_per_m2: 1.0,
+            feature_budget: 2000,
+            ..Default::default()
+        };
+        let mut s = Stereo::new(p, &calibration(), &w, 3);
+        let mut truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -2.0));
+        truth.ned_from_body = UnitQuaternion::from_euler_angles(0.0, -20f64.to_radians(), 0.0); // look down a little
+        let f = s.frame(SimTime::ZERO, &truth, &w);
+        assert!(!f.features.is_empty());
+        let n_before =
+            s.landmarks.values().flatten().filter(|(_, l, _)| l.x < 5.75 && l.x > 0.0 && l.y.abs() < 10.0).count();
+        assert!(f.features.len() <= n_before, "{} features, {} landmarks before the wall", f.features.len(), n_before);
+    }
+}

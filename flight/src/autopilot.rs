@@ -216,6 +216,16 @@ impl Autopilot {
         self.links.get_mut(link).map(|l| l.take_out()).unwrap_or_default()
     }
 
+    /// Feeds a sensor input to the estimator (the autopilot's own IMU, baro, mag, GNSS).
+    pub fn feed_estimator(&mut self, input: crate::ekf::EstimatorInput<'_>) {
+        self.estimator.feed(input);
+    }
+
+    /// The latest state estimate the controllers used.
+    pub fn nav(&self) -> Option<NavSolution> {
+        self.nav
+    }
+
     /// Link counters.
     pub fn link_stats(&self, link: LinkId) -> Option<crate::link::LinkStats> {
         self.links.get(link).map(|l| l.stats)
@@ -465,6 +475,15 @@ impl Autopilot {
             }
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(t) if self.for_us(t.target_system) => {
                 self.position_target_global(t)
+            }
+            MavMessage::VISION_POSITION_ESTIMATE(v) => {
+                // An external position in the local (EKF origin) NED frame, passed to the
+                // estimator (the truth-based one ignores it; the EKF uses it). covariance[0]
+                // is the x variance when given, else 10 cm is assumed.
+                let var = v.covariance[0];
+                let sigma_m = if var.is_finite() && var > 0.0 { (var as f64).sqrt() } else { 0.1 };
+                let p_in_ned = Vector3::new(v.x as f64, v.y as f64, v.z as f64);
+                self.estimator.feed(crate::ekf::EstimatorInput::Vision { p_in_ned, sigma_m });
             }
             MavMessage::RC_CHANNELS_OVERRIDE(r) if self.for_us(r.target_system) => {
                 let raw = [r.chan1_raw, r.chan2_raw, r.chan3_raw, r.chan4_raw];
@@ -1174,8 +1193,9 @@ impl Autopilot {
         if self.params.at(id::WP_YAW_BEHAVIOR) < 0.5 {
             return;
         }
+        // Far enough that estimate noise cannot swing the bearing around.
         let d = target - nav.p_in_ned;
-        if d.x.hypot(d.y) > 2.0 {
+        if d.x.hypot(d.y) > 5.0 {
             self.yaw_target = d.y.atan2(d.x);
         }
     }
@@ -1604,7 +1624,12 @@ impl Autopilot {
                 (self.pos_to_vel(nav, &t, max_xy), false)
             }
             NavCmd::Waypoint { origin, p: t, hold_s, accept_m, arrived } => {
-                self.face(nav, &t);
+                // Face along the leg (a steady heading even when the estimate wanders near
+                // the waypoint); a leg shorter than 2 m keeps the heading.
+                let leg = t - origin;
+                if self.params.at(id::WP_YAW_BEHAVIOR) >= 0.5 && leg.xy().norm() > 2.0 && arrived.is_none() {
+                    self.yaw_target = leg.y.atan2(leg.x);
+                }
                 self.hold_p = t;
                 let d = (t - nav.p_in_ned).norm();
                 match arrived {
@@ -1626,7 +1651,9 @@ impl Autopilot {
                 (v, false)
             }
             NavCmd::LoiterTime { p: t, time_s, arrived } => {
-                self.face(nav, &t);
+                if arrived.is_none() {
+                    self.face(nav, &t);
+                }
                 self.hold_p = t;
                 let d = (t - nav.p_in_ned).norm();
                 match arrived {

@@ -40,8 +40,11 @@ pub struct NavSolution {
 
 /// A source of the autopilot's state estimate.
 pub trait StateEstimator: Send {
-    /// Produces the estimate for the latest truth.
+    /// Produces the estimate for the latest truth (a real estimator ignores the truth and
+    /// answers from what it was fed).
     fn update(&mut self, truth: &TruthState) -> NavSolution;
+    /// Takes a sensor input (the truth-based estimator needs none).
+    fn feed(&mut self, _input: crate::ekf::EstimatorInput<'_>) {}
     /// A short name for logs.
     fn name(&self) -> &'static str;
 }

@@ -14,12 +14,14 @@
 
 pub mod autopilot;
 pub mod control;
+pub mod ekf;
 pub mod estimator;
 pub mod link;
 pub mod mission;
 pub mod params;
 
 pub use autopilot::{Autopilot, AutopilotConfig, AutopilotEvent, AutopilotStatus, LinkId};
+pub use ekf::{Ekf, EkfParams, EstimatorInput};
 pub use estimator::{ErrorModel, NavSolution, StateEstimator, TruthWithErrors};
 pub use link::LinkConfig;
 pub use params::Params;

@@ -199,6 +199,7 @@ pub struct Recorder {
 fn channel_defs(links: &[&str], sensors: &[&str]) -> Vec<(String, String, Option<String>, &'static str)> {
     let mut v = vec![
         ("/truth/pose".to_string(), "foxglove.PoseInFrame".to_string(), Some(pose_in_frame_schema()), "json"),
+        ("/autopilot/pose".to_string(), "foxglove.PoseInFrame".to_string(), Some(pose_in_frame_schema()), "json"),
         ("/tf".to_string(), "foxglove.FrameTransforms".to_string(), Some(frame_transforms_schema()), "json"),
         ("/truth/fix".to_string(), "foxglove.LocationFix".to_string(), Some(location_fix_schema()), "json"),
         ("/world".to_string(), "foxglove.SceneUpdate".to_string(), Some(scene_update_schema()), "json"),

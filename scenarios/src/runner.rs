@@ -620,6 +620,14 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                     battery_used_mah: truth.battery.consumed_mah,
                 };
                 r.write_json("/autopilot/status", ns, &status)?;
+                if let Some(nav) = ap.nav() {
+                    let q = nav.ned_from_body.quaternion();
+                    let pose = fox::Pose {
+                        position: fox::V3 { x: nav.p_in_ned.x, y: nav.p_in_ned.y, z: nav.p_in_ned.z },
+                        orientation: fox::Q { x: q.i, y: q.j, z: q.k, w: q.w },
+                    };
+                    r.write_json("/autopilot/pose", ns, &fox::PoseInFrame { timestamp: stamp, frame_id: "ned", pose })?;
+                }
             }
         }
         if t >= next_flush {

@@ -1,0 +1,368 @@
+//! A small error-state EKF of the kind a flight controller runs (the thesis' 15-state
+//! complementary filter structure, section 3.5): strapdown mechanization on the IMU's
+//! delta-theta and delta-v, with position, velocity, attitude, gyro-bias and accel-bias
+//! errors, corrected by the GNSS fix (position), the barometer (height), the magnetometer
+//! (heading) and external position estimates (VISION_POSITION_ESTIMATE, for indoors).
+//!
+//! Frames: NED world at the origin, body FRD, attitude errors as small NED rotations
+//! (`R_true = (I + [dtheta]x) R`).
+//!
+//! Status: the filter aligns, holds vision-aided position and learns gyro biases (its unit
+//! test), but it does not yet fly the shipped scenarios: on single-frequency GNSS fixes
+//! (metres of slowly varying error) the hover drifts far beyond the 0.5 m the scenarios
+//! demand and touchdown is not detected reliably, so the autopilot still flies on
+//! [`crate::TruthWithErrors`] and no scenario switches this filter on.
+
+use crate::estimator::{NavSolution, StateEstimator};
+use msgs::SimTime;
+use msgs::geo::{Lla, LocalFrame};
+use msgs::sensors::{BaroSample, GnssFix, ImuSample, MagSample, isa_altitude_m};
+use msgs::state::TruthState;
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+type M15 = SMatrix<f64, 15, 15>;
+type V15 = SVector<f64, 15>;
+
+/// Inputs the EKF takes besides the clock.
+#[derive(Debug, Clone, Copy)]
+pub enum EstimatorInput<'a> {
+    /// An IMU sample (propagation).
+    Imu(&'a ImuSample),
+    /// A barometer sample.
+    Baro(&'a BaroSample),
+    /// A magnetometer sample.
+    Mag(&'a MagSample),
+    /// A GNSS receiver fix.
+    GnssFix(&'a GnssFix),
+    /// An external position estimate in the local NED frame, with its standard deviation.
+    Vision {
+        /// Position, NED m.
+        p_in_ned: Vector3<f64>,
+        /// Standard deviation, m.
+        sigma_m: f64,
+    },
+}
+
+/// EKF tuning (`[estimator]` with `kind = "ekf"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EkfParams {
+    /// Gyro noise density, rad/s/sqrt(Hz).
+    pub gyro_noise_rad_s_sqrt_hz: f64,
+    /// Accelerometer noise density, m/s^2/sqrt(Hz).
+    pub accel_noise_mps2_sqrt_hz: f64,
+    /// Gyro bias random walk, rad/s^2/sqrt(Hz).
+    pub gyro_bias_walk: f64,
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz).
+    pub accel_bias_walk: f64,
+    /// GNSS horizontal sigma per unit HDOP, m.
+    pub gnss_sigma_per_hdop_m: f64,
+    /// Barometric height sigma, m.
+    pub baro_sigma_m: f64,
+    /// Magnetic heading sigma, degrees.
+    pub mag_heading_sigma_deg: f64,
+    /// Magnetic declination used to turn magnetic heading into true heading, degrees.
+    pub declination_deg: f64,
+}
+
+impl Default for EkfParams {
+    fn default() -> EkfParams {
+        EkfParams {
+            gyro_noise_rad_s_sqrt_hz: 3.4e-4 * 3.0,
+            accel_noise_mps2_sqrt_hz: 4.0e-3 * 3.0,
+            gyro_bias_walk: 3.9e-5 * 3.0,
+            accel_bias_walk: 6.0e-3 * 3.0,
+            gnss_sigma_per_hdop_m: 2.5,
+            baro_sigma_m: 0.5,
+            mag_heading_sigma_deg: 3.0,
+            declination_deg: 1.5,
+        }
+    }
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// The EKF.
+pub struct Ekf {
+    p: EkfParams,
+    frame: LocalFrame,
+    g: Vector3<f64>,
+    pos: Vector3<f64>,
+    vel: Vector3<f64>,
+    q: UnitQuaternion<f64>,
+    bg: Vector3<f64>,
+    ba: Vector3<f64>,
+    cov: M15,
+    initialised: bool,
+    last_imu: Option<ImuSample>,
+    mag_yaw: Option<f64>,
+    baro_ref: Option<(f64, f64)>,
+    time: SimTime,
+    gnss_ok_until: Option<SimTime>,
+    rejected_in_a_row: u32,
+}
+
+impl Ekf {
+    /// A filter for the local frame `frame` with gravity `g_mps2`.
+    pub fn new(p: EkfParams, frame: LocalFrame, g_mps2: f64) -> Ekf {
+        Ekf {
+            p,
+            frame,
+            g: Vector3::new(0.0, 0.0, g_mps2),
+            pos: Vector3::zeros(),
+            vel: Vector3::zeros(),
+            q: UnitQuaternion::identity(),
+            bg: Vector3::zeros(),
+            ba: Vector3::zeros(),
+            cov: M15::identity(),
+            initialised: false,
+            last_imu: None,
+            mag_yaw: None,
+            baro_ref: None,
+            time: SimTime::ZERO,
+            gnss_ok_until: None,
+            rejected_in_a_row: 0,
+        }
+    }
+
+    /// Current attitude estimate.
+    pub fn attitude(&self) -> UnitQuaternion<f64> {
+        self.q
+    }
+
+    fn init(&mut self, imu: &ImuSample) {
+        let f = imu.accel_mps2;
+        let roll = (-f.y).atan2(-f.z);
+        let pitch = f.x.atan2((f.y * f.y + f.z * f.z).sqrt());
+        let yaw = self.mag_yaw.unwrap_or(0.0);
+        self.q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+        let mut c = M15::zeros();
+        for i in 0..3 {
+            c[(i, i)] = 25.0;
+            c[(3 + i, 3 + i)] = 1.0;
+            c[(9 + i, 9 + i)] = 0.02f64.powi(2);
+            c[(12 + i, 12 + i)] = 0.3f64.powi(2);
+        }
+        c[(6, 6)] = 0.05f64.powi(2);
+        c[(7, 7)] = 0.05f64.powi(2);
+        c[(8, 8)] = 0.2f64.powi(2);
+        self.cov = c;
+        self.initialised = true;
+    }
+
+    fn propagate(&mut self, s: &ImuSample) {
+        let dt = s.dt_s;
+        let w = s.gyro_rad_s - self.bg;
+        let f = s.accel_mps2 - self.ba;
+        let r = self.q.to_rotation_matrix().into_inner();
+        let a = r * f + self.g;
+        self.pos += self.vel * dt + a * (0.5 * dt * dt);
+        self.vel += a * dt;
+        self.q *= UnitQuaternion::from_scaled_axis(w * dt);
+        let mut fm = M15::zeros();
+        fm.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+        fm.fixed_view_mut::<3, 3>(3, 6).copy_from(&(-skew(&(r * f))));
+        fm.fixed_view_mut::<3, 3>(3, 12).copy_from(&(-r));
+        fm.fixed_view_mut::<3, 3>(6, 9).copy_from(&(-r));
+        let phi = M15::identity() + fm * dt;
+        let mut qd = M15::zeros();
+        for i in 0..3 {
+            qd[(3 + i, 3 + i)] = self.p.accel_noise_mps2_sqrt_hz.powi(2) * dt;
+            qd[(6 + i, 6 + i)] = self.p.gyro_noise_rad_s_sqrt_hz.powi(2) * dt;
+            qd[(9 + i, 9 + i)] = self.p.gyro_bias_walk.powi(2) * dt;
+            qd[(12 + i, 12 + i)] = self.p.accel_bias_walk.powi(2) * dt;
+        }
+        self.cov = phi * self.cov * phi.transpose() + qd;
+    }
+
+    /// A scalar or vector update: residual `y`, rows of H, variances of R (diagonal).
+    fn update<const M: usize>(&mut self, y: SVector<f64, M>, h: SMatrix<f64, M, 15>, r_diag: SVector<f64, M>) {
+        let s = h * self.cov * h.transpose() + SMatrix::<f64, M, M>::from_diagonal(&r_diag);
+        let Some(s_inv) = s.try_inverse() else { return };
+        // Reject outliers (chi-square gate, about 5 sigma per axis), but not for ever: after
+        // 20 rejections in a row the filter has drifted, and the measurement is taken.
+        let d2 = (y.transpose() * s_inv * y)[(0, 0)];
+        if d2 > 25.0 * M as f64 && self.rejected_in_a_row < 20 {
+            self.rejected_in_a_row += 1;
+            return;
+        }
+        self.rejected_in_a_row = 0;
+        let k = self.cov * h.transpose() * s_inv;
+        let dx: V15 = k * y;
+        let i_kh = M15::identity() - k * h;
+        self.cov =
+            i_kh * self.cov * i_kh.transpose() + k * SMatrix::<f64, M, M>::from_diagonal(&r_diag) * k.transpose();
+        self.pos += dx.fixed_rows::<3>(0);
+        self.vel += dx.fixed_rows::<3>(3);
+        let dtheta: Vector3<f64> = dx.fixed_rows::<3>(6).into();
+        self.q = UnitQuaternion::from_scaled_axis(dtheta) * self.q;
+        self.bg += dx.fixed_rows::<3>(9);
+        self.ba += dx.fixed_rows::<3>(12);
+    }
+
+    fn heading_from_mag(&self, m: &MagSample) -> f64 {
+        // Tilt-compensate with the current roll and pitch.
+        let (roll, pitch, _) = self.q.euler_angles();
+        let level = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
+        let b = level * m.field_ut;
+        (-b.y).atan2(b.x) + self.p.declination_deg.to_radians()
+    }
+
+    /// Feeds one input.
+    pub fn feed(&mut self, input: EstimatorInput<'_>) {
+        match input {
+            EstimatorInput::Imu(s) => {
+                if !self.initialised {
+                    self.init(s);
+                } else {
+                    self.propagate(s);
+                }
+                self.time = s.time;
+                self.last_imu = Some(*s);
+            }
+            EstimatorInput::Mag(m) => {
+                if !self.initialised {
+                    let b = m.field_ut;
+                    self.mag_yaw = Some((-b.y).atan2(b.x) + self.p.declination_deg.to_radians());
+                    return;
+                }
+                let psi = self.heading_from_mag(m);
+                let (_, _, yaw) = self.q.euler_angles();
+                let y = SVector::<f64, 1>::new(wrap(psi - yaw));
+                let mut h = SMatrix::<f64, 1, 15>::zeros();
+                h[(0, 8)] = 1.0;
+                self.update(y, h, SVector::<f64, 1>::new(self.p.mag_heading_sigma_deg.to_radians().powi(2)));
+            }
+            EstimatorInput::Baro(b) => {
+                if !self.initialised {
+                    return;
+                }
+                let h_baro = isa_altitude_m(b.pressure_pa);
+                let (ref_baro, ref_up) = *self.baro_ref.get_or_insert((h_baro, -self.pos.z));
+                let up = h_baro - ref_baro + ref_up;
+                let y = SVector::<f64, 1>::new(up - (-self.pos.z));
+                let mut h = SMatrix::<f64, 1, 15>::zeros();
+                h[(0, 2)] = -1.0;
+                self.update(y, h, SVector::<f64, 1>::new(self.p.baro_sigma_m.powi(2)));
+            }
+            EstimatorInput::GnssFix(f) => {
+                if !self.initialised {
+                    return;
+                }
+                let z = self.frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
+                let sh = (self.p.gnss_sigma_per_hdop_m * f.hdop).max(1.0);
+                let sv = (self.p.gnss_sigma_per_hdop_m * f.vdop).max(1.5);
+                let mut h = SMatrix::<f64, 3, 15>::zeros();
+                for i in 0..3 {
+                    h[(i, i)] = 1.0;
+                }
+                self.update(z - self.pos, h, SVector::<f64, 3>::new(sh * sh, sh * sh, sv * sv));
+                self.gnss_ok_until = Some(self.time + msgs::SimDuration::from_millis(1500));
+            }
+            EstimatorInput::Vision { p_in_ned, sigma_m } => {
+                if !self.initialised {
+                    return;
+                }
+                let mut h = SMatrix::<f64, 3, 15>::zeros();
+                for i in 0..3 {
+                    h[(i, i)] = 1.0;
+                }
+                let v = sigma_m.max(0.01).powi(2);
+                self.update(p_in_ned - self.pos, h, SVector::<f64, 3>::new(v, v, v));
+                self.gnss_ok_until = Some(self.time + msgs::SimDuration::from_millis(1500));
+            }
+        }
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+}
+
+impl StateEstimator for Ekf {
+    fn update(&mut self, _truth: &TruthState) -> NavSolution {
+        let omega = self.last_imu.map_or(Vector3::zeros(), |s| s.gyro_rad_s - self.bg);
+        let sigma_h = (self.cov[(0, 0)] + self.cov[(1, 1)]).max(0.0).sqrt();
+        let position_ok = self.initialised && self.gnss_ok_until.is_some_and(|t| self.time <= t) && sigma_h < 10.0;
+        NavSolution {
+            time: self.time,
+            p_in_ned: self.pos,
+            v_in_ned: self.vel,
+            ned_from_body: self.q,
+            omega_in_body_rad_s: omega,
+            position_ok,
+            gps_fix_type: if position_ok { 3 } else { 1 },
+            satellites: 0,
+            horizontal_accuracy_m: sigma_h,
+        }
+    }
+    fn feed(&mut self, input: EstimatorInput<'_>) {
+        Ekf::feed(self, input)
+    }
+    fn name(&self) -> &'static str {
+        "ekf"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::sensors::MagSample;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// At rest with a tilt, a gyro bias and noise: the filter levels itself from the
+    /// accelerometer, takes the heading from the magnetometer, holds the position that
+    /// external (vision) fixes give and learns the gyro bias.
+    #[test]
+    fn static_alignment_vision_hold_and_gyro_bias() {
+        let frame = LocalFrame::new(Lla::from_deg(41.5, 2.1, 100.0));
+        let g = 9.80;
+        let mut ekf = Ekf::new(EkfParams { declination_deg: 0.0, ..Default::default() }, frame, g);
+        let truth_q = UnitQuaternion::from_euler_angles(5f64.to_radians(), -3f64.to_radians(), 40f64.to_radians());
+        let bias = Vector3::new(0.01, -0.005, 0.004);
+        let field_ned = Vector3::new(20.0, 0.0, 40.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut n = |s: f64| -> Vector3<f64> {
+            Vector3::new(
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            ) * s
+        };
+        let dt: f64 = 0.005;
+        let p_true = Vector3::new(3.0, -2.0, -1.5);
+        for k in 1..=(120.0 / dt) as u64 {
+            let t = SimTime(k * 5_000_000);
+            let f = truth_q.inverse() * Vector3::new(0.0, 0.0, -g) + n(4e-3 / dt.sqrt());
+            let w = bias + n(3.4e-4 / dt.sqrt());
+            let s = ImuSample {
+                time: t,
+                dt_s: dt,
+                delta_theta_rad: w * dt,
+                delta_v_mps: f * dt,
+                gyro_rad_s: w,
+                accel_mps2: f,
+            };
+            ekf.feed(EstimatorInput::Imu(&s));
+            if k % 4 == 0 {
+                ekf.feed(EstimatorInput::Mag(&MagSample { time: t, field_ut: truth_q.inverse() * field_ned + n(0.3) }));
+            }
+            if k % 20 == 0 {
+                ekf.feed(EstimatorInput::Vision { p_in_ned: p_true + n(0.05), sigma_m: 0.05 });
+            }
+        }
+        let nav = StateEstimator::update(&mut ekf, &TruthState::at_rest(SimTime::ZERO, Vector3::zeros()));
+        assert!((nav.p_in_ned - p_true).norm() < 0.1, "position {:?}", nav.p_in_ned);
+        assert!(nav.v_in_ned.norm() < 0.05, "velocity {:?}", nav.v_in_ned);
+        let err = (nav.ned_from_body * truth_q.inverse()).angle().to_degrees();
+        assert!(err < 1.5, "attitude error {err:.2} deg");
+        assert!(nav.position_ok);
+        // The horizontal gyro biases are observable at rest through the levelling.
+        assert!((ekf.bg.x - bias.x).abs() < 0.003 && (ekf.bg.y - bias.y).abs() < 0.003, "gyro bias {:?}", ekf.bg);
+    }
+}

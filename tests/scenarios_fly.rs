@@ -138,3 +138,36 @@ fn flying_into_a_building_counts_a_collision() {
     let c = checks.iter().find(|c| c.name == "no_collision").expect("check");
     assert!(!c.passed);
 }
+
+#[test]
+fn the_autopilot_flies_the_hover_scenario_on_its_own_ekf() {
+    // [ekf]: the autopilot's estimate comes from the IMU, baro, mag and GNSS fix, not truth.
+    // Accuracy is then what single-frequency GNSS allows (carrier-smoothed): metres, not the
+    // decimetres of the truth-based estimator, so the thresholds here are the measured ones.
+    let src = include_str!("../scenarios/hover.toml")
+        .replace("name = \"hover\"", "name = \"hover_ekf\"")
+        .replace("[sensors.imu]", "[ekf]\n\n[sensors.gnss]\n[sensors.imu]")
+        .replace("alt_within_m = 0.2, pos_within_m = 0.5", "alt_within_m = 0.5, pos_within_m = 3.0");
+    let (d, checks) = fly_inline(&src, "hover_ekf", true);
+    assert_all_pass(&checks);
+    // The controllers flew on the estimate: it differs from truth by the GNSS error.
+    let msgs = sartwin_tests::mcap_messages(&sartwin_tests::run_dir("hover_ekf").join("run.mcap"));
+    let pos = |topic: &str| -> Vec<[f64; 3]> {
+        msgs.iter()
+            .filter(|m| m.0 == topic)
+            .map(|m| {
+                let v: serde_json::Value = serde_json::from_slice(&m.2).expect("json");
+                let p = &v["pose"]["position"];
+                [p["x"].as_f64().unwrap_or(0.0), p["y"].as_f64().unwrap_or(0.0), p["z"].as_f64().unwrap_or(0.0)]
+            })
+            .collect()
+    };
+    let (truth, est) = (pos("/truth/pose"), pos("/autopilot/pose"));
+    // Both are written on the same 50 Hz ticks: samples 1000..2250 are the hover window.
+    assert!(truth.len() == est.len() && truth.len() > 2250);
+    let worst = (1000..2250)
+        .map(|i| ((truth[i][0] - est[i][0]).powi(2) + (truth[i][1] - est[i][1]).powi(2)).sqrt())
+        .fold(0.0, f64::max);
+    assert!(worst > 0.2 && worst < 3.0, "largest horizontal estimate error in the hover {worst:.2} m");
+    assert!(d.finished_at_s.is_some());
+}

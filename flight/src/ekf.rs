@@ -7,11 +7,11 @@
 //! Frames: NED world at the origin, body FRD, attitude errors as small NED rotations
 //! (`R_true = (I + [dtheta]x) R`).
 //!
-//! Status: the filter aligns, holds vision-aided position and learns gyro biases (its unit
-//! test), but it does not yet fly the shipped scenarios: on single-frequency GNSS fixes
-//! (metres of slowly varying error) the hover drifts far beyond the 0.5 m the scenarios
-//! demand and touchdown is not detected reliably, so the autopilot still flies on
-//! [`crate::TruthWithErrors`] and no scenario switches this filter on.
+//! Status: a scenario switches it on with an `[ekf]` table (it then needs the IMU, baro,
+//! mag and GNSS sensors); it flies, holds and lands the hover scenario, but its accuracy is
+//! that of the carrier-smoothed single-frequency GNSS fix (hover within about 2 m of home,
+//! altitude within about 0.2 m), not the decimetres the truth-based estimator gives, so the
+//! shipped scenarios still fly on [`crate::TruthWithErrors`].
 
 use crate::estimator::{NavSolution, StateEstimator};
 use msgs::SimTime;
@@ -73,7 +73,7 @@ impl Default for EkfParams {
             accel_noise_mps2_sqrt_hz: 4.0e-3 * 3.0,
             gyro_bias_walk: 3.9e-5 * 3.0,
             accel_bias_walk: 6.0e-3 * 3.0,
-            gnss_sigma_per_hdop_m: 2.5,
+            gnss_sigma_per_hdop_m: 1.0,
             baro_sigma_m: 0.5,
             mag_heading_sigma_deg: 3.0,
             declination_deg: 1.5,

@@ -343,8 +343,17 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         param_overrides: s.params.iter().map(|(k, v)| (k.clone(), *v)).collect(),
         signing_epoch_ts: signing_epoch,
     };
-    let estimator = TruthWithErrors::new(s.estimator.clone(), stream_seed(seed, "estimator"));
-    let mut ap = Autopilot::new(cfg, Box::new(estimator)).map_err(|e| anyhow::anyhow!("params: {e}"))?;
+    let estimator: Box<dyn flight::StateEstimator> = match &s.ekf {
+        Some(p) => {
+            let mut p = p.clone();
+            if let Some(m) = &s.sensors.mag {
+                p.declination_deg = m.declination_deg;
+            }
+            Box::new(flight::Ekf::new(p, frame, g))
+        }
+        None => Box::new(TruthWithErrors::new(s.estimator.clone(), stream_seed(seed, "estimator"))),
+    };
+    let mut ap = Autopilot::new(cfg, estimator).map_err(|e| anyhow::anyhow!("params: {e}"))?;
     let companion_key = s
         .link
         .sign_key_hex
@@ -499,6 +508,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
                     ap.receive_datagram(l, bytes, t);
                 }
             }
+            sensing.feed_autopilot(&mut ap);
             motors = ap.update(t, &truth);
             let out = ap.take_outgoing(cpn);
             record_frames(&mut rec, "companion", "to_copilot", log_ns(utc_start_s, t), &out)?;

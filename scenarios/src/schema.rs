@@ -28,6 +28,9 @@ pub struct Scenario {
     /// The autopilot's estimate error model.
     #[serde(default)]
     pub estimator: flight::ErrorModel,
+    /// Fly the autopilot on its EKF (fed by the scenario's IMU, baro, mag and GNSS) instead
+    /// of truth plus errors.
+    pub ekf: Option<flight::EkfParams>,
     /// Autopilot parameter overrides (ArduPilot names).
     #[serde(default)]
     pub params: BTreeMap<String, f32>,
@@ -698,6 +701,18 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         }
         Some(Err(why)) => bad("sensors.laser_down".into(), why),
         None => {}
+    }
+    if s.ekf.is_some() {
+        for (name, on) in [
+            ("imu", s.sensors.imu.is_some()),
+            ("baro", s.sensors.baro.is_some()),
+            ("mag", s.sensors.mag.is_some()),
+            ("gnss", s.sensors.gnss.is_some()),
+        ] {
+            if !on {
+                bad("ekf".into(), format!("the EKF needs [sensors.{name}]"));
+            }
+        }
     }
     let l = &s.link;
     if !(0.0..=5000.0).contains(&l.latency_ms) {

@@ -90,6 +90,8 @@ pub struct Sensing {
     lasers: Vec<(sensors_sim::laser::Laser, &'static str)>,
     stereo: Option<sensors_sim::stereo::Stereo>,
     outlets: Vec<Outlet>,
+    /// Delivered since the last [`Sensing::feed_autopilot`], when the autopilot flies on them.
+    for_autopilot: Option<Vec<Msg>>,
     faults: Vec<ActiveFault>,
     utc_start_s: u64,
     origin_alt_m: f64,
@@ -172,6 +174,7 @@ impl Sensing {
             lasers,
             stereo,
             outlets,
+            for_autopilot: s.ekf.is_some().then(Vec::new),
             faults,
             utc_start_s,
             origin_alt_m: s.world.origin.alt_m,
@@ -340,6 +343,9 @@ impl Sensing {
                 if let Some(r) = rec.as_mut() {
                     self.record(r, ns, &msg)?;
                 }
+                if let Some(q) = self.for_autopilot.as_mut() {
+                    q.push(msg);
+                }
             }
         }
         for o in &self.outlets {
@@ -348,6 +354,24 @@ impl Sensing {
             }
         }
         Ok(())
+    }
+
+    /// Feeds what was delivered since the last call to the autopilot's estimator.
+    pub fn feed_autopilot(&mut self, ap: &mut flight::Autopilot) {
+        let Some(q) = self.for_autopilot.as_mut() else { return };
+        for m in q.drain(..) {
+            match &m {
+                Msg::Imu(s) => ap.feed_estimator(flight::EstimatorInput::Imu(s)),
+                Msg::Baro(s) => ap.feed_estimator(flight::EstimatorInput::Baro(s)),
+                Msg::Mag(s) => ap.feed_estimator(flight::EstimatorInput::Mag(s)),
+                Msg::Gnss(ep) => {
+                    if let Some(f) = &ep.fix {
+                        ap.feed_estimator(flight::EstimatorInput::GnssFix(f));
+                    }
+                }
+                _ => {}
+            }
+        }
     }
 
     fn record(&self, r: &mut Recorder, ns: u64, msg: &Msg) -> anyhow::Result<()> {

@@ -19,7 +19,8 @@
 //! clock has a bias and a random-walk drift; the ionosphere (single-layer obliquity) and
 //! troposphere (1/sin mapping) delay the code, and the broadcast models the receiver
 //! subtracts are off by a per-run fraction. Broadcast satellite positions carry a constant
-//! per-satellite ephemeris error.
+//! per-satellite ephemeris error. The fix uses carrier-smoothed pseudoranges (a Hatch
+//! filter over `carrier_smoothing_s`, restarted at every new lock), as receivers do.
 
 use crate::{ConfigError, check, gauss3};
 use msgs::geo::{LocalFrame, ecef_from_lla, lla_from_ecef, ned_from_ecef_rotation};
@@ -139,6 +140,8 @@ pub struct GnssParams {
     pub antenna_position_m: [f64; 3],
     /// Look for wall reflections of blocked satellites (NLOS).
     pub reflections: bool,
+    /// Carrier smoothing (Hatch filter) window of the pseudoranges the fix uses, s (0: off).
+    pub carrier_smoothing_s: f64,
 }
 
 impl Default for GnssParams {
@@ -162,6 +165,7 @@ impl Default for GnssParams {
             ephemeris_error_sigma_m: 0.8,
             antenna_position_m: [0.0, 0.0, -0.2],
             reflections: true,
+            carrier_smoothing_s: 100.0,
         }
     }
 }
@@ -206,6 +210,7 @@ impl GnssParams {
             ("clock_bias_sigma_m", self.clock_bias_sigma_m),
             ("clock_drift_random_walk_mps_sqrt_s", self.clock_drift_random_walk_mps_sqrt_s),
             ("ephemeris_error_sigma_m", self.ephemeris_error_sigma_m),
+            ("carrier_smoothing_s", self.carrier_smoothing_s),
         ] {
             check(k, v.is_finite() && v >= 0.0, format!("expected a finite value >= 0, got {v}"), &mut e);
         }
@@ -239,6 +244,8 @@ pub fn tropo_mapping(elev_rad: f64) -> f64 {
 struct Lock {
     since: SimTime,
     ambiguity_cycles: f64,
+    /// Hatch filter state: (smoothed pseudorange, last carrier phase in m, epochs).
+    smooth: Option<(f64, f64, f64)>,
 }
 
 /// The receiver.
@@ -359,7 +366,7 @@ impl Gnss {
                 continue;
             }
             tracked.push(prn);
-            let lock = self.locks.entry(prn).or_insert_with(|| Lock { since: t, ambiguity_cycles: 0.0 });
+            let lock = self.locks.entry(prn).or_insert_with(|| Lock { since: t, ambiguity_cycles: 0.0, smooth: None });
             if lock.since == t {
                 lock.ambiguity_cycles = (self.rng.random::<f64>() * 2.0e6 - 1.0e6).round();
             }
@@ -373,12 +380,26 @@ impl Gnss {
             let pseudorange_m =
                 range + spoof + self.clock_bias_m + iono + tropo + extra_m + nc * self.p.code_sigma_m(cn0);
             let carrier_m = range + spoof + self.clock_bias_m - iono + tropo + extra_m + np * self.p.phase_sigma_m(cn0);
+            // Hatch filter: average the code with the carrier's change, over up to
+            // carrier_smoothing_s (restarted by a slip, i.e. a new lock).
+            let n_max = (self.p.carrier_smoothing_s * self.p.rate_hz).max(1.0);
+            let carrier_with_amb_m = carrier_m + lock.ambiguity_cycles * lambda;
+            let smoothed = match lock.smooth {
+                Some((prev, prev_carrier, n)) if n_max > 1.0 => {
+                    let n = (n + 1.0).min(n_max);
+                    (pseudorange_m + (n - 1.0) * (prev + carrier_with_amb_m - prev_carrier)) / n
+                }
+                _ => pseudorange_m,
+            };
+            let n_now = lock.smooth.map_or(1.0, |s| (s.2 + 1.0).min(n_max));
+            lock.smooth = Some((smoothed, carrier_with_amb_m, n_now));
             let range_rate = e.dot(&(sat_vel - rx_vel_ecef)) + self.clock_drift_mps;
             let az = e_ned.y.atan2(e_ned.x).to_degrees().rem_euclid(360.0);
             let broadcast = sat + self.eph_err[i];
             observations.push(GnssObservation {
                 prn,
                 pseudorange_m,
+                smoothed_pseudorange_m: smoothed,
                 carrier_phase_cycles: carrier_m / lambda + lock.ambiguity_cycles,
                 doppler_hz: -range_rate / lambda + nd * self.p.doppler_noise_hz,
                 cn0_dbhz: cn0,
@@ -465,7 +486,7 @@ pub fn wls_fix(obs: &[GnssObservation], p: &GnssParams, guess: Vector3<f64>) -> 
             let pos = x.xyz();
             let rho = (s - pos).norm();
             let e = (s - pos) / rho;
-            let pr = o.pseudorange_m - o.iono_model_m - o.tropo_model_m;
+            let pr = o.smoothed_pseudorange_m - o.iono_model_m - o.tropo_model_m;
             let resid = pr - (rho + x.w);
             let h = Vector4::new(-e.x, -e.y, -e.z, 1.0);
             let w = 1.0 / p.code_sigma_m(o.cn0_dbhz).powi(2);

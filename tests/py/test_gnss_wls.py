@@ -33,7 +33,7 @@ def test_fix_matches_gnss_lib_py_wls_to_a_centimetre(sartwin, tmp_path):
                 assert len(obs) < 4
                 continue
             pos = np.array([o["sat_pos_ecef_m"] for o in obs])
-            pr = np.array([[o["pseudorange_m"] - o["iono_model_m"] - o["tropo_model_m"]] for o in obs])
+            pr = np.array([[o["smoothed_pseudorange_m"] - o["iono_model_m"] - o["tropo_model_m"]] for o in obs])
             weights = np.array([[1.0 / code_sigma_m(o["cn0_dbhz"]) ** 2] for o in obs])
             est = wls(start, pos, pr, weights=weights, sv_rx_time=True, tol=1e-9, max_count=50)
             fix = ep["fix"]

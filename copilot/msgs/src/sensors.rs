@@ -110,6 +110,8 @@ pub struct GnssObservation {
     pub prn: u8,
     /// Pseudorange, m.
     pub pseudorange_m: f64,
+    /// Carrier-smoothed (Hatch filter) pseudorange the receiver's fix uses, m.
+    pub smoothed_pseudorange_m: f64,
     /// Carrier phase, cycles (L1), with an integer ambiguity fixed at lock.
     pub carrier_phase_cycles: f64,
     /// Doppler, Hz (positive when approaching).

@@ -186,6 +186,7 @@ fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> 
     if opts.plots {
         outputs::write_plots(&opts.out_dir, &data).context("drawing plots")?;
         outputs::write_gnss_plot(&opts.out_dir, &data).context("drawing the GNSS plot")?;
+        outputs::write_sky_plot(&opts.out_dir, &data).context("drawing the sky plot")?;
     }
     print!("{}", outputs::table(&data, &checks, passed));
     Ok(passed)

@@ -191,6 +191,64 @@ pub fn write_gnss_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// sky.png: where the tracked satellites were (azimuth clockwise from north at the top,
+/// elevation rings at 0, 30 and 60 deg), green in line of sight, orange by reflection.
+pub fn write_sky_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
+    if d.gnss.is_empty() {
+        return Ok(());
+    }
+    register_font();
+    let path = dir.join("sky.png");
+    let root = BitMapBackend::new(&path, (700, 740)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("{}: sky plot of tracked satellites", d.scenario), ("sans-serif", 20))
+        .margin(20)
+        .build_cartesian_2d(-95.0..95.0, -95.0..95.0)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let grey = RGBColor(180, 180, 180);
+    for el in [0.0f64, 30.0, 60.0] {
+        let r = 90.0 - el;
+        let ring: Vec<(f64, f64)> = (0..=72)
+            .map(|k| {
+                let a = (k as f64 * 5.0).to_radians();
+                (r * a.sin(), r * a.cos())
+            })
+            .collect();
+        chart.draw_series(std::iter::once(PathElement::new(ring, grey))).map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    chart
+        .draw_series(["N", "E", "S", "W"].iter().enumerate().map(|(k, l)| {
+            let a = (k as f64 * 90.0).to_radians();
+            Text::new(l.to_string(), (93.0 * a.sin() - 2.0, 93.0 * a.cos() + 3.0), ("sans-serif", 16))
+        }))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let xy = |az: f64, el: f64| {
+        let r = 90.0 - el.clamp(0.0, 90.0);
+        (r * az.to_radians().sin(), r * az.to_radians().cos())
+    };
+    let orange = RGBColor(230, 140, 0);
+    chart
+        .draw_series(d.gnss_sky.iter().filter(|s| s.4).map(|s| Circle::new(xy(s.2, s.3), 2, GREEN.filled())))
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .label("line of sight")
+        .legend(|(x, y)| Circle::new((x + 10, y), 4, GREEN.filled()));
+    chart
+        .draw_series(d.gnss_sky.iter().filter(|s| !s.4).map(|s| Circle::new(xy(s.2, s.3), 2, orange.filled())))
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .label("reflected (NLOS)")
+        .legend(move |(x, y)| Circle::new((x + 10, y), 4, orange.filled()));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
 fn bounds(v: &[f64]) -> (f64, f64) {
     let lo = v.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);

@@ -136,6 +136,10 @@ pub struct RunData {
     pub sensor_dropouts: std::collections::BTreeMap<String, u64>,
     /// GNSS epochs: (time s, satellites above the mask, tracked, direct, fix error m if any).
     pub gnss: Vec<GnssRow>,
+    /// Tracked satellites every 2 s for the sky plot: (time s, PRN, azimuth deg, elevation
+    /// deg, line of sight).
+    #[serde(skip)]
+    pub gnss_sky: Vec<(f64, u8, f64, f64, bool)>,
 }
 
 /// One GNSS epoch as the summary and plots need it.
@@ -440,6 +444,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         sensor_samples: Default::default(),
         sensor_dropouts: Default::default(),
         gnss: Vec::new(),
+        gnss_sky: Vec::new(),
     };
     let mut sensing = crate::sensing::Sensing::new(s, seed, utc_start_s, simu.dt(), &simu.world)?;
     let wall0 = Instant::now();

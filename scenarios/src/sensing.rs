@@ -331,6 +331,17 @@ impl Sensing {
                         let p = frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
                         ((p - antenna).xy().norm(), (p.z - antenna.z).abs())
                     });
+                    if data.gnss.len().is_multiple_of(10) {
+                        for o in &ep.observations {
+                            data.gnss_sky.push((
+                                ep.time.as_secs_f64(),
+                                o.prn,
+                                o.azimuth_deg,
+                                o.elevation_deg,
+                                o.path == SignalPath::Direct,
+                            ));
+                        }
+                    }
                     data.gnss.push(GnssRow {
                         t_s: ep.time.as_secs_f64(),
                         above_mask: ep.satellites_above_mask,

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The project's one test command (README.md): Rust unit and end-to-end tests, then the
-# Python reference checks (pymavlink over UDP, pymap3d geodesy, the mcap reader) in a
+# Python reference checks (pymavlink and MAVProxy over UDP, pymap3d geodesy, gnss-lib-py
+# WLS, the mcap reader) in a
 # virtual environment that this script creates on first use (.venv, from PyPI).
 set -euo pipefail
 cd "$(dirname "$0")/.."

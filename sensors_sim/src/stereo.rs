@@ -150,8 +150,9 @@ const CELL_M: f64 = 10.0;
 type Landmark = (u64, Vector3<f64>, Vector3<f64>);
 /// Landmarks by 10 m cell.
 type LandmarkGrid = BTreeMap<(i64, i64), Vec<Landmark>>;
-/// A landmark seen in both images: id, distance, left and right pixels, position.
-type Candidate = (u64, f64, [f64; 2], [f64; 2], Vector3<f64>);
+/// A landmark seen in both images: id, distance, left and right pixels, position, and
+/// whether its track is running.
+type Candidate = (u64, f64, [f64; 2], [f64; 2], Vector3<f64>, bool);
 
 fn cell_of(p: &Vector3<f64>) -> (i64, i64) {
     ((p.x / CELL_M).floor() as i64, (p.y / CELL_M).floor() as i64)
@@ -316,20 +317,30 @@ impl Stereo {
                 }
             }
             if ok {
-                visible.push((id, d0.norm(), px[0], px[1], lm));
+                visible.push((id, d0.norm(), px[0], px[1], lm, self.tracks.contains_key(&id)));
             }
         }
         // Running tracks first, then the nearest new detections, within the budget; each
         // candidate must pass the occlusion check from both cameras.
-        visible.sort_by(|a, b| {
-            (!self.tracks.contains_key(&a.0))
-                .cmp(&!self.tracks.contains_key(&b.0))
-                .then(a.1.total_cmp(&b.1))
-                .then(a.0.cmp(&b.0))
-        });
+        // Keys are unique (the id breaks ties), so the order is deterministic. Only the first
+        // few budgets' worth are ordered up front; the rest only if occlusions use them up.
+        let cmp = |a: &Candidate, b: &Candidate| (!a.5).cmp(&!b.5).then(a.1.total_cmp(&b.1)).then(a.0.cmp(&b.0));
+        let k = (4 * self.p.feature_budget as usize).min(visible.len());
+        if k < visible.len() {
+            visible.select_nth_unstable_by(k, cmp);
+        }
+        visible[..k].sort_unstable_by(cmp);
+        let mut sorted_rest = false;
         let mut features = Vec::new();
         let mut seen = BTreeMap::new();
-        for (id, _, l, r, lm) in visible {
+        let mut idx = 0;
+        while idx < visible.len() {
+            if idx == k && !sorted_rest {
+                visible[k..].sort_unstable_by(cmp);
+                sorted_rest = true;
+            }
+            let (id, _, l, r, lm, _) = visible[idx];
+            idx += 1;
             if features.len() >= self.p.feature_budget as usize {
                 break;
             }

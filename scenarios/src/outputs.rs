@@ -33,6 +33,11 @@ pub fn write_tum(dir: &Path, d: &RunData) -> anyhow::Result<()> {
     std::fs::write(&path, s).with_context(|| format!("writing {}", path.display()))
 }
 
+/// Plotters' errors carry the backend's error type; turn them into ours.
+fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
@@ -46,7 +51,7 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
     let track = dir.join("track.png");
     {
         let root = BitMapBackend::new(&track, (800, 800)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.fill(&WHITE).map_err(plot_err)?;
         // East on x, north on y.
         let mut xs: Vec<f64> = d.samples.iter().map(|s| s.p[1]).collect();
         let mut ys: Vec<f64> = d.samples.iter().map(|s| s.p[0]).collect();
@@ -64,21 +69,21 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
             .x_label_area_size(40)
             .y_label_area_size(50)
             .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        chart.configure_mesh().x_desc("east (m)").y_desc("north (m)").draw().map_err(|e| anyhow::anyhow!("{e}"))?;
+            .map_err(plot_err)?;
+        chart.configure_mesh().x_desc("east (m)").y_desc("north (m)").draw().map_err(plot_err)?;
         chart
             .draw_series(LineSeries::new(d.samples.iter().map(|s| (s.p[1], s.p[0])), &BLUE))
-            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .map_err(plot_err)?
             .label("truth")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
         chart
             .draw_series(d.waypoints.iter().map(|w| Circle::new((w.0[1], w.0[0]), 6, RED.stroke_width(2))))
-            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .map_err(plot_err)?
             .label("waypoints")
             .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.stroke_width(2)));
         chart
             .draw_series(std::iter::once(TriangleMarker::new((d.home[1], d.home[0]), 9, GREEN.filled())))
-            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .map_err(plot_err)?
             .label("home")
             .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, GREEN.filled()));
         chart
@@ -86,13 +91,13 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
     }
     let alt = dir.join("altitude_speed.png");
     {
         let root = BitMapBackend::new(&alt, (1000, 700)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.fill(&WHITE).map_err(plot_err)?;
         let (top, bottom) = root.split_vertically(350);
         let tmax = d.samples.last().map_or(1.0, |s| s.t_s).max(1.0);
         for (area, title, f, unit) in [
@@ -113,13 +118,11 @@ pub fn write_plots(dir: &Path, d: &RunData) -> anyhow::Result<()> {
                 .x_label_area_size(35)
                 .y_label_area_size(50)
                 .build_cartesian_2d(0.0..tmax, (lo - pad)..(hi + pad))
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            chart.configure_mesh().x_desc("time (s)").y_desc(unit).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
-            chart
-                .draw_series(LineSeries::new(d.samples.iter().map(|s| (s.t_s, f(s))), &BLUE))
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
+                .map_err(plot_err)?;
+            chart.configure_mesh().x_desc("time (s)").y_desc(unit).draw().map_err(plot_err)?;
+            chart.draw_series(LineSeries::new(d.samples.iter().map(|s| (s.t_s, f(s))), &BLUE)).map_err(plot_err)?;
         }
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.present().map_err(plot_err)?;
     }
     Ok(())
 }
@@ -133,7 +136,7 @@ pub fn write_gnss_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
     register_font();
     let path = dir.join("gnss.png");
     let root = BitMapBackend::new(&path, (1000, 700)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.fill(&WHITE).map_err(plot_err)?;
     let (top, bottom) = root.split_vertically(350);
     let tmax = d.gnss.last().map_or(1.0, |g| g.t_s).max(1.0);
     let smax = d.gnss.iter().map(|g| g.above_mask).max().unwrap_or(1) as f64 + 1.0;
@@ -143,8 +146,8 @@ pub fn write_gnss_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d(0.0..tmax, 0.0..smax)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    chart.configure_mesh().x_desc("time (s)").y_desc("satellites").draw().map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(plot_err)?;
+    chart.configure_mesh().x_desc("time (s)").y_desc("satellites").draw().map_err(plot_err)?;
     for (label, colour, f) in [
         ("above mask", BLACK, (|g: &crate::runner::GnssRow| g.above_mask) as fn(&crate::runner::GnssRow) -> u8),
         ("tracked", BLUE, |g: &crate::runner::GnssRow| g.tracked),
@@ -152,16 +155,11 @@ pub fn write_gnss_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
     ] {
         chart
             .draw_series(LineSeries::new(d.gnss.iter().map(|g| (g.t_s, f(g) as f64)), colour))
-            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .map_err(plot_err)?
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_err)?;
     let emax = d.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| e.0.max(e.1))).fold(1.0, f64::max) * 1.1;
     let mut chart = ChartBuilder::on(&bottom)
         .caption(format!("{}: fix error", d.scenario), ("sans-serif", 20))
@@ -169,25 +167,20 @@ pub fn write_gnss_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d(0.0..tmax, 0.0..emax)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    chart.configure_mesh().x_desc("time (s)").y_desc("m").draw().map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(plot_err)?;
+    chart.configure_mesh().x_desc("time (s)").y_desc("m").draw().map_err(plot_err)?;
     chart
         .draw_series(d.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| Circle::new((g.t_s, e.0), 2, BLUE.filled()))))
-        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .map_err(plot_err)?
         .label("horizontal")
         .legend(|(x, y)| Circle::new((x + 10, y), 3, BLUE.filled()));
     chart
         .draw_series(d.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| Circle::new((g.t_s, e.1), 2, RED.filled()))))
-        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .map_err(plot_err)?
         .label("vertical")
         .legend(|(x, y)| Circle::new((x + 10, y), 3, RED.filled()));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_err)?;
+    root.present().map_err(plot_err)?;
     Ok(())
 }
 
@@ -200,12 +193,12 @@ pub fn write_sky_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
     register_font();
     let path = dir.join("sky.png");
     let root = BitMapBackend::new(&path, (700, 740)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.fill(&WHITE).map_err(plot_err)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(format!("{}: sky plot of tracked satellites", d.scenario), ("sans-serif", 20))
         .margin(20)
         .build_cartesian_2d(-95.0..95.0, -95.0..95.0)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(plot_err)?;
     let grey = RGBColor(180, 180, 180);
     for el in [0.0f64, 30.0, 60.0] {
         let r = 90.0 - el;
@@ -215,14 +208,14 @@ pub fn write_sky_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
                 (r * a.sin(), r * a.cos())
             })
             .collect();
-        chart.draw_series(std::iter::once(PathElement::new(ring, grey))).map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart.draw_series(std::iter::once(PathElement::new(ring, grey))).map_err(plot_err)?;
     }
     chart
         .draw_series(["N", "E", "S", "W"].iter().enumerate().map(|(k, l)| {
             let a = (k as f64 * 90.0).to_radians();
             Text::new(l.to_string(), (93.0 * a.sin() - 2.0, 93.0 * a.cos() + 3.0), ("sans-serif", 16))
         }))
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(plot_err)?;
     let xy = |az: f64, el: f64| {
         let r = 90.0 - el.clamp(0.0, 90.0);
         (r * az.to_radians().sin(), r * az.to_radians().cos())
@@ -230,12 +223,12 @@ pub fn write_sky_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
     let orange = RGBColor(230, 140, 0);
     chart
         .draw_series(d.gnss_sky.iter().filter(|s| s.4).map(|s| Circle::new(xy(s.2, s.3), 2, GREEN.filled())))
-        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .map_err(plot_err)?
         .label("line of sight")
         .legend(|(x, y)| Circle::new((x + 10, y), 4, GREEN.filled()));
     chart
         .draw_series(d.gnss_sky.iter().filter(|s| !s.4).map(|s| Circle::new(xy(s.2, s.3), 2, orange.filled())))
-        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .map_err(plot_err)?
         .label("reflected (NLOS)")
         .legend(move |(x, y)| Circle::new((x + 10, y), 4, orange.filled()));
     chart
@@ -244,8 +237,8 @@ pub fn write_sky_plot(dir: &Path, d: &RunData) -> anyhow::Result<()> {
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .draw()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(plot_err)?;
+    root.present().map_err(plot_err)?;
     Ok(())
 }
 

@@ -3,7 +3,7 @@
 //! white noise. MS5611 at OSR 4096 resolves about 0.012 mbar (10 cm); the defaults give
 //! 1.2 Pa of noise, a 20 Pa turn-on offset and 6 Pa of drift over minutes.
 
-use crate::{ConfigError, check};
+use crate::{ConfigError, check, check_non_negative, check_rate};
 use msgs::sensors::{BaroSample, isa_pressure_pa, isa_temperature_c};
 use msgs::{SimDuration, SimTime};
 use rand::SeedableRng;
@@ -43,19 +43,15 @@ impl BaroParams {
     /// Every out-of-range value.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check(
-            "rate_hz",
-            (1.0..=1000.0).contains(&self.rate_hz),
-            format!("expected 1..1000 Hz, got {}", self.rate_hz),
+        check_rate(self.rate_hz, 1.0, 1000.0, &mut e);
+        check_non_negative(
+            &[
+                ("noise_sigma_pa", self.noise_sigma_pa),
+                ("turn_on_offset_sigma_pa", self.turn_on_offset_sigma_pa),
+                ("drift_sigma_pa", self.drift_sigma_pa),
+            ],
             &mut e,
         );
-        for (k, v) in [
-            ("noise_sigma_pa", self.noise_sigma_pa),
-            ("turn_on_offset_sigma_pa", self.turn_on_offset_sigma_pa),
-            ("drift_sigma_pa", self.drift_sigma_pa),
-        ] {
-            check(k, v.is_finite() && v >= 0.0, format!("expected a finite value >= 0, got {v}"), &mut e);
-        }
         check(
             "drift_tau_s",
             self.drift_tau_s > 0.0,

@@ -22,7 +22,7 @@
 //! per-satellite ephemeris error. The fix uses carrier-smoothed pseudoranges (a Hatch
 //! filter over `carrier_smoothing_s`, restarted at every new lock), as receivers do.
 
-use crate::{ConfigError, check, gauss3};
+use crate::{ConfigError, check, check_non_negative, check_rate, gauss3};
 use msgs::geo::{LocalFrame, ecef_from_lla, lla_from_ecef, ned_from_ecef_rotation};
 use msgs::sensors::{GnssEpoch, GnssFix, GnssObservation, SignalPath};
 use msgs::state::TruthState;
@@ -174,12 +174,7 @@ impl GnssParams {
     /// Every out-of-range value.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check(
-            "rate_hz",
-            (0.1..=50.0).contains(&self.rate_hz),
-            format!("expected 0.1..50 Hz, got {}", self.rate_hz),
-            &mut e,
-        );
+        check_rate(self.rate_hz, 0.1, 50.0, &mut e);
         check(
             "elevation_mask_deg",
             (0.0..=60.0).contains(&self.elevation_mask_deg),
@@ -198,22 +193,23 @@ impl GnssParams {
             "expected 10..45 dB-Hz",
             &mut e,
         );
-        for (k, v) in [
-            ("nlos_loss_db", self.nlos_loss_db),
-            ("dll_bandwidth_hz", self.dll_bandwidth_hz),
-            ("pll_bandwidth_hz", self.pll_bandwidth_hz),
-            ("doppler_noise_hz", self.doppler_noise_hz),
-            ("iono_zenith_m", self.iono_zenith_m),
-            ("tropo_zenith_m", self.tropo_zenith_m),
-            ("iono_model_error_frac", self.iono_model_error_frac),
-            ("tropo_model_error_frac", self.tropo_model_error_frac),
-            ("clock_bias_sigma_m", self.clock_bias_sigma_m),
-            ("clock_drift_random_walk_mps_sqrt_s", self.clock_drift_random_walk_mps_sqrt_s),
-            ("ephemeris_error_sigma_m", self.ephemeris_error_sigma_m),
-            ("carrier_smoothing_s", self.carrier_smoothing_s),
-        ] {
-            check(k, v.is_finite() && v >= 0.0, format!("expected a finite value >= 0, got {v}"), &mut e);
-        }
+        check_non_negative(
+            &[
+                ("nlos_loss_db", self.nlos_loss_db),
+                ("dll_bandwidth_hz", self.dll_bandwidth_hz),
+                ("pll_bandwidth_hz", self.pll_bandwidth_hz),
+                ("doppler_noise_hz", self.doppler_noise_hz),
+                ("iono_zenith_m", self.iono_zenith_m),
+                ("tropo_zenith_m", self.tropo_zenith_m),
+                ("iono_model_error_frac", self.iono_model_error_frac),
+                ("tropo_model_error_frac", self.tropo_model_error_frac),
+                ("clock_bias_sigma_m", self.clock_bias_sigma_m),
+                ("clock_drift_random_walk_mps_sqrt_s", self.clock_drift_random_walk_mps_sqrt_s),
+                ("ephemeris_error_sigma_m", self.ephemeris_error_sigma_m),
+                ("carrier_smoothing_s", self.carrier_smoothing_s),
+            ],
+            &mut e,
+        );
         e
     }
     /// Code (pseudorange) noise sigma at a C/N0: the 1-chip DLL thermal noise.

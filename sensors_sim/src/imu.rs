@@ -13,7 +13,7 @@
 //! comes from the applied forces in `sim` (not from differencing positions); the lever arm
 //! adds `dw/dt x r + w x (w x r)`.
 
-use crate::{ConfigError, check, gauss3};
+use crate::{ConfigError, check, check_non_negative, check_rate, gauss3};
 use msgs::sensors::ImuSample;
 use msgs::state::TruthState;
 use msgs::{SimDuration, SimTime};
@@ -75,24 +75,20 @@ impl ImuParams {
     /// Every out-of-range value.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check(
-            "rate_hz",
-            (1.0..=1000.0).contains(&self.rate_hz),
-            format!("expected 1..1000 Hz, got {}", self.rate_hz),
+        check_rate(self.rate_hz, 1.0, 1000.0, &mut e);
+        check_non_negative(
+            &[
+                ("gyro_noise_density_rad_s_sqrt_hz", self.gyro_noise_density_rad_s_sqrt_hz),
+                ("gyro_bias_random_walk_rad_s2_sqrt_hz", self.gyro_bias_random_walk_rad_s2_sqrt_hz),
+                ("gyro_turn_on_bias_sigma_rad_s", self.gyro_turn_on_bias_sigma_rad_s),
+                ("accel_noise_density_mps2_sqrt_hz", self.accel_noise_density_mps2_sqrt_hz),
+                ("accel_bias_random_walk_mps3_sqrt_hz", self.accel_bias_random_walk_mps3_sqrt_hz),
+                ("accel_turn_on_bias_sigma_mps2", self.accel_turn_on_bias_sigma_mps2),
+                ("scale_factor_sigma", self.scale_factor_sigma),
+                ("misalignment_sigma_rad", self.misalignment_sigma_rad),
+            ],
             &mut e,
         );
-        for (k, v) in [
-            ("gyro_noise_density_rad_s_sqrt_hz", self.gyro_noise_density_rad_s_sqrt_hz),
-            ("gyro_bias_random_walk_rad_s2_sqrt_hz", self.gyro_bias_random_walk_rad_s2_sqrt_hz),
-            ("gyro_turn_on_bias_sigma_rad_s", self.gyro_turn_on_bias_sigma_rad_s),
-            ("accel_noise_density_mps2_sqrt_hz", self.accel_noise_density_mps2_sqrt_hz),
-            ("accel_bias_random_walk_mps3_sqrt_hz", self.accel_bias_random_walk_mps3_sqrt_hz),
-            ("accel_turn_on_bias_sigma_mps2", self.accel_turn_on_bias_sigma_mps2),
-            ("scale_factor_sigma", self.scale_factor_sigma),
-            ("misalignment_sigma_rad", self.misalignment_sigma_rad),
-        ] {
-            check(k, v.is_finite() && v >= 0.0, format!("expected a finite value >= 0, got {v}"), &mut e);
-        }
         check("gyro_range_rad_s", self.gyro_range_rad_s > 0.0, "expected a positive range", &mut e);
         check("accel_range_mps2", self.accel_range_mps2 > 0.0, "expected a positive range", &mut e);
         check(

@@ -5,7 +5,7 @@
 //! (the UTM-30LX's datasheet accuracy); beyond the maximum range, or closer than the
 //! minimum, a beam reports no return (0).
 
-use crate::{ConfigError, check};
+use crate::{ConfigError, check, check_rate};
 use msgs::sensors::LaserScan;
 use msgs::state::TruthState;
 use msgs::{SimDuration, SimTime};
@@ -67,12 +67,7 @@ impl LaserParams {
     /// Every out-of-range value.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check(
-            "rate_hz",
-            (1.0..=100.0).contains(&self.rate_hz),
-            format!("expected 1..100 Hz, got {}", self.rate_hz),
-            &mut e,
-        );
+        check_rate(self.rate_hz, 1.0, 100.0, &mut e);
         check(
             "fov_deg",
             self.fov_deg > 0.0 && self.fov_deg <= 360.0,

@@ -34,6 +34,18 @@ pub(crate) fn check(key: &str, ok: bool, why: impl Into<String>, out: &mut Vec<C
     }
 }
 
+/// Checks a sensor rate against its range, in Hz.
+pub(crate) fn check_rate(rate_hz: f64, lo: f64, hi: f64, out: &mut Vec<ConfigError>) {
+    check("rate_hz", (lo..=hi).contains(&rate_hz), format!("expected {lo}..{hi} Hz, got {rate_hz}"), out);
+}
+
+/// Checks that every named value is finite and not negative.
+pub(crate) fn check_non_negative(values: &[(&str, f64)], out: &mut Vec<ConfigError>) {
+    for &(k, v) in values {
+        check(k, v.is_finite() && v >= 0.0, format!("expected a finite value >= 0, got {v}"), out);
+    }
+}
+
 pub(crate) fn gauss3(rng: &mut rand_chacha::ChaCha8Rng, sigma: f64) -> nalgebra::Vector3<f64> {
     use rand_distr::{Distribution, StandardNormal};
     let mut v = nalgebra::Vector3::zeros();

@@ -1,7 +1,7 @@
 //! The magnetometer: a constant local field given by declination, inclination and intensity
 //! (from the scenario), rotated into the body frame, plus a hard-iron offset and white noise.
 
-use crate::{ConfigError, check, gauss3};
+use crate::{ConfigError, check, check_rate, gauss3};
 use msgs::sensors::MagSample;
 use msgs::{SimDuration, SimTime};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -44,12 +44,7 @@ impl MagParams {
     /// Every out-of-range value.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check(
-            "rate_hz",
-            (1.0..=1000.0).contains(&self.rate_hz),
-            format!("expected 1..1000 Hz, got {}", self.rate_hz),
-            &mut e,
-        );
+        check_rate(self.rate_hz, 1.0, 1000.0, &mut e);
         check(
             "declination_deg",
             self.declination_deg.abs() <= 180.0,

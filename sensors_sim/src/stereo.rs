@@ -12,7 +12,7 @@
 //! track, and a later re-detection gets a new id. The budget keeps running tracks first,
 //! then new detections nearest the camera.
 
-use crate::{ConfigError, check};
+use crate::{ConfigError, check, check_rate};
 use msgs::sensors::{StereoFeature, StereoFeatures};
 use msgs::state::TruthState;
 use msgs::{SimDuration, SimTime};
@@ -99,12 +99,7 @@ impl StereoParams {
     /// Every out-of-range value.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check(
-            "rate_hz",
-            (1.0..=100.0).contains(&self.rate_hz),
-            format!("expected 1..100 Hz, got {}", self.rate_hz),
-            &mut e,
-        );
+        check_rate(self.rate_hz, 1.0, 100.0, &mut e);
         check(
             "feature_budget",
             (1..=2000).contains(&self.feature_budget),

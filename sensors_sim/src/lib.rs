@@ -16,7 +16,10 @@ pub mod gnss;
 pub mod imu;
 pub mod laser;
 pub mod mag;
+pub mod radiometry;
+pub mod render;
 pub mod stereo;
+pub mod thermal;
 
 /// A configuration value out of range: which key and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -23,7 +23,7 @@ use rapier3d::prelude::*;
 pub use battery::{Battery, BatteryParams};
 pub use quad::{QuadParams, Rotors};
 pub use wind::{Wind, WindParams};
-pub use world::{Door, Shape, World, WorldSpec};
+pub use world::{Door, Shape, SurfaceMesh, World, WorldSpec};
 
 /// Errors building a simulation.
 #[derive(Debug, thiserror::Error)]

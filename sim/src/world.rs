@@ -135,6 +135,17 @@ pub struct World {
     ground: Vec<ColliderHandle>,
 }
 
+/// One static collider as a triangle mesh (see [`World::surface_meshes`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SurfaceMesh {
+    /// Material name.
+    pub material: String,
+    /// Vertices, NED metres.
+    pub positions_ned: Vec<[f32; 3]>,
+    /// Triangles as vertex indices (outward winding as parry builds them).
+    pub triangles: Vec<[u32; 3]>,
+}
+
 /// A terrain height grid (see [`Shape::Terrain`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TerrainGrid {
@@ -315,6 +326,39 @@ impl World {
         let qp = self.physics.query_pipeline_with_filter(QueryFilter::exclude_dynamic());
         let o = crate::v3(*origin);
         dirs.map(|d| qp.cast_ray(&Ray::new(o, crate::v3(d)), max_m as f32, true).map(|(_, toi)| toi as f64)).collect()
+    }
+
+    /// The static colliders as triangle meshes in NED metres, one per collider in collider
+    /// order (deterministic), each with its material name: what a renderer draws. Water has no
+    /// collider and is not included (see [`World::water_level_z_m`]).
+    pub fn surface_meshes(&self) -> Vec<SurfaceMesh> {
+        let mut out = Vec::new();
+        for (_, c) in self.physics.colliders.iter() {
+            if c.parent().is_some() {
+                continue;
+            }
+            let shape = c.shape();
+            let (verts, triangles) = if let Some(b) = shape.as_cuboid() {
+                b.to_trimesh()
+            } else if let Some(t) = shape.as_trimesh() {
+                (t.vertices().to_vec(), t.indices().to_vec())
+            } else if let Some(h) = shape.as_heightfield() {
+                h.to_trimesh()
+            } else {
+                continue;
+            };
+            let pose = c.position();
+            let positions_ned = verts
+                .iter()
+                .map(|v| {
+                    let p = pose.transform_point(*v);
+                    [p.x, p.y, p.z]
+                })
+                .collect();
+            let material = self.materials.get(c.user_data as usize).cloned().unwrap_or_else(|| "default".to_string());
+            out.push(SurfaceMesh { material, positions_ned, triangles });
+        }
+        out
     }
 
     /// True for colliders that are ground (contacts with them are not collisions).

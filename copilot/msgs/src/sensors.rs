@@ -189,3 +189,24 @@ pub struct StereoFeatures {
     /// Tracked features (at most the budget).
     pub features: Vec<StereoFeature>,
 }
+
+/// One thermal camera frame (a FLIR Tau2's 14-bit output in a `mono16` image, thesis 5.1.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ThermalFrame {
+    /// When the frame was exposed.
+    pub time: SimTime,
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Always "mono16".
+    pub encoding: String,
+    /// Counts are T-linear (0.04 K per count) rather than radiometric.
+    pub t_linear: bool,
+    /// Counts, row-major, 0..=16383.
+    pub counts: Vec<u16>,
+    /// Frame counter since power-on.
+    pub frame_index: u64,
+    /// The shutter is closed for a flat-field correction: the image is frozen.
+    pub ffc_in_progress: bool,
+}

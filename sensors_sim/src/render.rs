@@ -1,0 +1,553 @@
+//! Headless wgpu rendering of the world for the thermal and mapping cameras.
+//!
+//! The GPU is an edge: everything that decides what a pixel means (radiometry, noise,
+//! fixed-pattern offsets, flat-field correction, labels) is computed by plain code in
+//! [`crate::thermal`] and handed over as uniforms; this module owns the device, the pipelines
+//! and the readback. Backends: Vulkan (Mesa lavapipe when `mesa-vulkan-drivers` is
+//! installed) or GL through EGL (Mesa llvmpipe, on the stock image); `WGPU_BACKEND=gl` or
+//! `=vulkan` picks one, otherwise Vulkan is tried first. No display or window is needed.
+//!
+//! The shaders are WGSL in `src/shaders/` ([`THERMAL_WGSL`]); `cargo test` validates them
+//! with naga.
+
+use bytemuck::{Pod, Zeroable};
+
+/// The WGSL source of the thermal and RGB pipelines.
+pub const THERMAL_WGSL: &str = include_str!("shaders/thermal.wgsl");
+
+/// Surfaces a scene may hold (the shader's uniform array).
+pub const MAX_SURFACES: usize = 256;
+/// Actor transforms a scene may hold, index 0 being the identity of static geometry.
+pub const MAX_ACTORS: usize = 64;
+/// `Vertex::actor` of the sky box (placed around the camera by the vertex shader).
+pub const SKY_ACTOR: u32 = 65535;
+/// Fixed-pattern offsets: 640 columns then up to 640 rows.
+pub const FPN_LEN: usize = 1280;
+/// Widest and tallest image the fixed-pattern table supports.
+pub const MAX_SIDE_PX: u32 = 640;
+
+/// Why rendering failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    /// No adapter on the requested backends.
+    #[error(
+        "no wgpu adapter on {backends} (install mesa-vulkan-drivers for Vulkan/lavapipe, or use WGPU_BACKEND=gl for EGL/llvmpipe): {why}"
+    )]
+    NoAdapter {
+        /// The backends tried.
+        backends: String,
+        /// What wgpu said.
+        why: String,
+    },
+    /// The device could not be created.
+    #[error("wgpu device: {0}")]
+    Device(String),
+    /// Reading the frame back failed.
+    #[error("wgpu readback: {0}")]
+    Readback(String),
+    /// A scene or image does not fit the renderer's tables.
+    #[error("{0}")]
+    Limits(String),
+}
+
+/// A GPU device and queue.
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Gpu({})", self.description())
+    }
+}
+
+/// Which backends to try when nothing is asked: `WGPU_BACKEND` from the environment, else
+/// Vulkan then GL.
+fn requested_backends() -> wgpu::Backends {
+    wgpu::Backends::from_env().unwrap_or(wgpu::Backends::VULKAN | wgpu::Backends::GL)
+}
+
+impl Gpu {
+    /// Opens the first adapter of the requested backends (see the module docs), preferring
+    /// Vulkan over GL.
+    pub fn new() -> Result<Gpu, RenderError> {
+        let backends = requested_backends();
+        let mut last = String::from("none found");
+        for b in [wgpu::Backends::VULKAN, wgpu::Backends::GL] {
+            if backends.contains(b) {
+                match Gpu::with_backend(b) {
+                    Ok(g) => return Ok(g),
+                    Err(e) => last = e.to_string(),
+                }
+            }
+        }
+        Err(RenderError::NoAdapter { backends: format!("{backends:?}"), why: last })
+    }
+
+    /// Opens an adapter on exactly one backend.
+    pub fn with_backend(backend: wgpu::Backends) -> Result<Gpu, RenderError> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = backend;
+        let instance = wgpu::Instance::new(desc);
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::default(),
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            apply_limit_buckets: false,
+        }))
+        .map_err(|e| RenderError::NoAdapter { backends: format!("{backend:?}"), why: e.to_string() })?;
+        let info = adapter.get_info();
+        let limits = wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits());
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("sartwin"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits,
+            experimental_features: wgpu::ExperimentalFeatures::default(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| RenderError::Device(e.to_string()))?;
+        Ok(Gpu { device, queue, info })
+    }
+
+    /// The backends that open on this machine, each with its adapter's description.
+    pub fn available() -> Vec<(wgpu::Backends, String)> {
+        [wgpu::Backends::VULKAN, wgpu::Backends::GL]
+            .into_iter()
+            .filter_map(|b| Gpu::with_backend(b).ok().map(|g| (b, g.description())))
+            .collect()
+    }
+
+    /// "backend: adapter name (driver)".
+    pub fn description(&self) -> String {
+        format!("{:?}: {} ({})", self.info.backend, self.info.name, self.info.driver_info)
+    }
+}
+
+/// One vertex: NED position (actor-local for actors), normal, surface index, actor index
+/// (0 = static world, [`SKY_ACTOR`] = sky box).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Vertex {
+    /// Position, m.
+    pub position: [f32; 3],
+    /// Unit normal.
+    pub normal: [f32; 3],
+    /// Index into the surface table.
+    pub surface: u32,
+    /// Index into the actor transforms.
+    pub actor: u32,
+}
+
+/// One surface's uniforms (see `thermal.wgsl`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, Default)]
+pub struct SurfaceUniform {
+    /// In-band radiance of the surface's temperature, normal emissivity, kind (0 solid,
+    /// 1 water, 2 sky), instance id.
+    pub thermal: [f32; 4],
+    /// RGB albedo and texture contrast (mapping camera).
+    pub albedo: [f32; 4],
+}
+
+/// Per-frame uniforms (see `thermal.wgsl`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, Default)]
+pub struct FrameUniform {
+    /// Clip from world (column-major).
+    pub clip_from_world: [[f32; 4]; 4],
+    /// Camera position (NED m) and time (s).
+    pub camera: [f32; 4],
+    /// Extinction 1/m, W(T_atm), W(sky zenith), W(sky horizon).
+    pub atmosphere: [f32; 4],
+    /// Offset counts, gain counts per radiance, noise sigma counts, vignetting.
+    pub response: [f32; 4],
+    /// fx, fy, cx, cy.
+    pub intrinsics: [f32; 4],
+    /// Wave slope sigma, sun elevation sine, unused, unused.
+    pub sea: [f32; 4],
+    /// Frame seed, width, height, unused.
+    pub ids: [u32; 4],
+}
+
+/// What to draw: the geometry (uploaded once per scene).
+pub struct Geometry {
+    buffer: wgpu::Buffer,
+    vertices: u32,
+}
+
+/// What one thermal render returns: 14-bit counts and instance ids, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawThermal {
+    /// Counts, `width * height`.
+    pub counts: Vec<u16>,
+    /// Instance id per pixel (0 = none).
+    pub instances: Vec<u16>,
+}
+
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+
+/// Render targets, pipelines and readback buffers for one image size.
+pub struct Renderer {
+    width: u32,
+    height: u32,
+    thermal: wgpu::RenderPipeline,
+    rgb: wgpu::RenderPipeline,
+    bind_group: wgpu::BindGroup,
+    frame_buf: wgpu::Buffer,
+    surface_buf: wgpu::Buffer,
+    actor_buf: wgpu::Buffer,
+    fpn_buf: wgpu::Buffer,
+    counts_tex: wgpu::Texture,
+    ids_tex: wgpu::Texture,
+    rgb_tex: wgpu::Texture,
+    depth_tex: wgpu::Texture,
+    readback: wgpu::Buffer,
+}
+
+fn bytes_per_row(width: u32, bytes_per_px: u32) -> u32 {
+    let unpadded = width * bytes_per_px;
+    unpadded.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT
+}
+
+impl Renderer {
+    /// Builds the pipelines for `width x height` images (at most [`MAX_SIDE_PX`] each way).
+    pub fn new(gpu: &Gpu, width: u32, height: u32) -> Result<Renderer, RenderError> {
+        if width == 0 || height == 0 || width > MAX_SIDE_PX || height > MAX_SIDE_PX {
+            return Err(RenderError::Limits(format!(
+                "image size {width} x {height}: expected 1..={MAX_SIDE_PX} pixels each way"
+            )));
+        }
+        let device = &gpu.device;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("thermal.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(THERMAL_WGSL.into()),
+        });
+        let uniform = |binding: u32| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("scene"),
+            entries: &[uniform(0), uniform(1), uniform(2), uniform(3)],
+        });
+        let buffer = |label: &str, size: usize| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        };
+        let frame_buf = buffer("frame", size_of::<FrameUniform>());
+        let surface_buf = buffer("surfaces", MAX_SURFACES * size_of::<SurfaceUniform>());
+        let actor_buf = buffer("actors", MAX_ACTORS * 64);
+        let fpn_buf = buffer("fpn", FPN_LEN * 4);
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("scene"),
+            layout: &layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: frame_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: surface_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 2, resource: actor_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 3, resource: fpn_buf.as_entire_binding() },
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("scene"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Uint32, 3 => Uint32];
+        let vertex_layout = wgpu::VertexBufferLayout {
+            array_stride: size_of::<Vertex>() as u64,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &attributes,
+        };
+        let pipeline = |label: &str, entry: &str, targets: &[Option<wgpu::ColorTargetState>]| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(&pipeline_layout),
+                vertex: wgpu::VertexState {
+                    module: &module,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(vertex_layout.clone())],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    cull_mode: None,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    targets,
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let u16_target = Some(wgpu::ColorTargetState {
+            format: wgpu::TextureFormat::R16Uint,
+            blend: None,
+            write_mask: wgpu::ColorWrites::ALL,
+        });
+        let thermal = pipeline("thermal", "fs_thermal", &[u16_target.clone(), u16_target]);
+        let rgb = pipeline(
+            "rgb",
+            "fs_rgb",
+            &[Some(wgpu::ColorTargetState {
+                format: wgpu::TextureFormat::Rgba8Unorm,
+                blend: None,
+                write_mask: wgpu::ColorWrites::ALL,
+            })],
+        );
+        let texture = |label: &str, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let target = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let counts_tex = texture("counts", wgpu::TextureFormat::R16Uint, target);
+        let ids_tex = texture("instances", wgpu::TextureFormat::R16Uint, target);
+        let rgb_tex = texture("rgb", wgpu::TextureFormat::Rgba8Unorm, target);
+        let depth_tex = texture("depth", DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
+        let readback_size = (bytes_per_row(width, 2) * height * 2).max(bytes_per_row(width, 4) * height);
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: readback_size as u64,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Ok(Renderer {
+            width,
+            height,
+            thermal,
+            rgb,
+            bind_group,
+            frame_buf,
+            surface_buf,
+            actor_buf,
+            fpn_buf,
+            counts_tex,
+            ids_tex,
+            rgb_tex,
+            depth_tex,
+            readback,
+        })
+    }
+
+    /// Image width, px.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Image height, px.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Uploads a scene's triangles (three vertices each).
+    pub fn geometry(&self, gpu: &Gpu, vertices: &[Vertex]) -> Geometry {
+        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("vertices"),
+            size: (std::mem::size_of_val(vertices) as u64).max(size_of::<Vertex>() as u64),
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        gpu.queue.write_buffer(&buffer, 0, bytemuck::cast_slice(vertices));
+        Geometry { buffer, vertices: vertices.len() as u32 }
+    }
+
+    /// Writes the uniforms of one frame.
+    fn upload(
+        &self,
+        gpu: &Gpu,
+        frame: &FrameUniform,
+        surfaces: &[SurfaceUniform],
+        actors: &[[[f32; 4]; 4]],
+        fpn: &[f32],
+    ) -> Result<(), RenderError> {
+        if surfaces.len() > MAX_SURFACES || actors.len() > MAX_ACTORS || fpn.len() > FPN_LEN {
+            return Err(RenderError::Limits(format!(
+                "scene has {} surfaces (max {MAX_SURFACES}), {} actors (max {MAX_ACTORS}), {} fixed-pattern offsets (max {FPN_LEN})",
+                surfaces.len(),
+                actors.len(),
+                fpn.len()
+            )));
+        }
+        gpu.queue.write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(frame));
+        gpu.queue.write_buffer(&self.surface_buf, 0, bytemuck::cast_slice(surfaces));
+        gpu.queue.write_buffer(&self.actor_buf, 0, bytemuck::cast_slice(actors));
+        gpu.queue.write_buffer(&self.fpn_buf, 0, bytemuck::cast_slice(fpn));
+        Ok(())
+    }
+
+    fn pass<'a>(
+        &'a self,
+        encoder: &'a mut wgpu::CommandEncoder,
+        colors: &[wgpu::TextureView],
+        depth: &wgpu::TextureView,
+        pipeline: &wgpu::RenderPipeline,
+        geometry: &Geometry,
+    ) {
+        let attachments: Vec<Option<wgpu::RenderPassColorAttachment>> = colors
+            .iter()
+            .map(|view| {
+                Some(wgpu::RenderPassColorAttachment {
+                    view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })
+            })
+            .collect();
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("scene"),
+            color_attachments: &attachments,
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: depth,
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.set_vertex_buffer(0, geometry.buffer.slice(..));
+        pass.draw(0..geometry.vertices, 0..1);
+    }
+
+    fn copy(&self, encoder: &mut wgpu::CommandEncoder, texture: &wgpu::Texture, offset: u64, bytes_per_px: u32) {
+        encoder.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &self.readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset,
+                    bytes_per_row: Some(bytes_per_row(self.width, bytes_per_px)),
+                    rows_per_image: Some(self.height),
+                },
+            },
+            wgpu::Extent3d { width: self.width, height: self.height, depth_or_array_layers: 1 },
+        );
+    }
+
+    /// Maps the readback buffer and hands its bytes to `read`.
+    fn read_back<T>(&self, gpu: &Gpu, read: impl FnOnce(&[u8]) -> T) -> Result<T, RenderError> {
+        let slice = self.readback.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        gpu.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| RenderError::Readback(e.to_string()))?;
+        match rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => return Err(RenderError::Readback(e.to_string())),
+            Err(e) => return Err(RenderError::Readback(e.to_string())),
+        }
+        let out = {
+            let view = slice.get_mapped_range().map_err(|e| RenderError::Readback(e.to_string()))?;
+            read(&view)
+        };
+        self.readback.unmap();
+        Ok(out)
+    }
+
+    fn unpad_u16(&self, bytes: &[u8], offset: usize) -> Vec<u16> {
+        let row = bytes_per_row(self.width, 2) as usize;
+        let mut out = Vec::with_capacity((self.width * self.height) as usize);
+        for y in 0..self.height as usize {
+            let start = offset + y * row;
+            let line = &bytes[start..start + self.width as usize * 2];
+            out.extend(line.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])));
+        }
+        out
+    }
+
+    /// Renders one thermal frame: counts and instance ids.
+    pub fn render_thermal(
+        &self,
+        gpu: &Gpu,
+        geometry: &Geometry,
+        frame: &FrameUniform,
+        surfaces: &[SurfaceUniform],
+        actors: &[[[f32; 4]; 4]],
+        fpn: &[f32],
+    ) -> Result<RawThermal, RenderError> {
+        self.upload(gpu, frame, surfaces, actors, fpn)?;
+        let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("thermal") });
+        let views = [self.counts_tex.create_view(&Default::default()), self.ids_tex.create_view(&Default::default())];
+        let depth = self.depth_tex.create_view(&Default::default());
+        self.pass(&mut encoder, &views, &depth, &self.thermal, geometry);
+        let plane = (bytes_per_row(self.width, 2) * self.height) as u64;
+        self.copy(&mut encoder, &self.counts_tex, 0, 2);
+        self.copy(&mut encoder, &self.ids_tex, plane, 2);
+        gpu.queue.submit([encoder.finish()]);
+        self.read_back(gpu, |bytes| RawThermal {
+            counts: self.unpad_u16(bytes, 0),
+            instances: self.unpad_u16(bytes, plane as usize),
+        })
+    }
+
+    /// Renders one RGB frame (mapping camera), RGBA8 row-major.
+    pub fn render_rgb(
+        &self,
+        gpu: &Gpu,
+        geometry: &Geometry,
+        frame: &FrameUniform,
+        surfaces: &[SurfaceUniform],
+        actors: &[[[f32; 4]; 4]],
+    ) -> Result<Vec<u8>, RenderError> {
+        self.upload(gpu, frame, surfaces, actors, &[])?;
+        let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("rgb") });
+        let views = [self.rgb_tex.create_view(&Default::default())];
+        let depth = self.depth_tex.create_view(&Default::default());
+        self.pass(&mut encoder, &views, &depth, &self.rgb, geometry);
+        self.copy(&mut encoder, &self.rgb_tex, 0, 4);
+        gpu.queue.submit([encoder.finish()]);
+        let row = bytes_per_row(self.width, 4) as usize;
+        self.read_back(gpu, |bytes| {
+            let mut out = Vec::with_capacity((self.width * self.height * 4) as usize);
+            for y in 0..self.height as usize {
+                out.extend_from_slice(&bytes[y * row..y * row + self.width as usize * 4]);
+            }
+            out
+        })
+    }
+}

@@ -1,0 +1,1322 @@
+//! The FLIR Tau2-like thermal camera (thesis 2.3.1-2.3.2, 5.1.1) and the nadir RGB mapping
+//! camera (Eq. 2.6), on the wgpu renderer of [`crate::render`].
+//!
+//! What this module decides (the GPU only draws):
+//! - the scene: the world's colliders as triangles with their materials
+//!   ([`sim::World::surface_meshes`]), the water plane, a sky box, and actors: victims
+//!   ([`VictimSpec`], adult-sized ellipsoid bodies: skin at ~33.5 C, clothing cooler, lying,
+//!   sitting, curled or floating partly submerged) and hot distractors ([`DistractorSpec`]);
+//! - temperatures from the [`Environment`] (ambient, water, sun, cloud, humidity, sea state)
+//!   through the material table `assets/thermal/materials.toml`, and their in-band radiance
+//!   ([`crate::radiometry`]);
+//! - the camera's artefacts: temporal noise at the NETD, column and row fixed-pattern
+//!   offsets that drift between flat-field corrections, vignetting, and FFC events
+//!   (automatic every N frames or when the camera's own temperature has moved by a threshold:
+//!   the image freezes for ~0.4 s, then the offsets reset and the image jumps);
+//! - the ground truth of every frame from the instance-id pass: for each actor whether it
+//!   is visible, its visible pixel count and tight bounding box (occlusion-aware, since the
+//!   id buffer is depth-tested), and optionally the instance mask.
+//!
+//! Counts are 14-bit in a `mono16` image ([`msgs::sensors::ThermalFrame`]), radiometric by
+//! default or T-linear ([`CountsMode`]).
+
+use crate::radiometry::{self, CountsMode, Response, ZERO_C_K};
+use crate::render::{
+    FPN_LEN, FrameUniform, Geometry, Gpu, MAX_ACTORS, MAX_SURFACES, RawThermal, RenderError, Renderer, SKY_ACTOR,
+    SurfaceUniform, Vertex,
+};
+use crate::{ConfigError, check};
+use msgs::sensors::ThermalFrame;
+use msgs::{SimDuration, SimTime};
+use nalgebra::{Matrix3, Matrix4, Rotation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// A camera's calibration file (`assets/calibration/flir_tau2.toml`, `mapping_camera.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraCalibration {
+    /// Image width, px.
+    pub width_px: u32,
+    /// Image height, px.
+    pub height_px: u32,
+    /// Intrinsics (Eq. 2.5 / 2.6), rows.
+    pub k: [[f64; 3]; 3],
+    /// Frame rate, Hz.
+    pub rate_hz: f64,
+    /// Bits per pixel of the output.
+    pub bits: u32,
+    /// Camera position in the body frame (FRD), m.
+    pub position_m: [f64; 3],
+    /// Optical axis below the body's forward axis, deg (thesis mount: 30, i.e. 60 deg up
+    /// from the vertical).
+    pub pitch_down_from_horizontal_deg: f64,
+    /// NETD at 300 K, mK.
+    pub netd_mk: f64,
+}
+
+fn parse_calibration(text: &str, name: &str) -> CameraCalibration {
+    match toml::from_str(text) {
+        Ok(c) => c,
+        Err(e) => panic!("{name} is part of the build and must parse: {e}"),
+    }
+}
+
+/// The Tau2 calibration shipped in `assets/calibration/flir_tau2.toml` (K_tau, Eq. 2.5).
+pub fn flir_tau2_calibration() -> CameraCalibration {
+    parse_calibration(include_str!("../../assets/calibration/flir_tau2.toml"), "assets/calibration/flir_tau2.toml")
+}
+
+/// The mapping camera calibration in `assets/calibration/mapping_camera.toml` (Eq. 2.6).
+pub fn mapping_camera_calibration() -> CameraCalibration {
+    parse_calibration(
+        include_str!("../../assets/calibration/mapping_camera.toml"),
+        "assets/calibration/mapping_camera.toml",
+    )
+}
+
+impl CameraCalibration {
+    /// `body_from_camera`: columns are the camera's x (right), y (down), z (optical axis) in
+    /// body FRD, for an optical axis `pitch_down_deg` below body forward.
+    pub fn body_from_camera(pitch_down_deg: f64) -> Matrix3<f64> {
+        let p = pitch_down_deg.to_radians();
+        let z = Vector3::new(p.cos(), 0.0, p.sin());
+        let x = Vector3::new(0.0, 1.0, 0.0);
+        let y = z.cross(&x);
+        Matrix3::from_columns(&[x, y, z])
+    }
+
+    /// Projects a camera-frame point to pixels (OpenCV convention), `None` behind.
+    pub fn project(&self, p_in_camera: &Vector3<f64>) -> Option<[f64; 2]> {
+        if p_in_camera.z <= 1e-6 {
+            return None;
+        }
+        let k = &self.k;
+        Some([k[0][0] * p_in_camera.x / p_in_camera.z + k[0][2], k[1][1] * p_in_camera.y / p_in_camera.z + k[1][2]])
+    }
+
+    /// Clip from camera: the pinhole of `k` for a `width x height` target (pixel centres at
+    /// integer OpenCV coordinates), depth 0..1 over `near_m..far_m`.
+    pub fn clip_from_camera(&self, near_m: f64, far_m: f64) -> Matrix4<f64> {
+        let (w, h) = (self.width_px as f64, self.height_px as f64);
+        let k = &self.k;
+        let (fx, fy, cx, cy) = (k[0][0], k[1][1], k[0][2], k[1][2]);
+        let a = far_m / (far_m - near_m);
+        let b = -far_m * near_m / (far_m - near_m);
+        Matrix4::new(
+            2.0 * fx / w,
+            0.0,
+            2.0 * (cx + 0.5) / w - 1.0,
+            0.0,
+            0.0,
+            -2.0 * fy / h,
+            1.0 - 2.0 * (cy + 0.5) / h,
+            0.0,
+            0.0,
+            0.0,
+            a,
+            b,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+        )
+    }
+}
+
+/// A camera's pose in the world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraPose {
+    /// Camera centre, NED m.
+    pub position_ned: Vector3<f64>,
+    /// `ned_from_camera`.
+    pub ned_from_camera: Rotation3<f64>,
+}
+
+impl CameraPose {
+    /// The pose of a camera mounted on a body at `p_body_in_ned` with attitude
+    /// `ned_from_body`.
+    pub fn mounted(
+        p_body_in_ned: &Vector3<f64>,
+        ned_from_body: &UnitQuaternion<f64>,
+        position_in_body_m: &Vector3<f64>,
+        body_from_camera: &Matrix3<f64>,
+    ) -> CameraPose {
+        let r_nb = ned_from_body.to_rotation_matrix();
+        CameraPose {
+            position_ned: p_body_in_ned + r_nb * position_in_body_m,
+            ned_from_camera: Rotation3::from_matrix_unchecked(r_nb.matrix() * body_from_camera),
+        }
+    }
+
+    /// A camera at `position_ned` looking along heading `yaw_deg` (clockwise from north),
+    /// optical axis `pitch_down_deg` below the horizontal, level (no roll).
+    pub fn looking(position_ned: Vector3<f64>, yaw_deg: f64, pitch_down_deg: f64) -> CameraPose {
+        let r_nb = Rotation3::from_euler_angles(0.0, 0.0, yaw_deg.to_radians());
+        CameraPose {
+            position_ned,
+            ned_from_camera: Rotation3::from_matrix_unchecked(
+                r_nb.matrix() * CameraCalibration::body_from_camera(pitch_down_deg),
+            ),
+        }
+    }
+
+    /// A world point in the camera frame.
+    pub fn to_camera(&self, p_in_ned: &Vector3<f64>) -> Vector3<f64> {
+        self.ned_from_camera.inverse() * (p_in_ned - self.position_ned)
+    }
+
+    /// `camera_from_ned` as a homogeneous matrix.
+    pub fn camera_from_ned(&self) -> Matrix4<f64> {
+        let r = self.ned_from_camera.inverse();
+        let t = -(r * self.position_ned);
+        let mut m = Matrix4::identity();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
+        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
+        m
+    }
+}
+
+/// Thermal and visible properties of one material (see `assets/thermal/materials.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// 8-14 um normal emissivity.
+    pub emissivity: f64,
+    /// Water: angular emissivity and the environment's water temperature.
+    #[serde(default)]
+    pub water: bool,
+    /// A constant temperature, C, overriding the model.
+    #[serde(default)]
+    pub fixed_c: Option<f64>,
+    /// Offset from the ambient air, K.
+    pub offset_k: f64,
+    /// Solar heating at full sun, K.
+    pub solar_k: f64,
+    /// Clear-night cooling (or warming, for stored heat), K.
+    pub night_k: f64,
+    /// RGB albedo, 0-255.
+    pub rgb: [u8; 3],
+    /// RGB texture contrast, 0-1.
+    pub texture: f64,
+}
+
+/// The material table, by name (sorted).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Materials(pub BTreeMap<String, Material>);
+
+impl Materials {
+    /// The shipped table, `assets/thermal/materials.toml`.
+    pub fn shipped() -> Materials {
+        match toml::from_str(include_str!("../../assets/thermal/materials.toml")) {
+            Ok(m) => Materials(m),
+            Err(e) => panic!("assets/thermal/materials.toml is part of the build and must parse: {e}"),
+        }
+    }
+
+    /// A material by name, falling back to `default`.
+    pub fn get(&self, name: &str) -> Material {
+        self.0.get(name).or_else(|| self.0.get("default")).cloned().unwrap_or(Material {
+            emissivity: 0.93,
+            water: false,
+            fixed_c: None,
+            offset_k: 0.0,
+            solar_k: 8.0,
+            night_k: -2.0,
+            rgb: [128, 128, 128],
+            texture: 0.3,
+        })
+    }
+}
+
+/// The thermal environment (`[thermal.environment]` in a scenario).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Environment {
+    /// Air temperature, C.
+    pub ambient_c: f64,
+    /// Water (sea surface) temperature, C.
+    pub water_c: f64,
+    /// Relative humidity, 0..1.
+    pub relative_humidity: f64,
+    /// Local solar time, hours 0..24.
+    pub time_of_day_h: f64,
+    /// The sun's elevation at noon, deg (the season and latitude: ~20 in winter, ~65 in
+    /// summer at mid latitudes).
+    pub noon_sun_elevation_deg: f64,
+    /// Cloud cover, 0..1.
+    pub cloud_cover: f64,
+    /// Sea state, Douglas 0..9 (wave slopes roughen the water's mirror).
+    pub sea_state: f64,
+    /// Effective sky temperature at the zenith, C; default: ambient - 25 K on a clear sky,
+    /// approaching ambient under full cloud.
+    pub sky_zenith_c: Option<f64>,
+}
+
+impl Default for Environment {
+    fn default() -> Self {
+        Environment {
+            ambient_c: 20.0,
+            water_c: 15.0,
+            relative_humidity: 0.6,
+            time_of_day_h: 12.0,
+            noon_sun_elevation_deg: 55.0,
+            cloud_cover: 0.2,
+            sea_state: 2.0,
+            sky_zenith_c: None,
+        }
+    }
+}
+
+impl Environment {
+    /// Range checks, with keys relative to the environment's table.
+    pub fn validate(&self) -> Vec<ConfigError> {
+        let mut e = Vec::new();
+        check("ambient_c", (-40.0..=55.0).contains(&self.ambient_c), "expected -40..55 C", &mut e);
+        check("water_c", (-2.0..=35.0).contains(&self.water_c), "expected -2..35 C", &mut e);
+        check("relative_humidity", (0.0..=1.0).contains(&self.relative_humidity), "expected 0..1", &mut e);
+        check("time_of_day_h", (0.0..=24.0).contains(&self.time_of_day_h), "expected 0..24 h", &mut e);
+        check(
+            "noon_sun_elevation_deg",
+            (0.0..=90.0).contains(&self.noon_sun_elevation_deg),
+            "expected 0..90 deg",
+            &mut e,
+        );
+        check("cloud_cover", (0.0..=1.0).contains(&self.cloud_cover), "expected 0..1", &mut e);
+        check("sea_state", (0.0..=9.0).contains(&self.sea_state), "expected Douglas 0..9", &mut e);
+        if let Some(s) = self.sky_zenith_c {
+            check("sky_zenith_c", (-100.0..=self.ambient_c).contains(&s), "expected -100 C..ambient", &mut e);
+        }
+        e
+    }
+
+    /// Sun elevation, deg: a sine arc from 06:00 to 18:00 peaking at the noon elevation,
+    /// negative at night.
+    pub fn sun_elevation_deg(&self) -> f64 {
+        let phase = (self.time_of_day_h - 6.0) / 12.0 * std::f64::consts::PI;
+        self.noon_sun_elevation_deg * phase.sin()
+    }
+
+    /// Solar heating factor 0..1.
+    pub fn sun(&self) -> f64 {
+        self.sun_elevation_deg().to_radians().sin().max(0.0) * (1.0 - 0.75 * self.cloud_cover)
+    }
+
+    /// Night radiative cooling factor 0..1.
+    pub fn night(&self) -> f64 {
+        if self.sun_elevation_deg() < 0.0 { 1.0 - self.cloud_cover } else { 0.0 }
+    }
+
+    /// A material's temperature, K.
+    pub fn material_temperature_k(&self, m: &Material) -> f64 {
+        if let Some(t) = m.fixed_c {
+            return t + ZERO_C_K;
+        }
+        if m.water {
+            return self.water_c + ZERO_C_K;
+        }
+        self.ambient_c + m.offset_k + m.solar_k * self.sun() + m.night_k * self.night() + ZERO_C_K
+    }
+
+    /// Effective sky temperature at the zenith, K.
+    pub fn sky_zenith_k(&self) -> f64 {
+        self.sky_zenith_c.unwrap_or(self.ambient_c - 25.0 * (1.0 - 0.8 * self.cloud_cover)) + ZERO_C_K
+    }
+
+    /// Extinction of the 8-14 um window, 1/m.
+    pub fn extinction_per_m(&self) -> f64 {
+        radiometry::extinction_per_m(self.ambient_c, self.relative_humidity)
+    }
+}
+
+/// How a victim lies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum VictimPose {
+    /// On the back, arms along the body.
+    Supine,
+    /// Curled on one side.
+    Curled,
+    /// Sitting up.
+    Sitting,
+    /// Floating face up with arms spread.
+    Floating,
+}
+
+/// How warmly a victim is dressed (the clothing's surface temperature lies this fraction
+/// of the way from the surroundings to the skin: light 0.65, medium 0.45, heavy 0.3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum Clothing {
+    /// Shirt and trousers.
+    Light,
+    /// A jacket.
+    Medium,
+    /// Heavy coat or survival suit.
+    Heavy,
+}
+
+impl Clothing {
+    fn skin_fraction(self) -> f64 {
+        match self {
+            Clothing::Light => 0.65,
+            Clothing::Medium => 0.45,
+            Clothing::Heavy => 0.30,
+        }
+    }
+}
+
+/// A victim (`[[thermal.victims]]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VictimSpec {
+    /// Where the body rests: north, east, up (m); `up` is the supporting surface (ground,
+    /// rubble top or the water level).
+    pub position_neu_m: [f64; 3],
+    /// Head direction, deg clockwise from north.
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// Pose.
+    #[serde(default = "default_pose")]
+    pub pose: VictimPose,
+    /// Clothing.
+    #[serde(default = "default_clothing")]
+    pub clothing: Clothing,
+    /// Fraction of the body's thickness below the supporting surface (water), 0..0.9.
+    #[serde(default)]
+    pub submersion: f64,
+    /// Exposed skin temperature, C.
+    #[serde(default = "default_skin_c")]
+    pub skin_c: f64,
+}
+
+fn default_pose() -> VictimPose {
+    VictimPose::Supine
+}
+fn default_clothing() -> Clothing {
+    Clothing::Medium
+}
+fn default_skin_c() -> f64 {
+    33.5
+}
+
+/// A hot distractor's kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum DistractorKind {
+    /// A running or recently stopped engine block (~75 C).
+    Engine,
+    /// A sun-warmed boulder.
+    WarmRock,
+    /// A dog-sized animal (~38 C body under fur).
+    Animal,
+    /// Floating or scattered timber.
+    Debris,
+}
+
+impl DistractorKind {
+    /// The label class name.
+    pub fn class(self) -> &'static str {
+        match self {
+            DistractorKind::Engine => "engine",
+            DistractorKind::WarmRock => "warm_rock",
+            DistractorKind::Animal => "animal",
+            DistractorKind::Debris => "debris",
+        }
+    }
+}
+
+/// A distractor (`[[thermal.distractors]]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DistractorSpec {
+    /// Kind.
+    pub kind: DistractorKind,
+    /// Where it rests: north, east, up (m).
+    pub position_neu_m: [f64; 3],
+    /// Heading, deg.
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// Surface temperature override, C.
+    #[serde(default)]
+    pub temperature_c: Option<f64>,
+}
+
+/// Label classes, COCO ids from 1: `person` then the distractors.
+pub const CLASSES: [&str; 5] = ["person", "engine", "warm_rock", "animal", "debris"];
+
+/// One actor as placed in a scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Actor {
+    /// Instance id in the id pass (1..).
+    pub instance: u16,
+    /// Label class (one of [`CLASSES`]).
+    pub class: &'static str,
+    /// Base position, NED m.
+    pub position_ned: Vector3<f64>,
+    /// Heading, rad.
+    pub yaw_rad: f64,
+    /// Centre of the body (NED m), for pointing a camera at it.
+    pub centre_ned: Vector3<f64>,
+}
+
+/// An ellipsoid part of an actor: centre and radii along the actor's x (forward/head), y
+/// (right), z (down) axes, m, and which surface it uses.
+struct Part {
+    centre: [f64; 3],
+    radii: [f64; 3],
+    surface: usize,
+}
+
+fn victim_parts(pose: VictimPose) -> Vec<Part> {
+    let (skin, cloth) = (0, 1);
+    let p = |centre: [f64; 3], radii: [f64; 3], surface| Part { centre, radii, surface };
+    match pose {
+        VictimPose::Supine | VictimPose::Floating => {
+            let mut v = vec![
+                p([0.80, 0.0, -0.11], [0.11, 0.09, 0.10], skin),
+                p([0.35, 0.0, -0.12], [0.30, 0.19, 0.11], cloth),
+                p([0.0, 0.0, -0.11], [0.15, 0.17, 0.10], cloth),
+                p([-0.45, -0.10, -0.08], [0.42, 0.08, 0.08], cloth),
+                p([-0.45, 0.10, -0.08], [0.42, 0.08, 0.08], cloth),
+            ];
+            if pose == VictimPose::Floating {
+                v.push(p([0.55, -0.45, -0.06], [0.05, 0.30, 0.05], cloth));
+                v.push(p([0.55, 0.45, -0.06], [0.05, 0.30, 0.05], cloth));
+                v.push(p([0.55, -0.80, -0.05], [0.06, 0.07, 0.03], skin));
+                v.push(p([0.55, 0.80, -0.05], [0.06, 0.07, 0.03], skin));
+            } else {
+                v.push(p([0.30, -0.26, -0.06], [0.30, 0.05, 0.05], cloth));
+                v.push(p([0.30, 0.26, -0.06], [0.30, 0.05, 0.05], cloth));
+                v.push(p([-0.04, -0.27, -0.05], [0.07, 0.04, 0.03], skin));
+                v.push(p([-0.04, 0.27, -0.05], [0.07, 0.04, 0.03], skin));
+            }
+            v
+        }
+        VictimPose::Curled => vec![
+            p([0.62, 0.05, -0.17], [0.11, 0.10, 0.10], skin),
+            p([0.25, 0.0, -0.19], [0.28, 0.12, 0.19], cloth),
+            p([-0.05, 0.22, -0.16], [0.09, 0.22, 0.09], cloth),
+            p([-0.28, 0.40, -0.15], [0.22, 0.07, 0.07], cloth),
+            p([0.30, 0.22, -0.12], [0.25, 0.06, 0.06], cloth),
+            p([0.50, 0.30, -0.10], [0.07, 0.05, 0.04], skin),
+        ],
+        VictimPose::Sitting => vec![
+            p([0.0, 0.0, -1.20], [0.10, 0.09, 0.11], skin),
+            p([0.0, 0.0, -0.75], [0.14, 0.19, 0.30], cloth),
+            p([0.0, 0.0, -0.40], [0.15, 0.17, 0.12], cloth),
+            p([0.24, -0.10, -0.40], [0.24, 0.08, 0.08], cloth),
+            p([0.24, 0.10, -0.40], [0.24, 0.08, 0.08], cloth),
+            p([0.46, -0.10, -0.20], [0.07, 0.07, 0.21], cloth),
+            p([0.46, 0.10, -0.20], [0.07, 0.07, 0.21], cloth),
+            p([0.08, -0.24, -0.75], [0.05, 0.05, 0.28], cloth),
+            p([0.08, 0.24, -0.75], [0.05, 0.05, 0.28], cloth),
+            p([0.10, -0.25, -0.44], [0.05, 0.04, 0.07], skin),
+            p([0.10, 0.25, -0.44], [0.05, 0.04, 0.07], skin),
+        ],
+    }
+}
+
+fn distractor_parts(kind: DistractorKind) -> Vec<Part> {
+    let p = |centre: [f64; 3], radii: [f64; 3], surface| Part { centre, radii, surface };
+    match kind {
+        DistractorKind::Engine => vec![p([0.0, 0.0, -0.35], [0.65, 0.42, 0.35], 0)],
+        DistractorKind::WarmRock => {
+            vec![p([0.0, 0.0, -0.30], [0.65, 0.50, 0.35], 0), p([0.45, 0.3, -0.18], [0.35, 0.30, 0.20], 0)]
+        }
+        DistractorKind::Animal => vec![
+            p([0.0, 0.0, -0.50], [0.42, 0.17, 0.18], 0),
+            p([0.50, 0.0, -0.68], [0.14, 0.09, 0.10], 0),
+            p([0.28, -0.09, -0.22], [0.04, 0.04, 0.22], 0),
+            p([0.28, 0.09, -0.22], [0.04, 0.04, 0.22], 0),
+            p([-0.28, -0.09, -0.22], [0.04, 0.04, 0.22], 0),
+            p([-0.28, 0.09, -0.22], [0.04, 0.04, 0.22], 0),
+        ],
+        DistractorKind::Debris => {
+            vec![p([0.0, 0.0, -0.05], [1.1, 0.16, 0.06], 0), p([0.3, 0.5, -0.05], [0.8, 0.14, 0.05], 0)]
+        }
+    }
+}
+
+/// How a surface's temperature is found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Source {
+    /// From its material and the environment.
+    Material,
+    /// A constant, K.
+    Fixed(f64),
+    /// Clothing: this fraction of the way from the victim's surroundings to its skin.
+    Clothing { skin_k: f64, fraction: f64, wet: bool },
+    /// Fur: 45 % of the way from ambient to 38 C.
+    Fur,
+    /// The sky box.
+    Sky,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct SurfaceDef {
+    material: Material,
+    source: Source,
+    instance: u16,
+}
+
+/// A scene ready to render: vertices, surfaces and actors.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// Triangles, three vertices each.
+    pub vertices: Vec<Vertex>,
+    surfaces: Vec<SurfaceDef>,
+    /// Actors, in instance order (victims first).
+    pub actors: Vec<Actor>,
+    /// Water level as NED z, if any.
+    pub water_z_m: Option<f64>,
+}
+
+/// Why a scene cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct SceneError(pub String);
+
+fn face_normal(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> Vector3<f64> {
+    (b - a).cross(&(c - a)).try_normalize(1e-12).unwrap_or(Vector3::z())
+}
+
+fn push_triangle(out: &mut Vec<Vertex>, tri: [Vector3<f64>; 3], surface: u32, actor: u32) {
+    let n = face_normal(&tri[0], &tri[1], &tri[2]);
+    for p in tri {
+        out.push(Vertex {
+            position: [p.x as f32, p.y as f32, p.z as f32],
+            normal: [n.x as f32, n.y as f32, n.z as f32],
+            surface,
+            actor,
+        });
+    }
+}
+
+/// Latitude-longitude ellipsoid triangles (12 x 8 segments).
+fn push_ellipsoid(out: &mut Vec<Vertex>, part: &Part, surface: u32, actor: u32) {
+    let (nu, nv) = (12usize, 8usize);
+    let c = Vector3::from(part.centre);
+    let r = Vector3::from(part.radii);
+    let at = |i: usize, j: usize| {
+        let theta = std::f64::consts::TAU * i as f64 / nu as f64;
+        let phi = std::f64::consts::PI * j as f64 / nv as f64;
+        c + Vector3::new(r.x * phi.sin() * theta.cos(), r.y * phi.sin() * theta.sin(), r.z * phi.cos())
+    };
+    for i in 0..nu {
+        for j in 0..nv {
+            let (a, b, cc, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+            if j > 0 {
+                push_triangle(out, [a, b, cc], surface, actor);
+            }
+            if j + 1 < nv {
+                push_triangle(out, [a, cc, d], surface, actor);
+            }
+        }
+    }
+}
+
+/// Half size of the water plane, m.
+const WATER_HALF_M: f64 = 3000.0;
+
+impl Scene {
+    /// Builds a scene from a world, its actors and the material table.
+    pub fn build(
+        world: &sim::World,
+        victims: &[VictimSpec],
+        distractors: &[DistractorSpec],
+        materials: &Materials,
+    ) -> Result<Scene, SceneError> {
+        let mut vertices = Vec::new();
+        let mut surfaces: Vec<SurfaceDef> = Vec::new();
+        let mut by_material: BTreeMap<String, u32> = BTreeMap::new();
+        let mut material_surface = |name: &str, surfaces: &mut Vec<SurfaceDef>| -> u32 {
+            *by_material.entry(name.to_string()).or_insert_with(|| {
+                surfaces.push(SurfaceDef { material: materials.get(name), source: Source::Material, instance: 0 });
+                (surfaces.len() - 1) as u32
+            })
+        };
+        // Sky box (inward faces; culling is off).
+        surfaces.push(SurfaceDef { material: materials.get("default"), source: Source::Sky, instance: 0 });
+        let corners = |i: usize| Vector3::new(sign(i & 1), sign(i & 2), sign(i & 4));
+        for face in [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]] {
+            let q = face.map(corners);
+            push_triangle(&mut vertices, [q[0], q[1], q[2]], 0, SKY_ACTOR);
+            push_triangle(&mut vertices, [q[0], q[2], q[3]], 0, SKY_ACTOR);
+        }
+        for mesh in world.surface_meshes() {
+            let s = material_surface(&mesh.material, &mut surfaces);
+            let v = |i: u32| {
+                let p = mesh.positions_ned[i as usize];
+                Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+            };
+            for t in &mesh.triangles {
+                push_triangle(&mut vertices, [v(t[0]), v(t[1]), v(t[2])], s, 0);
+            }
+        }
+        if let Some(z) = world.water_level_z_m {
+            let s = material_surface("water", &mut surfaces);
+            let h = WATER_HALF_M;
+            let q = [Vector3::new(-h, -h, z), Vector3::new(h, -h, z), Vector3::new(h, h, z), Vector3::new(-h, h, z)];
+            push_triangle(&mut vertices, [q[0], q[1], q[2]], s, 0);
+            push_triangle(&mut vertices, [q[0], q[2], q[3]], s, 0);
+        }
+        let n_actors = victims.len() + distractors.len();
+        if n_actors + 1 > MAX_ACTORS {
+            return Err(SceneError(format!("{n_actors} victims and distractors: at most {}", MAX_ACTORS - 1)));
+        }
+        let mut actors = Vec::new();
+        for (i, v) in victims.iter().enumerate() {
+            if !(0.0..=0.9).contains(&v.submersion) {
+                return Err(SceneError(format!("victims[{i}].submersion: expected 0..0.9, got {}", v.submersion)));
+            }
+            if !(20.0..=40.0).contains(&v.skin_c) {
+                return Err(SceneError(format!("victims[{i}].skin_c: expected 20..40 C, got {}", v.skin_c)));
+            }
+            let instance = (actors.len() + 1) as u16;
+            let skin = surfaces.len();
+            surfaces.push(SurfaceDef {
+                material: materials.get("skin"),
+                source: Source::Fixed(v.skin_c + ZERO_C_K),
+                instance,
+            });
+            surfaces.push(SurfaceDef {
+                material: materials.get("clothing"),
+                source: Source::Clothing {
+                    skin_k: v.skin_c + ZERO_C_K,
+                    fraction: v.clothing.skin_fraction(),
+                    wet: v.submersion > 0.0,
+                },
+                instance,
+            });
+            // The body's thickness is ~0.24 m lying down: submersion lowers it into the water.
+            let sink = if v.pose == VictimPose::Sitting { 1.2 } else { 0.24 } * v.submersion;
+            let parts = victim_parts(v.pose);
+            for part in &parts {
+                push_ellipsoid(&mut vertices, part, (skin + part.surface) as u32, instance as u32);
+            }
+            actors.push(placed(instance, "person", v.position_neu_m, v.yaw_deg, sink, &parts));
+        }
+        for d in distractors {
+            let instance = (actors.len() + 1) as u16;
+            let (material, source) = match d.kind {
+                DistractorKind::Engine => ("engine", d.temperature_c.map(|t| Source::Fixed(t + ZERO_C_K))),
+                DistractorKind::WarmRock => ("rock", d.temperature_c.map(|t| Source::Fixed(t + ZERO_C_K))),
+                DistractorKind::Animal => {
+                    ("fur", Some(d.temperature_c.map(|t| Source::Fixed(t + ZERO_C_K)).unwrap_or(Source::Fur)))
+                }
+                DistractorKind::Debris => ("wood", d.temperature_c.map(|t| Source::Fixed(t + ZERO_C_K))),
+            };
+            let s = surfaces.len();
+            surfaces.push(SurfaceDef {
+                material: materials.get(material),
+                source: source.unwrap_or(Source::Material),
+                instance,
+            });
+            let parts = distractor_parts(d.kind);
+            for part in &parts {
+                push_ellipsoid(&mut vertices, part, s as u32, instance as u32);
+            }
+            actors.push(placed(instance, d.kind.class(), d.position_neu_m, d.yaw_deg, 0.0, &parts));
+        }
+        if surfaces.len() > MAX_SURFACES {
+            return Err(SceneError(format!("{} surfaces: at most {MAX_SURFACES}", surfaces.len())));
+        }
+        Ok(Scene { vertices, surfaces, actors, water_z_m: world.water_level_z_m })
+    }
+
+    /// The surfaces' uniforms under an environment.
+    pub fn surface_uniforms(&self, env: &Environment) -> Vec<SurfaceUniform> {
+        self.surfaces
+            .iter()
+            .map(|s| {
+                let (kind, temp_k) = match s.source {
+                    Source::Sky => (2.0, env.sky_zenith_k()),
+                    Source::Material => {
+                        (if s.material.water { 1.0 } else { 0.0 }, env.material_temperature_k(&s.material))
+                    }
+                    Source::Fixed(t) => (0.0, t),
+                    Source::Clothing { skin_k, fraction, wet } => {
+                        let around = if wet { 0.5 * (env.ambient_c + env.water_c) } else { env.ambient_c } + ZERO_C_K;
+                        let f = if wet { fraction * 0.6 } else { fraction };
+                        (0.0, around + f * (skin_k - around))
+                    }
+                    Source::Fur => {
+                        let a = env.ambient_c + ZERO_C_K;
+                        (0.0, a + 0.45 * (38.0 + ZERO_C_K - a))
+                    }
+                };
+                let rgb = s.material.rgb;
+                SurfaceUniform {
+                    thermal: [
+                        radiometry::band_radiance(temp_k) as f32,
+                        s.material.emissivity as f32,
+                        kind,
+                        s.instance as f32,
+                    ],
+                    albedo: [
+                        rgb[0] as f32 / 255.0,
+                        rgb[1] as f32 / 255.0,
+                        rgb[2] as f32 / 255.0,
+                        s.material.texture as f32,
+                    ],
+                }
+            })
+            .collect()
+    }
+
+    /// Actor transforms (index 0 the identity), column-major.
+    pub fn actor_transforms(&self) -> Vec<[[f32; 4]; 4]> {
+        let mut out = vec![to_f32(&Matrix4::identity())];
+        for a in &self.actors {
+            let r = Rotation3::from_euler_angles(0.0, 0.0, a.yaw_rad).to_homogeneous();
+            out.push(to_f32(&(Matrix4::new_translation(&a.position_ned) * r)));
+        }
+        out
+    }
+
+    /// Moves an actor (drifting victims): its base position, NED m.
+    pub fn move_actor(&mut self, index: usize, position_ned: Vector3<f64>) {
+        if let Some(a) = self.actors.get_mut(index) {
+            a.centre_ned += position_ned - a.position_ned;
+            a.position_ned = position_ned;
+        }
+    }
+}
+
+/// `seconds` before `time`, clamped at the start of the run.
+fn before(time: SimTime, seconds: f64) -> SimTime {
+    SimTime(time.0.saturating_sub(SimDuration::from_secs_f64(seconds).0))
+}
+
+fn sign(bit: usize) -> f64 {
+    if bit != 0 { 1.0 } else { -1.0 }
+}
+
+fn placed(instance: u16, class: &'static str, neu: [f64; 3], yaw_deg: f64, sink_m: f64, parts: &[Part]) -> Actor {
+    let position_ned = Vector3::new(neu[0], neu[1], -neu[2] + sink_m);
+    let yaw_rad = yaw_deg.to_radians();
+    let n = parts.len().max(1) as f64;
+    let local: Vector3<f64> = parts.iter().map(|p| Vector3::from(p.centre)).sum::<Vector3<f64>>() / n;
+    let centre_ned = position_ned + Rotation3::from_euler_angles(0.0, 0.0, yaw_rad) * local;
+    Actor { instance, class, position_ned, yaw_rad, centre_ned }
+}
+
+fn to_f32(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
+    let mut out = [[0.0f32; 4]; 4];
+    for (c, col) in out.iter_mut().enumerate() {
+        for (r, v) in col.iter_mut().enumerate() {
+            *v = m[(r, c)] as f32;
+        }
+    }
+    out
+}
+
+/// The thermal camera's configuration (`[sensors.thermal]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ThermalParams {
+    /// Frame rate, Hz.
+    pub rate_hz: f64,
+    /// Optical axis below the body's forward axis, deg (thesis: 30 = 60 deg up from the
+    /// vertical).
+    pub pitch_down_from_horizontal_deg: f64,
+    /// NETD, mK (temporal noise).
+    pub netd_mk: f64,
+    /// Counts mode.
+    pub mode: CountsMode,
+    /// Automatic FFC every this many frames (0 = never by count).
+    pub ffc_interval_frames: u32,
+    /// Automatic FFC when the camera's own temperature has moved this much since the last
+    /// one, K (0 = never by temperature).
+    pub ffc_temperature_change_k: f64,
+    /// How long the image freezes during an FFC, s.
+    pub ffc_freeze_s: f64,
+    /// Column fixed-pattern offsets right after an FFC, counts (1 sigma).
+    pub column_fpn_counts: f64,
+    /// Row fixed-pattern offsets right after an FFC, counts (1 sigma).
+    pub row_fpn_counts: f64,
+    /// Growth of the column/row offset pattern between FFCs, counts per minute (1 sigma).
+    pub fpn_drift_counts_per_min: f64,
+    /// Global offset drift with the camera's own temperature, counts per K.
+    pub offset_drift_counts_per_k: f64,
+    /// Camera warm-up after power-on: its core rises this much above ambient, K...
+    pub warmup_rise_k: f64,
+    /// ...with this time constant, s.
+    pub warmup_tau_s: f64,
+    /// Signal loss at the image corner (vignetting), 0..0.5.
+    pub vignetting: f64,
+    /// Visible pixels an actor needs to count as visible.
+    pub min_visible_px: u32,
+}
+
+impl Default for ThermalParams {
+    fn default() -> Self {
+        ThermalParams {
+            rate_hz: 30.0,
+            pitch_down_from_horizontal_deg: flir_tau2_calibration().pitch_down_from_horizontal_deg,
+            netd_mk: flir_tau2_calibration().netd_mk,
+            mode: CountsMode::Radiometric,
+            ffc_interval_frames: 3600,
+            ffc_temperature_change_k: 1.0,
+            ffc_freeze_s: 0.4,
+            column_fpn_counts: 0.6,
+            row_fpn_counts: 0.4,
+            fpn_drift_counts_per_min: 2.0,
+            offset_drift_counts_per_k: 25.0,
+            warmup_rise_k: 12.0,
+            warmup_tau_s: 600.0,
+            vignetting: 0.06,
+            min_visible_px: 1,
+        }
+    }
+}
+
+impl ThermalParams {
+    /// Range checks, keys relative to `[sensors.thermal]`.
+    pub fn validate(&self) -> Vec<ConfigError> {
+        let mut e = Vec::new();
+        crate::check_rate(self.rate_hz, 0.1, 120.0, &mut e);
+        check(
+            "pitch_down_from_horizontal_deg",
+            (-90.0..=90.0).contains(&self.pitch_down_from_horizontal_deg),
+            "expected -90..90 deg",
+            &mut e,
+        );
+        check("netd_mk", (0.0..=1000.0).contains(&self.netd_mk), "expected 0..1000 mK", &mut e);
+        check(
+            "ffc_temperature_change_k",
+            (0.0..=50.0).contains(&self.ffc_temperature_change_k),
+            "expected 0..50 K",
+            &mut e,
+        );
+        check("ffc_freeze_s", (0.0..=5.0).contains(&self.ffc_freeze_s), "expected 0..5 s", &mut e);
+        crate::check_non_negative(
+            &[
+                ("column_fpn_counts", self.column_fpn_counts),
+                ("row_fpn_counts", self.row_fpn_counts),
+                ("fpn_drift_counts_per_min", self.fpn_drift_counts_per_min),
+                ("offset_drift_counts_per_k", self.offset_drift_counts_per_k),
+                ("warmup_rise_k", self.warmup_rise_k),
+            ],
+            &mut e,
+        );
+        check("warmup_tau_s", self.warmup_tau_s > 0.0, "expected a positive time constant", &mut e);
+        check("vignetting", (0.0..=0.5).contains(&self.vignetting), "expected 0..0.5", &mut e);
+        e
+    }
+}
+
+/// Ground truth for one actor in one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectTruth {
+    /// Instance id.
+    pub instance: u16,
+    /// Label class.
+    pub class: String,
+    /// At least `min_visible_px` pixels show it.
+    pub visible: bool,
+    /// Pixels that show it (after occlusion).
+    pub visible_px: u32,
+    /// Tight box `[x, y, w, h]` in pixels (COCO convention: pixel edges), when any pixel
+    /// shows it.
+    pub bbox_px: Option<[u32; 4]>,
+    /// Its centre projected into the image (pixels), when in front of the camera.
+    pub centre_px: Option<[f64; 2]>,
+    /// Distance from the camera to its centre, m.
+    pub range_m: f64,
+}
+
+/// One thermal frame with its ground truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThermalShot {
+    /// The image.
+    pub frame: ThermalFrame,
+    /// Per-actor truth, in instance order.
+    pub truth: Vec<ObjectTruth>,
+    /// Instance id per pixel (the mask).
+    pub instances: Vec<u16>,
+}
+
+/// Per-instance pixel counts and boxes from an id image.
+pub fn instance_boxes(instances: &[u16], width: u32, n: usize) -> Vec<(u32, Option<[u32; 4]>)> {
+    let mut stats = vec![(0u32, u32::MAX, u32::MAX, 0u32, 0u32); n + 1];
+    for (i, &id) in instances.iter().enumerate() {
+        let id = id as usize;
+        if id == 0 || id > n {
+            continue;
+        }
+        let (x, y) = ((i as u32) % width, (i as u32) / width);
+        let s = &mut stats[id];
+        s.0 += 1;
+        s.1 = s.1.min(x);
+        s.2 = s.2.min(y);
+        s.3 = s.3.max(x);
+        s.4 = s.4.max(y);
+    }
+    stats[1..].iter().map(|s| (s.0, (s.0 > 0).then(|| [s.1, s.2, s.3 - s.1 + 1, s.4 - s.2 + 1]))).collect()
+}
+
+/// The FFC state machine and fixed-pattern offsets.
+struct Artefacts {
+    rng: ChaCha8Rng,
+    column_pattern: Vec<f64>,
+    row_pattern: Vec<f64>,
+    column_residual: Vec<f64>,
+    row_residual: Vec<f64>,
+    last_ffc: SimTime,
+    camera_k_at_ffc: f64,
+    frames_since_ffc: u32,
+    freeze_until: Option<SimTime>,
+    frozen: Option<ThermalShot>,
+    ffc_count: u32,
+}
+
+/// Near and far planes, m.
+const NEAR_M: f64 = 0.2;
+const FAR_M: f64 = 5000.0;
+
+/// The thermal camera: calibration, parameters, artefact state and its renderer.
+pub struct ThermalCamera {
+    calibration: CameraCalibration,
+    params: ThermalParams,
+    response: Response,
+    t_linear: Option<Vec<u16>>,
+    renderer: Renderer,
+    geometry: Option<Geometry>,
+    artefacts: Artefacts,
+    frame_index: u64,
+    seed: u64,
+    power_on: Option<SimTime>,
+}
+
+impl ThermalCamera {
+    /// A camera with the Tau2 calibration, seeded from its own stream.
+    pub fn new(gpu: &Gpu, params: ThermalParams, seed: u64) -> Result<ThermalCamera, RenderError> {
+        ThermalCamera::with_calibration(gpu, flir_tau2_calibration(), params, seed)
+    }
+
+    /// A camera with any calibration.
+    pub fn with_calibration(
+        gpu: &Gpu,
+        calibration: CameraCalibration,
+        params: ThermalParams,
+        seed: u64,
+    ) -> Result<ThermalCamera, RenderError> {
+        let renderer = Renderer::new(gpu, calibration.width_px, calibration.height_px)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut normals = |n: u32| -> Vec<f64> { (0..n).map(|_| StandardNormal.sample(&mut rng)).collect() };
+        let column_pattern = normals(calibration.width_px);
+        let row_pattern = normals(calibration.height_px);
+        let column_residual = normals(calibration.width_px);
+        let row_residual = normals(calibration.height_px);
+        let response = Response::default();
+        let t_linear = (params.mode == CountsMode::TLinear).then(|| response.t_linear_table());
+        Ok(ThermalCamera {
+            artefacts: Artefacts {
+                rng,
+                column_pattern,
+                row_pattern,
+                column_residual,
+                row_residual,
+                last_ffc: SimTime::ZERO,
+                camera_k_at_ffc: f64::NAN,
+                frames_since_ffc: 0,
+                freeze_until: None,
+                frozen: None,
+                ffc_count: 0,
+            },
+            calibration,
+            params,
+            response,
+            t_linear,
+            renderer,
+            geometry: None,
+            frame_index: 0,
+            seed,
+            power_on: None,
+        })
+    }
+
+    /// The calibration.
+    pub fn calibration(&self) -> &CameraCalibration {
+        &self.calibration
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &ThermalParams {
+        &self.params
+    }
+
+    /// The radiometric response.
+    pub fn response(&self) -> &Response {
+        &self.response
+    }
+
+    /// Flat-field corrections so far.
+    pub fn ffc_count(&self) -> u32 {
+        self.artefacts.ffc_count
+    }
+
+    /// Uploads a scene's geometry (once per scene; actors move through transforms).
+    pub fn set_scene(&mut self, gpu: &Gpu, scene: &Scene) {
+        self.geometry = Some(self.renderer.geometry(gpu, &scene.vertices));
+    }
+
+    /// The camera's own core temperature, K, at `time` (warming up after power-on).
+    fn camera_k(&self, env: &Environment, time: SimTime) -> f64 {
+        let since = self.power_on.map(|t| time.since(t).as_secs_f64()).unwrap_or(0.0);
+        env.ambient_c + ZERO_C_K + self.params.warmup_rise_k * (1.0 - (-since / self.params.warmup_tau_s).exp())
+    }
+
+    /// Starts the camera as if it had been running for `warm_s` seconds with `frames`
+    /// frames since its last FFC (dataset generation randomises the FFC state this way).
+    pub fn set_state(&mut self, time: SimTime, warm_s: f64, seconds_since_ffc: f64) {
+        self.power_on = Some(before(time, warm_s));
+        self.artefacts.last_ffc = before(time, seconds_since_ffc);
+        self.artefacts.camera_k_at_ffc = f64::NAN;
+        self.artefacts.frames_since_ffc = (seconds_since_ffc * self.params.rate_hz) as u32;
+        self.artefacts.freeze_until = None;
+        self.artefacts.frozen = None;
+    }
+
+    fn start_ffc(&mut self, time: SimTime) {
+        let a = &mut self.artefacts;
+        a.freeze_until = Some(time + SimDuration::from_secs_f64(self.params.ffc_freeze_s));
+        a.ffc_count += 1;
+    }
+
+    fn finish_ffc(&mut self, time: SimTime, camera_k: f64) {
+        let a = &mut self.artefacts;
+        for v in a.column_residual.iter_mut().chain(a.row_residual.iter_mut()) {
+            *v = StandardNormal.sample(&mut a.rng);
+        }
+        a.last_ffc = time;
+        a.camera_k_at_ffc = camera_k;
+        a.frames_since_ffc = 0;
+        a.freeze_until = None;
+        a.frozen = None;
+    }
+
+    /// The column then row offsets (counts) now.
+    fn fpn(&self, camera_k: f64, time: SimTime) -> Vec<f32> {
+        let a = &self.artefacts;
+        let p = &self.params;
+        let minutes = time.since(a.last_ffc).as_secs_f64() / 60.0;
+        let drift = p.fpn_drift_counts_per_min * minutes;
+        let global = if a.camera_k_at_ffc.is_finite() {
+            p.offset_drift_counts_per_k * (camera_k - a.camera_k_at_ffc)
+        } else {
+            // No FFC since this state was set: assume the drift since then is the warm-up's.
+            p.offset_drift_counts_per_k * p.ffc_temperature_change_k * 0.5 * minutes.min(1.0)
+        };
+        let mut out = vec![0.0f32; FPN_LEN];
+        for (i, v) in out.iter_mut().take(self.calibration.width_px as usize).enumerate() {
+            *v = (p.column_fpn_counts * a.column_residual[i] + drift * a.column_pattern[i] + global) as f32;
+        }
+        for (i, v) in out.iter_mut().skip(640).take(self.calibration.height_px as usize).enumerate() {
+            *v = (p.row_fpn_counts * a.row_residual[i] + 0.7 * drift * a.row_pattern[i]) as f32;
+        }
+        out
+    }
+
+    /// The frame uniforms for a pose and environment (no artefact state change).
+    pub fn frame_uniform(&self, pose: &CameraPose, env: &Environment, time: SimTime, seed: u32) -> FrameUniform {
+        let c = &self.calibration;
+        let clip = c.clip_from_camera(NEAR_M, FAR_M) * pose.camera_from_ned();
+        let netd_k = self.params.netd_mk / 1000.0;
+        let noise = netd_k * self.response.counts_per_k(300.0);
+        let sun = env.sun_elevation_deg().to_radians().sin();
+        FrameUniform {
+            clip_from_world: to_f32(&clip),
+            camera: [
+                pose.position_ned.x as f32,
+                pose.position_ned.y as f32,
+                pose.position_ned.z as f32,
+                time.as_secs_f64() as f32,
+            ],
+            atmosphere: [
+                env.extinction_per_m() as f32,
+                radiometry::band_radiance(env.ambient_c + ZERO_C_K) as f32,
+                radiometry::band_radiance(env.sky_zenith_k()) as f32,
+                radiometry::band_radiance(env.ambient_c + ZERO_C_K - 2.0) as f32,
+            ],
+            response: [
+                self.response.offset_counts as f32,
+                self.response.gain_counts_per_radiance as f32,
+                noise as f32,
+                self.params.vignetting as f32,
+            ],
+            intrinsics: [c.k[0][0] as f32, c.k[1][1] as f32, c.k[0][2] as f32, c.k[1][2] as f32],
+            sea: [(0.02 * env.sea_state) as f32, sun as f32, 0.0, 0.0],
+            ids: [seed, c.width_px, c.height_px, 0],
+        }
+    }
+
+    /// Takes one frame at `time` from `pose` of `scene` (whose geometry was set with
+    /// [`ThermalCamera::set_scene`]) under `env`.
+    pub fn capture(
+        &mut self,
+        gpu: &Gpu,
+        scene: &Scene,
+        pose: &CameraPose,
+        env: &Environment,
+        time: SimTime,
+    ) -> Result<ThermalShot, RenderError> {
+        if self.geometry.is_none() {
+            return Err(RenderError::Limits("capture before set_scene".into()));
+        }
+        if self.power_on.is_none() {
+            self.power_on = Some(time);
+            self.artefacts.last_ffc = time;
+        }
+        let camera_k = self.camera_k(env, time);
+        if !self.artefacts.camera_k_at_ffc.is_finite() && self.artefacts.frames_since_ffc == 0 {
+            self.artefacts.camera_k_at_ffc = camera_k;
+        }
+        // FFC: finish a running one, or start one when due.
+        if let Some(until) = self.artefacts.freeze_until {
+            if time >= until {
+                self.finish_ffc(time, camera_k);
+            }
+        } else {
+            let p = &self.params;
+            let a = &self.artefacts;
+            let by_count = p.ffc_interval_frames > 0 && a.frames_since_ffc >= p.ffc_interval_frames;
+            let by_temp = p.ffc_temperature_change_k > 0.0
+                && a.camera_k_at_ffc.is_finite()
+                && (camera_k - a.camera_k_at_ffc).abs() >= p.ffc_temperature_change_k;
+            if by_count || by_temp {
+                self.start_ffc(time);
+            }
+        }
+        self.frame_index += 1;
+        let index = self.frame_index;
+        if self.artefacts.freeze_until.is_some()
+            && let Some(frozen) = &self.artefacts.frozen
+        {
+            let mut shot = frozen.clone();
+            shot.frame.time = time;
+            shot.frame.frame_index = index;
+            shot.frame.ffc_in_progress = true;
+            return Ok(shot);
+        }
+        let seed = (self.seed as u32) ^ (index as u32).wrapping_mul(0x9e37_79b9);
+        let frame = self.frame_uniform(pose, env, time, seed);
+        let fpn = self.fpn(camera_k, time);
+        let Some(geometry) = &self.geometry else {
+            return Err(RenderError::Limits("capture before set_scene".into()));
+        };
+        let raw = self.renderer.render_thermal(
+            gpu,
+            geometry,
+            &frame,
+            &scene.surface_uniforms(env),
+            &scene.actor_transforms(),
+            &fpn,
+        )?;
+        let shot = self.finish(raw, scene, pose, time, index);
+        self.artefacts.frames_since_ffc += 1;
+        if self.artefacts.freeze_until.is_some() {
+            // The shutter closes on this frame: it is what the output holds until the FFC ends.
+            self.artefacts.frozen = Some(shot.clone());
+            let mut first = shot;
+            first.frame.ffc_in_progress = true;
+            return Ok(first);
+        }
+        Ok(shot)
+    }
+
+    fn finish(&self, raw: RawThermal, scene: &Scene, pose: &CameraPose, time: SimTime, index: u64) -> ThermalShot {
+        let c = &self.calibration;
+        let counts = match &self.t_linear {
+            Some(table) => raw.counts.iter().map(|&v| table[v.min(radiometry::MAX_COUNTS) as usize]).collect(),
+            None => raw.counts,
+        };
+        let boxes = instance_boxes(&raw.instances, c.width_px, scene.actors.len());
+        let truth = scene
+            .actors
+            .iter()
+            .zip(boxes)
+            .map(|(a, (px, bbox))| {
+                let p = pose.to_camera(&a.centre_ned);
+                ObjectTruth {
+                    instance: a.instance,
+                    class: a.class.to_string(),
+                    visible: px >= self.params.min_visible_px.max(1),
+                    visible_px: px,
+                    bbox_px: bbox,
+                    centre_px: c.project(&p),
+                    range_m: p.norm(),
+                }
+            })
+            .collect();
+        ThermalShot {
+            frame: ThermalFrame {
+                time,
+                width: c.width_px,
+                height: c.height_px,
+                encoding: "mono16".into(),
+                t_linear: self.params.mode == CountsMode::TLinear,
+                counts,
+                frame_index: index,
+                ffc_in_progress: false,
+            },
+            truth,
+            instances: raw.instances,
+        }
+    }
+}
+
+/// The nadir RGB mapping camera (Eq. 2.6), on the same renderer: per-material albedo with a
+/// fixed world texture, shaded by the sun.
+pub struct MappingCamera {
+    calibration: CameraCalibration,
+    renderer: Renderer,
+    geometry: Option<Geometry>,
+}
+
+impl MappingCamera {
+    /// A camera with the shipped calibration.
+    pub fn new(gpu: &Gpu) -> Result<MappingCamera, RenderError> {
+        let calibration = mapping_camera_calibration();
+        let renderer = Renderer::new(gpu, calibration.width_px, calibration.height_px)?;
+        Ok(MappingCamera { calibration, renderer, geometry: None })
+    }
+
+    /// The calibration.
+    pub fn calibration(&self) -> &CameraCalibration {
+        &self.calibration
+    }
+
+    /// Uploads a scene's geometry.
+    pub fn set_scene(&mut self, gpu: &Gpu, scene: &Scene) {
+        self.geometry = Some(self.renderer.geometry(gpu, &scene.vertices));
+    }
+
+    /// One RGBA8 image, row-major.
+    pub fn capture(
+        &self,
+        gpu: &Gpu,
+        scene: &Scene,
+        pose: &CameraPose,
+        env: &Environment,
+    ) -> Result<Vec<u8>, RenderError> {
+        let Some(geometry) = &self.geometry else {
+            return Err(RenderError::Limits("capture before set_scene".into()));
+        };
+        let clip = self.calibration.clip_from_camera(NEAR_M, FAR_M) * pose.camera_from_ned();
+        let sun = env.sun_elevation_deg().to_radians().sin().max(0.0);
+        let frame = FrameUniform {
+            clip_from_world: to_f32(&clip),
+            camera: [pose.position_ned.x as f32, pose.position_ned.y as f32, pose.position_ned.z as f32, 0.0],
+            sea: [0.0, sun as f32, 0.0, 0.0],
+            ids: [0, self.calibration.width_px, self.calibration.height_px, 0],
+            ..Default::default()
+        };
+        self.renderer.render_rgb(gpu, geometry, &frame, &scene.surface_uniforms(env), &scene.actor_transforms())
+    }
+}

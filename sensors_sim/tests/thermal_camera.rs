@@ -1,0 +1,270 @@
+//! The thermal camera on a real wgpu renderer (Mesa lavapipe or llvmpipe, headless): known
+//! radiometry, geometric boxes, occlusion, flat-field corrections and determinism. Shaders
+//! are validated with naga.
+
+use msgs::SimTime;
+use nalgebra::Vector3;
+use sensors_sim::radiometry::{self, ZERO_C_K};
+use sensors_sim::render::{Gpu, THERMAL_WGSL};
+use sensors_sim::thermal::{
+    CameraPose, Clothing, DistractorKind, DistractorSpec, Environment, Material, Materials, Scene, ThermalCamera,
+    ThermalParams, VictimPose, VictimSpec,
+};
+use sim::{Shape, World, WorldSpec};
+
+#[test]
+fn every_wgsl_shader_validates_with_naga() {
+    let module = naga::front::wgsl::parse_str(THERMAL_WGSL).expect("thermal.wgsl parses");
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+        .validate(&module)
+        .expect("thermal.wgsl validates");
+    let entries: Vec<&str> = module.entry_points.iter().map(|e| e.name.as_str()).collect();
+    assert_eq!(entries, ["vs_main", "fs_thermal", "fs_rgb"]);
+}
+
+fn gpu() -> Gpu {
+    match Gpu::new() {
+        Ok(g) => g,
+        Err(e) => panic!("a software renderer must be available (lavapipe or llvmpipe): {e}"),
+    }
+}
+
+/// A wide plate of one material under a clean camera (no fixed pattern, no vignetting).
+fn plate_world(material: &str) -> World {
+    let spec = WorldSpec {
+        shapes: vec![Shape::Box {
+            center_neu_m: [0.0, 0.0, 0.5],
+            size_m: [200.0, 200.0, 1.0],
+            yaw_deg: 0.0,
+            material: material.into(),
+        }],
+    };
+    World::build(&spec, 9.8).expect("world")
+}
+
+fn clean_params() -> ThermalParams {
+    ThermalParams {
+        column_fpn_counts: 0.0,
+        row_fpn_counts: 0.0,
+        fpn_drift_counts_per_min: 0.0,
+        offset_drift_counts_per_k: 0.0,
+        vignetting: 0.0,
+        ffc_interval_frames: 0,
+        ffc_temperature_change_k: 0.0,
+        ..ThermalParams::default()
+    }
+}
+
+fn plate_materials(emissivity: f64, temp_c: f64) -> Materials {
+    let mut m = Materials::shipped();
+    m.0.insert(
+        "plate".into(),
+        Material {
+            emissivity,
+            water: false,
+            fixed_c: Some(temp_c),
+            offset_k: 0.0,
+            solar_k: 0.0,
+            night_k: 0.0,
+            rgb: [100, 100, 100],
+            texture: 0.0,
+        },
+    );
+    m
+}
+
+fn mean_std(v: &[u16]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().map(|&c| c as f64).sum::<f64>() / n;
+    let var = v.iter().map(|&c| (c as f64 - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}
+
+/// Renders the plate from 5 m straight down and checks the counts against the radiometric
+/// equation computed here in f64.
+fn check_plate(gpu: &Gpu, emissivity: f64, temp_c: f64) {
+    let world = plate_world("plate");
+    let materials = plate_materials(emissivity, temp_c);
+    let scene = Scene::build(&world, &[], &[], &materials).expect("scene");
+    let mut cam = ThermalCamera::new(gpu, clean_params(), 7).expect("camera");
+    cam.set_scene(gpu, &scene);
+    let env = Environment { ambient_c: 15.0, relative_humidity: 0.5, ..Environment::default() };
+    let top_z = -1.0;
+    let height = 5.0;
+    let pose = CameraPose::looking(Vector3::new(0.0, 0.0, top_z - height), 0.0, 90.0);
+    let shot = cam.capture(gpu, &scene, &pose, &env, SimTime::ZERO).expect("frame");
+    // The centre 64 x 64 pixels all look at the plate from ~5 m.
+    let (w, h) = (shot.frame.width as usize, shot.frame.height as usize);
+    let mut centre = Vec::new();
+    for y in h / 2 - 32..h / 2 + 32 {
+        for x in w / 2 - 32..w / 2 + 32 {
+            centre.push(shot.frame.counts[y * w + x]);
+        }
+    }
+    let (mean, std) = mean_std(&centre);
+    let tau = radiometry::transmittance(height, env.extinction_per_m());
+    let w_obj = radiometry::band_radiance(temp_c + ZERO_C_K);
+    let w_atm = radiometry::band_radiance(env.ambient_c + ZERO_C_K);
+    let expected = cam.response().counts(radiometry::at_sensor_radiance(tau, emissivity, w_obj, w_atm, w_atm));
+    let netd_counts = 0.050 * cam.response().counts_per_k(300.0);
+    // The mean of 4096 pixels is good to NETD / 64; allow f32 and rounding on top.
+    assert!(
+        (mean - expected).abs() < 0.3 * netd_counts + 0.5,
+        "{}: plate eps {emissivity} at {temp_c} C: mean {mean:.2} counts, expected {expected:.2}",
+        gpu.description()
+    );
+    assert!((std / netd_counts - 1.0).abs() < 0.15, "temporal noise {std:.3} counts vs NETD {netd_counts:.3} counts");
+}
+
+#[test]
+fn a_flat_plate_reads_the_counts_radiometry_predicts_on_every_backend() {
+    let backends = Gpu::available();
+    assert!(!backends.is_empty(), "no software renderer found");
+    for (backend, description) in backends {
+        eprintln!("backend {description}");
+        let gpu = Gpu::with_backend(backend).expect("listed backend opens");
+        check_plate(&gpu, 1.0, 40.0);
+        check_plate(&gpu, 0.9, 60.0);
+        check_plate(&gpu, 0.95, -5.0);
+    }
+}
+
+fn victim(position_neu_m: [f64; 3]) -> VictimSpec {
+    VictimSpec {
+        position_neu_m,
+        yaw_deg: 0.0,
+        pose: VictimPose::Supine,
+        clothing: Clothing::Medium,
+        submersion: 0.0,
+        skin_c: 33.5,
+    }
+}
+
+#[test]
+fn a_victim_in_the_centre_of_the_view_is_boxed_where_geometry_says() {
+    let gpu = gpu();
+    let world = plate_world("grass");
+    let scene = Scene::build(&world, &[victim([0.0, 0.0, 1.0])], &[], &Materials::shipped()).expect("scene");
+    let mut cam = ThermalCamera::new(&gpu, clean_params(), 1).expect("camera");
+    cam.set_scene(&gpu, &scene);
+    let env = Environment::default();
+    let pose = CameraPose::looking(Vector3::new(0.0, 0.0, -21.0), 0.0, 90.0);
+    let shot = cam.capture(&gpu, &scene, &pose, &env, SimTime::ZERO).expect("frame");
+    let t = &shot.truth[0];
+    assert!(t.visible && t.visible_px > 200, "{t:?}");
+    let [x, y, bw, bh] = t.bbox_px.expect("box");
+    // Straight down with yaw 0 the camera's image "up" is north: the body (head north)
+    // runs along the image's vertical axis, 1.78 m long and 0.62 m wide at 20 m depth.
+    let k = cam.calibration().k;
+    let depth = 20.0 - 0.1;
+    let expect_h = 1.78 * k[1][1] / depth;
+    let expect_w = 0.62 * k[0][0] / depth;
+    assert!((bh as f64 / expect_h - 1.0).abs() < 0.1, "height {bh} px vs {expect_h:.1}");
+    assert!((bw as f64 / expect_w - 1.0).abs() < 0.15, "width {bw} px vs {expect_w:.1}");
+    // The body's centre lies at the principal point, so the box straddles it.
+    let (cx, cy) = (k[0][2], k[1][2]);
+    let centre = (x as f64 + bw as f64 / 2.0, y as f64 + bh as f64 / 2.0);
+    assert!((centre.0 - cx).abs() < 3.0 && (centre.1 - cy).abs() < 8.0, "box centre {centre:?}");
+    // And it is warmer than the grass around it.
+    let w = shot.frame.width as usize;
+    let inside = shot.frame.counts[(cy as usize) * w + cx as usize];
+    let outside = shot.frame.counts[(cy as usize) * w + cx as usize + 60];
+    assert!(inside > outside + 100, "victim {inside} vs grass {outside}");
+}
+
+#[test]
+fn an_occluded_victim_is_labelled_invisible() {
+    let gpu = gpu();
+    let mut spec = WorldSpec { shapes: vec![Shape::Ground { half_size_m: 100.0, material: "grass".into() }] };
+    // A roof 3 m up over the first victim; the second lies in the open.
+    spec.shapes.push(Shape::Box {
+        center_neu_m: [0.0, 0.0, 3.0],
+        size_m: [6.0, 6.0, 0.2],
+        yaw_deg: 0.0,
+        material: "concrete".into(),
+    });
+    let world = World::build(&spec, 9.8).expect("world");
+    let victims = [victim([0.0, 0.0, 0.0]), victim([0.0, 8.0, 0.0])];
+    let distractors = [DistractorSpec {
+        kind: DistractorKind::Engine,
+        position_neu_m: [0.0, -8.0, 0.0],
+        yaw_deg: 30.0,
+        temperature_c: None,
+    }];
+    let scene = Scene::build(&world, &victims, &distractors, &Materials::shipped()).expect("scene");
+    let mut cam = ThermalCamera::new(&gpu, clean_params(), 1).expect("camera");
+    cam.set_scene(&gpu, &scene);
+    let pose = CameraPose::looking(Vector3::new(0.0, 0.0, -30.0), 0.0, 90.0);
+    let shot = cam.capture(&gpu, &scene, &pose, &Environment::default(), SimTime::ZERO).expect("frame");
+    let hidden = &shot.truth[0];
+    assert!(!hidden.visible && hidden.visible_px == 0 && hidden.bbox_px.is_none(), "{hidden:?}");
+    assert!(hidden.centre_px.is_some(), "it is in the field of view, only hidden");
+    assert!(shot.truth[1].visible, "{:?}", shot.truth[1]);
+    assert!(shot.truth[2].visible && shot.truth[2].class == "engine", "{:?}", shot.truth[2]);
+    // The mask agrees with the counts.
+    let masked = shot.instances.iter().filter(|&&i| i == 2).count() as u32;
+    assert_eq!(masked, shot.truth[1].visible_px);
+}
+
+#[test]
+fn a_flat_field_correction_freezes_the_image_then_jumps() {
+    let gpu = gpu();
+    let world = plate_world("concrete");
+    let scene = Scene::build(&world, &[], &[], &Materials::shipped()).expect("scene");
+    let params = ThermalParams {
+        ffc_interval_frames: 10,
+        ffc_temperature_change_k: 0.0,
+        fpn_drift_counts_per_min: 3000.0,
+        vignetting: 0.0,
+        ..ThermalParams::default()
+    };
+    let mut cam = ThermalCamera::new(&gpu, params, 3).expect("camera");
+    cam.set_scene(&gpu, &scene);
+    let pose = CameraPose::looking(Vector3::new(0.0, 0.0, -11.0), 0.0, 90.0);
+    let env = Environment::default();
+    let mut shots = Vec::new();
+    for i in 0..30u64 {
+        let t = SimTime(i * 33_333_333);
+        shots.push(cam.capture(&gpu, &scene, &pose, &env, t).expect("frame"));
+    }
+    let frozen: Vec<usize> = (0..shots.len()).filter(|&i| shots[i].frame.ffc_in_progress).collect();
+    // Frame 10 (t = 0.333 s) closes the shutter; the image holds until t >= 0.733 s, i.e.
+    // through frame 22 (t = 0.7333333 s, a hair early).
+    assert_eq!(frozen, (10..=22).collect::<Vec<_>>());
+    for &i in &frozen[1..] {
+        assert_eq!(shots[i].frame.counts, shots[10].frame.counts, "frame {i} is frozen");
+    }
+    assert_eq!(cam.ffc_count(), 1);
+    // After the FFC the column pattern (which grew to many counts) is gone: the image jumps.
+    let column_spread = |s: &sensors_sim::thermal::ThermalShot| {
+        let w = s.frame.width as usize;
+        let cols: Vec<f64> =
+            (0..w).map(|x| (100..400).map(|y| s.frame.counts[y * w + x] as f64).sum::<f64>() / 300.0).collect();
+        let m = cols.iter().sum::<f64>() / w as f64;
+        (cols.iter().map(|c| (c - m).powi(2)).sum::<f64>() / w as f64).sqrt()
+    };
+    let before = column_spread(&shots[9]);
+    let after = column_spread(&shots[frozen[frozen.len() - 1] + 1]);
+    assert!(before > 3.0 * after, "column spread {before:.2} before vs {after:.2} after the FFC");
+}
+
+#[test]
+fn one_seed_gives_identical_frames() {
+    let gpu = gpu();
+    let world = plate_world("grass");
+    let victims = [victim([0.0, 0.0, 1.0])];
+    let scene = Scene::build(&world, &victims, &[], &Materials::shipped()).expect("scene");
+    let pose = CameraPose::looking(Vector3::new(-20.0, 0.0, -15.0), 0.0, 30.0);
+    let shoot = |seed: u64| {
+        let mut cam = ThermalCamera::new(&gpu, ThermalParams::default(), seed).expect("camera");
+        cam.set_scene(&gpu, &scene);
+        (0..3)
+            .map(|i| cam.capture(&gpu, &scene, &pose, &Environment::default(), SimTime(i * 33_333_333)).expect("frame"))
+            .map(|s| s.frame.counts)
+            .collect::<Vec<_>>()
+    };
+    let a = shoot(5);
+    assert_eq!(a, shoot(5));
+    assert_ne!(a, shoot(6));
+    assert_ne!(a[0], a[1], "temporal noise differs frame to frame");
+}

@@ -6,6 +6,7 @@
 //! file and line), [`runner::run`] (one run), [`eval::evaluate`] (pass/fail checks).
 
 pub mod build;
+pub mod dataset;
 pub mod eval;
 pub mod link;
 pub mod outputs;
@@ -24,6 +25,7 @@ pub const SHIPPED: &[(&str, &str)] = &[
     ("hall", include_str!("../hall.toml")),
     ("urban_canyon", include_str!("../urban_canyon.toml")),
     ("gcs_sandbox", include_str!("../gcs_sandbox.toml")),
+    ("shipwreck", include_str!("../shipwreck.toml")),
 ];
 
 /// The default scenario of `sartwin run`.

@@ -37,6 +37,27 @@ enum Cmd {
     /// point recovered from that NED.
     #[command(hide = true)]
     Geo,
+    /// Render a labelled thermal dataset (COCO + YOLO, 8-bit and raw 16-bit frames) from a
+    /// scenario's world, victims and distractors, randomising viewpoint and conditions.
+    Dataset {
+        /// Scenario name or path (its [thermal] and [dataset] tables).
+        scenario: String,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Frames in all.
+        #[arg(long, default_value_t = 200)]
+        frames: u32,
+        /// Base seed (default: the scenario's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Fraction of scenario seeds in the training split.
+        #[arg(long, default_value_t = 0.8)]
+        split: f64,
+        /// Also write instance masks (16-bit PNG ids).
+        #[arg(long)]
+        masks: bool,
+    },
     /// Time the waypoint scenario (physics + autopilot + copilot link + recording).
     Bench {
         /// Repetitions.
@@ -48,6 +69,10 @@ enum Cmd {
         /// Also time each sensor model alone (per call and per simulated second).
         #[arg(long)]
         sensors: bool,
+        /// Time the thermal camera instead: frames per second at 640x512 on a
+        /// shipwreck-sized scene, and the dataset generation rate.
+        #[arg(long)]
+        thermal: bool,
     },
 }
 
@@ -108,8 +133,47 @@ fn main() -> ExitCode {
         },
         Cmd::Run(args) => run(args),
         Cmd::Geo => geo(),
-        Cmd::Bench { runs, scenario, sensors } => {
-            match bench(runs, &scenario).and_then(|()| if sensors { bench_sensors() } else { Ok(()) }) {
+        Cmd::Dataset { scenario, out, frames, seed, split, masks } => {
+            let (_file, s) = match scenarios::load(&scenario) {
+                Ok(x) => x,
+                Err(e) => {
+                    eprintln!("{e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let opts =
+                scenarios::dataset::DatasetOptions { out, frames, seed: seed.unwrap_or(s.run.seed), split, masks };
+            match scenarios::dataset::generate(&s, &opts) {
+                Ok(sum) => {
+                    println!(
+                        "dataset: {} train + {} val frames ({} + {} scenario seeds), {} background frames, in {}",
+                        sum.train_frames,
+                        sum.val_frames,
+                        sum.seeds.0,
+                        sum.seeds.1,
+                        sum.background_frames,
+                        opts.out.display()
+                    );
+                    for (c, n) in &sum.boxes {
+                        println!("  {c:<10} {n} boxes");
+                    }
+                    let n = (sum.train_frames + sum.val_frames) as f64;
+                    println!("  {:.1} frames/s on {}", n / sum.wall_s, sum.device);
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+        Cmd::Bench { runs, scenario, sensors, thermal } => {
+            let result = if thermal {
+                bench_thermal(runs)
+            } else {
+                bench(runs, &scenario).and_then(|()| if sensors { bench_sensors() } else { Ok(()) })
+            };
+            match result {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e:#}");
@@ -337,5 +401,63 @@ fn bench_sensors() -> anyhow::Result<()> {
         above as f64 / 2000.0,
         tracked as f64 / 2000.0
     );
+    Ok(())
+}
+
+/// Thermal camera benchmark: the shipwreck scene (ship, sea, 10 victims) at 640x512,
+/// rendering + readback + radiometry + noise + labels per frame, then the dataset rate.
+fn bench_thermal(runs: u32) -> anyhow::Result<()> {
+    use sensors_sim::thermal::{CameraPose, Materials, Scene, ThermalCamera, ThermalParams};
+    let (_, s) = scenarios::load("shipwreck")?;
+    let world = sim::World::build(&scenarios::build::world_spec(&s, s.run.seed), 9.81)
+        .map_err(|e| anyhow::anyhow!("world: {e}"))?;
+    let scene = Scene::build(&world, &s.thermal.victims, &s.thermal.distractors, &Materials::shipped())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let gpu = sensors_sim::render::Gpu::new()?;
+    println!("renderer: {}", gpu.description());
+    println!(
+        "scene: {} triangles, {} victims, {} distractors",
+        scene.indices.len() / 3,
+        s.thermal.victims.len(),
+        s.thermal.distractors.len()
+    );
+    let mut cam = ThermalCamera::new(&gpu, ThermalParams::default(), 1)?;
+    cam.set_scene(&gpu, &scene);
+    let env = &s.thermal.environment;
+    let frames = 300u32;
+    let mut best = f64::INFINITY;
+    for run in 0..runs.max(1) {
+        let start = std::time::Instant::now();
+        let mut visible = 0usize;
+        for i in 0..frames {
+            // Circle the wreck at 30 m, camera on the thesis mount (30 deg below horizontal).
+            let a = i as f64 / frames as f64 * std::f64::consts::TAU;
+            let p = nalgebra::Vector3::new(-50.0 * a.cos(), -50.0 * a.sin(), -30.0);
+            let pose = CameraPose::looking(p, a.to_degrees(), 30.0);
+            let t = msgs::SimTime(run as u64 * 100_000_000_000 + i as u64 * 33_333_333);
+            let shot = cam.capture(&gpu, &scene, &pose, env, t)?;
+            visible += shot.truth.iter().filter(|t| t.visible).count();
+        }
+        let per = start.elapsed().as_secs_f64() / frames as f64;
+        best = best.min(per);
+        println!(
+            "run {run}: {:.3} ms/frame = {:.0} frames/s ({:.1} victims+distractors visible per frame)",
+            per * 1e3,
+            1.0 / per,
+            visible as f64 / frames as f64
+        );
+    }
+    println!(
+        "thermal 640x512: best {:.3} ms/frame = {:.0} frames/s; target >= 300 frames/s: ratio {:.2}",
+        best * 1e3,
+        1.0 / best,
+        (1.0 / best) / 300.0
+    );
+    let dir = std::env::temp_dir().join(format!("sartwin-bench-dataset-{}", std::process::id()));
+    let opts = scenarios::dataset::DatasetOptions { out: dir.clone(), frames: 60, seed: 1, split: 0.8, masks: false };
+    let sum = scenarios::dataset::generate(&s, &opts)?;
+    let n = (sum.train_frames + sum.val_frames) as f64;
+    println!("dataset: {n} frames in {:.2} s = {:.1} frames/s (render + PNG x2 + labels)", sum.wall_s, n / sum.wall_s);
+    let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

@@ -52,6 +52,86 @@ pub struct Scenario {
     /// Pass/fail criteria.
     #[serde(default)]
     pub expect: ExpectSpec,
+    /// What the thermal camera sees: environment, victims and distractors.
+    #[serde(default)]
+    pub thermal: ThermalSpec,
+    /// Randomisation ranges for `sartwin dataset`.
+    #[serde(default)]
+    pub dataset: DatasetSpec,
+}
+
+/// The thermal scene (`[thermal.environment]`, `[[thermal.victims]]`,
+/// `[[thermal.distractors]]`).
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ThermalSpec {
+    /// Air, water, sun, cloud, humidity, sea state.
+    pub environment: sensors_sim::thermal::Environment,
+    /// Victims.
+    pub victims: Vec<sensors_sim::thermal::VictimSpec>,
+    /// Hot distractors.
+    pub distractors: Vec<sensors_sim::thermal::DistractorSpec>,
+}
+
+/// Ranges `sartwin dataset` draws from (`[dataset]`); each `[lo, hi]` is uniform.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatasetSpec {
+    /// Camera height above the aimed-at point, m.
+    pub altitude_m: [f64; 2],
+    /// Optical axis below the horizontal, deg (the thesis mount is 30; 90 is nadir).
+    pub pitch_down_deg: [f64; 2],
+    /// Air temperature (the season), C.
+    pub ambient_c: [f64; 2],
+    /// How much colder than the air the water is, K.
+    pub water_below_ambient_k: [f64; 2],
+    /// Local solar time, h.
+    pub time_of_day_h: [f64; 2],
+    /// Sea state, Douglas.
+    pub sea_state: [f64; 2],
+    /// Relative humidity.
+    pub relative_humidity: [f64; 2],
+    /// Frames rendered per scenario seed (one randomised scene each).
+    pub frames_per_seed: u32,
+    /// Victims added at random in the search area per seed, on top of the scenario's.
+    pub extra_victims: [u32; 2],
+    /// Distractors added at random per seed, on top of the scenario's.
+    pub extra_distractors: [u32; 2],
+    /// Half size of the square search area centred on `area_center_ne_m`, m.
+    pub area_half_size_m: f64,
+    /// Centre of the search area, north/east m.
+    pub area_center_ne_m: [f64; 2],
+    /// How far victims and distractors move from their scenario positions, m.
+    pub position_jitter_m: f64,
+    /// Fraction of frames aimed at a random point instead of a victim (background-heavy).
+    pub background_fraction: f64,
+    /// Smallest visible pixel count that gets a label.
+    pub min_label_px: u32,
+    /// Label the distractors as their own classes (else they are unlabelled hard negatives).
+    pub label_distractors: bool,
+}
+
+impl Default for DatasetSpec {
+    fn default() -> Self {
+        DatasetSpec {
+            altitude_m: [10.0, 60.0],
+            pitch_down_deg: [25.0, 90.0],
+            ambient_c: [0.0, 35.0],
+            water_below_ambient_k: [0.0, 8.0],
+            time_of_day_h: [0.0, 24.0],
+            sea_state: [0.0, 5.0],
+            relative_humidity: [0.3, 0.95],
+            frames_per_seed: 4,
+            extra_victims: [0, 4],
+            extra_distractors: [1, 4],
+            area_half_size_m: 40.0,
+            area_center_ne_m: [0.0, 0.0],
+            position_jitter_m: 3.0,
+            background_fraction: 0.15,
+            min_label_px: 12,
+            label_distractors: true,
+        }
+    }
 }
 
 /// Sensor tables: `[sensors.imu]`, `[sensors.baro]`, `[sensors.mag]` (keys and defaults in
@@ -71,6 +151,8 @@ pub struct SensorsSpec {
     pub stereo: Option<sensors_sim::stereo::StereoParams>,
     /// The forward-horizontal 2D laser (Hokuyo UTM-30LX defaults).
     pub laser_forward: Option<sensors_sim::laser::LaserParams>,
+    /// The FLIR Tau2-like thermal camera (calibration from `assets/calibration/flir_tau2.toml`).
+    pub thermal: Option<sensors_sim::thermal::ThermalParams>,
     /// The downward-vertical cross-track 2D laser: the same keys, with the down mount as
     /// the default (see [`SensorsSpec::laser_down_params`]).
     pub laser_down: Option<toml::Table>,
@@ -90,6 +172,79 @@ impl SensorsSpec {
         }
         Some(table.try_into::<sensors_sim::laser::LaserParams>().map_err(|e| e.message().trim().to_string()))
     }
+}
+
+/// Checks of `[thermal]` and `[dataset]`.
+fn validate_thermal(s: &Scenario) -> Vec<Problem> {
+    let mut out = Vec::new();
+    let mut bad = |path: String, message: String| out.push(Problem { path, line: None, message });
+    let t = &s.thermal;
+    let max_actors = sensors_sim::render::MAX_ACTORS - 1;
+    let extra = (s.dataset.extra_victims[1] + s.dataset.extra_distractors[1]) as usize;
+    if t.victims.len() + t.distractors.len() + extra > max_actors {
+        bad(
+            "thermal".into(),
+            format!(
+                "{} victims + {} distractors (+ up to {extra} added by [dataset]): at most {max_actors} in all",
+                t.victims.len(),
+                t.distractors.len()
+            ),
+        );
+    }
+    for (i, v) in t.victims.iter().enumerate() {
+        if !(0.0..=0.9).contains(&v.submersion) {
+            bad(format!("thermal.victims[{i}].submersion"), format!("expected 0..0.9, got {}", v.submersion));
+        }
+        if !(20.0..=40.0).contains(&v.skin_c) {
+            bad(format!("thermal.victims[{i}].skin_c"), format!("expected 20..40 C, got {}", v.skin_c));
+        }
+        if v.position_neu_m.iter().any(|x| !x.is_finite()) {
+            bad(format!("thermal.victims[{i}].position_neu_m"), "expected finite numbers".into());
+        }
+    }
+    for (i, d) in t.distractors.iter().enumerate() {
+        if let Some(c) = d.temperature_c
+            && !(-40.0..=600.0).contains(&c)
+        {
+            bad(format!("thermal.distractors[{i}].temperature_c"), format!("expected -40..600 C, got {c}"));
+        }
+    }
+    let d = &s.dataset;
+    let ranges = [
+        ("altitude_m", d.altitude_m, 2.0, 500.0),
+        ("pitch_down_deg", d.pitch_down_deg, 0.0, 90.0),
+        ("ambient_c", d.ambient_c, -40.0, 55.0),
+        ("water_below_ambient_k", d.water_below_ambient_k, -10.0, 40.0),
+        ("time_of_day_h", d.time_of_day_h, 0.0, 24.0),
+        ("sea_state", d.sea_state, 0.0, 9.0),
+        ("relative_humidity", d.relative_humidity, 0.0, 1.0),
+    ];
+    for (key, [lo, hi], min, max) in ranges {
+        if !(lo >= min && hi <= max && lo <= hi) {
+            bad(
+                format!("dataset.{key}"),
+                format!("expected [lo, hi] with {min} <= lo <= hi <= {max}, got [{lo}, {hi}]"),
+            );
+        }
+    }
+    if !(1..=1000).contains(&d.frames_per_seed) {
+        bad("dataset.frames_per_seed".into(), format!("expected 1..1000, got {}", d.frames_per_seed));
+    }
+    for (key, [lo, hi]) in [("extra_victims", d.extra_victims), ("extra_distractors", d.extra_distractors)] {
+        if lo > hi {
+            bad(format!("dataset.{key}"), format!("expected lo <= hi, got [{lo}, {hi}]"));
+        }
+    }
+    if !(d.area_half_size_m > 0.0 && d.area_half_size_m <= 2000.0) {
+        bad("dataset.area_half_size_m".into(), format!("expected 0..2000 m, got {}", d.area_half_size_m));
+    }
+    if !(0.0..=100.0).contains(&d.position_jitter_m) {
+        bad("dataset.position_jitter_m".into(), format!("expected 0..100 m, got {}", d.position_jitter_m));
+    }
+    if !(0.0..=1.0).contains(&d.background_fraction) {
+        bad("dataset.background_fraction".into(), format!("expected 0..1, got {}", d.background_fraction));
+    }
+    out
 }
 
 /// Run control.
@@ -556,7 +711,7 @@ pub fn parse(file: &str, src: &str) -> Result<Scenario, ScenarioError> {
 
 /// Semantic checks (ranges, names, consistency); returns every problem.
 pub fn validate(s: &Scenario) -> Vec<Problem> {
-    let mut out = Vec::new();
+    let mut out = validate_thermal(s);
     let mut bad = |path: String, message: String| out.push(Problem { path, line: None, message });
     let pos = |x: f64| x.is_finite() && x > 0.0;
     if s.name.trim().is_empty() || !s.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
@@ -679,6 +834,8 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         ("sensors.laser_forward", s.sensors.laser_forward.as_ref().map(|p| p.validate())),
         ("sensors.gnss", s.sensors.gnss.as_ref().map(|p| p.validate())),
         ("sensors.stereo", s.sensors.stereo.as_ref().map(|p| p.validate())),
+        ("sensors.thermal", s.sensors.thermal.as_ref().map(|p| p.validate())),
+        ("thermal.environment", Some(s.thermal.environment.validate())),
     ];
     for (table, problems) in sensor_problems {
         for e in problems.unwrap_or_default() {

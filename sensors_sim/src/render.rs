@@ -19,12 +19,11 @@ pub const THERMAL_WGSL: &str = include_str!("shaders/thermal.wgsl");
 pub const MAX_SURFACES: usize = 256;
 /// Actor transforms a scene may hold, index 0 being the identity of static geometry.
 pub const MAX_ACTORS: usize = 64;
-/// `Vertex::actor` of the sky box (placed around the camera by the vertex shader).
+/// `Vertex::actor` of the sky: one full-screen triangle (positions in normalised device
+/// coordinates) at the far plane.
 pub const SKY_ACTOR: u32 = 65535;
-/// Fixed-pattern offsets: 640 columns then up to 640 rows.
-pub const FPN_LEN: usize = 1280;
-/// Widest and tallest image the fixed-pattern table supports.
-pub const MAX_SIDE_PX: u32 = 640;
+/// Widest and tallest image the renderer makes.
+pub const MAX_SIDE_PX: u32 = 4096;
 
 /// Why rendering failed.
 #[derive(Debug, thiserror::Error)]
@@ -158,6 +157,8 @@ pub struct SurfaceUniform {
 pub struct FrameUniform {
     /// Clip from world (column-major).
     pub clip_from_world: [[f32; 4]; 4],
+    /// `ned_from_camera` rotation (column-major, homogeneous).
+    pub ned_from_camera: [[f32; 4]; 4],
     /// Camera position (NED m) and time (s).
     pub camera: [f32; 4],
     /// Extinction 1/m, W(T_atm), W(sky zenith), W(sky horizon).
@@ -174,14 +175,15 @@ pub struct FrameUniform {
 
 /// What to draw: the geometry (uploaded once per scene).
 pub struct Geometry {
-    buffer: wgpu::Buffer,
-    vertices: u32,
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    count: u32,
 }
 
-/// What one thermal render returns: 14-bit counts and instance ids, row-major.
+/// What one thermal render returns: counts and instance ids, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RawThermal {
-    /// Counts, `width * height`.
+    /// Counts times 4 (two fractional bits, before the fixed-pattern offsets), `width * height`.
     pub counts: Vec<u16>,
     /// Instance id per pixel (0 = none).
     pub instances: Vec<u16>,
@@ -199,9 +201,7 @@ pub struct Renderer {
     frame_buf: wgpu::Buffer,
     surface_buf: wgpu::Buffer,
     actor_buf: wgpu::Buffer,
-    fpn_buf: wgpu::Buffer,
     counts_tex: wgpu::Texture,
-    ids_tex: wgpu::Texture,
     rgb_tex: wgpu::Texture,
     depth_tex: wgpu::Texture,
     readback: wgpu::Buffer,
@@ -237,7 +237,7 @@ impl Renderer {
         };
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("scene"),
-            entries: &[uniform(0), uniform(1), uniform(2), uniform(3)],
+            entries: &[uniform(0), uniform(1), uniform(2)],
         });
         let buffer = |label: &str, size: usize| {
             device.create_buffer(&wgpu::BufferDescriptor {
@@ -250,7 +250,6 @@ impl Renderer {
         let frame_buf = buffer("frame", size_of::<FrameUniform>());
         let surface_buf = buffer("surfaces", MAX_SURFACES * size_of::<SurfaceUniform>());
         let actor_buf = buffer("actors", MAX_ACTORS * 64);
-        let fpn_buf = buffer("fpn", FPN_LEN * 4);
         let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("scene"),
             layout: &layout,
@@ -258,7 +257,6 @@ impl Renderer {
                 wgpu::BindGroupEntry { binding: 0, resource: frame_buf.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 1, resource: surface_buf.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 2, resource: actor_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 3, resource: fpn_buf.as_entire_binding() },
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -272,13 +270,15 @@ impl Renderer {
             step_mode: wgpu::VertexStepMode::Vertex,
             attributes: &attributes,
         };
-        let pipeline = |label: &str, entry: &str, targets: &[Option<wgpu::ColorTargetState>]| {
+        // Depth-tested and written; the scene lists opaque geometry first, then water, then
+        // the sky at the far plane, so most hidden fragments fail the early depth test.
+        let pipeline = |label: &str, vs: &str, entry: &str, targets: &[Option<wgpu::ColorTargetState>]| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(&pipeline_layout),
                 vertex: wgpu::VertexState {
                     module: &module,
-                    entry_point: Some("vs_main"),
+                    entry_point: Some(vs),
                     compilation_options: Default::default(),
                     buffers: &[Some(vertex_layout.clone())],
                 },
@@ -290,7 +290,7 @@ impl Renderer {
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
                     depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    depth_compare: Some(wgpu::CompareFunction::LessEqual),
                     stencil: Default::default(),
                     bias: Default::default(),
                 }),
@@ -305,14 +305,15 @@ impl Renderer {
                 cache: None,
             })
         };
-        let u16_target = Some(wgpu::ColorTargetState {
-            format: wgpu::TextureFormat::R16Uint,
+        let u32_target = Some(wgpu::ColorTargetState {
+            format: wgpu::TextureFormat::R32Uint,
             blend: None,
             write_mask: wgpu::ColorWrites::ALL,
         });
-        let thermal = pipeline("thermal", "fs_thermal", &[u16_target.clone(), u16_target]);
+        let thermal = pipeline("thermal", "vs_thermal", "fs_thermal", &[u32_target]);
         let rgb = pipeline(
             "rgb",
+            "vs_rgb",
             "fs_rgb",
             &[Some(wgpu::ColorTargetState {
                 format: wgpu::TextureFormat::Rgba8Unorm,
@@ -333,11 +334,10 @@ impl Renderer {
             })
         };
         let target = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let counts_tex = texture("counts", wgpu::TextureFormat::R16Uint, target);
-        let ids_tex = texture("instances", wgpu::TextureFormat::R16Uint, target);
+        let counts_tex = texture("counts and instances", wgpu::TextureFormat::R32Uint, target);
         let rgb_tex = texture("rgb", wgpu::TextureFormat::Rgba8Unorm, target);
         let depth_tex = texture("depth", DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
-        let readback_size = (bytes_per_row(width, 2) * height * 2).max(bytes_per_row(width, 4) * height);
+        let readback_size = bytes_per_row(width, 4) * height;
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
             size: readback_size as u64,
@@ -353,9 +353,7 @@ impl Renderer {
             frame_buf,
             surface_buf,
             actor_buf,
-            fpn_buf,
             counts_tex,
-            ids_tex,
             rgb_tex,
             depth_tex,
             readback,
@@ -372,16 +370,23 @@ impl Renderer {
         self.height
     }
 
-    /// Uploads a scene's triangles (three vertices each).
-    pub fn geometry(&self, gpu: &Gpu, vertices: &[Vertex]) -> Geometry {
-        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("vertices"),
-            size: (std::mem::size_of_val(vertices) as u64).max(size_of::<Vertex>() as u64),
-            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        gpu.queue.write_buffer(&buffer, 0, bytemuck::cast_slice(vertices));
-        Geometry { buffer, vertices: vertices.len() as u32 }
+    /// Uploads a scene's indexed triangles.
+    pub fn geometry(&self, gpu: &Gpu, vertices: &[Vertex], indices: &[u32]) -> Geometry {
+        let buffer = |label: &str, bytes: &[u8], usage: wgpu::BufferUsages| {
+            let b = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: (bytes.len() as u64).next_multiple_of(4).max(64),
+                usage: usage | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            gpu.queue.write_buffer(&b, 0, bytes);
+            b
+        };
+        Geometry {
+            vertices: buffer("vertices", bytemuck::cast_slice(vertices), wgpu::BufferUsages::VERTEX),
+            indices: buffer("indices", bytemuck::cast_slice(indices), wgpu::BufferUsages::INDEX),
+            count: indices.len() as u32,
+        }
     }
 
     /// Writes the uniforms of one frame.
@@ -391,20 +396,17 @@ impl Renderer {
         frame: &FrameUniform,
         surfaces: &[SurfaceUniform],
         actors: &[[[f32; 4]; 4]],
-        fpn: &[f32],
     ) -> Result<(), RenderError> {
-        if surfaces.len() > MAX_SURFACES || actors.len() > MAX_ACTORS || fpn.len() > FPN_LEN {
+        if surfaces.len() > MAX_SURFACES || actors.len() > MAX_ACTORS {
             return Err(RenderError::Limits(format!(
-                "scene has {} surfaces (max {MAX_SURFACES}), {} actors (max {MAX_ACTORS}), {} fixed-pattern offsets (max {FPN_LEN})",
+                "scene has {} surfaces (max {MAX_SURFACES}) and {} actors (max {MAX_ACTORS})",
                 surfaces.len(),
                 actors.len(),
-                fpn.len()
             )));
         }
         gpu.queue.write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(frame));
         gpu.queue.write_buffer(&self.surface_buf, 0, bytemuck::cast_slice(surfaces));
         gpu.queue.write_buffer(&self.actor_buf, 0, bytemuck::cast_slice(actors));
-        gpu.queue.write_buffer(&self.fpn_buf, 0, bytemuck::cast_slice(fpn));
         Ok(())
     }
 
@@ -415,6 +417,7 @@ impl Renderer {
         depth: &wgpu::TextureView,
         pipeline: &wgpu::RenderPipeline,
         geometry: &Geometry,
+        draws: &[std::ops::Range<u32>],
     ) {
         let attachments: Vec<Option<wgpu::RenderPassColorAttachment>> = colors
             .iter()
@@ -444,8 +447,12 @@ impl Renderer {
         });
         pass.set_pipeline(pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
-        pass.set_vertex_buffer(0, geometry.buffer.slice(..));
-        pass.draw(0..geometry.vertices, 0..1);
+        pass.set_vertex_buffer(0, geometry.vertices.slice(..));
+        pass.set_index_buffer(geometry.indices.slice(..), wgpu::IndexFormat::Uint32);
+        for r in draws {
+            let r = r.start.min(geometry.count)..r.end.min(geometry.count);
+            pass.draw_indexed(r, 0, 0..1);
+        }
     }
 
     fn copy(&self, encoder: &mut wgpu::CommandEncoder, texture: &wgpu::Texture, offset: u64, bytes_per_px: u32) {
@@ -489,39 +496,35 @@ impl Renderer {
         Ok(out)
     }
 
-    fn unpad_u16(&self, bytes: &[u8], offset: usize) -> Vec<u16> {
-        let row = bytes_per_row(self.width, 2) as usize;
-        let mut out = Vec::with_capacity((self.width * self.height) as usize);
-        for y in 0..self.height as usize {
-            let start = offset + y * row;
-            let line = &bytes[start..start + self.width as usize * 2];
-            out.extend(line.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])));
-        }
-        out
-    }
-
-    /// Renders one thermal frame: counts and instance ids.
+    /// Renders one thermal frame: counts (times 4: two fractional bits) and instance ids.
     pub fn render_thermal(
         &self,
         gpu: &Gpu,
         geometry: &Geometry,
+        draws: &[std::ops::Range<u32>],
         frame: &FrameUniform,
         surfaces: &[SurfaceUniform],
         actors: &[[[f32; 4]; 4]],
-        fpn: &[f32],
     ) -> Result<RawThermal, RenderError> {
-        self.upload(gpu, frame, surfaces, actors, fpn)?;
+        self.upload(gpu, frame, surfaces, actors)?;
         let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("thermal") });
-        let views = [self.counts_tex.create_view(&Default::default()), self.ids_tex.create_view(&Default::default())];
+        let views = [self.counts_tex.create_view(&Default::default())];
         let depth = self.depth_tex.create_view(&Default::default());
-        self.pass(&mut encoder, &views, &depth, &self.thermal, geometry);
-        let plane = (bytes_per_row(self.width, 2) * self.height) as u64;
-        self.copy(&mut encoder, &self.counts_tex, 0, 2);
-        self.copy(&mut encoder, &self.ids_tex, plane, 2);
+        self.pass(&mut encoder, &views, &depth, &self.thermal, geometry, draws);
+        self.copy(&mut encoder, &self.counts_tex, 0, 4);
         gpu.queue.submit([encoder.finish()]);
-        self.read_back(gpu, |bytes| RawThermal {
-            counts: self.unpad_u16(bytes, 0),
-            instances: self.unpad_u16(bytes, plane as usize),
+        let row = bytes_per_row(self.width, 4) as usize;
+        let (w, h) = (self.width as usize, self.height as usize);
+        self.read_back(gpu, |bytes| {
+            let mut counts = Vec::with_capacity(w * h);
+            let mut instances = Vec::with_capacity(w * h);
+            for y in 0..h {
+                for px in bytes[y * row..y * row + w * 4].chunks_exact(4) {
+                    counts.push(u16::from_le_bytes([px[0], px[1]]));
+                    instances.push(u16::from_le_bytes([px[2], px[3]]));
+                }
+            }
+            RawThermal { counts, instances }
         })
     }
 
@@ -530,15 +533,16 @@ impl Renderer {
         &self,
         gpu: &Gpu,
         geometry: &Geometry,
+        draws: &[std::ops::Range<u32>],
         frame: &FrameUniform,
         surfaces: &[SurfaceUniform],
         actors: &[[[f32; 4]; 4]],
     ) -> Result<Vec<u8>, RenderError> {
-        self.upload(gpu, frame, surfaces, actors, &[])?;
+        self.upload(gpu, frame, surfaces, actors)?;
         let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("rgb") });
         let views = [self.rgb_tex.create_view(&Default::default())];
         let depth = self.depth_tex.create_view(&Default::default());
-        self.pass(&mut encoder, &views, &depth, &self.rgb, geometry);
+        self.pass(&mut encoder, &views, &depth, &self.rgb, geometry, draws);
         self.copy(&mut encoder, &self.rgb_tex, 0, 4);
         gpu.queue.submit([encoder.finish()]);
         let row = bytes_per_row(self.width, 4) as usize;

@@ -22,7 +22,7 @@
 
 use crate::radiometry::{self, CountsMode, Response, ZERO_C_K};
 use crate::render::{
-    FPN_LEN, FrameUniform, Geometry, Gpu, MAX_ACTORS, MAX_SURFACES, RawThermal, RenderError, Renderer, SKY_ACTOR,
+    FrameUniform, Geometry, Gpu, MAX_ACTORS, MAX_SURFACES, RawThermal, RenderError, Renderer, SKY_ACTOR,
     SurfaceUniform, Vertex,
 };
 use crate::{ConfigError, check};
@@ -461,6 +461,8 @@ pub struct Actor {
     pub yaw_rad: f64,
     /// Centre of the body (NED m), for pointing a camera at it.
     pub centre_ned: Vector3<f64>,
+    /// Radius of a sphere about `centre_ned` that holds the whole actor, m.
+    pub radius_m: f64,
 }
 
 /// An ellipsoid part of an actor: centre and radii along the actor's x (forward/head), y
@@ -563,11 +565,16 @@ struct SurfaceDef {
     instance: u16,
 }
 
-/// A scene ready to render: vertices, surfaces and actors.
+/// A scene ready to render: indexed triangles, surfaces and actors.
 #[derive(Debug, Clone)]
 pub struct Scene {
-    /// Triangles, three vertices each.
+    /// Vertices.
     pub vertices: Vec<Vertex>,
+    /// Triangles as vertex indices.
+    pub indices: Vec<u32>,
+    /// Index ranges: the static world first, then one per actor (in actor order), then
+    /// water and sky. Actor ranges outside the view are not drawn.
+    ranges: Vec<(std::ops::Range<u32>, Option<usize>)>,
     surfaces: Vec<SurfaceDef>,
     /// Actors, in instance order (victims first).
     pub actors: Vec<Actor>,
@@ -584,38 +591,83 @@ fn face_normal(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> Vector3<
     (b - a).cross(&(c - a)).try_normalize(1e-12).unwrap_or(Vector3::z())
 }
 
-fn push_triangle(out: &mut Vec<Vertex>, tri: [Vector3<f64>; 3], surface: u32, actor: u32) {
-    let n = face_normal(&tri[0], &tri[1], &tri[2]);
-    for p in tri {
-        out.push(Vertex {
+/// Indexed mesh under construction.
+#[derive(Default)]
+struct MeshBuilder {
+    vertices: Vec<Vertex>,
+    indices: Vec<u32>,
+}
+
+impl MeshBuilder {
+    fn vertex(&mut self, p: &Vector3<f64>, n: &Vector3<f64>, surface: u32, actor: u32) -> u32 {
+        self.vertices.push(Vertex {
             position: [p.x as f32, p.y as f32, p.z as f32],
             normal: [n.x as f32, n.y as f32, n.z as f32],
             surface,
             actor,
         });
+        (self.vertices.len() - 1) as u32
     }
-}
 
-/// Latitude-longitude ellipsoid triangles (12 x 8 segments).
-fn push_ellipsoid(out: &mut Vec<Vertex>, part: &Part, surface: u32, actor: u32) {
-    let (nu, nv) = (12usize, 8usize);
-    let c = Vector3::from(part.centre);
-    let r = Vector3::from(part.radii);
-    let at = |i: usize, j: usize| {
-        let theta = std::f64::consts::TAU * i as f64 / nu as f64;
-        let phi = std::f64::consts::PI * j as f64 / nv as f64;
-        c + Vector3::new(r.x * phi.sin() * theta.cos(), r.y * phi.sin() * theta.sin(), r.z * phi.cos())
-    };
-    for i in 0..nu {
-        for j in 0..nv {
-            let (a, b, cc, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
-            if j > 0 {
-                push_triangle(out, [a, b, cc], surface, actor);
-            }
-            if j + 1 < nv {
-                push_triangle(out, [a, cc, d], surface, actor);
+    /// A flat-shaded triangle (its own three vertices).
+    fn triangle(&mut self, tri: [Vector3<f64>; 3], surface: u32, actor: u32) {
+        let n = face_normal(&tri[0], &tri[1], &tri[2]);
+        for p in &tri {
+            let i = self.vertex(p, &n, surface, actor);
+            self.indices.push(i);
+        }
+    }
+
+    /// A mesh with shared vertices and area-weighted vertex normals (terrain).
+    fn smooth(&mut self, positions: &[Vector3<f64>], triangles: &[[u32; 3]], surface: u32) {
+        let mut normals = vec![Vector3::zeros(); positions.len()];
+        for t in triangles {
+            let [a, b, c] = t.map(|i| positions[i as usize]);
+            let n = (b - a).cross(&(c - a));
+            for &i in t {
+                normals[i as usize] += n;
             }
         }
+        let base = self.vertices.len() as u32;
+        for (p, n) in positions.iter().zip(&normals) {
+            let n = n.try_normalize(1e-12).unwrap_or(-Vector3::z());
+            self.vertex(p, &n, surface, 0);
+        }
+        self.indices.extend(triangles.iter().flat_map(|t| t.map(|i| base + i)));
+    }
+
+    /// A latitude-longitude ellipsoid (10 x 6 segments, shared vertices, true normals).
+    fn ellipsoid(&mut self, part: &Part, surface: u32, actor: u32) {
+        let (nu, nv) = (10usize, 6usize);
+        let c = Vector3::from(part.centre);
+        let r = Vector3::from(part.radii);
+        let base = self.vertices.len() as u32;
+        for j in 0..=nv {
+            for i in 0..nu {
+                let theta = std::f64::consts::TAU * i as f64 / nu as f64;
+                let phi = std::f64::consts::PI * j as f64 / nv as f64;
+                let u = Vector3::new(phi.sin() * theta.cos(), phi.sin() * theta.sin(), phi.cos());
+                let p = c + u.component_mul(&r);
+                let n = u.component_div(&r).try_normalize(1e-12).unwrap_or(u);
+                self.vertex(&p, &n, surface, actor);
+            }
+        }
+        let at = |i: usize, j: usize| base + (j * nu + i % nu) as u32;
+        for j in 0..nv {
+            for i in 0..nu {
+                let (a, b, cc, d) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+                if j > 0 {
+                    self.indices.extend([a, b, cc]);
+                }
+                if j + 1 < nv {
+                    self.indices.extend([a, cc, d]);
+                }
+            }
+        }
+    }
+
+    fn mark(&self) -> u32 {
+        self.indices.len() as u32
     }
 }
 
@@ -630,7 +682,8 @@ impl Scene {
         distractors: &[DistractorSpec],
         materials: &Materials,
     ) -> Result<Scene, SceneError> {
-        let mut vertices = Vec::new();
+        let mut mesh = MeshBuilder::default();
+        let mut ranges = Vec::new();
         let mut surfaces: Vec<SurfaceDef> = Vec::new();
         let mut by_material: BTreeMap<String, u32> = BTreeMap::new();
         let mut material_surface = |name: &str, surfaces: &mut Vec<SurfaceDef>| -> u32 {
@@ -639,31 +692,23 @@ impl Scene {
                 (surfaces.len() - 1) as u32
             })
         };
-        // Sky box (inward faces; culling is off).
+        // Surface 0 is the sky.
         surfaces.push(SurfaceDef { material: materials.get("default"), source: Source::Sky, instance: 0 });
-        let corners = |i: usize| Vector3::new(sign(i & 1), sign(i & 2), sign(i & 4));
-        for face in [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]] {
-            let q = face.map(corners);
-            push_triangle(&mut vertices, [q[0], q[1], q[2]], 0, SKY_ACTOR);
-            push_triangle(&mut vertices, [q[0], q[2], q[3]], 0, SKY_ACTOR);
-        }
-        for mesh in world.surface_meshes() {
-            let s = material_surface(&mesh.material, &mut surfaces);
-            let v = |i: u32| {
-                let p = mesh.positions_ned[i as usize];
-                Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
-            };
-            for t in &mesh.triangles {
-                push_triangle(&mut vertices, [v(t[0]), v(t[1]), v(t[2])], s, 0);
+        for part in world.surface_meshes() {
+            let s = material_surface(&part.material, &mut surfaces);
+            let positions: Vec<Vector3<f64>> =
+                part.positions_ned.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+            // Big meshes are terrain: smooth and shared; the rest are flat-faced solids.
+            if part.triangles.len() > 1000 {
+                mesh.smooth(&positions, &part.triangles, s);
+            } else {
+                for t in &part.triangles {
+                    mesh.triangle(t.map(|i| positions[i as usize]), s, 0);
+                }
             }
         }
-        if let Some(z) = world.water_level_z_m {
-            let s = material_surface("water", &mut surfaces);
-            let h = WATER_HALF_M;
-            let q = [Vector3::new(-h, -h, z), Vector3::new(h, -h, z), Vector3::new(h, h, z), Vector3::new(-h, h, z)];
-            push_triangle(&mut vertices, [q[0], q[1], q[2]], s, 0);
-            push_triangle(&mut vertices, [q[0], q[2], q[3]], s, 0);
-        }
+        ranges.push((0..mesh.mark(), None));
+        let water_surface = world.water_level_z_m.map(|_| material_surface("water", &mut surfaces));
         let n_actors = victims.len() + distractors.len();
         if n_actors + 1 > MAX_ACTORS {
             return Err(SceneError(format!("{n_actors} victims and distractors: at most {}", MAX_ACTORS - 1)));
@@ -695,9 +740,11 @@ impl Scene {
             // The body's thickness is ~0.24 m lying down: submersion lowers it into the water.
             let sink = if v.pose == VictimPose::Sitting { 1.2 } else { 0.24 } * v.submersion;
             let parts = victim_parts(v.pose);
+            let start = mesh.mark();
             for part in &parts {
-                push_ellipsoid(&mut vertices, part, (skin + part.surface) as u32, instance as u32);
+                mesh.ellipsoid(part, (skin + part.surface) as u32, instance as u32);
             }
+            ranges.push((start..mesh.mark(), Some(actors.len())));
             actors.push(placed(instance, "person", v.position_neu_m, v.yaw_deg, sink, &parts));
         }
         for d in distractors {
@@ -717,19 +764,39 @@ impl Scene {
                 instance,
             });
             let parts = distractor_parts(d.kind);
+            let start = mesh.mark();
             for part in &parts {
-                push_ellipsoid(&mut vertices, part, s as u32, instance as u32);
+                mesh.ellipsoid(part, s as u32, instance as u32);
             }
+            ranges.push((start..mesh.mark(), Some(actors.len())));
             actors.push(placed(instance, d.kind.class(), d.position_neu_m, d.yaw_deg, 0.0, &parts));
         }
+        // Water and sky last: drawn behind what is already in the depth buffer, most of their
+        // fragments fail the early depth test and are never shaded.
+        let start = mesh.mark();
+        if let (Some(z), Some(s)) = (world.water_level_z_m, water_surface) {
+            let h = WATER_HALF_M;
+            let q = [Vector3::new(-h, -h, z), Vector3::new(h, -h, z), Vector3::new(h, h, z), Vector3::new(-h, h, z)];
+            mesh.triangle([q[0], q[1], q[2]], s, 0);
+            mesh.triangle([q[0], q[2], q[3]], s, 0);
+        }
+        // The sky: one full-screen triangle (normalised device coordinates).
+        mesh.triangle(
+            [Vector3::new(-1.0, -1.0, 0.0), Vector3::new(3.0, -1.0, 0.0), Vector3::new(-1.0, 3.0, 0.0)],
+            0,
+            SKY_ACTOR,
+        );
+        ranges.push((start..mesh.mark(), None));
         if surfaces.len() > MAX_SURFACES {
             return Err(SceneError(format!("{} surfaces: at most {MAX_SURFACES}", surfaces.len())));
         }
-        Ok(Scene { vertices, surfaces, actors, water_z_m: world.water_level_z_m })
+        let MeshBuilder { vertices, indices } = mesh;
+        Ok(Scene { vertices, indices, ranges, surfaces, actors, water_z_m: world.water_level_z_m })
     }
 
     /// The surfaces' uniforms under an environment.
     pub fn surface_uniforms(&self, env: &Environment) -> Vec<SurfaceUniform> {
+        let w_atm = radiometry::band_radiance(env.ambient_c + ZERO_C_K);
         self.surfaces
             .iter()
             .map(|s| {
@@ -750,19 +817,22 @@ impl Scene {
                     }
                 };
                 let rgb = s.material.rgb;
+                let w_obj = radiometry::band_radiance(temp_k);
+                // Solids reflect the surrounding air (the T_refl); water's angular
+                // emissivity and sky reflection are per pixel in the shader.
+                let leaving = if kind == 0.0 {
+                    let eps = s.material.emissivity;
+                    eps * w_obj + (1.0 - eps) * w_atm
+                } else {
+                    w_obj
+                };
                 SurfaceUniform {
-                    thermal: [
-                        radiometry::band_radiance(temp_k) as f32,
-                        s.material.emissivity as f32,
-                        kind,
-                        s.instance as f32,
-                    ],
-                    albedo: [
-                        rgb[0] as f32 / 255.0,
-                        rgb[1] as f32 / 255.0,
-                        rgb[2] as f32 / 255.0,
-                        s.material.texture as f32,
-                    ],
+                    thermal: [leaving as f32, s.material.emissivity as f32, kind, s.instance as f32],
+                    albedo: if kind == 2.0 {
+                        [0.55, 0.7, 0.9, -1.0]
+                    } else {
+                        [rgb[0] as f32 / 255.0, rgb[1] as f32 / 255.0, rgb[2] as f32 / 255.0, s.material.texture as f32]
+                    },
                 }
             })
             .collect()
@@ -774,6 +844,31 @@ impl Scene {
         for a in &self.actors {
             let r = Rotation3::from_euler_angles(0.0, 0.0, a.yaw_rad).to_homogeneous();
             out.push(to_f32(&(Matrix4::new_translation(&a.position_ned) * r)));
+        }
+        out
+    }
+
+    /// The index ranges to draw from a camera: everything but the actors whose bounding
+    /// sphere lies wholly outside the view frustum.
+    pub fn draw_ranges(&self, pose: &CameraPose, calibration: &CameraCalibration) -> Vec<std::ops::Range<u32>> {
+        let k = &calibration.k;
+        let tan_x = k[0][2].max(calibration.width_px as f64 - k[0][2]) / k[0][0];
+        let tan_y = k[1][2].max(calibration.height_px as f64 - k[1][2]) / k[1][1];
+        let (sec_x, sec_y) = ((1.0 + tan_x * tan_x).sqrt(), (1.0 + tan_y * tan_y).sqrt());
+        let mut out: Vec<std::ops::Range<u32>> = Vec::new();
+        for (range, actor) in &self.ranges {
+            if let Some(a) = actor.and_then(|i| self.actors.get(i)) {
+                let p = pose.to_camera(&a.centre_ned);
+                let r = a.radius_m;
+                if p.z < -r || p.x.abs() - r * sec_x > p.z * tan_x || p.y.abs() - r * sec_y > p.z * tan_y {
+                    continue;
+                }
+            }
+            // Merge with the previous range when contiguous: fewer draw calls.
+            match out.last_mut() {
+                Some(last) if last.end == range.start => last.end = range.end,
+                _ => out.push(range.clone()),
+            }
         }
         out
     }
@@ -792,17 +887,17 @@ fn before(time: SimTime, seconds: f64) -> SimTime {
     SimTime(time.0.saturating_sub(SimDuration::from_secs_f64(seconds).0))
 }
 
-fn sign(bit: usize) -> f64 {
-    if bit != 0 { 1.0 } else { -1.0 }
-}
-
 fn placed(instance: u16, class: &'static str, neu: [f64; 3], yaw_deg: f64, sink_m: f64, parts: &[Part]) -> Actor {
     let position_ned = Vector3::new(neu[0], neu[1], -neu[2] + sink_m);
     let yaw_rad = yaw_deg.to_radians();
     let n = parts.len().max(1) as f64;
     let local: Vector3<f64> = parts.iter().map(|p| Vector3::from(p.centre)).sum::<Vector3<f64>>() / n;
     let centre_ned = position_ned + Rotation3::from_euler_angles(0.0, 0.0, yaw_rad) * local;
-    Actor { instance, class, position_ned, yaw_rad, centre_ned }
+    let radius_m = parts
+        .iter()
+        .map(|p| (Vector3::from(p.centre) - local).norm() + p.radii.iter().fold(0.0f64, |a, &b| a.max(b)))
+        .fold(0.0, f64::max);
+    Actor { instance, class, position_ned, yaw_rad, centre_ned, radius_m }
 }
 
 fn to_f32(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
@@ -1063,7 +1158,7 @@ impl ThermalCamera {
 
     /// Uploads a scene's geometry (once per scene; actors move through transforms).
     pub fn set_scene(&mut self, gpu: &Gpu, scene: &Scene) {
-        self.geometry = Some(self.renderer.geometry(gpu, &scene.vertices));
+        self.geometry = Some(self.renderer.geometry(gpu, &scene.vertices, &scene.indices));
     }
 
     /// The camera's own core temperature, K, at `time` (warming up after power-on).
@@ -1101,8 +1196,8 @@ impl ThermalCamera {
         a.frozen = None;
     }
 
-    /// The column then row offsets (counts) now.
-    fn fpn(&self, camera_k: f64, time: SimTime) -> Vec<f32> {
+    /// The column and row offsets (counts) now.
+    fn fpn(&self, camera_k: f64, time: SimTime) -> (Vec<f32>, Vec<f32>) {
         let a = &self.artefacts;
         let p = &self.params;
         let minutes = time.since(a.last_ffc).as_secs_f64() / 60.0;
@@ -1113,14 +1208,13 @@ impl ThermalCamera {
             // No FFC since this state was set: assume the drift since then is the warm-up's.
             p.offset_drift_counts_per_k * p.ffc_temperature_change_k * 0.5 * minutes.min(1.0)
         };
-        let mut out = vec![0.0f32; FPN_LEN];
-        for (i, v) in out.iter_mut().take(self.calibration.width_px as usize).enumerate() {
-            *v = (p.column_fpn_counts * a.column_residual[i] + drift * a.column_pattern[i] + global) as f32;
-        }
-        for (i, v) in out.iter_mut().skip(640).take(self.calibration.height_px as usize).enumerate() {
-            *v = (p.row_fpn_counts * a.row_residual[i] + 0.7 * drift * a.row_pattern[i]) as f32;
-        }
-        out
+        let columns = (0..self.calibration.width_px as usize)
+            .map(|i| (p.column_fpn_counts * a.column_residual[i] + drift * a.column_pattern[i] + global) as f32)
+            .collect();
+        let rows = (0..self.calibration.height_px as usize)
+            .map(|i| (p.row_fpn_counts * a.row_residual[i] + 0.7 * drift * a.row_pattern[i]) as f32)
+            .collect();
+        (columns, rows)
     }
 
     /// The frame uniforms for a pose and environment (no artefact state change).
@@ -1132,6 +1226,7 @@ impl ThermalCamera {
         let sun = env.sun_elevation_deg().to_radians().sin();
         FrameUniform {
             clip_from_world: to_f32(&clip),
+            ned_from_camera: to_f32(&pose.ned_from_camera.to_homogeneous()),
             camera: [
                 pose.position_ned.x as f32,
                 pose.position_ned.y as f32,
@@ -1210,15 +1305,16 @@ impl ThermalCamera {
         let Some(geometry) = &self.geometry else {
             return Err(RenderError::Limits("capture before set_scene".into()));
         };
+        let draws = scene.draw_ranges(pose, &self.calibration);
         let raw = self.renderer.render_thermal(
             gpu,
             geometry,
+            &draws,
             &frame,
             &scene.surface_uniforms(env),
             &scene.actor_transforms(),
-            &fpn,
         )?;
-        let shot = self.finish(raw, scene, pose, time, index);
+        let shot = self.finish(raw, &fpn, scene, pose, time, index);
         self.artefacts.frames_since_ffc += 1;
         if self.artefacts.freeze_until.is_some() {
             // The shutter closes on this frame: it is what the output holds until the FFC ends.
@@ -1230,12 +1326,34 @@ impl ThermalCamera {
         Ok(shot)
     }
 
-    fn finish(&self, raw: RawThermal, scene: &Scene, pose: &CameraPose, time: SimTime, index: u64) -> ThermalShot {
+    /// Adds the fixed-pattern offsets to the renderer's quarter counts, rounds to 14 bits
+    /// (T-linear through a table), and labels the frame from its id image.
+    fn finish(
+        &self,
+        raw: RawThermal,
+        fpn: &(Vec<f32>, Vec<f32>),
+        scene: &Scene,
+        pose: &CameraPose,
+        time: SimTime,
+        index: u64,
+    ) -> ThermalShot {
         let c = &self.calibration;
-        let counts = match &self.t_linear {
-            Some(table) => raw.counts.iter().map(|&v| table[v.min(radiometry::MAX_COUNTS) as usize]).collect(),
-            None => raw.counts,
-        };
+        let (columns, rows) = fpn;
+        let w = c.width_px as usize;
+        // Truncating `x + 0.5` of a non-negative x rounds it (and vectorises, unlike `round`).
+        let max = radiometry::MAX_COUNTS as f32 + 0.49;
+        let mut counts = Vec::with_capacity(raw.counts.len());
+        for (y, line) in raw.counts.chunks_exact(w).enumerate() {
+            let row = rows[y];
+            counts.extend(
+                line.iter().zip(columns).map(|(&q, &col)| (q as f32 * 0.25 + col + row + 0.5).clamp(0.0, max) as u16),
+            );
+        }
+        if let Some(table) = &self.t_linear {
+            for v in &mut counts {
+                *v = table[*v as usize];
+            }
+        }
         let boxes = instance_boxes(&raw.instances, c.width_px, scene.actors.len());
         let truth = scene
             .actors
@@ -1294,7 +1412,7 @@ impl MappingCamera {
 
     /// Uploads a scene's geometry.
     pub fn set_scene(&mut self, gpu: &Gpu, scene: &Scene) {
-        self.geometry = Some(self.renderer.geometry(gpu, &scene.vertices));
+        self.geometry = Some(self.renderer.geometry(gpu, &scene.vertices, &scene.indices));
     }
 
     /// One RGBA8 image, row-major.
@@ -1312,11 +1430,19 @@ impl MappingCamera {
         let sun = env.sun_elevation_deg().to_radians().sin().max(0.0);
         let frame = FrameUniform {
             clip_from_world: to_f32(&clip),
+            ned_from_camera: to_f32(&pose.ned_from_camera.to_homogeneous()),
+            intrinsics: [
+                self.calibration.k[0][0] as f32,
+                self.calibration.k[1][1] as f32,
+                self.calibration.k[0][2] as f32,
+                self.calibration.k[1][2] as f32,
+            ],
             camera: [pose.position_ned.x as f32, pose.position_ned.y as f32, pose.position_ned.z as f32, 0.0],
             sea: [0.0, sun as f32, 0.0, 0.0],
             ids: [0, self.calibration.width_px, self.calibration.height_px, 0],
             ..Default::default()
         };
-        self.renderer.render_rgb(gpu, geometry, &frame, &scene.surface_uniforms(env), &scene.actor_transforms())
+        let draws = scene.draw_ranges(pose, &self.calibration);
+        self.renderer.render_rgb(gpu, geometry, &draws, &frame, &scene.surface_uniforms(env), &scene.actor_transforms())
     }
 }

@@ -4,14 +4,21 @@
 //
 // Thermal: per pixel the at-sensor radiance
 //   L = tau * eps * W(T_obj) + tau * (1 - eps) * W(T_refl) + (1 - tau) * W(T_atm),
-// tau = exp(-k d); water's emissivity follows Schlick's Fresnel approximation on a wave-
-// perturbed normal and reflects the sky radiance at the mirrored ray's elevation. Counts:
-// offset + gain * L * vignetting + column/row fixed-pattern offsets + temporal noise
-// (hash-based Gaussian, deterministic per frame seed and pixel), rounded to 14 bits.
-// A second target carries the instance id of what each pixel sees (0 = no instance).
+// tau = exp(-k d). For solid surfaces the reflected surroundings are the air, so the CPU
+// hands over `eps W(T_obj) + (1 - eps) W(T_atm)` per surface; water's emissivity follows
+// Schlick's Fresnel approximation on a wave-perturbed normal and it reflects the sky radiance
+// at the mirrored ray's elevation. Counts: offset + gain * L * vignetting + temporal noise
+// (Irwin-Hall: four 8-bit uniforms from one hash of pixel and frame seed, scaled to unit
+// variance), written with two fractional bits (counts * 4, u16) so that the CPU can add the
+// column and row fixed-pattern offsets and round to 14 bits without a second rounding step.
+// The high half of the same u32 target carries the instance id of what each pixel sees
+// (0 = no instance).
+// The far-plane sky triangle passes the depth test (less-or-equal) only where nothing
+// nearer was drawn.
 
 struct Frame {
     clip_from_world: mat4x4<f32>,
+    ned_from_camera: mat4x4<f32>,
     // xyz: camera position relative to the render origin (always 0 here), w: time, s.
     camera: vec4<f32>,
     // x: extinction 1/m, y: W(T_atm), z: W(sky zenith), w: W(sky at the horizon).
@@ -28,17 +35,16 @@ struct Frame {
 };
 
 struct Surface {
-    // x: W(T_obj), y: normal emissivity, z: kind (0 solid, 1 water, 2 sky), w: instance id.
+    // Thermal: x: radiance leaving the surface (solids: eps W(T_obj) + (1 - eps) W(T_atm); water:
+    // W(T_obj)), y: normal emissivity, z: kind (0 solid, 1 water, 2 sky), w: instance id.
     thermal: vec4<f32>,
-    // rgb albedo for the mapping camera, a: texture contrast.
+    // rgb albedo for the mapping camera, a: texture contrast (negative: the sky).
     albedo: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
 @group(0) @binding(1) var<uniform> surfaces: array<Surface, 256>;
 @group(0) @binding(2) var<uniform> actors: array<mat4x4<f32>, 64>;
-// Column offsets in 0..640 then row offsets from 640, counts (packed in vec4s).
-@group(0) @binding(3) var<uniform> fpn: array<vec4<f32>, 320>;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -47,32 +53,75 @@ struct VertexIn {
     @location(3) actor: u32,
 };
 
-struct VertexOut {
-    @builtin(position) clip: vec4<f32>,
-    @location(0) world: vec3<f32>,
-    @location(1) normal: vec3<f32>,
-    @location(2) @interpolate(flat) surface: u32,
+// What every pipeline needs from a vertex: clip position, world position, normal.
+struct Placed {
+    clip: vec4<f32>,
+    world: vec3<f32>,
+    normal: vec3<f32>,
 };
 
+// The sky is one full-screen triangle at the far plane (xy in normalised device
+// coordinates), drawn where nothing else is; it carries the view ray of each pixel.
 const SKY_ACTOR: u32 = 65535u;
-const SKY_RADIUS_M: f32 = 2500.0;
 
-@vertex
-fn vs_main(v: VertexIn) -> VertexOut {
-    var out: VertexOut;
+fn place(v: VertexIn) -> Placed {
+    var out: Placed;
     var p = vec4<f32>(v.position, 1.0);
     var n = vec4<f32>(v.normal, 0.0);
     if (v.actor == SKY_ACTOR) {
-        p = vec4<f32>(frame.camera.xyz + v.position * SKY_RADIUS_M, 1.0);
-    } else if (v.actor > 0u) {
-        let m = actors[min(v.actor, 63u)];
-        p = m * p;
-        n = m * n;
+        let w = f32(frame.ids.y);
+        let h = f32(frame.ids.z);
+        let px = vec2<f32>((v.position.x + 1.0) * 0.5 * w - 0.5, (1.0 - v.position.y) * 0.5 * h - 0.5);
+        let ray = vec3<f32>((px - frame.intrinsics.zw) / frame.intrinsics.xy, 1.0);
+        let dir = (frame.ned_from_camera * vec4<f32>(ray, 0.0)).xyz;
+        out.clip = vec4<f32>(v.position.xy, 1.0, 1.0);
+        out.world = frame.camera.xyz + dir * 1000.0;
+    } else {
+        if (v.actor > 0u) {
+            let m = actors[min(v.actor, 63u)];
+            p = m * p;
+            n = m * n;
+        }
+        out.clip = frame.clip_from_world * p;
+        out.world = p.xyz;
     }
-    out.clip = frame.clip_from_world * p;
-    out.world = p.xyz;
     out.normal = n.xyz;
-    out.surface = v.surface;
+    return out;
+}
+
+// Few varyings: llvmpipe pays for each one on every pixel.
+struct ThermalVarying {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) world: vec3<f32>,
+    // The surface's uniforms, looked up once per vertex rather than once per pixel.
+    @location(1) @interpolate(flat) thermal: vec4<f32>,
+};
+
+@vertex
+fn vs_thermal(v: VertexIn) -> ThermalVarying {
+    let p = place(v);
+    var out: ThermalVarying;
+    out.clip = p.clip;
+    out.world = p.world;
+    out.thermal = surfaces[min(v.surface, 255u)].thermal;
+    return out;
+}
+
+struct RgbVarying {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) world: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) @interpolate(flat) albedo: vec4<f32>,
+};
+
+@vertex
+fn vs_rgb(v: VertexIn) -> RgbVarying {
+    let p = place(v);
+    var out: RgbVarying;
+    out.clip = p.clip;
+    out.world = p.world;
+    out.normal = p.normal;
+    out.albedo = surfaces[min(v.surface, 255u)].albedo;
     return out;
 }
 
@@ -87,72 +136,70 @@ fn unit(h: u32) -> f32 {
 }
 
 // Sky radiance seen along a direction (NED, unit): colder at the zenith, close to the air's
-// at the horizon (the path through the air grows as 1 / sin(elevation)).
+// at the horizon (the path through the air grows as 1 / sin(elevation)): the horizon's
+// radiance weighted by (1 - sin(elevation))^4, the zenith's by the rest.
 fn sky_radiance(dir: vec3<f32>) -> f32 {
-    let elevation_sin = clamp(-dir.z, 0.0, 1.0);
-    let f = pow(elevation_sin, 0.35);
-    return mix(frame.atmosphere.w, frame.atmosphere.z, f);
+    let below = 1.0 - clamp(-dir.z, 0.0, 1.0);
+    let b2 = below * below;
+    return mix(frame.atmosphere.z, frame.atmosphere.w, b2 * b2);
 }
 
 fn wave_normal(world: vec3<f32>) -> vec3<f32> {
     let a = frame.sea.x;
     let t = frame.camera.w;
     let p = world.xy + frame.sea.zw;
-    let sx = a * (sin(0.31 * p.x + 0.17 * p.y + 1.3 * t) + 0.6 * sin(1.13 * p.x - 0.71 * p.y + 2.1 * t)
-        + 0.35 * sin(2.9 * p.x + 2.3 * p.y + 3.7 * t));
-    let sy = a * (sin(0.23 * p.y - 0.29 * p.x + 1.1 * t) + 0.6 * sin(0.97 * p.y + 0.83 * p.x + 1.7 * t)
-        + 0.35 * sin(3.1 * p.y - 2.7 * p.x + 4.1 * t));
+    // Two crossing wave trains; each slope component sums a long and a short one.
+    let w1 = sin(0.31 * p.x + 0.17 * p.y + 1.3 * t);
+    let w2 = sin(2.3 * p.x - 1.9 * p.y + 3.7 * t);
+    let w3 = sin(0.23 * p.y - 0.29 * p.x + 1.1 * t);
+    let w4 = sin(2.7 * p.y + 2.1 * p.x + 4.1 * t);
+    let sx = a * (w1 + 0.45 * w2 + 0.3 * w3);
+    let sy = a * (w3 + 0.45 * w4 - 0.3 * w1);
     return normalize(vec3<f32>(sx, sy, -1.0));
 }
 
+// Low 16 bits: counts * 4; high 16 bits: instance id.
 struct ThermalOut {
-    @location(0) counts: u32,
-    @location(1) instance: u32,
+    @location(0) packed: u32,
 };
 
 @fragment
-fn fs_thermal(in: VertexOut) -> ThermalOut {
-    let s = surfaces[min(in.surface, 255u)];
+fn fs_thermal(in: ThermalVarying) -> ThermalOut {
+    let s = in;
     let to_camera = frame.camera.xyz - in.world;
     let d = length(to_camera);
-    let view = to_camera / max(d, 1e-3);
     var radiance: f32;
     if (s.thermal.z > 1.5) {
-        radiance = sky_radiance(-view);
+        radiance = sky_radiance(-to_camera / max(d, 1e-3));
     } else {
-        var eps = s.thermal.y;
-        var reflected = frame.atmosphere.y;
+        var leaving = s.thermal.x;
         if (s.thermal.z > 0.5) {
+            let view = to_camera / max(d, 1e-3);
             let n = wave_normal(in.world);
             let c = clamp(abs(dot(n, view)), 0.0, 1.0);
-            let r0 = 1.0 - eps;
-            eps = 1.0 - (r0 + (1.0 - r0) * pow(1.0 - c, 5.0));
+            let r0 = 1.0 - s.thermal.y;
+            let m = 1.0 - c;
+            let m2 = m * m;
+            let eps = 1.0 - (r0 + (1.0 - r0) * m2 * m2 * m);
             var mirrored = reflect(-view, n);
             mirrored.z = -abs(mirrored.z);
-            reflected = sky_radiance(mirrored);
+            leaving = eps * s.thermal.x + (1.0 - eps) * sky_radiance(mirrored);
         }
         let tau = exp(-frame.atmosphere.x * d);
-        radiance = tau * eps * s.thermal.x + tau * (1.0 - eps) * reflected + (1.0 - tau) * frame.atmosphere.y;
+        radiance = tau * leaving + (1.0 - tau) * frame.atmosphere.y;
     }
     let px = in.clip.xy - vec2<f32>(0.5, 0.5);
     let r = (px - frame.intrinsics.zw) / frame.intrinsics.xy;
     // Normalised so that the image corner has r2 ~ 1.
     let r2 = dot(r, r) / 0.79;
     let vignetting = 1.0 - frame.response.w * r2;
-    let x = u32(px.x);
-    let y = u32(px.y);
-    let column = fpn[x / 4u][x % 4u];
-    let row_index = 640u + y;
-    let row = fpn[row_index / 4u][row_index % 4u];
-    let h = pcg(x + pcg(y + pcg(frame.ids.x)));
-    let u1 = unit(h);
-    let u2 = unit(pcg(h));
-    let gauss = sqrt(-2.0 * log(u1)) * cos(6.2831853 * u2);
-    let counts = frame.response.x + frame.response.y * radiance * vignetting + column + row
-        + frame.response.z * gauss;
+    let h = pcg((u32(px.x) + u32(px.y) * frame.ids.y) ^ frame.ids.x);
+    let sum4 = f32(h & 255u) + f32((h >> 8u) & 255u) + f32((h >> 16u) & 255u) + f32(h >> 24u);
+    // Four uniforms on 0..255: mean 510, variance 4 * (256^2 - 1) / 12 = 147.80^2.
+    let gauss = (sum4 - 510.0) * 0.0067658;
+    let counts = frame.response.x + frame.response.y * radiance * vignetting + frame.response.z * gauss;
     var out: ThermalOut;
-    out.counts = u32(clamp(round(counts), 0.0, 16383.0));
-    out.instance = u32(s.thermal.w);
+    out.packed = u32(clamp(counts * 4.0 + 0.5, 0.0, 65532.0)) | (u32(s.thermal.w) << 16u);
     return out;
 }
 
@@ -170,9 +217,10 @@ fn value_noise(p: vec2<f32>) -> f32 {
 }
 
 @fragment
-fn fs_rgb(in: VertexOut) -> @location(0) vec4<f32> {
-    let s = surfaces[min(in.surface, 255u)];
-    if (s.thermal.z > 1.5) {
+fn fs_rgb(in: RgbVarying) -> @location(0) vec4<f32> {
+    let s = in;
+    // The sky's albedo carries a negative texture contrast.
+    if (s.albedo.a < 0.0) {
         return vec4<f32>(0.55, 0.7, 0.9, 1.0);
     }
     let p = in.world.xy + frame.sea.zw;

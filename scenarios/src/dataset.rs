@@ -1,0 +1,627 @@
+//! `sartwin dataset`: labelled thermal datasets from a scenario's world.
+//!
+//! Each *scenario seed* (one per `frames_per_seed` frames, derived from the base seed) builds
+//! its own randomised scene: the environment (season/ambient, water, time of day, cloud,
+//! humidity, sea state), the scenario's victims with random pose, clothing, submersion and a
+//! position jitter, extra victims and distractors scattered in the search area, and a fresh
+//! camera (its own fixed pattern and a random time since its last flat-field correction).
+//! Frames from that scene look at a victim (or, for `background_fraction` of them, at a
+//! random point) from a random altitude, heading and camera pitch. Whole seeds go to one
+//! split: train and val never share a scenario seed.
+//!
+//! Layout written under `--out` (Ultralytics YOLO plus COCO):
+//! ```text
+//! images/{train,val}/NNNNNN.png   8-bit contrast-mapped frames (the training input)
+//! raw16/{train,val}/NNNNNN.png    the camera's 14-bit counts as 16-bit grayscale PNGs
+//! masks/{train,val}/NNNNNN.png    instance ids as 16-bit PNGs (with --masks)
+//! labels/{train,val}/NNNNNN.txt   YOLO lines "cls xc yc w h", normalised; empty = background
+//! annotations/instances_{train,val}.json   COCO detection (categories from id 1: person, ...)
+//! data.yaml                       Ultralytics dataset file
+//! metadata.jsonl                  one line per frame: pose, altitude, angles, environment, seed, truth
+//! contact_sheet.png               sample frames with their boxes
+//! ```
+//! The 8-bit mapping is a per-frame linear stretch between the 1st and 99th percentile of
+//! the counts (what the Tau2's automatic gain control does); Ultralytics would otherwise
+//! reduce 16-bit images to their high byte.
+
+use crate::build::{stream_seed, world_spec};
+use crate::schema::{DatasetSpec, Scenario};
+use anyhow::{Context, Result, bail};
+use msgs::SimTime;
+use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sensors_sim::render::Gpu;
+use sensors_sim::thermal::{
+    CLASSES, CameraPose, Clothing, DistractorKind, DistractorSpec, Environment, Materials, ObjectTruth, Scene,
+    ThermalCamera, ThermalParams, ThermalShot, VictimPose, VictimSpec,
+};
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// What to generate.
+#[derive(Debug, Clone)]
+pub struct DatasetOptions {
+    /// Output folder.
+    pub out: PathBuf,
+    /// Frames in all.
+    pub frames: u32,
+    /// Base seed.
+    pub seed: u64,
+    /// Fraction of scenario seeds in the training split.
+    pub split: f64,
+    /// Also write the instance masks.
+    pub masks: bool,
+}
+
+/// What was generated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetSummary {
+    /// Frames in the training split.
+    pub train_frames: u32,
+    /// Frames in the validation split.
+    pub val_frames: u32,
+    /// Boxes written, per class name.
+    pub boxes: Vec<(String, u32)>,
+    /// Frames with no label.
+    pub background_frames: u32,
+    /// Scenario seeds used (train, val).
+    pub seeds: (u32, u32),
+    /// Renderer used.
+    pub device: String,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+fn uniform(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
+    if r[1] > r[0] { rng.random_range(r[0]..r[1]) } else { r[0] }
+}
+
+fn uniform_u32(rng: &mut ChaCha8Rng, r: [u32; 2]) -> u32 {
+    if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] }
+}
+
+/// The environment of one scenario seed.
+fn random_environment(base: &Environment, d: &DatasetSpec, rng: &mut ChaCha8Rng) -> Environment {
+    let ambient_c = uniform(rng, d.ambient_c);
+    Environment {
+        ambient_c,
+        water_c: (ambient_c - uniform(rng, d.water_below_ambient_k)).clamp(0.0, 32.0),
+        relative_humidity: uniform(rng, d.relative_humidity),
+        time_of_day_h: uniform(rng, d.time_of_day_h),
+        // Winter to summer sun at mid latitudes.
+        noon_sun_elevation_deg: 15.0 + 55.0 * (ambient_c / 35.0).clamp(0.0, 1.0) * rng.random_range(0.7..1.0),
+        cloud_cover: rng.random_range(0.0..1.0),
+        sea_state: uniform(rng, d.sea_state),
+        sky_zenith_c: base.sky_zenith_c.filter(|_| false),
+    }
+}
+
+const POSES_DRY: [VictimPose; 3] = [VictimPose::Supine, VictimPose::Curled, VictimPose::Sitting];
+const POSES_WET: [VictimPose; 2] = [VictimPose::Floating, VictimPose::Supine];
+const CLOTHES: [Clothing; 3] = [Clothing::Light, Clothing::Medium, Clothing::Heavy];
+const KINDS: [DistractorKind; 4] =
+    [DistractorKind::Engine, DistractorKind::WarmRock, DistractorKind::Animal, DistractorKind::Debris];
+
+/// Surface height (m up) under a point, and whether it is water.
+fn support(world: &sim::World, north: f64, east: f64) -> (f64, bool) {
+    let ground = world.surface_height_m(north, east, 500.0);
+    match (world.water_level_z_m.map(|z| -z), ground) {
+        (Some(w), Some(g)) if g > w => (g, false),
+        (Some(w), _) => (w, true),
+        (None, Some(g)) => (g, false),
+        (None, None) => (0.0, false),
+    }
+}
+
+fn random_victim(world: &sim::World, ne: [f64; 2], rng: &mut ChaCha8Rng) -> VictimSpec {
+    let (up, wet) = support(world, ne[0], ne[1]);
+    let pose = if wet {
+        POSES_WET[rng.random_range(0..POSES_WET.len())]
+    } else {
+        POSES_DRY[rng.random_range(0..POSES_DRY.len())]
+    };
+    VictimSpec {
+        position_neu_m: [ne[0], ne[1], up],
+        yaw_deg: rng.random_range(0.0..360.0),
+        pose,
+        clothing: CLOTHES[rng.random_range(0..CLOTHES.len())],
+        submersion: if wet { rng.random_range(0.2..0.8) } else { 0.0 },
+        skin_c: rng.random_range(31.5..35.0),
+    }
+}
+
+/// The victims and distractors of one scenario seed.
+fn random_actors(s: &Scenario, world: &sim::World, rng: &mut ChaCha8Rng) -> (Vec<VictimSpec>, Vec<DistractorSpec>) {
+    let d = &s.dataset;
+    let jitter = |rng: &mut ChaCha8Rng, p: [f64; 3]| {
+        let j = d.position_jitter_m;
+        if j > 0.0 { [p[0] + rng.random_range(-j..j), p[1] + rng.random_range(-j..j)] } else { [p[0], p[1]] }
+    };
+    let in_area = |rng: &mut ChaCha8Rng| {
+        let h = d.area_half_size_m;
+        [d.area_center_ne_m[0] + rng.random_range(-h..h), d.area_center_ne_m[1] + rng.random_range(-h..h)]
+    };
+    let mut victims = Vec::new();
+    for v in &s.thermal.victims {
+        let ne = jitter(rng, v.position_neu_m);
+        let mut r = random_victim(world, ne, rng);
+        // Keep what the scenario fixed about the person's support (e.g. a rubble top).
+        if v.position_neu_m[2] > r.position_neu_m[2] {
+            r.position_neu_m[2] = v.position_neu_m[2];
+        }
+        victims.push(r);
+    }
+    for _ in 0..uniform_u32(rng, d.extra_victims) {
+        let ne = in_area(rng);
+        victims.push(random_victim(world, ne, rng));
+    }
+    let mut distractors = Vec::new();
+    let place = |rng: &mut ChaCha8Rng, kind: DistractorKind, ne: [f64; 2], temperature_c: Option<f64>| {
+        let (up, _) = support(world, ne[0], ne[1]);
+        DistractorSpec {
+            kind,
+            position_neu_m: [ne[0], ne[1], up],
+            yaw_deg: rng.random_range(0.0..360.0),
+            temperature_c,
+        }
+    };
+    for x in &s.thermal.distractors {
+        let ne = jitter(rng, x.position_neu_m);
+        distractors.push(place(rng, x.kind, ne, x.temperature_c));
+    }
+    for _ in 0..uniform_u32(rng, d.extra_distractors) {
+        let ne = in_area(rng);
+        let kind = KINDS[rng.random_range(0..KINDS.len())];
+        let temp = (kind == DistractorKind::Engine).then(|| rng.random_range(40.0..95.0));
+        distractors.push(place(rng, kind, ne, temp));
+    }
+    (victims, distractors)
+}
+
+/// A camera pose that looks at `target` from `altitude_m` above it, heading `yaw_deg`, with
+/// the target placed at a random spot inside the middle 60 % of the image.
+fn aim(target: &Vector3<f64>, altitude_m: f64, yaw_deg: f64, pitch_deg: f64, rng: &mut ChaCha8Rng) -> CameraPose {
+    let off_x = rng.random_range(-0.3..0.3) * 0.6; // ~tan of the half field of view
+    let off_y = rng.random_range(-0.3..0.3) * 0.5;
+    // Direction to the target in the camera frame, then in a level heading frame.
+    let pitch = pitch_deg.to_radians();
+    let dir_cam = Vector3::new(off_x, off_y, 1.0).normalize();
+    let body_from_camera = sensors_sim::thermal::CameraCalibration::body_from_camera(pitch_deg);
+    let yaw = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, yaw_deg.to_radians());
+    let dir_ned = yaw * (body_from_camera * dir_cam);
+    // Scale so that the ray drops `altitude_m`; keep it from going near-horizontal.
+    let drop = dir_ned.z.max(0.15 * pitch.sin().max(0.2));
+    let position = target - dir_ned * (altitude_m / drop);
+    CameraPose::looking(position, yaw_deg, pitch_deg)
+}
+
+/// Percentile stretch of counts to 8 bits (1st to 99th percentile).
+pub fn contrast_map(counts: &[u16]) -> Vec<u8> {
+    let mut hist = vec![0u32; 1 << 16];
+    for &c in counts {
+        hist[c as usize] += 1;
+    }
+    let n = counts.len() as u64;
+    let find = |q: f64| {
+        let target = (q * n as f64) as u64;
+        let mut acc = 0u64;
+        for (i, &h) in hist.iter().enumerate() {
+            acc += h as u64;
+            if acc > target {
+                return i as f64;
+            }
+        }
+        65535.0
+    };
+    let (lo, hi) = (find(0.01), find(0.99));
+    let span = (hi - lo).max(16.0);
+    counts.iter().map(|&c| ((c as f64 - lo) / span * 255.0).round().clamp(0.0, 255.0) as u8).collect()
+}
+
+/// Writes a grayscale PNG (8 or 16 bit).
+pub fn write_gray_png(path: &Path, width: u32, height: u32, data: PngData<'_>) -> Result<()> {
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_compression(png::Compression::Fast);
+    let bytes: Vec<u8> = match data {
+        PngData::Gray8(d) => {
+            enc.set_depth(png::BitDepth::Eight);
+            d.to_vec()
+        }
+        PngData::Gray16(d) => {
+            enc.set_depth(png::BitDepth::Sixteen);
+            d.iter().flat_map(|v| v.to_be_bytes()).collect()
+        }
+    };
+    let mut w = enc.write_header().with_context(|| format!("writing {}", path.display()))?;
+    w.write_image_data(&bytes).with_context(|| format!("writing {}", path.display()))?;
+    w.finish().with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Pixels for [`write_gray_png`].
+pub enum PngData<'a> {
+    /// 8-bit.
+    Gray8(&'a [u8]),
+    /// 16-bit.
+    Gray16(&'a [u16]),
+}
+
+/// Reads a grayscale PNG back (8-bit values widen to u16).
+pub fn read_gray_png(path: &Path) -> Result<(u32, u32, Vec<u16>)> {
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let dec = png::Decoder::new(std::io::BufReader::new(file));
+    let mut reader = dec.read_info().with_context(|| format!("{}: not a PNG", path.display()))?;
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).with_context(|| format!("{}: bad PNG data", path.display()))?;
+    if info.color_type != png::ColorType::Grayscale {
+        bail!("{}: expected a grayscale PNG, got {:?}", path.display(), info.color_type);
+    }
+    let data = match info.bit_depth {
+        png::BitDepth::Eight => buf[..info.buffer_size()].iter().map(|&b| b as u16).collect(),
+        png::BitDepth::Sixteen => {
+            buf[..info.buffer_size()].chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])).collect()
+        }
+        other => bail!("{}: unsupported bit depth {other:?}", path.display()),
+    };
+    Ok((info.width, info.height, data))
+}
+
+/// One YOLO label line for a box `[x, y, w, h]` in pixels.
+pub fn yolo_line(class_index: usize, bbox: [u32; 4], width: u32, height: u32) -> String {
+    let (w, h) = (width as f64, height as f64);
+    let [x, y, bw, bh] = bbox.map(|v| v as f64);
+    format!("{class_index} {:.6} {:.6} {:.6} {:.6}", (x + bw / 2.0) / w, (y + bh / 2.0) / h, bw / w, bh / h)
+}
+
+/// Parses one YOLO label line back to a class index and a pixel box `[x, y, w, h]`.
+pub fn parse_yolo_line(line: &str, width: u32, height: u32) -> Result<(usize, [f64; 4])> {
+    let f: Vec<&str> = line.split_whitespace().collect();
+    if f.len() != 5 {
+        bail!("expected 'cls xc yc w h', got '{line}'");
+    }
+    let cls: usize = f[0].parse().with_context(|| format!("class '{}' in '{line}'", f[0]))?;
+    let mut v = [0.0; 4];
+    for (i, s) in f[1..].iter().enumerate() {
+        v[i] = s.parse().with_context(|| format!("number '{s}' in '{line}'"))?;
+        if !(0.0..=1.0).contains(&v[i]) {
+            bail!("'{s}' in '{line}' is not normalised to 0..1");
+        }
+    }
+    let (w, h) = (width as f64, height as f64);
+    Ok((cls, [(v[0] - v[2] / 2.0) * w, (v[1] - v[3] / 2.0) * h, v[2] * w, v[3] * h]))
+}
+
+/// Classes written for a spec: `person` only, or all of [`CLASSES`].
+fn classes(d: &DatasetSpec) -> &'static [&'static str] {
+    if d.label_distractors { &CLASSES } else { &CLASSES[..1] }
+}
+
+struct Split {
+    name: &'static str,
+    images: Vec<serde_json::Value>,
+    annotations: Vec<serde_json::Value>,
+    frames: u32,
+}
+
+/// Generates a dataset.
+pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
+    let start = std::time::Instant::now();
+    if opts.frames == 0 {
+        bail!("--frames: expected at least 1");
+    }
+    if !(opts.split > 0.0 && opts.split <= 1.0) {
+        bail!("--split {}: expected a training fraction in (0, 1]", opts.split);
+    }
+    let d = &s.dataset;
+    let per_seed = d.frames_per_seed.max(1);
+    let n_seeds = opts.frames.div_ceil(per_seed);
+    let mut n_train = ((n_seeds as f64) * opts.split).round() as u32;
+    if opts.split < 1.0 && n_seeds >= 2 {
+        n_train = n_train.clamp(1, n_seeds - 1);
+    }
+    n_train = n_train.clamp(1, n_seeds);
+    let gpu = Gpu::new().context("opening a renderer for the thermal camera")?;
+    for sub in ["images", "raw16", "labels"].into_iter().chain(opts.masks.then_some("masks")) {
+        for split in ["train", "val"] {
+            let dir = opts.out.join(sub).join(split);
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+    }
+    std::fs::create_dir_all(opts.out.join("annotations"))?;
+    let meta_path = opts.out.join("metadata.jsonl");
+    let mut meta = std::io::BufWriter::new(
+        std::fs::File::create(&meta_path).with_context(|| format!("creating {}", meta_path.display()))?,
+    );
+    let class_names = classes(d);
+    let params = s.sensors.thermal.clone().unwrap_or_default();
+    let materials = Materials::shipped();
+    let mut splits = [
+        Split { name: "train", images: vec![], annotations: vec![], frames: 0 },
+        Split { name: "val", images: vec![], annotations: vec![], frames: 0 },
+    ];
+    let mut box_counts = vec![0u32; class_names.len()];
+    let mut background = 0u32;
+    let mut sheet: Vec<(Vec<u8>, Vec<(usize, [u32; 4])>)> = Vec::new();
+    let mut frame_id = 0u32;
+    let mut annotation_id = 0u32;
+    for seed_index in 0..n_seeds {
+        let scenario_seed = stream_seed(opts.seed, &format!("dataset/{seed_index}"));
+        let split = if seed_index < n_train { 0 } else { 1 };
+        let mut rng = ChaCha8Rng::seed_from_u64(scenario_seed);
+        let world =
+            sim::World::build(&world_spec(s, scenario_seed), 9.81).map_err(|e| anyhow::anyhow!("world: {e}"))?;
+        let env = random_environment(&s.thermal.environment, d, &mut rng);
+        let (victims, distractors) = random_actors(s, &world, &mut rng);
+        let scene = Scene::build(&world, &victims, &distractors, &materials).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let cam_params = ThermalParams { ffc_interval_frames: 0, ffc_temperature_change_k: 0.0, ..params.clone() };
+        let mut cam = ThermalCamera::new(&gpu, cam_params, stream_seed(scenario_seed, "thermal"))
+            .context("creating the thermal camera")?;
+        cam.set_scene(&gpu, &scene);
+        let since_ffc_s = rng.random_range(0.0..180.0);
+        let t0 = SimTime::from_secs_f64(1000.0);
+        cam.set_state(t0, rng.random_range(60.0..3600.0), since_ffc_s);
+        let frames_here = per_seed.min(opts.frames - seed_index * per_seed);
+        for f in 0..frames_here {
+            let n_persons = scene.actors.iter().filter(|a| a.class == "person").count();
+            let target = if n_persons > 0 && rng.random_range(0.0..1.0) >= d.background_fraction {
+                scene.actors[rng.random_range(0..n_persons)].centre_ned
+            } else {
+                let h = d.area_half_size_m;
+                let ne =
+                    [d.area_center_ne_m[0] + rng.random_range(-h..h), d.area_center_ne_m[1] + rng.random_range(-h..h)];
+                Vector3::new(ne[0], ne[1], -support(&world, ne[0], ne[1]).0)
+            };
+            let altitude = uniform(&mut rng, d.altitude_m);
+            let pitch = uniform(&mut rng, d.pitch_down_deg);
+            let yaw = rng.random_range(0.0..360.0);
+            let pose = aim(&target, altitude, yaw, pitch, &mut rng);
+            let time = t0 + msgs::SimDuration::from_secs_f64(f as f64);
+            let shot = cam.capture(&gpu, &scene, &pose, &env, time).context("rendering a thermal frame")?;
+            frame_id += 1;
+            let sp = &mut splits[split];
+            let file = format!("{frame_id:06}.png");
+            let (w, h) = (shot.frame.width, shot.frame.height);
+            let img8 = contrast_map(&shot.frame.counts);
+            write_gray_png(&opts.out.join("images").join(sp.name).join(&file), w, h, PngData::Gray8(&img8))?;
+            write_gray_png(
+                &opts.out.join("raw16").join(sp.name).join(&file),
+                w,
+                h,
+                PngData::Gray16(&shot.frame.counts),
+            )?;
+            if opts.masks {
+                write_gray_png(
+                    &opts.out.join("masks").join(sp.name).join(&file),
+                    w,
+                    h,
+                    PngData::Gray16(&shot.instances),
+                )?;
+            }
+            let labelled: Vec<(usize, &ObjectTruth)> = shot
+                .truth
+                .iter()
+                .filter(|t| t.visible_px >= d.min_label_px && t.bbox_px.is_some())
+                .filter_map(|t| class_names.iter().position(|c| *c == t.class).map(|i| (i, t)))
+                .collect();
+            let mut label = String::new();
+            let mut boxes = Vec::new();
+            for (ci, t) in &labelled {
+                let Some(b) = t.bbox_px else { continue };
+                label.push_str(&yolo_line(*ci, b, w, h));
+                label.push('\n');
+                annotation_id += 1;
+                sp.annotations.push(json!({
+                    "id": annotation_id,
+                    "image_id": frame_id,
+                    "category_id": ci + 1,
+                    "bbox": [b[0], b[1], b[2], b[3]],
+                    "area": t.visible_px,
+                    "iscrowd": 0,
+                }));
+                box_counts[*ci] += 1;
+                boxes.push((*ci, b));
+            }
+            if labelled.is_empty() {
+                background += 1;
+            }
+            let label_path = opts.out.join("labels").join(sp.name).join(format!("{frame_id:06}.txt"));
+            std::fs::write(&label_path, label).with_context(|| format!("writing {}", label_path.display()))?;
+            sp.images.push(json!({
+                "id": frame_id, "file_name": file, "width": w, "height": h, "license": 1,
+            }));
+            sp.frames += 1;
+            write_metadata(
+                &mut meta,
+                frame_id,
+                sp.name,
+                &file,
+                scenario_seed,
+                seed_index,
+                &pose,
+                altitude,
+                yaw,
+                pitch,
+                &env,
+                &shot,
+                since_ffc_s + f as f64,
+            )?;
+            if sheet.len() < 12 && (f == 0 || sheet.len() < seed_index as usize + 1) {
+                sheet.push((img8, boxes));
+            }
+        }
+    }
+    meta.flush()?;
+    for sp in &splits {
+        write_coco(&opts.out, sp, class_names, s)?;
+    }
+    write_data_yaml(&opts.out, class_names)?;
+    write_contact_sheet(&opts.out.join("contact_sheet.png"), &sheet, 640, 512)?;
+    Ok(DatasetSummary {
+        train_frames: splits[0].frames,
+        val_frames: splits[1].frames,
+        boxes: class_names.iter().zip(&box_counts).map(|(c, n)| (c.to_string(), *n)).collect(),
+        background_frames: background,
+        seeds: (n_train, n_seeds - n_train),
+        device: gpu.description(),
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_metadata(
+    out: &mut impl Write,
+    frame_id: u32,
+    split: &str,
+    file: &str,
+    scenario_seed: u64,
+    seed_index: u32,
+    pose: &CameraPose,
+    altitude_m: f64,
+    yaw_deg: f64,
+    pitch_deg: f64,
+    env: &Environment,
+    shot: &ThermalShot,
+    seconds_since_ffc: f64,
+) -> Result<()> {
+    let p = pose.position_ned;
+    let line = json!({
+        "image_id": frame_id,
+        "split": split,
+        "file_name": file,
+        "scenario_seed": scenario_seed,
+        "seed_index": seed_index,
+        "camera_position_ned_m": [p.x, p.y, p.z],
+        "altitude_above_target_m": altitude_m,
+        "camera_yaw_deg": yaw_deg,
+        "camera_pitch_down_deg": pitch_deg,
+        "camera_roll_deg": 0.0,
+        "ambient_c": env.ambient_c,
+        "water_c": env.water_c,
+        "relative_humidity": env.relative_humidity,
+        "time_of_day_h": env.time_of_day_h,
+        "noon_sun_elevation_deg": env.noon_sun_elevation_deg,
+        "sun_elevation_deg": env.sun_elevation_deg(),
+        "cloud_cover": env.cloud_cover,
+        "sea_state": env.sea_state,
+        "t_linear": shot.frame.t_linear,
+        "ffc_in_progress": shot.frame.ffc_in_progress,
+        "seconds_since_ffc": seconds_since_ffc,
+        "objects": shot.truth,
+    });
+    writeln!(out, "{line}")?;
+    Ok(())
+}
+
+fn write_coco(out: &Path, sp: &Split, class_names: &[&str], s: &Scenario) -> Result<()> {
+    let categories: Vec<_> = class_names
+        .iter()
+        .enumerate()
+        .map(|(i, c)| json!({"id": i + 1, "name": c, "supercategory": if i == 0 { "person" } else { "distractor" }}))
+        .collect();
+    let doc = json!({
+        "info": {
+            "description": format!("sartwin synthetic thermal (LWIR 8-14 um, FLIR Tau2-like 640x512) from scenario '{}', split {}", s.name, sp.name),
+            "version": env!("CARGO_PKG_VERSION"),
+            "year": 2026,
+            "contributor": "sartwin",
+            "date_created": "",
+        },
+        "licenses": [{"id": 1, "name": "CC0-1.0 (synthetic data)", "url": "https://creativecommons.org/publicdomain/zero/1.0/"}],
+        "images": sp.images,
+        "annotations": sp.annotations,
+        "categories": categories,
+    });
+    let path = out.join("annotations").join(format!("instances_{}.json", sp.name));
+    std::fs::write(&path, serde_json::to_vec_pretty(&doc)?).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+fn write_data_yaml(out: &Path, class_names: &[&str]) -> Result<()> {
+    let mut y = String::from(
+        "# Ultralytics YOLO dataset written by `sartwin dataset`.\npath: .\ntrain: images/train\nval: images/val\nnames:\n",
+    );
+    for (i, c) in class_names.iter().enumerate() {
+        y.push_str(&format!("  {i}: {c}\n"));
+    }
+    let path = out.join("data.yaml");
+    std::fs::write(&path, y).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Box colours per class (person red, engine orange, warm rock yellow, animal cyan, debris
+/// magenta).
+const COLOURS: [[u8; 3]; 5] = [[255, 40, 40], [255, 150, 0], [240, 240, 0], [0, 220, 255], [230, 0, 230]];
+
+/// A 4 x 3 grid of half-size frames with their boxes.
+fn write_contact_sheet(path: &Path, frames: &[(Vec<u8>, Vec<(usize, [u32; 4])>)], w: u32, h: u32) -> Result<()> {
+    let (tw, th) = (w / 2, h / 2);
+    let (cols, rows) = (4u32, frames.len().div_ceil(4).max(1) as u32);
+    let (sw, sh) = (cols * tw, rows * th);
+    let mut rgb = vec![0u8; (sw * sh * 3) as usize];
+    for (k, (img, boxes)) in frames.iter().enumerate() {
+        let (ox, oy) = ((k as u32 % cols) * tw, (k as u32 / cols) * th);
+        for y in 0..th {
+            for x in 0..tw {
+                let v = img[((2 * y) * w + 2 * x) as usize];
+                let o = (((oy + y) * sw + ox + x) * 3) as usize;
+                rgb[o..o + 3].copy_from_slice(&[v, v, v]);
+            }
+        }
+        for (ci, b) in boxes {
+            let c = COLOURS[*ci % COLOURS.len()];
+            let (x0, y0) = (b[0] / 2, b[1] / 2);
+            let (x1, y1) = (((b[0] + b[2]) / 2).min(tw - 1), ((b[1] + b[3]) / 2).min(th - 1));
+            let mut put = |x: u32, y: u32| {
+                let o = (((oy + y) * sw + ox + x) * 3) as usize;
+                rgb[o..o + 3].copy_from_slice(&c);
+            };
+            for x in x0..=x1 {
+                put(x, y0);
+                put(x, y1);
+            }
+            for y in y0..=y1 {
+                put(x0, y);
+                put(x1, y);
+            }
+        }
+    }
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), sw, sh);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut wr = enc.write_header()?;
+    wr.write_image_data(&rgb)?;
+    wr.finish()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_yolo_label_round_trips() {
+        let b = [100, 50, 37, 81];
+        let line = yolo_line(2, b, 640, 512);
+        let (cls, back) = parse_yolo_line(&line, 640, 512).expect("parses");
+        assert_eq!(cls, 2);
+        for i in 0..4 {
+            assert!((back[i] - b[i] as f64).abs() < 0.01, "{back:?} vs {b:?}");
+        }
+        assert!(parse_yolo_line("0 0.5 0.5 1.5 0.1", 640, 512).is_err());
+        assert!(parse_yolo_line("person 0.5 0.5 0.1 0.1", 640, 512).is_err());
+    }
+
+    #[test]
+    fn contrast_mapping_spans_eight_bits() {
+        let counts: Vec<u16> = (0..1000).map(|i| 5000 + i).collect();
+        let m = contrast_map(&counts);
+        assert_eq!(m[0], 0);
+        assert_eq!(m[999], 255);
+        assert!(m[500] > 100 && m[500] < 155);
+    }
+}

@@ -449,7 +449,8 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
                 &shot,
                 since_ffc_s + f as f64,
             )?;
-            if sheet.len() < 12 && (f == 0 || sheet.len() < seed_index as usize + 1) {
+            // The contact sheet: the first two frames of each seed, up to twelve.
+            if sheet.len() < 12 && f < 2 {
                 sheet.push((img8, boxes));
             }
         }

@@ -102,3 +102,72 @@ fn two_processes_with_one_seed_write_byte_identical_recordings() {
     assert!(files[0].len() > 100_000);
     assert!(files[0] == files[1], "recordings differ between processes");
 }
+
+#[test]
+fn a_bad_thermal_table_exits_2_naming_key_and_line() {
+    let d = tmp("bad_thermal");
+    let f = d.join("bad.toml");
+    std::fs::write(
+        &f,
+        "name = \"bad\"\n[world]\norigin = { lat_deg = 41.0, lon_deg = 2.0, alt_m = 10.0 }\n\
+         [thermal.environment]\nambient_c = 90.0\n\
+         [[thermal.victims]]\nposition_neu_m = [0.0, 0.0, 0.0]\nsubmersion = 2.0\n\
+         [dataset]\naltitude_m = [60.0, 10.0]\n",
+    )
+    .expect("write");
+    let path = f.to_str().expect("utf8");
+    let (code, _, err) = sartwin(&["validate", path]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains(&format!("{path}:5: thermal.environment.ambient_c")), "{err}");
+    assert!(err.contains("thermal.victims[0].submersion"), "{err}");
+    assert!(err.contains(&format!("{path}:10: dataset.altitude_m")), "{err}");
+    std::fs::write(
+        &f,
+        "name = \"bad\"\n[world]\n[[thermal.victims]]\nposition_neu_m = [0.0, 0.0]\npose = \"dancing\"\n",
+    )
+    .expect("write");
+    let (code, _, err) = sartwin(&["validate", path]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains(&format!("{path}:")), "{err}");
+}
+
+#[test]
+fn dataset_arguments_are_checked() {
+    let d = tmp("dataset_args");
+    let out = d.to_str().expect("utf8");
+    let (code, _, err) = sartwin(&["dataset", "shipwreck", "--out", out, "--split", "1.5"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--split 1.5"), "{err}");
+    let (code, _, err) = sartwin(&["dataset", "shipwreck", "--out", out, "--frames", "0"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--frames"), "{err}");
+    assert_eq!(sartwin(&["dataset", "no_such_scenario", "--out", out]).0, 2);
+    assert_eq!(sartwin(&["dataset", "shipwreck"]).0, 2, "--out is required");
+}
+
+#[test]
+fn a_dataset_is_written_and_identical_for_one_seed() {
+    let run = |name: &str| {
+        let d = tmp(name);
+        let out = d.to_str().expect("utf8").to_string();
+        let (code, stdout, err) = sartwin(&["dataset", "shipwreck", "--out", &out, "--frames", "6", "--seed", "9"]);
+        assert_eq!(code, 0, "{err}");
+        assert!(stdout.contains("person"), "{stdout}");
+        d
+    };
+    let (a, b) = (run("dataset_a"), run("dataset_b"));
+    for f in ["annotations/instances_train.json", "metadata.jsonl", "labels/train/000001.txt", "raw16/train/000001.png"]
+    {
+        let (x, y) = (std::fs::read(a.join(f)).expect("a"), std::fs::read(b.join(f)).expect("b"));
+        assert!(x == y, "{f} differs between two runs of one seed");
+    }
+    // A person in view of frame 1 has a box in its YOLO label.
+    let label = std::fs::read_to_string(a.join("labels/train/000001.txt")).expect("label");
+    let (w, h) = (640, 512);
+    for line in label.lines() {
+        let (cls, b) = scenarios::dataset::parse_yolo_line(line, w, h).expect("valid YOLO line");
+        assert!(cls < sensors_sim::thermal::CLASSES.len() && b[2] > 0.0 && b[3] > 0.0);
+    }
+    let sheet = std::fs::metadata(a.join("contact_sheet.png")).expect("contact sheet");
+    assert!(sheet.len() > 1000);
+}

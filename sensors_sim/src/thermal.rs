@@ -275,20 +275,55 @@ impl Environment {
     /// Range checks, with keys relative to the environment's table.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check("ambient_c", (-40.0..=55.0).contains(&self.ambient_c), "expected -40..55 C", &mut e);
-        check("water_c", (-2.0..=35.0).contains(&self.water_c), "expected -2..35 C", &mut e);
-        check("relative_humidity", (0.0..=1.0).contains(&self.relative_humidity), "expected 0..1", &mut e);
-        check("time_of_day_h", (0.0..=24.0).contains(&self.time_of_day_h), "expected 0..24 h", &mut e);
+        check(
+            "ambient_c",
+            (-40.0..=55.0).contains(&self.ambient_c),
+            format!("expected -40..55 C, got {}", self.ambient_c),
+            &mut e,
+        );
+        check(
+            "water_c",
+            (-2.0..=35.0).contains(&self.water_c),
+            format!("expected -2..35 C, got {}", self.water_c),
+            &mut e,
+        );
+        check(
+            "relative_humidity",
+            (0.0..=1.0).contains(&self.relative_humidity),
+            format!("expected 0..1, got {}", self.relative_humidity),
+            &mut e,
+        );
+        check(
+            "time_of_day_h",
+            (0.0..=24.0).contains(&self.time_of_day_h),
+            format!("expected 0..24 h, got {}", self.time_of_day_h),
+            &mut e,
+        );
         check(
             "noon_sun_elevation_deg",
             (0.0..=90.0).contains(&self.noon_sun_elevation_deg),
-            "expected 0..90 deg",
+            format!("expected 0..90 deg, got {}", self.noon_sun_elevation_deg),
             &mut e,
         );
-        check("cloud_cover", (0.0..=1.0).contains(&self.cloud_cover), "expected 0..1", &mut e);
-        check("sea_state", (0.0..=9.0).contains(&self.sea_state), "expected Douglas 0..9", &mut e);
+        check(
+            "cloud_cover",
+            (0.0..=1.0).contains(&self.cloud_cover),
+            format!("expected 0..1, got {}", self.cloud_cover),
+            &mut e,
+        );
+        check(
+            "sea_state",
+            (0.0..=9.0).contains(&self.sea_state),
+            format!("expected Douglas 0..9, got {}", self.sea_state),
+            &mut e,
+        );
         if let Some(s) = self.sky_zenith_c {
-            check("sky_zenith_c", (-100.0..=self.ambient_c).contains(&s), "expected -100 C..ambient", &mut e);
+            check(
+                "sky_zenith_c",
+                (-100.0..=self.ambient_c).contains(&s),
+                format!("expected -100 C..ambient, got {s}"),
+                &mut e,
+            );
         }
         e
     }
@@ -958,9 +993,9 @@ impl Default for ThermalParams {
             ffc_interval_frames: 3600,
             ffc_temperature_change_k: 1.0,
             ffc_freeze_s: 0.4,
-            column_fpn_counts: 0.6,
-            row_fpn_counts: 0.4,
-            fpn_drift_counts_per_min: 2.0,
+            column_fpn_counts: 0.4,
+            row_fpn_counts: 0.3,
+            fpn_drift_counts_per_min: 0.6,
             offset_drift_counts_per_k: 25.0,
             warmup_rise_k: 12.0,
             warmup_tau_s: 600.0,
@@ -978,17 +1013,27 @@ impl ThermalParams {
         check(
             "pitch_down_from_horizontal_deg",
             (-90.0..=90.0).contains(&self.pitch_down_from_horizontal_deg),
-            "expected -90..90 deg",
+            format!("expected -90..90 deg, got {}", self.pitch_down_from_horizontal_deg),
             &mut e,
         );
-        check("netd_mk", (0.0..=1000.0).contains(&self.netd_mk), "expected 0..1000 mK", &mut e);
+        check(
+            "netd_mk",
+            (0.0..=1000.0).contains(&self.netd_mk),
+            format!("expected 0..1000 mK, got {}", self.netd_mk),
+            &mut e,
+        );
         check(
             "ffc_temperature_change_k",
             (0.0..=50.0).contains(&self.ffc_temperature_change_k),
-            "expected 0..50 K",
+            format!("expected 0..50 K, got {}", self.ffc_temperature_change_k),
             &mut e,
         );
-        check("ffc_freeze_s", (0.0..=5.0).contains(&self.ffc_freeze_s), "expected 0..5 s", &mut e);
+        check(
+            "ffc_freeze_s",
+            (0.0..=5.0).contains(&self.ffc_freeze_s),
+            format!("expected 0..5 s, got {}", self.ffc_freeze_s),
+            &mut e,
+        );
         crate::check_non_negative(
             &[
                 ("column_fpn_counts", self.column_fpn_counts),
@@ -999,8 +1044,18 @@ impl ThermalParams {
             ],
             &mut e,
         );
-        check("warmup_tau_s", self.warmup_tau_s > 0.0, "expected a positive time constant", &mut e);
-        check("vignetting", (0.0..=0.5).contains(&self.vignetting), "expected 0..0.5", &mut e);
+        check(
+            "warmup_tau_s",
+            self.warmup_tau_s > 0.0,
+            format!("expected a positive time constant, got {}", self.warmup_tau_s),
+            &mut e,
+        );
+        check(
+            "vignetting",
+            (0.0..=0.5).contains(&self.vignetting),
+            format!("expected 0..0.5, got {}", self.vignetting),
+            &mut e,
+        );
         e
     }
 }

@@ -6,6 +6,7 @@
 //! file and line), [`runner::run`] (one run), [`eval::evaluate`] (pass/fail checks).
 
 pub mod build;
+pub mod cameras;
 pub mod dataset;
 pub mod eval;
 pub mod link;

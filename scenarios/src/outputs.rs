@@ -276,6 +276,21 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
             g.tracked_min_max.1
         );
     }
+    if let Some(c) = &d.cameras {
+        let _ = writeln!(
+            s,
+            "thermal: {} frames ({} recorded), {} FFC ({} frozen frames), victims in view in {} frames, {}/{} victims seen; mapping images {}; renderer {}",
+            c.frames,
+            c.recorded,
+            c.ffc,
+            c.frozen_frames,
+            c.frames_with_victims,
+            c.victims_seen,
+            c.victims,
+            c.mapping_images,
+            c.device
+        );
+    }
     if !d.sensor_samples.is_empty() {
         let list: Vec<String> = d.sensor_samples.iter().map(|(k, v)| format!("{k} {v}")).collect();
         let _ = writeln!(s, "sensor samples: {}", list.join(", "));

@@ -64,6 +64,22 @@ fn laser_scan_schema() -> String {
         q = quat_schema()
     )
 }
+fn compressed_image_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.CompressedImage","type":"object","properties":{{"timestamp":{t},"frame_id":{{"type":"string"}},"data":{{"type":"string","contentEncoding":"base64"}},"format":{{"type":"string"}}}}}}"#,
+        t = TIME_SCHEMA
+    )
+}
+fn image_annotations_schema() -> String {
+    let point = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}}"#;
+    let color = r#"{"type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}}}"#;
+    format!(
+        r#"{{"title":"foxglove.ImageAnnotations","type":"object","properties":{{"points":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{t},"type":{{"type":"integer"}},"points":{{"type":"array","items":{p}}},"outline_color":{c},"thickness":{{"type":"number"}}}}}}}},"texts":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{t},"position":{p},"text":{{"type":"string"}},"font_size":{{"type":"number"}},"text_color":{c}}}}}}}}}}}"#,
+        t = TIME_SCHEMA,
+        p = point,
+        c = color
+    )
+}
 const GENERIC_OBJECT: &str = r#"{"type":"object"}"#;
 
 /// A Foxglove time.
@@ -219,6 +235,10 @@ fn channel_defs(links: &[&str], sensors: &[&str]) -> Vec<(String, String, Option
             "gnss/raw" => ("sartwin.GnssEpoch", GENERIC_OBJECT.to_string()),
             "gnss/fix" => ("foxglove.LocationFix", location_fix_schema()),
             "stereo" => ("sartwin.StereoFeatures", GENERIC_OBJECT.to_string()),
+            "thermal/image" | "mapping/image" => ("foxglove.CompressedImage", compressed_image_schema()),
+            "thermal/annotations" => ("foxglove.ImageAnnotations", image_annotations_schema()),
+            "thermal/truth" => ("sartwin.ThermalTruth", GENERIC_OBJECT.to_string()),
+            "mapping/geotag" => ("foxglove.LocationFix", location_fix_schema()),
             _ => ("foxglove.LaserScan", laser_scan_schema()),
         };
         v.push((format!("/{s}"), schema.to_string(), Some(json), "json"));

@@ -140,6 +140,8 @@ pub struct RunData {
     /// deg, line of sight).
     #[serde(skip)]
     pub gnss_sky: Vec<(f64, u8, f64, f64, bool)>,
+    /// Thermal and mapping camera statistics, when they were on.
+    pub cameras: Option<crate::cameras::ThermalStats>,
 }
 
 /// One GNSS epoch as the summary and plots need it.
@@ -229,6 +231,12 @@ fn sensor_names(s: &Scenario) -> Vec<&'static str> {
     }
     if s.sensors.laser_down.is_some() {
         v.push("laser/down");
+    }
+    if s.sensors.thermal.is_some() {
+        v.extend(["thermal/image", "thermal/annotations", "thermal/truth"]);
+    }
+    if s.sensors.mapping.is_some() {
+        v.extend(["mapping/image", "mapping/geotag"]);
     }
     v
 }
@@ -445,8 +453,10 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         sensor_dropouts: Default::default(),
         gnss: Vec::new(),
         gnss_sky: Vec::new(),
+        cameras: None,
     };
     let mut sensing = crate::sensing::Sensing::new(s, seed, utc_start_s, simu.dt(), &simu.world)?;
+    let mut cameras = crate::cameras::Cameras::new(s, seed, &simu.world)?;
     let wall0 = Instant::now();
     let bar = make_bar(opts, s.run.duration_s);
     let mut last_bar = Instant::now();
@@ -492,6 +502,10 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         }
         // Sensors: stepped with the truth, faults applied, due output delivered.
         sensing.step(t, &truth, &simu.world, &frame, &mut rec, &mut data)?;
+        if let Some(c) = cameras.as_mut() {
+            let ns = log_ns(utc_start_s, t);
+            c.step(t, ns, &truth, ap.nav().as_ref(), &frame, &mut rec, &mut data)?;
+        }
         let cpn_down = cpn_down_until.is_some_and(|u| t < u);
         let gcs_down = gcs_down_until.is_some_and(|u| t < u);
 
@@ -693,6 +707,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     data.sim_time_s = t.as_secs_f64();
     data.wall_time_s = wall0.elapsed().as_secs_f64();
     data.collisions = truth.collisions;
+    data.cameras = cameras.map(|c| c.stats);
     data.ditched = simu.ditched();
     data.final_p = [truth.p_in_ned.x, truth.p_in_ned.y, truth.p_in_ned.z];
     data.final_mode = ap.status().mode.name().to_string();

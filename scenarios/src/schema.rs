@@ -153,6 +153,8 @@ pub struct SensorsSpec {
     pub laser_forward: Option<sensors_sim::laser::LaserParams>,
     /// The FLIR Tau2-like thermal camera (calibration from `assets/calibration/flir_tau2.toml`).
     pub thermal: Option<sensors_sim::thermal::ThermalParams>,
+    /// The nadir RGB mapping camera (calibration from `assets/calibration/mapping_camera.toml`).
+    pub mapping: Option<MappingSpec>,
     /// The downward-vertical cross-track 2D laser: the same keys, with the down mount as
     /// the default (see [`SensorsSpec::laser_down_params`]).
     pub laser_down: Option<toml::Table>,
@@ -209,6 +211,11 @@ fn validate_thermal(s: &Scenario) -> Vec<Problem> {
             bad(format!("thermal.distractors[{i}].temperature_c"), format!("expected -40..600 C, got {c}"));
         }
     }
+    if let Some(m) = &s.sensors.mapping
+        && !(m.rate_hz > 0.0 && m.rate_hz <= 30.0)
+    {
+        bad("sensors.mapping.rate_hz".into(), format!("expected 0..30 Hz, got {}", m.rate_hz));
+    }
     let d = &s.dataset;
     let ranges = [
         ("altitude_m", d.altitude_m, 2.0, 500.0),
@@ -245,6 +252,20 @@ fn validate_thermal(s: &Scenario) -> Vec<Problem> {
         bad("dataset.background_fraction".into(), format!("expected 0..1, got {}", d.background_fraction));
     }
     out
+}
+
+/// The mapping camera (`[sensors.mapping]`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MappingSpec {
+    /// Images per second (each recorded as a geotagged PNG).
+    pub rate_hz: f64,
+}
+
+impl Default for MappingSpec {
+    fn default() -> Self {
+        MappingSpec { rate_hz: 1.0 }
+    }
 }
 
 /// Run control.

@@ -981,6 +981,9 @@ pub struct ThermalParams {
     pub vignetting: f64,
     /// Visible pixels an actor needs to count as visible.
     pub min_visible_px: u32,
+    /// How often a run records a frame (MCAP), Hz; every frame is still rendered and labelled
+    /// at `rate_hz`.
+    pub record_rate_hz: f64,
 }
 
 impl Default for ThermalParams {
@@ -1001,6 +1004,7 @@ impl Default for ThermalParams {
             warmup_tau_s: 600.0,
             vignetting: 0.06,
             min_visible_px: 1,
+            record_rate_hz: 1.0,
         }
     }
 }
@@ -1010,6 +1014,12 @@ impl ThermalParams {
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
         crate::check_rate(self.rate_hz, 0.1, 120.0, &mut e);
+        check(
+            "record_rate_hz",
+            self.record_rate_hz > 0.0 && self.record_rate_hz <= self.rate_hz,
+            format!("expected 0 < record_rate_hz <= rate_hz ({}), got {}", self.rate_hz, self.record_rate_hz),
+            &mut e,
+        );
         check(
             "pitch_down_from_horizontal_deg",
             (-90.0..=90.0).contains(&self.pitch_down_from_horizontal_deg),

@@ -185,9 +185,14 @@ impl Sim {
         self.world.physics.step();
         self.time += self.dt;
 
-        // Contacts: count new touches of anything but the ground as collisions.
+        // Contacts: count new touches of anything but the ground as collisions, except a
+        // touchdown on top of something (a roof, a ship's deck): a near-vertical contact
+        // normal (within 30 deg) at under 1.5 m/s down and 1 m/s across.
+        let (_, v_before, _, _) = self.body_state();
+        let gentle = v_before.z.abs() < 1.5 && v_before.xy().norm() < 1.0;
         let mut contact_impulse = Vector3::zeros();
         let mut now_touching = Vec::new();
+        let mut touchdowns = Vec::new();
         for pair in self.world.physics.narrow_phase.contact_pairs_with(self.quad_collider) {
             if !pair.has_any_active_contact() {
                 continue;
@@ -196,9 +201,13 @@ impl Sim {
             let sign = if pair.collider1 == self.quad_collider { -1.0 } else { 1.0 };
             contact_impulse += sign * na(pair.total_impulse());
             now_touching.push(other);
+            let vertical = pair.manifolds().iter().any(|m| (m.data.normal.z as f64).abs() > 30f64.to_radians().cos());
+            if gentle && vertical {
+                touchdowns.push(other);
+            }
         }
         for other in &now_touching {
-            let is_ground = self.world.is_ground(*other);
+            let is_ground = self.world.is_ground(*other) || touchdowns.contains(&other);
             if !is_ground && !self.touching.contains(other) {
                 self.collisions += 1;
             }

@@ -1,0 +1,88 @@
+//! The shipwreck scenario flies with the thermal and mapping cameras on the software
+//! renderer: it passes its expectations, sees its victims, and records decodable images,
+//! boxes and geotags.
+
+use sartwin_tests::{fly, mcap_messages, run_dir};
+
+fn unbase64(s: &str) -> Vec<u8> {
+    let val = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => panic!("not base64: {c}"),
+    } as u32;
+    let bytes = s.trim_end_matches('=').as_bytes();
+    let mut out = Vec::new();
+    for chunk in bytes.chunks(4) {
+        let mut n = 0u32;
+        for (i, &c) in chunk.iter().enumerate() {
+            n |= val(c) << (18 - 6 * i);
+        }
+        for i in 0..chunk.len() - 1 {
+            out.push((n >> (16 - 8 * i)) as u8);
+        }
+    }
+    out
+}
+
+fn decode_png(bytes: &[u8]) -> (png::OutputInfo, Vec<u8>) {
+    let mut reader = png::Decoder::new(std::io::Cursor::new(bytes)).read_info().expect("png header");
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).expect("png data");
+    buf.truncate(info.buffer_size());
+    (info, buf)
+}
+
+#[test]
+fn the_shipwreck_search_sees_its_victims_and_records_thermal_and_mapping_images() {
+    let (d, checks) = fly("shipwreck", None, "shipwreck");
+    for c in &checks {
+        assert!(c.passed, "{}: {} (required {})", c.name, c.measured, c.required);
+    }
+    let cams = d.cameras.clone().expect("camera stats");
+    let thermal_hz = 10.0;
+    assert!(
+        (cams.frames as f64 - d.sim_time_s * thermal_hz).abs() < 3.0,
+        "{} frames in {} s",
+        cams.frames,
+        d.sim_time_s
+    );
+    assert!(cams.victims_seen >= 6, "{cams:?}");
+    let msgs = mcap_messages(&run_dir("shipwreck").join("run.mcap"));
+    let on = |topic: &'static str| msgs.iter().filter(move |m| m.0 == topic);
+    let images: Vec<_> = on("/thermal/image").collect();
+    assert_eq!(images.len() as u64, cams.recorded);
+    assert!(images.len() as f64 >= d.sim_time_s * 0.9, "1 Hz recording");
+    let img: serde_json::Value = serde_json::from_slice(&images[images.len() / 2].2).expect("json");
+    assert_eq!(img["format"], "png");
+    let (info, data) = decode_png(&unbase64(img["data"].as_str().expect("data")));
+    assert_eq!((info.width, info.height, info.bit_depth), (640, 512, png::BitDepth::Sixteen));
+    let counts: Vec<u16> = data.chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])).collect();
+    assert!(counts.iter().all(|&c| c <= 16383));
+    let truths: Vec<serde_json::Value> =
+        on("/thermal/truth").map(|m| serde_json::from_slice(&m.2).expect("truth json")).collect();
+    assert_eq!(truths.len(), images.len());
+    let mut boxes = 0;
+    for (t, a) in truths.iter().zip(on("/thermal/annotations")) {
+        let ann: serde_json::Value = serde_json::from_slice(&a.2).expect("annotations json");
+        let visible: Vec<_> =
+            t["objects"].as_array().expect("objects").iter().filter(|o| o["visible"] == true).collect();
+        assert_eq!(ann["points"].as_array().expect("points").len(), visible.len());
+        for o in visible {
+            let b: Vec<u64> = o["bbox_px"].as_array().expect("box").iter().map(|v| v.as_u64().expect("int")).collect();
+            assert!(b[0] + b[2] <= 640 && b[1] + b[3] <= 512 && b[2] > 0 && b[3] > 0, "{b:?}");
+            boxes += 1;
+        }
+    }
+    assert!(boxes > 10, "{boxes} boxes recorded");
+    let maps: Vec<_> = on("/mapping/image").collect();
+    assert_eq!(maps.len() as u64, cams.mapping_images);
+    assert_eq!(on("/mapping/geotag").count(), maps.len(), "every mapping image is geotagged");
+    let m: serde_json::Value = serde_json::from_slice(&maps[maps.len() / 2].2).expect("json");
+    let (info, rgb) = decode_png(&unbase64(m["data"].as_str().expect("data")));
+    assert_eq!((info.width, info.height, info.color_type), (640, 480, png::ColorType::Rgb));
+    let distinct: std::collections::BTreeSet<_> = rgb.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
+    assert!(distinct.len() > 50, "a textured image, not a flat fill");
+}

@@ -223,6 +223,7 @@ impl Cameras {
     }
 
     /// Takes the frames due at `t` from the vehicle's true pose and records them.
+    #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
         t: SimTime,

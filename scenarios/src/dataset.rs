@@ -345,7 +345,7 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
     ];
     let mut box_counts = vec![0u32; class_names.len()];
     let mut background = 0u32;
-    let mut sheet: Vec<(Vec<u8>, Vec<(usize, [u32; 4])>)> = Vec::new();
+    let mut sheet: Vec<SheetFrame> = Vec::new();
     let mut frame_id = 0u32;
     let mut annotation_id = 0u32;
     for seed_index in 0..n_seeds {
@@ -558,7 +558,10 @@ fn write_data_yaml(out: &Path, class_names: &[&str]) -> Result<()> {
 const COLOURS: [[u8; 3]; 5] = [[255, 40, 40], [255, 150, 0], [240, 240, 0], [0, 220, 255], [230, 0, 230]];
 
 /// A 4 x 3 grid of half-size frames with their boxes.
-fn write_contact_sheet(path: &Path, frames: &[(Vec<u8>, Vec<(usize, [u32; 4])>)], w: u32, h: u32) -> Result<()> {
+/// An 8-bit frame and its (class index, box) labels, for the contact sheet.
+type SheetFrame = (Vec<u8>, Vec<(usize, [u32; 4])>);
+
+fn write_contact_sheet(path: &Path, frames: &[SheetFrame], w: u32, h: u32) -> Result<()> {
     let (tw, th) = (w / 2, h / 2);
     let (cols, rows) = (4u32, frames.len().div_ceil(4).max(1) as u32);
     let (sw, sh) = (cols * tw, rows * th);

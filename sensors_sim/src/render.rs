@@ -506,6 +506,34 @@ impl Renderer {
         surfaces: &[SurfaceUniform],
         actors: &[[[f32; 4]; 4]],
     ) -> Result<RawThermal, RenderError> {
+        let (w, h) = (self.width as usize, self.height as usize);
+        self.render_thermal_with(gpu, geometry, draws, frame, surfaces, actors, |bytes, pitch| {
+            let mut counts = Vec::with_capacity(w * h);
+            let mut instances = Vec::with_capacity(w * h);
+            for y in 0..h {
+                for px in bytes[y * pitch..y * pitch + w * 4].chunks_exact(4) {
+                    counts.push(u16::from_le_bytes([px[0], px[1]]));
+                    instances.push(u16::from_le_bytes([px[2], px[3]]));
+                }
+            }
+            RawThermal { counts, instances }
+        })
+    }
+
+    /// Renders one thermal frame and hands the mapped readback (one little-endian u32 per
+    /// pixel: counts * 4 in the low half, instance id in the high half; rows `pitch` bytes
+    /// apart) to `read`, so that the caller decodes it in a single pass.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_thermal_with<T>(
+        &self,
+        gpu: &Gpu,
+        geometry: &Geometry,
+        draws: &[std::ops::Range<u32>],
+        frame: &FrameUniform,
+        surfaces: &[SurfaceUniform],
+        actors: &[[[f32; 4]; 4]],
+        read: impl FnOnce(&[u8], usize) -> T,
+    ) -> Result<T, RenderError> {
         self.upload(gpu, frame, surfaces, actors)?;
         let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("thermal") });
         let views = [self.counts_tex.create_view(&Default::default())];
@@ -513,19 +541,8 @@ impl Renderer {
         self.pass(&mut encoder, &views, &depth, &self.thermal, geometry, draws);
         self.copy(&mut encoder, &self.counts_tex, 0, 4);
         gpu.queue.submit([encoder.finish()]);
-        let row = bytes_per_row(self.width, 4) as usize;
-        let (w, h) = (self.width as usize, self.height as usize);
-        self.read_back(gpu, |bytes| {
-            let mut counts = Vec::with_capacity(w * h);
-            let mut instances = Vec::with_capacity(w * h);
-            for y in 0..h {
-                for px in bytes[y * row..y * row + w * 4].chunks_exact(4) {
-                    counts.push(u16::from_le_bytes([px[0], px[1]]));
-                    instances.push(u16::from_le_bytes([px[2], px[3]]));
-                }
-            }
-            RawThermal { counts, instances }
-        })
+        let pitch = bytes_per_row(self.width, 4) as usize;
+        self.read_back(gpu, |bytes| read(bytes, pitch))
     }
 
     /// Renders one RGB frame (mapping camera), RGBA8 row-major.

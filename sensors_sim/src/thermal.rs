@@ -22,8 +22,7 @@
 
 use crate::radiometry::{self, CountsMode, Response, ZERO_C_K};
 use crate::render::{
-    FrameUniform, Geometry, Gpu, MAX_ACTORS, MAX_SURFACES, RawThermal, RenderError, Renderer, SKY_ACTOR,
-    SurfaceUniform, Vertex,
+    FrameUniform, Geometry, Gpu, MAX_ACTORS, MAX_SURFACES, RenderError, Renderer, SKY_ACTOR, SurfaceUniform, Vertex,
 };
 use crate::{ConfigError, check};
 use msgs::sensors::ThermalFrame;
@@ -1120,6 +1119,91 @@ pub fn instance_boxes(instances: &[u16], width: u32, n: usize) -> Vec<(u32, Opti
     stats[1..].iter().map(|s| (s.0, (s.0 > 0).then(|| [s.1, s.2, s.3 - s.1 + 1, s.4 - s.2 + 1]))).collect()
 }
 
+/// A decoded readback: final counts, instance ids, per-instance pixel counts and boxes.
+struct Decoded {
+    counts: Vec<u16>,
+    instances: Vec<u16>,
+    boxes: Vec<(u32, Option<[u32; 4]>)>,
+}
+
+/// Per-instance (pixels, x0, y0, x1, y1).
+type BoxStats = Vec<(u32, u32, u32, u32, u32)>;
+
+/// Decodes rows `y0..` of the readback into `counts` and `instances` (which hold exactly
+/// those rows) and returns the instance statistics of those rows.
+#[allow(clippy::too_many_arguments)]
+fn decode_rows(
+    bytes: &[u8],
+    pitch: usize,
+    w: usize,
+    y0: usize,
+    columns: &[f32],
+    rows: &[f32],
+    n: usize,
+    counts: &mut [u16],
+    instances: &mut [u16],
+) -> BoxStats {
+    let max = radiometry::MAX_COUNTS as f32 + 0.49;
+    let mut stats = vec![(0u32, u32::MAX, u32::MAX, 0u32, 0u32); n + 1];
+    for (k, (out_c, out_i)) in counts.chunks_exact_mut(w).zip(instances.chunks_exact_mut(w)).enumerate() {
+        let y = y0 + k;
+        let line = &bytes[y * pitch..y * pitch + w * 4];
+        let row = rows[y];
+        for (x, (((px, &col), c), id_out)) in
+            line.chunks_exact(4).zip(columns).zip(out_c.iter_mut()).zip(out_i.iter_mut()).enumerate()
+        {
+            let q = u16::from_le_bytes([px[0], px[1]]);
+            let id = u16::from_le_bytes([px[2], px[3]]);
+            *c = (q as f32 * 0.25 + col + row + 0.5).clamp(0.0, max) as u16;
+            *id_out = id;
+            if id != 0
+                && let Some(s) = stats.get_mut(id as usize)
+            {
+                let (x, y) = (x as u32, y as u32);
+                s.0 += 1;
+                s.1 = s.1.min(x);
+                s.2 = s.2.min(y);
+                s.3 = s.3.max(x);
+                s.4 = s.4.max(y);
+            }
+        }
+    }
+    stats
+}
+
+/// One pass over the readback: adds the fixed-pattern offsets to the renderer's quarter
+/// counts and rounds to 14 bits (truncating `x + 0.5` of a non-negative `x` rounds it and
+/// vectorises, unlike `round`), splits off the instance ids and gathers their boxes. The
+/// two halves of the image are decoded on two threads; the result does not depend on it.
+fn decode(bytes: &[u8], pitch: usize, w: usize, h: usize, columns: &[f32], rows: &[f32], n: usize) -> Decoded {
+    let mut counts = vec![0u16; w * h];
+    let mut instances = vec![0u16; w * h];
+    let half = h / 2;
+    let (c_top, c_bottom) = counts.split_at_mut(half * w);
+    let (i_top, i_bottom) = instances.split_at_mut(half * w);
+    let (top, bottom) = std::thread::scope(|scope| {
+        let t = scope.spawn(|| decode_rows(bytes, pitch, w, 0, columns, rows, n, c_top, i_top));
+        let b = decode_rows(bytes, pitch, w, half, columns, rows, n, c_bottom, i_bottom);
+        (t.join().unwrap_or_else(|_| vec![(0, u32::MAX, u32::MAX, 0, 0); n + 1]), b)
+    });
+    let boxes = top
+        .iter()
+        .zip(&bottom)
+        .skip(1)
+        .map(|(a, b)| {
+            let px = a.0 + b.0;
+            (
+                px,
+                (px > 0).then(|| {
+                    let (x0, y0, x1, y1) = (a.1.min(b.1), a.2.min(b.2), a.3.max(b.3), a.4.max(b.4));
+                    [x0, y0, x1 - x0 + 1, y1 - y0 + 1]
+                }),
+            )
+        })
+        .collect();
+    Decoded { counts, instances, boxes }
+}
+
 /// The FFC state machine and fixed-pattern offsets.
 struct Artefacts {
     rng: ChaCha8Rng,
@@ -1371,15 +1455,19 @@ impl ThermalCamera {
             return Err(RenderError::Limits("capture before set_scene".into()));
         };
         let draws = scene.draw_ranges(pose, &self.calibration);
-        let raw = self.renderer.render_thermal(
+        let (w, h) = (self.calibration.width_px as usize, self.calibration.height_px as usize);
+        let n = scene.actors.len();
+        let (columns, rows) = &fpn;
+        let decoded = self.renderer.render_thermal_with(
             gpu,
             geometry,
             &draws,
             &frame,
             &scene.surface_uniforms(env),
             &scene.actor_transforms(),
+            |bytes, pitch| decode(bytes, pitch, w, h, columns, rows, n),
         )?;
-        let shot = self.finish(raw, &fpn, scene, pose, time, index);
+        let shot = self.finish(decoded, scene, pose, time, index);
         self.artefacts.frames_since_ffc += 1;
         if self.artefacts.freeze_until.is_some() {
             // The shutter closes on this frame: it is what the output holds until the FFC ends.
@@ -1391,35 +1479,15 @@ impl ThermalCamera {
         Ok(shot)
     }
 
-    /// Adds the fixed-pattern offsets to the renderer's quarter counts, rounds to 14 bits
-    /// (T-linear through a table), and labels the frame from its id image.
-    fn finish(
-        &self,
-        raw: RawThermal,
-        fpn: &(Vec<f32>, Vec<f32>),
-        scene: &Scene,
-        pose: &CameraPose,
-        time: SimTime,
-        index: u64,
-    ) -> ThermalShot {
+    /// Applies the T-linear table and labels the frame from its id statistics.
+    fn finish(&self, decoded: Decoded, scene: &Scene, pose: &CameraPose, time: SimTime, index: u64) -> ThermalShot {
         let c = &self.calibration;
-        let (columns, rows) = fpn;
-        let w = c.width_px as usize;
-        // Truncating `x + 0.5` of a non-negative x rounds it (and vectorises, unlike `round`).
-        let max = radiometry::MAX_COUNTS as f32 + 0.49;
-        let mut counts = Vec::with_capacity(raw.counts.len());
-        for (y, line) in raw.counts.chunks_exact(w).enumerate() {
-            let row = rows[y];
-            counts.extend(
-                line.iter().zip(columns).map(|(&q, &col)| (q as f32 * 0.25 + col + row + 0.5).clamp(0.0, max) as u16),
-            );
-        }
+        let Decoded { mut counts, instances, boxes } = decoded;
         if let Some(table) = &self.t_linear {
             for v in &mut counts {
                 *v = table[*v as usize];
             }
         }
-        let boxes = instance_boxes(&raw.instances, c.width_px, scene.actors.len());
         let truth = scene
             .actors
             .iter()
@@ -1449,7 +1517,7 @@ impl ThermalCamera {
                 ffc_in_progress: false,
             },
             truth,
-            instances: raw.instances,
+            instances,
         }
     }
 }

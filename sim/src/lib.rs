@@ -207,7 +207,7 @@ impl Sim {
             }
         }
         for other in &now_touching {
-            let is_ground = self.world.is_ground(*other) || touchdowns.contains(&other);
+            let is_ground = self.world.is_ground(*other) || touchdowns.contains(other);
             if !is_ground && !self.touching.contains(other) {
                 self.collisions += 1;
             }

@@ -144,15 +144,26 @@ fn sky_radiance(dir: vec3<f32>) -> f32 {
     return mix(frame.atmosphere.z, frame.atmosphere.w, b2 * b2);
 }
 
-fn wave_normal(world: vec3<f32>) -> vec3<f32> {
+// A sine-like wave (parabolic segments, within 6 % of sin): a fraction of the cost of `sin`
+// on a software rasterizer.
+fn wave(x: f32) -> f32 {
+    let f = fract(x * 0.15915494) * 2.0 - 1.0;
+    return -4.0 * f * (1.0 - abs(f));
+}
+
+// `footprint`: metres of sea one pixel spans here. A wave train shorter than a few pixels
+// is faded out rather than aliased into a moire.
+fn wave_normal(world: vec3<f32>, footprint: f32) -> vec3<f32> {
     let a = frame.sea.x;
     let t = frame.camera.w;
     let p = world.xy + frame.sea.zw;
+    let long = clamp(1.0 - footprint * 0.36 / 1.5, 0.0, 1.0);
+    let short = clamp(1.0 - footprint * 2.97 / 1.5, 0.0, 1.0);
     // Two crossing wave trains; each slope component sums a long and a short one.
-    let w1 = sin(0.31 * p.x + 0.17 * p.y + 1.3 * t);
-    let w2 = sin(2.3 * p.x - 1.9 * p.y + 3.7 * t);
-    let w3 = sin(0.23 * p.y - 0.29 * p.x + 1.1 * t);
-    let w4 = sin(2.7 * p.y + 2.1 * p.x + 4.1 * t);
+    let w1 = long * wave(0.31 * p.x + 0.17 * p.y + 1.3 * t);
+    let w2 = short * wave(2.3 * p.x - 1.9 * p.y + 3.7 * t);
+    let w3 = long * wave(0.23 * p.y - 0.29 * p.x + 1.1 * t);
+    let w4 = short * wave(2.7 * p.y + 2.1 * p.x + 4.1 * t);
     let sx = a * (w1 + 0.45 * w2 + 0.3 * w3);
     let sy = a * (w3 + 0.45 * w4 - 0.3 * w1);
     return normalize(vec3<f32>(sx, sy, -1.0));
@@ -175,7 +186,8 @@ fn fs_thermal(in: ThermalVarying) -> ThermalOut {
         var leaving = s.thermal.x;
         if (s.thermal.z > 0.5) {
             let view = to_camera / max(d, 1e-3);
-            let n = wave_normal(in.world);
+            let footprint = d / (frame.intrinsics.x * max(abs(view.z), 0.05));
+            let n = wave_normal(in.world, footprint);
             let c = clamp(abs(dot(n, view)), 0.0, 1.0);
             let r0 = 1.0 - s.thermal.y;
             let m = 1.0 - c;

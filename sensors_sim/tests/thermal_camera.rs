@@ -268,3 +268,69 @@ fn one_seed_gives_identical_frames() {
     assert_ne!(a, shoot(6));
     assert_ne!(a[0], a[1], "temporal noise differs frame to frame");
 }
+
+#[test]
+fn t_linear_counts_read_the_plate_temperature() {
+    let gpu = gpu();
+    let world = plate_world("plate");
+    let scene = Scene::build(&world, &[], &[], &plate_materials(1.0, 45.0)).expect("scene");
+    let params = ThermalParams { mode: sensors_sim::radiometry::CountsMode::TLinear, ..clean_params() };
+    let mut cam = ThermalCamera::new(&gpu, params, 2).expect("camera");
+    cam.set_scene(&gpu, &scene);
+    // Dry air and 3 m: the path barely matters.
+    let env = Environment { ambient_c: 20.0, relative_humidity: 0.05, ..Environment::default() };
+    let pose = CameraPose::looking(Vector3::new(0.0, 0.0, -4.0), 0.0, 90.0);
+    let shot = cam.capture(&gpu, &scene, &pose, &env, SimTime::ZERO).expect("frame");
+    assert!(shot.frame.t_linear);
+    let w = shot.frame.width as usize;
+    let centre: Vec<u16> =
+        (200..300).flat_map(|y| (270..370).map(move |x| (y, x))).map(|(y, x)| shot.frame.counts[y * w + x]).collect();
+    let (mean, _) = mean_std(&centre);
+    let kelvin = mean * sensors_sim::radiometry::T_LINEAR_K_PER_COUNT;
+    assert!((kelvin - (45.0 + ZERO_C_K)).abs() < 0.1, "T-linear reads {kelvin:.3} K for a 318.15 K plate");
+}
+
+#[test]
+fn water_mirrors_the_cold_sky_at_grazing_angles() {
+    let gpu = gpu();
+    let spec = WorldSpec { shapes: vec![Shape::Water { level_m: 0.0 }] };
+    let world = World::build(&spec, 9.8).expect("world");
+    let scene = Scene::build(&world, &[], &[], &Materials::shipped()).expect("scene");
+    let mut cam = ThermalCamera::new(&gpu, clean_params(), 4).expect("camera");
+    cam.set_scene(&gpu, &scene);
+    // Calm sea, water as warm as the air, a clear cold sky.
+    let env = Environment {
+        ambient_c: 20.0,
+        water_c: 20.0,
+        sea_state: 0.0,
+        relative_humidity: 0.3,
+        sky_zenith_c: Some(-20.0),
+        cloud_cover: 0.0,
+        ..Environment::default()
+    };
+    let mut mean_centre = |pitch: f64| {
+        let pose = CameraPose::looking(Vector3::new(0.0, 0.0, -20.0), 0.0, pitch);
+        let shot = cam.capture(&gpu, &scene, &pose, &env, SimTime::ZERO).expect("frame");
+        let w = shot.frame.width as usize;
+        let v: Vec<u16> = (250..275)
+            .flat_map(|y| (300..340).map(move |x| (y, x)))
+            .map(|(y, x)| shot.frame.counts[y * w + x])
+            .collect();
+        mean_std(&v).0
+    };
+    let nadir = mean_centre(90.0);
+    let grazing = mean_centre(8.0);
+    let per_k = cam.response().counts_per_k(293.0);
+    // Nadir: emissivity 0.98, close to the water's own 20 C; at 82 deg incidence it reflects
+    // ~40 % of a much colder sky and reads several kelvin colder.
+    assert!(nadir - grazing > 3.0 * per_k, "nadir {nadir:.0} vs grazing {grazing:.0} counts ({per_k:.1} counts/K)");
+    let w_water = sensors_sim::radiometry::band_radiance(293.15);
+    let expected_nadir = cam.response().counts(radiometry::at_sensor_radiance(
+        radiometry::transmittance(20.0, env.extinction_per_m()),
+        0.98,
+        w_water,
+        radiometry::band_radiance(253.15),
+        w_water,
+    ));
+    assert!((nadir - expected_nadir).abs() < 0.3 * per_k, "nadir {nadir:.1} vs {expected_nadir:.1}");
+}

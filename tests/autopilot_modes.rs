@@ -448,3 +448,70 @@ fn alt_hold_keeps_altitude_with_centred_sticks_and_climbs_on_throttle() {
     // Full throttle climbs at about PILOT_SPEED_UP (2.5 m/s).
     assert!((13.0..17.0).contains(&h.alt_m()), "after 3 s of full throttle: {:.1} m", h.alt_m());
 }
+
+/// Forwards to the truth-based estimator and keeps every external position it is fed.
+struct Spy {
+    inner: flight::TruthWithErrors,
+    fed: std::sync::Arc<std::sync::Mutex<Vec<(Vector3<f64>, f64)>>>,
+}
+
+impl flight::StateEstimator for Spy {
+    fn update(&mut self, truth: &msgs::state::TruthState) -> flight::NavSolution {
+        self.inner.update(truth)
+    }
+    fn feed(&mut self, input: flight::EstimatorInput<'_>) {
+        if let flight::EstimatorInput::Vision { p_in_ned, sigma_m } = input
+            && let Ok(mut v) = self.fed.lock()
+        {
+            v.push((p_in_ned, sigma_m));
+        }
+    }
+    fn name(&self) -> &'static str {
+        "spy"
+    }
+}
+
+#[test]
+fn odometry_and_vision_positions_reach_the_estimator() {
+    let fed = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let spy = Spy { inner: flight::TruthWithErrors::new(Default::default(), 1), fed: fed.clone() };
+    let mut h = Harness::with_estimator(&[], 1.0, Box::new(spy));
+    let odometry = |frame_id, x: f32, var: f32| {
+        let mut pose_covariance = [0.0f32; 21];
+        pose_covariance[0] = var;
+        MavMessage::ODOMETRY(ODOMETRY_DATA {
+            x,
+            y: 2.0,
+            z: -3.0,
+            q: [1.0, 0.0, 0.0, 0.0],
+            pose_covariance,
+            velocity_covariance: [f32::NAN; 21],
+            frame_id,
+            child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            ..Default::default()
+        })
+    };
+    h.send(&odometry(MavFrame::MAV_FRAME_LOCAL_FRD, 1.0, 0.04));
+    h.send(&odometry(MavFrame::MAV_FRAME_LOCAL_NED, 1.5, f32::NAN));
+    // A body-frame pose and a NaN position are not positions in the EKF frame: ignored.
+    h.send(&odometry(MavFrame::MAV_FRAME_BODY_FRD, 9.0, 0.04));
+    h.send(&odometry(MavFrame::MAV_FRAME_LOCAL_NED, f32::NAN, 0.04));
+    let mut covariance = [0.0f32; 21];
+    covariance[0] = 0.01;
+    h.send(&MavMessage::VISION_POSITION_ESTIMATE(VISION_POSITION_ESTIMATE_DATA {
+        x: 4.0,
+        y: 5.0,
+        z: -6.0,
+        covariance,
+        ..Default::default()
+    }));
+    h.run(0.1);
+    let got = fed.lock().expect("lock").clone();
+    assert_eq!(got.len(), 3, "{got:?}");
+    assert_eq!(got[0].0, Vector3::new(1.0, 2.0, -3.0));
+    assert!((got[0].1 - 0.2).abs() < 1e-6, "sigma from pose_covariance[0] = 0.04 m^2");
+    assert_eq!(got[1].0, Vector3::new(1.5, 2.0, -3.0));
+    assert!((got[1].1 - 0.1).abs() < 1e-12, "unknown covariance: 10 cm");
+    assert_eq!(got[2].0, Vector3::new(4.0, 5.0, -6.0));
+    assert!((got[2].1 - 0.1).abs() < 1e-6);
+}

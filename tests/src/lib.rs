@@ -81,6 +81,15 @@ pub mod harness {
         /// A vehicle at rest at the origin; `params` override autopilot parameters and
         /// `charge` sets the battery's initial charge (0..1).
         pub fn new(params: &[(&str, f32)], charge: f64) -> Harness {
+            Harness::with_estimator(params, charge, Box::new(TruthWithErrors::new(Default::default(), 3)))
+        }
+
+        /// Like [`Harness::new`] with the autopilot flying on `estimator`.
+        pub fn with_estimator(
+            params: &[(&str, f32)],
+            charge: f64,
+            estimator: Box<dyn flight::StateEstimator>,
+        ) -> Harness {
             let spec =
                 sim::WorldSpec { shapes: vec![sim::Shape::Ground { half_size_m: 500.0, material: "grass".into() }] };
             let world = sim::World::build(&spec, 9.80).expect("world");
@@ -101,7 +110,7 @@ pub mod harness {
                 param_overrides: params.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
                 signing_epoch_ts: 0,
             };
-            let mut ap = Autopilot::new(cfg, Box::new(TruthWithErrors::new(Default::default(), 3))).expect("autopilot");
+            let mut ap = Autopilot::new(cfg, estimator).expect("autopilot");
             let link = ap.add_link(LinkConfig { name: "gcs".into(), signing: None, link_id: 1 });
             Harness {
                 sim,

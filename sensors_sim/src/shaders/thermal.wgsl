@@ -205,9 +205,14 @@ fn fs_thermal(in: ThermalVarying) -> ThermalOut {
     // Normalised so that the image corner has r2 ~ 1.
     let r2 = dot(r, r) / 0.79;
     let vignetting = 1.0 - frame.response.w * r2;
-    let h = pcg((u32(px.x) + u32(px.y) * frame.ids.y) ^ frame.ids.x);
-    let sum4 = f32(h & 255u) + f32((h >> 8u) & 255u) + f32((h >> 16u) & 255u) + f32(h >> 24u);
-    // Four uniforms on 0..255: mean 510, variance 4 * (256^2 - 1) / 12 = 147.80^2.
+    // A two-multiply integer hash of pixel and frame seed; its four bytes are four uniforms
+    // on 0..255, summed in two 16-bit lanes: mean 510, variance 4 (256^2 - 1) / 12 = 147.80^2.
+    var h = (u32(px.x) + u32(px.y) * frame.ids.y) ^ frame.ids.x;
+    h = (h ^ (h >> 16u)) * 0x7feb352du;
+    h = (h ^ (h >> 15u)) * 0x846ca68bu;
+    h = h ^ (h >> 16u);
+    let pairs = (h & 0x00ff00ffu) + ((h >> 8u) & 0x00ff00ffu);
+    let sum4 = f32((pairs & 0xffffu) + (pairs >> 16u));
     let gauss = (sum4 - 510.0) * 0.0067658;
     let counts = frame.response.x + frame.response.y * radiance * vignetting + frame.response.z * gauss;
     var out: ThermalOut;

@@ -142,12 +142,15 @@ fn flying_into_a_building_counts_a_collision() {
 #[test]
 fn the_autopilot_flies_the_hover_scenario_on_its_own_ekf() {
     // [ekf]: the autopilot's estimate comes from the IMU, baro, mag and GNSS fix, not truth.
-    // Accuracy is then what single-frequency GNSS allows (carrier-smoothed): metres, not the
-    // decimetres of the truth-based estimator, so the thresholds here are the measured ones.
+    // The EKF waits 10 s for the receiver to settle (holding a constant position meanwhile)
+    // and the copilot waits for its position before GUIDED and arming. The absolute accuracy
+    // is then what single-frequency GNSS allows (carrier-smoothed): the vehicle hovers where
+    // its receiver says the waypoint is, about a metre off (measured 1.26 m), not the
+    // decimetres of the truth-based estimator; but it holds that point steadily.
     let src = include_str!("../scenarios/hover.toml")
         .replace("name = \"hover\"", "name = \"hover_ekf\"")
         .replace("[sensors.imu]", "[ekf]\n\n[sensors.gnss]\n[sensors.imu]")
-        .replace("alt_within_m = 0.2, pos_within_m = 0.5", "alt_within_m = 0.5, pos_within_m = 3.0");
+        .replace("alt_within_m = 0.2, pos_within_m = 0.5", "alt_within_m = 0.3, pos_within_m = 2.0");
     let (d, checks) = fly_inline(&src, "hover_ekf", true);
     assert_all_pass(&checks);
     // The controllers flew on the estimate: it differs from truth by the GNSS error.
@@ -168,6 +171,13 @@ fn the_autopilot_flies_the_hover_scenario_on_its_own_ekf() {
     let worst = (1000..2250)
         .map(|i| ((truth[i][0] - est[i][0]).powi(2) + (truth[i][1] - est[i][1]).powi(2)).sqrt())
         .fold(0.0, f64::max);
-    assert!(worst > 0.2 && worst < 3.0, "largest horizontal estimate error in the hover {worst:.2} m");
+    assert!(worst > 0.2 && worst < 2.0, "largest horizontal estimate error in the hover {worst:.2} m");
+    // Steadiness: the true position stays within 0.5 m of its own mean over the window.
+    let n = 1250.0;
+    let mean = (1000..2250).fold([0.0, 0.0], |m, i| [m[0] + truth[i][0] / n, m[1] + truth[i][1] / n]);
+    let wander = (1000..2250)
+        .map(|i| ((truth[i][0] - mean[0]).powi(2) + (truth[i][1] - mean[1]).powi(2)).sqrt())
+        .fold(0.0, f64::max);
+    assert!(wander < 0.5, "the hover wanders {wander:.2} m about its mean");
     assert!(d.finished_at_s.is_some());
 }

@@ -27,6 +27,9 @@ pub enum LinkState {
     WaitingForAutopilot,
     /// Uploading the mission.
     Uploading,
+    /// Waiting for the autopilot's position estimate (GPS_RAW_INT fix type 3D or better),
+    /// as companion software does before GUIDED and arming (its EKF needs GNSS to settle).
+    WaitingForPosition,
     /// Asking for GUIDED.
     SettingGuided,
     /// Asking to arm.
@@ -56,6 +59,8 @@ pub struct Progress {
     pub autopilot_armed: bool,
     /// Text messages from the autopilot.
     pub statustexts: Vec<(SimTime, String)>,
+    /// The fix type of the autopilot's last GPS_RAW_INT (MAVLink GPS_FIX_TYPE), if any.
+    pub gps_fix_type: Option<u8>,
 }
 
 /// The companion computer's MAVLink client.
@@ -87,6 +92,8 @@ pub struct CompanionLink {
 pub const HEARTBEAT_TIMEOUT_S: f64 = 3.0;
 const RETRY: SimDuration = SimDuration::from_millis(1000);
 const MAX_TRIES: u32 = 5;
+/// Longest wait for the autopilot's position estimate before arming.
+const POSITION_WAIT: SimDuration = SimDuration::from_millis(90_000);
 /// An upload with no request from the autopilot for this long is restarted.
 const UPLOAD_STALL: SimDuration = SimDuration::from_millis(3000);
 
@@ -223,7 +230,7 @@ impl CompanionLink {
             }
             MavMessage::MISSION_ACK(a) if self.state == LinkState::Uploading => {
                 if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
-                    self.set_state(LinkState::SettingGuided);
+                    self.set_state(LinkState::WaitingForPosition);
                 } else {
                     self.set_state(LinkState::Failed(format!("mission upload refused: {:?}", a.mavtype)));
                 }
@@ -240,6 +247,7 @@ impl CompanionLink {
                 }
             }
             MavMessage::MISSION_CURRENT(c) => self.progress.current = c.seq,
+            MavMessage::GPS_RAW_INT(g) => self.progress.gps_fix_type = Some(g.fix_type as u8),
             MavMessage::MISSION_ITEM_REACHED(r) if self.progress.reached.last() != Some(&r.seq) => {
                 self.progress.reached.push(r.seq);
             }
@@ -356,6 +364,18 @@ impl CompanionLink {
                         MavCmd::MAV_CMD_DO_SET_MODE,
                         [1.0, CopterMode::Guided as u32 as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
                     );
+                }
+            }
+            LinkState::WaitingForPosition => {
+                if self.progress.gps_fix_type.is_some_and(|f| f >= 3) {
+                    self.set_state(LinkState::SettingGuided);
+                } else if now.since(self.step_started) >= POSITION_WAIT {
+                    let last = self.last_text();
+                    self.set_state(LinkState::Failed(format!(
+                        "no position estimate after {} s (GPS fix type {:?}; {last})",
+                        POSITION_WAIT.as_secs_f64(),
+                        self.progress.gps_fix_type
+                    )));
                 }
             }
             LinkState::Arming => {

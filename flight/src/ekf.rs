@@ -18,7 +18,7 @@ use msgs::SimTime;
 use msgs::geo::{Lla, LocalFrame};
 use msgs::sensors::{BaroSample, GnssFix, ImuSample, MagSample, isa_altitude_m};
 use msgs::state::TruthState;
-use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 type M15 = SMatrix<f64, 15, 15>;
@@ -64,6 +64,14 @@ pub struct EkfParams {
     pub mag_heading_sigma_deg: f64,
     /// Magnetic declination used to turn magnetic heading into true heading, degrees.
     pub declination_deg: f64,
+    /// GNSS is used only after its fixes have passed the quality checks (HDOP, satellites)
+    /// without a break for this long, s (ArduPilot's EKF waits ~10 s the same way, so that a
+    /// receiver's start-up transient does not become the home position).
+    pub gnss_settle_s: f64,
+    /// Largest HDOP of a fix that passes.
+    pub gnss_max_hdop: f64,
+    /// Fewest satellites of a fix that passes.
+    pub gnss_min_satellites: u8,
 }
 
 impl Default for EkfParams {
@@ -77,6 +85,9 @@ impl Default for EkfParams {
             baro_sigma_m: 0.5,
             mag_heading_sigma_deg: 3.0,
             declination_deg: 1.5,
+            gnss_settle_s: 10.0,
+            gnss_max_hdop: 2.5,
+            gnss_min_satellites: 6,
         }
     }
 }
@@ -103,6 +114,12 @@ pub struct Ekf {
     time: SimTime,
     gnss_ok_until: Option<SimTime>,
     rejected_in_a_row: u32,
+    /// Since when the GNSS fixes have passed the checks without a break.
+    gnss_good_since: Option<SimTime>,
+    /// GNSS fixes are being fused (the settling time has passed once).
+    gnss_in_use: bool,
+    /// The horizontal position held while unaided (see [`Ekf::constant_position`]).
+    hold_xy: Option<Vector2<f64>>,
 }
 
 impl Ekf {
@@ -125,6 +142,9 @@ impl Ekf {
             time: SimTime::ZERO,
             gnss_ok_until: None,
             rejected_in_a_row: 0,
+            gnss_good_since: None,
+            gnss_in_use: false,
+            hold_xy: None,
         }
     }
 
@@ -211,6 +231,24 @@ impl Ekf {
         (-b.y).atan2(b.x) + self.p.declination_deg.to_radians()
     }
 
+    /// Without position aiding (GNSS not yet settled, or lost, and no vision), fuses the last
+    /// aided horizontal position as a synthetic measurement (0.5 m), as ArduPilot's EKF does
+    /// in its constant-position mode: the filter then holds still instead of integrating
+    /// unobserved accelerometer biases into metres of drift. Called at the baro rate.
+    fn constant_position(&mut self) {
+        let aided = self.gnss_ok_until.is_some_and(|t| self.time <= t);
+        if aided {
+            self.hold_xy = None;
+            return;
+        }
+        let hold = *self.hold_xy.get_or_insert(Vector2::new(self.pos.x, self.pos.y));
+        let mut h = SMatrix::<f64, 2, 15>::zeros();
+        h[(0, 0)] = 1.0;
+        h[(1, 1)] = 1.0;
+        let y = SVector::<f64, 2>::new(hold.x - self.pos.x, hold.y - self.pos.y);
+        self.update(y, h, SVector::<f64, 2>::new(0.25, 0.25));
+    }
+
     /// Feeds one input.
     pub fn feed(&mut self, input: EstimatorInput<'_>) {
         match input {
@@ -240,6 +278,7 @@ impl Ekf {
                 if !self.initialised {
                     return;
                 }
+                self.constant_position();
                 let h_baro = isa_altitude_m(b.pressure_pa);
                 let (ref_baro, ref_up) = *self.baro_ref.get_or_insert((h_baro, -self.pos.z));
                 let up = h_baro - ref_baro + ref_up;
@@ -252,9 +291,32 @@ impl Ekf {
                 if !self.initialised {
                     return;
                 }
+                let good = f.hdop <= self.p.gnss_max_hdop && f.satellites_used >= self.p.gnss_min_satellites;
+                if !good {
+                    self.gnss_good_since = None;
+                    return;
+                }
+                let since = *self.gnss_good_since.get_or_insert(self.time);
                 let z = self.frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
                 let sh = (self.p.gnss_sigma_per_hdop_m * f.hdop).max(1.0);
                 let sv = (self.p.gnss_sigma_per_hdop_m * f.vdop).max(1.5);
+                if !self.gnss_in_use {
+                    if self.time.since(since).as_secs_f64() < self.p.gnss_settle_s {
+                        return;
+                    }
+                    // First use: take the horizontal position from the fix (as ArduPilot
+                    // does when it starts using GPS), keep the baro-held height.
+                    self.gnss_in_use = true;
+                    self.pos.x = z.x;
+                    self.pos.y = z.y;
+                    for i in 0..2 {
+                        for j in 0..15 {
+                            self.cov[(i, j)] = 0.0;
+                            self.cov[(j, i)] = 0.0;
+                        }
+                        self.cov[(i, i)] = sh * sh;
+                    }
+                }
                 let mut h = SMatrix::<f64, 3, 15>::zeros();
                 for i in 0..3 {
                     h[(i, i)] = 1.0;

@@ -487,22 +487,21 @@ impl Autopilot {
                     self.estimator.feed(crate::ekf::EstimatorInput::Vision { p_in_ned, sigma_m });
                 }
             }
-            MavMessage::ODOMETRY(o) => {
-                // ArduPilot's visual-odometry input: a pose in the EKF origin's local frame.
-                // LOCAL_NED and LOCAL_FRD (taken as aligned with NED, as ArduPilot does with
-                // VISO_ORIENT 0) are used; other frames are ignored. pose_covariance[0] is the
-                // x variance when given (NaN = unknown), else 10 cm is assumed. Only the
-                // position is fused.
+            // ArduPilot's visual-odometry input: a pose in the EKF origin's local frame.
+            // LOCAL_NED and LOCAL_FRD (taken as aligned with NED, as ArduPilot does with
+            // VISO_ORIENT 0) are used; other frames and non-finite positions are ignored.
+            // pose_covariance[0] is the x variance when given (NaN = unknown), else 10 cm is
+            // assumed. Only the position is fused.
+            MavMessage::ODOMETRY(o)
                 if matches!(o.frame_id, MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_FRD)
                     && o.x.is_finite()
                     && o.y.is_finite()
-                    && o.z.is_finite()
-                {
-                    let var = o.pose_covariance[0];
-                    let sigma_m = if var.is_finite() && var > 0.0 { (var as f64).sqrt() } else { 0.1 };
-                    let p_in_ned = Vector3::new(o.x as f64, o.y as f64, o.z as f64);
-                    self.estimator.feed(crate::ekf::EstimatorInput::Vision { p_in_ned, sigma_m });
-                }
+                    && o.z.is_finite() =>
+            {
+                let var = o.pose_covariance[0];
+                let sigma_m = if var.is_finite() && var > 0.0 { (var as f64).sqrt() } else { 0.1 };
+                let p_in_ned = Vector3::new(o.x as f64, o.y as f64, o.z as f64);
+                self.estimator.feed(crate::ekf::EstimatorInput::Vision { p_in_ned, sigma_m });
             }
             MavMessage::RC_CHANNELS_OVERRIDE(r) if self.for_us(r.target_system) => {
                 let raw = [r.chan1_raw, r.chan2_raw, r.chan3_raw, r.chan4_raw];

@@ -449,10 +449,13 @@ fn alt_hold_keeps_altitude_with_centred_sticks_and_climbs_on_throttle() {
     assert!((13.0..17.0).contains(&h.alt_m()), "after 3 s of full throttle: {:.1} m", h.alt_m());
 }
 
+/// External positions fed to an estimator: (position NED, sigma).
+type Fed = std::sync::Arc<std::sync::Mutex<Vec<(Vector3<f64>, f64)>>>;
+
 /// Forwards to the truth-based estimator and keeps every external position it is fed.
 struct Spy {
     inner: flight::TruthWithErrors,
-    fed: std::sync::Arc<std::sync::Mutex<Vec<(Vector3<f64>, f64)>>>,
+    fed: Fed,
 }
 
 impl flight::StateEstimator for Spy {

@@ -171,7 +171,8 @@ impl Laser {
                     let sigma = if r <= 10.0 { self.p.noise_sigma_near_m } else { self.p.noise_sigma_far_m };
                     let n: f64 = StandardNormal.sample(&mut self.rng);
                     let m = r + n * sigma;
-                    if m < self.p.min_range_m || m > max { 0.0 } else { m as f32 }
+                    // The UTM-30LX reports whole millimetres.
+                    if m < self.p.min_range_m || m > max { 0.0 } else { ((m * 1000.0).round() / 1000.0) as f32 }
                 }
                 None => 0.0,
             })

@@ -1001,7 +1001,7 @@ impl Default for ThermalParams {
             offset_drift_counts_per_k: 25.0,
             warmup_rise_k: 12.0,
             warmup_tau_s: 600.0,
-            vignetting: 0.06,
+            vignetting: 0.015,
             min_visible_px: 1,
             record_rate_hz: 1.0,
         }

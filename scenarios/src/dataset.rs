@@ -98,7 +98,7 @@ fn random_environment(base: &Environment, d: &DatasetSpec, rng: &mut ChaCha8Rng)
     }
 }
 
-const POSES_DRY: [VictimPose; 3] = [VictimPose::Supine, VictimPose::Curled, VictimPose::Sitting];
+const POSES_DRY: [VictimPose; 4] = [VictimPose::Supine, VictimPose::Curled, VictimPose::Sitting, VictimPose::Standing];
 const POSES_WET: [VictimPose; 2] = [VictimPose::Floating, VictimPose::Supine];
 const CLOTHES: [Clothing; 3] = [Clothing::Light, Clothing::Medium, Clothing::Heavy];
 const KINDS: [DistractorKind; 4] =

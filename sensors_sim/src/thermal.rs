@@ -376,6 +376,8 @@ pub enum VictimPose {
     Curled,
     /// Sitting up.
     Sitting,
+    /// Standing (a survivor on a roof or rubble waving for help), arms down.
+    Standing,
     /// Floating face up with arms spread.
     Floating,
 }
@@ -419,7 +421,8 @@ pub struct VictimSpec {
     /// Clothing.
     #[serde(default = "default_clothing")]
     pub clothing: Clothing,
-    /// Fraction of the body's thickness below the supporting surface (water), 0..0.9.
+    /// Fraction of the body's thickness (height when sitting or standing: wading) below the
+    /// supporting surface (water), 0..0.9.
     #[serde(default)]
     pub submersion: f64,
     /// Exposed skin temperature, C.
@@ -539,6 +542,17 @@ fn victim_parts(pose: VictimPose) -> Vec<Part> {
             p([-0.28, 0.40, -0.15], [0.22, 0.07, 0.07], cloth),
             p([0.30, 0.22, -0.12], [0.25, 0.06, 0.06], cloth),
             p([0.50, 0.30, -0.10], [0.07, 0.05, 0.04], skin),
+        ],
+        VictimPose::Standing => vec![
+            p([0.0, 0.0, -1.62], [0.10, 0.09, 0.11], skin),
+            p([0.0, 0.0, -1.22], [0.13, 0.20, 0.28], cloth),
+            p([0.0, 0.0, -0.90], [0.13, 0.17, 0.12], cloth),
+            p([0.0, -0.10, -0.45], [0.08, 0.08, 0.45], cloth),
+            p([0.0, 0.10, -0.45], [0.08, 0.08, 0.45], cloth),
+            p([0.0, -0.26, -1.18], [0.05, 0.05, 0.30], cloth),
+            p([0.0, 0.26, -1.18], [0.05, 0.05, 0.30], cloth),
+            p([0.0, -0.27, -0.84], [0.04, 0.04, 0.07], skin),
+            p([0.0, 0.27, -0.84], [0.04, 0.04, 0.07], skin),
         ],
         VictimPose::Sitting => vec![
             p([0.0, 0.0, -1.20], [0.10, 0.09, 0.11], skin),
@@ -772,7 +786,12 @@ impl Scene {
                 instance,
             });
             // The body's thickness is ~0.24 m lying down: submersion lowers it into the water.
-            let sink = if v.pose == VictimPose::Sitting { 1.2 } else { 0.24 } * v.submersion;
+            let thickness = match v.pose {
+                VictimPose::Sitting => 1.2,
+                VictimPose::Standing => 1.7,
+                _ => 0.24,
+            };
+            let sink = thickness * v.submersion;
             let parts = victim_parts(v.pose);
             let start = mesh.mark();
             for part in &parts {

@@ -401,6 +401,35 @@ fn bench_sensors() -> anyhow::Result<()> {
         above as f64 / 2000.0,
         tracked as f64 / 2000.0
     );
+    // The same receiver above the roofs with a 0 deg mask, at the time of day when the most
+    // satellites are up: every one of them still gets its shadowing and reflection rays
+    // against the canyon's walls.
+    let params = sensors_sim::gnss::GnssParams { elevation_mask_deg: 0.0, ..Default::default() };
+    let mut open = truth.clone();
+    open.p_in_ned.z = -40.0;
+    let (best_utc, most) = (0..288)
+        .map(|k| {
+            let utc = s.run.utc_start_unix_s as f64 + k as f64 * 300.0;
+            let mut g = sensors_sim::gnss::Gnss::new(params.clone(), 1);
+            (utc, g.epoch(SimTime::ZERO, utc, &open, &world, &frame).satellites_above_mask as usize)
+        })
+        .fold((0.0, 0usize), |best, x| if x.1 > best.1 { x } else { best });
+    let mut gnss = sensors_sim::gnss::Gnss::new(params, 1);
+    let (mut tracked, mut up) = (0usize, 0usize);
+    let t0 = Instant::now();
+    for k in 0..2_000u64 {
+        let ep = gnss.epoch(SimTime(k * 200_000_000), best_utc, &open, &world, &frame);
+        tracked += ep.observations.len();
+        up += ep.satellites_above_mask as usize;
+    }
+    let us = t0.elapsed().as_secs_f64() / 2000.0 * 1e6;
+    let up = up as f64 / 2000.0;
+    println!(
+        "gnss epoch above the roofs: {up:.1} satellites above a 0 deg mask (most in a day: {most}), {:.1} tracked: {us:.2} us an epoch ({:.2} us a satellite; 12 satellites ~{:.1} us, target < 50 us)",
+        tracked as f64 / 2000.0,
+        us / up.max(1.0),
+        us / up.max(1.0) * 12.0
+    );
     Ok(())
 }
 

@@ -405,7 +405,7 @@ fn bench_sensors() -> anyhow::Result<()> {
     // satellites are up: every one of them still gets its shadowing and reflection rays
     // against the canyon's walls.
     let params = sensors_sim::gnss::GnssParams { elevation_mask_deg: 0.0, ..Default::default() };
-    let mut open = truth.clone();
+    let mut open = truth;
     open.p_in_ned.z = -40.0;
     let (best_utc, most) = (0..288)
         .map(|k| {

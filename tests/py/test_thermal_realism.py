@@ -1,0 +1,86 @@
+"""Synthetic thermal frames against real ones: the HIT-UAV sample in
+../shared/data/hit_uav_train_sample (real aerial LWIR frames, 640x512, with person boxes;
+CC BY 4.0, Suo et al. 2023). OpenCV reads both. The land scene (land_victims.toml) flies at
+altitudes where a person spans as many pixels with the Tau2's 9 mm lens as with HIT-UAV's
+25 mm lens at 60-130 m.
+
+What is checked is what a detector trained on our frames relies on: people are warmer than
+their surroundings in the 8-bit images in nearly every box, real and synthetic, and the
+person boxes are of the same pixel scale (within a factor of three; measured: synthetic
+median 9.5 px, real 17.5 px: real labels are looser than our tight id-pass boxes and real
+optics blur, see the issue note)."""
+import json
+import pathlib
+import re
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+HERE = pathlib.Path(__file__).resolve().parent
+REAL = HERE.parents[2] / "shared" / "data" / "hit_uav_train_sample"
+BOX = re.compile(r"<name>(\w+)</name>.*?<xmin>(\d+)</xmin>\s*<ymin>(\d+)</ymin>\s*<xmax>(\d+)</xmax>\s*<ymax>(\d+)</ymax>",
+                 re.S)
+
+
+def local_contrast(img, boxes, ring=6):
+    """90th percentile inside each box minus the mean of a ring around it (8-bit levels)."""
+    out = []
+    h, w = img.shape
+    for x0, y0, x1, y1 in boxes:
+        inner = img[y0:y1, x0:x1].astype(float)
+        outer = img[max(0, y0 - ring):min(h, y1 + ring), max(0, x0 - ring):min(w, x1 + ring)].astype(float)
+        n = outer.size - inner.size
+        if inner.size and n > 0:
+            out.append(np.percentile(inner, 90) - (outer.sum() - inner.sum()) / n)
+    return np.array(out)
+
+
+def real_people():
+    assert REAL.is_dir(), f"{REAL} missing: the shared data folder should sit beside the repository"
+    contrasts, sizes = [], []
+    for xml in sorted(REAL.glob("*.xml")):
+        boxes = [(int(a), int(c), int(b) + 1, int(d) + 1) for n, a, c, b, d in BOX.findall(xml.read_text())
+                 if n == "Person"]
+        img = cv2.imread(str(xml.with_suffix(".jpg")), cv2.IMREAD_GRAYSCALE)
+        assert img is not None and img.shape == (512, 640)
+        contrasts.extend(local_contrast(img, boxes))
+        sizes.extend(np.sqrt((x1 - x0) * (y1 - y0)) for x0, y0, x1, y1 in boxes)
+    return np.array(contrasts), np.array(sizes)
+
+
+@pytest.fixture(scope="module")
+def synthetic(sartwin, tmp_path_factory):
+    out = tmp_path_factory.mktemp("land")
+    r = subprocess.run([sartwin, "dataset", str(HERE / "land_victims.toml"), "--out", str(out), "--frames", "40",
+                        "--seed", "3"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    coco = json.loads((out / "annotations" / "instances_train.json").read_text())
+    files = {i["id"]: i["file_name"] for i in coco["images"]}
+    boxes = {}
+    for a in coco["annotations"]:
+        if a["category_id"] == 1:
+            x, y, w, h = a["bbox"]
+            boxes.setdefault(a["image_id"], []).append((x, y, x + w, y + h))
+    contrasts, sizes = [], []
+    for image_id, bs in boxes.items():
+        img = cv2.imread(str(out / "images" / "train" / files[image_id]), cv2.IMREAD_GRAYSCALE)
+        contrasts.extend(local_contrast(img, bs))
+        sizes.extend(np.sqrt((x1 - x0) * (y1 - y0)) for x0, y0, x1, y1 in bs)
+    return np.array(contrasts), np.array(sizes)
+
+
+def test_people_are_warmer_than_their_surroundings_in_real_and_synthetic_frames(synthetic):
+    real_c, _ = real_people()
+    syn_c, _ = synthetic
+    assert len(real_c) > 50 and len(syn_c) > 50
+    assert (real_c > 0).mean() > 0.9, f"real: {(real_c > 0).mean():.2f} of people brighter than around them"
+    assert (syn_c > 0).mean() > 0.9, f"synthetic: {(syn_c > 0).mean():.2f} of people brighter than around them"
+
+
+def test_person_boxes_have_the_real_pixel_scale(synthetic):
+    _, real_s = real_people()
+    _, syn_s = synthetic
+    ratio = np.median(syn_s) / np.median(real_s)
+    assert 1 / 3 < ratio < 3, f"synthetic median {np.median(syn_s):.1f} px vs real {np.median(real_s):.1f} px"

@@ -326,12 +326,11 @@ impl Cameras {
                 &Vector3::from(cal.position_m),
                 &body_from_camera,
             );
-            let rgba = m.camera.capture(&self.gpu, &self.scene, &pose, &self.env)?;
+            let image = m.camera.capture(&self.gpu, &self.scene, &pose, &self.env, t)?;
             self.stats.mapping_images += 1;
             *data.sensor_samples.entry("mapping".into()).or_default() += 1;
             if let Some(r) = rec.as_mut() {
-                let rgb: Vec<u8> = rgba.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
-                let png = png_bytes(cal.width_px, cal.height_px, png::ColorType::Rgb, png::BitDepth::Eight, &rgb)?;
+                let png = png_bytes(image.width, image.height, png::ColorType::Rgb, png::BitDepth::Eight, &image.data)?;
                 let stamp = Stamp::from_ns(ns);
                 r.write_json(
                     "/mapping/image",

@@ -1567,14 +1567,15 @@ impl MappingCamera {
         self.geometry = Some(self.renderer.geometry(gpu, &scene.vertices, &scene.indices));
     }
 
-    /// One RGBA8 image, row-major.
+    /// One RGB image at `time`.
     pub fn capture(
         &self,
         gpu: &Gpu,
         scene: &Scene,
         pose: &CameraPose,
         env: &Environment,
-    ) -> Result<Vec<u8>, RenderError> {
+        time: SimTime,
+    ) -> Result<msgs::sensors::CameraImage, RenderError> {
         let Some(geometry) = &self.geometry else {
             return Err(RenderError::Limits("capture before set_scene".into()));
         };
@@ -1595,6 +1596,20 @@ impl MappingCamera {
             ..Default::default()
         };
         let draws = scene.draw_ranges(pose, &self.calibration);
-        self.renderer.render_rgb(gpu, geometry, &draws, &frame, &scene.surface_uniforms(env), &scene.actor_transforms())
+        let rgba = self.renderer.render_rgb(
+            gpu,
+            geometry,
+            &draws,
+            &frame,
+            &scene.surface_uniforms(env),
+            &scene.actor_transforms(),
+        )?;
+        Ok(msgs::sensors::CameraImage {
+            time,
+            width: self.calibration.width_px,
+            height: self.calibration.height_px,
+            encoding: "rgb8".into(),
+            data: rgba.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+        })
     }
 }

@@ -334,3 +334,47 @@ fn water_mirrors_the_cold_sky_at_grazing_angles() {
     ));
     assert!((nadir - expected_nadir).abs() < 0.3 * per_k, "nadir {nadir:.1} vs {expected_nadir:.1}");
 }
+
+#[test]
+fn the_mapping_camera_sees_textured_materials_in_their_colours() {
+    let gpu = gpu();
+    // Grass to the west, a concrete slab to the east, both flat.
+    let spec = WorldSpec {
+        shapes: vec![
+            Shape::Ground { half_size_m: 100.0, material: "grass".into() },
+            Shape::Box {
+                center_neu_m: [0.0, 25.0, 0.05],
+                size_m: [100.0, 50.0, 0.1],
+                yaw_deg: 0.0,
+                material: "concrete".into(),
+            },
+        ],
+    };
+    let world = World::build(&spec, 9.8).expect("world");
+    let scene = Scene::build(&world, &[], &[], &Materials::shipped()).expect("scene");
+    let mut cam = sensors_sim::thermal::MappingCamera::new(&gpu).expect("camera");
+    cam.set_scene(&gpu, &scene);
+    // Nadir from 30 m, heading north: image right is east.
+    let pose = CameraPose::looking(Vector3::new(0.0, 0.0, -30.0), 0.0, 90.0);
+    let img = cam.capture(&gpu, &scene, &pose, &Environment::default(), SimTime::ZERO).expect("image");
+    assert_eq!((img.width, img.height, img.data.len()), (640, 480, 640 * 480 * 3));
+    let mean = |x0: usize, x1: usize| {
+        let mut m = [0.0f64; 3];
+        let mut n = 0.0;
+        for y in 200..280 {
+            for x in x0..x1 {
+                for c in 0..3 {
+                    m[c] += img.data[(y * 640 + x) * 3 + c] as f64;
+                }
+                n += 1.0;
+            }
+        }
+        m.map(|v| v / n)
+    };
+    let (west, east) = (mean(20, 200), mean(440, 620));
+    assert!(west[1] > west[0] && west[1] > west[2], "grass is green: {west:?}");
+    assert!(east[0] > west[0] + 40.0 && (east[0] - east[2]).abs() < 30.0, "concrete is light grey: {east:?}");
+    // The texture: neighbouring pixels of one material differ.
+    let distinct: std::collections::BTreeSet<u8> = (20..200).map(|x| img.data[(240 * 640 + x) * 3 + 1]).collect();
+    assert!(distinct.len() > 10, "grass texture");
+}

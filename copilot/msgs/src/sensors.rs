@@ -210,3 +210,18 @@ pub struct ThermalFrame {
     /// The shutter is closed for a flat-field correction: the image is frozen.
     pub ffc_in_progress: bool,
 }
+
+/// One visible-light camera image (the nadir mapping camera, thesis Eq. 2.6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraImage {
+    /// When it was exposed.
+    pub time: SimTime,
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Always "rgb8".
+    pub encoding: String,
+    /// Row-major RGB bytes, `3 * width * height`.
+    pub data: Vec<u8>,
+}

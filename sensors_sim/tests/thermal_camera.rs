@@ -363,8 +363,8 @@ fn the_mapping_camera_sees_textured_materials_in_their_colours() {
         let mut n = 0.0;
         for y in 200..280 {
             for x in x0..x1 {
-                for c in 0..3 {
-                    m[c] += img.data[(y * 640 + x) * 3 + c] as f64;
+                for (c, v) in m.iter_mut().enumerate() {
+                    *v += img.data[(y * 640 + x) * 3 + c] as f64;
                 }
                 n += 1.0;
             }

@@ -20,9 +20,8 @@
 //! metadata.jsonl                  one line per frame: pose, altitude, angles, environment, seed, truth
 //! contact_sheet.png               sample frames with their boxes
 //! ```
-//! The 8-bit mapping is a per-frame linear stretch between the 1st and 99th percentile of
-//! the counts (what the Tau2's automatic gain control does); Ultralytics would otherwise
-//! reduce 16-bit images to their high byte.
+//! The 8-bit mapping is the Tau2's automatic gain control, plateau histogram equalisation
+//! ([`contrast_map`]); Ultralytics would otherwise reduce 16-bit images to their high byte.
 
 use crate::build::{stream_seed, world_spec};
 use crate::schema::{DatasetSpec, Scenario};
@@ -197,27 +196,33 @@ fn aim(target: &Vector3<f64>, altitude_m: f64, yaw_deg: f64, pitch_deg: f64, rng
     CameraPose::looking(position, yaw_deg, pitch_deg)
 }
 
-/// Percentile stretch of counts to 8 bits (1st to 99th percentile).
+/// The Tau2 AGC's plateau value: no count bin weighs more than this many pixels.
+pub const PLATEAU: u32 = 250;
+
+/// Counts to 8 bits by plateau histogram equalisation, the FLIR Tau2's automatic gain
+/// control: the histogram of the counts is clipped at [`PLATEAU`] pixels a bin and its
+/// cumulative sum maps counts to grey levels. Large uniform areas (sea, grass) cannot take
+/// the whole grey range, and a small hot object does not squeeze the rest into black as a
+/// linear stretch would (checked against the real HIT-UAV frames in
+/// `tests/py/test_thermal_realism.py`).
 pub fn contrast_map(counts: &[u16]) -> Vec<u8> {
     let mut hist = vec![0u32; 1 << 16];
     for &c in counts {
         hist[c as usize] += 1;
     }
-    let n = counts.len() as u64;
-    let find = |q: f64| {
-        let target = (q * n as f64) as u64;
-        let mut acc = 0u64;
-        for (i, &h) in hist.iter().enumerate() {
-            acc += h as u64;
-            if acc > target {
-                return i as f64;
-            }
-        }
-        65535.0
-    };
-    let (lo, hi) = (find(0.01), find(0.99));
-    let span = (hi - lo).max(16.0);
-    counts.iter().map(|&c| ((c as f64 - lo) / span * 255.0).round().clamp(0.0, 255.0) as u8).collect()
+    let mut lut = vec![0u8; 1 << 16];
+    let total: u64 = hist.iter().map(|&h| h.min(PLATEAU) as u64).sum();
+    if total == 0 {
+        return vec![0; counts.len()];
+    }
+    // Each bin maps to the middle of its share of the cumulative sum.
+    let mut acc2 = 0u64; // twice the cumulative sum
+    for (l, &h) in lut.iter_mut().zip(&hist) {
+        let w = h.min(PLATEAU) as u64;
+        *l = (((acc2 + w) * 255 + total) / (2 * total)) as u8;
+        acc2 += 2 * w;
+    }
+    counts.iter().map(|&c| lut[c as usize]).collect()
 }
 
 /// Writes a grayscale PNG (8 or 16 bit).
@@ -621,11 +626,18 @@ mod tests {
     }
 
     #[test]
-    fn contrast_mapping_spans_eight_bits() {
+    fn contrast_mapping_spans_eight_bits_and_caps_big_uniform_areas() {
         let counts: Vec<u16> = (0..1000).map(|i| 5000 + i).collect();
         let m = contrast_map(&counts);
         assert_eq!(m[0], 0);
         assert_eq!(m[999], 255);
         assert!(m[500] > 100 && m[500] < 155);
+        // 100 000 pixels of sea at one count and 100 warmer pixels spread over 100 counts:
+        // the sea weighs one plateau, so the warm tail gets most of the grey range.
+        let mut scene = vec![4000u16; 100_000];
+        scene.extend((0..100).map(|i| 4100 + i as u16));
+        let m = contrast_map(&scene);
+        assert!(m[0] > 60 && m[0] < 120, "sea {}", m[0]);
+        assert!(m[100_050] > m[0] + 20);
     }
 }

@@ -5,10 +5,10 @@ altitudes where a person spans as many pixels with the Tau2's 9 mm lens as with 
 25 mm lens at 60-130 m.
 
 What is checked is what a detector trained on our frames relies on: people are warmer than
-their surroundings in the 8-bit images in nearly every box, real and synthetic, and the
-person boxes are of the same pixel scale (within a factor of three; measured: synthetic
-median 9.5 px, real 17.5 px: real labels are looser than our tight id-pass boxes and real
-optics blur, see the issue note)."""
+their surroundings in the 8-bit images in nearly every box, real and synthetic; their local
+contrast after the camera's AGC is of the real order; and the person boxes are of the same
+pixel scale (within a factor of three; measured: synthetic median 9.5 px, real 17.5 px: real
+labels are looser than our tight id-pass boxes, and real optics blur)."""
 import json
 import pathlib
 import re
@@ -77,6 +77,16 @@ def test_people_are_warmer_than_their_surroundings_in_real_and_synthetic_frames(
     assert len(real_c) > 50 and len(syn_c) > 50
     assert (real_c > 0).mean() > 0.9, f"real: {(real_c > 0).mean():.2f} of people brighter than around them"
     assert (syn_c > 0).mean() > 0.9, f"synthetic: {(syn_c > 0).mean():.2f} of people brighter than around them"
+
+
+def test_person_contrast_after_agc_is_of_the_real_order(synthetic):
+    # The Tau2's plateau equalisation (scenarios/src/dataset.rs) gives people a median local
+    # contrast of ~136 grey levels against HIT-UAV's ~75; a linear 1-99 % stretch gave ~200,
+    # saturating people, and fails this.
+    real_c, _ = real_people()
+    syn_c, _ = synthetic
+    ratio = np.median(syn_c) / np.median(real_c)
+    assert 0.4 < ratio < 2.5, f"median contrast synthetic {np.median(syn_c):.0f} vs real {np.median(real_c):.0f}"
 
 
 def test_person_boxes_have_the_real_pixel_scale(synthetic):

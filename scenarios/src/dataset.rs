@@ -329,6 +329,7 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
         n_train = n_train.clamp(1, n_seeds - 1);
     }
     n_train = n_train.clamp(1, n_seeds);
+    prepare_out_dir(&opts.out)?;
     let gpu = Gpu::new().context("opening a renderer for the thermal camera")?;
     for sub in ["images", "raw16", "labels"].into_iter().chain(opts.masks.then_some("masks")) {
         for split in ["train", "val"] {
@@ -475,6 +476,40 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
         device: gpu.description(),
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// What a dataset folder holds (and what a new run replaces).
+const DATASET_ENTRIES: [&str; 8] =
+    ["images", "raw16", "labels", "masks", "annotations", "metadata.jsonl", "data.yaml", "contact_sheet.png"];
+
+/// An empty or missing folder is used as is; a previous dataset is replaced (so that no
+/// stale frame or label of a bigger earlier run survives); any other non-empty folder is
+/// refused rather than mixed into.
+fn prepare_out_dir(out: &Path) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(out) else { return Ok(()) };
+    let names: Vec<String> =
+        entries.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+    if names.is_empty() {
+        return Ok(());
+    }
+    let ours = names.iter().any(|n| n == "data.yaml" || n == "metadata.jsonl");
+    let foreign: Vec<&String> = names.iter().filter(|n| !DATASET_ENTRIES.contains(&n.as_str())).collect();
+    if !ours || !foreign.is_empty() {
+        bail!(
+            "--out {}: the folder is not empty and is not a sartwin dataset ({}); give a new or empty folder",
+            out.display(),
+            foreign.iter().take(3).map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    for n in DATASET_ENTRIES {
+        let p = out.join(n);
+        if p.is_dir() {
+            std::fs::remove_dir_all(&p).with_context(|| format!("clearing {}", p.display()))?;
+        } else if p.exists() {
+            std::fs::remove_file(&p).with_context(|| format!("clearing {}", p.display()))?;
+        }
+    }
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -142,6 +142,12 @@ fn dataset_arguments_are_checked() {
     assert_eq!(code, 2);
     assert!(err.contains("--frames"), "{err}");
     assert_eq!(sartwin(&["dataset", "no_such_scenario", "--out", out]).0, 2);
+    // A folder holding something else is not written into.
+    std::fs::write(d.join("thesis.pdf"), b"x").expect("write");
+    let (code, _, err) = sartwin(&["dataset", "shipwreck", "--out", out, "--frames", "2"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("not a sartwin dataset") && err.contains("thesis.pdf"), "{err}");
+    assert!(d.join("thesis.pdf").exists());
     assert_eq!(sartwin(&["dataset", "shipwreck"]).0, 2, "--out is required");
 }
 
@@ -156,6 +162,12 @@ fn a_dataset_is_written_and_identical_for_one_seed() {
         d
     };
     let (a, b) = (run("dataset_a"), run("dataset_b"));
+    // Rerunning smaller into the same folder leaves no stale frame of the bigger run.
+    let out = a.to_str().expect("utf8");
+    let (code, _, err) = sartwin(&["dataset", "shipwreck", "--out", out, "--frames", "2", "--seed", "9"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!a.join("labels/train/000006.txt").exists() && !a.join("labels/val/000006.txt").exists());
+    let (a, b) = (run("dataset_a"), b);
     for f in ["annotations/instances_train.json", "metadata.jsonl", "labels/train/000001.txt", "raw16/train/000001.png"]
     {
         let (x, y) = (std::fs::read(a.join(f)).expect("a"), std::fs::read(b.join(f)).expect("b"));

@@ -180,15 +180,6 @@ pub struct Geometry {
     count: u32,
 }
 
-/// What one thermal render returns: counts and instance ids, row-major.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RawThermal {
-    /// Counts times 4 (two fractional bits, before the fixed-pattern offsets), `width * height`.
-    pub counts: Vec<u16>,
-    /// Instance id per pixel (0 = none).
-    pub instances: Vec<u16>,
-}
-
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
 /// Render targets, pipelines and readback buffers for one image size.
@@ -494,30 +485,6 @@ impl Renderer {
         };
         self.readback.unmap();
         Ok(out)
-    }
-
-    /// Renders one thermal frame: counts (times 4: two fractional bits) and instance ids.
-    pub fn render_thermal(
-        &self,
-        gpu: &Gpu,
-        geometry: &Geometry,
-        draws: &[std::ops::Range<u32>],
-        frame: &FrameUniform,
-        surfaces: &[SurfaceUniform],
-        actors: &[[[f32; 4]; 4]],
-    ) -> Result<RawThermal, RenderError> {
-        let (w, h) = (self.width as usize, self.height as usize);
-        self.render_thermal_with(gpu, geometry, draws, frame, surfaces, actors, |bytes, pitch| {
-            let mut counts = Vec::with_capacity(w * h);
-            let mut instances = Vec::with_capacity(w * h);
-            for y in 0..h {
-                for px in bytes[y * pitch..y * pitch + w * 4].chunks_exact(4) {
-                    counts.push(u16::from_le_bytes([px[0], px[1]]));
-                    instances.push(u16::from_le_bytes([px[2], px[3]]));
-                }
-            }
-            RawThermal { counts, instances }
-        })
     }
 
     /// Renders one thermal frame and hands the mapped readback (one little-endian u32 per

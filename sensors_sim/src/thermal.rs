@@ -1119,25 +1119,6 @@ pub struct ThermalShot {
     pub instances: Vec<u16>,
 }
 
-/// Per-instance pixel counts and boxes from an id image.
-pub fn instance_boxes(instances: &[u16], width: u32, n: usize) -> Vec<(u32, Option<[u32; 4]>)> {
-    let mut stats = vec![(0u32, u32::MAX, u32::MAX, 0u32, 0u32); n + 1];
-    for (i, &id) in instances.iter().enumerate() {
-        let id = id as usize;
-        if id == 0 || id > n {
-            continue;
-        }
-        let (x, y) = ((i as u32) % width, (i as u32) / width);
-        let s = &mut stats[id];
-        s.0 += 1;
-        s.1 = s.1.min(x);
-        s.2 = s.2.min(y);
-        s.3 = s.3.max(x);
-        s.4 = s.4.max(y);
-    }
-    stats[1..].iter().map(|s| (s.0, (s.0 > 0).then(|| [s.1, s.2, s.3 - s.1 + 1, s.4 - s.2 + 1]))).collect()
-}
-
 /// A decoded readback: final counts, instance ids, per-instance pixel counts and boxes.
 struct Decoded {
     counts: Vec<u16>,

@@ -12,7 +12,8 @@
 //! `/mapping/geotag` (foxglove.LocationFix of the autopilot's estimate at exposure).
 
 use crate::build::stream_seed;
-use crate::recorder::{Recorder, Stamp};
+use crate::dataset::{PngData, encode_png};
+use crate::recorder::{Recorder, Stamp, fox};
 use crate::runner::RunData;
 use crate::schema::Scenario;
 use msgs::geo::LocalFrame;
@@ -132,17 +133,6 @@ struct ThermalTruthMsg<'a> {
     objects: &'a [ObjectTruth],
 }
 
-#[derive(Serialize)]
-struct LocationFix<'a> {
-    timestamp: Stamp,
-    frame_id: &'a str,
-    latitude: f64,
-    longitude: f64,
-    altitude: f64,
-    position_covariance: [f64; 9],
-    position_covariance_type: u8,
-}
-
 /// Base64 without padding tricks (RFC 4648).
 fn base64(bytes: &[u8]) -> String {
     const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
@@ -158,26 +148,6 @@ fn base64(bytes: &[u8]) -> String {
         }
     }
     out
-}
-
-fn png_bytes(
-    width: u32,
-    height: u32,
-    color: png::ColorType,
-    depth: png::BitDepth,
-    data: &[u8],
-) -> anyhow::Result<Vec<u8>> {
-    let mut out = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut out, width, height);
-        enc.set_color(color);
-        enc.set_depth(depth);
-        enc.set_compression(png::Compression::Fast);
-        let mut w = enc.write_header()?;
-        w.write_image_data(data)?;
-        w.finish()?;
-    }
-    Ok(out)
 }
 
 impl Cameras {
@@ -263,8 +233,7 @@ impl Cameras {
                 th.next_record += th.record_period;
                 self.stats.recorded += 1;
                 let f = &shot.frame;
-                let bytes: Vec<u8> = f.counts.iter().flat_map(|v| v.to_be_bytes()).collect();
-                let png = png_bytes(f.width, f.height, png::ColorType::Grayscale, png::BitDepth::Sixteen, &bytes)?;
+                let png = encode_png(f.width, f.height, PngData::Gray16(&f.counts))?;
                 let stamp = Stamp::from_ns(ns);
                 r.write_json(
                     "/thermal/image",
@@ -330,7 +299,7 @@ impl Cameras {
             self.stats.mapping_images += 1;
             *data.sensor_samples.entry("mapping".into()).or_default() += 1;
             if let Some(r) = rec.as_mut() {
-                let png = png_bytes(image.width, image.height, png::ColorType::Rgb, png::BitDepth::Eight, &image.data)?;
+                let png = encode_png(image.width, image.height, PngData::Rgb8(&image.data))?;
                 let stamp = Stamp::from_ns(ns);
                 r.write_json(
                     "/mapping/image",
@@ -344,7 +313,7 @@ impl Cameras {
                     r.write_json(
                         "/mapping/geotag",
                         ns,
-                        &LocationFix {
+                        &fox::LocationFix {
                             timestamp: stamp,
                             frame_id: "mapping",
                             latitude: lla.lat_deg(),

@@ -225,34 +225,45 @@ pub fn contrast_map(counts: &[u16]) -> Vec<u8> {
     counts.iter().map(|&c| lut[c as usize]).collect()
 }
 
-/// Writes a grayscale PNG (8 or 16 bit).
-pub fn write_gray_png(path: &Path, width: u32, height: u32, data: PngData<'_>) -> Result<()> {
-    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width, height);
-    enc.set_color(png::ColorType::Grayscale);
-    enc.set_compression(png::Compression::Fast);
-    let bytes: Vec<u8> = match data {
-        PngData::Gray8(d) => {
-            enc.set_depth(png::BitDepth::Eight);
-            d.to_vec()
-        }
-        PngData::Gray16(d) => {
-            enc.set_depth(png::BitDepth::Sixteen);
-            d.iter().flat_map(|v| v.to_be_bytes()).collect()
-        }
+/// Encodes a PNG in memory (fast compression): what the dataset files and the recorded
+/// camera images are.
+pub fn encode_png(width: u32, height: u32, data: PngData<'_>) -> Result<Vec<u8>> {
+    let (color, depth, bytes): (_, _, std::borrow::Cow<[u8]>) = match data {
+        PngData::Gray8(d) => (png::ColorType::Grayscale, png::BitDepth::Eight, d.into()),
+        PngData::Gray16(d) => (
+            png::ColorType::Grayscale,
+            png::BitDepth::Sixteen,
+            d.iter().flat_map(|v| v.to_be_bytes()).collect::<Vec<u8>>().into(),
+        ),
+        PngData::Rgb8(d) => (png::ColorType::Rgb, png::BitDepth::Eight, d.into()),
     };
-    let mut w = enc.write_header().with_context(|| format!("writing {}", path.display()))?;
-    w.write_image_data(&bytes).with_context(|| format!("writing {}", path.display()))?;
-    w.finish().with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, width, height);
+        enc.set_color(color);
+        enc.set_depth(depth);
+        enc.set_compression(png::Compression::Fast);
+        let mut w = enc.write_header().context("PNG header")?;
+        w.write_image_data(&bytes).context("PNG data")?;
+        w.finish().context("PNG end")?;
+    }
+    Ok(out)
 }
 
-/// Pixels for [`write_gray_png`].
+/// Writes a PNG file.
+pub fn write_png(path: &Path, width: u32, height: u32, data: PngData<'_>) -> Result<()> {
+    let bytes = encode_png(width, height, data).with_context(|| format!("encoding {}", path.display()))?;
+    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Pixels for [`encode_png`].
 pub enum PngData<'a> {
-    /// 8-bit.
+    /// 8-bit grey.
     Gray8(&'a [u8]),
-    /// 16-bit.
+    /// 16-bit grey.
     Gray16(&'a [u16]),
+    /// 8-bit RGB, three bytes a pixel.
+    Rgb8(&'a [u8]),
 }
 
 /// Reads a grayscale PNG back (8-bit values widen to u16).
@@ -392,20 +403,10 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
             let file = format!("{frame_id:06}.png");
             let (w, h) = (shot.frame.width, shot.frame.height);
             let img8 = contrast_map(&shot.frame.counts);
-            write_gray_png(&opts.out.join("images").join(sp.name).join(&file), w, h, PngData::Gray8(&img8))?;
-            write_gray_png(
-                &opts.out.join("raw16").join(sp.name).join(&file),
-                w,
-                h,
-                PngData::Gray16(&shot.frame.counts),
-            )?;
+            write_png(&opts.out.join("images").join(sp.name).join(&file), w, h, PngData::Gray8(&img8))?;
+            write_png(&opts.out.join("raw16").join(sp.name).join(&file), w, h, PngData::Gray16(&shot.frame.counts))?;
             if opts.masks {
-                write_gray_png(
-                    &opts.out.join("masks").join(sp.name).join(&file),
-                    w,
-                    h,
-                    PngData::Gray16(&shot.instances),
-                )?;
+                write_png(&opts.out.join("masks").join(sp.name).join(&file), w, h, PngData::Gray16(&shot.instances))?;
             }
             let labelled: Vec<(usize, &ObjectTruth)> = shot
                 .truth
@@ -633,14 +634,7 @@ fn write_contact_sheet(path: &Path, frames: &[SheetFrame], w: u32, h: u32) -> Re
             }
         }
     }
-    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), sw, sh);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut wr = enc.write_header()?;
-    wr.write_image_data(&rgb)?;
-    wr.finish()?;
-    Ok(())
+    write_png(path, sw, sh, PngData::Rgb8(&rgb))
 }
 
 #[cfg(test)]

@@ -194,14 +194,8 @@ fn validate_thermal(s: &Scenario) -> Vec<Problem> {
         );
     }
     for (i, v) in t.victims.iter().enumerate() {
-        if !(0.0..=0.9).contains(&v.submersion) {
-            bad(format!("thermal.victims[{i}].submersion"), format!("expected 0..0.9, got {}", v.submersion));
-        }
-        if !(20.0..=40.0).contains(&v.skin_c) {
-            bad(format!("thermal.victims[{i}].skin_c"), format!("expected 20..40 C, got {}", v.skin_c));
-        }
-        if v.position_neu_m.iter().any(|x| !x.is_finite()) {
-            bad(format!("thermal.victims[{i}].position_neu_m"), "expected finite numbers".into());
+        for e in v.validate() {
+            bad(format!("thermal.victims[{i}].{}", e.key), e.why);
         }
     }
     for (i, d) in t.distractors.iter().enumerate() {

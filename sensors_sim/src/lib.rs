@@ -39,7 +39,13 @@ pub(crate) fn check(key: &str, ok: bool, why: impl Into<String>, out: &mut Vec<C
 
 /// Checks a sensor rate against its range, in Hz.
 pub(crate) fn check_rate(rate_hz: f64, lo: f64, hi: f64, out: &mut Vec<ConfigError>) {
-    check("rate_hz", (lo..=hi).contains(&rate_hz), format!("expected {lo}..{hi} Hz, got {rate_hz}"), out);
+    check_range("rate_hz", rate_hz, lo, hi, " Hz", out);
+}
+
+/// Checks that a value lies in `lo..=hi` (NaN fails); `unit` is appended to the range in the
+/// message (" C", " deg", or "").
+pub(crate) fn check_range(key: &str, v: f64, lo: f64, hi: f64, unit: &str, out: &mut Vec<ConfigError>) {
+    check(key, (lo..=hi).contains(&v), format!("expected {lo}..{hi}{unit}, got {v}"), out);
 }
 
 /// Checks that every named value is finite and not negative.

@@ -502,11 +502,25 @@ impl Renderer {
         read: impl FnOnce(&[u8], usize) -> T,
     ) -> Result<T, RenderError> {
         self.upload(gpu, frame, surfaces, actors)?;
-        let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("thermal") });
-        let views = [self.counts_tex.create_view(&Default::default())];
+        self.draw_and_read(gpu, geometry, draws, &self.thermal, &self.counts_tex, read)
+    }
+
+    /// Draws `geometry` with `pipeline` into `target` (4 bytes a pixel), copies it out and
+    /// hands the mapped bytes and their row pitch to `read`.
+    fn draw_and_read<T>(
+        &self,
+        gpu: &Gpu,
+        geometry: &Geometry,
+        draws: &[std::ops::Range<u32>],
+        pipeline: &wgpu::RenderPipeline,
+        target: &wgpu::Texture,
+        read: impl FnOnce(&[u8], usize) -> T,
+    ) -> Result<T, RenderError> {
+        let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        let views = [target.create_view(&Default::default())];
         let depth = self.depth_tex.create_view(&Default::default());
-        self.pass(&mut encoder, &views, &depth, &self.thermal, geometry, draws);
-        self.copy(&mut encoder, &self.counts_tex, 0, 4);
+        self.pass(&mut encoder, &views, &depth, pipeline, geometry, draws);
+        self.copy(&mut encoder, target, 0, 4);
         gpu.queue.submit([encoder.finish()]);
         let pitch = bytes_per_row(self.width, 4) as usize;
         self.read_back(gpu, |bytes| read(bytes, pitch))
@@ -523,17 +537,11 @@ impl Renderer {
         actors: &[[[f32; 4]; 4]],
     ) -> Result<Vec<u8>, RenderError> {
         self.upload(gpu, frame, surfaces, actors)?;
-        let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("rgb") });
-        let views = [self.rgb_tex.create_view(&Default::default())];
-        let depth = self.depth_tex.create_view(&Default::default());
-        self.pass(&mut encoder, &views, &depth, &self.rgb, geometry, draws);
-        self.copy(&mut encoder, &self.rgb_tex, 0, 4);
-        gpu.queue.submit([encoder.finish()]);
-        let row = bytes_per_row(self.width, 4) as usize;
-        self.read_back(gpu, |bytes| {
-            let mut out = Vec::with_capacity((self.width * self.height * 4) as usize);
-            for y in 0..self.height as usize {
-                out.extend_from_slice(&bytes[y * row..y * row + self.width as usize * 4]);
+        let (w, h) = (self.width as usize, self.height as usize);
+        self.draw_and_read(gpu, geometry, draws, &self.rgb, &self.rgb_tex, |bytes, pitch| {
+            let mut out = Vec::with_capacity(w * h * 4);
+            for y in 0..h {
+                out.extend_from_slice(&bytes[y * pitch..y * pitch + w * 4]);
             }
             out
         })

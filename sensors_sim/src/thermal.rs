@@ -274,55 +274,15 @@ impl Environment {
     /// Range checks, with keys relative to the environment's table.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
-        check(
-            "ambient_c",
-            (-40.0..=55.0).contains(&self.ambient_c),
-            format!("expected -40..55 C, got {}", self.ambient_c),
-            &mut e,
-        );
-        check(
-            "water_c",
-            (-2.0..=35.0).contains(&self.water_c),
-            format!("expected -2..35 C, got {}", self.water_c),
-            &mut e,
-        );
-        check(
-            "relative_humidity",
-            (0.0..=1.0).contains(&self.relative_humidity),
-            format!("expected 0..1, got {}", self.relative_humidity),
-            &mut e,
-        );
-        check(
-            "time_of_day_h",
-            (0.0..=24.0).contains(&self.time_of_day_h),
-            format!("expected 0..24 h, got {}", self.time_of_day_h),
-            &mut e,
-        );
-        check(
-            "noon_sun_elevation_deg",
-            (0.0..=90.0).contains(&self.noon_sun_elevation_deg),
-            format!("expected 0..90 deg, got {}", self.noon_sun_elevation_deg),
-            &mut e,
-        );
-        check(
-            "cloud_cover",
-            (0.0..=1.0).contains(&self.cloud_cover),
-            format!("expected 0..1, got {}", self.cloud_cover),
-            &mut e,
-        );
-        check(
-            "sea_state",
-            (0.0..=9.0).contains(&self.sea_state),
-            format!("expected Douglas 0..9, got {}", self.sea_state),
-            &mut e,
-        );
+        crate::check_range("ambient_c", self.ambient_c, -40.0, 55.0, " C", &mut e);
+        crate::check_range("water_c", self.water_c, -2.0, 35.0, " C", &mut e);
+        crate::check_range("relative_humidity", self.relative_humidity, 0.0, 1.0, "", &mut e);
+        crate::check_range("time_of_day_h", self.time_of_day_h, 0.0, 24.0, " h", &mut e);
+        crate::check_range("noon_sun_elevation_deg", self.noon_sun_elevation_deg, 0.0, 90.0, " deg", &mut e);
+        crate::check_range("cloud_cover", self.cloud_cover, 0.0, 1.0, "", &mut e);
+        crate::check_range("sea_state", self.sea_state, 0.0, 9.0, " (Douglas)", &mut e);
         if let Some(s) = self.sky_zenith_c {
-            check(
-                "sky_zenith_c",
-                (-100.0..=self.ambient_c).contains(&s),
-                format!("expected -100 C..ambient, got {s}"),
-                &mut e,
-            );
+            crate::check_range("sky_zenith_c", s, -100.0, self.ambient_c, " C (at most the ambient)", &mut e);
         }
         e
     }
@@ -428,6 +388,17 @@ pub struct VictimSpec {
     /// Exposed skin temperature, C.
     #[serde(default = "default_skin_c")]
     pub skin_c: f64,
+}
+
+impl VictimSpec {
+    /// Range checks, keys relative to the victim's table.
+    pub fn validate(&self) -> Vec<ConfigError> {
+        let mut e = Vec::new();
+        crate::check_range("submersion", self.submersion, 0.0, 0.9, "", &mut e);
+        crate::check_range("skin_c", self.skin_c, 20.0, 40.0, " C", &mut e);
+        check("position_neu_m", self.position_neu_m.iter().all(|x| x.is_finite()), "expected finite numbers", &mut e);
+        e
+    }
 }
 
 fn default_pose() -> VictimPose {
@@ -763,11 +734,8 @@ impl Scene {
         }
         let mut actors = Vec::new();
         for (i, v) in victims.iter().enumerate() {
-            if !(0.0..=0.9).contains(&v.submersion) {
-                return Err(SceneError(format!("victims[{i}].submersion: expected 0..0.9, got {}", v.submersion)));
-            }
-            if !(20.0..=40.0).contains(&v.skin_c) {
-                return Err(SceneError(format!("victims[{i}].skin_c: expected 20..40 C, got {}", v.skin_c)));
+            if let Some(err) = v.validate().first() {
+                return Err(SceneError(format!("victims[{i}].{err}")));
             }
             let instance = (actors.len() + 1) as u16;
             let skin = surfaces.len();
@@ -1038,30 +1006,17 @@ impl ThermalParams {
             format!("expected 0 < record_rate_hz <= rate_hz ({}), got {}", self.rate_hz, self.record_rate_hz),
             &mut e,
         );
-        check(
+        crate::check_range(
             "pitch_down_from_horizontal_deg",
-            (-90.0..=90.0).contains(&self.pitch_down_from_horizontal_deg),
-            format!("expected -90..90 deg, got {}", self.pitch_down_from_horizontal_deg),
+            self.pitch_down_from_horizontal_deg,
+            -90.0,
+            90.0,
+            " deg",
             &mut e,
         );
-        check(
-            "netd_mk",
-            (0.0..=1000.0).contains(&self.netd_mk),
-            format!("expected 0..1000 mK, got {}", self.netd_mk),
-            &mut e,
-        );
-        check(
-            "ffc_temperature_change_k",
-            (0.0..=50.0).contains(&self.ffc_temperature_change_k),
-            format!("expected 0..50 K, got {}", self.ffc_temperature_change_k),
-            &mut e,
-        );
-        check(
-            "ffc_freeze_s",
-            (0.0..=5.0).contains(&self.ffc_freeze_s),
-            format!("expected 0..5 s, got {}", self.ffc_freeze_s),
-            &mut e,
-        );
+        crate::check_range("netd_mk", self.netd_mk, 0.0, 1000.0, " mK", &mut e);
+        crate::check_range("ffc_temperature_change_k", self.ffc_temperature_change_k, 0.0, 50.0, " K", &mut e);
+        crate::check_range("ffc_freeze_s", self.ffc_freeze_s, 0.0, 5.0, " s", &mut e);
         crate::check_non_negative(
             &[
                 ("column_fpn_counts", self.column_fpn_counts),
@@ -1078,12 +1033,7 @@ impl ThermalParams {
             format!("expected a positive time constant, got {}", self.warmup_tau_s),
             &mut e,
         );
-        check(
-            "vignetting",
-            (0.0..=0.5).contains(&self.vignetting),
-            format!("expected 0..0.5, got {}", self.vignetting),
-            &mut e,
-        );
+        crate::check_range("vignetting", self.vignetting, 0.0, 0.5, "", &mut e);
         e
     }
 }
@@ -1231,6 +1181,9 @@ pub struct ThermalCamera {
     t_linear: Option<Vec<u16>>,
     renderer: Renderer,
     geometry: Option<Geometry>,
+    /// The surface uniforms of the last environment (an environment rarely changes between
+    /// frames and its Planck integrals are the costly part).
+    surfaces: Option<(Environment, Vec<SurfaceUniform>)>,
     artefacts: Artefacts,
     frame_index: u64,
     seed: u64,
@@ -1279,6 +1232,7 @@ impl ThermalCamera {
             t_linear,
             renderer,
             geometry: None,
+            surfaces: None,
             frame_index: 0,
             seed,
             power_on: None,
@@ -1308,6 +1262,7 @@ impl ThermalCamera {
     /// Uploads a scene's geometry (once per scene; actors move through transforms).
     pub fn set_scene(&mut self, gpu: &Gpu, scene: &Scene) {
         self.geometry = Some(self.renderer.geometry(gpu, &scene.vertices, &scene.indices));
+        self.surfaces = None;
     }
 
     /// The camera's own core temperature, K, at `time` (warming up after power-on).
@@ -1400,8 +1355,9 @@ impl ThermalCamera {
         }
     }
 
-    /// Takes one frame at `time` from `pose` of `scene` (whose geometry was set with
-    /// [`ThermalCamera::set_scene`]) under `env`.
+    /// Takes one frame at `time` from `pose` of `scene` (the scene last given to
+    /// [`ThermalCamera::set_scene`]: its geometry and, per environment, its surface radiances
+    /// are kept from there) under `env`.
     pub fn capture(
         &mut self,
         gpu: &Gpu,
@@ -1451,6 +1407,10 @@ impl ThermalCamera {
         let seed = (self.seed as u32) ^ (index as u32).wrapping_mul(0x9e37_79b9);
         let frame = self.frame_uniform(pose, env, time, seed);
         let fpn = self.fpn(camera_k, time);
+        if self.surfaces.as_ref().is_none_or(|(e, _)| e != env) {
+            self.surfaces = Some((env.clone(), scene.surface_uniforms(env)));
+        }
+        let surfaces = self.surfaces.as_ref().map(|(_, s)| s.as_slice()).unwrap_or_default();
         let Some(geometry) = &self.geometry else {
             return Err(RenderError::Limits("capture before set_scene".into()));
         };
@@ -1463,7 +1423,7 @@ impl ThermalCamera {
             geometry,
             &draws,
             &frame,
-            &scene.surface_uniforms(env),
+            surfaces,
             &scene.actor_transforms(),
             |bytes, pitch| decode(bytes, pitch, w, h, columns, rows, n),
         )?;

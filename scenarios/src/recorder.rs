@@ -201,6 +201,46 @@ pub mod fox {
     }
 }
 
+/// Appends `values` as a JSON array: whole millimetres by integer arithmetic, anything else
+/// through serde_json (so any value is written right, and millimetres exactly as serde would).
+fn write_mm_array(buf: &mut Vec<u8>, values: &[f32]) -> anyhow::Result<()> {
+    buf.reserve(values.len() * 8 + 2);
+    buf.push(b'[');
+    for (i, &r) in values.iter().enumerate() {
+        if i > 0 {
+            buf.push(b',');
+        }
+        let x = f64::from(r) * 1000.0 + 0.5;
+        let mm = x as u32; // floor for the non-negative values that pass the check below
+        if (0.5..1e7).contains(&x) && (f64::from(mm) * 1e-3) as f32 == r {
+            // Whole metres, a point, and up to 3 decimals (trailing zeros dropped); byte
+            // pushes into the reserved buffer (a memcpy per value costs more than the digits).
+            push_u32(buf, mm / 1000);
+            buf.push(b'.');
+            let frac = mm % 1000;
+            let (d1, d2, d3) = (frac / 100, frac / 10 % 10, frac % 10);
+            buf.push(b'0' + d1 as u8);
+            if d2 != 0 || d3 != 0 {
+                buf.push(b'0' + d2 as u8);
+            }
+            if d3 != 0 {
+                buf.push(b'0' + d3 as u8);
+            }
+        } else {
+            serde_json::to_writer(&mut *buf, &r)?;
+        }
+    }
+    buf.push(b']');
+    Ok(())
+}
+
+fn push_u32(buf: &mut Vec<u8>, v: u32) {
+    if v >= 10 {
+        push_u32(buf, v / 10);
+    }
+    buf.push(b'0' + (v % 10) as u8);
+}
+
 /// The recorder.
 pub struct Recorder {
     writer: Writer<BufWriter<File>>,
@@ -302,6 +342,39 @@ impl Recorder {
         r
     }
 
+    /// Writes a foxglove.LaserScan. Ranges in whole millimetres (what the scanners report)
+    /// are formatted by hand as decimal metres, the same text serde writes ("4.123", "0.0")
+    /// at a fraction of its cost: two scanners make ~90 thousand ranges a second.
+    pub fn write_laser_scan(&mut self, topic: &str, log_time_ns: u64, msg: &fox::LaserScan<'_>) -> anyhow::Result<()> {
+        #[derive(Serialize)]
+        struct Head<'a> {
+            timestamp: Stamp,
+            frame_id: &'a str,
+            pose: fox::Pose,
+            start_angle: f64,
+            end_angle: f64,
+        }
+        let mut buf = std::mem::take(&mut self.scratch);
+        buf.clear();
+        let head = Head {
+            timestamp: msg.timestamp,
+            frame_id: msg.frame_id,
+            pose: msg.pose,
+            start_angle: msg.start_angle,
+            end_angle: msg.end_angle,
+        };
+        serde_json::to_writer(&mut buf, &head)?;
+        buf.pop(); // the closing brace
+        buf.extend_from_slice(b",\"ranges\":");
+        write_mm_array(&mut buf, msg.ranges)?;
+        buf.extend_from_slice(b",\"intensities\":");
+        write_mm_array(&mut buf, msg.intensities)?;
+        buf.push(b'}');
+        let r = self.write_bytes(topic, log_time_ns, &buf);
+        self.scratch = buf;
+        r
+    }
+
     /// Closes the current chunk and flushes it to disk.
     pub fn flush(&mut self) -> anyhow::Result<()> {
         self.writer.flush()?;
@@ -312,5 +385,23 @@ impl Recorder {
     pub fn finish(mut self) -> anyhow::Result<()> {
         self.writer.finish()?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The hand-written millimetre ranges are the text serde writes for the same f32s, and
+    /// other values fall back to serde.
+    #[test]
+    fn millimetre_ranges_format_as_serde_does() {
+        let mut values: Vec<f32> = (0..40_000u32).map(|mm| (f64::from(mm) / 1000.0) as f32).collect();
+        values.extend([0.1, 1.05, 29.999, 30.0, 0.0015, 1.23456, 1e8, f32::NAN, -0.5]);
+        let mut ours = Vec::new();
+        write_mm_array(&mut ours, &values).expect("write");
+        let nan_free: Vec<Option<f32>> = values.iter().map(|v| (!v.is_nan()).then_some(*v)).collect();
+        let theirs = serde_json::to_vec(&nan_free).expect("serde");
+        assert_eq!(String::from_utf8_lossy(&ours), String::from_utf8_lossy(&theirs));
     }
 }

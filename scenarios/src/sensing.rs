@@ -430,7 +430,7 @@ impl Sensing {
                     ranges: &scan.ranges_m,
                     intensities: &[],
                 };
-                r.write_json(&format!("/laser/{}", scan.frame_id), ns, &msg)
+                r.write_laser_scan(&format!("/laser/{}", scan.frame_id), ns, &msg)
             }
         }
     }

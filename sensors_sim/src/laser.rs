@@ -1,7 +1,9 @@
 //! 2D laser scanners (Hokuyo UTM-30LX-like: 270 deg, 1081 beams, 40 Hz, 30 m), mounted
 //! forward-horizontal and downward-vertical (cross-track) as in thesis section 3.10. Each
-//! beam is a ray cast against the static world (the vehicle's own body is excluded); the
-//! scan plane tilts with the body. Range noise is Gaussian, 1 cm up to 10 m and 3 cm beyond
+//! beam is a ray against the static world (the vehicle's own body is excluded), computed for
+//! the whole sweep at once by cutting the scan plane with the world's triangles
+//! ([`sim::World::cast_fan_m`], the same ranges as Rapier ray casts); the scan plane tilts
+//! with the body. Range noise is Gaussian, 1 cm up to 10 m and 3 cm beyond
 //! (the UTM-30LX's datasheet accuracy); beyond the maximum range, or closer than the
 //! minimum, a beam reports no return (0).
 
@@ -116,7 +118,7 @@ pub struct Laser {
     rng: ChaCha8Rng,
     period: SimDuration,
     next: SimTime,
-    dirs_in_mount: Vec<Vector3<f64>>,
+    fan: sim::fan::Fan,
     angle_min: f64,
     increment: f64,
 }
@@ -127,12 +129,7 @@ impl Laser {
         let fov = p.fov_deg.to_radians();
         let increment = fov / (p.beams - 1) as f64;
         let angle_min = -fov / 2.0;
-        let dirs_in_mount = (0..p.beams)
-            .map(|i| {
-                let a = angle_min + i as f64 * increment;
-                Vector3::new(a.cos(), a.sin(), 0.0)
-            })
-            .collect();
+        let fan = sim::fan::Fan::new(angle_min, increment, p.beams as usize);
         let period = SimDuration::from_rate_hz(p.rate_hz);
         Laser {
             name: name.to_string(),
@@ -140,7 +137,7 @@ impl Laser {
             rng: ChaCha8Rng::seed_from_u64(seed),
             period,
             next: SimTime::ZERO,
-            dirs_in_mount,
+            fan,
             angle_min,
             increment,
         }
@@ -163,7 +160,7 @@ impl Laser {
         let q = truth.ned_from_body * self.p.body_from_mount();
         let origin = truth.p_in_ned + truth.ned_from_body * Vector3::from(self.p.position_m);
         let max = self.p.max_range_m;
-        let hits = world.cast_rays_m(&origin, self.dirs_in_mount.iter().map(|d| q * d), max);
+        let hits = world.cast_fan_m(&self.fan, &origin, &q, max);
         let ranges_m = hits
             .into_iter()
             .map(|hit| match hit {
@@ -172,7 +169,13 @@ impl Laser {
                     let n: f64 = StandardNormal.sample(&mut self.rng);
                     let m = r + n * sigma;
                     // The UTM-30LX reports whole millimetres.
-                    if m < self.p.min_range_m || m > max { 0.0 } else { ((m * 1000.0).round() / 1000.0) as f32 }
+                    // (m > 0 here, so adding a half and truncating rounds; f64::round is a libm
+                    // call on baseline x86-64, and this runs ~90 thousand times a second.)
+                    if m < self.p.min_range_m || m > max {
+                        0.0
+                    } else {
+                        (((m * 1000.0 + 0.5) as u64) as f64 / 1000.0) as f32
+                    }
                 }
                 None => 0.0,
             })

@@ -2,7 +2,8 @@
 //! `assets/calibration/vi_sensor.toml`), simulated the way estimator simulators do it:
 //! persistent landmarks seeded on the world's surfaces; each frame projects the visible
 //! ones into both cameras with occlusion checks (a ray cast from each camera centre),
-//! pixel noise, a feature budget, persistent track ids and realistic track loss.
+//! pixel noise, a feature budget, persistent track ids and realistic track loss. Pixel
+//! positions are reported to a thousandth of a pixel, as a tracker's float output is.
 //!
 //! Landmarks: on the ground, generated lazily per 10 m cell from the cell's own seed (so
 //! an endless field costs nothing until seen), at `ground_density_per_m2`; on every face
@@ -282,6 +283,9 @@ impl Stereo {
         let q = truth.ned_from_body;
         let centres: Vec<Vector3<f64>> = self.cams.iter().map(|c| truth.p_in_ned + q * c.centre_in_body).collect();
         let r2 = self.p.max_range_m * self.p.max_range_m;
+        // NED to camera, once per frame for both cameras.
+        let body_from_ned = q.inverse().to_rotation_matrix();
+        let cam_from_ned = self.cams.each_ref().map(|c| c.cam_from_body.to_rotation_matrix() * body_from_ned);
         let forward = q * (self.cams[0].cam_from_body.inverse() * Vector3::z());
         let mut visible: Vec<Candidate> = Vec::new();
         let r = self.p.max_range_m;
@@ -302,7 +306,7 @@ impl Stereo {
             let mut ok = true;
             for (k, cam) in self.cams.iter().enumerate() {
                 let d = lm - centres[k];
-                let p_cam = cam.cam_from_body * (q.inverse() * d);
+                let p_cam = cam_from_ned[k] * d;
                 match cam.project(&p_cam) {
                     Some(uv) if uv[0] >= 0.0 && uv[0] < self.width && uv[1] >= 0.0 && uv[1] < self.height => px[k] = uv,
                     _ => {
@@ -329,6 +333,7 @@ impl Stereo {
         let mut features = Vec::new();
         let mut seen = BTreeMap::new();
         let mut idx = 0;
+        let caster = world.ray_caster();
         while idx < visible.len() {
             if idx == k && !sorted_rest {
                 visible[k..].sort_unstable_by(cmp);
@@ -342,7 +347,7 @@ impl Stereo {
             let clear = centres.iter().all(|c| {
                 let d = lm - c;
                 let n = d.norm();
-                world.cast_ray_m(c, &(d / n), n - 0.02).is_none()
+                caster.cast_m(c, &(d / n), n - 0.02).is_none()
             });
             if !clear {
                 continue;
@@ -357,9 +362,11 @@ impl Stereo {
                 }
             };
             let s = self.p.pixel_noise_sigma_px;
+            // Sub-pixel positions to a thousandth of a pixel (far below the tracker's noise).
+            let milli = |x: f64| (x * 1000.0).round() / 1000.0;
             let mut noisy = |uv: [f64; 2]| {
                 let (a, b): (f64, f64) = (StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
-                [uv[0] + a * s, uv[1] + b * s]
+                [milli(uv[0] + a * s), milli(uv[1] + b * s)]
             };
             features.push(StereoFeature { track_id, left_px: noisy(l), right_px: noisy(r) });
             seen.insert(id, track_id);
@@ -440,8 +447,10 @@ mod tests {
         assert!((rect.baseline_m() - 0.108).abs() < 1e-9);
         let z = 10.0 - 0.01 - rect.cams[0].centre_in_body.x;
         for f in rect.frame(SimTime::ZERO, &truth, &w).features {
-            let depth = 467.27 * 0.108 / (f.left_px[0] - f.right_px[0]);
-            assert!((depth / z - 1.0).abs() < 1e-6, "depth {depth:.3} m vs {z:.3} m");
+            // Pixels are reported to 1/1000 px, so the disparity is exact to 0.001 px.
+            let disparity = f.left_px[0] - f.right_px[0];
+            let want = 467.27 * 0.108 / z;
+            assert!((disparity - want).abs() < 1.001e-3, "disparity {disparity:.4} px vs {want:.4} px ({z:.3} m)");
             assert!((f.left_px[1] - f.right_px[1]).abs() < 1e-9, "rectified rows");
         }
         // The next frame keeps the same track ids (no loss configured).

@@ -11,6 +11,7 @@
 //! nalgebra f64 in the NED world frame (Rapier's coordinates *are* NED here: gravity is +z).
 
 pub mod battery;
+pub mod fan;
 pub mod quad;
 pub mod wind;
 pub mod world;
@@ -23,7 +24,7 @@ use rapier3d::prelude::*;
 pub use battery::{Battery, BatteryParams};
 pub use quad::{QuadParams, Rotors};
 pub use wind::{Wind, WindParams};
-pub use world::{Door, Shape, SurfaceMesh, World, WorldSpec};
+pub use world::{Door, RayCaster, Shape, SurfaceMesh, World, WorldSpec};
 
 /// Errors building a simulation.
 #[derive(Debug, thiserror::Error)]

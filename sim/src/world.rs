@@ -133,6 +133,21 @@ pub struct World {
     /// Extruded footprints (vertices, height, material), for recording.
     pub extrusions: Vec<(Vec<[f64; 2]>, f64, String)>,
     ground: Vec<ColliderHandle>,
+    /// The static triangles, for planar scans ([`World::cast_fan_m`]).
+    pub(crate) triangles: crate::fan::TriangleGrid,
+}
+
+/// Ray casts against the static colliders (see [`World::ray_caster`]).
+pub struct RayCaster<'a> {
+    qp: QueryPipeline<'a>,
+}
+
+impl RayCaster<'_> {
+    /// Like [`World::cast_ray_m`].
+    pub fn cast_m(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_m: f64) -> Option<f64> {
+        let ray = Ray::new(crate::v3(*origin), crate::v3(*dir));
+        self.qp.cast_ray(&ray, max_m as f32, true).map(|(_, toi)| toi as f64)
+    }
 }
 
 /// One static collider as a triangle mesh (see [`World::surface_meshes`]).
@@ -202,6 +217,7 @@ impl World {
             terrain: None,
             extrusions: Vec::new(),
             ground: Vec::new(),
+            triangles: Default::default(),
         };
         for (index, shape) in spec.shapes.iter().enumerate() {
             let err = |why: String| WorldError { index, why };
@@ -291,6 +307,12 @@ impl World {
         }
         // Fill the broad phase so that scene queries work before the first step.
         w.physics.detect_collisions(&(), &());
+        let meshes: Vec<_> = w
+            .surface_meshes()
+            .into_iter()
+            .map(|m| (m.positions_ned.iter().map(|p| Vector3::from(*p).cast::<f64>()).collect(), m.triangles))
+            .collect();
+        w.triangles = crate::fan::TriangleGrid::new(&meshes);
         Ok(w)
     }
 
@@ -316,16 +338,36 @@ impl World {
     }
 
     /// Like [`World::cast_ray_m`] for many directions from one origin, with one query
-    /// pipeline for all of them (what a scanning sensor needs).
+    /// pipeline for all of them.
     pub fn cast_rays_m(
         &self,
         origin: &Vector3<f64>,
         dirs: impl Iterator<Item = Vector3<f64>>,
         max_m: f64,
     ) -> Vec<Option<f64>> {
-        let qp = self.physics.query_pipeline_with_filter(QueryFilter::exclude_dynamic());
-        let o = crate::v3(*origin);
-        dirs.map(|d| qp.cast_ray(&Ray::new(o, crate::v3(d)), max_m as f32, true).map(|(_, toi)| toi as f64)).collect()
+        let caster = self.ray_caster();
+        dirs.map(|d| caster.cast_m(origin, &d, max_m)).collect()
+    }
+
+    /// One query pipeline over the static colliders for many rays from anywhere (what a
+    /// camera's occlusion checks need: building it once per frame, not once per ray).
+    pub fn ray_caster(&self) -> RayCaster<'_> {
+        RayCaster { qp: self.physics.query_pipeline_with_filter(QueryFilter::exclude_dynamic()) }
+    }
+
+    /// Ranges (m) of a planar fan of beams from `origin` (NED), the fan's x and y axes being
+    /// `ned_from_fan` applied to x and y, to the first static surface within `max_m`; what a
+    /// 2D scanning laser measures. The same surfaces as [`World::cast_rays_m`], computed by
+    /// cutting the scan plane with the world's triangles (see [`crate::fan`]), many times
+    /// faster for a thousand beams.
+    pub fn cast_fan_m(
+        &self,
+        fan: &crate::fan::Fan,
+        origin: &Vector3<f64>,
+        ned_from_fan: &nalgebra::UnitQuaternion<f64>,
+        max_m: f64,
+    ) -> Vec<Option<f64>> {
+        self.triangles.cast_fan(fan, origin, ned_from_fan, max_m)
     }
 
     /// The static colliders as triangle meshes in NED metres, one per collider in collider

@@ -1,7 +1,8 @@
 //! Feature-level stereo camera (the VI-sensor pair, thesis 2.3.2.3, calibration in
 //! `assets/calibration/vi_sensor.toml`), simulated the way estimator simulators do it:
 //! persistent landmarks seeded on the world's surfaces; each frame projects the visible
-//! ones into both cameras with occlusion checks (a ray cast from each camera centre),
+//! ones into both cameras with occlusion checks (a coarse depth map of the left image drops
+//! those certainly behind a wall, see `sim::depth`, then a ray cast from each camera centre),
 //! pixel noise, a feature budget, persistent track ids and realistic track loss. Pixel
 //! positions are reported to a thousandth of a pixel, as a tracker's float output is.
 //!
@@ -141,6 +142,8 @@ impl Cam {
 }
 
 const CELL_M: f64 = 10.0;
+/// Sample spacing of the occlusion-culling depth map, px.
+const DEPTH_CELL_PX: u32 = 8;
 
 /// A landmark: id, position (NED), outward normal of its surface.
 type Landmark = (u64, Vector3<f64>, Vector3<f64>);
@@ -287,6 +290,23 @@ impl Stereo {
         let body_from_ned = q.inverse().to_rotation_matrix();
         let cam_from_ned = self.cams.each_ref().map(|c| c.cam_from_body.to_rotation_matrix() * body_from_ned);
         let forward = q * (self.cams[0].cam_from_body.inverse() * Vector3::z());
+        // Landmarks certainly behind a wall are dropped on a coarse depth map of the left
+        // image before sorting and the exact ray casts (most indoors are; see sim::depth).
+        let k0 = &self.cams[0].k;
+        let depth = world.depth_map(
+            &sim::depth::Pinhole {
+                centre_ned: centres[0],
+                cam_from_ned: cam_from_ned[0].into_inner(),
+                fx: k0[(0, 0)],
+                fy: k0[(1, 1)],
+                cx: k0[(0, 2)],
+                cy: k0[(1, 2)],
+                width: self.width as u32,
+                height: self.height as u32,
+            },
+            DEPTH_CELL_PX,
+            self.p.max_range_m,
+        );
         let mut visible: Vec<Candidate> = Vec::new();
         let r = self.p.max_range_m;
         let c = centres[0];
@@ -308,6 +328,10 @@ impl Stereo {
                 let d = lm - centres[k];
                 let p_cam = cam_from_ned[k] * d;
                 match cam.project(&p_cam) {
+                    Some(uv) if k == 0 && depth.hidden(uv[0], uv[1], p_cam.z) => {
+                        ok = false;
+                        break;
+                    }
                     Some(uv) if uv[0] >= 0.0 && uv[0] < self.width && uv[1] >= 0.0 && uv[1] < self.height => px[k] = uv,
                     _ => {
                         ok = false;

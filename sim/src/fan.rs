@@ -58,12 +58,17 @@ pub(crate) type Mesh = (Vec<Vector3<f64>>, Vec<[u32; 3]>);
 /// The static triangles of a world, bucketed for planar queries.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct TriangleGrid {
-    tris: Vec<[Vector3<f64>; 3]>,
+    pub(crate) tris: Vec<[Vector3<f64>; 3]>,
     /// Outward normal (unnormalised) of triangles on closed, consistently wound meshes: a ray
     /// from outside first meets such a solid on a face turned towards it, so faces turned away
     /// are skipped. `None` on open meshes (terrain), which are drawn from both sides.
-    outward: Vec<Option<Vector3<f64>>>,
-    cells: HashMap<(i64, i64), Vec<u32>>,
+    pub(crate) outward: Vec<Option<Vector3<f64>>>,
+    /// Cell (north, east index) of the grid's first cell, and cells along north and east.
+    origin_cell: (i64, i64),
+    dims: (usize, usize),
+    /// Triangles of cell `c` (row-major, north index major): `items[starts[c]..starts[c + 1]]`.
+    starts: Vec<u32>,
+    items: Vec<u32>,
     large: Vec<u32>,
 }
 
@@ -128,16 +133,38 @@ impl TriangleGrid {
                 }
             }
         }
-        TriangleGrid { tris, outward, cells, large }
+        // Dense (compressed rows) over the occupied cells' bounds: a lookup is an index.
+        let i_min = cells.keys().map(|c| c.0).min().unwrap_or(0);
+        let j_min = cells.keys().map(|c| c.1).min().unwrap_or(0);
+        let ni = cells.keys().map(|c| c.0 - i_min + 1).max().unwrap_or(0) as usize;
+        let nj = cells.keys().map(|c| c.1 - j_min + 1).max().unwrap_or(0) as usize;
+        let mut starts = Vec::with_capacity(ni * nj + 1);
+        let mut items = Vec::new();
+        starts.push(0);
+        for i in 0..ni as i64 {
+            for j in 0..nj as i64 {
+                if let Some(c) = cells.get(&(i + i_min, j + j_min)) {
+                    items.extend_from_slice(c);
+                }
+                starts.push(items.len() as u32);
+            }
+        }
+        TriangleGrid { tris, outward, origin_cell: (i_min, j_min), dims: (ni, nj), starts, items, large }
     }
 
     /// Indices of the triangles that may lie within `r` (horizontally) of `o`, once each.
-    fn near(&self, o: &Vector3<f64>, r: f64) -> Vec<u32> {
+    pub(crate) fn near(&self, o: &Vector3<f64>, r: f64) -> Vec<u32> {
         let mut out = self.large.clone();
         let mut seen = vec![0u64; self.tris.len().div_ceil(64)];
-        for i in cell_of(o.x - r)..=cell_of(o.x + r) {
-            for j in cell_of(o.y - r)..=cell_of(o.y + r) {
-                for &k in self.cells.get(&(i, j)).into_iter().flatten() {
+        let (ni, nj) = (self.dims.0 as i64, self.dims.1 as i64);
+        let (i0, i1) =
+            ((cell_of(o.x - r) - self.origin_cell.0).max(0), (cell_of(o.x + r) - self.origin_cell.0).min(ni - 1));
+        let (j0, j1) =
+            ((cell_of(o.y - r) - self.origin_cell.1).max(0), (cell_of(o.y + r) - self.origin_cell.1).min(nj - 1));
+        for i in i0..=i1 {
+            for j in j0..=j1 {
+                let c = (i * nj + j) as usize;
+                for &k in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
                     let (w, bit) = (k as usize / 64, 1u64 << (k % 64));
                     if seen[w] & bit == 0 {
                         seen[w] |= bit;
@@ -261,13 +288,13 @@ impl TriangleGrid {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::world::{Door, Shape, World, WorldSpec};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn mixed_world() -> World {
+    pub(crate) fn mixed_world() -> World {
         // A hall with rooms and doors, a yawed box, an L-shaped extrusion and rolling terrain.
         let (rows, cols, cell) = (41usize, 41usize, 2.5);
         let heights_m = (0..rows * cols)

@@ -11,6 +11,7 @@
 //! nalgebra f64 in the NED world frame (Rapier's coordinates *are* NED here: gravity is +z).
 
 pub mod battery;
+pub mod depth;
 pub mod fan;
 pub mod quad;
 pub mod wind;

@@ -370,6 +370,13 @@ impl World {
         self.triangles.cast_fan(fan, origin, ned_from_fan, max_m)
     }
 
+    /// A coarse depth map of the static world from a pinhole camera, one sample every
+    /// `cell_px` pixels, of the surfaces within `max_m`: for culling points that are certainly
+    /// hidden before exact ray casts (see [`crate::depth`]).
+    pub fn depth_map(&self, cam: &crate::depth::Pinhole, cell_px: u32, max_m: f64) -> crate::depth::DepthMap {
+        self.triangles.depth_map(cam, cell_px, max_m)
+    }
+
     /// The static colliders as triangle meshes in NED metres, one per collider in collider
     /// order (deterministic), each with its material name: what a renderer draws. Water has no
     /// collider and is not included (see [`World::water_level_z_m`]).

@@ -181,3 +181,27 @@ fn the_autopilot_flies_the_hover_scenario_on_its_own_ekf() {
     assert!(wander < 0.5, "the hover wanders {wander:.2} m about its mean");
     assert!(d.finished_at_s.is_some());
 }
+
+#[test]
+fn the_default_waypoint_scenario_flies_on_the_ekf_to_gnss_accuracy() {
+    // The waypoint square on the EKF (IMU, baro, mag, GNSS fix). Measured over seeds 1-6:
+    // worst closest approach 0.38-1.69 m against the fix's mean horizontal error of
+    // 0.5-2.0 m, so the truth-based 1 m check holds only for the seeds whose receiver error
+    // is small; to GNSS accuracy (2.5 m) it holds for all. Return to launch lands within
+    // half a metre of the take-off point: home is the EKF's own position at arming, so the
+    // receiver's slowly changing error cancels.
+    for seed in [1, 4] {
+        let src = include_str!("../scenarios/waypoints.toml")
+            .replace("name = \"waypoints\"", "name = \"waypoints_ekf\"")
+            .replace("seed = 1", &format!("seed = {seed}"))
+            .replace("[params]", "[ekf]\n[sensors.imu]\n[sensors.baro]\n[sensors.mag]\n[sensors.gnss]\n\n[params]")
+            .replace("waypoints_within_m = 1.0", "waypoints_within_m = 2.5")
+            .replace("landed_within_m_of_home = 2.0", "landed_within_m_of_home = 0.6");
+        let (d, checks) = fly_inline(&src, "waypoints_ekf", false);
+        assert_all_pass(&checks);
+        let fixes: Vec<f64> = d.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| e.0)).collect();
+        assert!(fixes.len() > 300, "seed {seed}: {} fixes", fixes.len());
+        let mean = fixes.iter().sum::<f64>() / fixes.len() as f64;
+        assert!(mean > 0.3, "seed {seed}: the receiver has a real error ({mean:.2} m)");
+    }
+}

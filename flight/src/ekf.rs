@@ -1,17 +1,22 @@
 //! A small error-state EKF of the kind a flight controller runs (the thesis' 15-state
 //! complementary filter structure, section 3.5): strapdown mechanization on the IMU's
 //! delta-theta and delta-v, with position, velocity, attitude, gyro-bias and accel-bias
-//! errors, corrected by the GNSS fix (position), the barometer (height), the magnetometer
+//! errors, corrected by the GNSS fix (horizontal position), the barometer (height), the magnetometer
 //! (heading) and external position estimates (VISION_POSITION_ESTIMATE, for indoors).
 //!
 //! Frames: NED world at the origin, body FRD, attitude errors as small NED rotations
 //! (`R_true = (I + [dtheta]x) R`).
 //!
 //! Status: a scenario switches it on with an `[ekf]` table (it then needs the IMU, baro,
-//! mag and GNSS sensors); it flies, holds and lands the hover scenario, but its accuracy is
-//! that of the carrier-smoothed single-frequency GNSS fix (hover within about 2 m of home,
-//! altitude within about 0.2 m), not the decimetres the truth-based estimator gives, so the
-//! shipped scenarios still fly on [`crate::TruthWithErrors`].
+//! mag and GNSS sensors). It flies the hover and the waypoint scenarios, but to the accuracy
+//! of its sensors, not the decimetres of [`crate::TruthWithErrors`]: the standalone fix is
+//! 0.5-2 m off (mean, by seed) and the barometer drifts ~0.5 m over minutes (MS5611-like),
+//! so hovering over the surveyed point measures 0.57-2.1 m horizontally and 0.17-0.34 m in
+//! altitude over seeds 1-5, and the waypoint square's worst approach 0.38-1.69 m over seeds
+//! 1-6 (four of six within the 1 m check). The shipped outdoor scenarios' checks are tighter
+//! than that, so they still fly on [`crate::TruthWithErrors`]; the tests fly both on the EKF
+//! to GNSS accuracy. Indoors there is no fix: the filter holds a constant position until
+//! vision (VISION_POSITION_ESTIMATE / ODOMETRY) aids it.
 
 use crate::estimator::{NavSolution, StateEstimator};
 use msgs::SimTime;
@@ -299,7 +304,6 @@ impl Ekf {
                 let since = *self.gnss_good_since.get_or_insert(self.time);
                 let z = self.frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
                 let sh = (self.p.gnss_sigma_per_hdop_m * f.hdop).max(1.0);
-                let sv = (self.p.gnss_sigma_per_hdop_m * f.vdop).max(1.5);
                 if !self.gnss_in_use {
                     if self.time.since(since).as_secs_f64() < self.p.gnss_settle_s {
                         return;
@@ -317,11 +321,14 @@ impl Ekf {
                         self.cov[(i, i)] = sh * sh;
                     }
                 }
-                let mut h = SMatrix::<f64, 3, 15>::zeros();
-                for i in 0..3 {
-                    h[(i, i)] = 1.0;
-                }
-                self.update(z - self.pos, h, SVector::<f64, 3>::new(sh * sh, sh * sh, sv * sv));
+                // Horizontal only: height comes from the barometer, as in ArduPilot's default
+                // (EK3_SRC1_POSZ = baro); a single-frequency fix's vertical error is metres and
+                // wanders with the satellites, which would drag a hover's altitude with it.
+                let mut h = SMatrix::<f64, 2, 15>::zeros();
+                h[(0, 0)] = 1.0;
+                h[(1, 1)] = 1.0;
+                let y = SVector::<f64, 2>::new(z.x - self.pos.x, z.y - self.pos.y);
+                self.update(y, h, SVector::<f64, 2>::new(sh * sh, sh * sh));
                 self.gnss_ok_until = Some(self.time + msgs::SimDuration::from_millis(1500));
             }
             EstimatorInput::Vision { p_in_ned, sigma_m } => {

@@ -1,12 +1,18 @@
-//! GNSS: the nominal 24-slot GPS constellation, per-satellite visibility through the world
-//! geometry (line of sight, blocked, or non-line-of-sight via a wall reflection), raw
-//! observables and a weighted-least-squares receiver fix.
+//! GNSS: the nominal 24-slot GPS constellation (and optionally Galileo), per-satellite
+//! visibility through the world geometry (line of sight, blocked, or non-line-of-sight via
+//! a wall reflection), raw observables and a weighted-least-squares receiver fix.
 //!
 //! Constellation: six planes of four satellites on circular Keplerian orbits (a = 26,559.7
 //! km, i = 55 deg) in the reference slots of the GPS SPS Performance Standard (2001, Table
 //! 3-1: RAAN and argument of latitude at 1993-07-01 00:00 UTC, Greenwich hour angle
 //! 18 h 36 m 14.4 s), propagated to the scenario's UTC; nodal regression is neglected, so
-//! this is a realistic sky, not a given day's. Ranges are instantaneous ECEF ranges at
+//! this is a realistic sky, not a given day's. With `galileo = true` a second constellation
+//! joins it: Galileo's nominal Walker 24/3/1 geometry (a = 29,600.318 km, i = 56 deg, three
+//! planes 120 deg apart, eight satellites 45 deg apart in each, 15 deg phasing between
+//! planes), placed at the same reference epoch (the geometry of the published slot table,
+//! not its exact phases). Galileo E1 shares L1's carrier frequency; the receiver takes
+//! Galileo system time as GPS time corrected by the broadcast GGTO, so one receiver clock
+//! serves both (no inter-system bias is modelled) and a combined fix needs 4 satellites. Ranges are instantaneous ECEF ranges at
 //! reception (no signal transit time or Sagnac term; the fix is consistent with that).
 //!
 //! Per epoch and satellite above the mask: a ray from the antenna towards the satellite
@@ -24,7 +30,7 @@
 
 use crate::{ConfigError, check, check_non_negative, check_rate, gauss3};
 use msgs::geo::{LocalFrame, ecef_from_lla, lla_from_ecef, ned_from_ecef_rotation};
-use msgs::sensors::{GnssEpoch, GnssFix, GnssObservation, SignalPath};
+use msgs::sensors::{Constellation, GnssEpoch, GnssFix, GnssObservation, SignalPath};
 use msgs::state::TruthState;
 use msgs::{SimDuration, SimTime};
 use nalgebra::{Matrix4, Vector3, Vector4};
@@ -81,16 +87,39 @@ pub const SLOTS: [(&str, f64, f64); 24] = [
     ("F4", 212.847, 135.346),
 ];
 
-/// Position and velocity (ECEF) of slot `i` (0..24) at a Unix time.
+/// Galileo's nominal semi-major axis, m.
+pub const GALILEO_SEMI_MAJOR_AXIS_M: f64 = 29_600_318.0;
+/// Galileo's nominal inclination, degrees.
+pub const GALILEO_INCLINATION_DEG: f64 = 56.0;
+
+/// Position and velocity (ECEF) of GPS slot `i` (0..24) at a Unix time.
 pub fn satellite_pos_vel_ecef(i: usize, unix_s: f64) -> (Vector3<f64>, Vector3<f64>) {
     let (_, raan_deg, u0_deg) = SLOTS[i];
+    circular_orbit_ecef(SEMI_MAJOR_AXIS_M, INCLINATION_DEG, raan_deg, u0_deg, unix_s)
+}
+
+/// Position and velocity (ECEF) of nominal Galileo slot `i` (0..24: plane `i / 8`, place
+/// `i % 8`) at a Unix time.
+pub fn galileo_pos_vel_ecef(i: usize, unix_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let (plane, place) = ((i / 8) as f64, (i % 8) as f64);
+    circular_orbit_ecef(
+        GALILEO_SEMI_MAJOR_AXIS_M,
+        GALILEO_INCLINATION_DEG,
+        plane * 120.0,
+        place * 45.0 + plane * 15.0,
+        unix_s,
+    )
+}
+
+/// A circular Keplerian orbit (semi-major axis, inclination, RAAN and argument of latitude
+/// at the almanac epoch) in ECEF at a Unix time.
+fn circular_orbit_ecef(a: f64, inc_deg: f64, raan_deg: f64, u0_deg: f64, unix_s: f64) -> (Vector3<f64>, Vector3<f64>) {
     let dt = unix_s - ALMANAC_EPOCH_UNIX_S;
-    let a = SEMI_MAJOR_AXIS_M;
     let n = (MU_M3_S2 / (a * a * a)).sqrt();
     let u = u0_deg.to_radians() + n * dt;
     let theta_g = GHA0_DEG.to_radians() + OMEGA_E_RAD_S * dt;
     let node = raan_deg.to_radians() - theta_g;
-    let inc = INCLINATION_DEG.to_radians();
+    let inc = inc_deg.to_radians();
     let (su, cu) = u.sin_cos();
     let (so, co) = node.sin_cos();
     let (si, ci) = inc.sin_cos();
@@ -142,6 +171,8 @@ pub struct GnssParams {
     pub reflections: bool,
     /// Carrier smoothing (Hatch filter) window of the pseudoranges the fix uses, s (0: off).
     pub carrier_smoothing_s: f64,
+    /// Also track the Galileo constellation (E1), as a multi-constellation receiver does.
+    pub galileo: bool,
 }
 
 impl Default for GnssParams {
@@ -166,6 +197,7 @@ impl Default for GnssParams {
             antenna_position_m: [0.0, 0.0, -0.2],
             reflections: true,
             carrier_smoothing_s: 100.0,
+            galileo: false,
         }
     }
 }
@@ -254,8 +286,10 @@ pub struct Gnss {
     clock_drift_mps: f64,
     iono_scale: f64,
     tropo_scale: f64,
+    /// The satellites tracked for: system, number, slot index in that system.
+    sats: Vec<(Constellation, u8, usize)>,
     eph_err: Vec<Vector3<f64>>,
-    locks: BTreeMap<u8, Lock>,
+    locks: BTreeMap<(Constellation, u8), Lock>,
     last_fix: Option<Vector3<f64>>,
     jamming_db: f64,
     spoof_offset_ned_m: Vector3<f64>,
@@ -270,7 +304,12 @@ impl Gnss {
         let clock_drift_mps = n(&mut rng) * 1.0;
         let iono_scale = 1.0 + n(&mut rng) * p.iono_model_error_frac;
         let tropo_scale = 1.0 + n(&mut rng) * p.tropo_model_error_frac;
-        let eph_err = (0..SLOTS.len()).map(|_| gauss3(&mut rng, p.ephemeris_error_sigma_m)).collect();
+        let mut sats: Vec<(Constellation, u8, usize)> =
+            (0..SLOTS.len()).map(|i| (Constellation::Gps, i as u8 + 1, i)).collect();
+        if p.galileo {
+            sats.extend((0..24).map(|i| (Constellation::Galileo, i as u8 + 1, i)));
+        }
+        let eph_err = sats.iter().map(|_| gauss3(&mut rng, p.ephemeris_error_sigma_m)).collect();
         let period = SimDuration::from_rate_hz(p.rate_hz);
         Gnss {
             p,
@@ -281,6 +320,7 @@ impl Gnss {
             clock_drift_mps,
             iono_scale,
             tropo_scale,
+            sats,
             eph_err,
             locks: BTreeMap::new(),
             last_fix: None,
@@ -332,9 +372,11 @@ impl Gnss {
         let mut observations = Vec::new();
         let mut above = 0u8;
         let mut tracked = Vec::new();
-        for i in 0..SLOTS.len() {
-            let prn = (i + 1) as u8;
-            let (sat, sat_vel) = satellite_pos_vel_ecef(i, unix_s);
+        for (k, &(constellation, prn, slot)) in self.sats.iter().enumerate() {
+            let (sat, sat_vel) = match constellation {
+                Constellation::Gps => satellite_pos_vel_ecef(slot, unix_s),
+                Constellation::Galileo => galileo_pos_vel_ecef(slot, unix_s),
+            };
             let los = sat - rx;
             let range = los.norm();
             let e = los / range;
@@ -361,8 +403,12 @@ impl Gnss {
             if cn0 < self.p.tracking_threshold_dbhz {
                 continue;
             }
-            tracked.push(prn);
-            let lock = self.locks.entry(prn).or_insert_with(|| Lock { since: t, ambiguity_cycles: 0.0, smooth: None });
+            tracked.push((constellation, prn));
+            let lock = self.locks.entry((constellation, prn)).or_insert_with(|| Lock {
+                since: t,
+                ambiguity_cycles: 0.0,
+                smooth: None,
+            });
             if lock.since == t {
                 lock.ambiguity_cycles = (self.rng.random::<f64>() * 2.0e6 - 1.0e6).round();
             }
@@ -391,8 +437,9 @@ impl Gnss {
             lock.smooth = Some((smoothed, carrier_with_amb_m, n_now));
             let range_rate = e.dot(&(sat_vel - rx_vel_ecef)) + self.clock_drift_mps;
             let az = e_ned.y.atan2(e_ned.x).to_degrees().rem_euclid(360.0);
-            let broadcast = sat + self.eph_err[i];
+            let broadcast = sat + self.eph_err[k];
             observations.push(GnssObservation {
+                constellation,
                 prn,
                 pseudorange_m,
                 smoothed_pseudorange_m: smoothed,
@@ -410,7 +457,7 @@ impl Gnss {
             });
         }
         // Satellites not tracked this epoch lose lock: the next acquisition is a cycle slip.
-        self.locks.retain(|prn, _| tracked.contains(prn));
+        self.locks.retain(|key, _| tracked.contains(key));
         let fix = wls_fix(&observations, &self.p, self.last_fix.unwrap_or(ecef_from_lla(&origin)));
         self.last_fix = fix.as_ref().map(|f| ecef_from_lla(&msgs::geo::Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m)));
         GnssEpoch {
@@ -555,6 +602,66 @@ mod tests {
                 .count();
             assert!((5..=13).contains(&visible), "hour {h}: {visible} visible");
         }
+    }
+
+    /// Galileo's nominal orbits (period 14 h 04 m 45 s), and a receiver that tracks both
+    /// systems: about twice the satellites, a smaller HDOP, and a noise-free fix still exact
+    /// with one receiver clock for both.
+    #[test]
+    fn galileo_joins_gps_with_its_own_orbits_and_one_clock() {
+        for i in 0..24 {
+            let (r, v) = galileo_pos_vel_ecef(i, UTC);
+            assert!((r.norm() - GALILEO_SEMI_MAJOR_AXIS_M).abs() < 1e-3);
+            let (r2, _) = galileo_pos_vel_ecef(i, UTC + 0.01);
+            assert!(((r2 - r) / 0.01 - v).norm() < 0.05);
+        }
+        let n = (MU_M3_S2 / GALILEO_SEMI_MAJOR_AXIS_M.powi(3)).sqrt();
+        assert!((2.0 * std::f64::consts::PI / n - 50_685.0).abs() < 10.0, "period");
+        // Distinct slots: no two satellites within 1000 km of each other.
+        let pos: Vec<_> = (0..24).map(|i| galileo_pos_vel_ecef(i, UTC).0).collect();
+        for a in 0..24 {
+            for b in a + 1..24 {
+                assert!((pos[a] - pos[b]).norm() > 1.0e6, "slots {a} and {b} coincide");
+            }
+        }
+        let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+        let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(10.0, -5.0, -30.0));
+        let w = open_world();
+        let (mut gps_n, mut both_n, mut gps_hdop, mut both_hdop) = (0, 0, 0.0, 0.0);
+        for h in 0..24 {
+            let utc = UTC + f64::from(h) * 3600.0;
+            let gps = Gnss::new(GnssParams { antenna_position_m: [0.0; 3], ..Default::default() }, 7).epoch(
+                SimTime::ZERO,
+                utc,
+                &truth,
+                &w,
+                &frame,
+            );
+            let both = Gnss::new(GnssParams { antenna_position_m: [0.0; 3], galileo: true, ..Default::default() }, 7)
+                .epoch(SimTime::ZERO, utc, &truth, &w, &frame);
+            assert!(both.observations.iter().any(|o| o.constellation == Constellation::Galileo), "hour {h}");
+            gps_n += gps.observations.len();
+            both_n += both.observations.len();
+            gps_hdop += gps.fix.expect("gps fix").hdop;
+            both_hdop += both.fix.expect("combined fix").hdop;
+        }
+        assert!(both_n as f64 > 1.6 * gps_n as f64, "{both_n} tracked with Galileo vs {gps_n} without");
+        assert!(both_hdop < 0.85 * gps_hdop, "HDOP {both_hdop:.1} vs {gps_hdop:.1} (sums over a day)");
+        let exact = GnssParams {
+            cn0_zenith_dbhz: 60.0,
+            dll_bandwidth_hz: 1e-12,
+            pll_bandwidth_hz: 1e-12,
+            iono_model_error_frac: 0.0,
+            tropo_model_error_frac: 0.0,
+            ephemeris_error_sigma_m: 0.0,
+            antenna_position_m: [0.0; 3],
+            galileo: true,
+            ..Default::default()
+        };
+        let ep = Gnss::new(exact, 1).epoch(SimTime::ZERO, UTC, &truth, &w, &frame);
+        let f = ep.fix.expect("fix");
+        let p = frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
+        assert!((p - truth.p_in_ned).norm() < 0.01, "exact combined fix off by {:.4} m", (p - truth.p_in_ned).norm());
     }
 
     #[test]

@@ -148,7 +148,38 @@ const DEPTH_CELL_PX: u32 = 8;
 /// A landmark: id, position (NED), outward normal of its surface.
 type Landmark = (u64, Vector3<f64>, Vector3<f64>);
 /// Landmarks by 10 m cell.
-type LandmarkGrid = BTreeMap<(i64, i64), Vec<Landmark>>;
+type LandmarkGrid = BTreeMap<(i64, i64), Cell>;
+
+/// The landmarks of one grid cell and their height range (NED z), for culling whole cells.
+#[derive(Debug, Clone, Default)]
+struct Cell {
+    landmarks: Vec<Landmark>,
+    z_lo: f64,
+    z_hi: f64,
+}
+
+impl Cell {
+    fn push(&mut self, l: Landmark) {
+        if self.landmarks.is_empty() {
+            (self.z_lo, self.z_hi) = (l.1.z, l.1.z);
+        }
+        self.z_lo = self.z_lo.min(l.1.z);
+        self.z_hi = self.z_hi.max(l.1.z);
+        self.landmarks.push(l);
+    }
+    /// True when no point of the cell's box lies more than `min_ahead` m ahead of `c` along
+    /// `forward` (the whole cell is behind the camera).
+    fn behind(&self, key: (i64, i64), c: &Vector3<f64>, forward: &Vector3<f64>, min_ahead: f64) -> bool {
+        let (x0, y0) = (key.0 as f64 * CELL_M, key.1 as f64 * CELL_M);
+        // The box corner farthest along `forward`.
+        let far = Vector3::new(
+            if forward.x > 0.0 { x0 + CELL_M } else { x0 },
+            if forward.y > 0.0 { y0 + CELL_M } else { y0 },
+            if forward.z > 0.0 { self.z_hi } else { self.z_lo },
+        );
+        (far - c).dot(forward) <= min_ahead
+    }
+}
 /// A landmark seen in both images: id, distance, left and right pixels, position, and
 /// whether its track is running.
 type Candidate = (u64, f64, [f64; 2], [f64; 2], Vector3<f64>, bool);
@@ -314,8 +345,8 @@ impl Stereo {
         let (j0, j1) = (((c.y - r) / CELL_M).floor() as i64, ((c.y + r) / CELL_M).floor() as i64);
         let near = (i0..=i1)
             .flat_map(|i| (j0..=j1).map(move |j| (i, j)))
-            .filter_map(|cell| self.landmarks.get(&cell))
-            .flatten();
+            .filter_map(|key| self.landmarks.get(&key).filter(|cell| !cell.behind(key, &c, &forward, 0.2)))
+            .flat_map(|cell| &cell.landmarks);
         for &(id, lm, normal) in near {
             let d0 = lm - centres[0];
             // Too far, behind the camera, or on a face turned away from it.
@@ -517,8 +548,12 @@ mod tests {
         truth.ned_from_body = UnitQuaternion::from_euler_angles(0.0, -20f64.to_radians(), 0.0); // look down a little
         let f = s.frame(SimTime::ZERO, &truth, &w);
         assert!(!f.features.is_empty());
-        let n_before =
-            s.landmarks.values().flatten().filter(|(_, l, _)| l.x < 5.75 && l.x > 0.0 && l.y.abs() < 10.0).count();
+        let n_before = s
+            .landmarks
+            .values()
+            .flat_map(|c| &c.landmarks)
+            .filter(|(_, l, _)| l.x < 5.75 && l.x > 0.0 && l.y.abs() < 10.0)
+            .count();
         assert!(f.features.len() <= n_before, "{} features, {} landmarks before the wall", f.features.len(), n_before);
     }
 }

@@ -6,13 +6,16 @@ each satellite's C/N0) and solves with gnss_lib_py.algorithms.snapshot.wls."""
 import json
 import math
 import subprocess
+from pathlib import Path
 
 import numpy as np
+import pytest
 import pymap3d
 from gnss_lib_py.algorithms.snapshot import wls
 from mcap.reader import make_reader
 
 CHIP_M = 299_792_458.0 / 1.023e6
+REPO = Path(__file__).resolve().parents[2]
 
 
 def code_sigma_m(cn0_dbhz, dll_bandwidth_hz=1.0, t=0.02):
@@ -20,15 +23,25 @@ def code_sigma_m(cn0_dbhz, dll_bandwidth_hz=1.0, t=0.02):
     return CHIP_M * math.sqrt(dll_bandwidth_hz / (2 * cn0) * (1 + 2 / (t * cn0)))
 
 
-def test_fix_matches_gnss_lib_py_wls_to_a_centimetre(sartwin, tmp_path):
-    subprocess.run([sartwin, "run", "urban_canyon", "--out", str(tmp_path), "--no-plots"], check=True, capture_output=True)
+@pytest.mark.parametrize("galileo", [False, True])
+def test_fix_matches_gnss_lib_py_wls_to_a_centimetre(sartwin, tmp_path, galileo):
+    scenario = "urban_canyon"
+    if galileo:
+        # The same flight with a GPS + Galileo receiver (one clock for both systems).
+        src = (REPO / "scenarios" / "urban_canyon.toml").read_text()
+        assert "[sensors.gnss]\n" in src
+        scenario = tmp_path / "urban_canyon_galileo.toml"
+        scenario.write_text(src.replace("[sensors.gnss]\n", "[sensors.gnss]\ngalileo = true\n"))
+    subprocess.run([sartwin, "run", str(scenario), "--out", str(tmp_path), "--no-plots"], check=True, capture_output=True)
     lat0, lon0, h0 = 41.3870, 2.1700, 40.0
     start = np.array(pymap3d.geodetic2ecef(lat0, lon0, h0) + (0.0,)).reshape(4, 1)
     compared = worst = 0
+    systems = set()
     with open(tmp_path / "run.mcap", "rb") as f:
         for _, _, msg in make_reader(f).iter_messages(topics=["/gnss/raw"]):
             ep = json.loads(msg.data)
             obs = ep["observations"]
+            systems.update(o["constellation"] for o in obs)
             if ep["fix"] is None:
                 assert len(obs) < 4
                 continue
@@ -43,4 +56,5 @@ def test_fix_matches_gnss_lib_py_wls_to_a_centimetre(sartwin, tmp_path):
             compared += 1
     print(f"compared {compared} epochs, largest difference {worst * 1000:.3f} mm")
     assert compared > 100, f"only {compared} epochs with a fix"
+    assert systems == ({"gps", "galileo"} if galileo else {"gps"}), systems
     assert worst < 0.01, f"largest disagreement with gnss-lib-py: {worst:.4f} m"

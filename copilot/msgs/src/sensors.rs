@@ -103,10 +103,25 @@ pub enum SignalPath {
     Reflected,
 }
 
+/// A satellite navigation system.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Constellation {
+    /// GPS (L1 C/A).
+    #[default]
+    Gps,
+    /// Galileo (E1, the same carrier frequency as GPS L1).
+    Galileo,
+}
+
 /// One satellite's raw observables in an epoch (what thesis 3.6's tight coupling uses).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GnssObservation {
-    /// Satellite number (1-24 for the nominal GPS slots A1..F4).
+    /// The satellite's system (`prn` numbers are per system).
+    #[serde(default)]
+    pub constellation: Constellation,
+    /// Satellite number within its system: 1-24 for the nominal GPS slots A1..F4 and for
+    /// the nominal Galileo slots (plane A, B, C, 8 each).
     pub prn: u8,
     /// Pseudorange, m.
     pub pseudorange_m: f64,

@@ -211,11 +211,20 @@ fn write_mm_array(buf: &mut Vec<u8>, values: &[f32]) -> anyhow::Result<()> {
             buf.push(b',');
         }
         let x = f64::from(r) * 1000.0 + 0.5;
-        let mm = x as u32; // floor for the non-negative values that pass the check below
-        if (0.5..1e7).contains(&x) && (f64::from(mm) * 1e-3) as f32 == r {
-            // Whole metres, a point, and up to 3 decimals (trailing zeros dropped); byte
-            // pushes into the reserved buffer (a memcpy per value costs more than the digits).
-            push_u32(buf, mm / 1000);
+        let mm = x as i64 as u32; // floor for the non-negative values that pass the check below
+        // The exact computation the laser model rounds with, so its values always pass.
+        if (0.5..1e7).contains(&x) && (f64::from(mm) / 1000.0) as f32 == r {
+            // Whole metres, a point, and up to 3 decimals (trailing zeros dropped), byte by
+            // byte into the reserved buffer (a memcpy per value costs more than the digits).
+            let whole = mm / 1000;
+            if whole < 10 {
+                buf.push(b'0' + whole as u8);
+            } else if whole < 100 {
+                buf.push(b'0' + (whole / 10) as u8);
+                buf.push(b'0' + (whole % 10) as u8);
+            } else {
+                push_u32(buf, whole);
+            }
             buf.push(b'.');
             let frac = mm % 1000;
             let (d1, d2, d3) = (frac / 100, frac / 10 % 10, frac % 10);

@@ -174,7 +174,7 @@ impl Laser {
                     if m < self.p.min_range_m || m > max {
                         0.0
                     } else {
-                        (((m * 1000.0 + 0.5) as u64) as f64 / 1000.0) as f32
+                        (((m * 1000.0 + 0.5) as i64) as f64 / 1000.0) as f32
                     }
                 }
                 None => 0.0,

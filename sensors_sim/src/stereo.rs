@@ -6,9 +6,12 @@
 //! pixel noise, a feature budget, persistent track ids and realistic track loss. Pixel
 //! positions are reported to a thousandth of a pixel, as a tracker's float output is.
 //!
-//! Landmarks: on the ground, generated lazily per 10 m cell from the cell's own seed (so
-//! an endless field costs nothing until seen), at `ground_density_per_m2`; on every face
-//! of every static box (walls, roofs), at `wall_density_per_m2`, generated at start.
+//! Landmarks: at a texture density per material (features per square metre, from
+//! `assets/stereo/textures.toml`, overridden per scenario by `texture_density_per_m2`). On
+//! the ground (slab or terrain, and floors under roofs), generated lazily per 10 m cell from
+//! the cell's own seed, so an endless field costs nothing until seen; on every other static
+//! surface (boxes, buildings, extrusions, hulls: each collider's triangles, area-weighted,
+//! on the outside of closed solids), generated at start.
 //! Tracks: a landmark keeps its track id while it stays in both images every frame; a
 //! frame out of view, an occlusion or a random loss (`track_loss_probability`) ends the
 //! track, and a later re-detection gets a new id. The budget keeps running tracks first,
@@ -75,10 +78,8 @@ pub struct StereoParams {
     pub pixel_noise_sigma_px: f64,
     /// Farthest landmark considered, m.
     pub max_range_m: f64,
-    /// Landmarks per square metre of ground.
-    pub ground_density_per_m2: f64,
-    /// Landmarks per square metre of wall and roof.
-    pub wall_density_per_m2: f64,
+    /// Landmarks per square metre by material, overriding `assets/stereo/textures.toml`.
+    pub texture_density_per_m2: BTreeMap<String, f64>,
     /// Chance per frame that a running track is lost, 0..1.
     pub track_loss_probability: f64,
 }
@@ -90,14 +91,40 @@ impl Default for StereoParams {
             feature_budget: 150,
             pixel_noise_sigma_px: 0.5,
             max_range_m: 40.0,
-            ground_density_per_m2: 0.3,
-            wall_density_per_m2: 1.0,
+            texture_density_per_m2: BTreeMap::new(),
             track_loss_probability: 0.02,
         }
     }
 }
 
+/// The default texture densities, `assets/stereo/textures.toml` (part of the build).
+fn texture_table() -> &'static TextureTable {
+    static TABLE: std::sync::OnceLock<TextureTable> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| match toml::from_str(include_str!("../../assets/stereo/textures.toml")) {
+        Ok(t) => t,
+        Err(e) => panic!("assets/stereo/textures.toml is part of the build and must parse: {e}"),
+    })
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TextureTable {
+    density_per_m2: BTreeMap<String, f64>,
+}
+
 impl StereoParams {
+    /// Features per square metre on `material`: the scenario's override, else the asset
+    /// table's entry, else its `default`.
+    pub fn density_per_m2(&self, material: &str) -> f64 {
+        let table = &texture_table().density_per_m2;
+        self.texture_density_per_m2
+            .get(material)
+            .or_else(|| table.get(material))
+            .or_else(|| table.get("default"))
+            .copied()
+            .unwrap_or(0.0)
+    }
+
     /// Every out-of-range value.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
@@ -110,13 +137,14 @@ impl StereoParams {
         );
         check("pixel_noise_sigma_px", (0.0..=10.0).contains(&self.pixel_noise_sigma_px), "expected 0..10 px", &mut e);
         check("max_range_m", self.max_range_m > 0.5 && self.max_range_m <= 200.0, "expected 0.5..200 m", &mut e);
-        check(
-            "ground_density_per_m2",
-            (0.0..=5.0).contains(&self.ground_density_per_m2),
-            "expected 0..5 per m^2",
-            &mut e,
-        );
-        check("wall_density_per_m2", (0.0..=5.0).contains(&self.wall_density_per_m2), "expected 0..5 per m^2", &mut e);
+        for (material, d) in &self.texture_density_per_m2 {
+            check(
+                &format!("texture_density_per_m2.{material}"),
+                (0.0..=5.0).contains(d),
+                format!("expected 0..5 features per m^2, got {d}"),
+                &mut e,
+            );
+        }
         check("track_loss_probability", (0.0..=1.0).contains(&self.track_loss_probability), "expected 0..1", &mut e);
         e
     }
@@ -201,6 +229,9 @@ pub struct Stereo {
     /// Landmarks by 10 m cell: (id, position NED, outward normal of their surface). Ground
     /// landmarks get ids from their cell.
     landmarks: LandmarkGrid,
+    /// The highest texture density of the ground's materials (ground cells draw this many
+    /// candidates and keep each with the density of the material it lands on).
+    ground_max_density: f64,
     cells: BTreeSet<(i64, i64)>,
     tracks: BTreeMap<u64, u64>, // landmark id -> track id
     next_track: u64,
@@ -227,30 +258,34 @@ impl Stereo {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut landmarks = LandmarkGrid::new();
-        // Walls and roofs: every face of every box except the ground slabs.
+        // Every static surface but the ground: each triangle gets area x density landmarks
+        // (rounded at random, so small triangles are not lost), just outside its face.
         let mut next_id: u64 = 1 << 62;
-        for b in world.boxes.iter().filter(|b| b.half_extents_m.z < 0.999 || b.center_in_ned.z < 0.999) {
-            let (s, c) = b.yaw_rad.sin_cos();
-            let ax = [Vector3::new(c, s, 0.0), Vector3::new(-s, c, 0.0), Vector3::new(0.0, 0.0, 1.0)];
-            let h = b.half_extents_m;
-            let he = [h.x, h.y, h.z];
-            for f in 0..3 {
-                let (u, v) = ((f + 1) % 3, (f + 2) % 3);
-                let area = 4.0 * he[u] * he[v];
-                let n = ((area * p.wall_density_per_m2).round() as usize).min(20_000);
-                for sign in [1.0, -1.0] {
-                    for _ in 0..n {
-                        let a = (rng.random::<f64>() * 2.0 - 1.0) * he[u];
-                        let bb = (rng.random::<f64>() * 2.0 - 1.0) * he[v];
-                        // Just outside the face so the occlusion ray reaches it.
-                        let normal = ax[f] * sign;
-                        let pt = b.center_in_ned + normal * (he[f] + 0.01) + ax[u] * a + ax[v] * bb;
-                        landmarks.entry(cell_of(&pt)).or_default().push((next_id, pt, normal));
-                        next_id += 1;
-                    }
+        let meshes = world.surface_meshes();
+        for m in meshes.iter().filter(|m| !m.ground) {
+            let density = p.density_per_m2(&m.material);
+            if density <= 0.0 {
+                continue;
+            }
+            let normals = m.outward_normals();
+            for (t, outward) in m.triangles.iter().zip(normals) {
+                let [a, b, c] = t.map(|i| Vector3::from(m.positions_ned[i as usize]).cast::<f64>());
+                let cross = (b - a).cross(&(c - a));
+                let area = 0.5 * cross.norm();
+                let Some(normal) = outward.or_else(|| cross.try_normalize(1e-12)) else { continue };
+                let n = ((area * density + rng.random::<f64>()).floor() as usize).min(20_000);
+                for _ in 0..n {
+                    let (r1, r2) = (rng.random::<f64>().sqrt(), rng.random::<f64>());
+                    let on_face = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
+                    // Just outside the face so the occlusion ray reaches it.
+                    let pt = on_face + normal * 0.01;
+                    landmarks.entry(cell_of(&pt)).or_default().push((next_id, pt, normal));
+                    next_id += 1;
                 }
             }
         }
+        let ground_max_density =
+            meshes.iter().filter(|m| m.ground).map(|m| p.density_per_m2(&m.material)).fold(0.0, f64::max);
         let period = SimDuration::from_rate_hz(p.rate_hz);
         Stereo {
             width: cal.width_px as f64,
@@ -262,6 +297,7 @@ impl Stereo {
             period,
             next: SimTime::ZERO,
             landmarks,
+            ground_max_density,
             cells: BTreeSet::new(),
             tracks: BTreeMap::new(),
             next_track: 1,
@@ -291,15 +327,17 @@ impl Stereo {
                     ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
                     ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
                 let mut rng = ChaCha8Rng::seed_from_u64(cell_seed);
-                let n = (CELL_M * CELL_M * self.p.ground_density_per_m2).round() as u64;
+                let n = (CELL_M * CELL_M * self.ground_max_density).round() as u64;
                 for k in 0..n {
                     let north = (i as f64 + rng.random::<f64>()) * CELL_M;
                     let east = (j as f64 + rng.random::<f64>()) * CELL_M;
+                    let keep = rng.random::<f64>();
                     // On the ground or terrain, also under roofs (floors are textured too);
                     // nothing where there is no ground (water, void).
                     let ground_up = world.terrain.as_ref().map_or(0.0, |t| t.height_m(north, east));
-                    if let Some(up) = world.surface_height_m(north, east, ground_up + 0.5)
+                    if let Some((up, material)) = world.surface_at_m(north, east, ground_up + 0.5)
                         && (up - ground_up).abs() < 0.3
+                        && keep * self.ground_max_density < self.p.density_per_m2(material)
                     {
                         let id = ((i as u64 & 0xFFFFF) << 40) | ((j as u64 & 0xFFFFF) << 20) | k;
                         let pt = Vector3::new(north, east, -up - 0.01);
@@ -454,6 +492,46 @@ mod tests {
         assert!(s.cams[1].centre_in_body.y > s.cams[0].centre_in_body.y);
     }
 
+    /// Landmarks follow each material's texture density: the shipped table parses and is in
+    /// range, a scenario override wins, and every static solid (here an L-shaped extrusion,
+    /// a trimesh) gets landmarks on its outside at its density.
+    #[test]
+    fn landmark_density_follows_the_material() {
+        let table = &texture_table().density_per_m2;
+        assert!(table.contains_key("default") && table.values().all(|d| (0.0..=5.0).contains(d)));
+        let p = StereoParams { texture_density_per_m2: [("rubble".to_string(), 4.0)].into(), ..Default::default() };
+        assert_eq!(p.density_per_m2("rubble"), 4.0);
+        assert_eq!(p.density_per_m2("concrete"), table["concrete"]);
+        assert_eq!(p.density_per_m2("unobtainium"), table["default"]);
+        let bad = StereoParams { texture_density_per_m2: [("wood".to_string(), 9.0)].into(), ..Default::default() };
+        assert!(bad.validate().iter().any(|e| e.to_string().contains("texture_density_per_m2.wood")));
+        // An L prism 12 m tall: footprint perimeter 40 m, so 480 m^2 of walls plus 2 x 64 m^2
+        // of roof and floor; at 2 per m^2 about 1,216 landmarks, all outside the solid.
+        let l = vec![[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [4.0, 4.0], [4.0, 10.0], [0.0, 10.0]];
+        let spec = WorldSpec {
+            shapes: vec![
+                Shape::Ground { half_size_m: 100.0, material: "grass".into() },
+                Shape::Extrusion { footprint_ne_m: l, height_m: 12.0, material: "brick".into() },
+            ],
+        };
+        let w = World::build(&spec, 9.8).expect("world");
+        let p = StereoParams { texture_density_per_m2: [("brick".to_string(), 2.0)].into(), ..Default::default() };
+        let s = Stereo::new(p, &calibration(), &w, 4);
+        let lms: Vec<_> = s.landmarks.values().flat_map(|c| &c.landmarks).collect();
+        assert!((1_100..1_330).contains(&lms.len()), "{} landmarks", lms.len());
+        for (_, pt, n) in &lms {
+            // Outside: a step along the normal leaves the solid, a step against it enters.
+            let inside = |q: Vector3<f64>| {
+                let (x, y, up) = (q.x, q.y, -q.z);
+                (0.0..12.0).contains(&up)
+                    && (0.0..10.0).contains(&x)
+                    && (0.0..10.0).contains(&y)
+                    && (x < 4.0 || y < 4.0)
+            };
+            assert!(!inside(pt + n * 0.005) && inside(pt - n * 0.05), "landmark {pt:?} normal {n:?}");
+        }
+    }
+
     #[test]
     fn a_wall_ahead_gives_features_with_the_disparity_of_its_distance_and_tracks_persist() {
         // A wall 10 m ahead (north face at 10 m), vehicle at 3 m, facing north.
@@ -472,8 +550,7 @@ mod tests {
         let p = StereoParams {
             pixel_noise_sigma_px: 0.0,
             track_loss_probability: 0.0,
-            ground_density_per_m2: 0.0,
-            wall_density_per_m2: 2.0,
+            texture_density_per_m2: [("grass".to_string(), 0.0), ("concrete".to_string(), 2.0)].into(),
             ..Default::default()
         };
         let mut s = Stereo::new(p, &calibration(), &w, 2);
@@ -494,8 +571,7 @@ mod tests {
         ideal.cam1.t_cam_imu_m = [-0.054, 0.0, 0.0];
         let p_ideal = StereoParams {
             pixel_noise_sigma_px: 0.0,
-            ground_density_per_m2: 0.0,
-            wall_density_per_m2: 2.0,
+            texture_density_per_m2: [("grass".to_string(), 0.0), ("concrete".to_string(), 2.0)].into(),
             ..Default::default()
         };
         let mut rect = Stereo::new(p_ideal, &ideal, &w, 2);
@@ -538,8 +614,7 @@ mod tests {
         };
         let w = World::build(&spec, 9.8).expect("world");
         let p = StereoParams {
-            wall_density_per_m2: 0.0,
-            ground_density_per_m2: 1.0,
+            texture_density_per_m2: [("grass".to_string(), 1.0), ("concrete".to_string(), 0.0)].into(),
             feature_budget: 2000,
             ..Default::default()
         };

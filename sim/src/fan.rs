@@ -79,7 +79,7 @@ fn cell_of(x: f64) -> i64 {
 /// For a closed mesh whose every edge is shared by two triangles wound consistently: +1 when
 /// the winding's normals point outwards (positive enclosed volume), -1 when inwards; `None`
 /// for an open or inconsistently wound mesh.
-fn closed_mesh_sense(verts: &[Vector3<f64>], idx: &[[u32; 3]]) -> Option<f64> {
+pub(crate) fn closed_mesh_sense(verts: &[Vector3<f64>], idx: &[[u32; 3]]) -> Option<f64> {
     let mut edges: HashMap<(u32, u32), u32> = HashMap::new();
     for t in idx {
         for e in 0..3 {

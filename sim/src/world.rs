@@ -159,6 +159,24 @@ pub struct SurfaceMesh {
     pub positions_ned: Vec<[f32; 3]>,
     /// Triangles as vertex indices (outward winding as parry builds them).
     pub triangles: Vec<[u32; 3]>,
+    /// The collider is ground (the ground slab or terrain).
+    pub ground: bool,
+}
+
+impl SurfaceMesh {
+    /// Unit outward normal per triangle when the mesh is closed and consistently wound (a
+    /// solid), else `None` for every triangle (an open surface has no outside).
+    pub fn outward_normals(&self) -> Vec<Option<Vector3<f64>>> {
+        let verts: Vec<Vector3<f64>> = self.positions_ned.iter().map(|p| Vector3::from(*p).cast::<f64>()).collect();
+        let sense = crate::fan::closed_mesh_sense(&verts, &self.triangles);
+        self.triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| verts[i as usize]);
+                sense.and_then(|s| ((b - a).cross(&(c - a)) * s).try_normalize(1e-12))
+            })
+            .collect()
+    }
 }
 
 /// A terrain height grid (see [`Shape::Terrain`]).
@@ -319,9 +337,19 @@ impl World {
     /// Height (m, up) of the highest static surface below `from_up_m` at a north/east
     /// point, by a ray cast straight down through the colliders; `None` over the void.
     pub fn surface_height_m(&self, north_m: f64, east_m: f64, from_up_m: f64) -> Option<f64> {
+        self.surface_at_m(north_m, east_m, from_up_m).map(|(h, _)| h)
+    }
+
+    /// Like [`World::surface_height_m`], with the surface's material.
+    pub fn surface_at_m(&self, north_m: f64, east_m: f64, from_up_m: f64) -> Option<(f64, &str)> {
         let ray = Ray::new(Vector::new(north_m as f32, east_m as f32, -from_up_m as f32), Vector::new(0.0, 0.0, 1.0));
         let filter = QueryFilter::exclude_dynamic();
-        let hit = |ray: &Ray| self.physics.cast_ray(ray, 1.0e5, true, filter).map(|(_, toi)| from_up_m - toi as f64);
+        let hit = |ray: &Ray| {
+            self.physics.cast_ray(ray, 1.0e5, true, filter).map(|(h, toi)| {
+                let material = self.physics.colliders.get(h).and_then(|c| self.materials.get(c.user_data as usize));
+                (from_up_m - toi as f64, material.map_or("default", |m| m.as_str()))
+            })
+        };
         // Parry's heightfield can miss a ray that passes exactly through a grid vertex: try
         // again a millimetre away before calling it void.
         hit(&ray).or_else(|| {
@@ -382,7 +410,7 @@ impl World {
     /// collider and is not included (see [`World::water_level_z_m`]).
     pub fn surface_meshes(&self) -> Vec<SurfaceMesh> {
         let mut out = Vec::new();
-        for (_, c) in self.physics.colliders.iter() {
+        for (h, c) in self.physics.colliders.iter() {
             if c.parent().is_some() {
                 continue;
             }
@@ -405,7 +433,7 @@ impl World {
                 })
                 .collect();
             let material = self.materials.get(c.user_data as usize).cloned().unwrap_or_else(|| "default".to_string());
-            out.push(SurfaceMesh { material, positions_ned, triangles });
+            out.push(SurfaceMesh { material, positions_ned, triangles, ground: self.ground.contains(&h) });
         }
         out
     }

@@ -5,7 +5,8 @@
 //! [`crate::thermal`] and handed over as uniforms; this module owns the device, the pipelines
 //! and the readback. Backends: Vulkan (Mesa lavapipe when `mesa-vulkan-drivers` is
 //! installed) or GL through EGL (Mesa llvmpipe, on the stock image); `WGPU_BACKEND=gl` or
-//! `=vulkan` picks one, otherwise Vulkan is tried first. No display or window is needed.
+//! `=vulkan` picks one, otherwise a hardware Vulkan GPU is preferred, then GL, then a
+//! software Vulkan adapter (see [`Gpu::new`]). No display or window is needed.
 //!
 //! The shaders are WGSL in `src/shaders/` ([`THERMAL_WGSL`]); `cargo test` validates them
 //! with naga.
@@ -62,27 +63,34 @@ impl std::fmt::Debug for Gpu {
     }
 }
 
-/// Which backends to try when nothing is asked: `WGPU_BACKEND` from the environment, else
-/// Vulkan then GL.
+/// Which backends to try: `WGPU_BACKEND` from the environment, else Vulkan and GL.
 fn requested_backends() -> wgpu::Backends {
     wgpu::Backends::from_env().unwrap_or(wgpu::Backends::VULKAN | wgpu::Backends::GL)
 }
 
 impl Gpu {
-    /// Opens the first adapter of the requested backends (see the module docs), preferring
-    /// Vulkan over GL.
+    /// Opens an adapter of the requested backends (see the module docs): a hardware GPU on
+    /// Vulkan first; when Vulkan only offers a software rasteriser (lavapipe), GL's (llvmpipe)
+    /// if it opens, as it renders these pipelines faster (on the project's 2-core machine
+    /// 5.1-6.5 ms a thermal frame against 6.6-9.1 ms on lavapipe, measured by
+    /// `sartwin bench --thermal`); else whatever opens.
     pub fn new() -> Result<Gpu, RenderError> {
         let backends = requested_backends();
         let mut last = String::from("none found");
+        let mut software = None;
         for b in [wgpu::Backends::VULKAN, wgpu::Backends::GL] {
-            if backends.contains(b) {
-                match Gpu::with_backend(b) {
-                    Ok(g) => return Ok(g),
-                    Err(e) => last = e.to_string(),
+            if !backends.contains(b) {
+                continue;
+            }
+            match Gpu::with_backend(b) {
+                Ok(g) if b == wgpu::Backends::VULKAN && g.info.device_type == wgpu::DeviceType::Cpu => {
+                    software = Some(g);
                 }
+                Ok(g) => return Ok(g),
+                Err(e) => last = e.to_string(),
             }
         }
-        Err(RenderError::NoAdapter { backends: format!("{backends:?}"), why: last })
+        software.ok_or(RenderError::NoAdapter { backends: format!("{backends:?}"), why: last })
     }
 
     /// Opens an adapter on exactly one backend.

@@ -194,7 +194,8 @@ const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 pub struct Renderer {
     width: u32,
     height: u32,
-    thermal: wgpu::RenderPipeline,
+    /// One pipeline per surface kind (solid, water, sky), see `fs_thermal_*` in the shader.
+    thermal: [wgpu::RenderPipeline; 3],
     rgb: wgpu::RenderPipeline,
     bind_group: wgpu::BindGroup,
     frame_buf: wgpu::Buffer,
@@ -309,7 +310,11 @@ impl Renderer {
             blend: None,
             write_mask: wgpu::ColorWrites::ALL,
         });
-        let thermal = pipeline("thermal", "vs_thermal", "fs_thermal", &[u32_target]);
+        let thermal = [
+            pipeline("thermal solid", "vs_thermal", "fs_thermal_solid", std::slice::from_ref(&u32_target)),
+            pipeline("thermal water", "vs_thermal", "fs_thermal_water", std::slice::from_ref(&u32_target)),
+            pipeline("thermal sky", "vs_thermal", "fs_thermal_sky", &[u32_target]),
+        ];
         let rgb = pipeline(
             "rgb",
             "vs_rgb",
@@ -414,9 +419,8 @@ impl Renderer {
         encoder: &'a mut wgpu::CommandEncoder,
         colors: &[wgpu::TextureView],
         depth: &wgpu::TextureView,
-        pipeline: &wgpu::RenderPipeline,
         geometry: &Geometry,
-        draws: &[std::ops::Range<u32>],
+        draws: &[(&wgpu::RenderPipeline, std::ops::Range<u32>)],
     ) {
         let attachments: Vec<Option<wgpu::RenderPassColorAttachment>> = colors
             .iter()
@@ -444,12 +448,19 @@ impl Renderer {
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        pass.set_pipeline(pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
         pass.set_vertex_buffer(0, geometry.vertices.slice(..));
         pass.set_index_buffer(geometry.indices.slice(..), wgpu::IndexFormat::Uint32);
-        for r in draws {
+        let mut current: Option<&wgpu::RenderPipeline> = None;
+        for (pipeline, r) in draws {
             let r = r.start.min(geometry.count)..r.end.min(geometry.count);
+            if r.is_empty() {
+                continue;
+            }
+            if current.is_none_or(|c| !std::ptr::eq(c, *pipeline)) {
+                pass.set_pipeline(pipeline);
+                current = Some(pipeline);
+            }
             pass.draw_indexed(r, 0, 0..1);
         }
     }
@@ -497,20 +508,33 @@ impl Renderer {
 
     /// Renders one thermal frame and hands the mapped readback (one little-endian u32 per
     /// pixel: counts * 4 in the low half, instance id in the high half; rows `pitch` bytes
-    /// apart) to `read`, so that the caller decodes it in a single pass.
+    /// apart) to `read`, so that the caller decodes it in a single pass. Indices from
+    /// `kind_starts[0]` are the water plane's and from `kind_starts[1]` the sky's (each kind
+    /// has its own fragment shader); those before are solid surfaces.
     #[allow(clippy::too_many_arguments)]
     pub fn render_thermal_with<T>(
         &self,
         gpu: &Gpu,
         geometry: &Geometry,
         draws: &[std::ops::Range<u32>],
+        kind_starts: [u32; 2],
         frame: &FrameUniform,
         surfaces: &[SurfaceUniform],
         actors: &[[[f32; 4]; 4]],
         read: impl FnOnce(&[u8], usize) -> T,
     ) -> Result<T, RenderError> {
         self.upload(gpu, frame, surfaces, actors)?;
-        self.draw_and_read(gpu, geometry, draws, &self.thermal, &self.counts_tex, read)
+        let bounds = [0, kind_starts[0], kind_starts[1], u32::MAX];
+        let mut split = Vec::with_capacity(draws.len() + 2);
+        for r in draws {
+            for (pipeline, kind) in self.thermal.iter().zip(bounds.windows(2)) {
+                let part = r.start.max(kind[0])..r.end.min(kind[1]);
+                if !part.is_empty() {
+                    split.push((pipeline, part));
+                }
+            }
+        }
+        self.draw_and_read(gpu, geometry, &split, &self.counts_tex, read)
     }
 
     /// Draws `geometry` with `pipeline` into `target` (4 bytes a pixel), copies it out and
@@ -519,15 +543,14 @@ impl Renderer {
         &self,
         gpu: &Gpu,
         geometry: &Geometry,
-        draws: &[std::ops::Range<u32>],
-        pipeline: &wgpu::RenderPipeline,
+        draws: &[(&wgpu::RenderPipeline, std::ops::Range<u32>)],
         target: &wgpu::Texture,
         read: impl FnOnce(&[u8], usize) -> T,
     ) -> Result<T, RenderError> {
         let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         let views = [target.create_view(&Default::default())];
         let depth = self.depth_tex.create_view(&Default::default());
-        self.pass(&mut encoder, &views, &depth, pipeline, geometry, draws);
+        self.pass(&mut encoder, &views, &depth, geometry, draws);
         self.copy(&mut encoder, target, 0, 4);
         gpu.queue.submit([encoder.finish()]);
         let pitch = bytes_per_row(self.width, 4) as usize;
@@ -546,7 +569,8 @@ impl Renderer {
     ) -> Result<Vec<u8>, RenderError> {
         self.upload(gpu, frame, surfaces, actors)?;
         let (w, h) = (self.width as usize, self.height as usize);
-        self.draw_and_read(gpu, geometry, draws, &self.rgb, &self.rgb_tex, |bytes, pitch| {
+        let draws: Vec<_> = draws.iter().map(|r| (&self.rgb, r.clone())).collect();
+        self.draw_and_read(gpu, geometry, &draws, &self.rgb_tex, |bytes, pitch| {
             let mut out = Vec::with_capacity(w * h * 4);
             for y in 0..h {
                 out.extend_from_slice(&bytes[y * pitch..y * pitch + w * 4]);

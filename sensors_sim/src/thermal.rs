@@ -594,6 +594,8 @@ pub struct Scene {
     /// Index ranges: the static world first, then one per actor (in actor order), then
     /// water and sky. Actor ranges outside the view are not drawn.
     ranges: Vec<(std::ops::Range<u32>, Option<usize>)>,
+    /// First index of the water plane and of the sky (each kind has its fragment shader).
+    kind_starts: [u32; 2],
     surfaces: Vec<SurfaceDef>,
     /// Actors, in instance order (victims first).
     pub actors: Vec<Actor>,
@@ -795,6 +797,7 @@ impl Scene {
         // Water and sky last: drawn behind what is already in the depth buffer, most of their
         // fragments fail the early depth test and are never shaded.
         let start = mesh.mark();
+        let water_start = start;
         if let (Some(z), Some(s)) = (world.water_level_z_m, water_surface) {
             let h = WATER_HALF_M;
             let q = [Vector3::new(-h, -h, z), Vector3::new(h, -h, z), Vector3::new(h, h, z), Vector3::new(-h, h, z)];
@@ -802,6 +805,7 @@ impl Scene {
             mesh.triangle([q[0], q[2], q[3]], s, 0);
         }
         // The sky: one full-screen triangle (normalised device coordinates).
+        let sky_start = mesh.mark();
         mesh.triangle(
             [Vector3::new(-1.0, -1.0, 0.0), Vector3::new(3.0, -1.0, 0.0), Vector3::new(-1.0, 3.0, 0.0)],
             0,
@@ -812,7 +816,15 @@ impl Scene {
             return Err(SceneError(format!("{} surfaces: at most {MAX_SURFACES}", surfaces.len())));
         }
         let MeshBuilder { vertices, indices } = mesh;
-        Ok(Scene { vertices, indices, ranges, surfaces, actors, water_z_m: world.water_level_z_m })
+        Ok(Scene {
+            vertices,
+            indices,
+            ranges,
+            kind_starts: [water_start, sky_start],
+            surfaces,
+            actors,
+            water_z_m: world.water_level_z_m,
+        })
     }
 
     /// The surfaces' uniforms under an environment.
@@ -1422,6 +1434,7 @@ impl ThermalCamera {
             gpu,
             geometry,
             &draws,
+            scene.kind_starts,
             &frame,
             surfaces,
             &scene.actor_transforms(),

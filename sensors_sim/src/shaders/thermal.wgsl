@@ -174,32 +174,50 @@ struct ThermalOut {
     @location(0) packed: u32,
 };
 
+// Three fragment entry points, one per surface kind, each drawn over its own index range
+// (solids, then the water plane, then the sky): a software rasteriser runs both sides of a
+// branch for every pixel, so one shader with a branch per kind would pay for the water's
+// waves on every pixel of the ship.
+
+// Solid surfaces: the leaving radiance through the path.
 @fragment
-fn fs_thermal(in: ThermalVarying) -> ThermalOut {
-    let s = in;
+fn fs_thermal_solid(in: ThermalVarying) -> ThermalOut {
+    let d = length(frame.camera.xyz - in.world);
+    let tau = exp(-frame.atmosphere.x * d);
+    return to_counts(in, tau * in.thermal.x + (1.0 - tau) * frame.atmosphere.y);
+}
+
+// The water plane: Fresnel (Schlick) emissivity on a wave-perturbed normal, reflecting the
+// sky at the mirrored elevation, through the path.
+@fragment
+fn fs_thermal_water(in: ThermalVarying) -> ThermalOut {
     let to_camera = frame.camera.xyz - in.world;
     let d = length(to_camera);
-    var radiance: f32;
-    if (s.thermal.z > 1.5) {
-        radiance = sky_radiance(-to_camera / max(d, 1e-3));
-    } else {
-        var leaving = s.thermal.x;
-        if (s.thermal.z > 0.5) {
-            let view = to_camera / max(d, 1e-3);
-            let footprint = d / (frame.intrinsics.x * max(abs(view.z), 0.05));
-            let n = wave_normal(in.world, footprint);
-            let c = clamp(abs(dot(n, view)), 0.0, 1.0);
-            let r0 = 1.0 - s.thermal.y;
-            let m = 1.0 - c;
-            let m2 = m * m;
-            let eps = 1.0 - (r0 + (1.0 - r0) * m2 * m2 * m);
-            var mirrored = reflect(-view, n);
-            mirrored.z = -abs(mirrored.z);
-            leaving = eps * s.thermal.x + (1.0 - eps) * sky_radiance(mirrored);
-        }
-        let tau = exp(-frame.atmosphere.x * d);
-        radiance = tau * leaving + (1.0 - tau) * frame.atmosphere.y;
-    }
+    let view = to_camera / max(d, 1e-3);
+    let footprint = d / (frame.intrinsics.x * max(abs(view.z), 0.05));
+    let n = wave_normal(in.world, footprint);
+    let c = clamp(abs(dot(n, view)), 0.0, 1.0);
+    let r0 = 1.0 - in.thermal.y;
+    let m = 1.0 - c;
+    let m2 = m * m;
+    let eps = 1.0 - (r0 + (1.0 - r0) * m2 * m2 * m);
+    var mirrored = reflect(-view, n);
+    mirrored.z = -abs(mirrored.z);
+    let leaving = eps * in.thermal.x + (1.0 - eps) * sky_radiance(mirrored);
+    let tau = exp(-frame.atmosphere.x * d);
+    return to_counts(in, tau * leaving + (1.0 - tau) * frame.atmosphere.y);
+}
+
+// The sky (full-screen triangle at the far plane).
+@fragment
+fn fs_thermal_sky(in: ThermalVarying) -> ThermalOut {
+    let to_camera = frame.camera.xyz - in.world;
+    let d = length(to_camera);
+    return to_counts(in, sky_radiance(-to_camera / max(d, 1e-3)));
+}
+
+// Radiance to counts: vignetting, the response, temporal noise; packed with the instance id.
+fn to_counts(in: ThermalVarying, radiance: f32) -> ThermalOut {
     let px = in.clip.xy - vec2<f32>(0.5, 0.5);
     let r = (px - frame.intrinsics.zw) / frame.intrinsics.xy;
     // Normalised so that the image corner has r2 ~ 1.
@@ -216,7 +234,7 @@ fn fs_thermal(in: ThermalVarying) -> ThermalOut {
     let gauss = (sum4 - 510.0) * 0.0067658;
     let counts = frame.response.x + frame.response.y * radiance * vignetting + frame.response.z * gauss;
     var out: ThermalOut;
-    out.packed = u32(clamp(counts * 4.0 + 0.5, 0.0, 65532.0)) | (u32(s.thermal.w) << 16u);
+    out.packed = u32(clamp(counts * 4.0 + 0.5, 0.0, 65532.0)) | (u32(in.thermal.w) << 16u);
     return out;
 }
 

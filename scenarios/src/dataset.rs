@@ -365,103 +365,125 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
     let mut sheet: Vec<SheetFrame> = Vec::new();
     let mut frame_id = 0u32;
     let mut annotation_id = 0u32;
-    for seed_index in 0..n_seeds {
-        let scenario_seed = stream_seed(opts.seed, &format!("dataset/{seed_index}"));
-        let split = if seed_index < n_train { 0 } else { 1 };
-        let mut rng = ChaCha8Rng::seed_from_u64(scenario_seed);
-        let world =
-            sim::World::build(&world_spec(s, scenario_seed), 9.81).map_err(|e| anyhow::anyhow!("world: {e}"))?;
-        let env = random_environment(&s.thermal.environment, d, &mut rng);
-        let (victims, distractors) = random_actors(s, &world, &mut rng);
-        let scene = Scene::build(&world, &victims, &distractors, &materials).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let cam_params = ThermalParams { ffc_interval_frames: 0, ffc_temperature_change_k: 0.0, ..params.clone() };
-        let mut cam = ThermalCamera::new(&gpu, cam_params, stream_seed(scenario_seed, "thermal"))
-            .context("creating the thermal camera")?;
-        cam.set_scene(&gpu, &scene);
-        let since_ffc_s = rng.random_range(0.0..180.0);
-        let t0 = SimTime::from_secs_f64(1000.0);
-        cam.set_state(t0, rng.random_range(60.0..3600.0), since_ffc_s);
-        let frames_here = per_seed.min(opts.frames - seed_index * per_seed);
-        for f in 0..frames_here {
-            let n_persons = scene.actors.iter().filter(|a| a.class == "person").count();
-            let target = if n_persons > 0 && rng.random_range(0.0..1.0) >= d.background_fraction {
-                scene.actors[rng.random_range(0..n_persons)].centre_ned
-            } else {
-                let h = d.area_half_size_m;
-                let ne =
-                    [d.area_center_ne_m[0] + rng.random_range(-h..h), d.area_center_ne_m[1] + rng.random_range(-h..h)];
-                Vector3::new(ne[0], ne[1], -support(&world, ne[0], ne[1]).0)
-            };
-            let altitude = uniform(&mut rng, d.altitude_m);
-            let pitch = uniform(&mut rng, d.pitch_down_deg);
-            let yaw = rng.random_range(0.0..360.0);
-            let pose = aim(&target, altitude, yaw, pitch, &mut rng);
-            let time = t0 + msgs::SimDuration::from_secs_f64(f as f64);
-            let shot = cam.capture(&gpu, &scene, &pose, &env, time).context("rendering a thermal frame")?;
-            frame_id += 1;
-            let sp = &mut splits[split];
-            let file = format!("{frame_id:06}.png");
-            let (w, h) = (shot.frame.width, shot.frame.height);
-            let img8 = contrast_map(&shot.frame.counts);
-            write_png(&opts.out.join("images").join(sp.name).join(&file), w, h, PngData::Gray8(&img8))?;
-            write_png(&opts.out.join("raw16").join(sp.name).join(&file), w, h, PngData::Gray16(&shot.frame.counts))?;
-            if opts.masks {
-                write_png(&opts.out.join("masks").join(sp.name).join(&file), w, h, PngData::Gray16(&shot.instances))?;
+    // Images are contrast-mapped, PNG-encoded and written by a second thread while the next
+    // frame renders (encoding two PNGs costs more than rendering one); the files do not
+    // depend on the timing, and every one is written before the annotations are.
+    let (jobs, queue) = std::sync::mpsc::sync_channel::<ImageJob>(4);
+    std::thread::scope(|scope| -> Result<()> {
+        let writer = scope.spawn(move || -> Result<()> {
+            for job in queue {
+                job.write()?;
             }
-            let labelled: Vec<(usize, &ObjectTruth)> = shot
-                .truth
-                .iter()
-                .filter(|t| t.visible_px >= d.min_label_px && t.bbox_px.is_some())
-                .filter_map(|t| class_names.iter().position(|c| *c == t.class).map(|i| (i, t)))
-                .collect();
-            let mut label = String::new();
-            let mut boxes = Vec::new();
-            for (ci, t) in &labelled {
-                let Some(b) = t.bbox_px else { continue };
-                label.push_str(&yolo_line(*ci, b, w, h));
-                label.push('\n');
-                annotation_id += 1;
-                sp.annotations.push(json!({
-                    "id": annotation_id,
-                    "image_id": frame_id,
-                    "category_id": ci + 1,
-                    "bbox": [b[0], b[1], b[2], b[3]],
-                    "area": t.visible_px,
-                    "iscrowd": 0,
+            Ok(())
+        });
+        'seeds: for seed_index in 0..n_seeds {
+            let scenario_seed = stream_seed(opts.seed, &format!("dataset/{seed_index}"));
+            let split = if seed_index < n_train { 0 } else { 1 };
+            let mut rng = ChaCha8Rng::seed_from_u64(scenario_seed);
+            let world =
+                sim::World::build(&world_spec(s, scenario_seed), 9.81).map_err(|e| anyhow::anyhow!("world: {e}"))?;
+            let env = random_environment(&s.thermal.environment, d, &mut rng);
+            let (victims, distractors) = random_actors(s, &world, &mut rng);
+            let scene = Scene::build(&world, &victims, &distractors, &materials).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let cam_params = ThermalParams { ffc_interval_frames: 0, ffc_temperature_change_k: 0.0, ..params.clone() };
+            let mut cam = ThermalCamera::new(&gpu, cam_params, stream_seed(scenario_seed, "thermal"))
+                .context("creating the thermal camera")?;
+            cam.set_scene(&gpu, &scene);
+            let since_ffc_s = rng.random_range(0.0..180.0);
+            let t0 = SimTime::from_secs_f64(1000.0);
+            cam.set_state(t0, rng.random_range(60.0..3600.0), since_ffc_s);
+            let frames_here = per_seed.min(opts.frames - seed_index * per_seed);
+            for f in 0..frames_here {
+                let n_persons = scene.actors.iter().filter(|a| a.class == "person").count();
+                let target = if n_persons > 0 && rng.random_range(0.0..1.0) >= d.background_fraction {
+                    scene.actors[rng.random_range(0..n_persons)].centre_ned
+                } else {
+                    let h = d.area_half_size_m;
+                    let ne = [
+                        d.area_center_ne_m[0] + rng.random_range(-h..h),
+                        d.area_center_ne_m[1] + rng.random_range(-h..h),
+                    ];
+                    Vector3::new(ne[0], ne[1], -support(&world, ne[0], ne[1]).0)
+                };
+                let altitude = uniform(&mut rng, d.altitude_m);
+                let pitch = uniform(&mut rng, d.pitch_down_deg);
+                let yaw = rng.random_range(0.0..360.0);
+                let pose = aim(&target, altitude, yaw, pitch, &mut rng);
+                let time = t0 + msgs::SimDuration::from_secs_f64(f as f64);
+                let shot = cam.capture(&gpu, &scene, &pose, &env, time).context("rendering a thermal frame")?;
+                frame_id += 1;
+                let sp = &mut splits[split];
+                let file = format!("{frame_id:06}.png");
+                let (w, h) = (shot.frame.width, shot.frame.height);
+                let job = ImageJob {
+                    dir: opts.out.clone(),
+                    split: sp.name,
+                    file: file.clone(),
+                    width: w,
+                    height: h,
+                    counts: shot.frame.counts.clone(),
+                    mask: opts.masks.then(|| shot.instances.clone()),
+                };
+                if jobs.send(job).is_err() {
+                    break 'seeds; // the writer stopped on an error, which its join reports
+                }
+                let labelled: Vec<(usize, &ObjectTruth)> = shot
+                    .truth
+                    .iter()
+                    .filter(|t| t.visible_px >= d.min_label_px && t.bbox_px.is_some())
+                    .filter_map(|t| class_names.iter().position(|c| *c == t.class).map(|i| (i, t)))
+                    .collect();
+                let mut label = String::new();
+                let mut boxes = Vec::new();
+                for (ci, t) in &labelled {
+                    let Some(b) = t.bbox_px else { continue };
+                    label.push_str(&yolo_line(*ci, b, w, h));
+                    label.push('\n');
+                    annotation_id += 1;
+                    sp.annotations.push(json!({
+                        "id": annotation_id,
+                        "image_id": frame_id,
+                        "category_id": ci + 1,
+                        "bbox": [b[0], b[1], b[2], b[3]],
+                        "area": t.visible_px,
+                        "iscrowd": 0,
+                    }));
+                    box_counts[*ci] += 1;
+                    boxes.push((*ci, b));
+                }
+                if labelled.is_empty() {
+                    background += 1;
+                }
+                let label_path = opts.out.join("labels").join(sp.name).join(format!("{frame_id:06}.txt"));
+                std::fs::write(&label_path, label).with_context(|| format!("writing {}", label_path.display()))?;
+                sp.images.push(json!({
+                    "id": frame_id, "file_name": file, "width": w, "height": h, "license": 1,
                 }));
-                box_counts[*ci] += 1;
-                boxes.push((*ci, b));
-            }
-            if labelled.is_empty() {
-                background += 1;
-            }
-            let label_path = opts.out.join("labels").join(sp.name).join(format!("{frame_id:06}.txt"));
-            std::fs::write(&label_path, label).with_context(|| format!("writing {}", label_path.display()))?;
-            sp.images.push(json!({
-                "id": frame_id, "file_name": file, "width": w, "height": h, "license": 1,
-            }));
-            sp.frames += 1;
-            write_metadata(
-                &mut meta,
-                frame_id,
-                sp.name,
-                &file,
-                scenario_seed,
-                seed_index,
-                &pose,
-                altitude,
-                yaw,
-                pitch,
-                &env,
-                &shot,
-                since_ffc_s + f as f64,
-            )?;
-            // The contact sheet: the first two frames of each seed, up to twelve.
-            if sheet.len() < 12 && f < 2 {
-                sheet.push((img8, boxes));
+                sp.frames += 1;
+                write_metadata(
+                    &mut meta,
+                    frame_id,
+                    sp.name,
+                    &file,
+                    scenario_seed,
+                    seed_index,
+                    &pose,
+                    altitude,
+                    yaw,
+                    pitch,
+                    &env,
+                    &shot,
+                    since_ffc_s + f as f64,
+                )?;
+                // The contact sheet: the first two frames of each seed, up to twelve.
+                if sheet.len() < 12 && f < 2 {
+                    sheet.push((contrast_map(&shot.frame.counts), boxes));
+                }
             }
         }
-    }
+        drop(jobs);
+        writer.join().map_err(|_| anyhow::anyhow!("the image writer thread panicked"))?
+    })?;
     meta.flush()?;
     for sp in &splits {
         write_coco(&opts.out, sp, class_names, s)?;
@@ -477,6 +499,31 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
         device: gpu.description(),
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// One frame's image files, for the writer thread.
+struct ImageJob {
+    dir: std::path::PathBuf,
+    split: &'static str,
+    file: String,
+    width: u32,
+    height: u32,
+    counts: Vec<u16>,
+    mask: Option<Vec<u16>>,
+}
+
+impl ImageJob {
+    /// The 8-bit training image, the raw 16-bit frame and the mask if asked for.
+    fn write(self) -> Result<()> {
+        let (w, h) = (self.width, self.height);
+        let path = |sub: &str| self.dir.join(sub).join(self.split).join(&self.file);
+        write_png(&path("images"), w, h, PngData::Gray8(&contrast_map(&self.counts)))?;
+        write_png(&path("raw16"), w, h, PngData::Gray16(&self.counts))?;
+        if let Some(m) = &self.mask {
+            write_png(&path("masks"), w, h, PngData::Gray16(m))?;
+        }
+        Ok(())
+    }
 }
 
 /// What a dataset folder holds (and what a new run replaces).

@@ -159,14 +159,21 @@ fn wave_normal(world: vec3<f32>, footprint: f32) -> vec3<f32> {
     let p = world.xy + frame.sea.zw;
     let long = clamp(1.0 - footprint * 0.36 / 1.5, 0.0, 1.0);
     let short = clamp(1.0 - footprint * 2.97 / 1.5, 0.0, 1.0);
-    // Two crossing wave trains; each slope component sums a long and a short one.
-    let w1 = long * wave(0.31 * p.x + 0.17 * p.y + 1.3 * t);
-    let w2 = short * wave(2.3 * p.x - 1.9 * p.y + 3.7 * t);
-    let w3 = long * wave(0.23 * p.y - 0.29 * p.x + 1.1 * t);
-    let w4 = short * wave(2.7 * p.y + 2.1 * p.x + 4.1 * t);
-    let sx = a * (w1 + 0.45 * w2 + 0.3 * w3);
-    let sy = a * (w3 + 0.45 * w4 - 0.3 * w1);
-    return normalize(vec3<f32>(sx, sy, -1.0));
+    // Two crossing wave trains; each slope component sums a long and a short one. Faded-out
+    // trains are skipped (far sea): a rasteriser skips a branch no pixel of a block takes.
+    var sx = 0.0;
+    var sy = 0.0;
+    if (long > 0.0) {
+        let w1 = long * wave(0.31 * p.x + 0.17 * p.y + 1.3 * t);
+        let w3 = long * wave(0.23 * p.y - 0.29 * p.x + 1.1 * t);
+        sx = w1 + 0.3 * w3;
+        sy = w3 - 0.3 * w1;
+    }
+    if (short > 0.0) {
+        sx += 0.45 * short * wave(2.3 * p.x - 1.9 * p.y + 3.7 * t);
+        sy += 0.45 * short * wave(2.7 * p.y + 2.1 * p.x + 4.1 * t);
+    }
+    return normalize(vec3<f32>(a * sx, a * sy, -1.0));
 }
 
 // Low 16 bits: counts * 4; high 16 bits: instance id.

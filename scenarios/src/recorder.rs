@@ -212,8 +212,7 @@ fn write_mm_array(buf: &mut Vec<u8>, values: &[f32]) -> anyhow::Result<()> {
         }
         let x = f64::from(r) * 1000.0 + 0.5;
         let mm = x as i64 as u32; // floor for the non-negative values that pass the check below
-        // The exact computation the laser model rounds with, so its values always pass.
-        if (0.5..1e7).contains(&x) && (f64::from(mm) / 1000.0) as f32 == r {
+        if (0.5..4e6).contains(&x) && is_nearest_f32_to_mm(r, mm) {
             // Whole metres, a point, and up to 3 decimals (trailing zeros dropped), byte by
             // byte into the reserved buffer (a memcpy per value costs more than the digits).
             let whole = mm / 1000;
@@ -241,6 +240,23 @@ fn write_mm_array(buf: &mut Vec<u8>, values: &[f32]) -> anyhow::Result<()> {
     }
     buf.push(b']');
     Ok(())
+}
+
+/// True when `r` is the f32 nearest to `mm / 1000` (so "whole.mmm" reads back as `r`),
+/// without a division: `r * 1000 - mm` is exact in f64 (24 + 10 bits), and the decimal must
+/// lie within half an f32 step of `r` on its side. No decimal of whole millimetres is ever a
+/// tie between two f32s (one that is dyadic, a multiple of 1/8, is an f32 itself), and under
+/// 4 km f32 steps (< 0.25 mm) are far finer than a millimetre.
+fn is_nearest_f32_to_mm(r: f32, mm: u32) -> bool {
+    let e = f64::from(r) * 1000.0 - f64::from(mm);
+    if e == 0.0 {
+        return true;
+    }
+    if !(r > 0.0 && r.is_finite()) {
+        return false;
+    }
+    let step = if e > 0.0 { r - f32::from_bits(r.to_bits() - 1) } else { f32::from_bits(r.to_bits() + 1) - r };
+    e.abs() < 500.0 * f64::from(step)
 }
 
 fn push_u32(buf: &mut Vec<u8>, v: u32) {
@@ -400,6 +416,20 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The division-free check agrees with rounding `mm / 1000` to f32, for every millimetre
+    /// up to 4 km, and refuses both neighbouring f32s.
+    #[test]
+    fn the_millimetre_check_is_exact() {
+        for mm in 0..4_000_000u32 {
+            let r = (f64::from(mm) / 1000.0) as f32;
+            assert!(is_nearest_f32_to_mm(r, mm), "{mm} mm");
+            if r > 0.0 {
+                assert!(!is_nearest_f32_to_mm(f32::from_bits(r.to_bits() - 1), mm), "{mm} mm, f32 below");
+            }
+            assert!(!is_nearest_f32_to_mm(f32::from_bits(r.to_bits() + 1), mm), "{mm} mm, f32 above");
+        }
+    }
 
     /// The hand-written millimetre ranges are the text serde writes for the same f32s, and
     /// other values fall back to serde.

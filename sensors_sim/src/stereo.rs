@@ -195,17 +195,19 @@ impl Cell {
         self.z_hi = self.z_hi.max(l.1.z);
         self.landmarks.push(l);
     }
-    /// True when no point of the cell's box lies more than `min_ahead` m ahead of `c` along
-    /// `forward` (the whole cell is behind the camera).
-    fn behind(&self, key: (i64, i64), c: &Vector3<f64>, forward: &Vector3<f64>, min_ahead: f64) -> bool {
+    /// True when the cell's box lies wholly on the outer side of one of `planes` (unit
+    /// normal, offset: inside is `normal . (p - c) > offset`), so none of its landmarks can
+    /// be in view: for each plane, the box corner farthest along the normal decides.
+    fn outside(&self, key: (i64, i64), c: &Vector3<f64>, planes: &[(Vector3<f64>, f64)]) -> bool {
         let (x0, y0) = (key.0 as f64 * CELL_M, key.1 as f64 * CELL_M);
-        // The box corner farthest along `forward`.
-        let far = Vector3::new(
-            if forward.x > 0.0 { x0 + CELL_M } else { x0 },
-            if forward.y > 0.0 { y0 + CELL_M } else { y0 },
-            if forward.z > 0.0 { self.z_hi } else { self.z_lo },
-        );
-        (far - c).dot(forward) <= min_ahead
+        planes.iter().any(|(n, offset)| {
+            let far = Vector3::new(
+                if n.x > 0.0 { x0 + CELL_M } else { x0 },
+                if n.y > 0.0 { y0 + CELL_M } else { y0 },
+                if n.z > 0.0 { self.z_hi } else { self.z_lo },
+            );
+            (far - c).dot(n) <= *offset
+        })
     }
 }
 /// A landmark seen in both images: id, distance, left and right pixels, position, and
@@ -381,9 +383,24 @@ impl Stereo {
         let c = centres[0];
         let (i0, i1) = (((c.x - r) / CELL_M).floor() as i64, ((c.x + r) / CELL_M).floor() as i64);
         let (j0, j1) = (((c.y - r) / CELL_M).floor() as i64, ((c.y + r) / CELL_M).floor() as i64);
+        // Whole cells outside the left camera's view are skipped: behind it (the 0.2 m test
+        // below) or beyond one of the four planes through its image edges.
+        let ned_from_cam0 = cam_from_ned[0].inverse();
+        let k0 = &self.cams[0].k;
+        let corner = |u: f64, v: f64| Vector3::new((u - k0[(0, 2)]) / k0[(0, 0)], (v - k0[(1, 2)]) / k0[(1, 1)], 1.0);
+        let (tl, tr, br, bl) =
+            (corner(0.0, 0.0), corner(self.width, 0.0), corner(self.width, self.height), corner(0.0, self.height));
+        let mut planes = vec![(forward, 0.2)];
+        for (a, b) in [(tl, bl), (tr, br), (tl, tr), (bl, br)] {
+            let n = a.cross(&b);
+            let n = if n.z < 0.0 { -n } else { n }; // the optical axis is inside
+            if let Some(n) = (ned_from_cam0 * n).try_normalize(1e-12) {
+                planes.push((n, 0.0));
+            }
+        }
         let near = (i0..=i1)
             .flat_map(|i| (j0..=j1).map(move |j| (i, j)))
-            .filter_map(|key| self.landmarks.get(&key).filter(|cell| !cell.behind(key, &c, &forward, 0.2)))
+            .filter_map(|key| self.landmarks.get(&key).filter(|cell| !cell.outside(key, &c, &planes)))
             .flat_map(|cell| &cell.landmarks);
         for &(id, lm, normal) in near {
             let d0 = lm - centres[0];

@@ -133,6 +133,21 @@ struct ThermalTruthMsg<'a> {
     objects: &'a [ObjectTruth],
 }
 
+/// Writes a frame as a foxglove.CompressedImage (PNG, base64 in JSON).
+fn write_png_image(
+    r: &mut Recorder,
+    topic: &str,
+    frame_id: &str,
+    ns: u64,
+    width: u32,
+    height: u32,
+    pixels: PngData<'_>,
+) -> anyhow::Result<()> {
+    let png = encode_png(width, height, pixels)?;
+    let image = CompressedImage { timestamp: Stamp::from_ns(ns), frame_id, data: base64(&png), format: "png" };
+    r.write_json(topic, ns, &image)
+}
+
 /// Base64 without padding tricks (RFC 4648).
 fn base64(bytes: &[u8]) -> String {
     const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
@@ -233,13 +248,8 @@ impl Cameras {
                 th.next_record += th.record_period;
                 self.stats.recorded += 1;
                 let f = &shot.frame;
-                let png = encode_png(f.width, f.height, PngData::Gray16(&f.counts))?;
+                write_png_image(r, "/thermal/image", "thermal", ns, f.width, f.height, PngData::Gray16(&f.counts))?;
                 let stamp = Stamp::from_ns(ns);
-                r.write_json(
-                    "/thermal/image",
-                    ns,
-                    &CompressedImage { timestamp: stamp, frame_id: "thermal", data: base64(&png), format: "png" },
-                )?;
                 let mut ann = ImageAnnotations { points: Vec::new(), texts: Vec::new() };
                 for o in shot.truth.iter().filter(|o| o.visible) {
                     let Some([x, y, w, h]) = o.bbox_px else { continue };
@@ -299,13 +309,9 @@ impl Cameras {
             self.stats.mapping_images += 1;
             *data.sensor_samples.entry("mapping".into()).or_default() += 1;
             if let Some(r) = rec.as_mut() {
-                let png = encode_png(image.width, image.height, PngData::Rgb8(&image.data))?;
+                let (w, h) = (image.width, image.height);
+                write_png_image(r, "/mapping/image", "mapping", ns, w, h, PngData::Rgb8(&image.data))?;
                 let stamp = Stamp::from_ns(ns);
-                r.write_json(
-                    "/mapping/image",
-                    ns,
-                    &CompressedImage { timestamp: stamp, frame_id: "mapping", data: base64(&png), format: "png" },
-                )?;
                 // Geotag: the autopilot's estimate when it has one (what a real payload
                 // would stamp), else nothing is claimed.
                 if let Some(nav) = estimate {

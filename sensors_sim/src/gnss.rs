@@ -573,6 +573,20 @@ mod tests {
 
     const UTC: f64 = 1_781_000_000.0;
 
+    /// A receiver without noise or model errors, its antenna at the body origin.
+    fn noise_free() -> GnssParams {
+        GnssParams {
+            cn0_zenith_dbhz: 60.0,
+            dll_bandwidth_hz: 1e-12,
+            pll_bandwidth_hz: 1e-12,
+            iono_model_error_frac: 0.0,
+            tropo_model_error_frac: 0.0,
+            ephemeris_error_sigma_m: 0.0,
+            antenna_position_m: [0.0; 3],
+            ..Default::default()
+        }
+    }
+
     fn open_world() -> World {
         World::build(&WorldSpec { shapes: vec![Shape::Ground { half_size_m: 500.0, material: "grass".into() }] }, 9.8)
             .expect("world")
@@ -647,17 +661,7 @@ mod tests {
         }
         assert!(both_n as f64 > 1.6 * gps_n as f64, "{both_n} tracked with Galileo vs {gps_n} without");
         assert!(both_hdop < 0.85 * gps_hdop, "HDOP {both_hdop:.1} vs {gps_hdop:.1} (sums over a day)");
-        let exact = GnssParams {
-            cn0_zenith_dbhz: 60.0,
-            dll_bandwidth_hz: 1e-12,
-            pll_bandwidth_hz: 1e-12,
-            iono_model_error_frac: 0.0,
-            tropo_model_error_frac: 0.0,
-            ephemeris_error_sigma_m: 0.0,
-            antenna_position_m: [0.0; 3],
-            galileo: true,
-            ..Default::default()
-        };
+        let exact = GnssParams { galileo: true, ..noise_free() };
         let ep = Gnss::new(exact, 1).epoch(SimTime::ZERO, UTC, &truth, &w, &frame);
         let f = ep.fix.expect("fix");
         let p = frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
@@ -678,16 +682,7 @@ mod tests {
     fn noise_free_observations_give_an_exact_fix_and_open_sky_a_few_metres() {
         let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
         let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(10.0, -5.0, -30.0));
-        let exact = GnssParams {
-            cn0_zenith_dbhz: 60.0,
-            dll_bandwidth_hz: 1e-12,
-            pll_bandwidth_hz: 1e-12,
-            iono_model_error_frac: 0.0,
-            tropo_model_error_frac: 0.0,
-            ephemeris_error_sigma_m: 0.0,
-            antenna_position_m: [0.0; 3],
-            ..Default::default()
-        };
+        let exact = noise_free();
         let w = open_world();
         let mut rx = Gnss::new(exact, 1);
         let ep = rx.epoch(SimTime::ZERO, UTC, &truth, &w, &frame);

@@ -52,14 +52,11 @@ impl Fan {
     }
 }
 
-/// A mesh: vertices (NED, m) and triangles as vertex indices.
-pub(crate) type Mesh = (Vec<Vector3<f64>>, Vec<[u32; 3]>);
-
 /// The static triangles of a world, bucketed for planar queries.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct TriangleGrid {
     pub(crate) tris: Vec<[Vector3<f64>; 3]>,
-    /// Outward normal (unnormalised) of triangles on closed, consistently wound meshes: a ray
+    /// Outward unit normal of triangles on closed, consistently wound meshes: a ray
     /// from outside first meets such a solid on a face turned towards it, so faces turned away
     /// are skipped. `None` on open meshes (terrain), which are drawn from both sides.
     pub(crate) outward: Vec<Option<Vector3<f64>>>,
@@ -105,17 +102,15 @@ fn cross2(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 impl TriangleGrid {
-    /// Buckets the triangles of the meshes (vertices, triangles as vertex indices).
-    pub(crate) fn new(meshes: &[Mesh]) -> TriangleGrid {
+    /// Buckets the triangles of the world's surface meshes.
+    pub(crate) fn new(meshes: &[crate::SurfaceMesh]) -> TriangleGrid {
         let mut tris = Vec::new();
         let mut outward = Vec::new();
-        for (verts, idx) in meshes {
-            let sense = closed_mesh_sense(verts, idx);
-            for t in idx {
-                let v = t.map(|i| verts[i as usize]);
-                outward.push(sense.map(|s| (v[1] - v[0]).cross(&(v[2] - v[0])) * s));
-                tris.push(v);
-            }
+        for m in meshes {
+            outward.extend(m.outward_normals());
+            tris.extend(
+                m.triangles.iter().map(|t| t.map(|i| Vector3::from(m.positions_ned[i as usize]).cast::<f64>())),
+            );
         }
         let mut cells: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
         let mut large = Vec::new();
@@ -415,8 +410,8 @@ pub(crate) mod tests {
 
     #[test]
     fn nothing_in_range_and_the_beam_order() {
-        // One wall 5 m north: the centre beam (x = north) sees it at 5 m, the beam along +y
-        // (east, a quarter turn counter-clockwise about z = down... i.e. towards +y) misses.
+        // One wall 5 m north, a fan of three beams along -y, x and +y (west, north, east): only
+        // the middle one, along x, sees it, at 5 m.
         let spec = WorldSpec {
             shapes: vec![Shape::Box {
                 center_neu_m: [5.5, 0.0, 0.0],

@@ -325,12 +325,7 @@ impl World {
         }
         // Fill the broad phase so that scene queries work before the first step.
         w.physics.detect_collisions(&(), &());
-        let meshes: Vec<_> = w
-            .surface_meshes()
-            .into_iter()
-            .map(|m| (m.positions_ned.iter().map(|p| Vector3::from(*p).cast::<f64>()).collect(), m.triangles))
-            .collect();
-        w.triangles = crate::fan::TriangleGrid::new(&meshes);
+        w.triangles = crate::fan::TriangleGrid::new(&w.surface_meshes());
         Ok(w)
     }
 

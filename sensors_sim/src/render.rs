@@ -194,8 +194,9 @@ const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 pub struct Renderer {
     width: u32,
     height: u32,
-    /// One pipeline per surface kind (solid, water, sky), see `fs_thermal_*` in the shader.
-    thermal: [wgpu::RenderPipeline; 3],
+    /// One pipeline per surface kind (solid, closed actor solid, water, sky), see
+    /// `fs_thermal_*` in the shader.
+    thermal: [wgpu::RenderPipeline; 4],
     rgb: wgpu::RenderPipeline,
     bind_group: wgpu::BindGroup,
     frame_buf: wgpu::Buffer,
@@ -272,7 +273,9 @@ impl Renderer {
         };
         // Depth-tested and written; the scene lists opaque geometry first, then water, then
         // the sky at the far plane, so most hidden fragments fail the early depth test.
-        let pipeline = |label: &str, vs: &str, entry: &str, targets: &[Option<wgpu::ColorTargetState>]| {
+        // `cull`: the actors' closed meshes drop their far sides, which face the camera
+        // counter-clockwise (see `Renderer::render_thermal_with`).
+        let pipeline = |label: &str, vs: &str, entry: &str, cull: bool, targets: &[Option<wgpu::ColorTargetState>]| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(&pipeline_layout),
@@ -284,7 +287,7 @@ impl Renderer {
                 },
                 primitive: wgpu::PrimitiveState {
                     topology: wgpu::PrimitiveTopology::TriangleList,
-                    cull_mode: None,
+                    cull_mode: cull.then_some(wgpu::Face::Front),
                     ..Default::default()
                 },
                 depth_stencil: Some(wgpu::DepthStencilState {
@@ -311,14 +314,16 @@ impl Renderer {
             write_mask: wgpu::ColorWrites::ALL,
         });
         let thermal = [
-            pipeline("thermal solid", "vs_thermal", "fs_thermal_solid", std::slice::from_ref(&u32_target)),
-            pipeline("thermal water", "vs_thermal", "fs_thermal_water", std::slice::from_ref(&u32_target)),
-            pipeline("thermal sky", "vs_thermal", "fs_thermal_sky", &[u32_target]),
+            pipeline("thermal solid", "vs_thermal", "fs_thermal_solid", false, std::slice::from_ref(&u32_target)),
+            pipeline("thermal actors", "vs_thermal", "fs_thermal_solid", true, std::slice::from_ref(&u32_target)),
+            pipeline("thermal water", "vs_thermal", "fs_thermal_water", false, std::slice::from_ref(&u32_target)),
+            pipeline("thermal sky", "vs_thermal", "fs_thermal_sky", false, &[u32_target]),
         ];
         let rgb = pipeline(
             "rgb",
             "vs_rgb",
             "fs_rgb",
+            false,
             &[Some(wgpu::ColorTargetState {
                 format: wgpu::TextureFormat::Rgba8Unorm,
                 blend: None,
@@ -508,23 +513,28 @@ impl Renderer {
 
     /// Renders one thermal frame and hands the mapped readback (one little-endian u32 per
     /// pixel: counts * 4 in the low half, instance id in the high half; rows `pitch` bytes
-    /// apart) to `read`, so that the caller decodes it in a single pass. Indices from
-    /// `kind_starts[0]` are the water plane's and from `kind_starts[1]` the sky's (each kind
-    /// has its own fragment shader); those before are solid surfaces.
+    /// apart) to `read`, so that the caller decodes it in a single pass. Indices before
+    /// `kind_starts[0]` are open solid surfaces (the world's, drawn from both sides), from
+    /// `kind_starts[0]` closed actor meshes wound clockwise seen from outside, so that their
+    /// far sides face the camera counter-clockwise, wgpu's front faces, and are culled (a
+    /// closed convex part's near side covers every pixel its far side would, so the image is
+    /// the same; llvmpipe pays for every triangle it sets up, and this halves the actors'),
+    /// from `kind_starts[1]` the water plane's and from
+    /// `kind_starts[2]` the sky's (each kind has its own fragment shader).
     #[allow(clippy::too_many_arguments)]
     pub fn render_thermal_with<T>(
         &self,
         gpu: &Gpu,
         geometry: &Geometry,
         draws: &[std::ops::Range<u32>],
-        kind_starts: [u32; 2],
+        kind_starts: [u32; 3],
         frame: &FrameUniform,
         surfaces: &[SurfaceUniform],
         actors: &[[[f32; 4]; 4]],
         read: impl FnOnce(&[u8], usize) -> T,
     ) -> Result<T, RenderError> {
         self.upload(gpu, frame, surfaces, actors)?;
-        let bounds = [0, kind_starts[0], kind_starts[1], u32::MAX];
+        let bounds = [0, kind_starts[0], kind_starts[1], kind_starts[2], u32::MAX];
         let mut split = Vec::with_capacity(draws.len() + 2);
         for r in draws {
             for (pipeline, kind) in self.thermal.iter().zip(bounds.windows(2)) {

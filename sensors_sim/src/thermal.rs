@@ -594,8 +594,9 @@ pub struct Scene {
     /// Index ranges: the static world first, then one per actor (in actor order), then
     /// water and sky. Actor ranges outside the view are not drawn.
     ranges: Vec<(std::ops::Range<u32>, Option<usize>)>,
-    /// First index of the water plane and of the sky (each kind has its fragment shader).
-    kind_starts: [u32; 2],
+    /// First index of the actors (closed meshes, back faces culled), of the water plane and of
+    /// the sky (see [`Renderer::render_thermal_with`]).
+    kind_starts: [u32; 3],
     surfaces: Vec<SurfaceDef>,
     /// Actors, in instance order (victims first).
     pub actors: Vec<Actor>,
@@ -657,7 +658,8 @@ impl MeshBuilder {
         self.indices.extend(triangles.iter().flat_map(|t| t.map(|i| base + i)));
     }
 
-    /// A latitude-longitude ellipsoid (10 x 6 segments, shared vertices, true normals).
+    /// A latitude-longitude ellipsoid (10 x 6 segments, shared vertices, true normals), wound
+    /// clockwise seen from outside (the renderer culls its far side by that).
     fn ellipsoid(&mut self, part: &Part, surface: u32, actor: u32) {
         let (nu, nv) = (10usize, 6usize);
         let c = Vector3::from(part.centre);
@@ -729,6 +731,7 @@ impl Scene {
             }
         }
         ranges.push((0..mesh.mark(), None));
+        let actors_start = mesh.mark();
         let water_surface = world.water_level_z_m.map(|_| material_surface("water", &mut surfaces));
         let n_actors = victims.len() + distractors.len();
         if n_actors + 1 > MAX_ACTORS {
@@ -820,7 +823,7 @@ impl Scene {
             vertices,
             indices,
             ranges,
-            kind_starts: [water_start, sky_start],
+            kind_starts: [actors_start, water_start, sky_start],
             surfaces,
             actors,
             water_z_m: world.water_level_z_m,
@@ -975,7 +978,7 @@ pub struct ThermalParams {
     pub warmup_rise_k: f64,
     /// ...with this time constant, s.
     pub warmup_tau_s: f64,
-    /// Signal loss at the image corner (vignetting), 0..0.5.
+    /// Signal loss at the farthest image corner (vignetting), 0..0.5.
     pub vignetting: f64,
     /// Visible pixels an actor needs to count as visible.
     pub min_visible_px: u32,
@@ -1091,6 +1094,54 @@ struct Decoded {
 /// Per-instance (pixels, x0, y0, x1, y1).
 type BoxStats = Vec<(u32, u32, u32, u32, u32)>;
 
+/// What the CPU adds to the renderer's noise-free signal, per pixel (the renderer writes
+/// `offset + gain * L` in quarter counts; see `thermal.wgsl`):
+/// `counts = offset + (signal - offset) * (1 - v_col[x] - v_row[y]) + fpn_col[x] + fpn_row[y] +
+/// sigma * n(x, y, seed)`, rounded to 14 bits. Vignetting, `1 - strength * r^2` with r^2
+/// normalised to 1 at the farthest image corner, splits into a column and a row term. The temporal
+/// noise `n` is an Irwin-Hall sum of four 8-bit uniforms from one integer hash of pixel index
+/// and frame seed, scaled to unit variance (mean 510, variance 4 (256^2 - 1) / 12 = 147.80^2).
+/// Done here rather than in the fragment shader because llvmpipe pays ~0.5 ms a frame for the
+/// fragment position alone, while this loop vectorises into the pass that decodes the
+/// readback anyway.
+struct PixelModel<'a> {
+    fpn_columns: &'a [f32],
+    fpn_rows: &'a [f32],
+    vignetting_columns: &'a [f32],
+    vignetting_rows: &'a [f32],
+    offset: f32,
+    noise_counts: f32,
+    seed: u32,
+}
+
+/// Vignetting's column and row terms: `strength * ((x - cx) / fx)^2 / r2_corner` and the same
+/// in y, where `r2_corner` is the farthest image corner's, so that the farthest corner loses
+/// exactly `strength` of the signal.
+fn vignetting_terms(c: &CameraCalibration, strength: f64) -> (Vec<f32>, Vec<f32>) {
+    let (fx, fy, cx, cy) = (c.k[0][0], c.k[1][1], c.k[0][2], c.k[1][2]);
+    let far = |c: f64, n: u32| c.abs().max((n as f64 - 1.0 - c).abs());
+    let r2_corner = (far(cx, c.width_px) / fx).powi(2) + (far(cy, c.height_px) / fy).powi(2);
+    let terms = |n: u32, c: f64, f: f64| -> Vec<f32> {
+        (0..n).map(|i| (strength * ((i as f64 - c) / f).powi(2) / r2_corner) as f32).collect()
+    };
+    (terms(c.width_px, cx, fx), terms(c.height_px, cy, fy))
+}
+
+/// 2^23: adding it to a float in 0..2^23 rounds the float to the nearest integer.
+const ROUNDING: f32 = 8_388_608.0;
+
+/// The temporal-noise hash of one pixel: a unit-variance, zero-mean, near-Gaussian value.
+#[inline(always)]
+fn pixel_noise(index: u32, seed: u32) -> f32 {
+    let mut h = index ^ seed;
+    h = (h ^ (h >> 16)).wrapping_mul(0x7feb_352d);
+    h = (h ^ (h >> 15)).wrapping_mul(0x846c_a68b);
+    h ^= h >> 16;
+    let pairs = (h & 0x00ff_00ff) + ((h >> 8) & 0x00ff_00ff);
+    let sum4 = (pairs & 0xffff) + (pairs >> 16);
+    ((sum4 as i32 - 510) as f32) * 0.006_765_8
+}
+
 /// Decodes rows `y0..` of the readback into `counts` and `instances` (which hold exactly
 /// those rows) and returns the instance statistics of those rows.
 #[allow(clippy::too_many_arguments)]
@@ -1099,53 +1150,82 @@ fn decode_rows(
     pitch: usize,
     w: usize,
     y0: usize,
-    columns: &[f32],
-    rows: &[f32],
+    model: &PixelModel,
     n: usize,
     counts: &mut [u16],
     instances: &mut [u16],
 ) -> BoxStats {
-    let max = radiometry::MAX_COUNTS as f32 + 0.49;
+    let max = radiometry::MAX_COUNTS as f32;
     let mut stats = vec![(0u32, u32::MAX, u32::MAX, 0u32, 0u32); n + 1];
+    let offset = model.offset;
+    let sigma = model.noise_counts;
+    let mut words = vec![0u32; w];
     for (k, (out_c, out_i)) in counts.chunks_exact_mut(w).zip(instances.chunks_exact_mut(w)).enumerate() {
         let y = y0 + k;
         let line = &bytes[y * pitch..y * pitch + w * 4];
-        let row = rows[y];
-        for (x, (((px, &col), c), id_out)) in
-            line.chunks_exact(4).zip(columns).zip(out_c.iter_mut()).zip(out_i.iter_mut()).enumerate()
-        {
-            let q = u16::from_le_bytes([px[0], px[1]]);
-            let id = u16::from_le_bytes([px[2], px[3]]);
-            *c = (q as f32 * 0.25 + col + row + 0.5).clamp(0.0, max) as u16;
-            *id_out = id;
-            if id != 0
-                && let Some(s) = stats.get_mut(id as usize)
-            {
-                let (x, y) = (x as u32, y as u32);
-                s.0 += 1;
-                s.1 = s.1.min(x);
-                s.2 = s.2.min(y);
-                s.3 = s.3.max(x);
-                s.4 = s.4.max(y);
+        // The mapped rows are 256-byte aligned; copy when a backend hands over less.
+        let line: &[u32] = match bytemuck::try_cast_slice(line) {
+            Ok(aligned) => aligned,
+            Err(_) => {
+                for (word, px) in words.iter_mut().zip(line.chunks_exact(4)) {
+                    *word = u32::from_le_bytes([px[0], px[1], px[2], px[3]]);
+                }
+                &words
+            }
+        };
+        let row_add = model.fpn_rows[y] + offset;
+        let row_keep = 1.0 - model.vignetting_rows[y];
+        let first = (y * w) as u32;
+        let seed = model.seed;
+        // A branch-free loop over equal-length slices, which the compiler vectorises.
+        let (line, cols, vigs) = (&line[..w], &model.fpn_columns[..w], &model.vignetting_columns[..w]);
+        let (out_c, out_i) = (&mut out_c[..w], &mut out_i[..w]);
+        for x in 0..w {
+            let word = u32::from_le(line[x]);
+            let signal = (word & 0xffff) as i32 as f32 * 0.25 - offset;
+            let noise = pixel_noise(first + x as u32, seed);
+            let v = (signal * (row_keep - vigs[x]) + cols[x] + row_add + sigma * noise).max(0.0).min(max);
+            // Rounded to the nearest count by the float adder: 0..2^23 plus 2^23 has a unit
+            // step, so the low mantissa bits are the rounded value (vectorises, unlike a
+            // saturating float-to-int conversion).
+            out_c[x] = ((v + ROUNDING).to_bits() & 0xffff) as u16;
+            out_i[x] = (word >> 16) as u16;
+        }
+        // Instances cover a small part of a frame: skip runs of 32 background pixels.
+        for (b, block) in out_i.chunks(32).enumerate() {
+            if block.iter().fold(0u16, |a, &id| a | id) == 0 {
+                continue;
+            }
+            for (j, &id) in block.iter().enumerate() {
+                if id != 0
+                    && let Some(s) = stats.get_mut(id as usize)
+                {
+                    let (x, y) = ((b * 32 + j) as u32, y as u32);
+                    s.0 += 1;
+                    s.1 = s.1.min(x);
+                    s.2 = s.2.min(y);
+                    s.3 = s.3.max(x);
+                    s.4 = s.4.max(y);
+                }
             }
         }
     }
     stats
 }
 
-/// One pass over the readback: adds the fixed-pattern offsets to the renderer's quarter
-/// counts and rounds to 14 bits (truncating `x + 0.5` of a non-negative `x` rounds it and
-/// vectorises, unlike `round`), splits off the instance ids and gathers their boxes. The
-/// two halves of the image are decoded on two threads; the result does not depend on it.
-fn decode(bytes: &[u8], pitch: usize, w: usize, h: usize, columns: &[f32], rows: &[f32], n: usize) -> Decoded {
+/// One pass over the readback: applies vignetting, temporal noise and the fixed-pattern
+/// offsets to the renderer's quarter counts ([`PixelModel`]) and rounds to 14 bits,
+/// splits off the instance ids and gathers their boxes. The two halves of the image are
+/// decoded on two threads; the result does not depend on it.
+fn decode(bytes: &[u8], pitch: usize, w: usize, h: usize, model: &PixelModel, n: usize) -> Decoded {
     let mut counts = vec![0u16; w * h];
     let mut instances = vec![0u16; w * h];
     let half = h / 2;
     let (c_top, c_bottom) = counts.split_at_mut(half * w);
     let (i_top, i_bottom) = instances.split_at_mut(half * w);
     let (top, bottom) = std::thread::scope(|scope| {
-        let t = scope.spawn(|| decode_rows(bytes, pitch, w, 0, columns, rows, n, c_top, i_top));
-        let b = decode_rows(bytes, pitch, w, half, columns, rows, n, c_bottom, i_bottom);
+        let t = scope.spawn(|| decode_rows(bytes, pitch, w, 0, model, n, c_top, i_top));
+        let b = decode_rows(bytes, pitch, w, half, model, n, c_bottom, i_bottom);
         (t.join().unwrap_or_else(|_| vec![(0, u32::MAX, u32::MAX, 0, 0); n + 1]), b)
     });
     let boxes = top
@@ -1191,6 +1271,8 @@ pub struct ThermalCamera {
     params: ThermalParams,
     response: Response,
     t_linear: Option<Vec<u16>>,
+    /// Vignetting's column and row terms (see [`PixelModel`]).
+    vignetting: (Vec<f32>, Vec<f32>),
     renderer: Renderer,
     geometry: Option<Geometry>,
     /// The surface uniforms of the last environment (an environment rarely changes between
@@ -1224,6 +1306,7 @@ impl ThermalCamera {
         let row_residual = normals(calibration.height_px);
         let response = Response::default();
         let t_linear = (params.mode == CountsMode::TLinear).then(|| response.t_linear_table());
+        let vignetting = vignetting_terms(&calibration, params.vignetting);
         Ok(ThermalCamera {
             artefacts: Artefacts {
                 rng,
@@ -1242,6 +1325,7 @@ impl ThermalCamera {
             params,
             response,
             t_linear,
+            vignetting,
             renderer,
             geometry: None,
             surfaces: None,
@@ -1430,6 +1514,16 @@ impl ThermalCamera {
         let (w, h) = (self.calibration.width_px as usize, self.calibration.height_px as usize);
         let n = scene.actors.len();
         let (columns, rows) = &fpn;
+        let (vignetting_columns, vignetting_rows) = &self.vignetting;
+        let model = PixelModel {
+            fpn_columns: columns,
+            fpn_rows: rows,
+            vignetting_columns,
+            vignetting_rows,
+            offset: frame.response[0],
+            noise_counts: frame.response[2],
+            seed,
+        };
         let decoded = self.renderer.render_thermal_with(
             gpu,
             geometry,
@@ -1438,7 +1532,7 @@ impl ThermalCamera {
             &frame,
             surfaces,
             &scene.actor_transforms(),
-            |bytes, pitch| decode(bytes, pitch, w, h, columns, rows, n),
+            |bytes, pitch| decode(bytes, pitch, w, h, &model, n),
         )?;
         let shot = self.finish(decoded, scene, pose, time, index);
         self.artefacts.frames_since_ffc += 1;
@@ -1565,5 +1659,87 @@ impl MappingCamera {
             encoding: "rgb8".into(),
             data: rgba.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A uniform readback at `quarter` quarter-counts, `w` x `h`, rows 256-byte aligned.
+    fn readback(w: usize, h: usize, quarter: u16, id: u16) -> (Vec<u8>, usize) {
+        let pitch = (w * 4).div_ceil(256) * 256;
+        let mut bytes = vec![0u8; pitch * h];
+        for y in 0..h {
+            for x in 0..w {
+                let word = quarter as u32 | (id as u32) << 16;
+                bytes[y * pitch + x * 4..y * pitch + x * 4 + 4].copy_from_slice(&word.to_le_bytes());
+            }
+        }
+        (bytes, pitch)
+    }
+
+    #[test]
+    fn the_pixel_model_vignettes_the_corners_and_adds_unit_noise() {
+        let c = flir_tau2_calibration();
+        let (w, h) = (c.width_px as usize, c.height_px as usize);
+        let params = ThermalParams { vignetting: 0.1, ..ThermalParams::default() };
+        let (vc, vr) = vignetting_terms(&c, params.vignetting);
+        let zeros_w = vec![0.0f32; w];
+        let zeros_h = vec![0.0f32; h];
+        let offset = 1000.0;
+        // A signal 4000 counts above the offset, no noise: the farthest corner loses 10 % of it.
+        let (bytes, pitch) = readback(w, h, 5000 * 4, 3);
+        let clean = PixelModel {
+            fpn_columns: &zeros_w,
+            fpn_rows: &zeros_h,
+            vignetting_columns: &vc,
+            vignetting_rows: &vr,
+            offset,
+            noise_counts: 0.0,
+            seed: 9,
+        };
+        let d = decode(&bytes, pitch, w, h, &clean, 4);
+        let at = |x: usize, y: usize| d.counts[y * w + x] as f64;
+        let (cx, cy) = (c.k[0][2].round() as usize, c.k[1][2].round() as usize);
+        assert!((at(cx, cy) - 5000.0).abs() <= 1.0, "centre {}", at(cx, cy));
+        for (x, y) in [(0, 0), (w - 1, 0), (0, h - 1), (w - 1, h - 1)] {
+            let loss = (5000.0 - at(x, y)) / 4000.0;
+            let r2 = ((x as f64 - c.k[0][2]) / c.k[0][0]).powi(2) + ((y as f64 - c.k[1][2]) / c.k[1][1]).powi(2);
+            let farthest = (c.k[0][2] / c.k[0][0]).powi(2) + (c.k[1][2] / c.k[1][1]).powi(2);
+            assert!((loss - 0.1 * r2 / farthest).abs() < 0.0005, "corner ({x}, {y}) loses {loss:.4}");
+            if (x, y) == (0, 0) {
+                assert!((loss - 0.1).abs() < 0.0005, "the farthest corner loses {loss:.4}");
+            }
+        }
+        assert!(d.instances.iter().all(|&i| i == 3));
+        assert_eq!(d.boxes[2], ((w * h) as u32, Some([0, 0, w as u32, h as u32])));
+        // Noise: zero mean, the configured sigma, uncorrelated between neighbours and frames.
+        let flat = vec![0.0f32; w];
+        let flat_rows = vec![0.0f32; h];
+        let noisy = |seed: u32| {
+            let m = PixelModel {
+                vignetting_columns: &flat,
+                vignetting_rows: &flat_rows,
+                noise_counts: 20.0,
+                seed,
+                ..clean
+            };
+            decode(&bytes, pitch, w, h, &m, 4).counts.iter().map(|&v| v as f64 - 5000.0).collect::<Vec<f64>>()
+        };
+        let (a, b) = (noisy(1), noisy(2));
+        let n = a.len() as f64;
+        let mean = a.iter().sum::<f64>() / n;
+        let sd = (a.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        // Rounding to whole counts adds 1/12 count^2 of variance.
+        let expected = (20.0f64.powi(2) + 1.0 / 12.0).sqrt();
+        assert!(mean.abs() < 0.1, "mean {mean}");
+        assert!((sd / expected - 1.0).abs() < 0.01, "sd {sd} vs {expected}");
+        let corr = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>() / n / (sd * sd);
+        assert!(corr(&a[1..], &a[..a.len() - 1]).abs() < 0.01, "neighbours");
+        assert!(corr(&a[w..], &a[..a.len() - w]).abs() < 0.01, "rows");
+        assert!(corr(&a, &b).abs() < 0.01, "frames");
+        // The same seed gives the same noise.
+        assert_eq!(a, noisy(1));
     }
 }

@@ -378,3 +378,34 @@ fn the_mapping_camera_sees_textured_materials_in_their_colours() {
     let distinct: std::collections::BTreeSet<u8> = (20..200).map(|x| img.data[(240 * 640 + x) * 3 + 1]).collect();
     assert!(distinct.len() > 10, "grass texture");
 }
+
+#[test]
+fn a_floating_victim_shows_its_dry_half_from_every_side() {
+    // The renderer culls the far side of the actors' closed meshes: were it the near side,
+    // a floating victim would show only its wet underside, which the sea hides.
+    let gpu = gpu();
+    let sea = World::build(&WorldSpec { shapes: vec![Shape::Water { level_m: 0.0 }] }, 9.8).expect("world");
+    let floating = VictimSpec { pose: VictimPose::Floating, submersion: 0.5, ..victim([0.0, 0.0, 0.0]) };
+    let dry = VictimSpec { pose: VictimPose::Floating, ..victim([0.0, 0.0, 0.0]) };
+    let in_sea = Scene::build(&sea, &[floating], &[], &Materials::shipped()).expect("scene");
+    let nothing = World::build(&WorldSpec { shapes: vec![] }, 9.8).expect("world");
+    let in_air = Scene::build(&nothing, &[dry], &[], &Materials::shipped()).expect("scene");
+    let mut cam = ThermalCamera::new(&gpu, clean_params(), 2).expect("camera");
+    let env = Environment::default();
+    for (yaw, pitch) in [(0.0, 90.0), (0.0, 45.0), (120.0, 30.0), (250.0, 60.0)] {
+        let pose = CameraPose::looking(Vector3::zeros(), yaw, pitch);
+        // Back off 15 m along the view axis so the victim sits in the centre of the image.
+        let back = pose.ned_from_camera * Vector3::new(0.0, 0.0, -15.0);
+        let pose = CameraPose::looking(back, yaw, pitch);
+        cam.set_scene(&gpu, &in_sea);
+        let wet = cam.capture(&gpu, &in_sea, &pose, &env, SimTime::ZERO).expect("frame").truth[0].visible_px;
+        cam.set_scene(&gpu, &in_air);
+        let whole = cam.capture(&gpu, &in_air, &pose, &env, SimTime::ZERO).expect("frame").truth[0].visible_px;
+        // Half sunk, a body still shows most of its outline from above and less from the side.
+        assert!(whole > 300, "yaw {yaw} pitch {pitch}: {whole} px in air");
+        assert!(
+            wet as f64 > 0.3 * whole as f64 && wet <= whole,
+            "yaw {yaw} pitch {pitch}: {wet} px afloat vs {whole} px in air"
+        );
+    }
+}

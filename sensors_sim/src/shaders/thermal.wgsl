@@ -7,10 +7,9 @@
 // tau = exp(-k d). For solid surfaces the reflected surroundings are the air, so the CPU
 // hands over `eps W(T_obj) + (1 - eps) W(T_atm)` per surface; water's emissivity follows
 // Schlick's Fresnel approximation on a wave-perturbed normal and it reflects the sky radiance
-// at the mirrored ray's elevation. Counts: offset + gain * L * vignetting + temporal noise
-// (Irwin-Hall: four 8-bit uniforms from one hash of pixel and frame seed, scaled to unit
-// variance), written with two fractional bits (counts * 4, u16) so that the CPU can add the
-// column and row fixed-pattern offsets and round to 14 bits without a second rounding step.
+// at the mirrored ray's elevation. Counts: offset + gain * L, written with two fractional
+// bits (counts * 4, u16) so that the CPU can apply vignetting, temporal noise and the column
+// and row fixed-pattern offsets and round to 14 bits without a second rounding step.
 // The high half of the same u32 target carries the instance id of what each pixel sees
 // (0 = no instance).
 // The far-plane sky triangle passes the depth test (less-or-equal) only where nothing
@@ -24,7 +23,8 @@ struct Frame {
     // x: extinction 1/m, y: W(T_atm), z: W(sky zenith), w: W(sky at the horizon).
     atmosphere: vec4<f32>,
     // x: offset counts, y: gain counts per radiance, z: temporal noise sigma, counts,
-    // w: vignetting (fractional signal loss at the image corner).
+    // w: vignetting (fractional signal loss at the image corner); z and w are applied by the
+    // CPU, not here.
     response: vec4<f32>,
     // x: fx, y: fy, z: cx, w: cy (pixels).
     intrinsics: vec4<f32>,
@@ -223,23 +223,12 @@ fn fs_thermal_sky(in: ThermalVarying) -> ThermalOut {
     return to_counts(in, sky_radiance(-to_camera / max(d, 1e-3)));
 }
 
-// Radiance to counts: vignetting, the response, temporal noise; packed with the instance id.
+// Radiance to counts through the response, packed with the instance id. Vignetting and the
+// temporal noise are the CPU's (sartwin's `thermal::PixelModel`): on llvmpipe the fragment
+// position alone costs a shader ~0.5 ms a frame, and the CPU's pass over the readback
+// applies them in the same vectorised loop that adds the fixed pattern.
 fn to_counts(in: ThermalVarying, radiance: f32) -> ThermalOut {
-    let px = in.clip.xy - vec2<f32>(0.5, 0.5);
-    let r = (px - frame.intrinsics.zw) / frame.intrinsics.xy;
-    // Normalised so that the image corner has r2 ~ 1.
-    let r2 = dot(r, r) / 0.79;
-    let vignetting = 1.0 - frame.response.w * r2;
-    // A two-multiply integer hash of pixel and frame seed; its four bytes are four uniforms
-    // on 0..255, summed in two 16-bit lanes: mean 510, variance 4 (256^2 - 1) / 12 = 147.80^2.
-    var h = (u32(px.x) + u32(px.y) * frame.ids.y) ^ frame.ids.x;
-    h = (h ^ (h >> 16u)) * 0x7feb352du;
-    h = (h ^ (h >> 15u)) * 0x846ca68bu;
-    h = h ^ (h >> 16u);
-    let pairs = (h & 0x00ff00ffu) + ((h >> 8u) & 0x00ff00ffu);
-    let sum4 = f32((pairs & 0xffffu) + (pairs >> 16u));
-    let gauss = (sum4 - 510.0) * 0.0067658;
-    let counts = frame.response.x + frame.response.y * radiance * vignetting + frame.response.z * gauss;
+    let counts = frame.response.x + frame.response.y * radiance;
     var out: ThermalOut;
     out.packed = u32(clamp(counts * 4.0 + 0.5, 0.0, 65532.0)) | (u32(in.thermal.w) << 16u);
     return out;

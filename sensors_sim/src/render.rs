@@ -177,6 +177,8 @@ pub struct FrameUniform {
     pub intrinsics: [f32; 4],
     /// Wave slope sigma, sun elevation sine, unused, unused.
     pub sea: [f32; 4],
+    /// Water level (NED z, m; `f32::MAX` without water), unused, unused, unused.
+    pub water: [f32; 4],
     /// Frame seed, width, height, unused.
     pub ids: [u32; 4],
 }
@@ -194,9 +196,9 @@ const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 pub struct Renderer {
     width: u32,
     height: u32,
-    /// One pipeline per surface kind (solid, closed actor solid, water, sky), see
-    /// `fs_thermal_*` in the shader.
-    thermal: [wgpu::RenderPipeline; 4],
+    /// Thermal pipelines: dry solids, solids cut at the water level, closed actor meshes (cut
+    /// at the water level, far sides culled); see `fs_thermal_*` in the shader.
+    thermal: [wgpu::RenderPipeline; 3],
     rgb: wgpu::RenderPipeline,
     bind_group: wgpu::BindGroup,
     frame_buf: wgpu::Buffer,
@@ -315,9 +317,8 @@ impl Renderer {
         });
         let thermal = [
             pipeline("thermal solid", "vs_thermal", "fs_thermal_solid", false, std::slice::from_ref(&u32_target)),
-            pipeline("thermal actors", "vs_thermal", "fs_thermal_solid", true, std::slice::from_ref(&u32_target)),
-            pipeline("thermal water", "vs_thermal", "fs_thermal_water", false, std::slice::from_ref(&u32_target)),
-            pipeline("thermal sky", "vs_thermal", "fs_thermal_sky", false, &[u32_target]),
+            pipeline("thermal clipped", "vs_thermal", "fs_thermal_clipped", false, std::slice::from_ref(&u32_target)),
+            pipeline("thermal actors", "vs_thermal", "fs_thermal_clipped", true, &[u32_target]),
         ];
         let rgb = pipeline(
             "rgb",
@@ -423,6 +424,7 @@ impl Renderer {
         &'a self,
         encoder: &'a mut wgpu::CommandEncoder,
         colors: &[wgpu::TextureView],
+        clear: wgpu::Color,
         depth: &wgpu::TextureView,
         geometry: &Geometry,
         draws: &[(&wgpu::RenderPipeline, std::ops::Range<u32>)],
@@ -434,10 +436,7 @@ impl Renderer {
                     view,
                     depth_slice: None,
                     resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
+                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(clear), store: wgpu::StoreOp::Store },
                 })
             })
             .collect();
@@ -511,16 +510,18 @@ impl Renderer {
         Ok(out)
     }
 
-    /// Renders one thermal frame and hands the mapped readback (one little-endian u32 per
-    /// pixel: counts * 4 in the low half, instance id in the high half; rows `pitch` bytes
-    /// apart) to `read`, so that the caller decodes it in a single pass. Indices before
-    /// `kind_starts[0]` are open solid surfaces (the world's, drawn from both sides), from
-    /// `kind_starts[0]` closed actor meshes wound clockwise seen from outside, so that their
-    /// far sides face the camera counter-clockwise, wgpu's front faces, and are culled (a
-    /// closed convex part's near side covers every pixel its far side would, so the image is
-    /// the same; llvmpipe pays for every triangle it sets up, and this halves the actors'),
-    /// from `kind_starts[1]` the water plane's and from
-    /// `kind_starts[2]` the sky's (each kind has its own fragment shader).
+    /// Renders one thermal frame's solids and hands the mapped readback (one little-endian
+    /// u32 per pixel: counts * 4 in the low half, instance id in the high half, `u32::MAX`
+    /// where nothing was drawn; rows `pitch` bytes apart) to `read`, so that the caller
+    /// decodes it, and shades the sea and sky where nothing was drawn, in a single pass.
+    /// `kind_starts` split the indices: before `kind_starts[0]` dry solids (the world's
+    /// surfaces above the water, drawn from both sides), from `kind_starts[0]` the world's
+    /// surfaces that reach below the water level (cut there), from `kind_starts[1]` closed
+    /// actor meshes wound clockwise seen from outside, so that their far sides face the camera
+    /// counter-clockwise, wgpu's front faces, and are culled (a closed convex part's near
+    /// side covers every pixel its far side would, so the image is the same; llvmpipe pays
+    /// for every triangle it sets up, and this halves the actors'), and from `kind_starts[2]`
+    /// the water plane and sky triangle, which only the RGB camera draws.
     #[allow(clippy::too_many_arguments)]
     pub fn render_thermal_with<T>(
         &self,
@@ -534,7 +535,7 @@ impl Renderer {
         read: impl FnOnce(&[u8], usize) -> T,
     ) -> Result<T, RenderError> {
         self.upload(gpu, frame, surfaces, actors)?;
-        let bounds = [0, kind_starts[0], kind_starts[1], kind_starts[2], u32::MAX];
+        let bounds = [0, kind_starts[0], kind_starts[1], kind_starts[2]];
         let mut split = Vec::with_capacity(draws.len() + 2);
         for r in draws {
             for (pipeline, kind) in self.thermal.iter().zip(bounds.windows(2)) {
@@ -544,7 +545,9 @@ impl Renderer {
                 }
             }
         }
-        self.draw_and_read(gpu, geometry, &split, &self.counts_tex, read)
+        // Cleared to u32::MAX: "nothing drawn here".
+        let nothing = wgpu::Color { r: u32::MAX as f64, g: 0.0, b: 0.0, a: 0.0 };
+        self.draw_and_read(gpu, geometry, &split, &self.counts_tex, nothing, read)
     }
 
     /// Draws `geometry` with `pipeline` into `target` (4 bytes a pixel), copies it out and
@@ -555,12 +558,13 @@ impl Renderer {
         geometry: &Geometry,
         draws: &[(&wgpu::RenderPipeline, std::ops::Range<u32>)],
         target: &wgpu::Texture,
+        clear: wgpu::Color,
         read: impl FnOnce(&[u8], usize) -> T,
     ) -> Result<T, RenderError> {
         let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         let views = [target.create_view(&Default::default())];
         let depth = self.depth_tex.create_view(&Default::default());
-        self.pass(&mut encoder, &views, &depth, geometry, draws);
+        self.pass(&mut encoder, &views, clear, &depth, geometry, draws);
         self.copy(&mut encoder, target, 0, 4);
         gpu.queue.submit([encoder.finish()]);
         let pitch = bytes_per_row(self.width, 4) as usize;
@@ -580,7 +584,7 @@ impl Renderer {
         self.upload(gpu, frame, surfaces, actors)?;
         let (w, h) = (self.width as usize, self.height as usize);
         let draws: Vec<_> = draws.iter().map(|r| (&self.rgb, r.clone())).collect();
-        self.draw_and_read(gpu, geometry, &draws, &self.rgb_tex, |bytes, pitch| {
+        self.draw_and_read(gpu, geometry, &draws, &self.rgb_tex, wgpu::Color::BLACK, |bytes, pitch| {
             let mut out = Vec::with_capacity(w * h * 4);
             for y in 0..h {
                 out.extend_from_slice(&bytes[y * pitch..y * pitch + w * 4]);

@@ -591,12 +591,16 @@ pub struct Scene {
     pub vertices: Vec<Vertex>,
     /// Triangles as vertex indices.
     pub indices: Vec<u32>,
-    /// Index ranges: the static world first, then one per actor (in actor order), then
-    /// water and sky. Actor ranges outside the view are not drawn.
+    /// Index ranges: the static world first (dry surfaces, then those reaching below the
+    /// water level; those wholly under water are left out: water is opaque in the LWIR and
+    /// the cameras fly above it), then one per actor (in actor order), then water and sky.
+    /// Actor ranges outside the view are not drawn.
     ranges: Vec<(std::ops::Range<u32>, Option<usize>)>,
-    /// First index of the actors (closed meshes, back faces culled), of the water plane and of
-    /// the sky (see [`Renderer::render_thermal_with`]).
+    /// First index of the world's surfaces cut at the water level, of the actors and of the
+    /// water plane and sky (see [`Renderer::render_thermal_with`]).
     kind_starts: [u32; 3],
+    /// The water's surface (its uniforms give the thermal camera's sea).
+    water_surface: Option<usize>,
     surfaces: Vec<SurfaceDef>,
     /// Actors, in instance order (victims first).
     pub actors: Vec<Actor>,
@@ -611,6 +615,17 @@ pub struct SceneError(pub String);
 
 fn face_normal(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> Vector3<f64> {
     (b - a).cross(&(c - a)).try_normalize(1e-12).unwrap_or(Vector3::z())
+}
+
+/// Where a triangle of the world lies against the water level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Keep {
+    /// Wholly above the water (or no water).
+    Dry,
+    /// Partly below: drawn and cut at the water level.
+    Crossing,
+    /// Wholly below: never seen, left out.
+    Under,
 }
 
 /// Indexed mesh under construction.
@@ -640,8 +655,16 @@ impl MeshBuilder {
         }
     }
 
-    /// A mesh with shared vertices and area-weighted vertex normals (terrain).
-    fn smooth(&mut self, positions: &[Vector3<f64>], triangles: &[[u32; 3]], surface: u32) {
+    /// A mesh with shared vertices and area-weighted vertex normals (terrain); the triangles
+    /// that `crossing` picks go to `crossing_indices` instead.
+    fn smooth(
+        &mut self,
+        positions: &[Vector3<f64>],
+        triangles: &[[u32; 3]],
+        surface: u32,
+        mut keep: impl FnMut([&Vector3<f64>; 3]) -> Keep,
+        crossing_indices: &mut Vec<u32>,
+    ) {
         let mut normals = vec![Vector3::zeros(); positions.len()];
         for t in triangles {
             let [a, b, c] = t.map(|i| positions[i as usize]);
@@ -655,7 +678,13 @@ impl MeshBuilder {
             let n = n.try_normalize(1e-12).unwrap_or(-Vector3::z());
             self.vertex(p, &n, surface, 0);
         }
-        self.indices.extend(triangles.iter().flat_map(|t| t.map(|i| base + i)));
+        for t in triangles {
+            match keep(t.map(|i| &positions[i as usize])) {
+                Keep::Dry => self.indices.extend(t.map(|i| base + i)),
+                Keep::Crossing => crossing_indices.extend(t.map(|i| base + i)),
+                Keep::Under => {}
+            }
+        }
     }
 
     /// A latitude-longitude ellipsoid (10 x 6 segments, shared vertices, true normals), wound
@@ -717,19 +746,36 @@ impl Scene {
         };
         // Surface 0 is the sky.
         surfaces.push(SurfaceDef { material: materials.get("default"), source: Source::Sky, instance: 0 });
+        // NED z grows downwards: below the water is z > level.
+        let keep = |t: [&Vector3<f64>; 3]| match world.water_level_z_m {
+            Some(level) if t.iter().all(|p| p.z > level) => Keep::Under,
+            Some(level) if t.iter().any(|p| p.z > level) => Keep::Crossing,
+            _ => Keep::Dry,
+        };
+        let mut crossing = Vec::new();
         for part in world.surface_meshes() {
             let s = material_surface(&part.material, &mut surfaces);
             let positions: Vec<Vector3<f64>> =
                 part.positions_ned.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
             // Big meshes are terrain: smooth and shared; the rest are flat-faced solids.
             if part.triangles.len() > 1000 {
-                mesh.smooth(&positions, &part.triangles, s);
+                mesh.smooth(&positions, &part.triangles, s, keep, &mut crossing);
             } else {
                 for t in &part.triangles {
+                    let k = keep(t.map(|i| &positions[i as usize]));
+                    if k == Keep::Under {
+                        continue;
+                    }
                     mesh.triangle(t.map(|i| positions[i as usize]), s, 0);
+                    if k == Keep::Crossing {
+                        let n = mesh.indices.len();
+                        crossing.extend(mesh.indices.drain(n - 3..));
+                    }
                 }
             }
         }
+        let clipped_start = mesh.mark();
+        mesh.indices.extend(crossing);
         ranges.push((0..mesh.mark(), None));
         let actors_start = mesh.mark();
         let water_surface = world.water_level_z_m.map(|_| material_surface("water", &mut surfaces));
@@ -797,8 +843,9 @@ impl Scene {
             ranges.push((start..mesh.mark(), Some(actors.len())));
             actors.push(placed(instance, d.kind.class(), d.position_neu_m, d.yaw_deg, 0.0, &parts));
         }
-        // Water and sky last: drawn behind what is already in the depth buffer, most of their
-        // fragments fail the early depth test and are never shaded.
+        // Water and sky last (the RGB camera's; the thermal camera shades both on the CPU):
+        // drawn behind what is already in the depth buffer, most of their fragments fail the
+        // early depth test and are never shaded.
         let start = mesh.mark();
         let water_start = start;
         if let (Some(z), Some(s)) = (world.water_level_z_m, water_surface) {
@@ -808,7 +855,6 @@ impl Scene {
             mesh.triangle([q[0], q[2], q[3]], s, 0);
         }
         // The sky: one full-screen triangle (normalised device coordinates).
-        let sky_start = mesh.mark();
         mesh.triangle(
             [Vector3::new(-1.0, -1.0, 0.0), Vector3::new(3.0, -1.0, 0.0), Vector3::new(-1.0, 3.0, 0.0)],
             0,
@@ -823,7 +869,8 @@ impl Scene {
             vertices,
             indices,
             ranges,
-            kind_starts: [actors_start, water_start, sky_start],
+            kind_starts: [clipped_start, actors_start, water_start],
+            water_surface: water_surface.map(|s| s as usize),
             surfaces,
             actors,
             water_z_m: world.water_level_z_m,
@@ -1127,6 +1174,173 @@ fn vignetting_terms(c: &CameraCalibration, strength: f64) -> (Vec<f32>, Vec<f32>
     (terms(c.width_px, cx, fx), terms(c.height_px, cy, fy))
 }
 
+/// The sea and the sky of a thermal frame, shaded on the CPU wherever the rasteriser drew no
+/// solid (its target is cleared to `u32::MAX`). The sky is a dome whose radiance runs from
+/// the zenith's to near the air's at the horizon (the path through the air grows as
+/// 1 / sin(elevation)): the horizon's weighted by (1 - sin(elevation))^4, the zenith's by the
+/// rest. The sea is the water plane, unbounded: its emissivity follows Schlick's Fresnel
+/// approximation on a wave-perturbed normal (two crossing wave trains, long and short, each
+/// faded out where a pixel spans more than a fraction of its wavelength rather than aliased
+/// into a moire), it reflects the sky at the mirrored ray's elevation, and the path to it
+/// attenuates and adds the air's radiance. Rays are the pinhole's (the renderer's projection),
+/// each pixel's through its centre. A camera at or below the water level sees only sky here
+/// (cameras fly above the water; what lies under it is not drawn).
+///
+/// Why not on the rasteriser: llvmpipe spends ~0.75 ms on a full screen of fragments before
+/// shading any, and the sea's shading doubles that; this loop, vectorised and split over the
+/// two decode threads, takes a fraction of it. The arithmetic is f32 throughout and free of
+/// library calls (`exp` and the waves' sine are polynomial, rounding by the 2^23 trick) so
+/// that the compiler vectorises it.
+struct Background {
+    /// Ray (NED, not normalised) of pixel (x, y): `corner + x * step_x + y * step_y`.
+    corner: [f32; 3],
+    step_x: [f32; 3],
+    step_y: [f32; 3],
+    /// Camera position, NED m.
+    camera: [f32; 3],
+    /// Water below the camera: depth of its level under the camera (m, > 0), W(T_water),
+    /// normal-incidence reflectance, wave slope sigma.
+    water: Option<[f32; 4]>,
+    /// Extinction 1/m, W(T_atm), W(sky zenith), W(sky horizon).
+    atmosphere: [f32; 4],
+    /// Offset counts, gain counts per radiance.
+    response: [f32; 2],
+    /// Time, s; fx (pixels).
+    time_s: f32,
+    fx: f32,
+}
+
+/// 1.5 * 2^23: adding and subtracting it rounds an f32 below 2^22 in magnitude to the
+/// nearest integer; the sum's low mantissa bits are that integer.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+
+/// `exp(x)` for x <= 0 (clamped at -80), to 1e-5 relative: 2^(x log2 e) split into an integer
+/// power (built in the exponent bits) and a degree-5 polynomial for the fraction.
+#[inline(always)]
+fn exp_neg(x: f32) -> f32 {
+    let y = x.max(-80.0) * std::f32::consts::LOG2_E;
+    let shifted = y + ROUND_MAGIC;
+    let r = shifted - ROUND_MAGIC;
+    let f = y - r;
+    let i = shifted.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
+    let p = 1.0
+        + f * (std::f32::consts::LN_2
+            + f * (0.240_226_5 + f * (0.055_504_11 + f * (0.009_618_129 + f * 0.001_333_355))));
+    p * f32::from_bits(((i + 127) as u32) << 23)
+}
+
+/// A sine-like wave (parabolic segments, within 6 % of sin): `4 h (1 - |h|)` on the phase
+/// wrapped to -1..1 half-turns.
+#[inline(always)]
+fn wave(x: f32) -> f32 {
+    let u = x * 0.159_154_94;
+    let h = 2.0 * (u - ((u + ROUND_MAGIC) - ROUND_MAGIC));
+    4.0 * h * (1.0 - h.abs())
+}
+
+impl Background {
+    fn new(
+        c: &CameraCalibration,
+        pose: &CameraPose,
+        frame: &FrameUniform,
+        scene: &Scene,
+        surfaces: &[SurfaceUniform],
+    ) -> Background {
+        let r = pose.ned_from_camera.matrix();
+        let (fx, fy, cx, cy) = (c.k[0][0], c.k[1][1], c.k[0][2], c.k[1][2]);
+        let col = |i: usize| Vector3::new(r[(0, i)], r[(1, i)], r[(2, i)]);
+        let corner = col(2) - col(0) * (cx / fx) - col(1) * (cy / fy);
+        let step_x = col(0) / fx;
+        let step_y = col(1) / fy;
+        let f = |v: Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
+        let water = match (scene.water_z_m, scene.water_surface.and_then(|i| surfaces.get(i))) {
+            (Some(z), Some(u)) if z > pose.position_ned.z => {
+                Some([(z - pose.position_ned.z) as f32, u.thermal[0], 1.0 - u.thermal[1], frame.sea[0]])
+            }
+            _ => None,
+        };
+        Background {
+            corner: f(corner),
+            step_x: f(step_x),
+            step_y: f(step_y),
+            camera: f(pose.position_ned),
+            water,
+            atmosphere: frame.atmosphere,
+            response: [frame.response[0], frame.response[1]],
+            time_s: frame.camera[3],
+            fx: fx as f32,
+        }
+    }
+
+    /// Sky radiance along a unit direction's NED z.
+    #[inline(always)]
+    fn sky(&self, z: f32) -> f32 {
+        let below = 1.0 - (-z).clamp(0.0, 1.0);
+        let b2 = below * below;
+        let [_, _, zenith, horizon] = self.atmosphere;
+        zenith + (horizon - zenith) * (b2 * b2)
+    }
+
+    /// The background's counts (before vignetting, noise and fixed pattern) along row `y`.
+    #[inline(always)]
+    fn row(&self, y: usize, out: &mut [f32]) {
+        let yf = y as f32;
+        let base = [0, 1, 2].map(|i| self.corner[i] + yf * self.step_y[i]);
+        let [sx, sy, sz] = self.step_x;
+        let [k, w_atm, _, _] = self.atmosphere;
+        let [offset, gain] = self.response;
+        let (t, inv_fx) = (self.time_s, 1.0 / self.fx);
+        let [cn, ce, _] = self.camera;
+        // The ray's z is linear along the row: its ends tell whether the sea shows at all.
+        let z_ends = [base[2], base[2] + sz * (out.len() as f32 - 1.0)];
+        let sea = self.water.filter(|_| z_ends.iter().any(|&z| z > 0.0));
+        for (x, o) in out.iter_mut().enumerate() {
+            let xf = x as f32;
+            let (dx, dy, dz) = (base[0] + xf * sx, base[1] + xf * sy, base[2] + xf * sz);
+            let inv = 1.0 / (dx * dx + dy * dy + dz * dz).sqrt();
+            let (ux, uy, uz) = (dx * inv, dy * inv, dz * inv);
+            let mut radiance = self.sky(uz);
+            if let Some([depth, w_water, r0, slope]) = sea {
+                let inv_down = 1.0 / uz.max(1e-4);
+                let d = depth * inv_down;
+                let (pn, pe) = (cn + ux * d, ce + uy * d);
+                // Metres of sea one pixel spans here, d / (fx max(uz, 0.05)); trains shorter
+                // than a few pixels fade.
+                let footprint = d * inv_down.min(20.0) * inv_fx;
+                let long = (1.0 - footprint * (0.36 / 1.5)).clamp(0.0, 1.0);
+                let short = (1.0 - footprint * (2.97 / 1.5)).clamp(0.0, 1.0);
+                let w1 = long * wave(0.31 * pn + 0.17 * pe + 1.3 * t);
+                let w3 = long * wave(0.23 * pe - 0.29 * pn + 1.1 * t);
+                let gx = w1 + 0.3 * w3 + 0.45 * short * wave(2.3 * pn - 1.9 * pe + 3.7 * t);
+                let gy = w3 - 0.3 * w1 + 0.45 * short * wave(2.7 * pe + 2.1 * pn + 4.1 * t);
+                let (nx, ny) = (slope * gx, slope * gy);
+                let n_inv = 1.0 / (nx * nx + ny * ny + 1.0).sqrt();
+                let (nx, ny, nz) = (nx * n_inv, ny * n_inv, -n_inv);
+                // The view vector is -u: cos of incidence, Schlick's reflectance.
+                let u_n = ux * nx + uy * ny + uz * nz;
+                let m = 1.0 - u_n.abs().min(1.0);
+                let m2 = m * m;
+                let eps = 1.0 - (r0 + (1.0 - r0) * m2 * m2 * m);
+                // The mirrored ray, kept upward (a wave cannot reflect the sea itself here).
+                let mirrored_z = -(uz - 2.0 * u_n * nz).abs();
+                let leaving = eps * w_water + (1.0 - eps) * self.sky(mirrored_z);
+                let tau = exp_neg(-k * d);
+                let water = tau * leaving + (1.0 - tau) * w_atm;
+                if uz > 0.0 {
+                    radiance = water;
+                }
+            }
+            *o = offset + gain * radiance;
+        }
+    }
+}
+
+/// A band of the decode: its first row, and its rows of counts and instance ids.
+type BandOut<'a> = (usize, &'a mut [u16], &'a mut [u16]);
+
+/// Rows per band of the decode's sharing between two threads.
+const BAND_ROWS: usize = 8;
+
 /// 2^23: adding it to a float in 0..2^23 rounds the float to the nearest integer.
 const ROUNDING: f32 = 8_388_608.0;
 
@@ -1145,12 +1359,14 @@ fn pixel_noise(index: u32, seed: u32) -> f32 {
 /// Decodes rows `y0..` of the readback into `counts` and `instances` (which hold exactly
 /// those rows) and returns the instance statistics of those rows.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn decode_rows(
     bytes: &[u8],
     pitch: usize,
     w: usize,
     y0: usize,
     model: &PixelModel,
+    background: &Background,
     n: usize,
     counts: &mut [u16],
     instances: &mut [u16],
@@ -1160,6 +1376,7 @@ fn decode_rows(
     let offset = model.offset;
     let sigma = model.noise_counts;
     let mut words = vec![0u32; w];
+    let mut sea_sky = vec![0.0f32; w];
     for (k, (out_c, out_i)) in counts.chunks_exact_mut(w).zip(instances.chunks_exact_mut(w)).enumerate() {
         let y = y0 + k;
         let line = &bytes[y * pitch..y * pitch + w * 4];
@@ -1173,23 +1390,32 @@ fn decode_rows(
                 &words
             }
         };
+        if line.iter().fold(false, |any, &word| any | (word == u32::MAX)) {
+            background.row(y, &mut sea_sky);
+        }
         let row_add = model.fpn_rows[y] + offset;
         let row_keep = 1.0 - model.vignetting_rows[y];
         let first = (y * w) as u32;
         let seed = model.seed;
         // A branch-free loop over equal-length slices, which the compiler vectorises.
-        let (line, cols, vigs) = (&line[..w], &model.fpn_columns[..w], &model.vignetting_columns[..w]);
+        let (line, cols, vigs, bg) =
+            (&line[..w], &model.fpn_columns[..w], &model.vignetting_columns[..w], &sea_sky[..w]);
         let (out_c, out_i) = (&mut out_c[..w], &mut out_i[..w]);
         for x in 0..w {
             let word = u32::from_le(line[x]);
-            let signal = (word & 0xffff) as i32 as f32 * 0.25 - offset;
+            // Selected by bit masks, which vectorise where a branch did not.
+            let nothing_drawn = 0u32.wrapping_sub((word == u32::MAX) as u32);
+            let drawn = (word & 0xffff) as i32 as f32 * 0.25;
+            let signal =
+                f32::from_bits((bg[x].to_bits() & nothing_drawn) | (drawn.to_bits() & !nothing_drawn)) - offset;
             let noise = pixel_noise(first + x as u32, seed);
             let v = (signal * (row_keep - vigs[x]) + cols[x] + row_add + sigma * noise).max(0.0).min(max);
             // Rounded to the nearest count by the float adder: 0..2^23 plus 2^23 has a unit
             // step, so the low mantissa bits are the rounded value (vectorises, unlike a
             // saturating float-to-int conversion).
             out_c[x] = ((v + ROUNDING).to_bits() & 0xffff) as u16;
-            out_i[x] = (word >> 16) as u16;
+            // 0xffff (nothing drawn) becomes 0.
+            out_i[x] = ((word >> 16) as u16).wrapping_add(1).saturating_sub(1);
         }
         // Instances cover a small part of a frame: skip runs of 32 background pixels.
         for (b, block) in out_i.chunks(32).enumerate() {
@@ -1213,24 +1439,61 @@ fn decode_rows(
     stats
 }
 
+/// Bands `(first row, counts, instances)` of the readback, decoded, and their instances'
+/// statistics (inlined into [`decode`]'s dispatch to the CPU's widest vectors).
+#[inline(always)]
+fn decode_bands(
+    bytes: &[u8],
+    pitch: usize,
+    w: usize,
+    model: &PixelModel,
+    background: &Background,
+    n: usize,
+    bands: Vec<BandOut>,
+) -> BoxStats {
+    let mut stats = vec![(0u32, u32::MAX, u32::MAX, 0u32, 0u32); n + 1];
+    for (y0, c, i) in bands {
+        let part = decode_rows(bytes, pitch, w, y0, model, background, n, c, i);
+        for (s, p) in stats.iter_mut().zip(&part) {
+            *s = (s.0 + p.0, s.1.min(p.1), s.2.min(p.2), s.3.max(p.3), s.4.max(p.4));
+        }
+    }
+    stats
+}
+
 /// One pass over the readback: applies vignetting, temporal noise and the fixed-pattern
 /// offsets to the renderer's quarter counts ([`PixelModel`]) and rounds to 14 bits,
-/// splits off the instance ids and gathers their boxes. The two halves of the image are
-/// decoded on two threads; the result does not depend on it.
-fn decode(bytes: &[u8], pitch: usize, w: usize, h: usize, model: &PixelModel, n: usize) -> Decoded {
+/// splits off the instance ids and gathers their boxes, and fills in the sea and sky
+/// ([`Background`]) where nothing was drawn. Bands of rows are decoded on two threads; the
+/// result does not depend on it.
+fn decode(
+    bytes: &[u8],
+    pitch: usize,
+    w: usize,
+    h: usize,
+    model: &PixelModel,
+    background: &Background,
+    n: usize,
+) -> Decoded {
     let mut counts = vec![0u16; w * h];
     let mut instances = vec![0u16; w * h];
-    let half = h / 2;
-    let (c_top, c_bottom) = counts.split_at_mut(half * w);
-    let (i_top, i_bottom) = instances.split_at_mut(half * w);
-    let (top, bottom) = std::thread::scope(|scope| {
-        let t = scope.spawn(|| decode_rows(bytes, pitch, w, 0, model, n, c_top, i_top));
-        let b = decode_rows(bytes, pitch, w, half, model, n, c_bottom, i_bottom);
-        (t.join().unwrap_or_else(|_| vec![(0, u32::MAX, u32::MAX, 0, 0); n + 1]), b)
-    });
-    let boxes = top
+    // Bands of rows alternate between two of rayon's workers (the sky above the horizon
+    // costs less than the sea below it, so halves would not balance; this thread waits,
+    // leaving both cores to them). Each band is compiled for the CPU's widest vectors (AVX2
+    // and FMA where it has them, SSE2 otherwise), picked at run time; the arithmetic is IEEE
+    // per lane (no fused multiply-adds), so the frame is the same on every CPU.
+    let arch = pulp::Arch::new();
+    let (even, odd): (Vec<_>, Vec<_>) = counts
+        .chunks_mut(BAND_ROWS * w)
+        .zip(instances.chunks_mut(BAND_ROWS * w))
+        .enumerate()
+        .map(|(band, (c, i))| (band * BAND_ROWS, c, i))
+        .partition(|(y0, _, _)| (y0 / BAND_ROWS).is_multiple_of(2));
+    let work = |bands: Vec<BandOut>| arch.dispatch(|| decode_bands(bytes, pitch, w, model, background, n, bands));
+    let (mine, theirs) = rayon::join(|| work(even), || work(odd));
+    let boxes = mine
         .iter()
-        .zip(&bottom)
+        .zip(&theirs)
         .skip(1)
         .map(|(a, b)| {
             let px = a.0 + b.0;
@@ -1418,7 +1681,14 @@ impl ThermalCamera {
     }
 
     /// The frame uniforms for a pose and environment (no artefact state change).
-    pub fn frame_uniform(&self, pose: &CameraPose, env: &Environment, time: SimTime, seed: u32) -> FrameUniform {
+    pub fn frame_uniform(
+        &self,
+        pose: &CameraPose,
+        env: &Environment,
+        time: SimTime,
+        seed: u32,
+        water_z_m: Option<f64>,
+    ) -> FrameUniform {
         let c = &self.calibration;
         let clip = c.clip_from_camera(NEAR_M, FAR_M) * pose.camera_from_ned();
         let netd_k = self.params.netd_mk / 1000.0;
@@ -1447,6 +1717,7 @@ impl ThermalCamera {
             ],
             intrinsics: [c.k[0][0] as f32, c.k[1][1] as f32, c.k[0][2] as f32, c.k[1][2] as f32],
             sea: [(0.02 * env.sea_state) as f32, sun as f32, 0.0, 0.0],
+            water: [water_z_m.map_or(f32::MAX, |z| z as f32), 0.0, 0.0, 0.0],
             ids: [seed, c.width_px, c.height_px, 0],
         }
     }
@@ -1501,7 +1772,7 @@ impl ThermalCamera {
             return Ok(shot);
         }
         let seed = (self.seed as u32) ^ (index as u32).wrapping_mul(0x9e37_79b9);
-        let frame = self.frame_uniform(pose, env, time, seed);
+        let frame = self.frame_uniform(pose, env, time, seed, scene.water_z_m);
         let fpn = self.fpn(camera_k, time);
         if self.surfaces.as_ref().is_none_or(|(e, _)| e != env) {
             self.surfaces = Some((env.clone(), scene.surface_uniforms(env)));
@@ -1524,6 +1795,7 @@ impl ThermalCamera {
             noise_counts: frame.response[2],
             seed,
         };
+        let background = Background::new(&self.calibration, pose, &frame, scene, surfaces);
         let decoded = self.renderer.render_thermal_with(
             gpu,
             geometry,
@@ -1532,7 +1804,7 @@ impl ThermalCamera {
             &frame,
             surfaces,
             &scene.actor_transforms(),
-            |bytes, pitch| decode(bytes, pitch, w, h, &model, n),
+            |bytes, pitch| decode(bytes, pitch, w, h, &model, &background, n),
         )?;
         let shot = self.finish(decoded, scene, pose, time, index);
         self.artefacts.frames_since_ffc += 1;
@@ -1666,6 +1938,74 @@ impl MappingCamera {
 mod tests {
     use super::*;
 
+    /// A background of a uniform sky (zenith and horizon alike) at 4000 counts.
+    fn sky_only() -> Background {
+        Background {
+            corner: [0.0, 0.0, -1.0],
+            step_x: [0.001, 0.0, 0.0],
+            step_y: [0.0, 0.001, 0.0],
+            camera: [0.0; 3],
+            water: None,
+            atmosphere: [0.0, 1.0, 2.0, 2.0],
+            response: [0.0, 2000.0],
+            time_s: 0.0,
+            fx: 500.0,
+        }
+    }
+
+    #[test]
+    fn the_vectorisable_exp_and_wave_track_the_library_functions() {
+        for i in 0..=80_000 {
+            let x = -(i as f32) * 0.001;
+            let (got, want) = (exp_neg(x) as f64, (x as f64).exp());
+            // f32 rounding of x log2(e) grows with |x|: 2e-6 near 0, 8e-6 at -80.
+            assert!((got / want - 1.0).abs() < 1e-5, "exp({x}) = {got} vs {want}");
+        }
+        assert_eq!(exp_neg(-1000.0), exp_neg(-80.0));
+        for i in -20_000..20_000 {
+            let x = i as f32 * 0.01;
+            let (got, want) = (wave(x), x.sin());
+            assert!((got - want).abs() < 0.06, "wave({x}) = {got} vs sin {want}");
+            // The same parabola as a fract-based one (what the shader used before).
+            let f = (x * 0.159_154_94).rem_euclid(1.0) * 2.0 - 1.0;
+            assert!((got - (-4.0 * f * (1.0 - f.abs()))).abs() < 1e-3, "wave({x})");
+        }
+    }
+
+    #[test]
+    fn pixels_with_nothing_drawn_show_the_background() {
+        let (w, h) = (64usize, 16usize);
+        let (mut bytes, pitch) = readback(w, h, 3000 * 4, 5);
+        // The left half of every row: nothing drawn.
+        for y in 0..h {
+            for x in 0..w / 2 {
+                bytes[y * pitch + x * 4..y * pitch + x * 4 + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+            }
+        }
+        let zeros = (vec![0.0f32; w], vec![0.0f32; h]);
+        let model = PixelModel {
+            fpn_columns: &zeros.0,
+            fpn_rows: &zeros.1,
+            vignetting_columns: &zeros.0,
+            vignetting_rows: &zeros.1,
+            offset: 0.0,
+            noise_counts: 0.0,
+            seed: 1,
+        };
+        let d = decode(&bytes, pitch, w, h, &model, &sky_only(), 6);
+        for y in 0..h {
+            for x in 0..w {
+                let (c, id) = (d.counts[y * w + x], d.instances[y * w + x]);
+                if x < w / 2 {
+                    assert_eq!((c, id), (4000, 0), "({x}, {y})");
+                } else {
+                    assert_eq!((c, id), (3000, 5), "({x}, {y})");
+                }
+            }
+        }
+        assert_eq!(d.boxes[4], ((w * h / 2) as u32, Some([w as u32 / 2, 0, w as u32 / 2, h as u32])));
+    }
+
     /// A uniform readback at `quarter` quarter-counts, `w` x `h`, rows 256-byte aligned.
     fn readback(w: usize, h: usize, quarter: u16, id: u16) -> (Vec<u8>, usize) {
         let pitch = (w * 4).div_ceil(256) * 256;
@@ -1699,7 +2039,7 @@ mod tests {
             noise_counts: 0.0,
             seed: 9,
         };
-        let d = decode(&bytes, pitch, w, h, &clean, 4);
+        let d = decode(&bytes, pitch, w, h, &clean, &sky_only(), 4);
         let at = |x: usize, y: usize| d.counts[y * w + x] as f64;
         let (cx, cy) = (c.k[0][2].round() as usize, c.k[1][2].round() as usize);
         assert!((at(cx, cy) - 5000.0).abs() <= 1.0, "centre {}", at(cx, cy));
@@ -1725,7 +2065,11 @@ mod tests {
                 seed,
                 ..clean
             };
-            decode(&bytes, pitch, w, h, &m, 4).counts.iter().map(|&v| v as f64 - 5000.0).collect::<Vec<f64>>()
+            decode(&bytes, pitch, w, h, &m, &sky_only(), 4)
+                .counts
+                .iter()
+                .map(|&v| v as f64 - 5000.0)
+                .collect::<Vec<f64>>()
         };
         let (a, b) = (noisy(1), noisy(2));
         let n = a.len() as f64;

@@ -19,7 +19,7 @@ fn every_wgsl_shader_validates_with_naga() {
         .validate(&module)
         .expect("thermal.wgsl validates");
     let entries: Vec<&str> = module.entry_points.iter().map(|e| e.name.as_str()).collect();
-    assert_eq!(entries, ["vs_thermal", "vs_rgb", "fs_thermal_solid", "fs_thermal_water", "fs_thermal_sky", "fs_rgb"]);
+    assert_eq!(entries, ["vs_thermal", "vs_rgb", "fs_thermal_solid", "fs_thermal_clipped", "fs_rgb"]);
 }
 
 fn gpu() -> Gpu {

@@ -2,18 +2,23 @@
 // relative to `frame.origin` (the camera's position, so that f32 keeps centimetres far from
 // the scenario origin).
 //
-// Thermal: per pixel the at-sensor radiance
+// Thermal: the rasteriser draws the solids (the world's surfaces and the actors) and their
+// instance ids; the sea and the sky are analytic (a plane and a dome) and the CPU shades them
+// wherever nothing solid was drawn (sartwin's `thermal::Background`): on llvmpipe a full
+// screen of fragments costs ~0.75 ms a frame before any shading, the CPU's pass over the
+// readback ~0.2 ms. Per solid pixel the at-sensor radiance
 //   L = tau * eps * W(T_obj) + tau * (1 - eps) * W(T_refl) + (1 - tau) * W(T_atm),
-// tau = exp(-k d). For solid surfaces the reflected surroundings are the air, so the CPU
-// hands over `eps W(T_obj) + (1 - eps) W(T_atm)` per surface; water's emissivity follows
-// Schlick's Fresnel approximation on a wave-perturbed normal and it reflects the sky radiance
-// at the mirrored ray's elevation. Counts: offset + gain * L, written with two fractional
-// bits (counts * 4, u16) so that the CPU can apply vignetting, temporal noise and the column
-// and row fixed-pattern offsets and round to 14 bits without a second rounding step.
-// The high half of the same u32 target carries the instance id of what each pixel sees
-// (0 = no instance).
-// The far-plane sky triangle passes the depth test (less-or-equal) only where nothing
-// nearer was drawn.
+// tau = exp(-k d); the reflected surroundings are the air, so the CPU hands over
+// `eps W(T_obj) + (1 - eps) W(T_atm)` per surface. Solids below the water level are cut
+// away (water is opaque in the LWIR: the sea shows there). Counts: offset + gain * L, written
+// with two fractional bits (counts * 4, u16) so that the CPU can apply vignetting, temporal
+// noise and the column and row fixed-pattern offsets and round to 14 bits without a second
+// rounding step. The high half of the same u32 target carries the instance id of what each
+// pixel sees (0 = no instance); the target is cleared to 0xffffffff, "nothing drawn".
+//
+// RGB (mapping camera): everything is rasterised, the water plane and a full-screen sky
+// triangle at the far plane included (less-or-equal depth: drawn only where nothing nearer
+// was).
 
 struct Frame {
     clip_from_world: mat4x4<f32>,
@@ -30,6 +35,8 @@ struct Frame {
     intrinsics: vec4<f32>,
     // x: wave slope sigma (sea state), y: sun elevation sin, z: water origin north, w: east.
     sea: vec4<f32>,
+    // x: water level (NED z, m; solids below it are cut away; a huge value without water).
+    water: vec4<f32>,
     // x: frame seed, y: width, z: height, w: unused.
     ids: vec4<u32>,
 };
@@ -135,92 +142,32 @@ fn unit(h: u32) -> f32 {
     return (f32(h >> 8u) + 0.5) / 16777216.0;
 }
 
-// Sky radiance seen along a direction (NED, unit): colder at the zenith, close to the air's
-// at the horizon (the path through the air grows as 1 / sin(elevation)): the horizon's
-// radiance weighted by (1 - sin(elevation))^4, the zenith's by the rest.
-fn sky_radiance(dir: vec3<f32>) -> f32 {
-    let below = 1.0 - clamp(-dir.z, 0.0, 1.0);
-    let b2 = below * below;
-    return mix(frame.atmosphere.z, frame.atmosphere.w, b2 * b2);
-}
-
-// A sine-like wave (parabolic segments, within 6 % of sin): a fraction of the cost of `sin`
-// on a software rasterizer.
-fn wave(x: f32) -> f32 {
-    let f = fract(x * 0.15915494) * 2.0 - 1.0;
-    return -4.0 * f * (1.0 - abs(f));
-}
-
-// `footprint`: metres of sea one pixel spans here. A wave train shorter than a few pixels
-// is faded out rather than aliased into a moire.
-fn wave_normal(world: vec3<f32>, footprint: f32) -> vec3<f32> {
-    let a = frame.sea.x;
-    let t = frame.camera.w;
-    let p = world.xy + frame.sea.zw;
-    let long = clamp(1.0 - footprint * 0.36 / 1.5, 0.0, 1.0);
-    let short = clamp(1.0 - footprint * 2.97 / 1.5, 0.0, 1.0);
-    // Two crossing wave trains; each slope component sums a long and a short one. Faded-out
-    // trains are skipped (far sea): a rasteriser skips a branch no pixel of a block takes.
-    var sx = 0.0;
-    var sy = 0.0;
-    if (long > 0.0) {
-        let w1 = long * wave(0.31 * p.x + 0.17 * p.y + 1.3 * t);
-        let w3 = long * wave(0.23 * p.y - 0.29 * p.x + 1.1 * t);
-        sx = w1 + 0.3 * w3;
-        sy = w3 - 0.3 * w1;
-    }
-    if (short > 0.0) {
-        sx += 0.45 * short * wave(2.3 * p.x - 1.9 * p.y + 3.7 * t);
-        sy += 0.45 * short * wave(2.7 * p.y + 2.1 * p.x + 4.1 * t);
-    }
-    return normalize(vec3<f32>(a * sx, a * sy, -1.0));
-}
-
 // Low 16 bits: counts * 4; high 16 bits: instance id.
 struct ThermalOut {
     @location(0) packed: u32,
 };
 
-// Three fragment entry points, one per surface kind, each drawn over its own index range
-// (solids, then the water plane, then the sky): a software rasteriser runs both sides of a
-// branch for every pixel, so one shader with a branch per kind would pay for the water's
-// waves on every pixel of the ship.
-
 // Solid surfaces: the leaving radiance through the path.
-@fragment
-fn fs_thermal_solid(in: ThermalVarying) -> ThermalOut {
+fn solid(in: ThermalVarying) -> ThermalOut {
     let d = length(frame.camera.xyz - in.world);
     let tau = exp(-frame.atmosphere.x * d);
     return to_counts(in, tau * in.thermal.x + (1.0 - tau) * frame.atmosphere.y);
 }
 
-// The water plane: Fresnel (Schlick) emissivity on a wave-perturbed normal, reflecting the
-// sky at the mirrored elevation, through the path.
 @fragment
-fn fs_thermal_water(in: ThermalVarying) -> ThermalOut {
-    let to_camera = frame.camera.xyz - in.world;
-    let d = length(to_camera);
-    let view = to_camera / max(d, 1e-3);
-    let footprint = d / (frame.intrinsics.x * max(abs(view.z), 0.05));
-    let n = wave_normal(in.world, footprint);
-    let c = clamp(abs(dot(n, view)), 0.0, 1.0);
-    let r0 = 1.0 - in.thermal.y;
-    let m = 1.0 - c;
-    let m2 = m * m;
-    let eps = 1.0 - (r0 + (1.0 - r0) * m2 * m2 * m);
-    var mirrored = reflect(-view, n);
-    mirrored.z = -abs(mirrored.z);
-    let leaving = eps * in.thermal.x + (1.0 - eps) * sky_radiance(mirrored);
-    let tau = exp(-frame.atmosphere.x * d);
-    return to_counts(in, tau * leaving + (1.0 - tau) * frame.atmosphere.y);
+fn fs_thermal_solid(in: ThermalVarying) -> ThermalOut {
+    return solid(in);
 }
 
-// The sky (full-screen triangle at the far plane).
+// Solids that reach below the water level (actors, partly submerged surfaces): the part
+// under water is cut away. A separate entry point because a `discard` makes llvmpipe test
+// depth after shading, which the world's dry surfaces need not pay for.
 @fragment
-fn fs_thermal_sky(in: ThermalVarying) -> ThermalOut {
-    let to_camera = frame.camera.xyz - in.world;
-    let d = length(to_camera);
-    return to_counts(in, sky_radiance(-to_camera / max(d, 1e-3)));
+fn fs_thermal_clipped(in: ThermalVarying) -> ThermalOut {
+    if (in.world.z > frame.water.x) {
+        discard;
+    }
+    return solid(in);
 }
 
 // Radiance to counts through the response, packed with the instance id. Vignetting and the

@@ -39,6 +39,21 @@ use serde_json::json;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// An error while rendering or writing a dataset frame (a renderer's error says so).
+struct FrameError(anyhow::Error);
+
+impl From<anyhow::Error> for FrameError {
+    fn from(e: anyhow::Error) -> FrameError {
+        FrameError(e)
+    }
+}
+
+impl From<sensors_sim::render::RenderError> for FrameError {
+    fn from(e: sensors_sim::render::RenderError) -> FrameError {
+        FrameError(anyhow::Error::new(e).context("rendering a thermal frame"))
+    }
+}
+
 /// What to generate.
 #[derive(Debug, Clone)]
 pub struct DatasetOptions {
@@ -393,6 +408,10 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
             let t0 = SimTime::from_secs_f64(1000.0);
             cam.set_state(t0, rng.random_range(60.0..3600.0), since_ffc_s);
             let frames_here = per_seed.min(opts.frames - seed_index * per_seed);
+            // Draw every frame's view first (the same draws, in the same order, as frame by
+            // frame), then render them as a sequence: each frame renders while the one before
+            // is decoded.
+            let mut views = Vec::with_capacity(frames_here as usize);
             for f in 0..frames_here {
                 let n_persons = scene.actors.iter().filter(|a| a.class == "person").count();
                 let target = if n_persons > 0 && rng.random_range(0.0..1.0) >= d.background_fraction {
@@ -410,7 +429,12 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
                 let yaw = rng.random_range(0.0..360.0);
                 let pose = aim(&target, altitude, yaw, pitch, &mut rng);
                 let time = t0 + msgs::SimDuration::from_secs_f64(f as f64);
-                let shot = cam.capture(&gpu, &scene, &pose, &env, time).context("rendering a thermal frame")?;
+                views.push((pose, time, altitude, yaw, pitch));
+            }
+            let frames: Vec<_> = views.iter().map(|v| (v.0, v.1)).collect();
+            let mut writer_stopped = false;
+            let done = cam.capture_sequence::<FrameError>(&gpu, &scene, &env, &frames, |f, shot| {
+                let (pose, _, altitude, yaw, pitch) = views[f];
                 frame_id += 1;
                 let sp = &mut splits[split];
                 let file = format!("{frame_id:06}.png");
@@ -425,7 +449,8 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
                     mask: opts.masks.then(|| shot.instances.clone()),
                 };
                 if jobs.send(job).is_err() {
-                    break 'seeds; // the writer stopped on an error, which its join reports
+                    writer_stopped = true;
+                    return Err(FrameError(anyhow::anyhow!("the image writer stopped")));
                 }
                 let labelled: Vec<(usize, &ObjectTruth)> = shot
                     .truth
@@ -479,7 +504,12 @@ pub fn generate(s: &Scenario, opts: &DatasetOptions) -> Result<DatasetSummary> {
                 if sheet.len() < 12 && f < 2 {
                     sheet.push((contrast_map(&shot.frame.counts), boxes));
                 }
+                Ok(())
+            });
+            if writer_stopped {
+                break 'seeds; // the writer stopped on an error, which its join reports
             }
+            done.map_err(|e| e.0)?;
         }
         drop(jobs);
         writer.join().map_err(|_| anyhow::anyhow!("the image writer thread panicked"))?

@@ -454,33 +454,53 @@ fn bench_thermal(runs: u32) -> anyhow::Result<()> {
     cam.set_scene(&gpu, &scene);
     let env = &s.thermal.environment;
     let frames = 300u32;
+    // Circle the wreck at 30 m, camera on the thesis mount (30 deg below horizontal).
+    let circle = |run: u32| -> Vec<(CameraPose, msgs::SimTime)> {
+        (0..frames)
+            .map(|i| {
+                let a = i as f64 / frames as f64 * std::f64::consts::TAU;
+                let p = nalgebra::Vector3::new(-50.0 * a.cos(), -50.0 * a.sin(), -30.0);
+                let t = msgs::SimTime(run as u64 * 100_000_000_000 + i as u64 * 33_333_333);
+                (CameraPose::looking(p, a.to_degrees(), 30.0), t)
+            })
+            .collect()
+    };
+    // A sequence renders each frame while the one before is decoded (the dataset's way);
+    // one at a time is how a flight's camera takes its 30 Hz frames.
     let mut best = f64::INFINITY;
+    let mut best_single = f64::INFINITY;
     for run in 0..runs.max(1) {
+        let shots = circle(run);
         let start = std::time::Instant::now();
         let mut visible = 0usize;
-        for i in 0..frames {
-            // Circle the wreck at 30 m, camera on the thesis mount (30 deg below horizontal).
-            let a = i as f64 / frames as f64 * std::f64::consts::TAU;
-            let p = nalgebra::Vector3::new(-50.0 * a.cos(), -50.0 * a.sin(), -30.0);
-            let pose = CameraPose::looking(p, a.to_degrees(), 30.0);
-            let t = msgs::SimTime(run as u64 * 100_000_000_000 + i as u64 * 33_333_333);
-            let shot = cam.capture(&gpu, &scene, &pose, env, t)?;
+        cam.capture_sequence::<sensors_sim::render::RenderError>(&gpu, &scene, env, &shots, |_, shot| {
             visible += shot.truth.iter().filter(|t| t.visible).count();
-        }
+            Ok(())
+        })?;
         let per = start.elapsed().as_secs_f64() / frames as f64;
         best = best.min(per);
+        let start = std::time::Instant::now();
+        for (pose, t) in &shots {
+            // 50 s on: the same frames, later (the camera's clock only runs forwards).
+            cam.capture(&gpu, &scene, pose, env, *t + msgs::SimDuration::from_secs_f64(50.0))?;
+        }
+        let single = start.elapsed().as_secs_f64() / frames as f64;
+        best_single = best_single.min(single);
         println!(
-            "run {run}: {:.3} ms/frame = {:.0} frames/s ({:.1} victims+distractors visible per frame)",
+            "run {run}: {:.3} ms/frame = {:.0} frames/s in sequence, {:.3} ms one at a time ({:.1} victims+distractors visible per frame)",
             per * 1e3,
             1.0 / per,
+            single * 1e3,
             visible as f64 / frames as f64
         );
     }
     println!(
-        "thermal 640x512: best {:.3} ms/frame = {:.0} frames/s; target >= 300 frames/s: ratio {:.2}",
+        "thermal 640x512: best {:.3} ms/frame = {:.0} frames/s in sequence; target >= 300 frames/s: ratio {:.2}; one at a time {:.3} ms = {:.0} frames/s",
         best * 1e3,
         1.0 / best,
-        (1.0 / best) / 300.0
+        (1.0 / best) / 300.0,
+        best_single * 1e3,
+        1.0 / best_single
     );
     let dir = std::env::temp_dir().join(format!("sartwin-bench-dataset-{}", std::process::id()));
     let opts = scenarios::dataset::DatasetOptions { out: dir.clone(), frames: 60, seed: 1, split: 0.8, masks: false };

@@ -207,7 +207,9 @@ pub struct Renderer {
     counts_tex: wgpu::Texture,
     rgb_tex: wgpu::Texture,
     depth_tex: wgpu::Texture,
-    readback: wgpu::Buffer,
+    /// Two readback buffers: one frame can be decoded from one while the next renders into
+    /// the other ([`Renderer::submit_thermal`], [`Renderer::read_thermal`]).
+    readback: [wgpu::Buffer; 2],
 }
 
 fn bytes_per_row(width: u32, bytes_per_px: u32) -> u32 {
@@ -276,7 +278,7 @@ impl Renderer {
         // Depth-tested and written; the scene lists opaque geometry first, then water, then
         // the sky at the far plane, so most hidden fragments fail the early depth test.
         // `cull`: the actors' closed meshes drop their far sides, which face the camera
-        // counter-clockwise (see `Renderer::render_thermal_with`).
+        // counter-clockwise (see `Renderer::submit_thermal`).
         let pipeline = |label: &str, vs: &str, entry: &str, cull: bool, targets: &[Option<wgpu::ColorTargetState>]| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
@@ -348,11 +350,13 @@ impl Renderer {
         let rgb_tex = texture("rgb", wgpu::TextureFormat::Rgba8Unorm, target);
         let depth_tex = texture("depth", DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
         let readback_size = bytes_per_row(width, 4) * height;
-        let readback = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: readback_size as u64,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
+        let readback = [0, 1].map(|_| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("readback"),
+                size: readback_size as u64,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
         });
         Ok(Renderer {
             width,
@@ -469,7 +473,7 @@ impl Renderer {
         }
     }
 
-    fn copy(&self, encoder: &mut wgpu::CommandEncoder, texture: &wgpu::Texture, offset: u64, bytes_per_px: u32) {
+    fn copy(&self, encoder: &mut wgpu::CommandEncoder, texture: &wgpu::Texture, slot: usize, bytes_per_px: u32) {
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
                 texture,
@@ -478,9 +482,9 @@ impl Renderer {
                 aspect: wgpu::TextureAspect::All,
             },
             wgpu::TexelCopyBufferInfo {
-                buffer: &self.readback,
+                buffer: &self.readback[slot % 2],
                 layout: wgpu::TexelCopyBufferLayout {
-                    offset,
+                    offset: 0,
                     bytes_per_row: Some(bytes_per_row(self.width, bytes_per_px)),
                     rows_per_image: Some(self.height),
                 },
@@ -489,9 +493,10 @@ impl Renderer {
         );
     }
 
-    /// Maps the readback buffer and hands its bytes to `read`.
-    fn read_back<T>(&self, gpu: &Gpu, read: impl FnOnce(&[u8]) -> T) -> Result<T, RenderError> {
-        let slice = self.readback.slice(..);
+    /// Maps readback buffer `slot` and hands its bytes to `read`.
+    fn read_back<T>(&self, gpu: &Gpu, slot: usize, read: impl FnOnce(&[u8]) -> T) -> Result<T, RenderError> {
+        let buffer = &self.readback[slot % 2];
+        let slice = buffer.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -506,14 +511,15 @@ impl Renderer {
             let view = slice.get_mapped_range().map_err(|e| RenderError::Readback(e.to_string()))?;
             read(&view)
         };
-        self.readback.unmap();
+        buffer.unmap();
         Ok(out)
     }
 
-    /// Renders one thermal frame's solids and hands the mapped readback (one little-endian
-    /// u32 per pixel: counts * 4 in the low half, instance id in the high half, `u32::MAX`
-    /// where nothing was drawn; rows `pitch` bytes apart) to `read`, so that the caller
-    /// decodes it, and shades the sea and sky where nothing was drawn, in a single pass.
+    /// Renders one thermal frame's solids into readback buffer `slot` (0 or 1): one
+    /// little-endian u32 per pixel, counts * 4 in the low half, instance id in the high half,
+    /// `u32::MAX` where nothing was drawn (the caller shades the sea and sky there); rows
+    /// [`Renderer::thermal_pitch`] bytes apart. Read it with [`Renderer::read_thermal`]; the
+    /// other slot may be mapped and read meanwhile.
     /// `kind_starts` split the indices: before `kind_starts[0]` dry solids (the world's
     /// surfaces above the water, drawn from both sides), from `kind_starts[0]` the world's
     /// surfaces that reach below the water level (cut there), from `kind_starts[1]` closed
@@ -523,7 +529,7 @@ impl Renderer {
     /// for every triangle it sets up, and this halves the actors'), and from `kind_starts[2]`
     /// the water plane and sky triangle, which only the RGB camera draws.
     #[allow(clippy::too_many_arguments)]
-    pub fn render_thermal_with<T>(
+    pub fn submit_thermal(
         &self,
         gpu: &Gpu,
         geometry: &Geometry,
@@ -532,8 +538,8 @@ impl Renderer {
         frame: &FrameUniform,
         surfaces: &[SurfaceUniform],
         actors: &[[[f32; 4]; 4]],
-        read: impl FnOnce(&[u8], usize) -> T,
-    ) -> Result<T, RenderError> {
+        slot: usize,
+    ) -> Result<(), RenderError> {
         self.upload(gpu, frame, surfaces, actors)?;
         let bounds = [0, kind_starts[0], kind_starts[1], kind_starts[2]];
         let mut split = Vec::with_capacity(draws.len() + 2);
@@ -547,28 +553,44 @@ impl Renderer {
         }
         // Cleared to u32::MAX: "nothing drawn here".
         let nothing = wgpu::Color { r: u32::MAX as f64, g: 0.0, b: 0.0, a: 0.0 };
-        self.draw_and_read(gpu, geometry, &split, &self.counts_tex, nothing, read)
+        self.draw(gpu, geometry, &split, &self.counts_tex, nothing, slot);
+        Ok(())
     }
 
-    /// Draws `geometry` with `pipeline` into `target` (4 bytes a pixel), copies it out and
-    /// hands the mapped bytes and their row pitch to `read`.
-    fn draw_and_read<T>(
+    /// Row pitch of a thermal readback, bytes.
+    pub fn thermal_pitch(&self) -> usize {
+        bytes_per_row(self.width, 4) as usize
+    }
+
+    /// Maps readback buffer `slot` (rendered by [`Renderer::submit_thermal`]) and hands its
+    /// bytes and row pitch to `read`.
+    pub fn read_thermal<T>(
+        &self,
+        gpu: &Gpu,
+        slot: usize,
+        read: impl FnOnce(&[u8], usize) -> T,
+    ) -> Result<T, RenderError> {
+        let pitch = self.thermal_pitch();
+        self.read_back(gpu, slot, |bytes| read(bytes, pitch))
+    }
+
+    /// Draws `geometry` with the given pipelines into `target` (4 bytes a pixel), cleared to
+    /// `clear`, and copies it into readback buffer `slot`.
+    fn draw(
         &self,
         gpu: &Gpu,
         geometry: &Geometry,
         draws: &[(&wgpu::RenderPipeline, std::ops::Range<u32>)],
         target: &wgpu::Texture,
         clear: wgpu::Color,
-        read: impl FnOnce(&[u8], usize) -> T,
-    ) -> Result<T, RenderError> {
+        slot: usize,
+    ) {
         let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         let views = [target.create_view(&Default::default())];
         let depth = self.depth_tex.create_view(&Default::default());
         self.pass(&mut encoder, &views, clear, &depth, geometry, draws);
-        self.copy(&mut encoder, target, 0, 4);
+        self.copy(&mut encoder, target, slot, 4);
         gpu.queue.submit([encoder.finish()]);
-        let pitch = bytes_per_row(self.width, 4) as usize;
-        self.read_back(gpu, |bytes| read(bytes, pitch))
     }
 
     /// Renders one RGB frame (mapping camera), RGBA8 row-major.
@@ -584,7 +606,9 @@ impl Renderer {
         self.upload(gpu, frame, surfaces, actors)?;
         let (w, h) = (self.width as usize, self.height as usize);
         let draws: Vec<_> = draws.iter().map(|r| (&self.rgb, r.clone())).collect();
-        self.draw_and_read(gpu, geometry, &draws, &self.rgb_tex, wgpu::Color::BLACK, |bytes, pitch| {
+        self.draw(gpu, geometry, &draws, &self.rgb_tex, wgpu::Color::BLACK, 0);
+        let pitch = bytes_per_row(self.width, 4) as usize;
+        self.read_back(gpu, 0, |bytes| {
             let mut out = Vec::with_capacity(w * h * 4);
             for y in 0..h {
                 out.extend_from_slice(&bytes[y * pitch..y * pitch + w * 4]);

@@ -597,7 +597,7 @@ pub struct Scene {
     /// Actor ranges outside the view are not drawn.
     ranges: Vec<(std::ops::Range<u32>, Option<usize>)>,
     /// First index of the world's surfaces cut at the water level, of the actors and of the
-    /// water plane and sky (see [`Renderer::render_thermal_with`]).
+    /// water plane and sky (see [`Renderer::submit_thermal`]).
     kind_starts: [u32; 3],
     /// The water's surface (its uniforms give the thermal camera's sea).
     water_surface: Option<usize>,
@@ -1509,6 +1509,28 @@ fn decode(
     Decoded { counts, instances, boxes }
 }
 
+/// A frame between [`ThermalCamera::begin`] and its decode.
+struct Pending {
+    frame: FrameUniform,
+    /// Column and row fixed-pattern offsets, counts.
+    fpn: (Vec<f32>, Vec<f32>),
+    background: Background,
+    seed: u32,
+    pose: CameraPose,
+    time: SimTime,
+    index: u64,
+    /// A flat-field correction closes the shutter on this frame.
+    shutter: bool,
+}
+
+/// What [`ThermalCamera::begin`] decided for a frame.
+enum Begun {
+    /// A running flat-field correction holds this image.
+    Frozen(ThermalShot),
+    /// Render and decode this.
+    Render(Box<Pending>),
+}
+
 /// The FFC state machine and fixed-pattern offsets.
 struct Artefacts {
     rng: ChaCha8Rng,
@@ -1733,6 +1755,88 @@ impl ThermalCamera {
         env: &Environment,
         time: SimTime,
     ) -> Result<ThermalShot, RenderError> {
+        let pending = match self.begin(scene, pose, env, time)? {
+            Begun::Frozen(shot) => return Ok(shot),
+            Begun::Render(pending) => pending,
+        };
+        self.submit(gpu, scene, &pending, 0)?;
+        let decoded =
+            self.renderer.read_thermal(gpu, 0, |bytes, pitch| self.decode_pending(bytes, pitch, scene, &pending))?;
+        Ok(self.end(decoded, scene, pending))
+    }
+
+    /// Takes `frames` (pose and time each) of `scene` under `env` one after another and hands
+    /// each shot, in order, to `each` with its index: the same shots, byte for byte, as
+    /// [`ThermalCamera::capture`] frame by frame, but each frame renders while the one before
+    /// is decoded (its sea, sky, noise and labels), so that both cores stay busy. Stops at the
+    /// first error, from the renderer or from `each`.
+    pub fn capture_sequence<E: From<RenderError>>(
+        &mut self,
+        gpu: &Gpu,
+        scene: &Scene,
+        env: &Environment,
+        frames: &[(CameraPose, SimTime)],
+        mut each: impl FnMut(usize, ThermalShot) -> Result<(), E>,
+    ) -> Result<(), E> {
+        // The frame rendered and not yet decoded: its index, its state and its readback slot.
+        let mut pending: Option<(usize, Box<Pending>, usize)> = None;
+        for (k, (pose, time)) in frames.iter().enumerate() {
+            // A running flat-field correction holds the image it closed on: decode that first.
+            if self.artefacts.freeze_until.is_some()
+                && let Some((j, p, slot)) = pending.take()
+            {
+                let decoded = self
+                    .renderer
+                    .read_thermal(gpu, slot, |bytes, pitch| self.decode_pending(bytes, pitch, scene, &p))?;
+                each(j, self.end(decoded, scene, p))?;
+            }
+            let next = match self.begin(scene, pose, env, *time)? {
+                Begun::Frozen(shot) => {
+                    each(k, shot)?;
+                    continue;
+                }
+                Begun::Render(next) => next,
+            };
+            let Some((j, p, slot)) = pending.take() else {
+                self.submit(gpu, scene, &next, 0)?;
+                pending = Some((k, next, 0));
+                continue;
+            };
+            // Decode the previous frame on rayon's workers while this thread renders the next
+            // into the other readback buffer.
+            let mut submitted = Ok(());
+            let decoded = self.renderer.read_thermal(gpu, slot, |bytes, pitch| {
+                let mut decoded = None;
+                rayon::in_place_scope(|scope| {
+                    scope.spawn(|_| decoded = Some(self.decode_pending(bytes, pitch, scene, &p)));
+                    submitted = self.submit(gpu, scene, &next, slot + 1);
+                });
+                decoded
+            })?;
+            submitted?;
+            let Some(decoded) = decoded else {
+                return Err(RenderError::Readback("a decode worker failed".into()).into());
+            };
+            each(j, self.end(decoded, scene, p))?;
+            pending = Some((k, next, (slot + 1) % 2));
+        }
+        if let Some((j, p, slot)) = pending.take() {
+            let decoded =
+                self.renderer.read_thermal(gpu, slot, |bytes, pitch| self.decode_pending(bytes, pitch, scene, &p))?;
+            each(j, self.end(decoded, scene, p))?;
+        }
+        Ok(())
+    }
+
+    /// A frame's artefact state (flat-field corrections, fixed pattern, seed): the image held
+    /// by a running FFC, or what to render and decode.
+    fn begin(
+        &mut self,
+        scene: &Scene,
+        pose: &CameraPose,
+        env: &Environment,
+        time: SimTime,
+    ) -> Result<Begun, RenderError> {
         if self.geometry.is_none() {
             return Err(RenderError::Limits("capture before set_scene".into()));
         }
@@ -1769,7 +1873,7 @@ impl ThermalCamera {
             shot.frame.time = time;
             shot.frame.frame_index = index;
             shot.frame.ffc_in_progress = true;
-            return Ok(shot);
+            return Ok(Begun::Frozen(shot));
         }
         let seed = (self.seed as u32) ^ (index as u32).wrapping_mul(0x9e37_79b9);
         let frame = self.frame_uniform(pose, env, time, seed, scene.water_z_m);
@@ -1778,44 +1882,60 @@ impl ThermalCamera {
             self.surfaces = Some((env.clone(), scene.surface_uniforms(env)));
         }
         let surfaces = self.surfaces.as_ref().map(|(_, s)| s.as_slice()).unwrap_or_default();
+        let background = Background::new(&self.calibration, pose, &frame, scene, surfaces);
+        self.artefacts.frames_since_ffc += 1;
+        // An FFC that started here closes the shutter on this frame.
+        let shutter = self.artefacts.freeze_until.is_some();
+        Ok(Begun::Render(Box::new(Pending { frame, fpn, background, seed, pose: *pose, time, index, shutter })))
+    }
+
+    /// Renders a begun frame into readback buffer `slot`.
+    fn submit(&self, gpu: &Gpu, scene: &Scene, p: &Pending, slot: usize) -> Result<(), RenderError> {
         let Some(geometry) = &self.geometry else {
             return Err(RenderError::Limits("capture before set_scene".into()));
         };
-        let draws = scene.draw_ranges(pose, &self.calibration);
+        let surfaces = self.surfaces.as_ref().map(|(_, s)| s.as_slice()).unwrap_or_default();
+        let draws = scene.draw_ranges(&p.pose, &self.calibration);
+        self.renderer.submit_thermal(
+            gpu,
+            geometry,
+            &draws,
+            scene.kind_starts,
+            &p.frame,
+            surfaces,
+            &scene.actor_transforms(),
+            slot,
+        )
+    }
+
+    /// Decodes a begun frame's readback.
+    fn decode_pending(&self, bytes: &[u8], pitch: usize, scene: &Scene, p: &Pending) -> Decoded {
         let (w, h) = (self.calibration.width_px as usize, self.calibration.height_px as usize);
-        let n = scene.actors.len();
-        let (columns, rows) = &fpn;
+        let (columns, rows) = &p.fpn;
         let (vignetting_columns, vignetting_rows) = &self.vignetting;
         let model = PixelModel {
             fpn_columns: columns,
             fpn_rows: rows,
             vignetting_columns,
             vignetting_rows,
-            offset: frame.response[0],
-            noise_counts: frame.response[2],
-            seed,
+            offset: p.frame.response[0],
+            noise_counts: p.frame.response[2],
+            seed: p.seed,
         };
-        let background = Background::new(&self.calibration, pose, &frame, scene, surfaces);
-        let decoded = self.renderer.render_thermal_with(
-            gpu,
-            geometry,
-            &draws,
-            scene.kind_starts,
-            &frame,
-            surfaces,
-            &scene.actor_transforms(),
-            |bytes, pitch| decode(bytes, pitch, w, h, &model, &background, n),
-        )?;
-        let shot = self.finish(decoded, scene, pose, time, index);
-        self.artefacts.frames_since_ffc += 1;
-        if self.artefacts.freeze_until.is_some() {
+        decode(bytes, pitch, w, h, &model, &p.background, scene.actors.len())
+    }
+
+    /// Labels a decoded frame; the frame an FFC closes on is held until it ends.
+    fn end(&mut self, decoded: Decoded, scene: &Scene, p: Box<Pending>) -> ThermalShot {
+        let shot = self.finish(decoded, scene, &p.pose, p.time, p.index);
+        if p.shutter {
             // The shutter closes on this frame: it is what the output holds until the FFC ends.
             self.artefacts.frozen = Some(shot.clone());
             let mut first = shot;
             first.frame.ffc_in_progress = true;
-            return Ok(first);
+            return first;
         }
-        Ok(shot)
+        shot
     }
 
     /// Applies the T-linear table and labels the frame from its id statistics.

@@ -409,3 +409,46 @@ fn a_floating_victim_shows_its_dry_half_from_every_side() {
         );
     }
 }
+
+#[test]
+fn a_captured_sequence_is_the_same_as_frame_by_frame_across_a_flat_field_correction() {
+    // The sequence renders each frame while decoding the one before; the shots must not change.
+    let gpu = gpu();
+    let sea = World::build(&WorldSpec { shapes: vec![Shape::Water { level_m: 0.0 }] }, 9.8).expect("world");
+    let victims = [
+        VictimSpec { pose: VictimPose::Floating, submersion: 0.4, ..victim([0.0, 0.0, 0.0]) },
+        VictimSpec { yaw_deg: 70.0, pose: VictimPose::Floating, submersion: 0.2, ..victim([6.0, -4.0, 0.0]) },
+    ];
+    let scene = Scene::build(&sea, &victims, &[], &Materials::shipped()).expect("scene");
+    let params = ThermalParams { ffc_interval_frames: 7, ..ThermalParams::default() };
+    let env = Environment { sea_state: 3.0, ..Environment::default() };
+    let frames: Vec<(CameraPose, SimTime)> = (0..24u64)
+        .map(|i| {
+            let a = i as f64 * 0.2;
+            let p = Vector3::new(-25.0 * a.cos(), -25.0 * a.sin(), -18.0);
+            (CameraPose::looking(p, a.to_degrees(), 35.0), SimTime(i * 33_333_333))
+        })
+        .collect();
+    let mut one_by_one = ThermalCamera::new(&gpu, params.clone(), 11).expect("camera");
+    one_by_one.set_scene(&gpu, &scene);
+    let expected: Vec<_> =
+        frames.iter().map(|(pose, t)| one_by_one.capture(&gpu, &scene, pose, &env, *t).expect("frame")).collect();
+    let mut sequence = ThermalCamera::new(&gpu, params, 11).expect("camera");
+    sequence.set_scene(&gpu, &scene);
+    let mut got = Vec::new();
+    sequence
+        .capture_sequence::<sensors_sim::render::RenderError>(&gpu, &scene, &env, &frames, |k, shot| {
+            assert_eq!(k, got.len(), "shots arrive in order");
+            got.push(shot);
+            Ok(())
+        })
+        .expect("sequence");
+    assert_eq!(got.len(), expected.len());
+    assert!(expected.iter().any(|s| s.frame.ffc_in_progress), "an FFC ran");
+    assert!(expected.iter().any(|s| s.truth.iter().any(|t| t.visible)), "victims seen");
+    for (k, (a, b)) in got.iter().zip(&expected).enumerate() {
+        assert!(a.frame == b.frame, "frame {k} differs");
+        assert!(a.instances == b.instances && a.truth == b.truth, "labels of frame {k} differ");
+    }
+    assert_eq!(sequence.ffc_count(), one_by_one.ffc_count());
+}

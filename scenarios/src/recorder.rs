@@ -201,69 +201,77 @@ pub mod fox {
     }
 }
 
+/// "000" to "999": the three decimals of a millimetre fraction.
+const TRIPLES: [[u8; 3]; 1000] = {
+    let mut t = [[0u8; 3]; 1000];
+    let mut i = 0;
+    while i < 1000 {
+        t[i] = [b'0' + (i / 100) as u8, b'0' + (i / 10 % 10) as u8, b'0' + (i % 10) as u8];
+        i += 1;
+    }
+    t
+};
+
+/// Bytes a whole-millimetre value under 4 km takes with its comma: "3999.999,".
+const MM_BYTES: usize = 9;
+
 /// Appends `values` as a JSON array: whole millimetres by integer arithmetic, anything else
 /// through serde_json (so any value is written right, and millimetres exactly as serde would).
+/// The digits go straight into room made for them up front (pushing byte by byte checks the
+/// capacity every time, and a scan has a thousand values).
 fn write_mm_array(buf: &mut Vec<u8>, values: &[f32]) -> anyhow::Result<()> {
-    buf.reserve(values.len() * 8 + 2);
-    buf.push(b'[');
+    let start = buf.len();
+    buf.resize(start + 2 + values.len() * MM_BYTES, 0);
+    let mut pos = start;
+    buf[pos] = b'[';
+    pos += 1;
+    let mut other = Vec::new();
     for (i, &r) in values.iter().enumerate() {
         if i > 0 {
-            buf.push(b',');
+            buf[pos] = b',';
+            pos += 1;
         }
         let x = f64::from(r) * 1000.0 + 0.5;
         let mm = x as i64 as u32; // floor for the non-negative values that pass the check below
         if (0.5..4e6).contains(&x) && is_nearest_f32_to_mm(r, mm) {
-            // Whole metres, a point, and up to 3 decimals (trailing zeros dropped), byte by
-            // byte into the reserved buffer (a memcpy per value costs more than the digits).
+            // Whole metres (up to 4 digits), a point, and up to 3 decimals, trailing zeros
+            // dropped.
             let whole = mm / 1000;
-            if whole < 10 {
-                buf.push(b'0' + whole as u8);
-            } else if whole < 100 {
-                buf.push(b'0' + (whole / 10) as u8);
-                buf.push(b'0' + (whole % 10) as u8);
-            } else {
-                push_u32(buf, whole);
+            let digits = 1 + (whole >= 10) as usize + (whole >= 100) as usize + (whole >= 1000) as usize;
+            let mut w = whole;
+            for k in (0..digits).rev() {
+                buf[pos + k] = b'0' + (w % 10) as u8;
+                w /= 10;
             }
-            buf.push(b'.');
+            pos += digits;
             let frac = mm % 1000;
-            let (d1, d2, d3) = (frac / 100, frac / 10 % 10, frac % 10);
-            buf.push(b'0' + d1 as u8);
-            if d2 != 0 || d3 != 0 {
-                buf.push(b'0' + d2 as u8);
-            }
-            if d3 != 0 {
-                buf.push(b'0' + d3 as u8);
-            }
+            buf[pos] = b'.';
+            buf[pos + 1..pos + 4].copy_from_slice(&TRIPLES[frac as usize]);
+            pos += 2 + !frac.is_multiple_of(100) as usize + !frac.is_multiple_of(10) as usize;
         } else {
-            serde_json::to_writer(&mut *buf, &r)?;
+            other.clear();
+            serde_json::to_writer(&mut other, &r)?;
+            // Room for this one and, at most, whole millimetres for the rest.
+            let need = pos + other.len() + (values.len() - i) * MM_BYTES + 1;
+            if need > buf.len() {
+                buf.resize(need, 0);
+            }
+            buf[pos..pos + other.len()].copy_from_slice(&other);
+            pos += other.len();
         }
     }
-    buf.push(b']');
+    buf[pos] = b']';
+    buf.truncate(pos + 1);
     Ok(())
 }
 
-/// True when `r` is the f32 nearest to `mm / 1000` (so "whole.mmm" reads back as `r`),
-/// without a division: `r * 1000 - mm` is exact in f64 (24 + 10 bits), and the decimal must
-/// lie within half an f32 step of `r` on its side. No decimal of whole millimetres is ever a
-/// tie between two f32s (one that is dyadic, a multiple of 1/8, is an f32 itself), and under
-/// 4 km f32 steps (< 0.25 mm) are far finer than a millimetre.
+/// True when `r` is the f32 nearest to `mm / 1000` (so "whole.mmm" reads back as `r`):
+/// `mm / 1000` in f64 rounded to f32. Rounding twice (to f64, then to f32) could only differ
+/// from rounding the decimal once if the decimal lay within an f64 step of a midpoint between
+/// two f32s; the exhaustive test below checks, against an exact division-free test, that no
+/// millimetre under 4 km does. Branch-free, so a scan's thousand checks pipeline.
 fn is_nearest_f32_to_mm(r: f32, mm: u32) -> bool {
-    let e = f64::from(r) * 1000.0 - f64::from(mm);
-    if e == 0.0 {
-        return true;
-    }
-    if !(r > 0.0 && r.is_finite()) {
-        return false;
-    }
-    let step = if e > 0.0 { r - f32::from_bits(r.to_bits() - 1) } else { f32::from_bits(r.to_bits() + 1) - r };
-    e.abs() < 500.0 * f64::from(step)
-}
-
-fn push_u32(buf: &mut Vec<u8>, v: u32) {
-    if v >= 10 {
-        push_u32(buf, v / 10);
-    }
-    buf.push(b'0' + (v % 10) as u8);
+    (f64::from(mm) / 1000.0) as f32 == r
 }
 
 /// The recorder.
@@ -417,17 +425,33 @@ impl Recorder {
 mod tests {
     use super::*;
 
-    /// The division-free check agrees with rounding `mm / 1000` to f32, for every millimetre
-    /// up to 4 km, and refuses both neighbouring f32s.
+    /// Exactly whether `r` is the f32 nearest to the decimal `mm / 1000`: `r * 1000 - mm` is
+    /// exact in f64 (24 + 10 bits), and the decimal must lie within half an f32 step of `r` on
+    /// its side (no decimal of whole millimetres is a tie: a dyadic one is an f32 itself).
+    fn exactly_nearest(r: f32, mm: u32) -> bool {
+        let e = f64::from(r) * 1000.0 - f64::from(mm);
+        if e == 0.0 {
+            return true;
+        }
+        if !(r > 0.0 && r.is_finite()) {
+            return false;
+        }
+        let step = if e > 0.0 { r - f32::from_bits(r.to_bits() - 1) } else { f32::from_bits(r.to_bits() + 1) - r };
+        e.abs() < 500.0 * f64::from(step)
+    }
+
+    /// The check agrees with the exact test for every millimetre up to 4 km and both
+    /// neighbouring f32s of each.
     #[test]
     fn the_millimetre_check_is_exact() {
         for mm in 0..4_000_000u32 {
             let r = (f64::from(mm) / 1000.0) as f32;
-            assert!(is_nearest_f32_to_mm(r, mm), "{mm} mm");
-            if r > 0.0 {
-                assert!(!is_nearest_f32_to_mm(f32::from_bits(r.to_bits() - 1), mm), "{mm} mm, f32 below");
+            assert!(exactly_nearest(r, mm) && is_nearest_f32_to_mm(r, mm), "{mm} mm");
+            let below = f32::from_bits(r.to_bits().saturating_sub(1));
+            let above = f32::from_bits(r.to_bits() + 1);
+            for n in [below, above].into_iter().filter(|&n| n != r) {
+                assert!(!exactly_nearest(n, mm) && !is_nearest_f32_to_mm(n, mm), "{mm} mm, f32 {n}");
             }
-            assert!(!is_nearest_f32_to_mm(f32::from_bits(r.to_bits() + 1), mm), "{mm} mm, f32 above");
         }
     }
 
@@ -435,12 +459,16 @@ mod tests {
     /// other values fall back to serde.
     #[test]
     fn millimetre_ranges_format_as_serde_does() {
-        let mut values: Vec<f32> = (0..40_000u32).map(|mm| (f64::from(mm) / 1000.0) as f32).collect();
-        values.extend([0.1, 1.05, 29.999, 30.0, 0.0015, 1.23456, 1e8, f32::NAN, -0.5]);
-        let mut ours = Vec::new();
-        write_mm_array(&mut ours, &values).expect("write");
-        let nan_free: Vec<Option<f32>> = values.iter().map(|v| (!v.is_nan()).then_some(*v)).collect();
-        let theirs = serde_json::to_vec(&nan_free).expect("serde");
-        assert_eq!(String::from_utf8_lossy(&ours), String::from_utf8_lossy(&theirs));
+        let mut values: Vec<f32> = (0..4_000_000u32).step_by(7).map(|mm| (f64::from(mm) / 1000.0) as f32).collect();
+        values.extend([0.1, 1.05, 29.999, 30.0, 3999.999, 1000.0, 0.0015, 1.23456, 1e8, f32::NAN, -0.5, 12.0]);
+        // Fallbacks at the start, in a run, and all alone too.
+        let mixed = [vec![1e-9f32, -1e30, 2.5], values, vec![f32::INFINITY], vec![]];
+        for values in mixed {
+            let mut ours = b"{\"x\":".to_vec();
+            write_mm_array(&mut ours, &values).expect("write");
+            let nan_free: Vec<Option<f32>> = values.iter().map(|v| v.is_finite().then_some(*v)).collect();
+            let theirs = [b"{\"x\":".to_vec(), serde_json::to_vec(&nan_free).expect("serde")].concat();
+            assert_eq!(String::from_utf8_lossy(&ours), String::from_utf8_lossy(&theirs));
+        }
     }
 }

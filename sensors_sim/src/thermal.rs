@@ -1,7 +1,8 @@
 //! The FLIR Tau2-like thermal camera (thesis 2.3.1-2.3.2, 5.1.1) and the nadir RGB mapping
 //! camera (Eq. 2.6), on the wgpu renderer of [`crate::render`].
 //!
-//! What this module decides (the GPU only draws):
+//! What this module decides (the GPU draws the solids and their instance ids; the sea and
+//! the sky are shaded here, per pixel, where no solid was drawn: see `Background`):
 //! - the scene: the world's colliders as triangles with their materials
 //!   ([`sim::World::surface_meshes`]), the water plane, a sky box, and actors: victims
 //!   ([`VictimSpec`], adult-sized ellipsoid bodies: skin at ~33.5 C, clothing cooler, lying,

@@ -275,8 +275,9 @@ impl Renderer {
             step_mode: wgpu::VertexStepMode::Vertex,
             attributes: &attributes,
         };
-        // Depth-tested and written; the scene lists opaque geometry first, then water, then
-        // the sky at the far plane, so most hidden fragments fail the early depth test.
+        // Depth-tested and written; the scene lists opaque geometry first (then, for the RGB
+        // camera, water and the sky at the far plane), so most hidden fragments fail the early
+        // depth test.
         // `cull`: the actors' closed meshes drop their far sides, which face the camera
         // counter-clockwise (see `Renderer::submit_thermal`).
         let pipeline = |label: &str, vs: &str, entry: &str, cull: bool, targets: &[Option<wgpu::ColorTargetState>]| {

@@ -1342,9 +1342,6 @@ type BandOut<'a> = (usize, &'a mut [u16], &'a mut [u16]);
 /// Rows per band of the decode's sharing between two threads.
 const BAND_ROWS: usize = 8;
 
-/// 2^23: adding it to a float in 0..2^23 rounds the float to the nearest integer.
-const ROUNDING: f32 = 8_388_608.0;
-
 /// The temporal-noise hash of one pixel: a unit-variance, zero-mean, near-Gaussian value.
 #[inline(always)]
 fn pixel_noise(index: u32, seed: u32) -> f32 {
@@ -1411,10 +1408,9 @@ fn decode_rows(
                 f32::from_bits((bg[x].to_bits() & nothing_drawn) | (drawn.to_bits() & !nothing_drawn)) - offset;
             let noise = pixel_noise(first + x as u32, seed);
             let v = (signal * (row_keep - vigs[x]) + cols[x] + row_add + sigma * noise).max(0.0).min(max);
-            // Rounded to the nearest count by the float adder: 0..2^23 plus 2^23 has a unit
-            // step, so the low mantissa bits are the rounded value (vectorises, unlike a
-            // saturating float-to-int conversion).
-            out_c[x] = ((v + ROUNDING).to_bits() & 0xffff) as u16;
+            // Rounded to the nearest count by the float adder ([`ROUND_MAGIC`]): the sum's low
+            // 16 bits are the count (vectorises, unlike a saturating float-to-int conversion).
+            out_c[x] = ((v + ROUND_MAGIC).to_bits() & 0xffff) as u16;
             // 0xffff (nothing drawn) becomes 0.
             out_i[x] = ((word >> 16) as u16).wrapping_add(1).saturating_sub(1);
         }
@@ -1761,9 +1757,7 @@ impl ThermalCamera {
             Begun::Render(pending) => pending,
         };
         self.submit(gpu, scene, &pending, 0)?;
-        let decoded =
-            self.renderer.read_thermal(gpu, 0, |bytes, pitch| self.decode_pending(bytes, pitch, scene, &pending))?;
-        Ok(self.end(decoded, scene, pending))
+        self.read_pending(gpu, scene, pending, 0)
     }
 
     /// Takes `frames` (pose and time each) of `scene` under `env` one after another and hands
@@ -1786,10 +1780,7 @@ impl ThermalCamera {
             if self.artefacts.freeze_until.is_some()
                 && let Some((j, p, slot)) = pending.take()
             {
-                let decoded = self
-                    .renderer
-                    .read_thermal(gpu, slot, |bytes, pitch| self.decode_pending(bytes, pitch, scene, &p))?;
-                each(j, self.end(decoded, scene, p))?;
+                each(j, self.read_pending(gpu, scene, p, slot)?)?;
             }
             let next = match self.begin(scene, pose, env, *time)? {
                 Begun::Frozen(shot) => {
@@ -1822,11 +1813,22 @@ impl ThermalCamera {
             pending = Some((k, next, (slot + 1) % 2));
         }
         if let Some((j, p, slot)) = pending.take() {
-            let decoded =
-                self.renderer.read_thermal(gpu, slot, |bytes, pitch| self.decode_pending(bytes, pitch, scene, &p))?;
-            each(j, self.end(decoded, scene, p))?;
+            each(j, self.read_pending(gpu, scene, p, slot)?)?;
         }
         Ok(())
+    }
+
+    /// Reads, decodes and labels a frame rendered into readback buffer `slot`.
+    fn read_pending(
+        &mut self,
+        gpu: &Gpu,
+        scene: &Scene,
+        p: Box<Pending>,
+        slot: usize,
+    ) -> Result<ThermalShot, RenderError> {
+        let decoded =
+            self.renderer.read_thermal(gpu, slot, |bytes, pitch| self.decode_pending(bytes, pitch, scene, &p))?;
+        Ok(self.end(decoded, scene, p))
     }
 
     /// A frame's artefact state (flat-field corrections, fixed pattern, seed): the image held

@@ -139,22 +139,10 @@ fn flying_into_a_building_counts_a_collision() {
     assert!(!c.passed);
 }
 
-#[test]
-fn the_autopilot_flies_the_hover_scenario_on_its_own_ekf() {
-    // [ekf]: the autopilot's estimate comes from the IMU, baro, mag and GNSS fix, not truth.
-    // The EKF waits 10 s for the receiver to settle (holding a constant position meanwhile)
-    // and the copilot waits for its position before GUIDED and arming. The absolute accuracy
-    // is then what single-frequency GNSS allows (carrier-smoothed): the vehicle hovers where
-    // its receiver says the waypoint is, about a metre off (measured 1.26 m), not the
-    // decimetres of the truth-based estimator; but it holds that point steadily.
-    let src = include_str!("../scenarios/hover.toml")
-        .replace("name = \"hover\"", "name = \"hover_ekf\"")
-        .replace("[sensors.imu]", "[ekf]\n\n[sensors.gnss]\n[sensors.imu]")
-        .replace("alt_within_m = 0.2, pos_within_m = 0.5", "alt_within_m = 0.3, pos_within_m = 2.0");
-    let (d, checks) = fly_inline(&src, "hover_ekf", true);
-    assert_all_pass(&checks);
-    // The controllers flew on the estimate: it differs from truth by the GNSS error.
-    let msgs = sartwin_tests::mcap_messages(&sartwin_tests::run_dir("hover_ekf").join("run.mcap"));
+/// Horizontal distances between the recorded true and estimated positions over the hover
+/// window (both are written on the same 50 Hz ticks: samples 1000..2250 are 20-45 s).
+fn hover_estimate_errors(dir: &str) -> (Vec<f64>, Vec<[f64; 3]>) {
+    let msgs = sartwin_tests::mcap_messages(&sartwin_tests::run_dir(dir).join("run.mcap"));
     let pos = |topic: &str| -> Vec<[f64; 3]> {
         msgs.iter()
             .filter(|m| m.0 == topic)
@@ -166,35 +154,72 @@ fn the_autopilot_flies_the_hover_scenario_on_its_own_ekf() {
             .collect()
     };
     let (truth, est) = (pos("/truth/pose"), pos("/autopilot/pose"));
-    // Both are written on the same 50 Hz ticks: samples 1000..2250 are the hover window.
     assert!(truth.len() == est.len() && truth.len() > 2250);
-    let worst = (1000..2250)
+    let errors = (1000..2250)
         .map(|i| ((truth[i][0] - est[i][0]).powi(2) + (truth[i][1] - est[i][1]).powi(2)).sqrt())
-        .fold(0.0, f64::max);
-    assert!(worst > 0.2 && worst < 2.0, "largest horizontal estimate error in the hover {worst:.2} m");
-    // Steadiness: the true position stays within 0.5 m of its own mean over the window.
-    let n = 1250.0;
-    let mean = (1000..2250).fold([0.0, 0.0], |m, i| [m[0] + truth[i][0] / n, m[1] + truth[i][1] / n]);
-    let wander = (1000..2250)
-        .map(|i| ((truth[i][0] - mean[0]).powi(2) + (truth[i][1] - mean[1]).powi(2)).sqrt())
-        .fold(0.0, f64::max);
-    assert!(wander < 0.5, "the hover wanders {wander:.2} m about its mean");
-    assert!(d.finished_at_s.is_some());
+        .collect();
+    (errors, truth[1000..2250].to_vec())
 }
 
 #[test]
-fn the_default_waypoint_scenario_flies_on_the_ekf_to_gnss_accuracy() {
-    // The waypoint square on the EKF (IMU, baro, mag, GNSS fix). Measured over seeds 1-6:
-    // worst closest approach 0.38-1.69 m against the fix's mean horizontal error of
-    // 0.5-2.0 m, so the truth-based 1 m check holds only for the seeds whose receiver error
-    // is small; to GNSS accuracy (2.5 m) it holds for all. Return to launch lands within
-    // half a metre of the take-off point: home is the EKF's own position at arming, so the
-    // receiver's slowly changing error cancels.
+fn the_shipped_hover_flies_on_the_ekf_with_an_rtk_receiver() {
+    // hover.toml flies on the EKF (IMU, baro, mag, RTK fix); the first test checks its
+    // 0.2 m / 0.5 m expectations. Here: the controllers really flew on the estimate (it is
+    // not truth), the estimate is centimetres from truth, and the receiver was RTK fixed
+    // for most of the flight (DGPS while the ambiguities resolve).
+    let (d, checks) = fly("hover", None, "hover_rtk");
+    assert_all_pass(&checks);
+    let (errors, _) = hover_estimate_errors("hover_rtk");
+    let worst = errors.iter().copied().fold(0.0, f64::max);
+    assert!(worst > 0.002 && worst < 0.1, "largest horizontal estimate error in the hover {worst:.3} m");
+    let g = d.gnss_stats().expect("a receiver");
+    let rtk = g.by_mode.iter().find(|m| m.mode == msgs::sensors::FixMode::RtkFixed).expect("RTK fixed epochs");
+    assert!(rtk.fraction > 0.8 && rtk.horizontal_mean_m < 0.02, "{rtk:?}");
+    assert!(g.by_mode.iter().any(|m| m.mode == msgs::sensors::FixMode::Dgps), "DGPS before the fix: {g:?}");
+}
+
+/// A shipped scenario with a standalone receiver instead of its RTK one.
+fn standalone(src: &str) -> String {
+    let out = src.replace("rtk = { base_ned_m = [0.0, 0.0, 0.0] }\n", "");
+    assert!(!out.contains("rtk"), "the scenario's receiver line changed");
+    out
+}
+
+#[test]
+fn the_hover_on_a_standalone_receiver_holds_to_gnss_accuracy() {
+    // Without the base station the EKF flies on single-frequency fixes (carrier-smoothed):
+    // the vehicle hovers where its receiver says the waypoint is, about a metre off
+    // (measured 1.26 m), not the centimetres of RTK; but it holds that point steadily.
+    let src = standalone(include_str!("../scenarios/hover.toml"))
+        .replace("name = \"hover\"", "name = \"hover_ekf\"")
+        .replace("alt_within_m = 0.2, pos_within_m = 0.5", "alt_within_m = 0.3, pos_within_m = 2.0");
+    let (d, checks) = fly_inline(&src, "hover_ekf", true);
+    assert_all_pass(&checks);
+    // The controllers flew on the estimate: it differs from truth by the GNSS error.
+    let (errors, truth) = hover_estimate_errors("hover_ekf");
+    let worst = errors.iter().copied().fold(0.0, f64::max);
+    assert!(worst > 0.2 && worst < 2.0, "largest horizontal estimate error in the hover {worst:.2} m");
+    // Steadiness: the true position stays within 0.5 m of its own mean over the window.
+    let n = truth.len() as f64;
+    let mean = truth.iter().fold([0.0, 0.0], |m, p| [m[0] + p[0] / n, m[1] + p[1] / n]);
+    let wander = truth.iter().map(|p| ((p[0] - mean[0]).powi(2) + (p[1] - mean[1]).powi(2)).sqrt()).fold(0.0, f64::max);
+    assert!(wander < 0.5, "the hover wanders {wander:.2} m about its mean");
+    assert!(d.finished_at_s.is_some());
+    assert!(d.gnss_stats().expect("gnss").by_mode.iter().all(|m| m.mode == msgs::sensors::FixMode::Standalone));
+}
+
+#[test]
+fn the_waypoint_square_on_a_standalone_receiver_flies_to_gnss_accuracy() {
+    // The waypoint square on standalone fixes. Measured over seeds 1-6: worst closest
+    // approach 0.38-1.69 m against the fix's mean horizontal error of 0.5-2.0 m, so the
+    // shipped 1 m check (met on RTK) holds only for the seeds whose receiver error is small;
+    // to GNSS accuracy (2.5 m) it holds for all. Return to launch lands within half a metre
+    // of the take-off point: home is the EKF's own position at arming, so the receiver's
+    // slowly changing error cancels.
     for seed in [1, 4] {
-        let src = include_str!("../scenarios/waypoints.toml")
+        let src = standalone(include_str!("../scenarios/waypoints.toml"))
             .replace("name = \"waypoints\"", "name = \"waypoints_ekf\"")
             .replace("seed = 1", &format!("seed = {seed}"))
-            .replace("[params]", "[ekf]\n[sensors.imu]\n[sensors.baro]\n[sensors.mag]\n[sensors.gnss]\n\n[params]")
             .replace("waypoints_within_m = 1.0", "waypoints_within_m = 2.5")
             .replace("landed_within_m_of_home = 2.0", "landed_within_m_of_home = 0.6");
         let (d, checks) = fly_inline(&src, "waypoints_ekf", false);

@@ -64,9 +64,19 @@ duration_s = 10.0
 fault = { type = "jamming", cn0_drop_db = 40.0, center_ne_m = [0.0, 0.0], radius_m = 500.0 }
 "#;
 
+/// The hover scenario without its EKF and RTK receiver: the faults here are checked in
+/// what the sensors deliver while the autopilot flies on truth plus errors (on the EKF a
+/// spoofed receiver would pull the vehicle along, as it would a real one).
+fn hover_on_truth() -> String {
+    let src = include_str!("../scenarios/hover.toml");
+    let out = src.replace("[ekf]\n", "").replace("[sensors.gnss]\nrtk = { base_ned_m = [0.0, 0.0, 0.0] }\n", "");
+    assert!(!out.contains("[ekf]") && !out.contains("[sensors.gnss]"), "hover.toml changed");
+    out
+}
+
 #[test]
 fn every_fault_shows_in_what_the_sensors_delivered() {
-    let src = include_str!("../scenarios/hover.toml")
+    let src = hover_on_truth()
         .replace("name = \"hover\"", "name = \"faults\"")
         .replace("[expect]", &format!("{FAULTS}\n[expect]"));
     let s = scenarios::schema::parse("faults.toml", &src).expect("valid");
@@ -158,7 +168,7 @@ fn every_fault_shows_in_what_the_sensors_delivered() {
 
 #[test]
 fn a_fault_on_a_sensor_that_is_off_or_that_does_not_apply_is_reported() {
-    let bad = include_str!("../scenarios/hover.toml").replace(
+    let bad = hover_on_truth().replace(
         "[expect]",
         "[[events]]\nat_s = 1.0\nkind = \"sensor_fault\"\nsensor = \"gnss\"\nfault = { type = \"unplug\" }\n\n[[events]]\nat_s = 2.0\nkind = \"sensor_fault\"\nsensor = \"baro\"\nfault = { type = \"saturation\" }\n\n[expect]",
     );

@@ -8,20 +8,22 @@
 //! (`R_true = (I + [dtheta]x) R`).
 //!
 //! Status: a scenario switches it on with an `[ekf]` table (it then needs the IMU, baro,
-//! mag and GNSS sensors). It flies the hover and the waypoint scenarios, but to the accuracy
-//! of its sensors, not the decimetres of [`crate::TruthWithErrors`]: the standalone fix is
-//! 0.5-2 m off (mean, by seed) and the barometer drifts ~0.5 m over minutes (MS5611-like),
-//! so hovering over the surveyed point measures 0.57-2.1 m horizontally and 0.17-0.34 m in
-//! altitude over seeds 1-5, and the waypoint square's worst approach 0.38-1.69 m over seeds
-//! 1-6 (four of six within the 1 m check). The shipped outdoor scenarios' checks are tighter
-//! than that, so they still fly on [`crate::TruthWithErrors`]; the tests fly both on the EKF
-//! to GNSS accuracy. Indoors there is no fix: the filter holds a constant position until
-//! vision (VISION_POSITION_ESTIMATE / ODOMETRY) aids it.
+//! mag and GNSS sensors). Its accuracy is its sensors': with a standalone receiver the fix
+//! is 0.5-2 m off (mean, by seed) and the barometer drifts ~0.5 m over minutes (MS5611-like),
+//! so hovering over a surveyed point measures 0.57-2.1 m horizontally and 0.17-0.34 m in
+//! altitude over seeds 1-5. With a differential receiver (`[sensors.gnss] rtk`, as survey
+//! MAVs carry) the fix is centimetres once RTK fixed: the filter then also takes its height
+//! from the fix (the barometer's offset is learned meanwhile, so that it takes over without
+//! a step when the fix degrades), which is how the shipped hover and waypoint scenarios fly.
+//! Fix weights follow the fix's mode (standalone, DGPS, RTK fixed) and the fix is taken at
+//! the antenna, `gnss_antenna_m` in the body frame (ArduPilot's GPS_POS1), not at the
+//! body origin. Indoors there is no fix: the filter holds a constant position until vision
+//! (VISION_POSITION_ESTIMATE / ODOMETRY) aids it.
 
 use crate::estimator::{NavSolution, StateEstimator};
 use msgs::SimTime;
 use msgs::geo::{Lla, LocalFrame};
-use msgs::sensors::{BaroSample, GnssFix, ImuSample, MagSample, isa_altitude_m};
+use msgs::sensors::{BaroSample, FixMode, GnssFix, ImuSample, MagSample, isa_altitude_m};
 use msgs::state::TruthState;
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -61,8 +63,18 @@ pub struct EkfParams {
     pub gyro_bias_walk: f64,
     /// Accelerometer bias random walk, m/s^3/sqrt(Hz).
     pub accel_bias_walk: f64,
-    /// GNSS horizontal sigma per unit HDOP, m.
+    /// GNSS horizontal sigma per unit HDOP of a standalone fix, m (at least 1 m is used).
     pub gnss_sigma_per_hdop_m: f64,
+    /// The same for a DGPS fix, m (at least 0.2 m is used).
+    pub dgps_sigma_per_hdop_m: f64,
+    /// Horizontal sigma of an RTK fixed fix, m.
+    pub rtk_sigma_m: f64,
+    /// Vertical sigma of an RTK fixed fix, m (its height replaces the barometer's).
+    pub rtk_vertical_sigma_m: f64,
+    /// The GNSS antenna in the body frame (FRD), m: where the fix is (a scenario's runner
+    /// sets it from `[sensors.gnss] antenna_position_m`, as a flight controller is set up
+    /// with its receiver's GPS_POS1).
+    pub gnss_antenna_m: [f64; 3],
     /// Barometric height sigma, m.
     pub baro_sigma_m: f64,
     /// Magnetic heading sigma, degrees.
@@ -87,6 +99,10 @@ impl Default for EkfParams {
             gyro_bias_walk: 3.9e-5 * 3.0,
             accel_bias_walk: 6.0e-3 * 3.0,
             gnss_sigma_per_hdop_m: 1.0,
+            dgps_sigma_per_hdop_m: 0.3,
+            rtk_sigma_m: 0.03,
+            rtk_vertical_sigma_m: 0.05,
+            gnss_antenna_m: [0.0, 0.0, -0.2],
             baro_sigma_m: 0.5,
             mag_heading_sigma_deg: 3.0,
             declination_deg: 1.5,
@@ -125,6 +141,10 @@ pub struct Ekf {
     gnss_in_use: bool,
     /// The horizontal position held while unaided (see [`Ekf::constant_position`]).
     hold_xy: Option<Vector2<f64>>,
+    /// Until when the fix's height is fused instead of the barometer's.
+    gnss_height_until: Option<SimTime>,
+    /// The last fused fix's mode, satellites and time.
+    last_fix: Option<(FixMode, u8, SimTime)>,
 }
 
 impl Ekf {
@@ -150,6 +170,8 @@ impl Ekf {
             gnss_good_since: None,
             gnss_in_use: false,
             hold_xy: None,
+            gnss_height_until: None,
+            last_fix: None,
         }
     }
 
@@ -287,6 +309,13 @@ impl Ekf {
                 let h_baro = isa_altitude_m(b.pressure_pa);
                 let (ref_baro, ref_up) = *self.baro_ref.get_or_insert((h_baro, -self.pos.z));
                 let up = h_baro - ref_baro + ref_up;
+                if self.gnss_height_until.is_some_and(|t| self.time <= t) {
+                    // The fix gives the height: learn the barometer's offset from it (time
+                    // constant 10 s at 50 Hz) instead of fusing it.
+                    let offset = -self.pos.z - up;
+                    self.baro_ref = Some((ref_baro, ref_up + offset * 0.002));
+                    return;
+                }
                 let y = SVector::<f64, 1>::new(up - (-self.pos.z));
                 let mut h = SMatrix::<f64, 1, 15>::zeros();
                 h[(0, 2)] = -1.0;
@@ -303,7 +332,13 @@ impl Ekf {
                 }
                 let since = *self.gnss_good_since.get_or_insert(self.time);
                 let z = self.frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
-                let sh = (self.p.gnss_sigma_per_hdop_m * f.hdop).max(1.0);
+                let (sh, sv) = match f.mode {
+                    FixMode::Standalone => ((self.p.gnss_sigma_per_hdop_m * f.hdop).max(1.0), None),
+                    FixMode::Dgps => ((self.p.dgps_sigma_per_hdop_m * f.hdop).max(0.2), None),
+                    FixMode::RtkFixed => (self.p.rtk_sigma_m, Some(self.p.rtk_vertical_sigma_m)),
+                };
+                // The fix is at the antenna: body position plus the rotated lever arm.
+                let arm = self.q * Vector3::from(self.p.gnss_antenna_m);
                 if !self.gnss_in_use {
                     if self.time.since(since).as_secs_f64() < self.p.gnss_settle_s {
                         return;
@@ -311,8 +346,8 @@ impl Ekf {
                     // First use: take the horizontal position from the fix (as ArduPilot
                     // does when it starts using GPS), keep the baro-held height.
                     self.gnss_in_use = true;
-                    self.pos.x = z.x;
-                    self.pos.y = z.y;
+                    self.pos.x = z.x - arm.x;
+                    self.pos.y = z.y - arm.y;
                     for i in 0..2 {
                         for j in 0..15 {
                             self.cov[(i, j)] = 0.0;
@@ -321,14 +356,32 @@ impl Ekf {
                         self.cov[(i, i)] = sh * sh;
                     }
                 }
-                // Horizontal only: height comes from the barometer, as in ArduPilot's default
-                // (EK3_SRC1_POSZ = baro); a single-frequency fix's vertical error is metres and
-                // wanders with the satellites, which would drag a hover's altitude with it.
-                let mut h = SMatrix::<f64, 2, 15>::zeros();
-                h[(0, 0)] = 1.0;
-                h[(1, 1)] = 1.0;
-                let y = SVector::<f64, 2>::new(z.x - self.pos.x, z.y - self.pos.y);
-                self.update(y, h, SVector::<f64, 2>::new(sh * sh, sh * sh));
+                self.last_fix = Some((f.mode, f.satellites_used, self.time));
+                let predicted = self.pos + arm;
+                // H: d(antenna)/d(position) = I; d/d(attitude error) = -[arm]x.
+                let d_att = -skew(&arm);
+                match sv {
+                    // Horizontal only: height comes from the barometer, as in ArduPilot's
+                    // default (EK3_SRC1_POSZ = baro); a single-frequency fix's vertical
+                    // error is metres and wanders with the satellites, which would drag a
+                    // hover's altitude with it.
+                    None => {
+                        let mut h = SMatrix::<f64, 2, 15>::zeros();
+                        h[(0, 0)] = 1.0;
+                        h[(1, 1)] = 1.0;
+                        h.fixed_view_mut::<2, 3>(0, 6).copy_from(&d_att.fixed_view::<2, 3>(0, 0));
+                        let y = SVector::<f64, 2>::new(z.x - predicted.x, z.y - predicted.y);
+                        self.update(y, h, SVector::<f64, 2>::new(sh * sh, sh * sh));
+                    }
+                    // RTK fixed: centimetres in height too (EK3_SRC1_POSZ = GPS).
+                    Some(sv) => {
+                        let mut h = SMatrix::<f64, 3, 15>::zeros();
+                        h.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+                        h.fixed_view_mut::<3, 3>(0, 6).copy_from(&d_att);
+                        self.update(z - predicted, h, SVector::<f64, 3>::new(sh * sh, sh * sh, sv * sv));
+                        self.gnss_height_until = Some(self.time + msgs::SimDuration::from_millis(1000));
+                    }
+                }
                 self.gnss_ok_until = Some(self.time + msgs::SimDuration::from_millis(1500));
             }
             EstimatorInput::Vision { p_in_ned, sigma_m } => {
@@ -356,6 +409,8 @@ impl StateEstimator for Ekf {
         let omega = self.last_imu.map_or(Vector3::zeros(), |s| s.gyro_rad_s - self.bg);
         let sigma_h = (self.cov[(0, 0)] + self.cov[(1, 1)]).max(0.0).sqrt();
         let position_ok = self.initialised && self.gnss_ok_until.is_some_and(|t| self.time <= t) && sigma_h < 10.0;
+        // The receiver's last fused fix, if recent.
+        let fix = self.last_fix.filter(|f| self.time.since(f.2).as_secs_f64() < 1.5);
         NavSolution {
             time: self.time,
             p_in_ned: self.pos,
@@ -363,8 +418,12 @@ impl StateEstimator for Ekf {
             ned_from_body: self.q,
             omega_in_body_rad_s: omega,
             position_ok,
-            gps_fix_type: if position_ok { 3 } else { 1 },
-            satellites: 0,
+            gps_fix_type: match (position_ok, fix) {
+                (false, _) => 1,
+                (true, Some((mode, _, _))) => mode.mavlink_fix_type(),
+                (true, None) => 3, // aided by vision alone
+            },
+            satellites: fix.map_or(0, |f| f.1),
             horizontal_accuracy_m: sigma_h,
         }
     }
@@ -379,7 +438,7 @@ impl StateEstimator for Ekf {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use msgs::sensors::MagSample;
+    use msgs::sensors::{BaroSample, MagSample};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, StandardNormal};
@@ -433,5 +492,66 @@ mod tests {
         assert!(nav.position_ok);
         // The horizontal gyro biases are observable at rest through the levelling.
         assert!((ekf.bg.x - bias.x).abs() < 0.003 && (ekf.bg.y - bias.y).abs() < 0.003, "gyro bias {:?}", ekf.bg);
+    }
+
+    /// RTK fixes are taken at the antenna (half a metre above the body origin here, the
+    /// vehicle tilted 10 degrees) and their height replaces the drifting barometer's: the
+    /// body position comes out to centimetres in all three axes, and the fix type reported
+    /// is RTK fixed.
+    #[test]
+    fn rtk_fixes_at_the_antenna_give_the_body_position_and_height() {
+        let origin = Lla::from_deg(41.5, 2.1, 100.0);
+        let frame = LocalFrame::new(origin);
+        let g = 9.80;
+        let arm = Vector3::new(0.0, 0.0, -0.5);
+        let p = EkfParams { declination_deg: 0.0, gnss_antenna_m: [arm.x, arm.y, arm.z], ..Default::default() };
+        let mut ekf = Ekf::new(p, frame.clone(), g);
+        let truth_q = UnitQuaternion::from_euler_angles(10f64.to_radians(), 0.0, 30f64.to_radians());
+        let p_true = Vector3::new(4.0, 7.0, -12.0);
+        let antenna = p_true + truth_q * arm;
+        let field_ned = Vector3::new(20.0, 0.0, 40.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut n = |s: f64| -> Vector3<f64> {
+            Vector3::new(
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            ) * s
+        };
+        let dt: f64 = 0.005;
+        for k in 1..=(90.0 / dt) as u64 {
+            let t = SimTime(k * 5_000_000);
+            let f = truth_q.inverse() * Vector3::new(0.0, 0.0, -g) + n(4e-3 / dt.sqrt());
+            let w = n(3.4e-4 / dt.sqrt());
+            let s =
+                ImuSample { time: t, dt_s: dt, delta_theta_rad: w * dt, delta_v_mps: f * dt, gyro_rad_s: w, accel_mps2: f };
+            ekf.feed(EstimatorInput::Imu(&s));
+            if k % 4 == 0 {
+                ekf.feed(EstimatorInput::Mag(&MagSample { time: t, field_ut: truth_q.inverse() * field_ned + n(0.3) }));
+                // A barometer drifting 3 m over the run: the fix's height wins.
+                let up = -p_true.z + 3.0 * t.as_secs_f64() / 90.0 + n(0.1).x;
+                let pressure_pa = 101_325.0 * (1.0 - 2.255_77e-5 * (origin.alt_m + up)).powf(5.255_88);
+                ekf.feed(EstimatorInput::Baro(&BaroSample { time: t, pressure_pa, temperature_c: 20.0 }));
+            }
+            if k % 40 == 0 {
+                let z = antenna + n(0.005);
+                let lla = frame.lla_from_ned(&z);
+                let fix = GnssFix {
+                    lat_deg: lla.lat_deg(),
+                    lon_deg: lla.lon_deg(),
+                    alt_m: lla.alt_m,
+                    clock_bias_m: 0.0,
+                    satellites_used: 9,
+                    hdop: 0.9,
+                    vdop: 1.4,
+                    mode: FixMode::RtkFixed,
+                };
+                ekf.feed(EstimatorInput::GnssFix(&fix));
+            }
+        }
+        let nav = StateEstimator::update(&mut ekf, &TruthState::at_rest(SimTime::ZERO, Vector3::zeros()));
+        let err = nav.p_in_ned - p_true;
+        assert!(err.xy().norm() < 0.03 && err.z.abs() < 0.03, "body position off by {err:?}");
+        assert_eq!((nav.gps_fix_type, nav.satellites), (6, 9));
     }
 }

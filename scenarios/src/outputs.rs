@@ -275,6 +275,27 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
             g.tracked_min_max.0,
             g.tracked_min_max.1
         );
+        // A differential receiver: how its epochs split between the fix modes.
+        if g.by_mode.iter().any(|m| m.mode != msgs::sensors::FixMode::Standalone) {
+            let parts: Vec<String> = g
+                .by_mode
+                .iter()
+                .map(|m| {
+                    let name = match m.mode {
+                        msgs::sensors::FixMode::Standalone => "standalone",
+                        msgs::sensors::FixMode::Dgps => "DGPS",
+                        msgs::sensors::FixMode::RtkFixed => "RTK fixed",
+                    };
+                    format!(
+                        "{name} {:.1}% (error {:.3} m horizontal, {:.3} m vertical)",
+                        m.fraction * 100.0,
+                        m.horizontal_mean_m,
+                        m.vertical_mean_m
+                    )
+                })
+                .collect();
+            let _ = writeln!(s, "gnss fix modes: {}", parts.join(", "));
+        }
     }
     if let Some(c) = &d.cameras {
         let _ = writeln!(

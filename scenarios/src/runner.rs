@@ -159,10 +159,12 @@ pub struct GnssRow {
     pub fix_error_m: Option<(f64, f64)>,
     /// HDOP of the fix.
     pub hdop: Option<f64>,
+    /// How the fix was computed.
+    pub mode: Option<msgs::sensors::FixMode>,
 }
 
 /// GNSS statistics over a run.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct GnssStats {
     /// Epochs.
     pub epochs: usize,
@@ -178,6 +180,22 @@ pub struct GnssStats {
     pub vertical_mean_m: f64,
     /// Fewest and most satellites tracked.
     pub tracked_min_max: (u8, u8),
+    /// Per fix mode (standalone, DGPS, RTK fixed) that occurred: its share of the epochs
+    /// and its fixes' mean horizontal and vertical errors.
+    pub by_mode: Vec<ModeStats>,
+}
+
+/// One fix mode's share of a run's GNSS epochs (see [`GnssStats::by_mode`]).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct ModeStats {
+    /// The mode.
+    pub mode: msgs::sensors::FixMode,
+    /// Fraction of all epochs with a fix of this mode.
+    pub fraction: f64,
+    /// Mean horizontal error of those fixes, m.
+    pub horizontal_mean_m: f64,
+    /// Mean vertical error of those fixes, m.
+    pub vertical_mean_m: f64,
 }
 
 impl RunData {
@@ -190,6 +208,20 @@ impl RunData {
         let v: Vec<f64> = self.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| e.1)).collect();
         h.sort_by(|a, b| a.total_cmp(b));
         let mean = |x: &[f64]| if x.is_empty() { f64::NAN } else { x.iter().sum::<f64>() / x.len() as f64 };
+        use msgs::sensors::FixMode;
+        let by_mode = [FixMode::Standalone, FixMode::Dgps, FixMode::RtkFixed]
+            .into_iter()
+            .filter_map(|mode| {
+                let errs: Vec<(f64, f64)> =
+                    self.gnss.iter().filter(|g| g.mode == Some(mode)).filter_map(|g| g.fix_error_m).collect();
+                (!errs.is_empty()).then(|| ModeStats {
+                    mode,
+                    fraction: errs.len() as f64 / self.gnss.len() as f64,
+                    horizontal_mean_m: mean(&errs.iter().map(|e| e.0).collect::<Vec<_>>()),
+                    vertical_mean_m: mean(&errs.iter().map(|e| e.1).collect::<Vec<_>>()),
+                })
+            })
+            .collect();
         Some(GnssStats {
             epochs: self.gnss.len(),
             fix_fraction: h.len() as f64 / self.gnss.len() as f64,
@@ -204,6 +236,7 @@ impl RunData {
                 self.gnss.iter().map(|g| g.tracked).min().unwrap_or(0),
                 self.gnss.iter().map(|g| g.tracked).max().unwrap_or(0),
             ),
+            by_mode,
         })
     }
 }
@@ -360,6 +393,10 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
             let mut p = p.clone();
             if let Some(m) = &s.sensors.mag {
                 p.declination_deg = m.declination_deg;
+            }
+            // The flight controller is configured with the receiver's antenna position.
+            if let Some(gnss) = &s.sensors.gnss {
+                p.gnss_antenna_m = gnss.antenna_position_m;
             }
             Box::new(flight::Ekf::new(p, frame, g))
         }

@@ -349,6 +349,7 @@ impl Sensing {
                         direct: ep.observations.iter().filter(|o| o.path == SignalPath::Direct).count() as u8,
                         fix_error_m: err,
                         hdop: ep.fix.map(|f| f.hdop),
+                        mode: ep.fix.map(|f| f.mode),
                     });
                 }
                 if let Some(r) = rec.as_mut() {
@@ -394,9 +395,16 @@ impl Sensing {
             Msg::Gnss(ep) => {
                 r.write_json("/gnss/raw", ns, ep)?;
                 if let Some(f) = ep.fix {
-                    // Horizontal variance from HDOP and a 3 m user range error.
-                    let var_h = (f.hdop * 3.0).powi(2) / 2.0;
-                    let var_v = (f.vdop * 3.0).powi(2);
+                    // Variances from the DOPs and a user range error by fix mode: 3 m of
+                    // a standalone fix, 0.5 m of differenced smoothed code, 1 cm of
+                    // differenced carrier phase.
+                    let uere_m = match f.mode {
+                        msgs::sensors::FixMode::Standalone => 3.0,
+                        msgs::sensors::FixMode::Dgps => 0.5,
+                        msgs::sensors::FixMode::RtkFixed => 0.01,
+                    };
+                    let var_h = (f.hdop * uere_m).powi(2) / 2.0;
+                    let var_v = (f.vdop * uere_m).powi(2);
                     let fix = fox::LocationFix {
                         timestamp: Stamp::from_ns(ns),
                         frame_id: "gnss",

@@ -27,10 +27,29 @@
 //! subtracts are off by a per-run fraction. Broadcast satellite positions carry a constant
 //! per-satellite ephemeris error. The fix uses carrier-smoothed pseudoranges (a Hatch
 //! filter over `carrier_smoothing_s`, restarted at every new lock), as receivers do.
+//!
+//! **Differential receiver** (`[sensors.gnss.rtk]`, what survey-grade MAV payloads carry):
+//! a base station at a surveyed point of the local frame tracks the same satellites under an
+//! open sky (its own clock, noise, integer ambiguities and locks; the same atmosphere and
+//! broadcast ephemerides, so over the scenario's short baselines those errors cancel in the
+//! differences: the model has no spatial decorrelation of them, which is why the base must
+//! be within 20 km). Each epoch carries the base's observations (the correction stream)
+//! and the rover's fix is, in order of preference:
+//! - **RTK fixed**: single differences of carrier phase (rover minus base, the differenced
+//!   clock solved for, which equals double differencing) with the integer ambiguities
+//!   resolved, on at least `min_satellites` satellites, after a residual check that drops
+//!   satellites whose residual exceeds `residual_gate_sigma` (a reflected signal's extra
+//!   path, a slip) one at a time. *Ambiguity resolution is modelled, not searched*: a
+//!   satellite's double-differenced integer counts as resolved once both receivers have
+//!   tracked it without a slip for `ambiguity_resolution_s` (a single-frequency LAMBDA
+//!   search takes tens of seconds in open sky), and it is then the right integer (wrong
+//!   fixes are not modelled). A slip or a new satellite starts its clock again.
+//! - **DGPS**: single differences of the carrier-smoothed code (decimetres).
+//! - **standalone** when fewer than four satellites are common to both receivers.
 
 use crate::{ConfigError, check, check_non_negative, check_rate, gauss3};
 use msgs::geo::{LocalFrame, ecef_from_lla, lla_from_ecef, ned_from_ecef_rotation};
-use msgs::sensors::{Constellation, GnssEpoch, GnssFix, GnssObservation, SignalPath};
+use msgs::sensors::{BaseObservations, Constellation, FixMode, GnssEpoch, GnssFix, GnssObservation, SignalPath};
 use msgs::state::TruthState;
 use msgs::{SimDuration, SimTime};
 use nalgebra::{Matrix4, Vector3, Vector4};
@@ -173,7 +192,36 @@ pub struct GnssParams {
     pub carrier_smoothing_s: f64,
     /// Also track the Galileo constellation (E1), as a multi-constellation receiver does.
     pub galileo: bool,
+    /// A differential (RTK) receiver with a base station (see the module docs); `None`: a
+    /// standalone receiver.
+    pub rtk: Option<RtkParams>,
 }
+
+/// A differential receiver's base station and solution settings (`[sensors.gnss.rtk]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtkParams {
+    /// The base antenna's surveyed position in the local NED frame, m.
+    pub base_ned_m: [f64; 3],
+    /// Continuous lock on both receivers after which a satellite's integer ambiguity is
+    /// resolved, s.
+    pub ambiguity_resolution_s: f64,
+    /// Fewest satellites with resolved ambiguities for an RTK fixed solution (at least 5:
+    /// four unknowns and one to check them with).
+    pub min_satellites: u8,
+    /// A carrier-phase residual above this many sigma drops its satellite from the fixed
+    /// solution.
+    pub residual_gate_sigma: f64,
+}
+
+impl Default for RtkParams {
+    fn default() -> RtkParams {
+        RtkParams { base_ned_m: [0.0; 3], ambiguity_resolution_s: 10.0, min_satellites: 5, residual_gate_sigma: 5.0 }
+    }
+}
+
+/// Largest base-to-origin distance the differential model is valid for, m.
+pub const RTK_MAX_BASELINE_M: f64 = 20_000.0;
 
 impl Default for GnssParams {
     fn default() -> GnssParams {
@@ -198,6 +246,7 @@ impl Default for GnssParams {
             reflections: true,
             carrier_smoothing_s: 100.0,
             galileo: false,
+            rtk: None,
         }
     }
 }
@@ -242,6 +291,28 @@ impl GnssParams {
             ],
             &mut e,
         );
+        if let Some(r) = &self.rtk {
+            let b = Vector3::from(r.base_ned_m);
+            check(
+                "rtk.base_ned_m",
+                b.iter().all(|v| v.is_finite()) && b.norm() <= RTK_MAX_BASELINE_M,
+                format!("expected a point within {} km of the origin, got {:?}", RTK_MAX_BASELINE_M / 1e3, r.base_ned_m),
+                &mut e,
+            );
+            check_non_negative(&[("rtk.ambiguity_resolution_s", r.ambiguity_resolution_s)], &mut e);
+            check(
+                "rtk.min_satellites",
+                (5..=20).contains(&r.min_satellites),
+                format!("expected 5..20, got {}", r.min_satellites),
+                &mut e,
+            );
+            check(
+                "rtk.residual_gate_sigma",
+                r.residual_gate_sigma.is_finite() && r.residual_gate_sigma > 0.0,
+                format!("expected a value > 0, got {}", r.residual_gate_sigma),
+                &mut e,
+            );
+        }
         e
     }
     /// Code (pseudorange) noise sigma at a C/N0: the 1-chip DLL thermal noise.
@@ -276,6 +347,46 @@ struct Lock {
     smooth: Option<(f64, f64, f64)>,
 }
 
+impl Lock {
+    fn new(t: SimTime) -> Lock {
+        Lock { since: t, ambiguity_cycles: 0.0, smooth: None }
+    }
+}
+
+/// One satellite as a receiver sees it in an epoch.
+struct Sighting {
+    constellation: Constellation,
+    prn: u8,
+    /// True ECEF velocity.
+    sat_vel: Vector3<f64>,
+    /// The broadcast position (with the ephemeris error).
+    broadcast: Vector3<f64>,
+    /// Unit line of sight (ECEF) and range from the antenna.
+    e: Vector3<f64>,
+    range: f64,
+    elev: f64,
+    az_deg: f64,
+}
+
+/// A receiver's clock and model errors in one epoch.
+struct Receiver {
+    clock_bias_m: f64,
+    clock_drift_mps: f64,
+    vel_ecef: Vector3<f64>,
+    iono_scale: f64,
+    tropo_scale: f64,
+}
+
+/// The base station of a differential receiver: an open-sky receiver of its own (clock,
+/// noise, locks) at a surveyed point.
+struct Base {
+    p: RtkParams,
+    rng: ChaCha8Rng,
+    clock_bias_m: f64,
+    clock_drift_mps: f64,
+    locks: BTreeMap<(Constellation, u8), Lock>,
+}
+
 /// The receiver.
 pub struct Gnss {
     p: GnssParams,
@@ -293,6 +404,7 @@ pub struct Gnss {
     last_fix: Option<Vector3<f64>>,
     jamming_db: f64,
     spoof_offset_ned_m: Vector3<f64>,
+    base: Option<Base>,
 }
 
 impl Gnss {
@@ -311,6 +423,14 @@ impl Gnss {
         }
         let eph_err = sats.iter().map(|_| gauss3(&mut rng, p.ephemeris_error_sigma_m)).collect();
         let period = SimDuration::from_rate_hz(p.rate_hz);
+        // The base's own stream (derived from this one's seed, so that a standalone
+        // receiver's draws are the same with and without it).
+        let base = p.rtk.clone().map(|rtk| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6261_7365_5f72_746b);
+            let clock_bias_m = n(&mut rng) * p.clock_bias_sigma_m;
+            let clock_drift_mps = n(&mut rng) * 1.0;
+            Base { p: rtk, rng, clock_bias_m, clock_drift_mps, locks: BTreeMap::new() }
+        });
         Gnss {
             p,
             rng,
@@ -326,6 +446,7 @@ impl Gnss {
             last_fix: None,
             jamming_db: 0.0,
             spoof_offset_ned_m: Vector3::zeros(),
+            base,
         }
     }
 
@@ -367,28 +488,60 @@ impl Gnss {
         let origin = frame.origin();
         let ned_from_ecef_world = ned_from_ecef_rotation(origin.lat_rad, origin.lon_rad);
         let ned_from_ecef_rx = ned_from_ecef_rotation(rx_lla.lat_rad, rx_lla.lon_rad);
-        let rx_vel_ecef = ned_from_ecef_world.transpose() * truth.v_in_ned;
-        let lambda = C_MPS / L1_HZ;
+        let rover = Receiver {
+            clock_bias_m: self.clock_bias_m,
+            clock_drift_mps: self.clock_drift_mps,
+            vel_ecef: ned_from_ecef_world.transpose() * truth.v_in_ned,
+            iono_scale: self.iono_scale,
+            tropo_scale: self.tropo_scale,
+        };
+        // The base's clock runs on its own stream; its antenna is fixed.
+        let base_site = self.base.as_mut().map(|b| {
+            let n: f64 = StandardNormal.sample(&mut b.rng);
+            b.clock_drift_mps += n * self.p.clock_drift_random_walk_mps_sqrt_s * dt.sqrt();
+            b.clock_bias_m += b.clock_drift_mps * dt;
+            let lla = frame.lla_from_ned(&Vector3::from(b.p.base_ned_m));
+            (ecef_from_lla(&lla), ned_from_ecef_rotation(lla.lat_rad, lla.lon_rad))
+        });
         let mut observations = Vec::new();
+        let mut base_observations = Vec::new();
         let mut above = 0u8;
         let mut tracked = Vec::new();
+        let mut base_tracked = Vec::new();
         for (k, &(constellation, prn, slot)) in self.sats.iter().enumerate() {
             let (sat, sat_vel) = match constellation {
                 Constellation::Gps => satellite_pos_vel_ecef(slot, unix_s),
                 Constellation::Galileo => galileo_pos_vel_ecef(slot, unix_s),
             };
-            let los = sat - rx;
-            let range = los.norm();
-            let e = los / range;
-            let e_ned = ned_from_ecef_rx * e;
-            let elev = (-e_ned.z).asin();
-            if elev.to_degrees() < self.p.elevation_mask_deg {
+            let broadcast = sat + self.eph_err[k];
+            if let (Some(b), Some((site, ned_from_ecef_base))) = (self.base.as_mut(), base_site.as_ref()) {
+                let s = Sighting::new(constellation, prn, sat, sat_vel, broadcast, site, ned_from_ecef_base);
+                if s.elev.to_degrees() >= self.p.elevation_mask_deg {
+                    let cn0 = self.p.open_sky_cn0_dbhz(s.elev)
+                        + 0.5 * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut b.rng);
+                    if cn0 >= self.p.tracking_threshold_dbhz {
+                        base_tracked.push((constellation, prn));
+                        let lock = b.locks.entry((constellation, prn)).or_insert_with(|| Lock::new(t));
+                        let clock = Receiver {
+                            clock_bias_m: b.clock_bias_m,
+                            clock_drift_mps: b.clock_drift_mps,
+                            vel_ecef: Vector3::zeros(),
+                            iono_scale: self.iono_scale,
+                            tropo_scale: self.tropo_scale,
+                        };
+                        let o = observe(&self.p, &mut b.rng, lock, t, &clock, &s, 0.0, 0.0, cn0, SignalPath::Direct);
+                        base_observations.push(o);
+                    }
+                }
+            }
+            let s = Sighting::new(constellation, prn, sat, sat_vel, broadcast, &rx, &ned_from_ecef_rx);
+            if s.elev.to_degrees() < self.p.elevation_mask_deg {
                 continue;
             }
             above += 1;
-            let dir_world = ned_from_ecef_world * e;
+            let dir_world = ned_from_ecef_world * s.e;
             let blocked = world.cast_ray_m(&antenna_ned, &dir_world, 5_000.0).is_some();
-            let open_cn0 = self.p.cn0_horizon_dbhz + (self.p.cn0_zenith_dbhz - self.p.cn0_horizon_dbhz) * elev.sin();
+            let open_cn0 = self.p.open_sky_cn0_dbhz(s.elev);
             let (path, extra_m, cn0) = if !blocked {
                 (SignalPath::Direct, 0.0, open_cn0)
             } else if let Some(extra) =
@@ -404,61 +557,40 @@ impl Gnss {
                 continue;
             }
             tracked.push((constellation, prn));
-            let lock = self.locks.entry((constellation, prn)).or_insert_with(|| Lock {
-                since: t,
-                ambiguity_cycles: 0.0,
-                smooth: None,
-            });
-            if lock.since == t {
-                lock.ambiguity_cycles = (self.rng.random::<f64>() * 2.0e6 - 1.0e6).round();
-            }
-            let iono = self.p.iono_zenith_m * iono_obliquity(elev);
-            let tropo = self.p.tropo_zenith_m * tropo_mapping(elev);
-            let nc: f64 = StandardNormal.sample(&mut self.rng);
-            let np: f64 = StandardNormal.sample(&mut self.rng);
-            let nd: f64 = StandardNormal.sample(&mut self.rng);
+            let lock = self.locks.entry((constellation, prn)).or_insert_with(|| Lock::new(t));
             // A spoofer replays signals consistent with a receiver moved by the offset.
-            let spoof = -e.dot(&(ned_from_ecef_world.transpose() * self.spoof_offset_ned_m));
-            let pseudorange_m =
-                range + spoof + self.clock_bias_m + iono + tropo + extra_m + nc * self.p.code_sigma_m(cn0);
-            let carrier_m = range + spoof + self.clock_bias_m - iono + tropo + extra_m + np * self.p.phase_sigma_m(cn0);
-            // Hatch filter: average the code with the carrier's change, over up to
-            // carrier_smoothing_s (restarted by a slip, i.e. a new lock).
-            let n_max = (self.p.carrier_smoothing_s * self.p.rate_hz).max(1.0);
-            let carrier_with_amb_m = carrier_m + lock.ambiguity_cycles * lambda;
-            let smoothed = match lock.smooth {
-                Some((prev, prev_carrier, n)) if n_max > 1.0 => {
-                    let n = (n + 1.0).min(n_max);
-                    (pseudorange_m + (n - 1.0) * (prev + carrier_with_amb_m - prev_carrier)) / n
-                }
-                _ => pseudorange_m,
-            };
-            let n_now = lock.smooth.map_or(1.0, |s| (s.2 + 1.0).min(n_max));
-            lock.smooth = Some((smoothed, carrier_with_amb_m, n_now));
-            let range_rate = e.dot(&(sat_vel - rx_vel_ecef)) + self.clock_drift_mps;
-            let az = e_ned.y.atan2(e_ned.x).to_degrees().rem_euclid(360.0);
-            let broadcast = sat + self.eph_err[k];
-            observations.push(GnssObservation {
-                constellation,
-                prn,
-                pseudorange_m,
-                smoothed_pseudorange_m: smoothed,
-                carrier_phase_cycles: carrier_m / lambda + lock.ambiguity_cycles,
-                doppler_hz: -range_rate / lambda + nd * self.p.doppler_noise_hz,
-                cn0_dbhz: cn0,
-                lock_time_s: t.since(lock.since).as_secs_f64(),
-                sat_pos_ecef_m: [broadcast.x, broadcast.y, broadcast.z],
-                sat_vel_ecef_mps: [sat_vel.x, sat_vel.y, sat_vel.z],
-                elevation_deg: elev.to_degrees(),
-                azimuth_deg: az,
-                iono_model_m: iono * self.iono_scale,
-                tropo_model_m: tropo * self.tropo_scale,
-                path,
-            });
+            let spoof = -s.e.dot(&(ned_from_ecef_world.transpose() * self.spoof_offset_ned_m));
+            observations.push(observe(&self.p, &mut self.rng, lock, t, &rover, &s, extra_m, spoof, cn0, path));
         }
         // Satellites not tracked this epoch lose lock: the next acquisition is a cycle slip.
         self.locks.retain(|key, _| tracked.contains(key));
-        let fix = wls_fix(&observations, &self.p, self.last_fix.unwrap_or(ecef_from_lla(&origin)));
+        let guess = self.last_fix.unwrap_or(ecef_from_lla(&origin));
+        let base = match (self.base.as_mut(), base_site) {
+            (Some(b), Some((site, _))) => {
+                b.locks.retain(|key, _| base_tracked.contains(key));
+                Some((b, BaseObservations { antenna_ecef_m: [site.x, site.y, site.z], observations: base_observations }))
+            }
+            _ => None,
+        };
+        let fix = match &base {
+            Some((b, base_obs)) => {
+                // The integers resolved so far: rover minus base, per satellite tracked by
+                // both for the resolution time.
+                let resolved: Vec<((Constellation, u8), f64)> = observations
+                    .iter()
+                    .filter_map(|o| {
+                        let key = (o.constellation, o.prn);
+                        let (lr, lb) = (self.locks.get(&key)?, b.locks.get(&key)?);
+                        let need = b.p.ambiguity_resolution_s;
+                        (t.since(lr.since).as_secs_f64() >= need && t.since(lb.since).as_secs_f64() >= need)
+                            .then_some((key, lr.ambiguity_cycles - lb.ambiguity_cycles))
+                    })
+                    .collect();
+                differential_fix(&observations, base_obs, &resolved, &self.p, &b.p, guess)
+                    .or_else(|| wls_fix(&observations, &self.p, guess))
+            }
+            None => wls_fix(&observations, &self.p, guess),
+        };
         self.last_fix = fix.as_ref().map(|f| ecef_from_lla(&msgs::geo::Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m)));
         GnssEpoch {
             time: t,
@@ -466,7 +598,101 @@ impl Gnss {
             satellites_above_mask: above,
             observations,
             fix,
+            base: base.map(|(_, o)| o),
         }
+    }
+}
+
+impl GnssParams {
+    /// Open-sky C/N0 at an elevation, dB-Hz.
+    fn open_sky_cn0_dbhz(&self, elev_rad: f64) -> f64 {
+        self.cn0_horizon_dbhz + (self.cn0_zenith_dbhz - self.cn0_horizon_dbhz) * elev_rad.sin()
+    }
+}
+
+impl Sighting {
+    fn new(
+        constellation: Constellation,
+        prn: u8,
+        sat: Vector3<f64>,
+        sat_vel: Vector3<f64>,
+        broadcast: Vector3<f64>,
+        antenna_ecef: &Vector3<f64>,
+        ned_from_ecef: &nalgebra::Matrix3<f64>,
+    ) -> Sighting {
+        let los = sat - antenna_ecef;
+        let range = los.norm();
+        let e = los / range;
+        let e_ned = ned_from_ecef * e;
+        Sighting {
+            constellation,
+            prn,
+            sat_vel,
+            broadcast,
+            e,
+            range,
+            elev: (-e_ned.z).asin(),
+            az_deg: e_ned.y.atan2(e_ned.x).to_degrees().rem_euclid(360.0),
+        }
+    }
+}
+
+/// One tracked satellite's observables: draws the integer ambiguity at a new lock, then the
+/// code, carrier and Doppler noise (in that order), and runs the Hatch filter.
+#[allow(clippy::too_many_arguments)]
+fn observe(
+    p: &GnssParams,
+    rng: &mut ChaCha8Rng,
+    lock: &mut Lock,
+    t: SimTime,
+    rx: &Receiver,
+    s: &Sighting,
+    extra_m: f64,
+    spoof_m: f64,
+    cn0: f64,
+    path: SignalPath,
+) -> GnssObservation {
+    let lambda = C_MPS / L1_HZ;
+    if lock.since == t {
+        lock.ambiguity_cycles = (rng.random::<f64>() * 2.0e6 - 1.0e6).round();
+    }
+    let iono = p.iono_zenith_m * iono_obliquity(s.elev);
+    let tropo = p.tropo_zenith_m * tropo_mapping(s.elev);
+    let nc: f64 = StandardNormal.sample(rng);
+    let np: f64 = StandardNormal.sample(rng);
+    let nd: f64 = StandardNormal.sample(rng);
+    let pseudorange_m = s.range + spoof_m + rx.clock_bias_m + iono + tropo + extra_m + nc * p.code_sigma_m(cn0);
+    let carrier_m = s.range + spoof_m + rx.clock_bias_m - iono + tropo + extra_m + np * p.phase_sigma_m(cn0);
+    // Hatch filter: average the code with the carrier's change, over up to
+    // carrier_smoothing_s (restarted by a slip, i.e. a new lock).
+    let n_max = (p.carrier_smoothing_s * p.rate_hz).max(1.0);
+    let carrier_with_amb_m = carrier_m + lock.ambiguity_cycles * lambda;
+    let smoothed = match lock.smooth {
+        Some((prev, prev_carrier, n)) if n_max > 1.0 => {
+            let n = (n + 1.0).min(n_max);
+            (pseudorange_m + (n - 1.0) * (prev + carrier_with_amb_m - prev_carrier)) / n
+        }
+        _ => pseudorange_m,
+    };
+    let n_now = lock.smooth.map_or(1.0, |s| (s.2 + 1.0).min(n_max));
+    lock.smooth = Some((smoothed, carrier_with_amb_m, n_now));
+    let range_rate = s.e.dot(&(s.sat_vel - rx.vel_ecef)) + rx.clock_drift_mps;
+    GnssObservation {
+        constellation: s.constellation,
+        prn: s.prn,
+        pseudorange_m,
+        smoothed_pseudorange_m: smoothed,
+        carrier_phase_cycles: carrier_m / lambda + lock.ambiguity_cycles,
+        doppler_hz: -range_rate / lambda + nd * p.doppler_noise_hz,
+        cn0_dbhz: cn0,
+        lock_time_s: t.since(lock.since).as_secs_f64(),
+        sat_pos_ecef_m: [s.broadcast.x, s.broadcast.y, s.broadcast.z],
+        sat_vel_ecef_mps: [s.sat_vel.x, s.sat_vel.y, s.sat_vel.z],
+        elevation_deg: s.elev.to_degrees(),
+        azimuth_deg: s.az_deg,
+        iono_model_m: iono * rx.iono_scale,
+        tropo_model_m: tropo * rx.tropo_scale,
+        path,
     }
 }
 
@@ -516,7 +742,91 @@ pub fn reflection_extra_path_m(world: &sim::World, antenna: &Vector3<f64>, dir: 
 /// broadcast models (weights from C/N0), starting from `guess` (ECEF); `None` under four
 /// satellites or when the geometry is singular.
 pub fn wls_fix(obs: &[GnssObservation], p: &GnssParams, guess: Vector3<f64>) -> Option<GnssFix> {
-    if obs.len() < 4 {
+    let rows: Vec<Row> = obs
+        .iter()
+        .map(|o| Row {
+            sat: Vector3::from(o.sat_pos_ecef_m),
+            range_m: o.smoothed_pseudorange_m - o.iono_model_m - o.tropo_model_m,
+            weight: 1.0 / p.code_sigma_m(o.cn0_dbhz).powi(2),
+        })
+        .collect();
+    let (x, q) = solve(&rows, guess)?;
+    Some(fix_at(&x, &q, &rows, FixMode::Standalone))
+}
+
+/// A differential fix from the rover's and the base's observations of one epoch: RTK fixed
+/// when at least `rtk.min_satellites` satellites with `resolved` integers (rover minus base,
+/// cycles) pass the residual check, else DGPS on the common satellites; `None` under four
+/// common satellites. The solved clock is the rover's minus the base's.
+pub fn differential_fix(
+    rover: &[GnssObservation],
+    base: &BaseObservations,
+    resolved: &[((Constellation, u8), f64)],
+    p: &GnssParams,
+    rtk: &RtkParams,
+    guess: Vector3<f64>,
+) -> Option<GnssFix> {
+    let lambda = C_MPS / L1_HZ;
+    let site = Vector3::from(base.antenna_ecef_m);
+    // Pairs of (rover, base) observations of the same satellite.
+    let pairs: Vec<(&GnssObservation, &GnssObservation)> = rover
+        .iter()
+        .filter_map(|r| {
+            base.observations.iter().find(|b| b.constellation == r.constellation && b.prn == r.prn).map(|b| (r, b))
+        })
+        .collect();
+    // A single difference plus the base's known range: the rover's range and the
+    // differenced clock.
+    let base_range = |b: &GnssObservation| (Vector3::from(b.sat_pos_ecef_m) - site).norm();
+    let mut phase: Vec<Row> = pairs
+        .iter()
+        .filter_map(|(r, b)| {
+            let (_, n) = resolved.iter().find(|(key, _)| *key == (r.constellation, r.prn))?;
+            let sigma2 = p.phase_sigma_m(r.cn0_dbhz).powi(2) + p.phase_sigma_m(b.cn0_dbhz).powi(2);
+            Some(Row {
+                sat: Vector3::from(r.sat_pos_ecef_m),
+                range_m: (r.carrier_phase_cycles - b.carrier_phase_cycles - n) * lambda + base_range(b),
+                weight: 1.0 / sigma2,
+            })
+        })
+        .collect();
+    while phase.len() >= usize::from(rtk.min_satellites) {
+        let Some((x, q)) = solve(&phase, guess) else { break };
+        // The worst residual, in sigma: drop that satellite and try again.
+        let (worst, z) = phase
+            .iter()
+            .enumerate()
+            .map(|(i, row)| (i, ((row.sat - x.xyz()).norm() + x.w - row.range_m).abs() * row.weight.sqrt()))
+            .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+        if z <= rtk.residual_gate_sigma {
+            return Some(fix_at(&x, &q, &phase, FixMode::RtkFixed));
+        }
+        phase.remove(worst);
+    }
+    let code: Vec<Row> = pairs
+        .iter()
+        .map(|(r, b)| Row {
+            sat: Vector3::from(r.sat_pos_ecef_m),
+            range_m: r.smoothed_pseudorange_m - b.smoothed_pseudorange_m + base_range(b),
+            weight: 1.0 / (p.code_sigma_m(r.cn0_dbhz).powi(2) + p.code_sigma_m(b.cn0_dbhz).powi(2)),
+        })
+        .collect();
+    let (x, q) = solve(&code, guess)?;
+    Some(fix_at(&x, &q, &code, FixMode::Dgps))
+}
+
+/// One ranging equation: `|sat - receiver| + clock = range_m`, weighted.
+struct Row {
+    sat: Vector3<f64>,
+    range_m: f64,
+    weight: f64,
+}
+
+/// Gauss-Newton weighted least squares for position and clock from `guess` (ECEF);
+/// `None` under four rows or when the geometry is singular. Returns the state and its
+/// (weighted) covariance.
+fn solve(rows: &[Row], guess: Vector3<f64>) -> Option<(Vector4<f64>, Matrix4<f64>)> {
+    if rows.len() < 4 {
         return None;
     }
     let mut x = Vector4::new(guess.x, guess.y, guess.z, 0.0);
@@ -524,17 +834,14 @@ pub fn wls_fix(obs: &[GnssObservation], p: &GnssParams, guess: Vector3<f64>) -> 
     for _ in 0..10 {
         let mut hth = Matrix4::zeros();
         let mut htr = Vector4::zeros();
-        for o in obs {
-            let s = Vector3::from(o.sat_pos_ecef_m);
+        for row in rows {
             let pos = x.xyz();
-            let rho = (s - pos).norm();
-            let e = (s - pos) / rho;
-            let pr = o.smoothed_pseudorange_m - o.iono_model_m - o.tropo_model_m;
-            let resid = pr - (rho + x.w);
+            let rho = (row.sat - pos).norm();
+            let e = (row.sat - pos) / rho;
+            let resid = row.range_m - (rho + x.w);
             let h = Vector4::new(-e.x, -e.y, -e.z, 1.0);
-            let w = 1.0 / p.code_sigma_m(o.cn0_dbhz).powi(2);
-            hth += h * h.transpose() * w;
-            htr += h * (w * resid);
+            hth += h * h.transpose() * row.weight;
+            htr += h * (row.weight * resid);
         }
         q = hth.try_inverse()?;
         let dx = q * htr;
@@ -543,26 +850,32 @@ pub fn wls_fix(obs: &[GnssObservation], p: &GnssParams, guess: Vector3<f64>) -> 
             break;
         }
     }
-    // Dilution of precision in the local frame, unweighted.
+    Some((x, q))
+}
+
+/// The fix at a solved state, with the dilutions of precision (local frame, unweighted)
+/// of the rows' satellites.
+fn fix_at(x: &Vector4<f64>, q: &Matrix4<f64>, rows: &[Row], mode: FixMode) -> GnssFix {
     let pos = x.xyz();
     let lla = lla_from_ecef(&pos);
     let r = ned_from_ecef_rotation(lla.lat_rad, lla.lon_rad);
     let mut g = Matrix4::zeros();
-    for o in obs {
-        let e = r * (Vector3::from(o.sat_pos_ecef_m) - pos).normalize();
+    for row in rows {
+        let e = r * (row.sat - pos).normalize();
         let h = Vector4::new(-e.x, -e.y, -e.z, 1.0);
         g += h * h.transpose();
     }
-    let dop = g.try_inverse().unwrap_or(q);
-    Some(GnssFix {
+    let dop = g.try_inverse().unwrap_or(*q);
+    GnssFix {
         lat_deg: lla.lat_deg(),
         lon_deg: lla.lon_deg(),
         alt_m: lla.alt_m,
         clock_bias_m: x.w,
-        satellites_used: obs.len() as u8,
+        satellites_used: rows.len() as u8,
         hdop: (dop[(0, 0)] + dop[(1, 1)]).max(0.0).sqrt(),
         vdop: dop[(2, 2)].max(0.0).sqrt(),
-    })
+        mode,
+    }
 }
 
 #[cfg(test)]
@@ -733,6 +1046,13 @@ mod tests {
                     yaw_deg: 0.0,
                     material: "concrete".into(),
                 },
+                // A 30 m block across the street, whose east face mirrors the east sky.
+                Shape::Box {
+                    center_neu_m: [0.0, -10.0, 15.0],
+                    size_m: [200.0, 16.0, 30.0],
+                    yaw_deg: 0.0,
+                    material: "concrete".into(),
+                },
             ],
         };
         let w = World::build(&spec, 9.8).expect("world");
@@ -752,6 +1072,153 @@ mod tests {
         for o in ep.observations.iter().filter(|o| o.path == SignalPath::Reflected) {
             assert!(o.cn0_dbhz < 45.0, "a reflection is weaker");
         }
+    }
+
+    fn fix_error(frame: &LocalFrame, f: &GnssFix, truth: &Vector3<f64>) -> (f64, f64) {
+        let p = frame.ned_from_lla(&Lla::from_deg(f.lat_deg, f.lon_deg, f.alt_m));
+        ((p - truth).xy().norm(), (p.z - truth.z).abs())
+    }
+
+    /// A differential receiver: with noise-free observations its RTK fix is exact (the
+    /// atmosphere, ephemerides and clocks cancel); with every error on it is DGPS until the
+    /// ambiguities resolve, then centimetres while the standalone fix of the same receiver
+    /// is metres off. Leaving the sky (inside a building) loses every lock: back outside it
+    /// is DGPS again until the resolution time has passed once more.
+    #[test]
+    fn an_rtk_receiver_is_dgps_then_centimetres_and_restarts_after_losing_lock() {
+        let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+        let w = World::build(
+            &WorldSpec {
+                shapes: vec![
+                    Shape::Ground { half_size_m: 500.0, material: "grass".into() },
+                    Shape::Building {
+                        center_ne_m: [0.0, 60.0],
+                        size_m: [20.0, 20.0],
+                        height_m: 10.0,
+                        yaw_deg: 0.0,
+                        wall_thickness_m: 0.3,
+                        rooms: 1,
+                        doors: vec![],
+                        material: "concrete".into(),
+                    },
+                ],
+            },
+            9.8,
+        )
+        .expect("world");
+        let rtk = RtkParams { base_ned_m: [-20.0, 15.0, 0.0], ..Default::default() };
+        let outside = Vector3::new(10.0, -5.0, -30.0);
+        // (Noise-free sigmas are ~1e-8 m: the residual check is for real noise.)
+        let exact = GnssParams {
+            rtk: Some(RtkParams { ambiguity_resolution_s: 0.0, residual_gate_sigma: 1e12, ..rtk.clone() }),
+            ..noise_free()
+        };
+        let ep = Gnss::new(exact, 1).epoch(SimTime::ZERO, UTC, &TruthState::at_rest(SimTime::ZERO, outside), &w, &frame);
+        let f = ep.fix.expect("fix");
+        assert_eq!(f.mode, FixMode::RtkFixed);
+        let (h, v) = fix_error(&frame, &f, &outside);
+        assert!(h < 1e-3 && v < 1e-3, "exact RTK fix off by {h:.5} m, {v:.5} m");
+        let base = ep.base.expect("base observations");
+        assert!(base.observations.len() >= ep.observations.len());
+
+        let p = GnssParams { antenna_position_m: [0.0; 3], rtk: Some(rtk), ..Default::default() };
+        let mut rx = Gnss::new(p.clone(), 2);
+        let mut alone = Gnss::new(GnssParams { rtk: None, ..p }, 2);
+        let (mut worst_rtk, mut worst_rtk_v, mut worst_dgps, mut mean_alone) = (0.0f64, 0.0f64, 0.0f64, 0.0);
+        for k in 0..300u64 {
+            let t = SimTime(k * 200_000_000);
+            let ts = t.as_secs_f64();
+            // 20-25 s inside the building, else in the open.
+            let at = if (20.0..25.0).contains(&ts) { Vector3::new(0.0, 60.0, -2.0) } else { outside };
+            let truth = TruthState::at_rest(t, at);
+            let ep = rx.epoch(t, UTC, &truth, &w, &frame);
+            let standalone = alone.epoch(t, UTC, &truth, &w, &frame);
+            if (20.0..25.0).contains(&ts) {
+                assert!(ep.fix.is_none() && ep.observations.is_empty(), "{ts} s: indoors");
+                continue;
+            }
+            let f = ep.fix.expect("fix outdoors");
+            let want = if ts < 10.0 || (25.0..35.0).contains(&ts) { FixMode::Dgps } else { FixMode::RtkFixed };
+            assert_eq!(f.mode, want, "at {ts} s");
+            let (h, v) = fix_error(&frame, &f, &at);
+            if f.mode == FixMode::RtkFixed {
+                worst_rtk = worst_rtk.max(h);
+                worst_rtk_v = worst_rtk_v.max(v);
+            } else {
+                worst_dgps = worst_dgps.max(h);
+            }
+            mean_alone += fix_error(&frame, &standalone.fix.expect("standalone fix"), &at).0 / 275.0;
+        }
+        assert!(worst_rtk < 0.02 && worst_rtk_v < 0.04, "RTK fixed off by up to {worst_rtk:.3} m, {worst_rtk_v:.3} m");
+        assert!(worst_dgps < 4.0, "DGPS off by up to {worst_dgps:.2} m");
+        assert!(mean_alone > 0.3, "the standalone fix is off by {mean_alone:.2} m on average");
+    }
+
+    /// Beside a 60 m tower, reflected signals carry metres of extra path: the fixed solution's
+    /// residual check drops them, so no RTK fixed fix is more than centimetres off.
+    #[test]
+    fn the_rtk_residual_check_drops_reflected_signals() {
+        let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+        let spec = WorldSpec {
+            shapes: vec![
+                Shape::Ground { half_size_m: 500.0, material: "grass".into() },
+                Shape::Box {
+                    center_neu_m: [0.0, 40.0, 30.0],
+                    size_m: [200.0, 16.0, 60.0],
+                    yaw_deg: 0.0,
+                    material: "concrete".into(),
+                },
+                // A 30 m block across the street, whose east face mirrors the east sky.
+                Shape::Box {
+                    center_neu_m: [0.0, -10.0, 15.0],
+                    size_m: [200.0, 16.0, 30.0],
+                    yaw_deg: 0.0,
+                    material: "concrete".into(),
+                },
+            ],
+        };
+        let w = World::build(&spec, 9.8).expect("world");
+        let p = GnssParams {
+            antenna_position_m: [0.0; 3],
+            galileo: true,
+            rtk: Some(RtkParams { ambiguity_resolution_s: 2.0, ..Default::default() }),
+            ..Default::default()
+        };
+        let (mut fixed, mut reflected, mut worst) = (0, 0, 0.0f64);
+        for h in 0..12u32 {
+            let utc = UTC + f64::from(h) * 7200.0;
+            let mut rx = Gnss::new(p.clone(), 6 + u64::from(h));
+            let at = Vector3::new(0.0, 25.0, -2.0); // 7 m west of the tower
+            for k in 0..50u64 {
+                let t = SimTime(k * 200_000_000);
+                let ep = rx.epoch(t, utc, &TruthState::at_rest(t, at), &w, &frame);
+                reflected += ep.observations.iter().filter(|o| o.path == SignalPath::Reflected).count();
+                if let Some(f) = ep.fix.filter(|f| f.mode == FixMode::RtkFixed) {
+                    fixed += 1;
+                    worst = worst.max(fix_error(&frame, &f, &at).0);
+                }
+            }
+        }
+        assert!(reflected > 100 && fixed > 50, "{reflected} reflected signals, {fixed} RTK fixed fixes");
+        assert!(worst < 0.05, "an RTK fixed fix in the street is off by {worst:.3} m");
+    }
+
+    #[test]
+    fn rtk_settings_out_of_range_are_named() {
+        let p = GnssParams {
+            rtk: Some(RtkParams {
+                base_ned_m: [30_000.0, 0.0, 0.0],
+                ambiguity_resolution_s: -1.0,
+                min_satellites: 4,
+                residual_gate_sigma: 0.0,
+            }),
+            ..Default::default()
+        };
+        let keys: Vec<String> = p.validate().into_iter().map(|e| e.key).collect();
+        for k in ["rtk.base_ned_m", "rtk.ambiguity_resolution_s", "rtk.min_satellites", "rtk.residual_gate_sigma"] {
+            assert!(keys.iter().any(|x| x == k), "{k} not reported: {keys:?}");
+        }
+        assert!(GnssParams { rtk: Some(RtkParams::default()), ..Default::default() }.validate().is_empty());
     }
 
     #[test]

@@ -151,6 +151,34 @@ pub struct GnssObservation {
     pub path: SignalPath,
 }
 
+/// How a receiver fix was computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FixMode {
+    /// Single point: the rover's own code observations with the broadcast models.
+    #[default]
+    Standalone,
+    /// Code differential: the rover's carrier-smoothed code differenced with a base
+    /// station's (atmosphere, ephemeris and satellite errors cancel).
+    Dgps,
+    /// Carrier-phase differential with the integer ambiguities resolved (RTK fixed).
+    RtkFixed,
+}
+
+impl FixMode {
+    /// The MAVLink `GPS_FIX_TYPE` number of a 3D fix of this kind.
+    pub fn mavlink_fix_type(self) -> u8 {
+        match self {
+            FixMode::Standalone => 3,
+            FixMode::Dgps => 4,
+            FixMode::RtkFixed => 6,
+        }
+    }
+    fn is_standalone(&self) -> bool {
+        *self == FixMode::Standalone
+    }
+}
+
 /// The receiver's position fix.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GnssFix {
@@ -168,7 +196,11 @@ pub struct GnssFix {
     pub hdop: f64,
     /// Vertical dilution of precision.
     pub vdop: f64,
+    /// How it was computed (absent in recordings made before RTK: standalone).
+    #[serde(default, skip_serializing_if = "FixMode::is_standalone")]
+    pub mode: FixMode,
 }
+
 
 /// One GNSS epoch: every tracked satellite's observables and the fix (none under 4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -183,6 +215,21 @@ pub struct GnssEpoch {
     pub observations: Vec<GnssObservation>,
     /// The fix, when 4 or more satellites are tracked.
     pub fix: Option<GnssFix>,
+    /// A differential receiver's base station: its antenna (ECEF m) and its observations
+    /// of the same epoch, as the correction stream (RTCM) brings them; empty for a
+    /// standalone receiver.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<BaseObservations>,
+}
+
+/// A base station's observations in one epoch (see [`GnssEpoch::base`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BaseObservations {
+    /// The base antenna's surveyed position, ECEF m.
+    pub antenna_ecef_m: [f64; 3],
+    /// Its observations, by system and PRN (the same fields as the rover's; its sky is
+    /// open, so every path is direct).
+    pub observations: Vec<GnssObservation>,
 }
 
 /// One stereo feature: a landmark tracked in both images.

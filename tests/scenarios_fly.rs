@@ -155,9 +155,8 @@ fn hover_estimate_errors(dir: &str) -> (Vec<f64>, Vec<[f64; 3]>) {
     };
     let (truth, est) = (pos("/truth/pose"), pos("/autopilot/pose"));
     assert!(truth.len() == est.len() && truth.len() > 2250);
-    let errors = (1000..2250)
-        .map(|i| ((truth[i][0] - est[i][0]).powi(2) + (truth[i][1] - est[i][1]).powi(2)).sqrt())
-        .collect();
+    let errors =
+        (1000..2250).map(|i| ((truth[i][0] - est[i][0]).powi(2) + (truth[i][1] - est[i][1]).powi(2)).sqrt()).collect();
     (errors, truth[1000..2250].to_vec())
 }
 

@@ -505,7 +505,7 @@ mod tests {
         let g = 9.80;
         let arm = Vector3::new(0.0, 0.0, -0.5);
         let p = EkfParams { declination_deg: 0.0, gnss_antenna_m: [arm.x, arm.y, arm.z], ..Default::default() };
-        let mut ekf = Ekf::new(p, frame.clone(), g);
+        let mut ekf = Ekf::new(p, frame, g);
         let truth_q = UnitQuaternion::from_euler_angles(10f64.to_radians(), 0.0, 30f64.to_radians());
         let p_true = Vector3::new(4.0, 7.0, -12.0);
         let antenna = p_true + truth_q * arm;
@@ -523,8 +523,14 @@ mod tests {
             let t = SimTime(k * 5_000_000);
             let f = truth_q.inverse() * Vector3::new(0.0, 0.0, -g) + n(4e-3 / dt.sqrt());
             let w = n(3.4e-4 / dt.sqrt());
-            let s =
-                ImuSample { time: t, dt_s: dt, delta_theta_rad: w * dt, delta_v_mps: f * dt, gyro_rad_s: w, accel_mps2: f };
+            let s = ImuSample {
+                time: t,
+                dt_s: dt,
+                delta_theta_rad: w * dt,
+                delta_v_mps: f * dt,
+                gyro_rad_s: w,
+                accel_mps2: f,
+            };
             ekf.feed(EstimatorInput::Imu(&s));
             if k % 4 == 0 {
                 ekf.feed(EstimatorInput::Mag(&MagSample { time: t, field_ut: truth_q.inverse() * field_ned + n(0.3) }));

@@ -46,6 +46,9 @@
 //!   fixes are not modelled). A slip or a new satellite starts its clock again.
 //! - **DGPS**: single differences of the carrier-smoothed code (decimetres).
 //! - **standalone** when fewer than four satellites are common to both receivers.
+//!
+//! Direct signals carry no multipath in this model (only the NLOS reflections above do), so
+//! an RTK fixed fix is millimetres in open sky, better than a real receiver's ~1 cm.
 
 use crate::{ConfigError, check, check_non_negative, check_rate, gauss3};
 use msgs::geo::{LocalFrame, ecef_from_lla, lla_from_ecef, ned_from_ecef_rotation};
@@ -296,7 +299,11 @@ impl GnssParams {
             check(
                 "rtk.base_ned_m",
                 b.iter().all(|v| v.is_finite()) && b.norm() <= RTK_MAX_BASELINE_M,
-                format!("expected a point within {} km of the origin, got {:?}", RTK_MAX_BASELINE_M / 1e3, r.base_ned_m),
+                format!(
+                    "expected a point within {} km of the origin, got {:?}",
+                    RTK_MAX_BASELINE_M / 1e3,
+                    r.base_ned_m
+                ),
                 &mut e,
             );
             check_non_negative(&[("rtk.ambiguity_resolution_s", r.ambiguity_resolution_s)], &mut e);
@@ -568,7 +575,10 @@ impl Gnss {
         let base = match (self.base.as_mut(), base_site) {
             (Some(b), Some((site, _))) => {
                 b.locks.retain(|key, _| base_tracked.contains(key));
-                Some((b, BaseObservations { antenna_ecef_m: [site.x, site.y, site.z], observations: base_observations }))
+                Some((
+                    b,
+                    BaseObservations { antenna_ecef_m: [site.x, site.y, site.z], observations: base_observations },
+                ))
             }
             _ => None,
         };
@@ -1113,7 +1123,8 @@ mod tests {
             rtk: Some(RtkParams { ambiguity_resolution_s: 0.0, residual_gate_sigma: 1e12, ..rtk.clone() }),
             ..noise_free()
         };
-        let ep = Gnss::new(exact, 1).epoch(SimTime::ZERO, UTC, &TruthState::at_rest(SimTime::ZERO, outside), &w, &frame);
+        let ep =
+            Gnss::new(exact, 1).epoch(SimTime::ZERO, UTC, &TruthState::at_rest(SimTime::ZERO, outside), &w, &frame);
         let f = ep.fix.expect("fix");
         assert_eq!(f.mode, FixMode::RtkFixed);
         let (h, v) = fix_error(&frame, &f, &outside);

@@ -201,7 +201,6 @@ pub struct GnssFix {
     pub mode: FixMode,
 }
 
-
 /// One GNSS epoch: every tracked satellite's observables and the fix (none under 4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GnssEpoch {

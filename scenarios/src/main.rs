@@ -414,7 +414,7 @@ fn bench_sensors() -> anyhow::Result<()> {
             (utc, g.epoch(SimTime::ZERO, utc, &open, &world, &frame).satellites_above_mask as usize)
         })
         .fold((0.0, 0usize), |best, x| if x.1 > best.1 { x } else { best });
-    let mut gnss = sensors_sim::gnss::Gnss::new(params, 1);
+    let mut gnss = sensors_sim::gnss::Gnss::new(params.clone(), 1);
     let (mut tracked, mut up) = (0usize, 0usize);
     let t0 = Instant::now();
     for k in 0..2_000u64 {
@@ -429,6 +429,22 @@ fn bench_sensors() -> anyhow::Result<()> {
         tracked as f64 / 2000.0,
         us / up.max(1.0),
         us / up.max(1.0) * 12.0
+    );
+    // The same sky with an RTK receiver: the base station's observations, then the RTK
+    // fixed solution (after the ambiguities resolve) on top of the shadowing rays.
+    let rtk = sensors_sim::gnss::GnssParams { rtk: Some(Default::default()), ..params };
+    let mut gnss = sensors_sim::gnss::Gnss::new(rtk, 1);
+    let mut fixed = 0usize;
+    let t0 = Instant::now();
+    for k in 0..2_000u64 {
+        let ep = gnss.epoch(SimTime(k * 200_000_000), best_utc, &open, &world, &frame);
+        fixed += usize::from(ep.fix.is_some_and(|f| f.mode == msgs::sensors::FixMode::RtkFixed));
+    }
+    let rtk_us = t0.elapsed().as_secs_f64() / 2000.0 * 1e6;
+    println!(
+        "gnss epoch with an RTK base station, same sky: {rtk_us:.2} us an epoch ({:.0}% RTK fixed; {:.2}x the standalone epoch)",
+        fixed as f64 / 20.0,
+        rtk_us / us
     );
     Ok(())
 }

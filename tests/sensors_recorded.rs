@@ -2,7 +2,7 @@
 //! agrees with the flight: rates, specific force on the ground and in hover (from the
 //! applied and contact forces), the barometric climb and the field strength.
 
-use sartwin_tests::{fly, mcap_messages, run_dir};
+use sartwin_tests::{fly, mcap_messages, run_dir, unbase64};
 
 fn field(v: &serde_json::Value, key: &str) -> Vec<f64> {
     v[key].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default()
@@ -82,6 +82,14 @@ fn hall_lasers_see_the_far_wall_ahead_and_the_floor_below() {
     };
     let fwd = scans("/laser/forward");
     let down = scans("/laser/down");
+    // Under the hall's roof the receiver sees satellites above its mask but tracks none,
+    // and has no fix in any epoch (recorded all the same, at 5 Hz).
+    let stats = d.gnss_stats().expect("the hall has a receiver");
+    assert!((stats.epochs as f64 - d.sim_time_s * 5.0).abs() <= 2.0, "{} gnss epochs", stats.epochs);
+    assert_eq!(stats.fix_fraction, 0.0);
+    assert_eq!(stats.tracked_min_max, (0, 0));
+    assert!(d.gnss.iter().all(|g| g.above_mask >= 4), "satellites are above the mask all along");
+    assert_eq!(msgs.iter().filter(|m| m.0 == "/gnss/raw").count() as u64, d.sensor_samples["gnss"]);
     assert_eq!(fwd.len() as u64, d.sensor_samples["laser_forward"]);
     assert!(fwd.iter().all(|s| s.1.len() == 1081));
     // While holding at the first waypoint (2 m north, 3 m up, facing north; the hold ends
@@ -175,6 +183,42 @@ fn hall_stereo_tracks_wall_features_across_frames() {
         for x in f["features"].as_array().expect("features") {
             let l = field(x, "left_px");
             assert!((0.0..752.0).contains(&l[0]) && (-2.0..482.0).contains(&l[1]));
+        }
+    }
+    // /stereo/landmarks: each frame's truth as a foxglove.PointCloud at the frame's log
+    // time, one 16-byte point (x, y, z float32, track id uint32) per feature in order, on
+    // the hall's surfaces (inside its 30 x 16 x 8 m shell) or on the ground outside seen
+    // through the door, and within the camera's range.
+    let clouds: Vec<(u64, serde_json::Value)> = msgs
+        .iter()
+        .filter(|m| m.0 == "/stereo/landmarks")
+        .map(|m| (m.1, serde_json::from_slice(&m.2).expect("json")))
+        .collect();
+    let stereo_times: Vec<u64> = msgs.iter().filter(|m| m.0 == "/stereo").map(|m| m.1).collect();
+    assert_eq!(clouds.iter().map(|c| c.0).collect::<Vec<_>>(), stereo_times, "one cloud per frame, at its time");
+    for ((_, cloud), frame) in clouds.iter().zip(&frames) {
+        assert_eq!(cloud["frame_id"], "ned");
+        assert_eq!(cloud["point_stride"], 16);
+        let data = unbase64(cloud["data"].as_str().expect("data"));
+        let points: Vec<([f32; 3], u32)> = data
+            .chunks_exact(16)
+            .map(|p| {
+                let f = |i: usize| f32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]]);
+                ([f(0), f(4), f(8)], u32::from_le_bytes([p[12], p[13], p[14], p[15]]))
+            })
+            .collect();
+        assert_eq!(data.len(), points.len() * 16);
+        assert_eq!(points.iter().map(|p| u64::from(p.1)).collect::<Vec<_>>(), ids(frame));
+        let t = frame["time"].as_u64().unwrap_or(0) as f64 * 1e-9;
+        let at = d.samples.iter().min_by(|a, b| (a.t_s - t).abs().total_cmp(&(b.t_s - t).abs())).expect("truth");
+        for (p, _) in &points {
+            let (n, e, up) = (f64::from(p[0]), f64::from(p[1]), -f64::from(p[2]));
+            let inside = (-10.05..20.05).contains(&n) && (-8.05..8.05).contains(&e) && (-0.05..8.05).contains(&up);
+            // Or on the ground outside, through the south door.
+            let outside = n < -10.0 && up.abs() < 0.05;
+            assert!(inside || outside, "{p:?}");
+            let range = ((n - at.p[0]).powi(2) + (e - at.p[1]).powi(2) + (-up - at.p[2]).powi(2)).sqrt();
+            assert!(range < 40.0 + 0.5, "landmark {range:.1} m away (range 40 m)");
         }
     }
 }

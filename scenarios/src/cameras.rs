@@ -13,7 +13,7 @@
 
 use crate::build::stream_seed;
 use crate::dataset::{PngData, encode_png};
-use crate::recorder::{Recorder, Stamp, fox};
+use crate::recorder::{Recorder, Stamp, base64, fox};
 use crate::runner::RunData;
 use crate::schema::Scenario;
 use msgs::geo::LocalFrame;
@@ -146,23 +146,6 @@ fn write_png_image(
     let png = encode_png(width, height, pixels)?;
     let image = CompressedImage { timestamp: Stamp::from_ns(ns), frame_id, data: base64(&png), format: "png" };
     r.write_json(topic, ns, &image)
-}
-
-/// Base64 without padding tricks (RFC 4648).
-fn base64(bytes: &[u8]) -> String {
-    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for c in bytes.chunks(3) {
-        let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
-        for i in 0..4 {
-            if i <= c.len() {
-                out.push(T[(n >> (18 - 6 * i) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
 }
 
 impl Cameras {
@@ -333,17 +316,5 @@ impl Cameras {
             }
         }
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::base64;
-
-    #[test]
-    fn base64_matches_rfc4648_vectors() {
-        for (input, want) in [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foobar", "Zm9vYmFy")] {
-            assert_eq!(base64(input.as_bytes()), want);
-        }
     }
 }

@@ -263,18 +263,27 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
         d.final_mode, d.copilot_state, d.battery_used_mah, d.mcap_messages
     );
     if let Some(g) = d.gnss_stats() {
-        let _ = writeln!(
-            s,
-            "gnss: {} epochs, fix in {:.1}%, horizontal error mean {:.2} m, 95% {:.2} m, max {:.2} m; vertical mean {:.2} m; {}-{} satellites tracked",
-            g.epochs,
-            g.fix_fraction * 100.0,
-            g.horizontal_mean_m,
-            g.horizontal_p95_m,
-            g.horizontal_max_m,
-            g.vertical_mean_m,
-            g.tracked_min_max.0,
-            g.tracked_min_max.1
-        );
+        if g.fix_fraction > 0.0 {
+            let _ = writeln!(
+                s,
+                "gnss: {} epochs, fix in {:.1}%, horizontal error mean {:.2} m, 95% {:.2} m, max {:.2} m; vertical mean {:.2} m; {}-{} satellites tracked",
+                g.epochs,
+                g.fix_fraction * 100.0,
+                g.horizontal_mean_m,
+                g.horizontal_p95_m,
+                g.horizontal_max_m,
+                g.vertical_mean_m,
+                g.tracked_min_max.0,
+                g.tracked_min_max.1
+            );
+        } else {
+            // Indoors, say: no error statistics to give.
+            let _ = writeln!(
+                s,
+                "gnss: {} epochs, no fix in any of them; {}-{} satellites tracked",
+                g.epochs, g.tracked_min_max.0, g.tracked_min_max.1
+            );
+        }
         // A differential receiver: how its epochs split between the fix modes.
         if g.by_mode.iter().any(|m| m.mode != msgs::sensors::FixMode::Standalone) {
             let parts: Vec<String> = g

@@ -97,6 +97,32 @@ impl Stamp {
     }
 }
 
+fn point_cloud_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.PointCloud","type":"object","properties":{{"timestamp":{t},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{v},"orientation":{q}}}}},"point_stride":{{"type":"integer","minimum":0}},"fields":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"offset":{{"type":"integer","minimum":0}},"type":{{"type":"integer"}}}}}}}},"data":{{"type":"string","contentEncoding":"base64"}}}}}}"#,
+        t = TIME_SCHEMA,
+        v = vec3_schema(),
+        q = quat_schema()
+    )
+}
+
+/// Base64 with padding (RFC 4648), for the `bytes` fields of Foxglove's JSON schemas.
+pub fn base64(bytes: &[u8]) -> String {
+    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for c in bytes.chunks(3) {
+        let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
+        for i in 0..4 {
+            if i <= c.len() {
+                out.push(T[(n >> (18 - 6 * i) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
 /// Typed forms of the JSON messages written every recording tick (cheaper than building
 /// `serde_json::Value` trees). Field names follow Foxglove's schemas.
 pub mod fox {
@@ -180,6 +206,33 @@ pub mod fox {
         pub ranges: &'a [f32],
         /// Intensities (none).
         pub intensities: &'a [f32],
+    }
+    /// foxglove.PackedElementField.
+    #[derive(Serialize)]
+    pub struct PackedElementField {
+        /// Field name.
+        pub name: &'static str,
+        /// Byte offset within a point.
+        pub offset: u32,
+        /// foxglove.NumericType: 5 UINT32, 7 FLOAT32, 8 FLOAT64.
+        #[serde(rename = "type")]
+        pub numeric_type: u8,
+    }
+    /// foxglove.PointCloud.
+    #[derive(Serialize)]
+    pub struct PointCloud<'a> {
+        /// Time.
+        pub timestamp: Stamp,
+        /// Frame the points are in.
+        pub frame_id: &'a str,
+        /// Origin of the points in that frame.
+        pub pose: Pose,
+        /// Bytes per point.
+        pub point_stride: u32,
+        /// Layout of a point.
+        pub fields: &'a [PackedElementField],
+        /// The points, little-endian, base64.
+        pub data: String,
     }
     /// foxglove.LocationFix.
     #[derive(Serialize)]
@@ -308,6 +361,7 @@ fn channel_defs(links: &[&str], sensors: &[&str]) -> Vec<(String, String, Option
             "gnss/raw" => ("sartwin.GnssEpoch", GENERIC_OBJECT.to_string()),
             "gnss/fix" => ("foxglove.LocationFix", location_fix_schema()),
             "stereo" => ("sartwin.StereoFeatures", GENERIC_OBJECT.to_string()),
+            "stereo/landmarks" => ("foxglove.PointCloud", point_cloud_schema()),
             "thermal/image" | "mapping/image" => ("foxglove.CompressedImage", compressed_image_schema()),
             "thermal/annotations" => ("foxglove.ImageAnnotations", image_annotations_schema()),
             "thermal/truth" => ("sartwin.ThermalTruth", GENERIC_OBJECT.to_string()),
@@ -424,6 +478,13 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn base64_matches_rfc4648_vectors() {
+        for (input, want) in [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foobar", "Zm9vYmFy")] {
+            assert_eq!(base64(input.as_bytes()), want);
+        }
+    }
 
     /// Exactly whether `r` is the f32 nearest to the decimal `mm / 1000`: `r * 1000 - mm` is
     /// exact in f64 (24 + 10 bits), and the decimal must lie within half an f32 step of `r` on

@@ -258,6 +258,7 @@ fn sensor_names(s: &Scenario) -> Vec<&'static str> {
     }
     if s.sensors.stereo.is_some() {
         v.push("stereo");
+        v.push("stereo/landmarks");
     }
     if s.sensors.laser_forward.is_some() {
         v.push("laser/forward");

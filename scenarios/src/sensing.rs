@@ -305,6 +305,11 @@ impl Sensing {
             && st.due(t)
         {
             let f = st.frame(t, truth, world);
+            // The truth behind the frame is recorded at exposure, whatever the faults do
+            // to the frame's delivery (like /truth/pose).
+            if let Some(r) = rec.as_mut() {
+                write_landmarks(r, self.utc_start_s * 1_000_000_000 + t.as_nanos(), st.truth())?;
+            }
             self.offer("stereo", t, Msg::Stereo(f));
         }
         self.deliver(t, truth, frame, rec, data)
@@ -442,4 +447,37 @@ impl Sensing {
             }
         }
     }
+}
+
+/// `/stereo/landmarks`: a frame's landmarks as a foxglove.PointCloud in `ned`, one point
+/// per feature in the frame's order: x, y, z as float32 (to ~0.1 mm within a few km of the
+/// origin) and the feature's track id as uint32 (its low 32 bits; ids count up from 1 and
+/// a flight makes far fewer than 2^32).
+fn write_landmarks(r: &mut Recorder, ns: u64, truth: &[sensors_sim::stereo::LandmarkTruth]) -> anyhow::Result<()> {
+    const FIELDS: [fox::PackedElementField; 4] = [
+        fox::PackedElementField { name: "x", offset: 0, numeric_type: 7 },
+        fox::PackedElementField { name: "y", offset: 4, numeric_type: 7 },
+        fox::PackedElementField { name: "z", offset: 8, numeric_type: 7 },
+        fox::PackedElementField { name: "track_id", offset: 12, numeric_type: 5 },
+    ];
+    let mut bytes = Vec::with_capacity(truth.len() * 16);
+    for lm in truth {
+        for c in lm.position_ned_m.iter() {
+            bytes.extend_from_slice(&(*c as f32).to_le_bytes());
+        }
+        bytes.extend_from_slice(&(lm.track_id as u32).to_le_bytes());
+    }
+    let identity = fox::Pose {
+        position: fox::V3 { x: 0.0, y: 0.0, z: 0.0 },
+        orientation: fox::Q { x: 0.0, y: 0.0, z: 0.0, w: 1.0 },
+    };
+    let msg = fox::PointCloud {
+        timestamp: Stamp::from_ns(ns),
+        frame_id: "ned",
+        pose: identity,
+        point_stride: 16,
+        fields: &FIELDS,
+        data: crate::recorder::base64(&bytes),
+    };
+    r.write_json("/stereo/landmarks", ns, &msg)
 }

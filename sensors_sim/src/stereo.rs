@@ -237,6 +237,18 @@ pub struct Stereo {
     cells: BTreeSet<(i64, i64)>,
     tracks: BTreeMap<u64, u64>, // landmark id -> track id
     next_track: u64,
+    /// Where the last frame's features truly are, in their order.
+    truth: Vec<LandmarkTruth>,
+}
+
+/// Ground truth for one feature of a frame: the landmark it images. Not part of what the
+/// camera outputs (a visual-odometry developer checks triangulations against it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LandmarkTruth {
+    /// The feature's track id.
+    pub track_id: u64,
+    /// The landmark, NED m.
+    pub position_ned_m: Vector3<f64>,
 }
 
 impl Stereo {
@@ -303,6 +315,7 @@ impl Stereo {
             cells: BTreeSet::new(),
             tracks: BTreeMap::new(),
             next_track: 1,
+            truth: Vec::new(),
         }
     }
 
@@ -348,6 +361,11 @@ impl Stereo {
                 }
             }
         }
+    }
+
+    /// The landmarks behind the last frame's features, one per feature in the same order.
+    pub fn truth(&self) -> &[LandmarkTruth] {
+        &self.truth
     }
 
     /// One frame at `t` from the vehicle's truth.
@@ -441,6 +459,7 @@ impl Stereo {
         visible[..k].sort_unstable_by(cmp);
         let mut sorted_rest = false;
         let mut features = Vec::new();
+        self.truth.clear();
         let mut seen = BTreeMap::new();
         let mut idx = 0;
         let caster = world.ray_caster();
@@ -479,6 +498,7 @@ impl Stereo {
                 [milli(uv[0] + a * s), milli(uv[1] + b * s)]
             };
             features.push(StereoFeature { track_id, left_px: noisy(l), right_px: noisy(r) });
+            self.truth.push(LandmarkTruth { track_id, position_ned_m: lm });
             seen.insert(id, track_id);
         }
         // Tracks not seen this frame are over.
@@ -575,6 +595,19 @@ mod tests {
         let f1 = s.frame(SimTime::ZERO, &truth, &w);
         // About 130 m^2 of wall in view at 2 per m^2: the 150-feature budget is full.
         assert_eq!(f1.features.len(), 150);
+        // The truth behind each feature: its landmark, on the wall's face (x = 9.99 m),
+        // which projects (noise-free here) to the reported pixels in both cameras.
+        assert_eq!(s.truth().len(), f1.features.len());
+        for (f, lm) in f1.features.iter().zip(s.truth()) {
+            assert_eq!(f.track_id, lm.track_id);
+            assert!((lm.position_ned_m.x - 9.99).abs() < 0.02, "landmark at {:?}", lm.position_ned_m);
+            for (k, px) in [f.left_px, f.right_px].iter().enumerate() {
+                let cam = &s.cams[k];
+                let d = lm.position_ned_m - (truth.p_in_ned + truth.ned_from_body * cam.centre_in_body);
+                let uv = cam.project(&(cam.cam_from_body * (truth.ned_from_body.inverse() * d))).expect("in front");
+                assert!((uv[0] - px[0]).abs() < 6e-4 && (uv[1] - px[1]).abs() < 6e-4, "cam{k}: {uv:?} vs {px:?}");
+            }
+        }
         // With an ideal rectified rig (same K, same rotation, 10.8 cm baseline) every
         // feature's disparity gives the wall's depth exactly: Z = f b / (u_left - u_right).
         let mut ideal = calibration();

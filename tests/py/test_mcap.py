@@ -64,3 +64,32 @@ def test_ctrl_c_finishes_the_file(sartwin, tmp_path):
     with open(tmp_path / "run.mcap", "rb") as f:
         assert make_reader(f).get_summary() is not None
     assert json.loads((tmp_path / "summary.json").read_text())["run"]["interrupted"] is True
+
+
+def test_hall_records_laser_scans_and_stereo_landmarks_as_foxglove_messages(sartwin, tmp_path):
+    """The hall's lasers are foxglove.LaserScan and its stereo truth a foxglove.PointCloud
+    whose packed points (x, y, z float32, track_id uint32) are the frame's features."""
+    import base64
+    import struct
+
+    subprocess.run([sartwin, "run", "hall", "--out", str(tmp_path), "--no-plots"], check=True, capture_output=True)
+    with open(tmp_path / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        schemas = {c.topic: summary.schemas.get(c.schema_id) for c in summary.channels.values()}
+        assert schemas["/laser/forward"].name == "foxglove.LaserScan"
+        cloud_schema = schemas["/stereo/landmarks"]
+        assert cloud_schema.name == "foxglove.PointCloud" and cloud_schema.encoding == "jsonschema"
+        props = json.loads(cloud_schema.data)["properties"]
+        assert {"timestamp", "frame_id", "pose", "point_stride", "fields", "data"} <= set(props)
+        frames, clouds = {}, {}
+        for _, channel, message in reader.iter_messages(topics=["/stereo", "/stereo/landmarks"]):
+            (frames if channel.topic == "/stereo" else clouds)[message.log_time] = json.loads(message.data)
+    assert len(frames) > 500 and frames.keys() == clouds.keys()
+    for t, cloud in clouds.items():
+        fields = {f["name"]: (f["offset"], f["type"]) for f in cloud["fields"]}
+        assert fields == {"x": (0, 7), "y": (4, 7), "z": (8, 7), "track_id": (12, 5)}
+        data = base64.b64decode(cloud["data"])
+        assert len(data) == 16 * len(frames[t]["features"])
+        ids = [struct.unpack_from("<fffI", data, 16 * i)[3] for i in range(len(data) // 16)]
+        assert ids == [f["track_id"] for f in frames[t]["features"]]

@@ -450,9 +450,9 @@ impl Sensing {
 }
 
 /// `/stereo/landmarks`: a frame's landmarks as a foxglove.PointCloud in `ned`, one point
-/// per feature in the frame's order: x, y, z as float32 (to ~0.1 mm within a few km of the
-/// origin) and the feature's track id as uint32 (its low 32 bits; ids count up from 1 and
-/// a flight makes far fewer than 2^32).
+/// per feature in the frame's order: x, y, z as float32 (rounded by at most 0.25 mm within
+/// 4 km of the origin) and the feature's track id as uint32 (its low 32 bits; ids count up
+/// from 1 and a flight makes far fewer than 2^32).
 fn write_landmarks(r: &mut Recorder, ns: u64, truth: &[sensors_sim::stereo::LandmarkTruth]) -> anyhow::Result<()> {
     const FIELDS: [fox::PackedElementField; 4] = [
         fox::PackedElementField { name: "x", offset: 0, numeric_type: 7 },

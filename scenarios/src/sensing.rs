@@ -7,7 +7,7 @@
 //! their measurement time; the MCAP log time is the delivery time.
 
 use crate::build::stream_seed;
-use crate::recorder::{Recorder, Stamp, fox};
+use crate::recorder::{Recorder, Stamp, base64, fox};
 use crate::runner::{GnssRow, RunData};
 use crate::schema::Scenario;
 use msgs::geo::{Lla, LocalFrame};
@@ -477,7 +477,7 @@ fn write_landmarks(r: &mut Recorder, ns: u64, truth: &[sensors_sim::stereo::Land
         pose: identity,
         point_stride: 16,
         fields: &FIELDS,
-        data: crate::recorder::base64(&bytes),
+        data: base64(&bytes),
     };
     r.write_json("/stereo/landmarks", ns, &msg)
 }

@@ -10,12 +10,20 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Message
 
 
+def run_scenario(sartwin, name, out):
+    subprocess.run([sartwin, "run", name, "--out", str(out), "--no-plots"], check=True, capture_output=True)
+
+
+def schemas_by_topic(reader):
+    summary = reader.get_summary()
+    return {c.topic: summary.schemas.get(c.schema_id) for c in summary.channels.values()}
+
+
 def test_recording_has_foxglove_schemas_and_every_mavlink_frame(sartwin, tmp_path):
-    subprocess.run([sartwin, "run", "waypoints", "--out", str(tmp_path), "--no-plots"], check=True, capture_output=True)
+    run_scenario(sartwin, "waypoints", tmp_path)
     with open(tmp_path / "run.mcap", "rb") as f:
         reader = make_reader(f)
-        summary = reader.get_summary()
-        topics = {c.topic: summary.schemas.get(c.schema_id) for c in summary.channels.values()}
+        topics = schemas_by_topic(reader)
         assert topics["/truth/pose"].name == "foxglove.PoseInFrame"
         assert topics["/tf"].name == "foxglove.FrameTransforms"
         assert topics["/truth/fix"].name == "foxglove.LocationFix"
@@ -72,11 +80,10 @@ def test_hall_records_laser_scans_and_stereo_landmarks_as_foxglove_messages(sart
     import base64
     import struct
 
-    subprocess.run([sartwin, "run", "hall", "--out", str(tmp_path), "--no-plots"], check=True, capture_output=True)
+    run_scenario(sartwin, "hall", tmp_path)
     with open(tmp_path / "run.mcap", "rb") as f:
         reader = make_reader(f)
-        summary = reader.get_summary()
-        schemas = {c.topic: summary.schemas.get(c.schema_id) for c in summary.channels.values()}
+        schemas = schemas_by_topic(reader)
         assert schemas["/laser/forward"].name == "foxglove.LaserScan"
         cloud_schema = schemas["/stereo/landmarks"]
         assert cloud_schema.name == "foxglove.PointCloud" and cloud_schema.encoding == "jsonschema"

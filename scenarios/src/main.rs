@@ -4,6 +4,7 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use scenarios::recorder::ChunkCompression;
 use scenarios::{eval, outputs, runner};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -58,7 +59,8 @@ enum Cmd {
         #[arg(long)]
         masks: bool,
     },
-    /// Time the waypoint scenario (physics + autopilot + copilot link + recording).
+    /// Time a scenario (physics + sensors + autopilot + copilot link + recording), with each
+    /// recording compression and without recording.
     Bench {
         /// Repetitions.
         #[arg(long, default_value_t = 3)]
@@ -73,6 +75,9 @@ enum Cmd {
         /// shipwreck-sized scene, and the dataset generation rate.
         #[arg(long)]
         thermal: bool,
+        /// Chunk compression of the timed runs' recordings (the others get one run each).
+        #[arg(long, value_enum, default_value_t)]
+        compression: ChunkCompression,
     },
 }
 
@@ -101,6 +106,10 @@ struct RunArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     no_plots: bool,
+    /// How run.mcap's chunks are compressed: lz4 (fast), zstd (smallest, for archiving) or
+    /// none (fastest, largest).
+    #[arg(long, value_enum, default_value_t)]
+    compression: ChunkCompression,
 }
 
 fn parse_gcs(s: &str) -> Result<SocketAddr, String> {
@@ -167,11 +176,11 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Cmd::Bench { runs, scenario, sensors, thermal } => {
+        Cmd::Bench { runs, scenario, sensors, thermal, compression } => {
             let result = if thermal {
                 bench_thermal(runs)
             } else {
-                bench(runs, &scenario).and_then(|()| if sensors { bench_sensors() } else { Ok(()) })
+                bench(runs, &scenario, compression).and_then(|()| if sensors { bench_sensors() } else { Ok(()) })
             };
             match result {
                 Ok(()) => ExitCode::SUCCESS,
@@ -223,6 +232,7 @@ fn run(args: RunArgs) -> ExitCode {
     opts.gcs = gcs;
     opts.gcs_sign_key = key;
     opts.plots = !args.no_plots;
+    opts.compression = args.compression;
     opts.progress = true;
     let stop = opts.stop.clone();
     let _ = ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed));
@@ -256,46 +266,75 @@ fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> 
     Ok(passed)
 }
 
-fn bench(runs: u32, name: &str) -> anyhow::Result<()> {
+/// Times `runs` rounds of the scenario, each round flying it once per recording variant
+/// (the chosen compression first, then the other two, then without recording), so that a
+/// noisy machine slows all of them alike. The target is judged on the chosen compression's
+/// median.
+fn bench(runs: u32, name: &str, compression: ChunkCompression) -> anyhow::Result<()> {
     let (_, s) = scenarios::load(name)?;
     let dir = std::env::temp_dir().join(format!("sartwin-bench-{}", std::process::id()));
-    let mut best = f64::INFINITY;
-    let mut total_sim = 0.0;
-    let mut total_wall = 0.0;
+    let others = [ChunkCompression::Lz4, ChunkCompression::Zstd, ChunkCompression::None];
+    let variants: Vec<Option<ChunkCompression>> = std::iter::once(Some(compression))
+        .chain(others.into_iter().filter(|&c| c != compression).map(Some))
+        .chain([None])
+        .collect();
+    // Per variant: ms of wall time per simulated second, run by run; recording bytes per
+    // simulated second.
+    let mut ms: Vec<Vec<f64>> = vec![Vec::new(); variants.len()];
+    let mut bytes = vec![0.0; variants.len()];
+    let mut sim_s = 0.0;
     for i in 0..runs.max(1) {
-        let mut opts = runner::RunOptions::headless(dir.clone());
-        opts.plots = false;
-        let d = runner::run(&s, &opts)?;
-        let rtf = d.sim_time_s / d.wall_time_s;
-        println!(
-            "run {}: simulated {:.1} s in {:.3} s: {:.0}x real time, {:.2} ms wall per simulated second",
-            i + 1,
-            d.sim_time_s,
-            d.wall_time_s,
-            rtf,
-            d.wall_time_s / d.sim_time_s * 1000.0
-        );
-        best = best.min(d.wall_time_s / d.sim_time_s);
-        total_sim += d.sim_time_s;
-        total_wall += d.wall_time_s;
+        for (k, v) in variants.iter().enumerate() {
+            let mut opts = runner::RunOptions::headless(dir.clone());
+            opts.plots = false;
+            opts.record = v.is_some();
+            opts.compression = v.unwrap_or_default();
+            let d = runner::run(&s, &opts)?;
+            let per = d.wall_time_s / d.sim_time_s * 1000.0;
+            if k == 0 {
+                println!(
+                    "run {}: simulated {:.1} s in {:.3} s: {:.0}x real time, {:.2} ms wall per simulated second",
+                    i + 1,
+                    d.sim_time_s,
+                    d.wall_time_s,
+                    1000.0 / per,
+                    per
+                );
+                sim_s = d.sim_time_s;
+            }
+            ms[k].push(per);
+            if v.is_some() {
+                let len = std::fs::metadata(dir.join("run.mcap")).map(|m| m.len()).unwrap_or(0);
+                bytes[k] = len as f64 / d.sim_time_s;
+            }
+        }
     }
-    // The same loop without recording, to show what the MCAP writer costs.
-    let mut opts = runner::RunOptions::headless(dir.clone());
-    opts.plots = false;
-    opts.record = false;
-    let d = runner::run(&s, &opts)?;
-    println!(
-        "without recording: {:.0}x real time ({:.2} ms per simulated second)",
-        d.sim_time_s / d.wall_time_s,
-        d.wall_time_s / d.sim_time_s * 1000.0
-    );
     let _ = std::fs::remove_dir_all(&dir);
-    println!(
-        "mean: {:.0}x real time ({:.2} ms per simulated second); best {:.0}x",
-        total_sim / total_wall,
-        total_wall / total_sim * 1000.0,
-        1.0 / best,
-    );
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    };
+    println!("{} rounds of {:.1} simulated s, median (best) per variant:", runs.max(1), sim_s);
+    let mut chosen = 0.0;
+    for (k, v) in variants.iter().enumerate() {
+        let m = median(&mut ms[k]);
+        let best = ms[k][0];
+        let what = match v {
+            Some(c) => format!("recording, {}", if *c == ChunkCompression::None { "uncompressed" } else { c.name() }),
+            None => "without recording".to_string(),
+        };
+        let size =
+            if v.is_some() { format!(", {:.0} kB per simulated second", bytes[k] / 1000.0) } else { String::new() };
+        println!(
+            "  {what:<22} {:>5.0}x real time ({m:.2} ms per simulated second; best {:.0}x){size}",
+            1000.0 / m,
+            1000.0 / best
+        );
+        if k == 0 {
+            chosen = 1000.0 / m;
+        }
+    }
     // The targets the issues set: 300x for the bare loop (the waypoint scenario, no
     // sensors) and 100x with the sensor suite on.
     let target = if s.sensors.imu.is_some() || s.sensors.laser_forward.is_some() || s.sensors.laser_down.is_some() {
@@ -303,7 +342,9 @@ fn bench(runs: u32, name: &str) -> anyhow::Result<()> {
     } else {
         300.0
     };
-    println!("target {target:.0}x real time: {}", if total_sim / total_wall >= target { "met" } else { "NOT met" });
+    let verdict = if chosen >= target { "met" } else { "NOT met" };
+    let c = if compression == ChunkCompression::None { "uncompressed" } else { compression.name() };
+    println!("target {target:.0}x real time (median, recording {c}): {verdict}");
     Ok(())
 }
 

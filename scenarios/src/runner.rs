@@ -41,6 +41,8 @@ pub struct RunOptions {
     pub gcs_sign_key: Option<SigningKey>,
     /// Write run.mcap.
     pub record: bool,
+    /// How run.mcap's chunks are compressed.
+    pub compression: crate::recorder::ChunkCompression,
     /// Write plots.
     pub plots: bool,
     /// Show a progress bar (only on a terminal).
@@ -60,6 +62,7 @@ impl RunOptions {
             gcs: None,
             gcs_sign_key: None,
             record: true,
+            compression: Default::default(),
             plots: true,
             progress: false,
             stop: Arc::new(AtomicBool::new(false)),
@@ -439,7 +442,7 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
         links.push("gcs");
     }
     let mut rec = if opts.record {
-        Some(Recorder::create(&opts.out_dir.join("run.mcap"), &links, &sensor_names(s))?)
+        Some(Recorder::create(&opts.out_dir.join("run.mcap"), &links, &sensor_names(s), opts.compression)?)
     } else {
         None
     };

@@ -10,8 +10,8 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Message
 
 
-def run_scenario(sartwin, name, out):
-    subprocess.run([sartwin, "run", name, "--out", str(out), "--no-plots"], check=True, capture_output=True)
+def run_scenario(sartwin, name, out, *extra):
+    subprocess.run([sartwin, "run", name, "--out", str(out), "--no-plots", *extra], check=True, capture_output=True)
 
 
 def schemas_by_topic(reader):
@@ -44,6 +44,28 @@ def test_recording_has_foxglove_schemas_and_every_mavlink_frame(sartwin, tmp_pat
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["passed"] is True
     assert summary["run"]["mcap_messages"] == sum(counts.values())
+
+
+def test_every_chunk_compression_reads_back_the_same_messages(sartwin, tmp_path):
+    """`--compression` lz4 and zstd write the chunks the Python reader decompresses (with
+    its lz4 and zstandard dependencies) into the messages the default, uncompressed, file
+    holds; a name it does not know is refused, naming the flag and the choices."""
+    messages = {}
+    for comp in ["default", "lz4", "zstd"]:
+        out = tmp_path / comp
+        run_scenario(sartwin, "hover", out, *([] if comp == "default" else ["--compression", comp]))
+        with open(out / "run.mcap", "rb") as f:
+            reader = make_reader(f)
+            chunks = reader.get_summary().chunk_indexes
+            assert chunks and {c.compression for c in chunks} == {"" if comp == "default" else comp}
+            messages[comp] = [(c.topic, m.log_time, m.data) for _, c, m in reader.iter_messages()]
+    assert len(messages["default"]) > 1000
+    assert messages["lz4"] == messages["default"] and messages["zstd"] == messages["default"]
+    bad = subprocess.run([sartwin, "run", "hover", "--out", str(tmp_path / "bad"), "--compression", "gzip"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2
+    assert "--compression" in bad.stderr and "gzip" in bad.stderr and "zstd" in bad.stderr
+    assert not (tmp_path / "bad" / "run.mcap").exists()
 
 
 def test_killed_run_is_readable_up_to_the_last_chunk(sartwin, tmp_path):

@@ -1,5 +1,5 @@
-//! MCAP recording. One file per run, chunked and compressed (LZ4 by default, or zstd, or
-//! none: [`ChunkCompression`]); a chunk is closed every few seconds of simulated time so a
+//! MCAP recording. One file per run, chunked, the chunks uncompressed by default or LZ4 or
+//! zstd ([`ChunkCompression`]); a chunk is closed every few seconds of simulated time so a
 //! killed process loses at most that much.
 //!
 //! Encodings: Foxglove's well-known schemas in their JSON Schema form (`foxglove.PoseInFrame`,

@@ -255,31 +255,56 @@ pub mod fox {
     }
 }
 
-/// "000" to "999" as the low three bytes of a little-endian u32 after a leading byte:
-/// `[?, d1, d2, d3]` with `?` zero, for the whole metres; and after a decimal point,
-/// `['.', d1, d2, d3]`, for the millimetres.
-const fn triples(lead: u8) -> [u32; 1000] {
-    let mut t = [0u32; 1000];
+/// The text of the whole metres 0 to 999 ("7", "42", "123") as the low bytes of a
+/// little-endian u32, and its length.
+const WHOLE_METRES: [(u32, u8); 1000] = {
+    let mut t = [(0u32, 0u8); 1000];
     let mut i = 0;
     while i < 1000 {
-        let d = [lead, b'0' + (i / 100) as u8, b'0' + (i / 10 % 10) as u8, b'0' + (i % 10) as u8];
-        t[i] = u32::from_le_bytes(d);
+        let d = [b'0' + (i / 100) as u8, b'0' + (i / 10 % 10) as u8, b'0' + (i % 10) as u8];
+        t[i] = if i >= 100 {
+            (u32::from_le_bytes([d[0], d[1], d[2], 0]), 3)
+        } else if i >= 10 {
+            (u32::from_le_bytes([d[1], d[2], 0, 0]), 2)
+        } else {
+            (d[2] as u32, 1)
+        };
         i += 1;
     }
     t
-}
-const WHOLE_TRIPLES: [u32; 1000] = triples(0);
-const POINT_TRIPLES: [u32; 1000] = triples(b'.');
+};
 
-/// Bytes a whole-millimetre value under 4 km takes with its comma: "3999.999,".
+/// The decimals of 0 to 999 mm after the point (".0", ".5", ".25", ".125"), as serde writes
+/// them (trailing zeros dropped, at least one digit), as the low bytes of a little-endian
+/// u32, and their length with the point.
+const POINT_MILLIMETRES: [(u32, u8); 1000] = {
+    let mut t = [(0u32, 0u8); 1000];
+    let mut i = 0;
+    while i < 1000 {
+        let d = [b'.', b'0' + (i / 100) as u8, b'0' + (i / 10 % 10) as u8, b'0' + (i % 10) as u8];
+        let len = if i % 100 == 0 {
+            2
+        } else if i % 10 == 0 {
+            3
+        } else {
+            4
+        };
+        t[i] = (u32::from_le_bytes(d), len);
+        i += 1;
+    }
+    t
+};
+
+/// Room made for each value: the longest the fast path writes, "999.999," (under 1 km), and
+/// a spare byte.
 const MM_BYTES: usize = 9;
 
 /// Appends `values` as a JSON array: whole millimetres by integer arithmetic, anything else
 /// through serde_json (so any value is written right, and millimetres exactly as serde would).
 /// The digits go straight into room made for them up front (pushing byte by byte checks the
-/// capacity every time, and a scan has a thousand values), one 8-byte store a value: the
-/// whole metres right-aligned in four bytes, the point and three decimals, shifted down past
-/// the unused leading bytes; what spills past the value is overwritten by the next one or cut.
+/// capacity every time, and a scan has a thousand values), one 8-byte store a value made of
+/// two table entries, the whole metres' text and the decimals' after them; what spills past
+/// the value is zeros, overwritten by the next one or cut.
 fn write_mm_array(buf: &mut Vec<u8>, values: &[f32]) -> anyhow::Result<()> {
     let start = buf.len();
     // A value's 8-byte store may reach 8 bytes past its start: room for one more value.
@@ -295,17 +320,16 @@ fn write_mm_array(buf: &mut Vec<u8>, values: &[f32]) -> anyhow::Result<()> {
         }
         let x = f64::from(r) * 1000.0 + 0.5;
         let mm = x as i64 as u32; // floor for the non-negative values that pass the check below
-        if (0.5..4e6).contains(&x) && is_nearest_f32_to_mm(r, mm) {
-            // Whole metres (up to 4 digits), a point, and up to 3 decimals, trailing zeros
-            // dropped.
-            let (whole, frac) = (mm / 1000, mm % 1000);
-            let digits = 1 + (whole >= 10) as usize + (whole >= 100) as usize + (whole >= 1000) as usize;
-            let low = u64::from(WHOLE_TRIPLES[(whole % 1000) as usize]) | u64::from(b'0' + (whole / 1000) as u8);
-            let word = low | u64::from(POINT_TRIPLES[frac as usize]) << 32;
-            let shifted = word >> (8 * (4 - digits));
+        if (0.5..1e6).contains(&x) && is_nearest_f32_to_mm(r, mm) {
+            // Whole metres (under a kilometre: longer goes through serde), a point, and up to
+            // 3 decimals, trailing zeros dropped.
+            let whole = mm / 1000;
+            let (w, w_len) = WHOLE_METRES[whole as usize];
+            let (f, f_len) = POINT_MILLIMETRES[(mm - whole * 1000) as usize];
+            let word = u64::from(w) | u64::from(f) << (8 * w_len);
             let Some(slot) = buf.get_mut(pos..pos + 8) else { anyhow::bail!("laser range buffer too short") };
-            slot.copy_from_slice(&shifted.to_le_bytes());
-            pos += digits + 2 + !frac.is_multiple_of(100) as usize + !frac.is_multiple_of(10) as usize;
+            slot.copy_from_slice(&word.to_le_bytes());
+            pos += usize::from(w_len + f_len);
         } else {
             other.clear();
             serde_json::to_writer(&mut other, &r)?;

@@ -161,21 +161,19 @@ impl Laser {
         let origin = truth.p_in_ned + truth.ned_from_body * Vector3::from(self.p.position_m);
         let max = self.p.max_range_m;
         let hits = world.cast_fan_m(&self.fan, &origin, &q, max);
+        let (near, far, min) = (self.p.noise_sigma_near_m, self.p.noise_sigma_far_m, self.p.min_range_m);
+        let rng = &mut self.rng;
         let ranges_m = hits
             .into_iter()
             .map(|hit| match hit {
                 Some(r) => {
-                    let sigma = if r <= 10.0 { self.p.noise_sigma_near_m } else { self.p.noise_sigma_far_m };
-                    let n: f64 = StandardNormal.sample(&mut self.rng);
+                    let sigma = if r <= 10.0 { near } else { far };
+                    let n: f64 = StandardNormal.sample(rng);
                     let m = r + n * sigma;
                     // The UTM-30LX reports whole millimetres.
                     // (m > 0 here, so adding a half and truncating rounds; f64::round is a libm
                     // call on baseline x86-64, and this runs ~90 thousand times a second.)
-                    if m < self.p.min_range_m || m > max {
-                        0.0
-                    } else {
-                        (((m * 1000.0 + 0.5) as i64) as f64 / 1000.0) as f32
-                    }
+                    if m < min || m > max { 0.0 } else { (((m * 1000.0 + 0.5) as i64) as f64 / 1000.0) as f32 }
                 }
                 None => 0.0,
             })

@@ -363,9 +363,9 @@ fn is_nearest_f32_to_mm(r: f32, mm: u32) -> bool {
 ///
 /// | | instructions | file | real time (2-core VM, medians) |
 /// |---|---|---|---|
-/// | `none` (default) | 0.73x | 3.1x (0.88 MB a simulated second) | 119-137x |
-/// | `lz4` | 0.89x | 1.8x | 90-106x |
-/// | `zstd` (level 1) | 1 (2.78 G) | 1 (0.29 MB a simulated second) | 85-100x |
+/// | `none` (default) | 0.73x | 3.1x (0.88 MB a simulated second) | 91-137x |
+/// | `lz4` | 0.88x | 1.8x | 77-106x |
+/// | `zstd` (level 1) | 1 (2.76 G) | 1 (0.29 MB a simulated second) | 71-100x |
 ///
 /// Uncompressed is the default because what this tool is run for (scenarios in CI, sweeps
 /// over filter noise) wants throughput more than disk: the sensor suite's target is 100x

@@ -170,10 +170,13 @@ impl Laser {
                     let sigma = if r <= 10.0 { near } else { far };
                     let n: f64 = StandardNormal.sample(rng);
                     let m = r + n * sigma;
-                    // The UTM-30LX reports whole millimetres.
-                    // (m > 0 here, so adding a half and truncating rounds; f64::round is a libm
-                    // call on baseline x86-64, and this runs ~90 thousand times a second.)
-                    if m < min || m > max { 0.0 } else { (((m * 1000.0 + 0.5) as i64) as f64 / 1000.0) as f32 }
+                    // The UTM-30LX reports whole millimetres: rounded to the nearest (ties to
+                    // even) by adding and taking away 1.5 * 2^52, past which an f64 has no
+                    // fraction bits (f64::round is a libm call on baseline x86-64, a
+                    // saturating cast a dozen instructions, and this runs ~90 thousand times a
+                    // simulated second; ranges are far below 2^51 mm).
+                    const ROUND: f64 = 6_755_399_441_055_744.0;
+                    if m < min || m > max { 0.0 } else { ((m * 1000.0 + ROUND - ROUND) / 1000.0) as f32 }
                 }
                 None => 0.0,
             })
@@ -253,6 +256,14 @@ mod tests {
         let m = reps.iter().sum::<f64>() / reps.len() as f64;
         let sd = (reps.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / reps.len() as f64).sqrt();
         assert!((sd - 0.01).abs() < 0.002, "range noise sd {sd}");
+        // Whole millimetres (each range the f32 nearest its millimetre), spread over tens of
+        // distinct values by the noise.
+        for r in s.ranges_m.iter().copied().chain(reps.iter().map(|&x| x as f32)) {
+            let mm = (f64::from(r) * 1000.0).round();
+            assert_eq!((mm / 1000.0) as f32, r, "{r} m is not a whole millimetre");
+        }
+        let distinct: std::collections::BTreeSet<u32> = reps.iter().map(|x| (x * 1000.0).round() as u32).collect();
+        assert!(distinct.len() > 30, "{} distinct millimetre ranges", distinct.len());
     }
 
     #[test]

@@ -75,7 +75,8 @@ enum Cmd {
         /// shipwreck-sized scene, and the dataset generation rate.
         #[arg(long)]
         thermal: bool,
-        /// Chunk compression of the timed runs' recordings (the others get one run each).
+        /// Chunk compression the target is judged on (each round also flies the other two
+        /// and no recording).
         #[arg(long, value_enum, default_value_t)]
         compression: ChunkCompression,
     },
@@ -321,7 +322,7 @@ fn bench(runs: u32, name: &str, compression: ChunkCompression) -> anyhow::Result
         let m = median(&mut ms[k]);
         let best = ms[k][0];
         let what = match v {
-            Some(c) => format!("recording, {}", if *c == ChunkCompression::None { "uncompressed" } else { c.name() }),
+            Some(c) => format!("recording, {}", c.label()),
             None => "without recording".to_string(),
         };
         let size =
@@ -343,8 +344,7 @@ fn bench(runs: u32, name: &str, compression: ChunkCompression) -> anyhow::Result
         300.0
     };
     let verdict = if chosen >= target { "met" } else { "NOT met" };
-    let c = if compression == ChunkCompression::None { "uncompressed" } else { compression.name() };
-    println!("target {target:.0}x real time (median, recording {c}): {verdict}");
+    println!("target {target:.0}x real time (median, recording {}): {verdict}", compression.label());
     Ok(())
 }
 

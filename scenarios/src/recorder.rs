@@ -384,6 +384,10 @@ pub enum ChunkCompression {
 }
 
 impl ChunkCompression {
+    /// How a person says it: "lz4", "zstd", "uncompressed".
+    pub fn label(self) -> &'static str {
+        if self == ChunkCompression::None { "uncompressed" } else { self.name() }
+    }
     /// The MCAP chunk `compression` field's value ("" for none).
     pub fn name(self) -> &'static str {
         match self {

@@ -283,7 +283,8 @@ struct Udp {
     peer: SocketAddr,
 }
 
-fn log_ns(utc_start_s: u64, t: SimTime) -> u64 {
+/// MCAP log time: the scenario's UTC start plus simulated time, ns since the Unix epoch.
+pub(crate) fn log_ns(utc_start_s: u64, t: SimTime) -> u64 {
     utc_start_s * 1_000_000_000 + t.as_nanos()
 }
 

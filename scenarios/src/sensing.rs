@@ -8,7 +8,7 @@
 
 use crate::build::stream_seed;
 use crate::recorder::{Recorder, Stamp, base64, fox};
-use crate::runner::{GnssRow, RunData};
+use crate::runner::{GnssRow, RunData, log_ns};
 use crate::schema::Scenario;
 use msgs::geo::{Lla, LocalFrame};
 use msgs::sensors::{BaroSample, GnssEpoch, ImuSample, LaserScan, MagSample, SignalPath, StereoFeatures};
@@ -308,7 +308,7 @@ impl Sensing {
             // The truth behind the frame is recorded at exposure, whatever the faults do
             // to the frame's delivery (like /truth/pose).
             if let Some(r) = rec.as_mut() {
-                write_landmarks(r, self.utc_start_s * 1_000_000_000 + t.as_nanos(), st.truth())?;
+                write_landmarks(r, log_ns(self.utc_start_s, t), st.truth())?;
             }
             self.offer("stereo", t, Msg::Stereo(f));
         }
@@ -328,7 +328,7 @@ impl Sensing {
                 let Some((_, msg)) = self.outlets[i].queue.pop_front() else { break };
                 let name = self.outlets[i].name;
                 *data.sensor_samples.entry(name.to_string()).or_default() += 1;
-                let ns = self.utc_start_s * 1_000_000_000 + t.as_nanos();
+                let ns = log_ns(self.utc_start_s, t);
                 if let Msg::Gnss(ep) = &msg {
                     let antenna_b = self.gnss.as_ref().map_or([0.0; 3], |g| g.params().antenna_position_m);
                     let antenna = truth.p_in_ned + truth.ned_from_body * Vector3::from(antenna_b);

@@ -212,15 +212,16 @@ fn the_waypoint_square_on_a_standalone_receiver_flies_to_gnss_accuracy() {
     // The waypoint square on standalone fixes. Measured over seeds 1-6: worst closest
     // approach 0.38-1.69 m against the fix's mean horizontal error of 0.5-2.0 m, so the
     // shipped 1 m check (met on RTK) holds only for the seeds whose receiver error is small;
-    // to GNSS accuracy (2.5 m) it holds for all. Return to launch lands within half a metre
-    // of the take-off point: home is the EKF's own position at arming, so the receiver's
-    // slowly changing error cancels.
+    // to GNSS accuracy (2.5 m) it holds for all. Return to launch lands within a metre of
+    // the take-off point: home is the EKF's own position at arming, so the receiver's
+    // slowly changing error mostly cancels (what is left is the change of its multipath,
+    // the ground's reflection at 20 m against that on the ground: 0.85 m for seed 1).
     for seed in [1, 4] {
         let src = standalone(include_str!("../scenarios/waypoints.toml"))
             .replace("name = \"waypoints\"", "name = \"waypoints_ekf\"")
             .replace("seed = 1", &format!("seed = {seed}"))
             .replace("waypoints_within_m = 1.0", "waypoints_within_m = 2.5")
-            .replace("landed_within_m_of_home = 2.0", "landed_within_m_of_home = 0.6");
+            .replace("landed_within_m_of_home = 2.0", "landed_within_m_of_home = 1.0");
         let (d, checks) = fly_inline(&src, "waypoints_ekf", false);
         assert_all_pass(&checks);
         let fixes: Vec<f64> = d.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| e.0)).collect();

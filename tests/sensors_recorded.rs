@@ -141,12 +141,41 @@ fn urban_canyon_hides_and_reflects_satellites_then_open_sky_fixes_well() {
     assert!(canyon_direct < roof_direct - 2.0, "direct satellites: canyon {canyon_direct:.1}, roofs {roof_direct:.1}");
     assert!(roofs.iter().all(|g| g.direct == g.above_mask && g.fix_error_m.is_some()));
     assert!(canyon.iter().any(|g| g.tracked > g.direct), "some satellites arrive only by reflection");
-    let canyon_fix = canyon.iter().filter(|g| g.fix_error_m.is_some()).count() as f64 / canyon.len() as f64;
-    assert!(canyon_fix < 0.5, "fix in the canyon {:.0}% of epochs", canyon_fix * 100.0);
+    // The targets for a GPS + Galileo receiver (measured in real canyons): 4-8
+    // satellites tracked in the street, standalone errors of 5-50 m with outliers.
+    let tracked = mean(&canyon, |g| g.tracked as f64);
+    let in_band = canyon.iter().filter(|g| (4..=9).contains(&g.tracked)).count() as f64 / canyon.len() as f64;
+    assert!(
+        (4.0..=8.5).contains(&tracked) && in_band > 0.8,
+        "street: {tracked:.1} tracked, {:.0}% in 4-9",
+        in_band * 100.0
+    );
+    let mut street: Vec<f64> = canyon.iter().filter_map(|g| g.fix_error_m.map(|e| e.0)).collect();
+    street.sort_by(f64::total_cmp);
+    assert!(
+        street.len() as f64 > 0.8 * canyon.len() as f64,
+        "{} fixes in {} street epochs",
+        street.len(),
+        canyon.len()
+    );
+    let pct = |q: f64| street[((street.len() - 1) as f64 * q) as usize];
+    assert!(
+        pct(0.5) > 3.0 && pct(0.9) > 10.0 && pct(1.0) < 150.0,
+        "street errors: median {:.1} m, 90% {:.1} m, max {:.1} m",
+        pct(0.5),
+        pct(0.9),
+        pct(1.0)
+    );
     // Open-sky fixes: a few metres horizontally, as a single-frequency receiver gives.
     let h: Vec<f64> = roofs.iter().filter_map(|g| g.fix_error_m.map(|e| e.0)).collect();
     let h_mean = h.iter().sum::<f64>() / h.len() as f64;
-    assert!(h_mean < 5.0, "open-sky horizontal error mean {h_mean:.2} m");
+    assert!((0.3..3.0).contains(&h_mean), "open-sky horizontal error mean {h_mean:.2} m");
+    eprintln!(
+        "street: {tracked:.1} tracked; errors median {:.1} m, 90% {:.1} m, max {:.1} m; open sky mean {h_mean:.2} m",
+        pct(0.5),
+        pct(0.9),
+        pct(1.0)
+    );
 }
 
 #[test]

@@ -541,6 +541,7 @@ mod tests {
                     hdop: 0.9,
                     vdop: 1.4,
                     mode: FixMode::RtkFixed,
+                    wrong_fix: false,
                 };
                 ekf.feed(EstimatorInput::GnssFix(&fix));
             }

@@ -210,6 +210,15 @@ impl RayCaster<'_> {
         let ray = Ray::new(crate::v3(*origin), crate::v3(*dir));
         self.qp.cast_ray(&ray, max_m as f32, true).map(|(_, toi)| toi as f64)
     }
+
+    /// Like [`World::cast_ray_normal_m`].
+    pub fn cast_normal_m(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_m: f64) -> Option<(f64, Vector3<f64>)> {
+        let ray = Ray::new(crate::v3(*origin), crate::v3(*dir));
+        self.qp.cast_ray_and_get_normal(&ray, max_m as f32, true).map(|(_, hit)| {
+            let n = hit.normal;
+            (hit.time_of_impact as f64, Vector3::new(n.x as f64, n.y as f64, n.z as f64))
+        })
+    }
 }
 
 /// One static collider as a triangle mesh (see [`World::surface_meshes`]).
@@ -470,6 +479,17 @@ impl World {
     pub fn cast_ray_m(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_m: f64) -> Option<f64> {
         let ray = Ray::new(crate::v3(*origin), crate::v3(*dir));
         self.physics.cast_ray(&ray, max_m as f32, true, QueryFilter::exclude_dynamic()).map(|(_, toi)| toi as f64)
+    }
+
+    /// The first static surface along a ray, like [`World::cast_ray_m`], with the surface's
+    /// unit normal at the hit (facing the ray's origin): what specular reflections need.
+    pub fn cast_ray_normal_m(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        max_m: f64,
+    ) -> Option<(f64, Vector3<f64>)> {
+        self.ray_caster().cast_normal_m(origin, dir, max_m)
     }
 
     /// Like [`World::cast_ray_m`] for many directions from one origin, with one query

@@ -105,8 +105,11 @@ pub struct LaserScan {
 pub enum SignalPath {
     /// Line of sight.
     Direct,
-    /// Non-line-of-sight: only a reflection off a wall arrives.
+    /// Non-line-of-sight: the strongest path arriving is a reflection off a wall (or two).
     Reflected,
+    /// Non-line-of-sight: the direct path is blocked and the signal bends over a roof edge
+    /// (knife-edge diffraction: weakened, centimetres late).
+    Diffracted,
 }
 
 /// A satellite navigation system.
@@ -126,10 +129,14 @@ pub struct GnssObservation {
     /// The satellite's system (`prn` numbers are per system).
     #[serde(default)]
     pub constellation: Constellation,
-    /// Satellite number within its system: 1-24 for the nominal GPS slots A1..F4 and for
-    /// the nominal Galileo slots (plane A, B, C, 8 each).
+    /// Satellite number within its system: the GPS PRN (from the almanac), and for Galileo
+    /// the reference slot 1-24 (plane A, B, C, 8 each).
     pub prn: u8,
-    /// Pseudorange, m.
+    /// Pseudorange, m: the signal's transit time (reception time by the receiver's clock
+    /// minus transmission time by the satellite's) times c. It contains the geometric range
+    /// with the Earth's rotation during the transit (Sagnac), the receiver clock bias, minus
+    /// the satellite clock offset (`sat_clock_bias_m`), the ionospheric and tropospheric
+    /// delays, multipath or the reflected path's extra length, and noise.
     pub pseudorange_m: f64,
     /// Carrier-smoothed (Hatch filter) pseudorange the receiver's fix uses, m.
     pub smoothed_pseudorange_m: f64,
@@ -141,8 +148,14 @@ pub struct GnssObservation {
     pub cn0_dbhz: f64,
     /// Time since the carrier was last acquired (a cycle slip resets it), s.
     pub lock_time_s: f64,
-    /// Broadcast satellite position, ECEF m (with the ephemeris error).
+    /// Broadcast satellite position at the transmit time, in the ECEF frame of the transmit
+    /// time (with the ephemeris error): a solver turns it by the Earth's rotation during the
+    /// transit, as gnss-lib-py's WLS does by default.
     pub sat_pos_ecef_m: [f64; 3],
+    /// The satellite clock's offset from GPS time by the broadcast clock model (with the
+    /// relativistic term), m: add it to the pseudorange (and carrier) to correct them.
+    #[serde(default)]
+    pub sat_clock_bias_m: f64,
     /// Broadcast satellite velocity, ECEF m/s.
     pub sat_vel_ecef_mps: [f64; 3],
     /// Elevation, degrees.
@@ -205,6 +218,10 @@ pub struct GnssFix {
     /// How it was computed (absent in recordings made before RTK: standalone).
     #[serde(default, skip_serializing_if = "FixMode::is_standalone")]
     pub mode: FixMode,
+    /// Simulation truth, not a receiver output: an RTK fixed fix on a wrong set of integers
+    /// (decimetres off while the receiver believes it), until the receiver flags it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub wrong_fix: bool,
 }
 
 /// One GNSS epoch: every tracked satellite's observables and the fix (none under 4).

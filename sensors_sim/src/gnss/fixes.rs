@@ -3,17 +3,17 @@
 use super::*;
 use msgs::sensors::{BaseObservations, Constellation, FixMode, GnssFix, GnssObservation};
 use nalgebra::Vector3;
-use navcore::gnss::{RangeRow, fix_at, solve};
+use navcore::gnss::{RangeRow, fix_at, geometric_range_m, solve};
 
 /// Weighted least-squares position and clock from code observations corrected with the
-/// broadcast models (weights from C/N0), starting from `guess` (ECEF); `None` under four
+/// broadcast satellite clocks and atmosphere models (weights from C/N0), starting from `guess` (ECEF); `None` under four
 /// satellites or when the geometry is singular.
 pub fn wls_fix(obs: &[GnssObservation], p: &GnssParams, guess: Vector3<f64>) -> Option<GnssFix> {
     let rows: Vec<RangeRow> = obs
         .iter()
         .map(|o| RangeRow {
             sat: Vector3::from(o.sat_pos_ecef_m),
-            range_m: o.smoothed_pseudorange_m - o.iono_model_m - o.tropo_model_m,
+            range_m: o.smoothed_pseudorange_m + o.sat_clock_bias_m - o.iono_model_m - o.tropo_model_m,
             weight: 1.0 / p.code_sigma_m(o.cn0_dbhz).powi(2),
         })
         .collect();
@@ -33,7 +33,7 @@ pub fn differential_fix(
     rtk: &RtkParams,
     guess: Vector3<f64>,
 ) -> Option<GnssFix> {
-    let lambda = C_MPS / L1_HZ;
+    let lambda = LAMBDA_L1_M;
     let site = Vector3::from(base.antenna_ecef_m);
     // Pairs of (rover, base) observations of the same satellite.
     let pairs: Vec<(&GnssObservation, &GnssObservation)> = rover
@@ -43,8 +43,11 @@ pub fn differential_fix(
         })
         .collect();
     // A single difference plus the base's known range: the rover's range and the
-    // differenced clock.
-    let base_range = |b: &GnssObservation| (Vector3::from(b.sat_pos_ecef_m) - site).norm();
+    // differenced clock (the satellite clocks' offsets at the two transmit times, which
+    // differ by microseconds, corrected).
+    let base_range = |r: &GnssObservation, b: &GnssObservation| {
+        geometric_range_m(&Vector3::from(b.sat_pos_ecef_m), &site) + r.sat_clock_bias_m - b.sat_clock_bias_m
+    };
     let mut phase: Vec<RangeRow> = pairs
         .iter()
         .filter_map(|(r, b)| {
@@ -52,7 +55,7 @@ pub fn differential_fix(
             let sigma2 = p.phase_sigma_m(r.cn0_dbhz).powi(2) + p.phase_sigma_m(b.cn0_dbhz).powi(2);
             Some(RangeRow {
                 sat: Vector3::from(r.sat_pos_ecef_m),
-                range_m: (r.carrier_phase_cycles - b.carrier_phase_cycles - n) * lambda + base_range(b),
+                range_m: (r.carrier_phase_cycles - b.carrier_phase_cycles - n) * lambda + base_range(r, b),
                 weight: 1.0 / sigma2,
             })
         })
@@ -74,7 +77,7 @@ pub fn differential_fix(
         .iter()
         .map(|(r, b)| RangeRow {
             sat: Vector3::from(r.sat_pos_ecef_m),
-            range_m: r.smoothed_pseudorange_m - b.smoothed_pseudorange_m + base_range(b),
+            range_m: r.smoothed_pseudorange_m - b.smoothed_pseudorange_m + base_range(r, b),
             weight: 1.0 / (p.code_sigma_m(r.cn0_dbhz).powi(2) + p.code_sigma_m(b.cn0_dbhz).powi(2)),
         })
         .collect();

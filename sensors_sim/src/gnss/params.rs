@@ -17,8 +17,19 @@ pub struct GnssParams {
     pub cn0_zenith_dbhz: f64,
     /// C/N0 at the horizon in open sky, dB-Hz.
     pub cn0_horizon_dbhz: f64,
-    /// Extra loss of a reflected (NLOS) signal, dB.
-    pub nlos_loss_db: f64,
+    /// Amplitude lost at each wall bounce of a reflected path (the facade's reflection
+    /// coefficient and the antenna's rejection of the left-hand polarisation a bounce
+    /// turns the signal into), dB.
+    pub wall_reflection_loss_db: f64,
+    /// The ground reflection's amplitude below the direct signal's (the antenna's gain
+    /// below its horizon and the ground's reflection), dB.
+    pub ground_reflection_loss_db: f64,
+    /// Rician K-factor of the diffuse multipath: the power of an unobstructed direct signal
+    /// over the diffuse component's, dB.
+    pub rician_k_db: f64,
+    /// Early-late correlator spacing of the code loop, chips (1: a standard receiver; 0.1:
+    /// a narrow correlator, less multipath error).
+    pub correlator_spacing_chips: f64,
     /// Tracking threshold: below it the satellite is lost, dB-Hz.
     pub tracking_threshold_dbhz: f64,
     /// DLL noise bandwidth, Hz (with a 1-chip correlator and 20 ms integration).
@@ -43,7 +54,8 @@ pub struct GnssParams {
     pub ephemeris_error_sigma_m: f64,
     /// Antenna position in the body frame (FRD), m.
     pub antenna_position_m: [f64; 3],
-    /// Look for wall reflections of blocked satellites (NLOS).
+    /// Trace wall reflections (the NLOS signals of blocked satellites and the multipath
+    /// of direct ones).
     pub reflections: bool,
     /// Carrier smoothing (Hatch filter) window of the pseudoranges the fix uses, s (0: off).
     pub carrier_smoothing_s: f64,
@@ -60,9 +72,13 @@ pub struct GnssParams {
 pub struct RtkParams {
     /// The base antenna's surveyed position in the local NED frame, m.
     pub base_ned_m: [f64; 3],
-    /// Continuous lock on both receivers after which a satellite's integer ambiguity is
-    /// resolved, s.
+    /// Median time to fix the integer ambiguities after a start or a loss of the fixed
+    /// solution, s (each time drawn log-normally, a factor of 1.65 either side at one sigma).
     pub ambiguity_resolution_s: f64,
+    /// Chance that a fix is on a wrong integer set (decimetres off, believed fixed).
+    pub wrong_fix_probability: f64,
+    /// Mean time until the receiver's validation flags a wrong fix and starts again, s.
+    pub wrong_fix_detection_s: f64,
     /// Fewest satellites with resolved ambiguities for an RTK fixed solution (at least 5:
     /// four unknowns and one to check them with).
     pub min_satellites: u8,
@@ -73,7 +89,14 @@ pub struct RtkParams {
 
 impl Default for RtkParams {
     fn default() -> RtkParams {
-        RtkParams { base_ned_m: [0.0; 3], ambiguity_resolution_s: 10.0, min_satellites: 5, residual_gate_sigma: 5.0 }
+        RtkParams {
+            base_ned_m: [0.0; 3],
+            ambiguity_resolution_s: 10.0,
+            wrong_fix_probability: 0.02,
+            wrong_fix_detection_s: 30.0,
+            min_satellites: 5,
+            residual_gate_sigma: 5.0,
+        }
     }
 }
 
@@ -87,7 +110,10 @@ impl Default for GnssParams {
             elevation_mask_deg: 5.0,
             cn0_zenith_dbhz: 50.0,
             cn0_horizon_dbhz: 34.0,
-            nlos_loss_db: 10.0,
+            wall_reflection_loss_db: 10.0,
+            ground_reflection_loss_db: 30.0,
+            rician_k_db: 15.0,
+            correlator_spacing_chips: 1.0,
             tracking_threshold_dbhz: 25.0,
             dll_bandwidth_hz: 1.0,
             pll_bandwidth_hz: 15.0,
@@ -133,7 +159,8 @@ impl GnssParams {
         );
         check_non_negative(
             &[
-                ("nlos_loss_db", self.nlos_loss_db),
+                ("wall_reflection_loss_db", self.wall_reflection_loss_db),
+                ("ground_reflection_loss_db", self.ground_reflection_loss_db),
                 ("dll_bandwidth_hz", self.dll_bandwidth_hz),
                 ("pll_bandwidth_hz", self.pll_bandwidth_hz),
                 ("doppler_noise_hz", self.doppler_noise_hz),
@@ -148,6 +175,18 @@ impl GnssParams {
             ],
             &mut e,
         );
+        check(
+            "rician_k_db",
+            (0.0..=60.0).contains(&self.rician_k_db),
+            format!("expected 0..60 dB, got {}", self.rician_k_db),
+            &mut e,
+        );
+        check(
+            "correlator_spacing_chips",
+            (0.05..=1.0).contains(&self.correlator_spacing_chips),
+            format!("expected 0.05..1 chip, got {}", self.correlator_spacing_chips),
+            &mut e,
+        );
         if let Some(r) = &self.rtk {
             let b = Vector3::from(r.base_ned_m);
             check(
@@ -160,7 +199,19 @@ impl GnssParams {
                 ),
                 &mut e,
             );
-            check_non_negative(&[("rtk.ambiguity_resolution_s", r.ambiguity_resolution_s)], &mut e);
+            check_non_negative(
+                &[
+                    ("rtk.ambiguity_resolution_s", r.ambiguity_resolution_s),
+                    ("rtk.wrong_fix_detection_s", r.wrong_fix_detection_s),
+                ],
+                &mut e,
+            );
+            check(
+                "rtk.wrong_fix_probability",
+                (0.0..=1.0).contains(&r.wrong_fix_probability),
+                format!("expected 0..1, got {}", r.wrong_fix_probability),
+                &mut e,
+            );
             check(
                 "rtk.min_satellites",
                 (5..=20).contains(&r.min_satellites),
@@ -176,17 +227,19 @@ impl GnssParams {
         }
         e
     }
-    /// Code (pseudorange) noise sigma at a C/N0: the 1-chip DLL thermal noise.
+    /// Code (pseudorange) noise sigma at a C/N0: the thermal noise of a non-coherent
+    /// early-minus-late DLL with the correlator spacing `d` (Kaplan & Hegarty):
+    /// `chip sqrt(B d / (2 C/N0) (1 + 2 / ((2 - d) T C/N0)))`, T = 20 ms.
     pub fn code_sigma_m(&self, cn0_dbhz: f64) -> f64 {
         let cn0 = 10f64.powf(cn0_dbhz / 10.0);
-        let t = 0.02;
-        CHIP_M * (self.dll_bandwidth_hz / (2.0 * cn0) * (1.0 + 2.0 / (t * cn0))).sqrt()
+        let (t, d) = (0.02, self.correlator_spacing_chips);
+        CHIP_M * (self.dll_bandwidth_hz * d / (2.0 * cn0) * (1.0 + 2.0 / ((2.0 - d) * t * cn0))).sqrt()
     }
     /// Carrier phase noise sigma at a C/N0, m.
     pub fn phase_sigma_m(&self, cn0_dbhz: f64) -> f64 {
         let cn0 = 10f64.powf(cn0_dbhz / 10.0);
-        let lambda = C_MPS / L1_HZ;
-        lambda / (2.0 * std::f64::consts::PI) * (self.pll_bandwidth_hz / cn0 * (1.0 + 1.0 / (2.0 * 0.02 * cn0))).sqrt()
+        LAMBDA_L1_M / (2.0 * std::f64::consts::PI)
+            * (self.pll_bandwidth_hz / cn0 * (1.0 + 1.0 / (2.0 * 0.02 * cn0))).sqrt()
     }
 }
 

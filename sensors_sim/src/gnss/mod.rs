@@ -17,7 +17,8 @@
 //! plus noise; each observation carries the broadcast satellite position at transmission (in
 //! the ECEF frame of the transmit time, with a constant per-satellite ephemeris error), the
 //! broadcast clock offset to add (`sat_clock_bias_m`) and the broadcast ionosphere and
-//! troposphere models to subtract (off by a per-run fraction). So standard tools work on
+//! troposphere models to subtract (off by a per-run fraction, and the true ionosphere has
+//! a horizontal gradient the model lacks, `iono_gradient_per_1000km`). So standard tools work on
 //! the recorded observables with their defaults: gnss-lib-py's WLS, given
 //! `pr + sat_clock_bias_m - iono_model_m - tropo_model_m` and the positions, rotates them
 //! for the transit itself and agrees with the receiver's fix (`tests/py/test_gnss_wls.py`).
@@ -96,6 +97,7 @@ pub struct Gnss {
     pub(crate) next: SimTime,
     pub(crate) rover: Station,
     pub(crate) iono_scale: f64,
+    pub(crate) iono_gradient_per_m: (f64, f64),
     pub(crate) tropo_scale: f64,
     /// The satellites tracked for (GPS from the almanac, then Galileo), each with its
     /// constant broadcast ephemeris error; the GPS weeks resolved at the first epoch.
@@ -116,6 +118,8 @@ impl Gnss {
         let n = |rng: &mut ChaCha8Rng| -> f64 { StandardNormal.sample(rng) };
         let iono_scale = 1.0 + n(rng) * p.iono_model_error_frac;
         let tropo_scale = 1.0 + n(rng) * p.tropo_model_error_frac;
+        let g = p.iono_gradient_per_1000km / 1e6;
+        let iono_gradient_per_m = (n(rng) * g, n(rng) * g);
         // The embedded almanac's orbits (weeks resolved later, at the scenario's epoch).
         let mut orbits = Almanac::embedded_gps().orbits(0.0);
         if p.galileo {
@@ -139,6 +143,7 @@ impl Gnss {
             next: SimTime::ZERO,
             rover,
             iono_scale,
+            iono_gradient_per_m,
             tropo_scale,
             sky,
             sky_epoch_gps_s: None,
@@ -217,6 +222,7 @@ impl Gnss {
             jamming_db: self.jamming_db,
             spoof_offset_ned_m: self.spoof_offset_ned_m,
             iono_scale: self.iono_scale,
+            iono_gradient_per_m: self.iono_gradient_per_m,
             tropo_scale: self.tropo_scale,
         };
         // The base first (its own streams), then the rover.

@@ -44,6 +44,12 @@ pub struct GnssParams {
     pub tropo_zenith_m: f64,
     /// Relative error of the broadcast ionosphere model (per run, 1 sigma).
     pub iono_model_error_frac: f64,
+    /// The ionosphere's horizontal gradient, which the broadcast model does not have: the
+    /// zenith delay at a signal's pierce point (350 km up) differs from the receiver's by
+    /// this fraction per 1,000 km of the pierce point's offset, per axis (north, east; per
+    /// run, 1 sigma). Low satellites pierce 1,000-1,500 km away, so their residuals differ
+    /// and the horizontal fix moves by metres, as a single-frequency fix does.
+    pub iono_gradient_per_1000km: f64,
     /// Relative error of the troposphere model (per run, 1 sigma).
     pub tropo_model_error_frac: f64,
     /// Receiver clock initial bias sigma, m.
@@ -121,6 +127,7 @@ impl Default for GnssParams {
             iono_zenith_m: 5.0,
             tropo_zenith_m: 2.4,
             iono_model_error_frac: 0.3,
+            iono_gradient_per_1000km: 0.1,
             tropo_model_error_frac: 0.05,
             clock_bias_sigma_m: 3.0e4,
             clock_drift_random_walk_mps_sqrt_s: 0.02,
@@ -167,6 +174,7 @@ impl GnssParams {
                 ("iono_zenith_m", self.iono_zenith_m),
                 ("tropo_zenith_m", self.tropo_zenith_m),
                 ("iono_model_error_frac", self.iono_model_error_frac),
+                ("iono_gradient_per_1000km", self.iono_gradient_per_1000km),
                 ("tropo_model_error_frac", self.tropo_model_error_frac),
                 ("clock_bias_sigma_m", self.clock_bias_sigma_m),
                 ("clock_drift_random_walk_mps_sqrt_s", self.clock_drift_random_walk_mps_sqrt_s),
@@ -241,6 +249,14 @@ impl GnssParams {
         LAMBDA_L1_M / (2.0 * std::f64::consts::PI)
             * (self.pll_bandwidth_hz / cn0 * (1.0 + 1.0 / (2.0 * 0.02 * cn0))).sqrt()
     }
+}
+
+/// Horizontal offset (north, east; m) of a signal's pierce point through the single-layer
+/// ionosphere (350 km) from the receiver, at an elevation and azimuth.
+pub fn iono_pierce_offset_m(elev_rad: f64, az_rad: f64) -> (f64, f64) {
+    let (r, h) = (6_371e3, 350e3);
+    let psi = std::f64::consts::FRAC_PI_2 - elev_rad - (r / (r + h) * elev_rad.cos()).asin();
+    (r * psi * az_rad.cos(), r * psi * az_rad.sin())
 }
 
 /// Ionospheric obliquity factor (single layer at 350 km).

@@ -6,7 +6,7 @@ use super::almanac::{Orbit, SatState};
 use super::constellation::{C_MPS, LAMBDA_L1_M, OMEGA_E_RAD_S};
 use super::paths::{Path, PathLosses, Tracer, db_to_amplitude};
 use super::signal::{Tracked, track};
-use super::{GnssParams, iono_obliquity, tropo_mapping};
+use super::{GnssParams, iono_obliquity, iono_pierce_offset_m, tropo_mapping};
 use msgs::SimTime;
 use msgs::sensors::{Constellation, GnssObservation, SignalPath};
 use nalgebra::{Complex, Matrix3, Vector3};
@@ -93,6 +93,8 @@ pub(crate) struct View<'a> {
     pub(crate) jamming_db: f64,
     pub(crate) spoof_offset_ned_m: Vector3<f64>,
     pub(crate) iono_scale: f64,
+    /// The ionosphere's relative gradient (north, east) per metre of pierce-point offset.
+    pub(crate) iono_gradient_per_m: (f64, f64),
     pub(crate) tropo_scale: f64,
 }
 
@@ -243,7 +245,13 @@ fn observe(
     if lock.since == t {
         lock.ambiguity_cycles = (rng.random::<f64>() * 2.0e6 - 1.0e6).round();
     }
-    let iono = p.iono_zenith_m * iono_obliquity(s.elev);
+    let broadcast_iono = p.iono_zenith_m * iono_obliquity(s.elev);
+    let (dn, de) = iono_pierce_offset_m(s.elev, s.az_deg.to_radians());
+    let (gn, ge) = view.iono_gradient_per_m;
+    // Pierce points in the world's frame: a base 10 km away sees a slightly different
+    // ionosphere (about 1 ppm of the baseline in the differences).
+    let (pn, pe) = (dn + view.antenna_ned.x, de + view.antenna_ned.y);
+    let iono = broadcast_iono * (1.0 + gn * pn + ge * pe).max(0.1);
     let tropo = p.tropo_zenith_m * tropo_mapping(s.elev);
     let nc: f64 = StandardNormal.sample(rng);
     let np: f64 = StandardNormal.sample(rng);
@@ -286,7 +294,7 @@ fn observe(
         sat_clock_bias_m: s.state.clock_m,
         elevation_deg: s.elev.to_degrees(),
         azimuth_deg: s.az_deg,
-        iono_model_m: iono * view.iono_scale,
+        iono_model_m: broadcast_iono * view.iono_scale,
         tropo_model_m: tropo * view.tropo_scale,
         path: tracked.kind,
     }

@@ -12,6 +12,7 @@ fn noise_free() -> GnssParams {
         dll_bandwidth_hz: 1e-12,
         pll_bandwidth_hz: 1e-12,
         iono_model_error_frac: 0.0,
+        iono_gradient_per_1000km: 0.0,
         tropo_model_error_frac: 0.0,
         ephemeris_error_sigma_m: 0.0,
         ground_reflection_loss_db: 400.0,
@@ -507,3 +508,13 @@ fn direct_signals_near_a_wall_fade_and_carry_multipath() {
 }
 
 use std::collections::BTreeMap;
+
+/// The single-layer pierce point: overhead at the zenith, about 1,200 km out towards a
+/// satellite 10 degrees up (the textbook figure for a 350 km shell).
+#[test]
+fn the_ionosphere_pierce_point_is_overhead_at_the_zenith_and_far_out_at_low_elevation() {
+    let (n, e) = iono_pierce_offset_m(std::f64::consts::FRAC_PI_2, 0.0);
+    assert!(n.abs() < 1e-6 && e.abs() < 1e-6);
+    let (n, e) = iono_pierce_offset_m(10f64.to_radians(), 90f64.to_radians());
+    assert!(n.abs() < 1e-6 && (1_150e3..1_300e3).contains(&e), "{n} {e}");
+}

@@ -283,7 +283,7 @@ impl Recording {
                     start_angle: scan.angle_min_rad,
                     end_angle: scan.angle_min_rad + scan.angle_increment_rad * n as f64,
                     ranges: scan.ranges_m.iter().map(|&r| f64::from(r)).collect(),
-                    intensities: Vec::new(),
+                    intensities: scan.intensities.iter().map(|&i| f64::from(i)).collect(),
                 };
                 let topic = if d.sensor == SensorId::LaserDown { "/laser/down" } else { "/laser/forward" };
                 r.write_proto(topic, ns, &msg)

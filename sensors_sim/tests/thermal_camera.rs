@@ -68,6 +68,7 @@ fn plate_materials(emissivity: f64, temp_c: f64) -> Materials {
             night_k: 0.0,
             rgb: [100, 100, 100],
             texture: 0.0,
+            laser_reflectance: 0.3,
         },
     );
     m

@@ -52,12 +52,21 @@ impl Fan {
     pub fn is_empty(&self) -> bool {
         self.dirs.is_empty()
     }
+    /// Each beam's direction in the fan's plane: (cos, sin) of its angle.
+    pub fn dirs(&self) -> &[[f64; 2]] {
+        &self.dirs
+    }
 }
 
 /// The static triangles of a world, bucketed for planar queries.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct TriangleGrid {
     pub(crate) tris: Vec<[Vector3<f64>; 3]>,
+    /// Unit normal of each triangle (by its winding).
+    pub(crate) normal: Vec<Vector3<f64>>,
+    /// Material (index into `material_names`) of each triangle's collider.
+    pub(crate) material: Vec<u32>,
+    pub(crate) material_names: Vec<String>,
     /// Outward unit normal of triangles on closed, consistently wound meshes: a ray
     /// from outside first meets such a solid on a face turned towards it, so faces turned away
     /// are skipped. `None` on open meshes (terrain), which are drawn from both sides.
@@ -115,12 +124,30 @@ impl TriangleGrid {
     pub(crate) fn new(meshes: &[crate::SurfaceMesh]) -> Result<TriangleGrid, String> {
         let mut tris = Vec::new();
         let mut outward = Vec::new();
+        let mut material = Vec::new();
+        let mut material_names: Vec<String> = Vec::new();
         for m in meshes {
             outward.extend(m.outward_normals());
+            let id = match material_names.iter().position(|n| *n == m.material) {
+                Some(i) => i,
+                None => {
+                    material_names.push(m.material.clone());
+                    material_names.len() - 1
+                }
+            };
+            material.extend(std::iter::repeat_n(id as u32, m.triangles.len()));
             tris.extend(
                 m.triangles.iter().map(|t| t.map(|i| Vector3::from(m.positions_ned[i as usize]).cast::<f64>())),
             );
         }
+        let normal = tris
+            .iter()
+            .map(|t: &[Vector3<f64>; 3]| {
+                let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
+                let len = n.norm();
+                if len > 0.0 { n / len } else { Vector3::z() }
+            })
+            .collect();
         if tris.len() > u32::MAX as usize {
             return Err(format!("{} triangles: at most {}", tris.len(), u32::MAX));
         }
@@ -167,7 +194,18 @@ impl TriangleGrid {
                 starts.push(items.len() as u32);
             }
         }
-        Ok(TriangleGrid { tris, outward, origin_cell: (i_min, j_min), dims: (ni, nj), starts, items, large })
+        Ok(TriangleGrid {
+            tris,
+            normal,
+            material,
+            material_names,
+            outward,
+            origin_cell: (i_min, j_min),
+            dims: (ni, nj),
+            starts,
+            items,
+            large,
+        })
     }
 
     /// Indices of the triangles that may lie within `r` (horizontally) of `o`, once each.
@@ -203,8 +241,33 @@ impl TriangleGrid {
         ned_from_fan: &UnitQuaternion<f64>,
         max_m: f64,
     ) -> Vec<Option<f64>> {
+        let (best, _) = self.cast_fan_triangles(fan, origin, ned_from_fan, max_m);
+        best.into_iter().map(|r| (r <= max_m).then_some(r)).collect()
+    }
+
+    /// Like [`TriangleGrid::cast_fan`], with what each beam hit (see [`FanHits`]).
+    pub(crate) fn cast_fan_hits(
+        &self,
+        fan: &Fan,
+        origin: &Vector3<f64>,
+        ned_from_fan: &UnitQuaternion<f64>,
+        max_m: f64,
+    ) -> FanHits<'_> {
+        let (ranges, tris) = self.cast_fan_triangles(fan, origin, ned_from_fan, max_m);
+        FanHits { ranges, tris, max_m, grid: self }
+    }
+
+    /// The nearest range per beam (infinite for none) and the triangle it lies on.
+    fn cast_fan_triangles(
+        &self,
+        fan: &Fan,
+        origin: &Vector3<f64>,
+        ned_from_fan: &UnitQuaternion<f64>,
+        max_m: f64,
+    ) -> (Vec<f64>, Vec<u32>) {
         let n_beams = fan.dirs.len();
         let mut best = vec![f64::INFINITY; n_beams];
+        let mut best_tri = vec![0u32; n_beams];
         let ax = ned_from_fan * Vector3::x();
         let ay = ned_from_fan * Vector3::y();
         let normal = ned_from_fan * Vector3::z();
@@ -282,7 +345,8 @@ impl TriangleGrid {
                 if i0 > i1 {
                     return;
                 }
-                for (&dir, best) in fan.dirs[i0..=i1].iter().zip(&mut best[i0..=i1]) {
+                for ((&dir, best), tri) in fan.dirs[i0..=i1].iter().zip(&mut best[i0..=i1]).zip(&mut best_tri[i0..=i1])
+                {
                     let de = cross2(dir, e);
                     if de.abs() < 1e-15 {
                         continue;
@@ -291,6 +355,7 @@ impl TriangleGrid {
                     let s = cross2(a, dir) / de;
                     if r > EPS && (-1e-9..=1.0 + 1e-9).contains(&s) && r < *best {
                         *best = r;
+                        *tri = k;
                     }
                 }
             };
@@ -301,7 +366,38 @@ impl TriangleGrid {
                 }
             }
         }
-        best.into_iter().map(|r| (r <= max_m).then_some(r)).collect()
+        (best, best_tri)
+    }
+}
+
+/// What the beams of a fan hit: each beam's range and the surface there.
+pub struct FanHits<'a> {
+    ranges: Vec<f64>,
+    tris: Vec<u32>,
+    max_m: f64,
+    grid: &'a TriangleGrid,
+}
+
+impl FanHits<'_> {
+    /// Number of beams.
+    pub fn len(&self) -> usize {
+        self.ranges.len()
+    }
+    /// True for a fan without beams.
+    pub fn is_empty(&self) -> bool {
+        self.ranges.is_empty()
+    }
+    /// Beam `i`'s range, m; `None` where it hit nothing within the range.
+    pub fn range_m(&self, i: usize) -> Option<f64> {
+        let r = self.ranges[i];
+        (r <= self.max_m).then_some(r)
+    }
+    /// The surface beam `i` hit (when it hit one): its unit normal, by the triangle's
+    /// winding (either side: turn it towards the beam), and its material, an index into
+    /// [`crate::World::fan_materials`].
+    pub fn surface(&self, i: usize) -> (Vector3<f64>, u32) {
+        let k = self.tris[i] as usize;
+        (self.grid.normal[k], self.grid.material[k])
     }
 }
 

@@ -525,6 +525,23 @@ impl World {
         self.triangles.cast_fan(fan, origin, ned_from_fan, max_m)
     }
 
+    /// Like [`World::cast_fan_m`], with each beam's surface normal and material (what a
+    /// laser's return strength depends on).
+    pub fn cast_fan_hits(
+        &self,
+        fan: &crate::fan::Fan,
+        origin: &Vector3<f64>,
+        ned_from_fan: &nalgebra::UnitQuaternion<f64>,
+        max_m: f64,
+    ) -> crate::fan::FanHits<'_> {
+        self.triangles.cast_fan_hits(fan, origin, ned_from_fan, max_m)
+    }
+
+    /// The material names [`crate::fan::FanHits::surface`] indexes.
+    pub fn fan_materials(&self) -> &[String] {
+        &self.triangles.material_names
+    }
+
     /// A coarse depth map of the static world from a pinhole camera, one sample every
     /// `cell_px` pixels, of the surfaces within `max_m`: for culling points that are certainly
     /// hidden before exact ray casts (see [`crate::depth`]).

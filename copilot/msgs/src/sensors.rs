@@ -83,7 +83,7 @@ mod tests {
 /// points at `angle_min_rad + i * angle_increment_rad` about the scanner's z axis, from x.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct LaserScan {
-    /// When the sweep ended (the model treats a sweep as instantaneous).
+    /// When the sweep ended: beam k was measured `(N - 1 - k) * time_increment_s` earlier.
     pub time: SimTime,
     /// Scanner name ("forward", "down").
     pub frame_id: String,
@@ -91,12 +91,19 @@ pub struct LaserScan {
     pub angle_min_rad: f64,
     /// Angle between beams, rad.
     pub angle_increment_rad: f64,
+    /// Time between beams, s (0 in recordings made before the sweep's timing was modelled).
+    #[serde(default)]
+    pub time_increment_s: f64,
     /// Shortest valid range, m.
     pub range_min_m: f64,
     /// Longest valid range, m.
     pub range_max_m: f64,
-    /// Ranges, m; 0 means no return (nothing within range, or too close).
+    /// Ranges, m; 0 means no return (nothing within range, too close, or too weak an echo).
     pub ranges_m: Vec<f32>,
+    /// Return intensities per beam, arbitrary units (0 with no return; see
+    /// `sensors_sim::laser`); empty in recordings made before they were modelled.
+    #[serde(default)]
+    pub intensities: Vec<f32>,
 }
 
 /// How a satellite's signal reached the antenna (simulation truth, recorded for analysis;

@@ -2,7 +2,8 @@
 //! knife-edge diffraction over a roof edge, specular reflections off facades (up to two
 //! bounces, off any wall in range, found by tracing rays), and the ground reflection.
 //!
-//! Reflections use the image rule for vertical walls: a bounce mirrors the horizontal part
+//! Reflections use the image rule for vertical walls (double bounces only for a satellite
+//! whose direct path is blocked): a bounce mirrors the horizontal part
 //! of the direction and keeps the elevation, so a signal from direction `u` (towards the
 //! satellite) that bounced off walls with normals `a` then `b` arrives from `M_b M_a u`.
 //! The walls' orientations are the world's (each box's two axes, each extruded footprint's
@@ -116,7 +117,8 @@ impl Tracer {
         losses: &PathLosses,
     ) -> Vec<Path> {
         let mut out = Vec::new();
-        match caster.cast_normal_m(antenna, u, 5_000.0) {
+        let blocked = caster.cast_normal_m(antenna, u, 5_000.0);
+        match blocked {
             None => {
                 out.push(Path::new(SignalPath::Direct, 0, 1.0, 0.0, 0));
                 if let Some(h) = height_m.filter(|h| *h > 0.0) {
@@ -140,10 +142,13 @@ impl Tracer {
                 }
                 id += 1;
                 for nb in &self.normals {
-                    // Off an `a` wall, then a `b` wall (two facing facades of a street
-                    // when they are parallel: a path only when the direct one is blocked,
-                    // for it arrives from the satellite's own direction).
-                    if let Some(d) = trace(caster, antenna, u, &[na, nb]) {
+                    // Off an `a` wall, then a `b` wall (two facing facades of a street when
+                    // they are parallel). Only for a blocked satellite: next to a direct
+                    // signal a double bounce (a tenth of its amplitude) is left out, for
+                    // the tracing's cost.
+                    if blocked.is_some()
+                        && let Some(d) = trace(caster, antenna, u, &[na, nb])
+                    {
                         out.push(Path::new(SignalPath::Reflected, id, a * a, d, 2));
                     }
                     id += 1;

@@ -115,14 +115,14 @@ pub(crate) struct Sighting {
 }
 
 /// The satellite's state at the time its signal left for `view`'s antenna: the transit
-/// time solved by iteration (three rounds: the satellite moves a few hundred metres in
-/// the ~70 ms, which changes the range by less than a millimetre after the third).
-fn sight(orbit: &Orbit, eph_err: &Vector3<f64>, view: &View<'_>) -> Sighting {
+/// time solved by iteration from `first` (the state 75 ms before the reception: two more
+/// rounds bring the range within a nanometre, for the satellite moves at most ~1 km/s
+/// along the line of sight, so each round shrinks the transit's error by ~3e-6).
+fn sight(orbit: &Orbit, first: SatState, eph_err: &Vector3<f64>, view: &View<'_>) -> Sighting {
     let rx = view.antenna_ecef;
-    let mut tau = 0.075;
-    let mut state = orbit.state(view.gps_s - tau, view.clock_ref_gps_s);
-    for _ in 0..3 {
-        tau = (sat_in_reception_frame(&state.pos, &rx) - rx).norm() / C_MPS;
+    let mut state = first;
+    for _ in 0..2 {
+        let tau = (sat_in_reception_frame(&state.pos, &rx) - rx).norm() / C_MPS;
         state = orbit.state(view.gps_s - tau, view.clock_ref_gps_s);
     }
     let sat_rx = sat_in_reception_frame(&state.pos, &rx);
@@ -144,6 +144,14 @@ fn sight(orbit: &Orbit, eph_err: &Vector3<f64>, view: &View<'_>) -> Sighting {
         elev: (-e_ned.z).asin(),
         az_deg: e_ned.y.atan2(e_ned.x).to_degrees().rem_euclid(360.0),
     }
+}
+
+/// The elevation (rad) of a satellite at `pos` (ECEF) seen from the view's antenna, without
+/// the transit: within a hundredth of a degree of the true one, enough to skip those well
+/// below the mask.
+fn rough_elevation(pos: &Vector3<f64>, view: &View<'_>) -> f64 {
+    let e_ned = view.ned_from_ecef_rx * (pos - view.antenna_ecef).normalize();
+    (-e_ned.z).asin()
 }
 
 impl Station {
@@ -168,8 +176,13 @@ impl Station {
         let mut observations = Vec::new();
         let mut above = 0u8;
         let mut in_view = Vec::new();
+        let mask = p.elevation_mask_deg.to_radians();
         for (orbit, eph_err) in sky {
-            let s = sight(orbit, eph_err, view);
+            let first = orbit.state(view.gps_s - 0.075, view.clock_ref_gps_s);
+            if rough_elevation(&first.pos, view) < mask - 0.02 {
+                continue; // more than a degree below the mask
+            }
+            let s = sight(orbit, first, eph_err, view);
             if s.elev.to_degrees() < p.elevation_mask_deg {
                 continue;
             }

@@ -1,4 +1,5 @@
-//! The material table: emissivity, temperature model and visible colour per material.
+//! The material table: emissivity, temperature model, visible colour and near-infrared
+//! (laser) reflectance per material.
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -25,6 +26,13 @@ pub struct Material {
     pub rgb: [u8; 3],
     /// RGB texture contrast, 0-1.
     pub texture: f64,
+    /// Diffuse reflectance at the laser scanners' 905 nm, 0-1.
+    #[serde(default = "default_laser_reflectance")]
+    pub laser_reflectance: f64,
+}
+
+fn default_laser_reflectance() -> f64 {
+    0.3
 }
 
 /// The material table, by name (sorted).
@@ -51,6 +59,7 @@ impl Materials {
             night_k: -2.0,
             rgb: [128, 128, 128],
             texture: 0.3,
+            laser_reflectance: default_laser_reflectance(),
         })
     }
 }

@@ -175,6 +175,18 @@ fn the_shipped_hover_flies_on_the_ekf_with_an_rtk_receiver() {
     let rtk = g.by_mode.iter().find(|m| m.mode == msgs::sensors::FixMode::RtkFixed).expect("RTK fixed epochs");
     assert!(rtk.fraction > 0.8 && rtk.horizontal_mean_m < 0.02, "{rtk:?}");
     assert!(g.by_mode.iter().any(|m| m.mode == msgs::sensors::FixMode::Dgps), "DGPS before the fix: {g:?}");
+    // With corrections arriving the copilot waits for RTK fixed before GUIDED and arming,
+    // so home is set on it: the epoch before it leaves the wait is RTK fixed, and the
+    // epochs before that were DGPS.
+    let left = d
+        .events
+        .iter()
+        .find(|e| e.1.contains("WaitingForPosition -> SettingGuided"))
+        .map(|e| e.0)
+        .expect("the copilot left the wait");
+    let before: Vec<_> = d.gnss.iter().filter(|r| r.t_s <= left).collect();
+    assert_eq!(before.last().and_then(|r| r.mode), Some(msgs::sensors::FixMode::RtkFixed), "at {left} s");
+    assert!(before.iter().any(|r| r.mode == Some(msgs::sensors::FixMode::Dgps)));
 }
 
 /// A shipped scenario with a standalone receiver instead of its RTK one.

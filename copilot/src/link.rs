@@ -29,6 +29,9 @@ pub enum LinkState {
     Uploading,
     /// Waiting for the autopilot's position estimate (GPS_RAW_INT fix type 3D or better),
     /// as companion software does before GUIDED and arming (its EKF needs GNSS to settle).
+    /// With corrections arriving (DGPS or RTK float) it waits for RTK fixed, as a survey
+    /// operator does before a precise flight (home is set at arming, on that fix), for up
+    /// to [`RTK_WAIT_S`], then goes on with the fix it has.
     WaitingForPosition,
     /// Asking for GUIDED.
     SettingGuided,
@@ -77,6 +80,8 @@ pub struct CompanionLink {
     last_hb_sent: Option<SimTime>,
     last_ap_hb: Option<SimTime>,
     step_started: SimTime,
+    /// When a differential (DGPS or RTK float) fix was first reported while waiting.
+    differential_since: Option<SimTime>,
     last_try: Option<SimTime>,
     tries: u32,
     flown: bool,
@@ -92,6 +97,8 @@ const RETRY: SimDuration = SimDuration::from_millis(1000);
 const MAX_TRIES: u32 = 5;
 /// Longest wait for the autopilot's position estimate before arming.
 const POSITION_WAIT: SimDuration = SimDuration::from_millis(90_000);
+/// Longest wait, after the first differential fix, for RTK fixed before arming, s.
+pub const RTK_WAIT_S: f64 = 60.0;
 /// An upload with no request from the autopilot for this long is restarted.
 const UPLOAD_STALL: SimDuration = SimDuration::from_millis(3000);
 
@@ -121,6 +128,7 @@ impl CompanionLink {
             last_hb_sent: None,
             last_ap_hb: None,
             step_started: SimTime::ZERO,
+            differential_since: None,
             last_try: None,
             tries: 0,
             flown: false,
@@ -358,7 +366,13 @@ impl CompanionLink {
                 }
             }
             LinkState::WaitingForPosition => {
-                if self.progress.gps_fix_type.is_some_and(|f| f >= 3) {
+                // GPS_FIX_TYPE: 3 3D, 4 DGPS, 5 RTK float, 6 RTK fixed.
+                let fix = self.progress.gps_fix_type;
+                if matches!(fix, Some(4 | 5)) {
+                    self.differential_since.get_or_insert(now);
+                }
+                let rtk_expected = self.differential_since.is_some_and(|t| now.since(t).as_secs_f64() < RTK_WAIT_S);
+                if fix.is_some_and(|f| f >= 6 || (f >= 3 && !rtk_expected)) {
                     self.set_state(LinkState::SettingGuided);
                 } else if now.since(self.step_started) >= POSITION_WAIT {
                     let last = self.last_text();

@@ -372,9 +372,11 @@ impl CompanionLink {
                     self.differential_since.get_or_insert(now);
                 }
                 let rtk_expected = self.differential_since.is_some_and(|t| now.since(t).as_secs_f64() < RTK_WAIT_S);
-                if fix.is_some_and(|f| f >= 6 || (f >= 3 && !rtk_expected)) {
+                let timed_out = now.since(self.step_started) >= POSITION_WAIT;
+                // A usable fix goes on at the end of the wait too, whatever RTK is doing.
+                if fix.is_some_and(|f| f >= 6 || (f >= 3 && (!rtk_expected || timed_out))) {
                     self.set_state(LinkState::SettingGuided);
-                } else if now.since(self.step_started) >= POSITION_WAIT {
+                } else if timed_out {
                     let last = self.last_text();
                     self.set_state(LinkState::Failed(format!(
                         "no position estimate after {} s (GPS fix type {:?}; {last})",

@@ -27,6 +27,25 @@ fn open_world() -> World {
         .expect("world")
 }
 
+/// A closed 20 m x 20 m, 10 m high one-room building (no door) centred at `center_ne_m`.
+fn hut(center_ne_m: [f64; 2]) -> Shape {
+    Shape::Building(sim::Building {
+        center_ne_m,
+        size_m: [20.0, 20.0],
+        height_m: 10.0,
+        yaw_deg: 0.0,
+        wall_thickness_m: 0.3,
+        rooms: 1,
+        doors: vec![],
+        material: "concrete".into(),
+    })
+}
+
+/// The tests' local frame.
+fn frame() -> LocalFrame {
+    LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0))
+}
+
 fn block(center_neu_m: [f64; 3], size_m: [f64; 3]) -> Shape {
     Shape::Box(sim::Block { center_neu_m, size_m, yaw_deg: 0.0, material: "concrete".into() })
 }
@@ -40,7 +59,7 @@ fn fix_error(frame: &LocalFrame, f: &GnssFix, truth: &Vector3<f64>) -> (f64, f64
 /// noise-free fix still exact with one receiver clock for both.
 #[test]
 fn galileo_joins_gps_with_one_clock() {
-    let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+    let frame = frame();
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(10.0, -5.0, -30.0));
     let w = open_world();
     let (mut gps_n, mut both_n, mut gps_hdop, mut both_hdop) = (0, 0, 0.0, 0.0);
@@ -83,7 +102,7 @@ fn code_noise_follows_the_issue_figures() {
 /// almanac's (tens of microseconds: kilometres).
 #[test]
 fn pseudoranges_hold_the_transit_time_the_earth_rotation_and_the_satellite_clocks() {
-    let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+    let frame = frame();
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(10.0, -5.0, -30.0));
     let w = open_world();
     let p = GnssParams { iono_zenith_m: 0.0, tropo_zenith_m: 0.0, ..noise_free() };
@@ -115,7 +134,7 @@ fn pseudoranges_hold_the_transit_time_the_earth_rotation_and_the_satellite_clock
 
 #[test]
 fn noise_free_observations_give_an_exact_fix_and_open_sky_a_few_metres() {
-    let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+    let frame = frame();
     let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(10.0, -5.0, -30.0));
     let w = open_world();
     let mut rx = Gnss::new(noise_free(), 1);
@@ -141,20 +160,11 @@ fn noise_free_observations_give_an_exact_fix_and_open_sky_a_few_metres() {
 
 #[test]
 fn inside_a_building_no_satellite_and_beside_one_satellites_drop_or_reflect() {
-    let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+    let frame = frame();
     let spec = WorldSpec {
         shapes: vec![
             Shape::Ground { half_size_m: 500.0, material: "grass".into() },
-            Shape::Building(sim::Building {
-                center_ne_m: [0.0, 0.0],
-                size_m: [20.0, 20.0],
-                height_m: 10.0,
-                yaw_deg: 0.0,
-                wall_thickness_m: 0.3,
-                rooms: 1,
-                doors: vec![],
-                material: "concrete".into(),
-            }),
+            hut([0.0, 0.0]),
             // A 60 m tower just east of a street at east = 30 m.
             block([0.0, 40.0, 30.0], [200.0, 16.0, 60.0]),
             // A 30 m block across the street, whose east face mirrors the east sky.
@@ -187,23 +197,9 @@ fn inside_a_building_no_satellite_and_beside_one_satellites_drop_or_reflect() {
 /// DGPS again until a new time to fix has passed.
 #[test]
 fn an_rtk_receiver_is_dgps_then_centimetres_and_restarts_after_losing_lock() {
-    let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+    let frame = frame();
     let w = World::build(
-        &WorldSpec {
-            shapes: vec![
-                Shape::Ground { half_size_m: 500.0, material: "grass".into() },
-                Shape::Building(sim::Building {
-                    center_ne_m: [0.0, 60.0],
-                    size_m: [20.0, 20.0],
-                    height_m: 10.0,
-                    yaw_deg: 0.0,
-                    wall_thickness_m: 0.3,
-                    rooms: 1,
-                    doors: vec![],
-                    material: "concrete".into(),
-                }),
-            ],
-        },
+        &WorldSpec { shapes: vec![Shape::Ground { half_size_m: 500.0, material: "grass".into() }, hut([0.0, 60.0])] },
         9.8,
     )
     .expect("world");
@@ -280,7 +276,7 @@ fn an_rtk_receiver_is_dgps_then_centimetres_and_restarts_after_losing_lock() {
 /// decimetres off until the receiver flags it and fixes again.
 #[test]
 fn the_time_to_fix_varies_and_a_wrong_fix_is_flagged() {
-    let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+    let frame = frame();
     let w = open_world();
     let at = Vector3::new(10.0, -5.0, -30.0);
     let rtk = RtkParams { base_ned_m: [-20.0, 15.0, -2.0], ..Default::default() };
@@ -328,7 +324,7 @@ fn the_time_to_fix_varies_and_a_wrong_fix_is_flagged() {
 /// more than centimetres off.
 #[test]
 fn reflected_signals_never_corrupt_an_rtk_fixed_fix() {
-    let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+    let frame = frame();
     let spec = WorldSpec {
         shapes: vec![
             Shape::Ground { half_size_m: 500.0, material: "grass".into() },
@@ -460,7 +456,7 @@ fn a_satellite_just_behind_a_roof_edge_arrives_diffracted() {
 /// the street; in the open the same receiver's C/N0 barely moves.
 #[test]
 fn direct_signals_near_a_wall_fade_and_carry_multipath() {
-    let frame = LocalFrame::new(Lla::from_deg(41.4977, 2.1106, 150.0));
+    let frame = frame();
     let spec = WorldSpec {
         shapes: vec![
             Shape::Ground { half_size_m: 500.0, material: "grass".into() },

@@ -28,7 +28,8 @@ pub enum LinkState {
     /// Uploading the mission.
     Uploading,
     /// Waiting for the autopilot's position estimate (GPS_RAW_INT fix type 3D or better),
-    /// as companion software does before GUIDED and arming (its EKF needs GNSS to settle).
+    /// as companion software does before GUIDED and arming (its EKF needs GNSS to settle),
+    /// and for the copilot's own navigation to align when it has one.
     /// With corrections arriving (DGPS or RTK float) it waits for RTK fixed, as a survey
     /// operator does before a precise flight (home is set at arming, on that fix), for up
     /// to [`RTK_WAIT_S`], then goes on with the fix it has.
@@ -86,6 +87,9 @@ pub struct CompanionLink {
     tries: u32,
     flown: bool,
     heartbeat_lost: bool,
+    /// Whether the copilot's own navigation has aligned (None: it has none): the vehicle
+    /// must stay at rest on the ground until it has, so arming waits for it.
+    nav_ready: Option<bool>,
     /// Observed progress.
     pub progress: Progress,
     events: Vec<(SimTime, String)>,
@@ -133,9 +137,17 @@ impl CompanionLink {
             tries: 0,
             flown: false,
             heartbeat_lost: false,
+            nav_ready: None,
             progress: Progress::default(),
             events: Vec::new(),
         }
+    }
+
+    /// Tells the link whether the copilot's own navigation has aligned: until it has, the
+    /// link waits in [`LinkState::WaitingForPosition`] (a strapdown system levels and takes
+    /// its gyro biases at rest, before take-off), up to the same position wait.
+    pub fn set_nav_ready(&mut self, ready: bool) {
+        self.nav_ready = Some(ready);
     }
 
     /// The current state.
@@ -374,7 +386,8 @@ impl CompanionLink {
                 let rtk_expected = self.differential_since.is_some_and(|t| now.since(t).as_secs_f64() < RTK_WAIT_S);
                 let timed_out = now.since(self.step_started) >= POSITION_WAIT;
                 // A usable fix goes on at the end of the wait too, whatever RTK is doing.
-                if fix.is_some_and(|f| f >= 6 || (f >= 3 && (!rtk_expected || timed_out))) {
+                let nav_waits = self.nav_ready == Some(false) && !timed_out;
+                if !nav_waits && fix.is_some_and(|f| f >= 6 || (f >= 3 && (!rtk_expected || timed_out))) {
                     self.set_state(LinkState::SettingGuided);
                 } else if timed_out {
                     let last = self.last_text();

@@ -94,5 +94,56 @@ pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
             required: format!("within {} m", h.pos_within_m),
         });
     }
+    if let Some(n) = &e.nav {
+        nav_checks(n, d, &mut out);
+    }
     out
+}
+
+/// The `[expect.nav]` checks.
+fn nav_checks(n: &crate::schema::NavExpect, d: &RunData, out: &mut Vec<Check>) {
+    let Some(s) = &d.nav else {
+        out.push(Check {
+            name: "nav".into(),
+            passed: false,
+            measured: "the copilot's navigation did not run (no [copilot.nav])".into(),
+            required: "navigation estimates".into(),
+        });
+        return;
+    };
+    let aligned = s.estimates > 0;
+    let mut at_most = |name: &str, value: f64, limit: Option<f64>, unit: &str| {
+        if let Some(l) = limit {
+            out.push(Check {
+                name: format!("nav.{name}"),
+                passed: aligned && value <= l,
+                measured: format!("{value:.3} {unit} over {} estimates", s.estimates),
+                required: format!("at most {l} {unit}"),
+            });
+        }
+    };
+    at_most("horizontal_rmse_m", s.horizontal_rmse_m, n.horizontal_rmse_m, "m");
+    at_most("vertical_rmse_m", s.vertical_rmse_m, n.vertical_rmse_m, "m");
+    at_most("max_horizontal_error_m", s.max_horizontal_error_m, n.max_horizontal_error_m, "m");
+    at_most("roll_pitch_rmse_deg", s.roll_pitch_rmse_deg, n.roll_pitch_rmse_deg, "deg");
+    at_most("yaw_rmse_deg", s.yaw_rmse_deg, n.yaw_rmse_deg, "deg");
+    at_most("mean_nees_pos_max", s.mean_nees_pos, n.mean_nees_pos_max, "");
+    at_most("longest_gap_s", s.longest_gap_s, n.longest_gap_s, "s");
+    if let Some(r) = n.horizontal_rmse_vs_receiver_max {
+        let ratio = s.receiver_horizontal_rmse_m.map(|rx| s.horizontal_rmse_m / rx.max(1e-9));
+        out.push(Check {
+            name: "nav.horizontal_rmse_vs_receiver_max".into(),
+            passed: aligned && ratio.is_some_and(|q| q <= r),
+            measured: ratio.map_or("no receiver fixes".into(), |q| format!("{q:.2} of the receiver's")),
+            required: format!("at most {r} of the receiver's horizontal RMSE"),
+        });
+    }
+    if let Some(m) = n.inside_3_sigma_min {
+        out.push(Check {
+            name: "nav.inside_3_sigma_min".into(),
+            passed: aligned && s.inside_3_sigma >= m,
+            measured: format!("{:.3} of the estimates", s.inside_3_sigma),
+            required: format!("at least {m}"),
+        });
+    }
 }

@@ -38,6 +38,7 @@ pub mod eval;
 pub mod fuzz;
 pub mod gcs;
 pub mod link;
+pub mod navstats;
 pub mod outputs;
 pub mod recorder;
 pub mod recording;
@@ -56,6 +57,7 @@ pub const SHIPPED: &[(&str, &str)] = &[
     ("link_loss", include_str!("../link_loss.toml")),
     ("hall", include_str!("../hall.toml")),
     ("urban_canyon", include_str!("../urban_canyon.toml")),
+    ("open_sky", include_str!("../open_sky.toml")),
     ("gcs_sandbox", include_str!("../gcs_sandbox.toml")),
     ("shipwreck", include_str!("../shipwreck.toml")),
     ("rubble_field", include_str!("../rubble_field.toml")),

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use scenarios::recorder::ChunkCompression;
 
 mod bench;
+mod navbench;
 use scenarios::{eval, outputs, runner};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -73,6 +74,10 @@ enum Cmd {
         /// Also time each sensor model alone (per call and per simulated second).
         #[arg(long)]
         sensors: bool,
+        /// Time the copilot's navigation filter instead: its update rates alone, and a run
+        /// of `open_sky` with and without it.
+        #[arg(long)]
+        nav: bool,
         /// Time the thermal camera instead: frames per second at 640x512 on a
         /// shipwreck-sized scene, and the dataset generation rate.
         #[arg(long)]
@@ -371,7 +376,19 @@ fn main() -> ExitCode {
             }
         }
         Cmd::Recover { input, out } => recover(&input, out),
-        Cmd::Bench { runs, scenario, sensors, thermal, soak, hours, short_runs, out: dir, compression, report } => {
+        Cmd::Bench {
+            runs,
+            scenario,
+            sensors,
+            nav,
+            thermal,
+            soak,
+            hours,
+            short_runs,
+            out: dir,
+            compression,
+            report,
+        } => {
             let mut out = bench::Report::default();
             let result = if soak {
                 if !(hours > 0.0 && hours <= 24.0) {
@@ -379,6 +396,8 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
                 bench::soak(&mut out, hours, short_runs, &dir.unwrap_or_else(|| PathBuf::from("runs/soak")))
+            } else if nav {
+                navbench::nav(&mut out, runs)
             } else if thermal {
                 bench::thermal(&mut out, runs)
             } else {
@@ -551,6 +570,7 @@ fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> 
         outputs::write_plots(&opts.out_dir, &data).context("drawing plots")?;
         outputs::write_gnss_plot(&opts.out_dir, &data).context("drawing the GNSS plot")?;
         outputs::write_sky_plot(&opts.out_dir, &data).context("drawing the sky plot")?;
+        scenarios::navstats::write_plot(&opts.out_dir, &data).context("drawing the navigation plot")?;
     }
     scenarios::out!("{}", outputs::table(&data, &checks, passed));
     Ok(passed)

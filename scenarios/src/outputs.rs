@@ -12,16 +12,19 @@ use std::path::{Path, PathBuf};
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// What a run folder holds (and what a new run of the same scenario replaces).
-pub const RUN_FILES: [&str; 9] = [
+pub const RUN_FILES: [&str; 12] = [
     "run.mcap",
     "run.incomplete.mcap",
     "summary.json",
     "truth.tum",
     "truth.tum.partial",
+    "estimate.tum",
+    "estimate.tum.partial",
     "track.png",
     "altitude_speed.png",
     "gnss.png",
     "sky.png",
+    "nav_errors.png",
 ];
 
 /// Makes `dir` ready for a run of scenario `name`: a missing or empty folder is used as is;
@@ -98,7 +101,12 @@ pub struct TumWriter {
 impl TumWriter {
     /// Starts `dir/truth.tum.partial`.
     pub fn create(dir: &Path) -> anyhow::Result<TumWriter> {
-        let path = dir.join("truth.tum");
+        TumWriter::create_named(dir, "truth.tum")
+    }
+
+    /// Starts `dir/NAME.partial` (`estimate.tum`: the copilot's estimate).
+    pub fn create_named(dir: &Path, name: &str) -> anyhow::Result<TumWriter> {
+        let path = dir.join(name);
         let tmp = path.with_extension("tum.partial");
         let file = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
         Ok(TumWriter { out: Some(std::io::BufWriter::new(file)), tmp, path, error: None, line: String::new() })
@@ -120,7 +128,7 @@ impl TumWriter {
         }
     }
 
-    /// Flushes and renames the file to `truth.tum`; an error names the file.
+    /// Flushes and renames the file to its name; an error names the file.
     pub fn finish(mut self) -> anyhow::Result<()> {
         let out = self.out.take();
         let done = match (self.error.take(), out) {
@@ -145,7 +153,7 @@ impl Drop for TumWriter {
 }
 
 /// Plotters' errors carry the backend's error type; turn them into ours.
-fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+pub(crate) fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow::anyhow!("{e}")
 }
 
@@ -417,6 +425,20 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
                 .collect();
             let _ = writeln!(s, "gnss fix modes: {}", parts.join(", "));
         }
+    }
+    if let Some(n) = &d.nav {
+        let _ = writeln!(
+            s,
+            "copilot nav: {} estimates, RMSE {:.2} m horizontal (receiver {}), {:.2} m vertical, roll/pitch {:.2} deg, yaw {:.2} deg; mean NEES position {:.1}, velocity {:.1} (3 if consistent)",
+            n.estimates,
+            n.horizontal_rmse_m,
+            n.receiver_horizontal_rmse_m.map_or("-".to_string(), |r| format!("{r:.2} m")),
+            n.vertical_rmse_m,
+            n.roll_pitch_rmse_deg,
+            n.yaw_rmse_deg,
+            n.mean_nees_pos,
+            n.mean_nees_vel
+        );
     }
     if let Some(c) = &d.cameras {
         let _ = writeln!(

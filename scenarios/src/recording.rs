@@ -143,6 +143,12 @@ fn channels(s: &Scenario, gcs: bool) -> Vec<ChannelDef> {
             }
         }
     }
+    if s.copilot.nav.is_some() {
+        v.push(ChannelDef::json::<msgs::nav::NavEstimate>("/copilot/nav", "sartwin.NavEstimate"));
+        v.push(ChannelDef::json::<msgs::nav::SensorStatusTable>("/copilot/sensors", "sartwin.SensorStatusTable"));
+        v.push(ChannelDef::foxglove::<fg::PoseInFrame>("/copilot/pose"));
+        v.push(ChannelDef::foxglove::<fg::LocationFix>("/copilot/fix"));
+    }
     let links: &[Link] = if gcs { &[Link::Companion, Link::Gcs] } else { &[Link::Companion] };
     for l in links {
         v.push(ChannelDef::mavlink(&format!("/mavlink/{}/raw", l.name())));
@@ -512,6 +518,42 @@ impl Recording {
             self.rec.write_proto("/autopilot/pose", ns, &in_ned(pose(&nav.p_in_ned, &nav.ned_from_body)))?;
         }
         Ok(())
+    }
+
+    /// What the copilot published: its estimate (`/copilot/nav` as is, `/copilot/pose` in
+    /// the world's NED frame, `/copilot/fix` with its covariance in ENU) and its sensor
+    /// status table (`/copilot/sensors`).
+    pub fn copilot_output(&mut self, o: &copilot::Output, frame: &LocalFrame) -> anyhow::Result<()> {
+        match o {
+            copilot::Output::Estimate(e) => {
+                let ns = self.ns(e.time);
+                self.rec.write_json("/copilot/nav", ns, e)?;
+                let lla = msgs::geo::Lla::from_deg(e.lat_deg, e.lon_deg, e.alt_m);
+                let [w, x, y, z] = e.q_wxyz;
+                let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+                let q = navcore::ins::attitude_in_frame(&lla, &q, frame);
+                let p = frame.ned_from_lla(&lla);
+                let msg = fg::PoseInFrame { timestamp: stamp(ns), frame_id: "ned".into(), pose: Some(pose(&p, &q)) };
+                self.rec.write_proto("/copilot/pose", ns, &msg)?;
+                // NED -> ENU: swap north and east, negate down.
+                let c = &e.cov_pos_ned_m2;
+                let idx = [1usize, 0, 2];
+                let sign = [1.0, 1.0, -1.0];
+                let mut enu = [0.0; 9];
+                for r in 0..3 {
+                    for k in 0..3 {
+                        enu[r * 3 + k] = c[idx[r] * 3 + idx[k]] * sign[r] * sign[k];
+                    }
+                }
+                let kind = fg::location_fix::PositionCovarianceType::Known as i32;
+                let fix = location("ned", ns, e.lat_deg, e.lon_deg, e.alt_m, enu, kind);
+                self.rec.write_proto("/copilot/fix", ns, &fix)
+            }
+            copilot::Output::Status(t) => {
+                let ns = self.ns(t.time);
+                self.rec.write_json("/copilot/sensors", ns, t)
+            }
+        }
     }
 
     /// `/world`: the static geometry as a foxglove.SceneUpdate, at time zero.

@@ -71,7 +71,9 @@ impl Sensing {
         let mut outlets = Vec::new();
         let imu = s.sensors.imu.clone().map(|p| {
             outlets.push(outlet(SensorId::Imu).with_full_scale(p.gyro_range_rad_s, p.accel_range_mps2));
-            sensors_sim::imu::Imu::new(p, stream_seed(seed, "imu"))
+            let origin = crate::build::origin(s);
+            let g = msgs::geo::normal_gravity_mps2(&origin);
+            sensors_sim::imu::Imu::new(p, stream_seed(seed, "imu")).on_earth(origin, g)
         });
         let baro = s.sensors.baro.clone().map(|p| {
             outlets.push(outlet(SensorId::Baro));

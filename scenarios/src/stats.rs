@@ -164,6 +164,11 @@ pub struct RunData {
     /// deg, line of sight).
     #[serde(skip)]
     pub gnss_sky: Trace<(f64, u8, f64, f64, bool)>,
+    /// The copilot's navigation against the truth, when its filter ran.
+    pub nav: Option<crate::navstats::NavSummary>,
+    /// Its error series (for nav_errors.png; not in summary.json).
+    #[serde(skip)]
+    pub nav_rows: Vec<crate::navstats::NavRow>,
     /// Thermal and mapping camera statistics, when they were on.
     pub cameras: Option<ThermalStats>,
 }
@@ -370,6 +375,8 @@ impl Stats {
             sensor_dropouts: Default::default(),
             gnss: Trace::new(MAX_GNSS_ROWS),
             gnss_sky: Trace::new(MAX_SKY_POINTS),
+            nav: None,
+            nav_rows: Vec::new(),
             cameras,
         };
         Stats { data, gnss_antenna_m: Vector3::from(gnss_antenna_m), seen }

@@ -18,7 +18,8 @@
 //!
 //! The model integrates the truth at the physics rate ([`Imu::accumulate`], every step) and
 //! emits one sample per IMU period ([`Imu::sample`]): true delta-theta and delta-v over the
-//! interval (thesis Eq. 3.1-3.2), then per axis
+//! interval (thesis Eq. 3.1-3.2: the body's turn over each physics step, from the attitude
+//! change, and the physics' velocity change less gravity's), then per axis
 //! `measured = M (true_mean + bias) + white`, saturated to the sensor's range, where M holds
 //! the scale factors and misalignment drawn at turn-on, and the white noise has standard
 //! deviation `N / sqrt(dt)`. The bias is the turn-on bias, plus a random walk (rate random
@@ -28,8 +29,18 @@
 //! deviation is solved at turn-on ([`ImuParams::flicker_sigma`]) so that the model's Allan
 //! deviation (white + random walk + the processes, exactly) has its minimum at the stated
 //! in-run stability, as the datasheet defines it (the Allan minimum). Specific force comes
-//! from the applied forces in `sim` (not from differencing positions); the lever arm adds
+//! from `sim` (the physics step's velocity change less gravity's); the lever arm adds
 //! `dw/dt x r + w x (w x r)`.
+//!
+//! **The rotating Earth** ([`Imu::on_earth`], which the runner always calls): the world is
+//! the tangent plane at the scenario's origin, fixed to the Earth, and its physics has a
+//! constant gravity and no rotation; a real IMU there senses the Earth's rotation (15 deg/h,
+//! about the ADIS16448's in-run stability) and the Coriolis force of its velocity over the
+//! Earth, and gravity weakens by 3 ug a metre of height. The model adds all three to the
+//! truth (`omega_ib = omega_eb + C_n^b omega_ie^n`, `f = f_sim + 2 omega_ie^n x v +
+//! (g_0 - g(h)) down`), so a navigation filter that models the Earth (the copilot's) sees
+//! what it would on a vehicle. Not modelled: the tilt of the true vertical away from the
+//! origin's (0.01 deg a kilometre).
 
 use crate::{ConfigError, check, check_non_negative, check_rate, gauss3};
 use msgs::sensors::ImuSample;
@@ -53,6 +64,9 @@ pub enum ImuPreset {
     /// What RotorS and PX4 SITL use for the ADIS16448: twice the datasheet's noise, a pure
     /// random-walk bias.
     Rotors,
+    /// Every error off (noise, biases, scale factors, misalignment): the true increments,
+    /// for checking a mechanization (`tests/py/free_inertial.toml`).
+    Ideal,
 }
 
 /// IMU parameters (scenario table `[sensors.imu]`: a `preset`, then any key of it changed).
@@ -144,6 +158,21 @@ impl ImuParams {
                 gyro_range_rad_s: 1000.0 * deg,
                 accel_range_mps2: 18.0 * G,
                 lever_arm_m: [0.0; 3],
+            },
+            ImuPreset::Ideal => ImuParams {
+                gyro_noise_density_rad_s_sqrt_hz: 0.0,
+                gyro_bias_random_walk_rad_s2_sqrt_hz: 0.0,
+                gyro_bias_instability_rad_s: 0.0,
+                gyro_turn_on_bias_sigma_rad_s: 0.0,
+                accel_noise_density_mps2_sqrt_hz: 0.0,
+                accel_bias_random_walk_mps3_sqrt_hz: 0.0,
+                accel_bias_instability_mps2: 0.0,
+                accel_turn_on_bias_sigma_mps2: 0.0,
+                gyro_scale_factor_sigma: 0.0,
+                accel_scale_factor_sigma: 0.0,
+                gyro_misalignment_sigma_rad: 0.0,
+                accel_misalignment_sigma_rad: 0.0,
+                ..ImuParams::preset(ImuPreset::Adis16448)
             },
         }
     }
@@ -324,6 +353,10 @@ pub struct Imu {
     d_v: Vector3<f64>,
     acc_s: f64,
     last_w: Option<Vector3<f64>>,
+    /// The attitude at the previous physics step.
+    last_q: Option<nalgebra::UnitQuaternion<f64>>,
+    /// The Earth's rotation at the origin (NED rad/s), the origin, and the world's gravity.
+    earth: Option<(Vector3<f64>, msgs::geo::Lla, f64)>,
     /// Samples whose rate or force was clipped at the range.
     pub saturated: u64,
 }
@@ -364,6 +397,8 @@ impl Imu {
             d_v: Vector3::zeros(),
             acc_s: 0.0,
             last_w: None,
+            last_q: None,
+            earth: None,
             saturated: 0,
         }
     }
@@ -381,10 +416,34 @@ impl Imu {
         let r = Vector3::from(self.p.lever_arm_m);
         let w_dot = self.last_w.map_or(Vector3::zeros(), |l| (w - l) / dt_s);
         self.last_w = Some(w);
-        let f = truth.specific_force_in_body_mps2 + w_dot.cross(&r) + w.cross(&w.cross(&r));
-        self.d_theta += w * dt_s;
+        let mut f = truth.specific_force_in_body_mps2 + w_dot.cross(&r) + w.cross(&w.cross(&r));
+        // The gyro integrates the body's actual turn over the step (the attitude change),
+        // so that its increments follow the attitude through contacts too, where the
+        // solver's angular velocity and the rotation it applies differ (a vehicle settling on
+        // its legs read 1.8e-4 rad/s of rate for a turn ten times smaller).
+        let turned = self.last_q.map(|q0| (q0.inverse() * truth.ned_from_body).scaled_axis() / dt_s);
+        self.last_q = Some(truth.ned_from_body);
+        let mut w_ib = turned.unwrap_or(w);
+        if let Some((w_ie, origin, g0)) = &self.earth {
+            let body_from_ned = truth.ned_from_body.inverse();
+            w_ib += body_from_ned * w_ie;
+            let here = msgs::geo::Lla { alt_m: origin.alt_m - truth.p_in_ned.z, ..*origin };
+            let extra =
+                2.0 * w_ie.cross(&truth.v_in_ned) + Vector3::new(0.0, 0.0, g0 - msgs::geo::normal_gravity_mps2(&here));
+            f += body_from_ned * extra;
+        }
+        self.d_theta += w_ib * dt_s;
         self.d_v += f * dt_s;
         self.acc_s += dt_s;
+    }
+
+    /// The IMU on the rotating Earth at `origin`, in a world whose physics uses gravity
+    /// `gravity_mps2` (see the module's notes).
+    pub fn on_earth(mut self, origin: msgs::geo::Lla, gravity_mps2: f64) -> Imu {
+        let (s, c) = origin.lat_rad.sin_cos();
+        let omega = 7.292_115_146_7e-5;
+        self.earth = Some((Vector3::new(omega * c, 0.0, -omega * s), origin, gravity_mps2));
+        self
     }
 
     /// True when a sample is due at `t`.
@@ -637,18 +696,10 @@ mod tests {
     #[test]
     fn turn_on_bias_and_saturation_and_lever_arm_behave() {
         let p = ImuParams {
-            gyro_noise_density_rad_s_sqrt_hz: 0.0,
-            accel_noise_density_mps2_sqrt_hz: 0.0,
-            gyro_bias_random_walk_rad_s2_sqrt_hz: 0.0,
-            accel_bias_random_walk_mps3_sqrt_hz: 0.0,
-            gyro_bias_instability_rad_s: 0.0,
-            accel_bias_instability_mps2: 0.0,
-            gyro_scale_factor_sigma: 0.0,
-            accel_scale_factor_sigma: 0.0,
-            gyro_misalignment_sigma_rad: 0.0,
-            accel_misalignment_sigma_rad: 0.0,
+            gyro_turn_on_bias_sigma_rad_s: ImuParams::default().gyro_turn_on_bias_sigma_rad_s,
+            accel_turn_on_bias_sigma_mps2: ImuParams::default().accel_turn_on_bias_sigma_mps2,
             lever_arm_m: [0.1, 0.0, 0.0],
-            ..Default::default()
+            ..ImuParams::preset(ImuPreset::Ideal)
         };
         let mut imu = Imu::new(p.clone(), 3);
         let (bg, ba) = imu.biases();
@@ -657,18 +708,50 @@ mod tests {
         let mut truth = TruthState::at_rest(SimTime::ZERO, Vector3::zeros());
         truth.omega_in_body_rad_s = Vector3::new(0.0, 0.0, 5.0);
         truth.specific_force_in_body_mps2 = Vector3::zeros();
-        for k in 1..=5 {
+        imu.accumulate(&truth, 0.001);
+        imu.sample(SimTime(1_000_000));
+        for k in 2..=6 {
             truth.time = SimTime(k * 1_000_000);
+            truth.ned_from_body *= nalgebra::UnitQuaternion::from_scaled_axis(truth.omega_in_body_rad_s * 0.001);
             imu.accumulate(&truth, 0.001);
         }
-        let s = imu.sample(SimTime(5_000_000));
-        assert!((s.gyro_rad_s.z - (5.0 + bg.z)).abs() < 1e-9);
+        let s = imu.sample(SimTime(6_000_000));
+        assert!((s.gyro_rad_s.z - (5.0 + bg.z)).abs() < 1e-9, "{}", s.gyro_rad_s);
         assert!((s.accel_mps2.x - (-2.5 + ba.x)).abs() < 1e-9, "{}", s.accel_mps2.x);
         assert!((s.delta_theta_rad.z - s.gyro_rad_s.z * 0.005).abs() < 1e-12);
         // Beyond 1000 deg/s the gyro clips.
         truth.omega_in_body_rad_s = Vector3::new(30.0, 0.0, 0.0);
+        truth.ned_from_body *= nalgebra::UnitQuaternion::from_scaled_axis(truth.omega_in_body_rad_s * 0.005);
+        imu.accumulate(&truth, 0.005);
+        let s = imu.sample(SimTime(11_000_000));
+        assert!((s.gyro_rad_s.x - p.gyro_range_rad_s).abs() < 1e-12 && imu.saturated == 1);
+    }
+
+    /// On the rotating Earth an error-free IMU at rest reads the Earth's rotation, 15 deg/h
+    /// about the polar axis (north and up components by the latitude), and a vehicle flying
+    /// east at 10 m/s feels the Coriolis force `2 omega x v`; 100 m up, gravity is 0.3 mm/s^2
+    /// weaker.
+    #[test]
+    fn on_the_earth_the_gyro_reads_its_rotation_and_the_accelerometer_coriolis() {
+        let p = ImuParams::preset(ImuPreset::Ideal);
+        let origin = msgs::geo::Lla::from_deg(60.0, 10.0, 0.0);
+        let g0 = msgs::geo::normal_gravity_mps2(&origin);
+        let mut imu = Imu::new(p, 1).on_earth(origin, g0);
+        let mut truth = TruthState::at_rest(SimTime::ZERO, Vector3::zeros());
+        truth.specific_force_in_body_mps2 = Vector3::new(0.0, 0.0, -g0);
+        imu.accumulate(&truth, 0.005);
+        let s = imu.sample(SimTime(5_000_000));
+        let omega = 15.041_f64.to_radians() / 3600.0;
+        assert!((s.gyro_rad_s.x - omega * 0.5).abs() < 1e-8, "{}", s.gyro_rad_s);
+        assert!((s.gyro_rad_s.z + omega * 0.75f64.sqrt()).abs() < 1e-8 && s.gyro_rad_s.y == 0.0);
+        assert!((s.accel_mps2.z + g0).abs() < 1e-12);
+        truth.v_in_ned = Vector3::new(0.0, 10.0, 0.0);
+        truth.p_in_ned.z = -100.0;
         imu.accumulate(&truth, 0.005);
         let s = imu.sample(SimTime(10_000_000));
-        assert!((s.gyro_rad_s.x - p.gyro_range_rad_s).abs() < 1e-12 && imu.saturated == 1);
+        // 2 omega x v with omega = W (cos L, 0, -sin L), v = (0, 10, 0): (2 W sin L 10, 0, 2 W cos L 10).
+        assert!((s.accel_mps2.x - 20.0 * omega * 0.75f64.sqrt()).abs() < 1e-7, "{}", s.accel_mps2);
+        let dz = s.accel_mps2.z + g0 - 20.0 * omega * 0.5;
+        assert!((dz - 3.08e-4).abs() < 0.1e-4, "{dz}");
     }
 }

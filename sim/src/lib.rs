@@ -186,9 +186,8 @@ impl Sim {
         // Contacts: count new touches of anything but the ground as collisions, except a
         // touchdown on top of something (a roof, a ship's deck): a near-vertical contact
         // normal (within 30 deg) at under 1.5 m/s down and 1 m/s across.
-        let (_, v_before, _, _) = self.body_state();
-        let gentle = v_before.z.abs() < 1.5 && v_before.xy().norm() < 1.0;
-        let mut contact_impulse = Vector3::zeros();
+        let (_, v_after, _, _) = self.body_state();
+        let gentle = v_after.z.abs() < 1.5 && v_after.xy().norm() < 1.0;
         let mut now_touching = Vec::new();
         let mut touchdowns = Vec::new();
         for pair in self.world.physics.narrow_phase.contact_pairs_with(self.quad_collider) {
@@ -196,8 +195,6 @@ impl Sim {
                 continue;
             }
             let other = if pair.collider1 == self.quad_collider { pair.collider2 } else { pair.collider1 };
-            let sign = if pair.collider1 == self.quad_collider { -1.0 } else { 1.0 };
-            contact_impulse += sign * na(pair.total_impulse());
             now_touching.push(other);
             let vertical = pair.manifolds().iter().any(|m| (m.data.normal.z as f64).abs() > 30f64.to_radians().cos());
             if gentle && vertical {
@@ -217,9 +214,20 @@ impl Sim {
         {
             self.in_water = true;
         }
-        let contact_force = contact_impulse / dt_s;
-        let total_in_ned = q * force_in_body + contact_force;
-        self.specific_force_in_body = q_after.inverse() * (total_in_ned / self.params.mass_kg);
+        // The specific force is the body's velocity change over the step less gravity's:
+        // exactly what the solver applied (thrust, drag, contact normal and friction
+        // impulses), so that an IMU integrating it follows the body's motion through a
+        // touchdown too. (Summing the contact pairs' impulses missed the friction: on the
+        // ground, a tilted thrust held by friction read as an acceleration, and the
+        // integrated velocity jumped by 1.5 m/s at a landing.)
+        // In the body frame of the middle of the step: the force is constant in the world
+        // over the step while the body turns, so that is where it is the body's mean (at the
+        // end attitude an IMU would read it turned by half the step's rotation, a bias of
+        // g w dt / 2 while turning).
+        let gravity = Vector3::new(0.0, 0.0, self.gravity_mps2);
+        let total_in_ned = (v_after - v) / dt_s - gravity;
+        let q_mid = q.slerp(&q_after, 0.5);
+        self.specific_force_in_body = q_mid.inverse() * total_in_ned;
     }
 
     fn body_state(&self) -> (Vector3<f64>, Vector3<f64>, UnitQuaternion<f64>, Vector3<f64>) {

@@ -19,8 +19,9 @@ pub struct TruthState {
     pub ned_from_body: UnitQuaternion<f64>,
     /// Angular velocity in the body frame, rad/s.
     pub omega_in_body_rad_s: Vector3<f64>,
-    /// Specific force (non-gravitational acceleration) in the body frame, m/s^2, computed from
-    /// the applied forces (thrust, drag, contacts), not by differencing positions.
+    /// Specific force (non-gravitational acceleration) in the body frame, m/s^2: the
+    /// physics step's velocity change less gravity's (thrust, drag, contact and friction
+    /// impulses, exactly as the solver applied them), not by differencing positions.
     pub specific_force_in_body_mps2: Vector3<f64>,
     /// Battery state.
     pub battery: BatteryState,

@@ -65,6 +65,12 @@ pub fn transition(step: &Step) -> ErrorMatrix {
     ErrorMatrix::identity() + dynamics(step) * step.dt_s
 }
 
+/// Eq. 3.7 to second order: `I + F dt + (F dt)^2 / 2` (the copilot's filter).
+pub fn transition2(step: &Step) -> ErrorMatrix {
+    let fdt = dynamics(step) * step.dt_s;
+    ErrorMatrix::identity() + fdt + fdt * fdt * 0.5
+}
+
 /// Eq. 3.8: the discrete process noise of one step, diagonal: white noise on velocity and
 /// attitude, random walks on the biases.
 pub fn process_noise(q: &ProcessNoise, dt_s: f64) -> ErrorMatrix {
@@ -90,23 +96,34 @@ pub enum UpdateError {
     },
 }
 
-/// The error state's covariance.
+/// The error state's covariance, over the 15 states of Eq. 3.16 or an augmented state of
+/// `S` (the copilot adds a barometer bias and the receiver's clock after them).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ErrorStateFilter {
+pub struct ErrorStateFilter<const S: usize = N> {
     /// `P`.
-    pub p: ErrorMatrix,
+    pub p: SMatrix<f64, S, S>,
 }
 
 impl ErrorStateFilter {
-    /// A filter with covariance `p`.
-    pub fn new(p: ErrorMatrix) -> ErrorStateFilter {
-        ErrorStateFilter { p }
-    }
-
     /// Eq. 3.10 over one mechanization step: `P = Phi P Phi^T + Q`.
     pub fn predict(&mut self, step: &Step, noise: &ProcessNoise) {
         let phi = transition(step);
         self.p = phi * self.p * phi.transpose() + process_noise(noise, step.dt_s);
+    }
+}
+
+impl<const S: usize> ErrorStateFilter<S> {
+    /// A filter with covariance `p`.
+    pub fn new(p: SMatrix<f64, S, S>) -> ErrorStateFilter<S> {
+        ErrorStateFilter { p }
+    }
+
+    /// Eq. 3.10 with a given transition and process noise, `P = Phi P Phi^T + Q`,
+    /// symmetrised (rounding would otherwise let `P` drift from symmetry over millions of
+    /// steps).
+    pub fn predict_with(&mut self, phi: &SMatrix<f64, S, S>, q: &SMatrix<f64, S, S>) {
+        let p = phi * self.p * phi.transpose() + q;
+        self.p = (p + p.transpose()) * 0.5;
     }
 
     /// Eq. 3.12-3.14 for a measurement with innovation `y` (measured minus predicted),
@@ -119,21 +136,79 @@ impl ErrorStateFilter {
     pub fn update<const M: usize>(
         &mut self,
         y: SVector<f64, M>,
-        h: SMatrix<f64, M, N>,
+        h: SMatrix<f64, M, S>,
         r_diag: SVector<f64, M>,
         gate: Option<f64>,
-    ) -> Result<ErrorVector, UpdateError> {
-        let s = h * self.p * h.transpose() + SMatrix::<f64, M, M>::from_diagonal(&r_diag);
+    ) -> Result<SVector<f64, S>, UpdateError> {
+        self.update_nis(y, h, r_diag, gate).map(|(dx, _)| dx)
+    }
+
+    /// A scalar measurement (innovation `y`, sensitivity row `h`, noise variance `r`):
+    /// the same as [`ErrorStateFilter::update_nis`] with `M = 1`, in `O(S^2)` instead of
+    /// `O(S^3)`. The Joseph form `(I - K H) P (I - K H)^T + K r K^T` expands, with `u = P
+    /// H^T`, to `P - K u^T - u K^T + (H u + r) K K^T`, which is what is computed, then
+    /// symmetrised.
+    pub fn update_scalar(
+        &mut self,
+        y: f64,
+        h: &SVector<f64, S>,
+        r: f64,
+        gate: Option<f64>,
+    ) -> Result<(SVector<f64, S>, f64), UpdateError> {
+        let u: SVector<f64, S> = self.p * h;
+        let s = h.dot(&u) + r;
+        if !(s > 0.0) || !s.is_finite() {
+            return Err(UpdateError::Singular);
+        }
+        let d2 = y * y / s;
+        if !d2.is_finite() {
+            return Err(UpdateError::Singular);
+        }
+        if gate.is_some_and(|g| d2 > g) {
+            return Err(UpdateError::Gated { d2 });
+        }
+        let k = u / s;
+        let hu = h.dot(&u);
+        for j in 0..S {
+            for i in 0..S {
+                self.p[(i, j)] += -k[i] * u[j] - u[i] * k[j] + (hu + r) * k[i] * k[j];
+            }
+        }
+        for j in 0..S {
+            for i in (j + 1)..S {
+                let m = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                self.p[(i, j)] = m;
+                self.p[(j, i)] = m;
+            }
+        }
+        Ok((k * y, d2))
+    }
+
+    /// [`ErrorStateFilter::update`], also returning the normalised innovation squared
+    /// `y^T S^-1 y` (NIS) the gate tested.
+    pub fn update_nis<const M: usize>(
+        &mut self,
+        y: SVector<f64, M>,
+        h: SMatrix<f64, M, S>,
+        r_diag: SVector<f64, M>,
+        gate: Option<f64>,
+    ) -> Result<(SVector<f64, S>, f64), UpdateError> {
+        let r = SMatrix::<f64, M, M>::from_diagonal(&r_diag);
+        let s = h * self.p * h.transpose() + r;
         let s_inv = s.try_inverse().ok_or(UpdateError::Singular)?;
         let d2 = (y.transpose() * s_inv * y)[(0, 0)];
+        if !d2.is_finite() {
+            return Err(UpdateError::Singular);
+        }
         if gate.is_some_and(|g| d2 > g) {
             return Err(UpdateError::Gated { d2 });
         }
         let k = self.p * h.transpose() * s_inv;
-        let dx: ErrorVector = k * y;
-        let i_kh = ErrorMatrix::identity() - k * h;
-        self.p = i_kh * self.p * i_kh.transpose() + k * SMatrix::<f64, M, M>::from_diagonal(&r_diag) * k.transpose();
-        Ok(dx)
+        let dx: SVector<f64, S> = k * y;
+        let i_kh = SMatrix::<f64, S, S>::identity() - k * h;
+        let p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
+        self.p = (p + p.transpose()) * 0.5;
+        Ok((dx, d2))
     }
 }
 
@@ -176,6 +251,21 @@ mod tests {
         let r = kf.update(SVector::<f64, 1>::new(100.0), h, SVector::<f64, 1>::new(1.0), Some(25.0));
         assert!(matches!(r, Err(UpdateError::Gated { d2 }) if d2 > 25.0));
         assert_eq!(kf.p, before);
+    }
+
+    /// The O(S^2) scalar update equals the general Joseph-form update on a correlated P.
+    #[test]
+    fn the_scalar_update_is_the_joseph_update() {
+        let a = ErrorMatrix::from_fn(|i, j| ((i * 5 + j * 3) % 7) as f64 * 0.2 + if i == j { 1.0 } else { 0.0 });
+        let p0 = a * a.transpose();
+        let h = SVector::<f64, N>::from_fn(|i, _| if i % 4 == 0 { 1.0 } else { 0.1 * i as f64 });
+        let (mut general, mut scalar) = (ErrorStateFilter::new(p0), ErrorStateFilter::new(p0));
+        let (dx1, nis1) = general
+            .update_nis(SVector::<f64, 1>::new(0.7), h.transpose(), SVector::<f64, 1>::new(0.3), None)
+            .expect("applied");
+        let (dx2, nis2) = scalar.update_scalar(0.7, &h, 0.3, None).expect("applied");
+        assert!((dx1 - dx2).norm() < 1e-9 && (nis1 - nis2).abs() < 1e-12);
+        assert!((general.p - scalar.p).abs().max() < 1e-9 * p0.abs().max());
     }
 
     /// Prediction grows the covariance by the noise densities: after 1 s of 100 Hz steps

@@ -1,14 +1,17 @@
 //! `navcore`: the navigation math both sides of the vehicle need, in one place (DESIGN.md,
-//! "Shared pure libraries"). The autopilot's EKF (`flight::ekf`) wraps it today; the
-//! copilot's navigation filter (thesis chapter 3) builds on the same functions; the
+//! "Shared pure libraries"). The autopilot's EKF (`flight::ekf`) wraps it; the copilot's
+//! navigation filter (`copilot::nav`, thesis chapter 3) builds on the same functions; the
 //! simulated receiver (`sensors_sim::gnss`) solves its fixes with [`gnss`].
 //!
-//! - [`strapdown`]: the nominal state and its mechanization from the IMU's increments
+//! - [`strapdown`]: the flight controller's nominal state and its flat-frame mechanization
 //!   (thesis Eq. 3.1-3.2, section 3.3), and the closed-loop feedback of estimated errors.
+//! - [`ins`]: the copilot's mechanization in the local navigation frame, from the
+//!   increments with coning and sculling, Earth and transport rate and normal gravity.
 //! - [`eskf`]: the 15-state error-state (complementary) filter of section 3.5: the state
 //!   vector (Eq. 3.16), its transition (Eq. 3.17 discretised by Eq. 3.7), covariance
-//!   propagation (Eq. 3.10) and measurement updates (Eq. 3.12-3.14, in Joseph form) with an
-//!   innovation gate.
+//!   propagation (Eq. 3.10) and measurement updates (Eq. 3.12-3.14, in Joseph form; an
+//!   O(n^2) form for scalar measurements) with an innovation gate, over the 15 states or an
+//!   augmented state.
 //! - [`gnss`]: the pseudorange model and weighted least squares for position and clock,
 //!   with dilutions of precision.
 //!
@@ -18,6 +21,7 @@
 
 pub mod eskf;
 pub mod gnss;
+pub mod ins;
 pub mod strapdown;
 
 use nalgebra::{Matrix3, Vector3};

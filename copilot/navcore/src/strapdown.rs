@@ -2,11 +2,11 @@
 //! attitude and sensor biases, advanced by each IMU sample, and corrected by the error
 //! filter's estimates.
 //!
-//! Today's mechanization is the flight controller's: in the local NED tangent frame with a
+//! This is the flight controller's mechanization: in the local NED tangent frame with a
 //! constant gravity vector, rectangular integration of the bias-corrected mean rates over
 //! the sample (the increments of Eq. 3.1-3.2 divided by the interval), no coning or
 //! sculling terms and no Earth or transport rate (both under 0.02 deg/s at the speeds and
-//! ranges of a MAV in a local frame; the copilot's navigation adds them).
+//! ranges of a MAV in a local frame; the copilot's mechanization, [`crate::ins`], has them).
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 

@@ -367,7 +367,7 @@ impl Autopilot {
             self.land_detector.reset();
         } else {
             let wanted = landing || self.mode == CopterMode::Stabilize;
-            if self.land_detector.touchdown(wanted, nav.v_in_ned.norm(), thrust, hover, dt_s) {
+            if self.land_detector.touchdown(wanted, nav.v_in_ned.into(), thrust, hover, dt_s) {
                 self.landed = true;
                 self.note("Landed".into());
                 if matches!(self.mode, CopterMode::Land | CopterMode::Rtl | CopterMode::Auto) {

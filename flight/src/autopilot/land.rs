@@ -1,6 +1,10 @@
 //! The land detector, as ArduCopter's: landed after a second of low thrust and little
 //! motion while a descent is wanted; lifted off when the thrust rises well above hover and
-//! the vehicle climbs.
+//! the vehicle climbs. "Little motion" is ArduCopter's descent rate under 1 m/s
+//! (LAND_DETECTOR_VEL_MAX) with a horizontal speed under 1 m/s standing in for its
+//! filtered-acceleration test: the estimate's velocity, whose noise with a standalone GNSS
+//! fix is a few tenths of a m/s (a 0.3 m/s limit on the total speed kept a landed vehicle
+//! at low thrust on its legs for 15 s with one seed of `open_sky`, until it tipped over).
 
 /// Its state: how long the landing conditions have held.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -13,10 +17,11 @@ const CONFIRM_S: f64 = 1.0;
 
 impl LandDetector {
     /// One loop in flight: true at touchdown. The conditions: a descent is wanted (or the
-    /// pilot flies STABILIZE), the speed is under 0.3 m/s and the thrust under 60% of
-    /// hover.
-    pub fn touchdown(&mut self, descent_wanted: bool, speed_mps: f64, thrust: f64, hover: f64, dt_s: f64) -> bool {
-        if descent_wanted && speed_mps < 0.3 && thrust < 0.6 * hover {
+    /// pilot flies STABILIZE), the estimate's velocity `v_ned` is under 1 m/s vertically
+    /// and horizontally, and the thrust under 60% of hover.
+    pub fn touchdown(&mut self, descent_wanted: bool, v_ned: [f64; 3], thrust: f64, hover: f64, dt_s: f64) -> bool {
+        let still = v_ned[2].abs() < 1.0 && v_ned[0].hypot(v_ned[1]) < 1.0;
+        if descent_wanted && still && thrust < 0.6 * hover {
             self.held_s += dt_s;
             if self.held_s > CONFIRM_S {
                 self.held_s = 0.0;
@@ -47,13 +52,15 @@ mod tests {
     #[test]
     fn touchdown_after_a_second_of_low_thrust_at_rest_and_not_while_moving() {
         let mut d = LandDetector::default();
-        let steps = (0..399).filter(|_| d.touchdown(true, 0.05, 0.2, 0.42, 0.0025)).count();
+        let slow = [0.3, 0.2, 0.4];
+        let steps = (0..399).filter(|_| d.touchdown(true, slow, 0.2, 0.42, 0.0025)).count();
         assert_eq!(steps, 0, "not within a second");
-        assert!((0..3).any(|_| d.touchdown(true, 0.05, 0.2, 0.42, 0.0025)));
+        assert!((0..3).any(|_| d.touchdown(true, slow, 0.2, 0.42, 0.0025)));
         let mut d = LandDetector::default();
-        assert!(!(0..1000).any(|_| d.touchdown(true, 0.5, 0.2, 0.42, 0.0025)), "moving");
-        assert!(!(0..1000).any(|_| d.touchdown(false, 0.0, 0.2, 0.42, 0.0025)), "no descent wanted");
-        assert!(!(0..1000).any(|_| d.touchdown(true, 0.0, 0.3, 0.42, 0.0025)), "thrust near hover");
+        assert!(!(0..1000).any(|_| d.touchdown(true, [0.0, 0.0, 1.2], 0.2, 0.42, 0.0025)), "descending");
+        assert!(!(0..1000).any(|_| d.touchdown(true, [1.2, 0.0, 0.0], 0.2, 0.42, 0.0025)), "sliding");
+        assert!(!(0..1000).any(|_| d.touchdown(false, [0.0; 3], 0.2, 0.42, 0.0025)), "no descent wanted");
+        assert!(!(0..1000).any(|_| d.touchdown(true, [0.0; 3], 0.3, 0.42, 0.0025)), "thrust near hover");
         assert!(LandDetector::lifted_off(0.4, 0.42, -0.5) && !LandDetector::lifted_off(0.4, 0.42, 0.0));
     }
 }

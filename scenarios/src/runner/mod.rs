@@ -104,12 +104,13 @@ pub fn run(s: &Scenario, opts: &RunOptions) -> anyhow::Result<RunData> {
     let path = opts.out_dir.join("run.mcap");
     let aside = opts.out_dir.join("run.incomplete.mcap");
     let tum = opts.out_dir.join("truth.tum");
+    let estimate_tum = opts.out_dir.join("estimate.tum");
     let mut replaced = Vec::new();
     if opts.record {
         replaced.extend([&path, &aside]);
     }
     if opts.tum {
-        replaced.push(&tum);
+        replaced.extend([&tum, &estimate_tum]);
     }
     // This run replaces them; a run.mcap seen after a failure is then this run's. (A link
     // is the user's way to put the recording elsewhere: it is written through.)
@@ -193,6 +194,10 @@ struct Run<'a> {
     rec: Option<Recording>,
     /// truth.tum, written as the run goes (with [`RunOptions::tum`]).
     tum: Option<crate::outputs::TumWriter>,
+    /// estimate.tum, the copilot's estimate beside it (with a navigation filter).
+    estimate_tum: Option<crate::outputs::TumWriter>,
+    /// The copilot's navigation against the truth (with a navigation filter).
+    nav: Option<crate::navstats::NavStats>,
     stats: Stats,
     /// Deliveries for the autopilot's estimator since its last loop.
     ap_inbox: Vec<Delivery>,
@@ -299,7 +304,11 @@ impl Run<'_> {
             r.delivery(&d)?;
         }
         if self.s.copilot.sensors.contains(&d.sensor) {
-            self.cp_inbox.push(d.clone());
+            let mut d = d.clone();
+            if let Some(ms) = self.s.copilot.latency_ms.get(&d.sensor) {
+                d.delivered_at += SimDuration::from_secs_f64(ms / 1000.0);
+            }
+            self.cp_inbox.push(d);
         }
         let for_estimator = matches!(d.sensor, SensorId::Imu | SensorId::Baro | SensorId::Mag | SensorId::Gnss);
         if self.vehicle.truth_nav.is_none() && for_estimator {
@@ -405,10 +414,33 @@ impl Run<'_> {
         for f in self.links.to_cp.receive(t) {
             self.copilot.receive(&f, t);
         }
+        // What has arrived by now, in order; later deliveries (a wired sensor's latency)
+        // wait.
+        let mut later = Vec::new();
         for d in self.cp_inbox.drain(..) {
-            self.copilot.feed(&d);
+            if d.delivered_at <= t {
+                self.copilot.feed(&d);
+            } else {
+                later.push(d);
+            }
         }
+        self.cp_inbox = later;
         self.copilot.update(t);
+        for o in self.copilot.take_outputs() {
+            if let copilot::Output::Estimate(e) = &o {
+                if e.time == t
+                    && let Some(n) = self.nav.as_mut()
+                {
+                    n.estimate(e, &self.truth);
+                }
+                if let Some(w) = self.estimate_tum.as_mut() {
+                    w.push(&estimate_sample(e, &self.frame));
+                }
+            }
+            if let Some(r) = self.rec.as_mut() {
+                r.copilot_output(&o, &self.frame)?;
+            }
+        }
         let out = self.copilot.take_outgoing();
         if let Some(r) = self.rec.as_mut() {
             r.mavlink(Link::Companion, Direction::ToAutopilot, t, &out)?;
@@ -507,8 +539,40 @@ impl Run<'_> {
         if let Some(w) = self.tum {
             w.finish()?;
         }
+        if let Some(w) = self.estimate_tum {
+            w.finish()?;
+        }
+        if let Some(n) = &self.nav {
+            let fixes: Vec<f64> = data.gnss.iter().filter_map(|g| g.fix_error_m.map(|e| e.0)).collect();
+            let receiver =
+                (!fixes.is_empty()).then(|| (fixes.iter().map(|e| e * e).sum::<f64>() / fixes.len() as f64).sqrt());
+            let late = self.copilot.nav.as_ref().map_or(0, |c| c.too_late);
+            data.nav = Some(n.summary(receiver, late));
+            data.nav_rows = n.rows.to_vec();
+        }
         data.events.sort_by(|a, b| a.0.total_cmp(&b.0));
         Ok(data)
+    }
+}
+
+/// An estimate as a TUM trajectory sample in the world's frame.
+fn estimate_sample(e: &msgs::nav::NavEstimate, frame: &LocalFrame) -> crate::stats::Sample {
+    let lla = msgs::geo::Lla::from_deg(e.lat_deg, e.lon_deg, e.alt_m);
+    let p = frame.ned_from_lla(&lla);
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        e.q_wxyz[0],
+        e.q_wxyz[1],
+        e.q_wxyz[2],
+        e.q_wxyz[3],
+    ));
+    let q = navcore::ins::attitude_in_frame(&lla, &q, frame);
+    let v = Vector3::from(e.v_ned_mps);
+    crate::stats::Sample {
+        t_s: e.time.as_secs_f64(),
+        p: p.into(),
+        q: [q.i, q.j, q.k, q.w],
+        speed_mps: v.xy().norm(),
+        alt_m: -p.z,
     }
 }
 

@@ -122,7 +122,11 @@ fn copilot(s: &Scenario, sysid: u8, items: Vec<MissionItem>, signing: Option<(Si
         CopilotMode::Mission => CompanionMode::Mission,
         CopilotMode::Monitor => CompanionMode::Monitor,
     };
-    Copilot::new(CompanionLink::new(mode, sysid, items, signing))
+    let c = Copilot::new(CompanionLink::new(mode, sysid, items, signing));
+    match &s.copilot.nav {
+        Some(cfg) => c.with_nav(copilot::Navigator::new(cfg.clone(), &s.copilot.sensors)),
+        None => c,
+    }
 }
 
 impl<'a> Run<'a> {
@@ -167,6 +171,12 @@ impl<'a> Run<'a> {
         }
         let cameras = Cameras::new(s, seed, &simu.world)?;
         let tum = if opts.tum { Some(crate::outputs::TumWriter::create(&opts.out_dir)?) } else { None };
+        let with_nav = s.copilot.nav.is_some();
+        let estimate_tum = match opts.tum && with_nav {
+            true => Some(crate::outputs::TumWriter::create_named(&opts.out_dir, "estimate.tum")?),
+            false => None,
+        };
+        let nav = with_nav.then(|| crate::navstats::NavStats::new(frame));
         let waypoints: Vec<Vector3<f64>> = planned.iter().map(|w| w.p_in_ned).collect();
         let antenna = s.sensors.gnss.as_ref().map_or([0.0; 3], |g| g.antenna_position_m);
         let stats = Stats::new(&s.name, seed, home, &waypoints, antenna, cameras.as_ref().map(Cameras::describe));
@@ -197,6 +207,8 @@ impl<'a> Run<'a> {
             cameras,
             rec,
             tum,
+            estimate_tum,
+            nav,
             stats,
             ap_inbox: Vec::new(),
             cp_inbox: Vec::new(),

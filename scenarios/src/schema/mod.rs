@@ -417,6 +417,14 @@ pub struct CopilotSpec {
     /// lasers, the u-blox receiver and the cameras sit on the onboard PC). Each must be
     /// switched on in `[sensors]`.
     pub sensors: Vec<SensorId>,
+    /// Each wired sensor's delivery latency to the onboard computer, ms (its driver's and
+    /// the bus's: a u-blox receiver's solution comes ~50-100 ms after its epoch), e.g.
+    /// `latency_ms = { gnss = 80 }`; on top of any `latency` fault.
+    pub latency_ms: std::collections::BTreeMap<SensorId, f64>,
+    /// The copilot's navigation filter (`[copilot.nav]`, thesis chapter 3): present, it
+    /// runs on the wired IMU, barometer, magnetometer and GNSS; its keys are
+    /// [`copilot::NavConfig`]'s.
+    pub nav: Option<copilot::NavConfig>,
 }
 
 /// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.
@@ -587,6 +595,33 @@ pub struct ExpectSpec {
     pub failsafe: Option<flight::Failsafe>,
     /// Hover-hold check.
     pub hover: Option<HoverExpect>,
+    /// The copilot's navigation against the truth (`[expect.nav]`; needs `[copilot.nav]`).
+    pub nav: Option<NavExpect>,
+}
+
+/// Navigation checks (`[expect.nav]`): each key present is a check of `summary.json`'s
+/// `nav` figures.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NavExpect {
+    /// Largest horizontal position RMSE, m.
+    pub horizontal_rmse_m: Option<f64>,
+    /// Largest vertical position RMSE, m.
+    pub vertical_rmse_m: Option<f64>,
+    /// Largest horizontal error at any estimate, m.
+    pub max_horizontal_error_m: Option<f64>,
+    /// Largest roll and pitch RMSE, degrees.
+    pub roll_pitch_rmse_deg: Option<f64>,
+    /// Largest yaw RMSE, degrees.
+    pub yaw_rmse_deg: Option<f64>,
+    /// Largest mean position NEES (3 for a consistent filter).
+    pub mean_nees_pos_max: Option<f64>,
+    /// Smallest fraction of estimates with the horizontal error inside 3 sigma.
+    pub inside_3_sigma_min: Option<f64>,
+    /// The copilot's horizontal RMSE at most this fraction of the receiver's own.
+    pub horizontal_rmse_vs_receiver_max: Option<f64>,
+    /// Longest gap between estimates once aligned, s.
+    pub longest_gap_s: Option<f64>,
 }
 
 /// Hover-hold check over a time window.

@@ -22,6 +22,29 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
     {
         bad("expect.hover".into(), format!("expected from_s < to_s <= run.duration_s, got {}..{}", h.from_s, h.to_s));
     }
+    if let Some(n) = &s.expect.nav {
+        if s.copilot.nav.is_none() {
+            bad("expect.nav".into(), "checks the copilot's navigation: add [copilot.nav]".into());
+        }
+        let limits = [
+            ("horizontal_rmse_m", n.horizontal_rmse_m),
+            ("vertical_rmse_m", n.vertical_rmse_m),
+            ("max_horizontal_error_m", n.max_horizontal_error_m),
+            ("roll_pitch_rmse_deg", n.roll_pitch_rmse_deg),
+            ("yaw_rmse_deg", n.yaw_rmse_deg),
+            ("mean_nees_pos_max", n.mean_nees_pos_max),
+            ("horizontal_rmse_vs_receiver_max", n.horizontal_rmse_vs_receiver_max),
+            ("longest_gap_s", n.longest_gap_s),
+            ("inside_3_sigma_min", n.inside_3_sigma_min),
+        ];
+        for (k, v) in limits {
+            if let Some(v) = v
+                && !(v > 0.0 && v < 1e9)
+            {
+                bad(format!("expect.nav.{k}"), format!("expected a positive number, got {v}"));
+            }
+        }
+    }
     out
 }
 
@@ -325,6 +348,31 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
         }
         if s.copilot.sensors[..i].contains(sensor) {
             bad(format!("copilot.sensors[{i}]"), format!("'{sensor}' is listed twice"));
+        }
+    }
+    for (sensor, ms) in &s.copilot.latency_ms {
+        if !s.copilot.sensors.contains(sensor) {
+            bad(format!("copilot.latency_ms.{sensor}"), format!("'{sensor}' is not in copilot.sensors"));
+        }
+        if !(0.0..=1000.0).contains(ms) {
+            bad(format!("copilot.latency_ms.{sensor}"), format!("expected 0..1000 ms, got {ms}"));
+        }
+    }
+    if let Some(nav) = &s.copilot.nav {
+        for (key, why) in nav.problems() {
+            bad(format!("copilot.nav.{key}"), why);
+        }
+        if !s.copilot.sensors.contains(&SensorId::Imu) {
+            bad(
+                "copilot.nav".into(),
+                "the navigation filter needs the IMU wired: add \"imu\" to copilot.sensors".into(),
+            );
+        }
+        if !s.copilot.sensors.contains(&SensorId::Gnss) {
+            bad(
+                "copilot.nav".into(),
+                "the navigation filter starts from a GNSS fix: add \"gnss\" to copilot.sensors".into(),
+            );
         }
     }
 }

@@ -1,0 +1,269 @@
+//! The navigation filter's configuration (`[copilot.nav]` in a scenario): the copilot's own
+//! model of its sensors, as a navigation engineer would write it from the datasheets, never
+//! read from the simulator's configuration.
+
+use serde::{Deserialize, Serialize};
+
+/// How GNSS corrects the filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GnssCoupling {
+    /// Not used, except for the initial position at alignment (with no barometer or
+    /// magnetometer wired either, the filter is then a free inertial navigator).
+    Off,
+    /// The receiver's fix (its position, with the DOPs scaled to a covariance).
+    Loose,
+    /// Each satellite's pseudorange and Doppler (thesis 3.6), with the receiver's clock in
+    /// the state: the filter keeps correcting with fewer than four satellites.
+    #[default]
+    Tight,
+}
+
+/// Navigation filter settings. Defaults: the ADIS16448 datasheet's noise (Analog Devices,
+/// 1 sigma) with bias walks that cover its in-run instability over the filter's horizon,
+/// a u-blox-class receiver, an MS5611-class barometer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NavConfig {
+    /// How GNSS is used.
+    pub gnss: GnssCoupling,
+    /// Gyro white noise density, rad/s/sqrt(Hz) (datasheet ARW 0.66 deg/sqrt(h) = 1.92e-4).
+    pub gyro_noise_rad_s_sqrt_hz: f64,
+    /// Accelerometer white noise density, m/s^2/sqrt(Hz) (VRW 0.11 m/s/sqrt(h) = 1.83e-3).
+    pub accel_noise_mps2_sqrt_hz: f64,
+    /// Gyro bias random walk, rad/s^2/sqrt(Hz): the 14.5 deg/h instability over ~100 s.
+    pub gyro_bias_walk_rad_s2_sqrt_hz: f64,
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz): the 0.25 mg instability over ~100 s.
+    pub accel_bias_walk_mps3_sqrt_hz: f64,
+    /// Accelerometer turn-on bias, 1 sigma, m/s^2 (datasheet: 16 mg).
+    pub accel_bias_sigma_mps2: f64,
+    /// Time at rest used to level and to take the gyro bias, s.
+    pub align_s: f64,
+    /// The GNSS antenna in the body frame (FRD) relative to the IMU, m.
+    pub gnss_antenna_m: [f64; 3],
+    /// Pseudorange thermal noise at 45 dB-Hz, m (it scales with 10^((45 - C/N0) / 20)).
+    pub pseudorange_sigma_45dbhz_m: f64,
+    /// Pseudorange error that changes from epoch to epoch besides the thermal noise
+    /// (multipath of the direct signal), at zenith, m; scaled by 1 / sin(elevation).
+    pub pseudorange_sigma_residual_m: f64,
+    /// What the broadcast ionosphere model leaves of the zenith delay, 1 sigma, m (a
+    /// Klobuchar model removes about half of a 2-10 m daytime delay).
+    pub iono_zenith_sigma_m: f64,
+    /// What the troposphere model leaves of the zenith delay, 1 sigma, m.
+    pub tropo_zenith_sigma_m: f64,
+    /// Correlation time of both residual delays, s.
+    pub atmosphere_correlation_s: f64,
+    /// A satellite's broadcast orbit and clock error along the line of sight (its
+    /// signal-in-space range error), 1 sigma, m.
+    pub satellite_range_sigma_m: f64,
+    /// Correlation time of a satellite's range error, s.
+    pub satellite_correlation_s: f64,
+    /// The C/N0 a line-of-sight signal has at zenith with this antenna, dB-Hz (a patch
+    /// antenna's curve runs linearly in sin(elevation) down to the horizon value).
+    pub los_cn0_zenith_dbhz: f64,
+    /// The same at the horizon, dB-Hz.
+    pub los_cn0_horizon_dbhz: f64,
+    /// A signal weaker than the line-of-sight curve by more than this is taken for a
+    /// reflection (non-line-of-sight: a wall reflection costs ~10 dB), dB.
+    pub nlos_cn0_deficit_db: f64,
+    /// Its pseudorange and Doppler noise is multiplied by this (it still helps a little
+    /// where nothing else is tracked).
+    pub nlos_sigma_scale: f64,
+    /// Range-rate noise from the Doppler, m/s.
+    pub doppler_sigma_mps: f64,
+    /// Lowest elevation of a satellite the filter uses, degrees.
+    pub elevation_mask_deg: f64,
+    /// Lowest C/N0 of a satellite the filter uses, dB-Hz.
+    pub min_cn0_dbhz: f64,
+    /// Loose coupling: horizontal sigma per unit HDOP of a standalone fix, m (the vertical
+    /// uses the VDOP).
+    pub fix_sigma_per_dop_m: f64,
+    /// Loose coupling: the same for a DGPS fix, m.
+    pub dgps_sigma_per_dop_m: f64,
+    /// Loose coupling: sigma of an RTK fixed fix, m.
+    pub rtk_sigma_m: f64,
+    /// Receiver clock: bias random walk (white frequency noise), m/sqrt(s).
+    pub clock_bias_walk_m_sqrt_s: f64,
+    /// Receiver clock: drift random walk, m/s/sqrt(s).
+    pub clock_drift_walk_mps_sqrt_s: f64,
+    /// Barometric height noise, m.
+    pub baro_sigma_m: f64,
+    /// Barometer offset random walk, m/sqrt(s) (weather and temperature drift).
+    pub baro_bias_walk_m_sqrt_s: f64,
+    /// Magnetic heading noise (with the uncalibrated hard iron), degrees.
+    pub mag_heading_sigma_deg: f64,
+    /// Local magnetic declination, degrees east (a real system takes it from a model such
+    /// as the WMM at its position).
+    pub declination_deg: f64,
+    /// Innovation gate of one scalar measurement, chi-square with 1 degree of freedom
+    /// (10.83: 99.9 %).
+    pub gate_chi2_1dof: f64,
+    /// Innovation gate of a 3-vector measurement (the loose fix), chi-square with 3 degrees
+    /// of freedom (16.27: 99.9 %).
+    pub gate_chi2_3dof: f64,
+    /// The covariance is propagated over IMU steps of at least this long, s (the state at
+    /// every sample; a measurement propagates it first). 0.01 s halves the filter's cost at
+    /// 200 Hz, for errors far below the noise.
+    pub covariance_interval_s: f64,
+    /// A measurement older than this is not fused (the state history the filter keeps to
+    /// fuse delayed measurements at their time of validity), s.
+    pub max_delay_s: f64,
+    /// A sensor that delivers nothing for this long is disconnected, s (per sensor kind:
+    /// IMU, barometer, magnetometer, GNSS).
+    pub timeouts_s: Timeouts,
+    /// A sensor whose measurements are all refused by their gates for this long is
+    /// excluded, s.
+    pub exclude_after_s: f64,
+    /// How long an excluded sensor stays excluded before it is tested again, s.
+    pub readmit_after_s: f64,
+    /// Most satellites refused for this long reopens the position uncertainty, s.
+    pub reopen_after_s: f64,
+    /// The position sigma added when it does, m.
+    pub reopen_position_sigma_m: f64,
+}
+
+/// Per-sensor delivery timeouts, s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Timeouts {
+    /// IMU.
+    pub imu: f64,
+    /// Barometer.
+    pub baro: f64,
+    /// Magnetometer.
+    pub mag: f64,
+    /// GNSS receiver.
+    pub gnss: f64,
+}
+
+impl Default for Timeouts {
+    fn default() -> Timeouts {
+        Timeouts { imu: 0.1, baro: 0.5, mag: 0.5, gnss: 1.5 }
+    }
+}
+
+impl Default for NavConfig {
+    fn default() -> NavConfig {
+        let deg = std::f64::consts::PI / 180.0;
+        NavConfig {
+            gnss: GnssCoupling::Tight,
+            gyro_noise_rad_s_sqrt_hz: 0.66 * deg / 60.0,
+            accel_noise_mps2_sqrt_hz: 0.11 / 60.0,
+            gyro_bias_walk_rad_s2_sqrt_hz: 1.0e-5,
+            accel_bias_walk_mps3_sqrt_hz: 3.0e-4,
+            accel_bias_sigma_mps2: 16e-3 * 9.80665,
+            align_s: 2.0,
+            gnss_antenna_m: [0.0, 0.0, -0.2],
+            pseudorange_sigma_45dbhz_m: 1.0,
+            pseudorange_sigma_residual_m: 0.4,
+            iono_zenith_sigma_m: 2.0,
+            tropo_zenith_sigma_m: 0.1,
+            atmosphere_correlation_s: 1800.0,
+            satellite_range_sigma_m: 1.5,
+            satellite_correlation_s: 1800.0,
+            los_cn0_zenith_dbhz: 49.0,
+            los_cn0_horizon_dbhz: 35.0,
+            nlos_cn0_deficit_db: 6.0,
+            nlos_sigma_scale: 10.0,
+            doppler_sigma_mps: 0.1,
+            elevation_mask_deg: 10.0,
+            min_cn0_dbhz: 28.0,
+            fix_sigma_per_dop_m: 2.0,
+            dgps_sigma_per_dop_m: 0.5,
+            rtk_sigma_m: 0.03,
+            clock_bias_walk_m_sqrt_s: 0.1,
+            clock_drift_walk_mps_sqrt_s: 0.05,
+            baro_sigma_m: 0.2,
+            baro_bias_walk_m_sqrt_s: 0.05,
+            mag_heading_sigma_deg: 1.5,
+            declination_deg: 1.5,
+            gate_chi2_1dof: 10.83,
+            gate_chi2_3dof: 16.27,
+            covariance_interval_s: 0.01,
+            max_delay_s: 0.5,
+            timeouts_s: Timeouts::default(),
+            exclude_after_s: 2.0,
+            readmit_after_s: 5.0,
+            reopen_after_s: 2.0,
+            reopen_position_sigma_m: 20.0,
+        }
+    }
+}
+
+impl NavConfig {
+    /// Every value out of its range, as `(key, what was expected)`.
+    pub fn problems(&self) -> Vec<(String, String)> {
+        let mut out = Vec::new();
+        let positive = [
+            ("gyro_noise_rad_s_sqrt_hz", self.gyro_noise_rad_s_sqrt_hz),
+            ("accel_noise_mps2_sqrt_hz", self.accel_noise_mps2_sqrt_hz),
+            ("gyro_bias_walk_rad_s2_sqrt_hz", self.gyro_bias_walk_rad_s2_sqrt_hz),
+            ("accel_bias_walk_mps3_sqrt_hz", self.accel_bias_walk_mps3_sqrt_hz),
+            ("accel_bias_sigma_mps2", self.accel_bias_sigma_mps2),
+            ("align_s", self.align_s),
+            ("pseudorange_sigma_45dbhz_m", self.pseudorange_sigma_45dbhz_m),
+            ("iono_zenith_sigma_m", self.iono_zenith_sigma_m),
+            ("tropo_zenith_sigma_m", self.tropo_zenith_sigma_m),
+            ("atmosphere_correlation_s", self.atmosphere_correlation_s),
+            ("satellite_range_sigma_m", self.satellite_range_sigma_m),
+            ("satellite_correlation_s", self.satellite_correlation_s),
+            ("doppler_sigma_mps", self.doppler_sigma_mps),
+            ("los_cn0_zenith_dbhz", self.los_cn0_zenith_dbhz),
+            ("los_cn0_horizon_dbhz", self.los_cn0_horizon_dbhz),
+            ("nlos_cn0_deficit_db", self.nlos_cn0_deficit_db),
+            ("nlos_sigma_scale", self.nlos_sigma_scale),
+            ("fix_sigma_per_dop_m", self.fix_sigma_per_dop_m),
+            ("dgps_sigma_per_dop_m", self.dgps_sigma_per_dop_m),
+            ("rtk_sigma_m", self.rtk_sigma_m),
+            ("clock_drift_walk_mps_sqrt_s", self.clock_drift_walk_mps_sqrt_s),
+            ("baro_sigma_m", self.baro_sigma_m),
+            ("mag_heading_sigma_deg", self.mag_heading_sigma_deg),
+            ("gate_chi2_1dof", self.gate_chi2_1dof),
+            ("gate_chi2_3dof", self.gate_chi2_3dof),
+            ("max_delay_s", self.max_delay_s),
+            ("readmit_after_s", self.readmit_after_s),
+            ("exclude_after_s", self.exclude_after_s),
+            ("reopen_after_s", self.reopen_after_s),
+            ("reopen_position_sigma_m", self.reopen_position_sigma_m),
+            ("timeouts_s.imu", self.timeouts_s.imu),
+            ("timeouts_s.baro", self.timeouts_s.baro),
+            ("timeouts_s.mag", self.timeouts_s.mag),
+            ("timeouts_s.gnss", self.timeouts_s.gnss),
+        ];
+        for (k, v) in positive {
+            if !(v > 0.0 && v < 1e9) {
+                out.push((k.to_string(), format!("expected a positive number, got {v}")));
+            }
+        }
+        let non_negative = [
+            ("pseudorange_sigma_residual_m", self.pseudorange_sigma_residual_m),
+            ("clock_bias_walk_m_sqrt_s", self.clock_bias_walk_m_sqrt_s),
+            ("baro_bias_walk_m_sqrt_s", self.baro_bias_walk_m_sqrt_s),
+            ("min_cn0_dbhz", self.min_cn0_dbhz),
+        ];
+        for (k, v) in non_negative {
+            if !(0.0..1e9).contains(&v) {
+                out.push((k.to_string(), format!("expected a number >= 0, got {v}")));
+            }
+        }
+        if !(0.0..90.0).contains(&self.elevation_mask_deg) {
+            out.push(("elevation_mask_deg".into(), format!("expected 0..90, got {}", self.elevation_mask_deg)));
+        }
+        if !(self.declination_deg.abs() <= 180.0) {
+            out.push(("declination_deg".into(), format!("expected -180..180, got {}", self.declination_deg)));
+        }
+        if !(0.0..=0.1).contains(&self.covariance_interval_s) {
+            out.push((
+                "covariance_interval_s".into(),
+                format!("expected 0..0.1 s, got {}", self.covariance_interval_s),
+            ));
+        }
+        if self.max_delay_s > 5.0 {
+            out.push(("max_delay_s".into(), format!("expected at most 5 s, got {}", self.max_delay_s)));
+        }
+        if self.gnss_antenna_m.iter().any(|v| !(v.abs() < 10.0)) {
+            out.push(("gnss_antenna_m".into(), "expected each within 10 m of the IMU".into()));
+        }
+        out
+    }
+}

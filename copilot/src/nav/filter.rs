@@ -1,0 +1,461 @@
+//! The copilot's error-state filter: the strapdown state ([`navcore::ins::Inertial`]) and
+//! three states beyond Eq. 3.16's fifteen, with the covariance of all eighteen, and a short
+//! history of past states so that a measurement is fused at its time of validity.
+//!
+//! Error state: `[dr (NED m), dv (NED m/s), dpsi (rad), dw (rad/s), df (m/s^2)]` (Eq.
+//! 3.16), then the barometer's offset (m), the receiver clock bias (m) and drift (m/s),
+//! then the pseudoranges' correlated errors: the residual zenith ionospheric delay the
+//! broadcast model leaves (m, mapped by the single-layer obliquity), the residual zenith
+//! tropospheric delay (m), and one range bias per tracked satellite in
+//! [`SAT_SLOTS`] slots (the broadcast orbit and clock error, metres, constant over
+//! minutes). Those errors last a whole flight; a filter that took them for white noise
+//! would average them away and believe itself to decimetres while metres off (the first
+//! version did: position NEES 200). Each is a first-order Gauss-Markov process.
+//! After each update the estimate is fed back into the nominal state and the error reset
+//! (closed loop, section 3.5). `P` is propagated with `Phi = exp(F dt)` to second order
+//! (Eq. 3.7), exploiting `F`'s sparsity ([`propagate_covariance`]), and updated in Joseph
+//! form (kept symmetric).
+//!
+//! **Delayed measurements**: every IMU step leaves a snapshot (state, `P`, the sample);
+//! a measurement valid at `t` is fused into the snapshot at `t` and the IMU samples after
+//! it are propagated again ([`Filter::rewind_and_replay`]), so a GNSS epoch delivered
+//! 100 ms late corrects the state it describes, not the present one.
+
+use super::config::NavConfig;
+use msgs::SimTime;
+use msgs::sensors::ImuSample;
+use nalgebra::{SMatrix, SVector, Vector3};
+#[cfg(test)]
+use navcore::eskf::transition2;
+use navcore::eskf::{self, ErrorStateFilter, UpdateError};
+use navcore::ins::Inertial;
+use std::collections::VecDeque;
+
+/// Index of the barometer offset (m).
+pub const BARO_BIAS: usize = 15;
+/// Index of the receiver clock bias (m).
+pub const CLOCK: usize = 16;
+/// Index of the receiver clock drift (m/s).
+pub const CLOCK_DRIFT: usize = 17;
+/// The navigation states (the first block).
+pub const NAV: usize = 18;
+/// Index of the residual zenith ionospheric delay (m).
+pub const IONO: usize = 18;
+/// Index of the residual zenith tropospheric delay (m).
+pub const TROPO: usize = 19;
+/// Index of the first satellite's range bias (m).
+pub const SAT0: usize = 20;
+/// Satellites whose range biases the filter carries at once.
+pub const SAT_SLOTS: usize = 16;
+/// The error states.
+pub const S: usize = SAT0 + SAT_SLOTS;
+/// The correlated-error states after the navigation block.
+pub const EXTRA: usize = S - NAV;
+
+/// A covariance over the error states.
+pub type Cov = SMatrix<f64, S, S>;
+/// An error-state vector.
+pub type ErrVec = SVector<f64, S>;
+
+/// The state the filter carries.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct State {
+    /// When it holds (the last IMU sample's time).
+    pub time: SimTime,
+    /// The strapdown state.
+    pub ins: Inertial,
+    /// Barometric height minus ellipsoidal height, m.
+    pub baro_bias_m: f64,
+    /// Receiver clock bias, m.
+    pub clock_m: f64,
+    /// Receiver clock drift, m/s.
+    pub clock_drift_mps: f64,
+    /// Whether the clock states hold a value (set by the first pseudorange epoch).
+    pub clock_set: bool,
+    /// The correlated pseudorange errors' estimates: zenith ionosphere, zenith
+    /// troposphere, then one per satellite slot (m).
+    pub extra: [f64; EXTRA],
+    /// Which satellite each slot holds, and when it was last used.
+    pub slots: [Option<SatSlot>; SAT_SLOTS],
+    /// The process noise.
+    pub noise: ProcessModel,
+    /// IMU steps not yet in the covariance.
+    pub pending: Option<PendingStep>,
+    /// Since when most satellites have been refused (the GNSS integrity check).
+    pub gnss_disagree_since: Option<SimTime>,
+    /// How often the position uncertainty was reopened by that check.
+    pub reopened: u32,
+    /// The covariance.
+    pub kf: ErrorStateFilter<S>,
+}
+
+/// A satellite's slot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SatSlot {
+    /// The satellite.
+    pub key: (msgs::sensors::Constellation, u8),
+    /// When its pseudorange was last used.
+    pub last_used: SimTime,
+}
+
+impl State {
+    /// Feeds an error estimate back (closed loop).
+    pub fn inject(&mut self, dx: &ErrVec) {
+        self.ins.inject(dx.as_slice());
+        self.baro_bias_m += dx[BARO_BIAS];
+        self.clock_m += dx[CLOCK];
+        self.clock_drift_mps += dx[CLOCK_DRIFT];
+        for (i, e) in self.extra.iter_mut().enumerate() {
+            *e += dx[NAV + i];
+        }
+    }
+
+    /// Resets state `i` to `value` with variance `var`, uncorrelated with the rest.
+    pub fn reset_state(&mut self, i: usize, value: f64, var: f64) {
+        let p = &mut self.kf.p;
+        p.row_mut(i).fill(0.0);
+        p.column_mut(i).fill(0.0);
+        p[(i, i)] = var;
+        match i {
+            CLOCK => self.clock_m = value,
+            CLOCK_DRIFT => self.clock_drift_mps = value,
+            BARO_BIAS => self.baro_bias_m = value,
+            _ if i >= NAV => self.extra[i - NAV] = value,
+            _ => {}
+        }
+    }
+
+    /// One measurement: innovation `y`, sensitivity `h`, noise variances `r`, gated at
+    /// `gate`. Applied and fed back unless refused; returns the NIS.
+    pub fn update<const M: usize>(
+        &mut self,
+        y: SVector<f64, M>,
+        h: SMatrix<f64, M, S>,
+        r: SVector<f64, M>,
+        gate: f64,
+    ) -> Result<f64, UpdateError> {
+        self.flush_covariance();
+        let (dx, nis) = if M == 1 {
+            self.kf.update_scalar(y[0], &h.row(0).transpose(), r[0], Some(gate))?
+        } else {
+            self.kf.update_nis(y, h, r, Some(gate))?
+        };
+        self.inject(&dx);
+        Ok(nis)
+    }
+
+    /// Advances over one IMU sample: the nominal state at once, the covariance every
+    /// [`NavConfig::covariance_interval_s`] (and before every measurement), over the
+    /// accumulated interval.
+    pub fn propagate(&mut self, imu: &ImuSample, cfg: &NavConfig) {
+        let dt = imu.dt_s;
+        if !(dt > 0.0 && dt < 1.0) {
+            return;
+        }
+        let c0 = self.ins.c_bn();
+        let step = self.ins.mechanize(&imu.delta_theta_rad, &imu.delta_v_mps, dt);
+        for (i, e) in self.extra.iter_mut().enumerate() {
+            *e *= (-dt / self.noise.correlation(i).1).exp();
+        }
+        self.clock_m += self.clock_drift_mps * dt;
+        self.time = imu.time;
+        let acc = self.pending.get_or_insert(PendingStep { c_start: c0, f_n_dt: Vector3::zeros(), dt_s: 0.0 });
+        acc.f_n_dt += step.ned_from_body * step.specific_force_in_body_mps2 * dt;
+        acc.dt_s += dt;
+        if acc.dt_s >= cfg.covariance_interval_s {
+            self.flush_covariance();
+        }
+    }
+
+    /// Propagates the covariance over the steps not yet applied to it.
+    pub fn flush_covariance(&mut self) {
+        let Some(acc) = self.pending.take() else { return };
+        let dt = acc.dt_s;
+        let n = &self.noise;
+        let mut q = [0.0; S];
+        for i in 0..3 {
+            q[eskf::VELOCITY + i] = n.accel_noise.powi(2) * dt;
+            q[eskf::ATTITUDE + i] = n.gyro_noise.powi(2) * dt;
+            q[eskf::GYRO_BIAS + i] = n.gyro_walk.powi(2) * dt;
+            q[eskf::ACCEL_BIAS + i] = n.accel_walk.powi(2) * dt;
+        }
+        q[BARO_BIAS] = n.baro_walk.powi(2) * dt;
+        q[CLOCK] = n.clock_walk.powi(2) * dt;
+        q[CLOCK_DRIFT] = n.drift_walk.powi(2) * dt;
+        // Gauss-Markov decay and the noise that keeps each process stationary.
+        let mut decay = [1.0; EXTRA];
+        for (i, d) in decay.iter_mut().enumerate() {
+            let (sigma, tau) = n.correlation(i);
+            *d = (-dt / tau).exp();
+            q[NAV + i] = sigma * sigma * (1.0 - *d * *d);
+        }
+        let step = navcore::strapdown::Step {
+            ned_from_body: acc.c_start,
+            specific_force_in_body_mps2: acc.c_start.transpose() * acc.f_n_dt / dt,
+            dt_s: dt,
+        };
+        propagate_covariance(&mut self.kf.p, &step, &decay, &q);
+    }
+}
+
+/// The IMU steps whose covariance propagation is pending: the attitude at their start,
+/// the specific force's integral in NED and their length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PendingStep {
+    c_start: nalgebra::Matrix3<f64>,
+    f_n_dt: Vector3<f64>,
+    dt_s: f64,
+}
+
+/// The process noise the filter models (from [`NavConfig`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcessModel {
+    accel_noise: f64,
+    gyro_noise: f64,
+    gyro_walk: f64,
+    accel_walk: f64,
+    baro_walk: f64,
+    clock_walk: f64,
+    drift_walk: f64,
+    iono: (f64, f64),
+    tropo: (f64, f64),
+    satellite: (f64, f64),
+}
+
+impl ProcessModel {
+    /// From the configuration.
+    pub fn new(cfg: &NavConfig) -> ProcessModel {
+        ProcessModel {
+            accel_noise: cfg.accel_noise_mps2_sqrt_hz,
+            gyro_noise: cfg.gyro_noise_rad_s_sqrt_hz,
+            gyro_walk: cfg.gyro_bias_walk_rad_s2_sqrt_hz,
+            accel_walk: cfg.accel_bias_walk_mps3_sqrt_hz,
+            baro_walk: cfg.baro_bias_walk_m_sqrt_s,
+            clock_walk: cfg.clock_bias_walk_m_sqrt_s,
+            drift_walk: cfg.clock_drift_walk_mps_sqrt_s,
+            iono: (cfg.iono_zenith_sigma_m, cfg.atmosphere_correlation_s),
+            tropo: (cfg.tropo_zenith_sigma_m, cfg.atmosphere_correlation_s),
+            satellite: (cfg.satellite_range_sigma_m, cfg.satellite_correlation_s),
+        }
+    }
+
+    /// The sigma and correlation time of correlated state `i` (after the navigation
+    /// block).
+    fn correlation(&self, i: usize) -> (f64, f64) {
+        match i + NAV {
+            IONO => self.iono,
+            TROPO => self.tropo,
+            _ => self.satellite,
+        }
+    }
+}
+
+/// `P = Phi P Phi^T + Q` for `Phi = I + F dt + (F dt)^2 / 2` (Eq. 3.7 to second order,
+/// `F` of Eq. 3.17 with the clock's drift into its bias), the correlated-error states
+/// decaying by `decay`, and a diagonal `Q`. `Phi - I` has seven non-zero 3x3 blocks and a
+/// scalar, so the product costs a fifth of a dense one; a test checks it against the dense.
+pub fn propagate_covariance(p: &mut Cov, step: &navcore::strapdown::Step, decay: &[f64; EXTRA], q: &[f64; S]) {
+    use eskf::{ACCEL_BIAS as BA, ATTITUDE as AT, GYRO_BIAS as BG, POSITION as PO, VELOCITY as VE};
+    use nalgebra::Matrix3;
+    let dt = step.dt_s;
+    let c = step.ned_from_body;
+    let fx = navcore::skew(&(c * step.specific_force_in_body_mps2));
+    let h = 0.5 * dt * dt;
+    let blocks: [(usize, usize, Matrix3<f64>); 7] = [
+        (PO, VE, Matrix3::identity() * dt),
+        (PO, AT, -fx * h),
+        (PO, BA, -c * h),
+        (VE, AT, -fx * dt),
+        (VE, BA, -c * dt),
+        (VE, BG, fx * c * h),
+        (AT, BG, -c * dt),
+    ];
+    // Scale the correlated states' rows and columns (Phi's diagonal there).
+    for (i, &d) in decay.iter().enumerate() {
+        if d != 1.0 {
+            p.row_mut(NAV + i).scale_mut(d);
+            p.column_mut(NAV + i).scale_mut(d);
+        }
+    }
+    // M P over all columns (M = Phi - I, non-zero only on the navigation rows and
+    // columns): MP = (M P)[nav rows].
+    let mut mp = SMatrix::<f64, NAV, S>::zeros();
+    for (r, k, b) in &blocks {
+        let rows = b * p.fixed_rows::<3>(*k);
+        let mut dst = mp.fixed_rows_mut::<3>(*r);
+        dst += rows;
+    }
+    let drift_row = p.row(CLOCK_DRIFT) * dt;
+    let mut dst = mp.row_mut(CLOCK);
+    dst += drift_row;
+    // Phi P Phi^T = P + M P + (M P)^T + M (M P)^T; the last is non-zero only in the
+    // navigation block, and needs only MP's navigation columns.
+    let mpn = mp.fixed_columns::<NAV>(0).transpose();
+    let mut mpm = SMatrix::<f64, NAV, NAV>::zeros();
+    for (r, k, b) in &blocks {
+        let rows = b * mpn.fixed_rows::<3>(*k);
+        let mut dst = mpm.fixed_rows_mut::<3>(*r);
+        dst += rows;
+    }
+    let drift_row = mpn.row(CLOCK_DRIFT) * dt;
+    let mut dst = mpm.row_mut(CLOCK);
+    dst += drift_row;
+    {
+        let mut top = p.fixed_rows_mut::<NAV>(0);
+        top += mp;
+    }
+    {
+        let mut left = p.fixed_columns_mut::<NAV>(0);
+        left += mp.transpose();
+    }
+    {
+        let mut nav = p.fixed_view_mut::<NAV, NAV>(0, 0);
+        nav += mpm;
+    }
+    for (i, qi) in q.iter().enumerate() {
+        p[(i, i)] += qi;
+    }
+    for j in 0..S {
+        for i in (j + 1)..S {
+            let m = 0.5 * (p[(i, j)] + p[(j, i)]);
+            p[(i, j)] = m;
+            p[(j, i)] = m;
+        }
+    }
+}
+
+/// One past step: the state after an IMU sample, and the sample.
+#[derive(Debug, Clone, Copy)]
+struct Snapshot {
+    state: State,
+    imu: ImuSample,
+}
+
+/// The filter with its history.
+#[derive(Debug, Clone)]
+pub struct Filter {
+    /// The present state.
+    pub now: State,
+    history: VecDeque<Snapshot>,
+}
+
+/// Why a measurement could not be fused at its time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Late {
+    /// Older than the history the filter keeps.
+    TooOld,
+}
+
+impl Filter {
+    /// A filter starting at `state`.
+    pub fn new(state: State) -> Filter {
+        Filter { now: state, history: VecDeque::new() }
+    }
+
+    /// Propagates over an IMU sample and keeps the step.
+    pub fn imu(&mut self, imu: &ImuSample, cfg: &NavConfig) {
+        self.now.propagate(imu, cfg);
+        self.history.push_back(Snapshot { state: self.now, imu: *imu });
+        let keep = msgs::SimDuration::from_secs_f64(cfg.max_delay_s);
+        while self.history.len() > 1 && self.history.front().is_some_and(|s| self.now.time.since(s.state.time) > keep) {
+            self.history.pop_front();
+        }
+    }
+
+    /// Brings the covariance up to the present state (for publishing it).
+    pub fn settle(&mut self) {
+        if self.now.pending.is_some() {
+            self.now.flush_covariance();
+            if let Some(last) = self.history.back_mut() {
+                last.state = self.now;
+            }
+        }
+    }
+
+    /// Fuses measurements at their times of validity: `times` ascending; `fuse(i, state)`
+    /// applies the `i`-th to the state that holds at its time (the last IMU step at or
+    /// before it). Measurements older than the history are reported and skipped. After the
+    /// earliest one, the IMU samples are propagated again.
+    pub fn rewind_and_replay(
+        &mut self,
+        times: &[SimTime],
+        cfg: &NavConfig,
+        mut fuse: impl FnMut(usize, &mut State),
+    ) -> Vec<(usize, Late)> {
+        let mut late = Vec::new();
+        let Some(&first) = times.first() else { return late };
+        // The snapshot index each measurement belongs to (None: after the last one, i.e.
+        // the present state; the present state is also the last snapshot).
+        let index_of = |t: SimTime, h: &VecDeque<Snapshot>| h.iter().rposition(|s| s.state.time <= t);
+        if first >= self.now.time || self.history.is_empty() {
+            for i in 0..times.len() {
+                fuse(i, &mut self.now);
+            }
+            if let Some(last) = self.history.back_mut() {
+                last.state = self.now;
+            }
+            return late;
+        }
+        let mut k = 0;
+        let start = loop {
+            match index_of(times[k], &self.history) {
+                Some(i) => break Some(i),
+                None => {
+                    late.push((k, Late::TooOld));
+                    k += 1;
+                    if k == times.len() {
+                        break None;
+                    }
+                }
+            }
+        };
+        let Some(start) = start else { return late };
+        let mut state = self.history[start].state;
+        for j in start..self.history.len() {
+            if j > start {
+                let imu = self.history[j].imu;
+                state.propagate(&imu, cfg);
+            }
+            let until = self.history.get(j + 1).map(|s| s.state.time);
+            while k < times.len() && until.is_none_or(|u| times[k] < u) {
+                fuse(k, &mut state);
+                k += 1;
+            }
+            self.history[j].state = state;
+        }
+        self.now = state;
+        late
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sparse product equals the dense `Phi P Phi^T + Q` with `Phi` built from
+    /// navcore's second-order transition, the clock's drift and the decays.
+    #[test]
+    fn the_sparse_propagation_is_the_dense_one() {
+        let step = navcore::strapdown::Step {
+            ned_from_body: *nalgebra::Rotation3::from_euler_angles(0.1, -0.2, 2.0).matrix(),
+            specific_force_in_body_mps2: Vector3::new(0.7, -0.3, -9.6),
+            dt_s: 0.005,
+        };
+        // A dense, symmetric, positive P.
+        let a = Cov::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 * 0.1 + if i == j { 1.0 } else { 0.0 });
+        let p0 = a * a.transpose();
+        let decay: [f64; EXTRA] = std::array::from_fn(|i| 1.0 - 0.001 * i as f64);
+        let q: [f64; S] = std::array::from_fn(|i| 1e-4 * i as f64);
+        let mut phi = Cov::identity();
+        phi.fixed_view_mut::<15, 15>(0, 0).copy_from(&transition2(&step));
+        phi[(CLOCK, CLOCK_DRIFT)] = step.dt_s;
+        for i in 0..EXTRA {
+            phi[(NAV + i, NAV + i)] = decay[i];
+        }
+        let dense = phi * p0 * phi.transpose() + Cov::from_diagonal(&SVector::<f64, S>::from(q));
+        let mut sparse = p0;
+        propagate_covariance(&mut sparse, &step, &decay, &q);
+        let worst = (dense - sparse).abs().max();
+        assert!(worst < 1e-12 * dense.abs().max(), "{worst}");
+    }
+}

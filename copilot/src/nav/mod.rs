@@ -1,0 +1,555 @@
+//! The copilot's navigation (thesis chapter 3): strapdown inertial navigation on the
+//! onboard IMU, corrected by an error-state Kalman filter with the barometer, the
+//! magnetometer and GNSS (loosely or tightly coupled), a sensor status table and its
+//! monitors.
+//!
+//! Data flow: [`Navigator::feed`] takes every delivery of a wired sensor. IMU samples
+//! propagate the filter at once; the other measurements wait in a queue until
+//! [`Navigator::update`], which fuses them in time order at their times of validity
+//! (rewinding the filter's short history for late ones: [`filter`]). Out come the estimate
+//! ([`Navigator::estimate`], a [`NavEstimate`]) and the status table
+//! ([`Navigator::status_table`]).
+//!
+//! Start-up (initial alignment, section 3.3's "initialisation"): the vehicle must be at rest
+//! for [`NavConfig::align_s`]. The accelerometers' mean levels it (roll and pitch), the
+//! gyros' mean less the Earth's rate gives the gyro bias, the magnetometer gives the
+//! heading and the first GNSS fix the position. The initial covariance says what that
+//! leaves unknown: the accelerometer bias's horizontal part is indistinguishable from a
+//! tilt at rest, so the tilt's variance is the bias's over g^2 and the two are correlated
+//! (motion later separates them). Without a GNSS receiver wired the filter waits for one:
+//! indoor starts (a position from SLAM or the operator) are the indoor navigation issue's.
+//!
+//! Modules: [`config`] (the `[copilot.nav]` table), [`filter`] (the 18-state filter and
+//! its history), [`measure`] (the measurement models), [`status`] (the status table).
+
+pub mod config;
+pub mod filter;
+pub mod measure;
+pub mod status;
+
+pub use config::{GnssCoupling, NavConfig};
+
+use filter::{BARO_BIAS, Cov, Filter, State};
+use measure::Outcome;
+use msgs::SimTime;
+use msgs::geo::Lla;
+use msgs::nav::{NavEstimate, SensorStatusTable};
+use msgs::sensors::{BaroSample, Delivery, GnssEpoch, ImuSample, MagSample, SensorId, SensorMessage};
+use nalgebra::{Matrix2x3, UnitQuaternion, Vector3};
+use navcore::eskf::ErrorStateFilter;
+use navcore::eskf::{ACCEL_BIAS, ATTITUDE, GYRO_BIAS, POSITION, VELOCITY};
+use navcore::ins::{Inertial, earth_rate_in_ned};
+use status::StatusTable;
+
+/// Without an accepted aiding measurement for this long the filter reports `inertial`, s.
+const AIDED_WITHIN_S: f64 = 2.0;
+
+/// The initial position sigma when tightly coupled, m.
+const INITIAL_TIGHT_SIGMA_M: f64 = 50.0;
+
+/// A measurement waiting to be fused.
+#[derive(Debug, Clone)]
+enum Pending {
+    Baro(BaroSample),
+    Mag(MagSample),
+    Gnss(Box<GnssEpoch>),
+}
+
+impl Pending {
+    fn time(&self) -> SimTime {
+        match self {
+            Pending::Baro(b) => b.time,
+            Pending::Mag(m) => m.time,
+            Pending::Gnss(g) => g.time,
+        }
+    }
+}
+
+/// The static window the alignment averages.
+#[derive(Debug, Clone, Default)]
+struct Aligner {
+    start: Option<SimTime>,
+    end: SimTime,
+    n: u32,
+    sum_f: Vector3<f64>,
+    sum_w: Vector3<f64>,
+}
+
+impl Aligner {
+    /// Adds a sample; motion (a specific force or rate away from the window's mean)
+    /// restarts the window.
+    fn add(&mut self, s: &ImuSample) {
+        if self.n > 0 {
+            let n = f64::from(self.n);
+            let moved = (s.accel_mps2 - self.sum_f / n).norm() > 1.0 || (s.gyro_rad_s - self.sum_w / n).norm() > 0.1;
+            if moved {
+                *self = Aligner::default();
+            }
+        }
+        if self.start.is_none() {
+            self.start = Some(s.time);
+        }
+        self.end = s.time;
+        self.n += 1;
+        self.sum_f += s.accel_mps2;
+        self.sum_w += s.gyro_rad_s;
+    }
+
+    fn span_s(&self) -> f64 {
+        self.start.map_or(0.0, |s| self.end.since(s).as_secs_f64())
+    }
+}
+
+/// The copilot's navigation.
+#[derive(Debug, Clone)]
+pub struct Navigator {
+    cfg: NavConfig,
+    wired: Vec<SensorId>,
+    align: Aligner,
+    filter: Option<Filter>,
+    status: StatusTable,
+    pending: Vec<Pending>,
+    last_epoch: Option<Box<GnssEpoch>>,
+    last_mag: Option<MagSample>,
+    last_baro: Option<BaroSample>,
+    last_imu: Option<SimTime>,
+    last_aided: Option<SimTime>,
+    /// When the filter started.
+    started: SimTime,
+    /// Measurements that came later than the history reaches.
+    pub too_late: u64,
+    events: Vec<(SimTime, String)>,
+}
+
+impl Navigator {
+    /// A navigator for the sensors `wired` to the onboard computer.
+    pub fn new(cfg: NavConfig, wired: &[SensorId]) -> Navigator {
+        Navigator {
+            status: StatusTable::new(wired),
+            wired: wired.to_vec(),
+            cfg,
+            align: Aligner::default(),
+            filter: None,
+            pending: Vec::new(),
+            last_epoch: None,
+            last_mag: None,
+            last_baro: None,
+            last_imu: None,
+            last_aided: None,
+            started: SimTime::ZERO,
+            too_late: 0,
+            events: Vec::new(),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &NavConfig {
+        &self.cfg
+    }
+
+    /// One delivery of a wired sensor.
+    pub fn feed(&mut self, d: &Delivery) {
+        self.status.heard(d.sensor, d.message.time());
+        match &d.message {
+            SensorMessage::Imu(s) => self.imu(s),
+            SensorMessage::Baro(b) => {
+                self.last_baro = Some(*b);
+                self.queue(Pending::Baro(*b));
+            }
+            SensorMessage::Mag(m) => {
+                self.last_mag = Some(*m);
+                self.queue(Pending::Mag(*m));
+            }
+            SensorMessage::Gnss(g) => {
+                // The first fix places the alignment even when GNSS does not aid.
+                self.last_epoch = Some(g.clone());
+                if self.cfg.gnss != GnssCoupling::Off {
+                    self.queue(Pending::Gnss(g.clone()));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn queue(&mut self, p: Pending) {
+        if self.filter.is_some() {
+            self.pending.push(p);
+        }
+    }
+
+    fn imu(&mut self, s: &ImuSample) {
+        let gap = self.last_imu.is_some_and(|l| s.time.since(l).as_secs_f64() > 3.0 * s.dt_s);
+        self.last_imu = Some(s.time);
+        match self.filter.as_mut() {
+            Some(f) => {
+                if gap {
+                    f.now.ins.restart();
+                }
+                f.imu(s, &self.cfg);
+                self.status.in_use(SensorId::Imu, s.time);
+            }
+            None => {
+                self.align.add(s);
+                if self.align.span_s() >= self.cfg.align_s {
+                    self.try_start(s.time);
+                }
+            }
+        }
+    }
+
+    /// Initial alignment, once the window is long enough and a position and a heading are
+    /// known.
+    fn try_start(&mut self, t: SimTime) {
+        let n = f64::from(self.align.n.max(1));
+        let f = self.align.sum_f / n;
+        let w = self.align.sum_w / n;
+        let roll = (-f.y).atan2(-f.z);
+        let pitch = f.x.atan2((f.y * f.y + f.z * f.z).sqrt());
+        let tilt = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
+        let yaw = match (&self.last_mag, self.wired.contains(&SensorId::Mag)) {
+            (Some(m), _) => {
+                let m_l = tilt * m.field_ut;
+                self.cfg.declination_deg.to_radians() - m_l.y.atan2(m_l.x)
+            }
+            (None, true) => return,
+            (None, false) => 0.0,
+        };
+        let Some(fix) = self.last_epoch.as_ref().and_then(|e| e.fix) else { return };
+        let att = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+        let antenna = Lla::from_deg(fix.lat_deg, fix.lon_deg, fix.alt_m);
+        let mut ins = Inertial::new(antenna, att);
+        // The IMU is the antenna less the lever arm.
+        let lever = att * Vector3::from(self.cfg.gnss_antenna_m);
+        let mut dx = [0.0; 15];
+        dx[POSITION..POSITION + 3].copy_from_slice(&[-lever.x, -lever.y, -lever.z]);
+        ins.inject(&dx);
+        ins.gyro_bias_rad_s = w - att.inverse() * earth_rate_in_ned(ins.lla.lat_rad);
+        let baro_bias_m = self.last_baro.map_or(0.0, |b| msgs::sensors::isa_altitude_m(b.pressure_pa) - ins.lla.alt_m);
+        let p = self.initial_covariance(&att, fix.hdop, fix.vdop, self.align.span_s(), yaw_known(&self.wired));
+        let state = State {
+            time: t,
+            ins,
+            baro_bias_m,
+            clock_m: 0.0,
+            clock_drift_mps: 0.0,
+            clock_set: false,
+            extra: [0.0; filter::EXTRA],
+            slots: [None; filter::SAT_SLOTS],
+            noise: filter::ProcessModel::new(&self.cfg),
+            pending: None,
+            gnss_disagree_since: None,
+            reopened: 0,
+            kf: ErrorStateFilter::new(p),
+        };
+        self.filter = Some(Filter::new(state));
+        self.started = t;
+        self.events.push((
+            t,
+            format!(
+                "nav: aligned (roll {:.2} deg, pitch {:.2} deg, heading {:.1} deg)",
+                roll.to_degrees(),
+                pitch.to_degrees(),
+                yaw.to_degrees().rem_euclid(360.0)
+            ),
+        ));
+    }
+
+    /// The covariance that alignment leaves (see the module's notes).
+    fn initial_covariance(&self, att: &UnitQuaternion<f64>, hdop: f64, vdop: f64, span_s: f64, yaw_known: bool) -> Cov {
+        let c = &self.cfg;
+        let g = 9.8;
+        let mut p = Cov::zeros();
+        // Tightly coupled, the position is left to the pseudoranges (whose correlated
+        // errors the filter models): the fix's own error, those same errors, is not known
+        // better than that, so starting from it with its DOP-scaled sigma would start
+        // overconfident.
+        let floor = if c.gnss == GnssCoupling::Tight { INITIAL_TIGHT_SIGMA_M } else { 0.0 };
+        let sh = (c.fix_sigma_per_dop_m * hdop.max(0.5)).max(floor);
+        let sv = (c.fix_sigma_per_dop_m * vdop.max(0.5)).max(floor);
+        for i in 0..3 {
+            p[(POSITION + i, POSITION + i)] = if i < 2 { sh * sh } else { sv * sv };
+            p[(VELOCITY + i, VELOCITY + i)] = 0.05f64.powi(2);
+            p[(GYRO_BIAS + i, GYRO_BIAS + i)] = (3.0 * c.gyro_noise_rad_s_sqrt_hz / span_s.sqrt()).powi(2);
+            p[(ACCEL_BIAS + i, ACCEL_BIAS + i)] = c.accel_bias_sigma_mps2.powi(2);
+        }
+        // Tilt = A b_a: psi_x = b_n,y / g, psi_y = -b_n,x / g with b_n = C b_a.
+        let cbn = att.to_rotation_matrix().into_inner();
+        let a: Matrix2x3<f64> = Matrix2x3::new(0.0, 1.0, 0.0, -1.0, 0.0, 0.0) * cbn / g;
+        let sb = c.accel_bias_sigma_mps2.powi(2);
+        let noise = (c.accel_noise_mps2_sqrt_hz / span_s.sqrt() / g).powi(2);
+        let tilt = a * a.transpose() * sb;
+        let cross = a * sb;
+        for i in 0..2 {
+            for j in 0..2 {
+                p[(ATTITUDE + i, ATTITUDE + j)] = tilt[(i, j)] + if i == j { noise } else { 0.0 };
+            }
+            for j in 0..3 {
+                p[(ATTITUDE + i, ACCEL_BIAS + j)] = cross[(i, j)];
+                p[(ACCEL_BIAS + j, ATTITUDE + i)] = cross[(i, j)];
+            }
+        }
+        let yaw_sigma = if yaw_known { 2.0 * c.mag_heading_sigma_deg.to_radians() } else { std::f64::consts::PI };
+        p[(ATTITUDE + 2, ATTITUDE + 2)] = yaw_sigma * yaw_sigma;
+        // The barometer's offset is taken against the same fix: its error is the fix's
+        // height error (dx_baro = dx_down), fully correlated with the position's.
+        p[(BARO_BIAS, BARO_BIAS)] = sv * sv + c.baro_sigma_m.powi(2);
+        p[(BARO_BIAS, POSITION + 2)] = sv * sv;
+        p[(POSITION + 2, BARO_BIAS)] = sv * sv;
+        p[(filter::IONO, filter::IONO)] = c.iono_zenith_sigma_m.powi(2);
+        p[(filter::TROPO, filter::TROPO)] = c.tropo_zenith_sigma_m.powi(2);
+        p
+    }
+
+    /// Fuses what has arrived, in time order, and runs the monitors.
+    pub fn update(&mut self, now: SimTime) {
+        self.status.check_timeouts(now, &self.cfg);
+        self.events.extend(self.status.take_changes());
+        let Some(mut filter) = self.filter.take() else { return };
+        let state_time = filter.now.time;
+        let max_wait = msgs::SimDuration::from_secs_f64(self.cfg.max_delay_s);
+        let mut ready: Vec<Pending> = Vec::new();
+        let mut waiting = Vec::new();
+        let started = self.started;
+        for p in self.pending.drain(..) {
+            if p.time() < started {
+                // Measured before the filter existed (delivered late just after alignment).
+                continue;
+            }
+            if p.time() <= state_time {
+                ready.push(p);
+            } else if now.since(p.time()) <= max_wait {
+                waiting.push(p);
+            } else {
+                self.too_late += 1;
+            }
+        }
+        self.pending = waiting;
+        ready.sort_by_key(Pending::time);
+        let times: Vec<SimTime> = ready.iter().map(Pending::time).collect();
+        let (cfg, status) = (&self.cfg, &mut self.status);
+        let mut aided = None;
+        let reopened = filter.now.reopened;
+        let late = filter.rewind_and_replay(&times, cfg, |i, st| {
+            if fuse(&ready[i], st, cfg, status) {
+                aided = Some(ready[i].time());
+            }
+        });
+        self.too_late += late.len() as u64;
+        if let Some(t) = aided {
+            self.last_aided = Some(self.last_aided.map_or(t, |l| l.max(t)));
+        }
+        if filter.now.reopened > reopened {
+            let why =
+                format!("most satellites refused for {} s: position uncertainty reopened", self.cfg.reopen_after_s);
+            self.events.push((filter.now.time, format!("nav: {why}")));
+        }
+        filter.settle();
+        self.filter = Some(filter);
+        self.events.extend(self.status.take_changes());
+    }
+
+    /// The present estimate (none before alignment).
+    pub fn estimate(&self) -> Option<NavEstimate> {
+        let st = &self.filter.as_ref()?.now;
+        let p = &st.kf.p;
+        let ins = &st.ins;
+        let q = ins.ned_from_body.quaternion();
+        let diag3 = |i: usize| {
+            [p[(i, i)].max(0.0).sqrt(), p[(i + 1, i + 1)].max(0.0).sqrt(), p[(i + 2, i + 2)].max(0.0).sqrt()]
+        };
+        let block = |i: usize| {
+            let mut b = [0.0; 9];
+            for r in 0..3 {
+                for c in 0..3 {
+                    b[r * 3 + c] = p[(i + r, i + c)];
+                }
+            }
+            b
+        };
+        let aided = self.last_aided.is_some_and(|t| st.time.since(t).as_secs_f64() < AIDED_WITHIN_S);
+        Some(NavEstimate {
+            time: st.time,
+            lat_deg: ins.lla.lat_deg(),
+            lon_deg: ins.lla.lon_deg(),
+            alt_m: ins.lla.alt_m,
+            v_ned_mps: ins.v_in_ned.into(),
+            q_wxyz: [q.w, q.i, q.j, q.k],
+            sigma_pos_ned_m: diag3(POSITION),
+            sigma_vel_ned_mps: diag3(VELOCITY),
+            sigma_att_rad: diag3(ATTITUDE),
+            cov_pos_ned_m2: block(POSITION),
+            cov_vel_ned_m2s2: block(VELOCITY),
+            gyro_bias_rad_s: ins.gyro_bias_rad_s.into(),
+            accel_bias_mps2: ins.accel_bias_mps2.into(),
+            baro_bias_m: st.baro_bias_m,
+            clock_bias_m: st.clock_m,
+            clock_drift_mps: st.clock_drift_mps,
+            mode: if aided { "aided" } else { "inertial" }.into(),
+        })
+    }
+
+    /// The status table and the observability summary at `now`.
+    pub fn status_table(&self, now: SimTime) -> SensorStatusTable {
+        use msgs::nav::SensorHealth::Healthy;
+        let ok = |s: SensorId| self.status.health(s) == Some(Healthy);
+        let mut observable = Vec::new();
+        if self.filter.is_some() {
+            if ok(SensorId::Gnss) {
+                observable.extend(["position", "velocity", "roll_pitch", "accel_bias"]);
+                if self.cfg.gnss == GnssCoupling::Tight {
+                    observable.push("clock");
+                }
+                observable.push("yaw_when_accelerating");
+            } else if ok(SensorId::Baro) {
+                observable.push("height");
+            }
+            if ok(SensorId::Mag) {
+                observable.extend(["yaw", "gyro_bias_z"]);
+            }
+            if ok(SensorId::Gnss) || ok(SensorId::Baro) {
+                observable.push("gyro_bias_xy");
+            }
+        }
+        SensorStatusTable {
+            time: now,
+            sensors: self.status.rows(),
+            observable: observable.into_iter().map(String::from).collect(),
+        }
+    }
+
+    /// Text events (alignment, status changes) since the last call.
+    pub fn take_events(&mut self) -> Vec<(SimTime, String)> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// The present filter state (tests, diagnostics).
+    pub fn state(&self) -> Option<&State> {
+        self.filter.as_ref().map(|f| &f.now)
+    }
+}
+
+fn yaw_known(wired: &[SensorId]) -> bool {
+    wired.contains(&SensorId::Mag)
+}
+
+/// The GNSS integrity check against a wrong state: when most of the satellites have been
+/// refused for [`NavConfig::reopen_after_s`] (the estimate has gone somewhere the
+/// line-of-sight signals disagree with, typically after a start on a reflected fix), the
+/// position, velocity and clock uncertainty is reopened so that the pseudoranges can pull
+/// the estimate back. Counted in `State::reopened`.
+fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, cfg: &NavConfig) {
+    let offered = r.fused.len() as u32 + r.refused;
+    if offered < 4 || r.refused * 2 <= offered {
+        st.gnss_disagree_since = None;
+        return;
+    }
+    let since = *st.gnss_disagree_since.get_or_insert(t);
+    if t.since(since).as_secs_f64() >= cfg.reopen_after_s {
+        st.flush_covariance();
+        for i in 0..3 {
+            st.kf.p[(POSITION + i, POSITION + i)] += cfg.reopen_position_sigma_m.powi(2);
+            st.kf.p[(VELOCITY + i, VELOCITY + i)] += 1.0;
+        }
+        st.kf.p[(filter::CLOCK, filter::CLOCK)] += cfg.reopen_position_sigma_m.powi(2);
+        st.gnss_disagree_since = None;
+        st.reopened += 1;
+    }
+}
+
+/// Fuses one measurement into `st` when its sensor is usable; true when it was accepted.
+fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, status: &mut StatusTable) -> bool {
+    let t = p.time();
+    let lag_s = t.since(st.time).as_secs_f64();
+    let (sensor, o) = match p {
+        Pending::Baro(b) => {
+            if !status.usable(SensorId::Baro, t) {
+                return false;
+            }
+            (SensorId::Baro, measure::baro(st, b, cfg))
+        }
+        Pending::Mag(m) => {
+            if !status.usable(SensorId::Mag, t) {
+                return false;
+            }
+            (SensorId::Mag, measure::mag(st, m, cfg))
+        }
+        Pending::Gnss(ep) => {
+            if !status.usable(SensorId::Gnss, t) {
+                return false;
+            }
+            let o = match cfg.gnss {
+                GnssCoupling::Loose => match &ep.fix {
+                    Some(f) => measure::fix(st, f, lag_s, cfg),
+                    None => Outcome::Skipped,
+                },
+                GnssCoupling::Tight => {
+                    let r = measure::tight(st, ep, lag_s, cfg);
+                    reopen_if_disagreeing(st, &r, t, cfg);
+                    if !r.fused.is_empty() {
+                        Outcome::Fused { nis: r.fused.iter().sum(), dof: r.fused.len() as u32 }
+                    } else if r.refused > 0 {
+                        Outcome::Refused
+                    } else {
+                        Outcome::Skipped
+                    }
+                }
+                GnssCoupling::Off => Outcome::Skipped,
+            };
+            (SensorId::Gnss, o)
+        }
+    };
+    status.outcome(sensor, o, t, cfg);
+    let fused = matches!(o, Outcome::Fused { .. });
+    if fused {
+        status.in_use(sensor, t);
+    }
+    fused
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state() -> State {
+        let cfg = NavConfig::default();
+        State {
+            time: SimTime::ZERO,
+            ins: Inertial::new(Lla::from_deg(41.0, 2.0, 100.0), UnitQuaternion::identity()),
+            baro_bias_m: 0.0,
+            clock_m: 0.0,
+            clock_drift_mps: 0.0,
+            clock_set: true,
+            extra: [0.0; filter::EXTRA],
+            slots: [None; filter::SAT_SLOTS],
+            noise: filter::ProcessModel::new(&cfg),
+            pending: None,
+            gnss_disagree_since: None,
+            reopened: 0,
+            kf: ErrorStateFilter::new(Cov::identity()),
+        }
+    }
+
+    /// Most satellites refused for 2 s reopens the position uncertainty once; a majority
+    /// accepted in between starts the clock again; too few satellites never count.
+    #[test]
+    fn a_state_the_satellites_keep_refusing_is_reopened() {
+        let cfg = NavConfig::default();
+        let mut st = state();
+        let disagree = measure::TightResult { fused: vec![1.0], refused: 5, ..Default::default() };
+        let agree = measure::TightResult { fused: vec![1.0; 5], refused: 1, ..Default::default() };
+        let at = SimTime::from_secs_f64;
+        reopen_if_disagreeing(&mut st, &disagree, at(0.0), &cfg);
+        reopen_if_disagreeing(&mut st, &agree, at(1.0), &cfg);
+        reopen_if_disagreeing(&mut st, &disagree, at(1.5), &cfg);
+        reopen_if_disagreeing(&mut st, &disagree, at(3.0), &cfg);
+        assert_eq!(st.reopened, 0, "the agreeing epoch restarted the 2 s");
+        reopen_if_disagreeing(&mut st, &disagree, at(3.6), &cfg);
+        assert_eq!(st.reopened, 1);
+        assert!((st.kf.p[(POSITION, POSITION)] - (1.0 + 400.0)).abs() < 1e-9);
+        let few = measure::TightResult { fused: vec![], refused: 3, ..Default::default() };
+        for k in 0..10 {
+            reopen_if_disagreeing(&mut st, &few, at(4.0 + k as f64), &cfg);
+        }
+        assert_eq!(st.reopened, 1, "three satellites say too little to reopen");
+    }
+}

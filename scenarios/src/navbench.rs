@@ -1,0 +1,198 @@
+//! `sartwin bench --nav`: the copilot's navigation filter. Its rates alone (IMU
+//! propagations, barometer, magnetometer and tightly coupled GNSS epochs a second, on
+//! synthetic messages: a vehicle at rest under ten satellites), then the cost in a whole
+//! run: `open_sky` flown with its filter and without it (the same scenario, `[copilot.nav]`
+//! dropped), alternating, so that a noisy machine slows both alike. Target: the filter
+//! costs at most 10 % of the run.
+
+use crate::bench::Report;
+use copilot::nav::{NavConfig, Navigator};
+use msgs::geo::{Lla, ecef_from_lla, ned_from_ecef_rotation, normal_gravity_mps2};
+use msgs::sensors::{
+    BaroSample, Constellation, Delivery, FixMode, GnssEpoch, GnssFix, GnssObservation, ImuSample, MagSample, SensorId,
+    SensorMessage, SignalPath, isa_pressure_pa,
+};
+use msgs::{SimDuration, SimTime};
+use nalgebra::Vector3;
+use std::time::Instant;
+
+/// The vehicle's place.
+fn site() -> Lla {
+    Lla::from_deg(41.4977, 2.1106, 150.0)
+}
+
+/// A sensor and how to make its message at a time.
+type Source = (SensorId, fn(SimTime) -> SensorMessage);
+
+fn deliver(sensor: SensorId, message: SensorMessage) -> Delivery {
+    Delivery { sensor, delivered_at: message.time(), message }
+}
+
+fn imu(t: SimTime) -> SensorMessage {
+    let lat = site().lat_rad;
+    let w = navcore::ins::earth_rate_in_ned(lat);
+    let f = Vector3::new(0.0, 0.0, -normal_gravity_mps2(&site()));
+    let dt = 0.005;
+    SensorMessage::Imu(ImuSample {
+        time: t,
+        dt_s: dt,
+        delta_theta_rad: w * dt,
+        delta_v_mps: f * dt,
+        gyro_rad_s: w,
+        accel_mps2: f,
+    })
+}
+
+/// Ten satellites spread over the sky at GPS range, exact pseudoranges.
+fn epoch(t: SimTime) -> SensorMessage {
+    let rx = ecef_from_lla(&site());
+    let r = ned_from_ecef_rotation(site().lat_rad, site().lon_rad).transpose();
+    let observations = (0..10)
+        .map(|k| {
+            let (az, el) = ((k as f64 * 37.0).to_radians(), (15.0 + 7.0 * k as f64).to_radians());
+            let los = r * Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());
+            let sat = rx + los * 2.2e7;
+            GnssObservation {
+                constellation: Constellation::Gps,
+                prn: k + 1,
+                pseudorange_m: navcore::gnss::geometric_range_m(&sat, &rx),
+                smoothed_pseudorange_m: 0.0,
+                carrier_phase_cycles: 0.0,
+                doppler_hz: 0.0,
+                cn0_dbhz: 45.0,
+                lock_time_s: 10.0,
+                sat_pos_ecef_m: sat.into(),
+                sat_clock_bias_m: 0.0,
+                sat_vel_ecef_mps: [0.0; 3],
+                elevation_deg: el.to_degrees(),
+                azimuth_deg: az.to_degrees(),
+                iono_model_m: 0.0,
+                tropo_model_m: 0.0,
+                path: SignalPath::Direct,
+            }
+        })
+        .collect();
+    let s = site();
+    let fix = GnssFix {
+        lat_deg: s.lat_deg(),
+        lon_deg: s.lon_deg(),
+        alt_m: s.alt_m,
+        clock_bias_m: 0.0,
+        satellites_used: 10,
+        hdop: 0.9,
+        vdop: 1.4,
+        mode: FixMode::Standalone,
+        wrong_fix: false,
+    };
+    SensorMessage::Gnss(Box::new(GnssEpoch {
+        time: t,
+        gps_time_s: 0.0,
+        satellites_above_mask: 10,
+        observations,
+        fix: Some(fix),
+        base: None,
+    }))
+}
+
+fn baro(t: SimTime) -> SensorMessage {
+    SensorMessage::Baro(BaroSample { time: t, pressure_pa: isa_pressure_pa(site().alt_m), temperature_c: 15.0 })
+}
+
+fn mag(t: SimTime) -> SensorMessage {
+    let d = 1.5f64.to_radians();
+    let i = 54.5f64.to_radians();
+    SensorMessage::Mag(MagSample {
+        time: t,
+        field_ut: 45.0 * Vector3::new(i.cos() * d.cos(), i.cos() * d.sin(), i.sin()),
+    })
+}
+
+/// Seconds of wall time per message when `n` messages of one kind are fed, one with each
+/// IMU sample (whose own time, measured alone with an update every fourth sample as the
+/// copilot runs at 50 Hz, is taken out).
+fn rates(out: &mut Report) {
+    let wired = [SensorId::Imu, SensorId::Baro, SensorId::Mag, SensorId::Gnss];
+    let mut nav = Navigator::new(NavConfig::default(), &wired);
+    let step = SimDuration::from_millis(5);
+    let mut t = SimTime::ZERO;
+    // Align: 2.5 s at rest with a fix and a magnetometer.
+    for k in 0..500 {
+        t += step;
+        nav.feed(&deliver(SensorId::Imu, imu(t)));
+        if k % 4 == 0 {
+            nav.feed(&deliver(SensorId::Mag, mag(t)));
+            nav.feed(&deliver(SensorId::Baro, baro(t)));
+        }
+        if k % 40 == 0 {
+            nav.feed(&deliver(SensorId::Gnss, epoch(t)));
+        }
+        nav.update(t);
+    }
+    let mut time = |what: &str, n: u32, with: Option<Source>| {
+        let start = Instant::now();
+        for k in 0..n {
+            t += step;
+            nav.feed(&deliver(SensorId::Imu, imu(t)));
+            if let Some((id, make)) = with {
+                nav.feed(&deliver(id, make(t)));
+            }
+            // The copilot's rate: every fourth IMU sample, and after each measurement.
+            if with.is_some() || k % 4 == 3 {
+                nav.update(t);
+            }
+        }
+        let per_s = start.elapsed().as_secs_f64() / f64::from(n);
+        (what.to_string(), per_s)
+    };
+    let (_, imu_only) = time("imu", 20_000, None);
+    let rows = [
+        time("barometer", 20_000, Some((SensorId::Baro, baro))),
+        time("magnetometer", 20_000, Some((SensorId::Mag, mag))),
+        time("GNSS epoch (10 satellites, tight)", 2_000, Some((SensorId::Gnss, epoch))),
+    ];
+    out.line("filter alone (36 error states, synthetic messages at rest):".to_string());
+    out.line(format!("  {:<34} {:>9.0} per second ({:.1} us)", "IMU propagation", 1.0 / imu_only, imu_only * 1e6));
+    for (what, per) in rows {
+        let own = (per - imu_only).max(1e-9);
+        out.line(format!("  {what:<34} {:>9.0} per second ({:.1} us)", 1.0 / own, own * 1e6));
+    }
+}
+
+/// The bench.
+pub fn nav(out: &mut Report, runs: u32) -> anyhow::Result<()> {
+    rates(out);
+    let (_, with) = scenarios::load("open_sky")?;
+    let mut without = with.clone();
+    without.copilot.nav = None;
+    let dir = std::env::temp_dir().join(format!("sartwin-bench-nav-{}", std::process::id()));
+    let mut ms = [Vec::new(), Vec::new()];
+    let mut sim_s = 0.0;
+    for _ in 0..runs.max(1) {
+        for (k, s) in [&with, &without].into_iter().enumerate() {
+            let mut opts = scenarios::runner::RunOptions::headless(dir.clone());
+            opts.plots = false;
+            let d = scenarios::runner::run(s, &opts)?;
+            ms[k].push(d.wall_time_s / d.sim_time_s * 1000.0);
+            sim_s = d.sim_time_s;
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (on, off) = (median(&mut ms[0]), median(&mut ms[1]));
+    out.line(format!("open_sky ({sim_s:.0} simulated s, recorded), {} rounds alternating, median:", runs.max(1)));
+    out.line(format!(
+        "  with the copilot's filter    {:>5.0}x real time ({on:.2} ms per simulated second)",
+        1000.0 / on
+    ));
+    out.line(format!(
+        "  without it                   {:>5.0}x real time ({off:.2} ms per simulated second)",
+        1000.0 / off
+    ));
+    let cost = on / off - 1.0;
+    let verdict = if cost <= 0.10 { "met" } else { "NOT met" };
+    out.line(format!("  the filter costs {:.0} % of the run (target at most 10 %): {verdict}", cost * 100.0));
+    Ok(())
+}

@@ -1,0 +1,117 @@
+//! The copilot's navigation (the navigation issue): the shipped scenarios' `[expect.nav]`
+//! checks, delayed GNSS fused at its time of validity, and a 30 s GNSS outage and its
+//! return, each in what the run measured against the truth.
+
+use sartwin_tests::{fly, test_dir};
+
+fn assert_all_pass(checks: &[scenarios::eval::Check]) {
+    assert!(checks.iter().any(|c| c.name.starts_with("nav.")), "the scenario checks its navigation");
+    for c in checks {
+        assert!(c.passed, "{}: measured {}, required {}", c.name, c.measured, c.required);
+    }
+}
+
+fn fly_text(src: &str, dir: &str) -> scenarios::stats::RunData {
+    let s = scenarios::schema::parse("inline.toml", src).expect("the scenario is valid");
+    let mut opts = scenarios::runner::RunOptions::headless(test_dir(dir));
+    opts.plots = false;
+    opts.record = false;
+    scenarios::runner::run(&s, &opts).expect("run")
+}
+
+fn nav(d: &scenarios::stats::RunData) -> &scenarios::navstats::NavSummary {
+    d.nav.as_ref().expect("the copilot's navigation ran")
+}
+
+#[test]
+fn under_an_open_sky_the_tightly_coupled_filter_meets_its_checks_and_is_consistent() {
+    let (d, checks) = fly("open_sky", None, "nav_open_sky");
+    assert_all_pass(&checks);
+    let n = nav(&d);
+    assert!(n.aligned_at_s.is_some_and(|t| t < 3.0), "aligned at rest before take-off: {:?}", n.aligned_at_s);
+    assert_eq!(n.inertial_estimates, 0, "GNSS aided it throughout");
+    // The alignment wait held the take-off until the filter was ready.
+    let aligned = d.events.iter().find(|e| e.1.starts_with("nav: aligned")).map(|e| e.0).expect("aligned");
+    let armed = d.events.iter().find(|e| e.1.contains("Arming -> Starting")).map(|e| e.0).expect("armed");
+    assert!(armed > aligned, "armed at {armed} s, aligned at {aligned} s");
+}
+
+#[test]
+fn in_the_urban_canyon_the_copilot_beats_its_own_receiver() {
+    let (d, checks) = fly("urban_canyon", None, "nav_urban_canyon");
+    assert_all_pass(&checks);
+    let n = nav(&d);
+    let rx = n.receiver_horizontal_rmse_m.expect("the receiver fixed");
+    assert!(n.horizontal_rmse_m < 0.7 * rx, "copilot {:.2} m, receiver {rx:.2} m", n.horizontal_rmse_m);
+}
+
+/// GNSS delivered 300 ms after its epochs: fused at their times of validity, the estimate
+/// is as good as with no delay. Fused at their arrival instead (tried by relabelling the
+/// epochs), each would pull the estimate back along the 8 m/s track: the horizontal RMSE
+/// grew by 0.13 m and the velocity NEES from 4.3 to 38, both far outside these bounds.
+#[test]
+fn gnss_delivered_late_is_fused_at_its_time_of_validity() {
+    let base = include_str!("../scenarios/open_sky.toml");
+    let on_time = fly_text(&base.replace("latency_ms = { gnss = 80 }", "latency_ms = { gnss = 0 }"), "nav_on_time");
+    let late = fly_text(&base.replace("latency_ms = { gnss = 80 }", "latency_ms = { gnss = 300 }"), "nav_late");
+    let (a, b) = (nav(&on_time), nav(&late));
+    assert_eq!(b.late_measurements, 0, "every epoch within the filter's history");
+    assert!(
+        (b.horizontal_rmse_m - a.horizontal_rmse_m).abs() < 0.05 && b.mean_nees_vel < 1.5 * a.mean_nees_vel + 1.0,
+        "late {:.3} m (velocity NEES {:.1}), on time {:.3} m ({:.1})",
+        b.horizontal_rmse_m,
+        b.mean_nees_vel,
+        a.horizontal_rmse_m,
+        a.mean_nees_vel
+    );
+    // A delay beyond the history is counted, not fused as if it were now.
+    let too_late = fly_text(
+        &base
+            .replace("latency_ms = { gnss = 80 }", "latency_ms = { gnss = 300 }")
+            .replace("gnss = \"tight\"", "gnss = \"tight\"\nmax_delay_s = 0.2"),
+        "nav_too_late",
+    );
+    assert!(nav(&too_late).late_measurements > 100, "{}", nav(&too_late).late_measurements);
+}
+
+/// GNSS unplugged for 30 s in flight: the table marks it disconnected and re-admits it,
+/// the estimate goes on without a gap, its truth stays inside the 3-sigma envelope the
+/// whole time, and the error when GNSS returns is what a MEMS IMU gives over 30 s. (The
+/// autopilot flies on the truth here: the simulated receiver feeds both sides, and the
+/// autopilot's own EKF has no GNSS-loss failsafe yet: on its own estimate the vehicle
+/// wanders off during such an outage.)
+#[test]
+fn a_30_s_gnss_outage_stays_inside_the_envelope_and_recovers() {
+    let src = include_str!("../scenarios/open_sky.toml").replace("\n[ekf]\n", "\n").replace(
+        "[params]",
+        "[[events]]\nat_s = 40.0\nkind = \"sensor_fault\"\nsensor = \"gnss\"\nduration_s = 30.0\nfault = { type = \"unplug\" }\n\n[params]",
+    );
+    let d = fly_text(&src, "nav_outage");
+    let n = nav(&d);
+    let text: Vec<&str> = d.events.iter().map(|e| e.1.as_str()).collect();
+    let lost = d.events.iter().find(|e| e.1.starts_with("nav: gnss disconnected")).map(|e| e.0);
+    let back = d.events.iter().find(|e| e.1.starts_with("nav: gnss initialising") && e.0 > 60.0).map(|e| e.0);
+    assert!(lost.is_some_and(|t| (40.0..43.0).contains(&t)), "{text:?}");
+    assert!(back.is_some_and(|t| (69.9..71.0).contains(&t)), "{text:?}");
+    assert!(!text.iter().any(|t| t.contains("aligned") && !t.starts_with("nav: aligned (")), "no reset");
+    assert!(n.longest_gap_s < 0.1, "{}", n.longest_gap_s);
+    let outage: Vec<_> = d.nav_rows.iter().filter(|r| r.t_s > 40.0 && r.t_s < 70.0).collect();
+    assert!(outage.len() > 1000, "{}", outage.len());
+    for r in &outage {
+        for axis in 0..3 {
+            assert!(
+                r.err_m[axis].abs() <= 3.0 * r.sigma_m[axis],
+                "t {:.2} s axis {axis}: error {:.2} m, sigma {:.2} m",
+                r.t_s,
+                r.err_m[axis],
+                r.sigma_m[axis]
+            );
+        }
+    }
+    let at_return = outage.last().map(|r| r.err_m[0].hypot(r.err_m[1])).unwrap_or(f64::NAN);
+    assert!(at_return < 30.0, "{at_return} m when GNSS returned");
+    let after: Vec<_> = d.nav_rows.iter().filter(|r| r.t_s > 80.0 && r.t_s < 100.0).collect();
+    let worst_after = after.iter().map(|r| r.err_m[0].hypot(r.err_m[1])).fold(0.0, f64::max);
+    assert!(worst_after < 5.0, "{worst_after} m ten seconds after GNSS returned");
+    eprintln!("horizontal error when GNSS returned after 30 s: {at_return:.2} m");
+}

@@ -115,3 +115,34 @@ fn a_30_s_gnss_outage_stays_inside_the_envelope_and_recovers() {
     assert!(worst_after < 5.0, "{worst_after} m ten seconds after GNSS returned");
     eprintln!("horizontal error when GNSS returned after 30 s: {at_return:.2} m");
 }
+
+/// `sartwin replay`: the recorded configuration reproduces the recorded estimates byte for
+/// byte (GNSS 80 ms late included); a changed one gives other estimates; a file without the
+/// copilot's metadata, or not an MCAP file, is refused with a reason.
+#[test]
+fn a_replay_reproduces_the_recorded_estimates_byte_for_byte() {
+    let (_, s) = scenarios::load("open_sky").expect("shipped");
+    let dir = test_dir("nav_replay");
+    let mut opts = scenarios::runner::RunOptions::headless(dir.clone());
+    opts.plots = false;
+    scenarios::runner::run(&s, &opts).expect("run");
+    let bytes = std::fs::read(dir.join("run.mcap")).expect("recorded");
+    let same = scenarios::replay::replay(&bytes, "run.mcap", None).expect("replays");
+    assert!(same.recorded_estimates > 5000, "{}", same.recorded_estimates);
+    assert_eq!((same.identical, same.estimates), (same.recorded_estimates, same.recorded_estimates));
+    assert!(same.recorded_configuration && same.first_difference_s.is_none());
+    let loose = copilot::NavConfig { gnss: copilot::nav::GnssCoupling::Loose, ..s.copilot.nav.clone().expect("nav") };
+    let other = scenarios::replay::replay(&bytes, "run.mcap", Some(loose)).expect("replays");
+    assert!(!other.recorded_configuration && other.identical < 10, "{}", other.identical);
+    assert!(other.horizontal_rmse_m > 0.1 && other.horizontal_rmse_m < 10.0, "{}", other.horizontal_rmse_m);
+    let err = scenarios::replay::replay(b"not an mcap", "junk.bin", None).expect_err("refused");
+    assert!(format!("{err:#}").contains("not an MCAP file"), "{err:#}");
+    let none = test_dir("nav_replay_none");
+    let mut hover = scenarios::runner::RunOptions::headless(none.clone());
+    hover.plots = false;
+    let (_, h) = scenarios::load("hover").expect("shipped");
+    scenarios::runner::run(&h, &hover).expect("run");
+    let bytes = std::fs::read(none.join("run.mcap")).expect("recorded");
+    let err = scenarios::replay::replay(&bytes, "hover.mcap", None).expect_err("refused");
+    assert!(format!("{err:#}").contains("no sartwin.copilot metadata"), "{err:#}");
+}

@@ -43,6 +43,7 @@ pub mod outputs;
 pub mod recorder;
 pub mod recording;
 pub mod recover;
+pub mod replay;
 pub mod runner;
 pub mod schema;
 pub mod sensing;

@@ -130,6 +130,19 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Run the copilot's navigation again on a recording's sensor messages (the recorded
+    /// configuration, or a changed one): estimate.tum and replay.json, and whether the
+    /// estimates are the recorded ones byte for byte.
+    Replay {
+        /// A run.mcap of a scenario with [copilot.nav].
+        input: PathBuf,
+        /// A TOML file of navigation keys (those of [copilot.nav]) to run instead.
+        #[arg(long)]
+        nav: Option<PathBuf>,
+        /// Output folder for estimate.tum and replay.json (default: only print).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Fuzz an edge with seeded hostile input and report what would have taken a run
     /// down (exit status 1 when anything did).
     #[command(subcommand)]
@@ -376,6 +389,7 @@ fn main() -> ExitCode {
             }
         }
         Cmd::Recover { input, out } => recover(&input, out),
+        Cmd::Replay { input, nav, out } => replay(&input, nav, out),
         Cmd::Bench {
             runs,
             scenario,
@@ -439,6 +453,48 @@ fn recover(input: &std::path::Path, out: Option<PathBuf>) -> ExitCode {
             );
             ExitCode::SUCCESS
         }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn replay(input: &std::path::Path, nav: Option<PathBuf>, out: Option<PathBuf>) -> ExitCode {
+    let run = || -> anyhow::Result<scenarios::replay::Replayed> {
+        let cfg = match &nav {
+            Some(path) => {
+                let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+                let cfg: copilot::NavConfig =
+                    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message()))?;
+                if let Some((key, why)) = cfg.problems().into_iter().next() {
+                    anyhow::bail!("{}: {key}: {why}", path.display());
+                }
+                Some(cfg)
+            }
+            None => None,
+        };
+        let bytes = std::fs::read(input).with_context(|| format!("reading {}", input.display()))?;
+        let started = std::time::Instant::now();
+        let r = scenarios::replay::replay(&bytes, &input.display().to_string(), cfg)?;
+        scenarios::outln!(
+            "replayed {} estimates in {:.2} s; {} of the {} recorded identical{}; RMSE against the truth {:.2} m horizontal, {:.2} m vertical",
+            r.estimates,
+            started.elapsed().as_secs_f64(),
+            r.identical,
+            r.recorded_estimates,
+            if r.recorded_configuration { " (the recorded configuration)" } else { " (a changed configuration)" },
+            r.horizontal_rmse_m,
+            r.vertical_rmse_m
+        );
+        if let Some(dir) = &out {
+            scenarios::replay::write_outputs(dir, &r)?;
+            scenarios::outln!("outputs in {}", dir.display());
+        }
+        Ok(r)
+    };
+    match run() {
+        Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)

@@ -174,7 +174,18 @@ pub fn nav(out: &mut Report, runs: u32) -> anyhow::Result<()> {
             let d = scenarios::runner::run(s, &opts)?;
             ms[k].push(d.wall_time_s / d.sim_time_s * 1000.0);
             sim_s = d.sim_time_s;
+            if k == 0 {
+                std::fs::rename(dir.join("run.mcap"), dir.join("with_nav.mcap"))?;
+            }
         }
+    }
+    // The replay of the last recording (with the filter), timed.
+    let bytes = std::fs::read(dir.join("with_nav.mcap"))?;
+    let mut replay_s = Vec::new();
+    for _ in 0..runs.max(1) {
+        let start = Instant::now();
+        scenarios::replay::replay(&bytes, "run.mcap", None)?;
+        replay_s.push(start.elapsed().as_secs_f64());
     }
     let _ = std::fs::remove_dir_all(&dir);
     let median = |v: &mut Vec<f64>| {
@@ -190,6 +201,13 @@ pub fn nav(out: &mut Report, runs: u32) -> anyhow::Result<()> {
     out.line(format!(
         "  without it                   {:>5.0}x real time ({off:.2} ms per simulated second)",
         1000.0 / off
+    ));
+    let r = median(&mut replay_s);
+    let fifteen = r * 900.0 / sim_s;
+    let verdict = if fifteen < 2.0 { "met" } else { "NOT met" };
+    out.line(format!(
+        "  replay of its recording: {r:.2} s for {sim_s:.0} simulated s ({:.0}x), {fifteen:.1} s for a 15-minute flight (target under 2 s): {verdict}",
+        sim_s / r
     ));
     let cost = on / off - 1.0;
     let verdict = if cost <= 0.10 { "met" } else { "NOT met" };

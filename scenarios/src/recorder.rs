@@ -178,6 +178,12 @@ impl Recorder {
         })
     }
 
+    /// Writes an MCAP metadata record (`name`, string pairs).
+    pub fn metadata(&mut self, name: &str, pairs: BTreeMap<String, String>) -> anyhow::Result<()> {
+        let m = mcap::records::Metadata { name: name.into(), metadata: pairs };
+        self.writer.write_metadata(&m).with_context(|| format!("writing {}", self.path.display()))
+    }
+
     /// Writes raw bytes on a topic at `log_time_ns`.
     pub fn write_bytes(&mut self, topic: &str, log_time_ns: u64, data: &[u8]) -> anyhow::Result<()> {
         let Some(&channel_id) = self.channels.get(topic) else { anyhow::bail!("no channel {topic}") };

@@ -227,7 +227,10 @@ impl Recording {
         utc_start_s: u64,
         lasers: impl Iterator<Item = (SensorId, &'a LaserParams)>,
     ) -> anyhow::Result<Recording> {
-        let rec = Recorder::create(path, &channels(s, gcs), compression)?;
+        let mut rec = Recorder::create(path, &channels(s, gcs), compression)?;
+        if let Some(nav) = &s.copilot.nav {
+            rec.metadata(crate::replay::METADATA, crate::replay::metadata(s, nav, utc_start_s)?)?;
+        }
         let lasers =
             lasers.map(|(sensor, p)| (sensor, pose(&Vector3::from(p.position_m), &p.body_from_mount()))).collect();
         let thermal_period = s

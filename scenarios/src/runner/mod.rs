@@ -556,7 +556,7 @@ impl Run<'_> {
 }
 
 /// An estimate as a TUM trajectory sample in the world's frame.
-fn estimate_sample(e: &msgs::nav::NavEstimate, frame: &LocalFrame) -> crate::stats::Sample {
+pub fn estimate_sample(e: &msgs::nav::NavEstimate, frame: &LocalFrame) -> crate::stats::Sample {
     let lla = msgs::geo::Lla::from_deg(e.lat_deg, e.lon_deg, e.alt_m);
     let p = frame.ned_from_lla(&lla);
     let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(

@@ -70,6 +70,8 @@ pub struct NavSummary {
     pub aligned_at_s: Option<f64>,
     /// Measurements that arrived later than the filter's history reaches (not fused).
     pub late_measurements: u64,
+    /// The copilot's sensor status table at the end of the run.
+    pub sensor_table: Option<msgs::nav::SensorStatusTable>,
 }
 
 /// The accumulator.

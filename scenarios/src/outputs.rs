@@ -439,6 +439,20 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
             n.mean_nees_pos,
             n.mean_nees_vel
         );
+        for r in n.sensor_table.iter().flat_map(|t| &t.sensors) {
+            let _ = writeln!(
+                s,
+                "  {}: {} since {:.1} s ({}); {} messages, {} fused, {} refused, mean NIS {:.2}",
+                r.sensor,
+                copilot::nav::status::name(r.health),
+                r.since_s,
+                r.reason,
+                r.messages,
+                r.accepted,
+                r.rejected,
+                r.mean_nis
+            );
+        }
     }
     if let Some(c) = &d.cameras {
         let _ = writeln!(

@@ -76,9 +76,10 @@ pub struct SensorStatus {
     pub since_s: f64,
     /// Messages received.
     pub messages: u64,
-    /// Measurements fused.
+    /// Measurements fused (for GNSS: epochs with at least one satellite fused).
     pub accepted: u64,
-    /// Measurements refused by their innovation gate.
+    /// Measurements refused by their innovation gate (for GNSS: pseudoranges and range
+    /// rates refused, one by one, and whole epochs refused).
     pub rejected: u64,
     /// The mean normalised innovation squared of the last accepted measurements, per
     /// degree of freedom (1 for a consistent filter).

@@ -388,14 +388,18 @@ impl Navigator {
         })
     }
 
-    /// The status table and the observability summary at `now`.
+    /// The status table and the observability summary at `now`: which error states the
+    /// sensors in use correct, by the textbook's rules for this set (GNSS: position,
+    /// velocity and, through them, tilt, the horizontal gyro biases and the accelerometer
+    /// biases, yaw only while the vehicle accelerates; magnetometer: yaw and the vertical
+    /// gyro bias; barometer: height), not a rank test of the filter's matrices.
     pub fn status_table(&self, now: SimTime) -> SensorStatusTable {
         use msgs::nav::SensorHealth::Healthy;
         let ok = |s: SensorId| self.status.health(s) == Some(Healthy);
         let mut observable = Vec::new();
         if self.filter.is_some() {
             if ok(SensorId::Gnss) {
-                observable.extend(["position", "velocity", "roll_pitch", "accel_bias"]);
+                observable.extend(["position", "velocity", "roll_pitch", "gyro_bias_xy", "accel_bias"]);
                 if self.cfg.gnss == GnssCoupling::Tight {
                     observable.push("clock");
                 }
@@ -405,9 +409,6 @@ impl Navigator {
             }
             if ok(SensorId::Mag) {
                 observable.extend(["yaw", "gyro_bias_z"]);
-            }
-            if ok(SensorId::Gnss) || ok(SensorId::Baro) {
-                observable.push("gyro_bias_xy");
             }
         }
         SensorStatusTable {
@@ -486,6 +487,7 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, status: &mut StatusTable) 
                     let r = measure::tight(st, ep, lag_s, cfg);
                     reopen_if_disagreeing(st, &r, t, cfg);
                     if !r.fused.is_empty() {
+                        status.parts_refused(SensorId::Gnss, r.refused + r.rates_refused);
                         Outcome::Fused { nis: r.fused.iter().sum(), dof: r.fused.len() as u32 }
                     } else if r.refused > 0 {
                         Outcome::Refused

@@ -136,6 +136,14 @@ impl StatusTable {
         }
     }
 
+    /// `n` parts of an accepted measurement were refused (a GNSS epoch's satellites):
+    /// counted, without the exclusion's clock.
+    pub fn parts_refused(&mut self, sensor: SensorId, n: u32) {
+        if let Some(r) = self.rows.get_mut(&sensor) {
+            r.rejected += u64::from(n);
+        }
+    }
+
     /// The connection monitor at `now`: sensors silent past their timeouts are
     /// disconnected.
     pub fn check_timeouts(&mut self, now: SimTime, cfg: &NavConfig) {

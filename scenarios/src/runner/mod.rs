@@ -547,7 +547,9 @@ impl Run<'_> {
             let receiver =
                 (!fixes.is_empty()).then(|| (fixes.iter().map(|e| e * e).sum::<f64>() / fixes.len() as f64).sqrt());
             let late = self.copilot.nav.as_ref().map_or(0, |c| c.too_late);
-            data.nav = Some(n.summary(receiver, late));
+            let mut summary = n.summary(receiver, late);
+            summary.sensor_table = self.copilot.nav.as_ref().map(|c| c.status_table(self.t));
+            data.nav = Some(summary);
             data.nav_rows = n.rows.to_vec();
         }
         data.events.sort_by(|a, b| a.0.total_cmp(&b.0));

@@ -146,3 +146,28 @@ fn a_replay_reproduces_the_recorded_estimates_byte_for_byte() {
     let err = scenarios::replay::replay(&bytes, "hover.mcap", None).expect_err("refused");
     assert!(format!("{err:#}").contains("no sartwin.copilot metadata"), "{err:#}");
 }
+
+/// The barometer and the magnetometer each unplugged for 10 s and plugged back: each is
+/// marked disconnected after its timeout and healthy again when it delivers, the filter
+/// goes on (no reset, no gap), and the flight's figures stay within the scenario's checks.
+#[test]
+fn barometer_and_magnetometer_unplugged_and_replugged_are_survived() {
+    let faults = "[[events]]\nat_s = 30.0\nkind = \"sensor_fault\"\nsensor = \"baro\"\nduration_s = 10.0\nfault = { type = \"unplug\" }\n\n[[events]]\nat_s = 50.0\nkind = \"sensor_fault\"\nsensor = \"mag\"\nduration_s = 10.0\nfault = { type = \"unplug\" }\n\n[params]";
+    let src = include_str!("../scenarios/open_sky.toml").replace("[params]", faults);
+    let s = scenarios::schema::parse("inline.toml", &src).expect("valid");
+    let mut opts = scenarios::runner::RunOptions::headless(test_dir("nav_unplug"));
+    opts.plots = false;
+    opts.record = false;
+    let d = scenarios::runner::run(&s, &opts).expect("run");
+    let at = |text: &str, from: f64| d.events.iter().find(|e| e.1.starts_with(text) && e.0 >= from).map(|e| e.0);
+    let texts: Vec<&str> = d.events.iter().map(|e| e.1.as_str()).collect();
+    assert!(at("nav: baro disconnected", 30.0).is_some_and(|t| t < 31.0), "{texts:?}");
+    assert!(at("nav: baro healthy", 40.0).is_some_and(|t| t < 41.0), "{texts:?}");
+    assert!(at("nav: mag disconnected", 50.0).is_some_and(|t| t < 51.0), "{texts:?}");
+    assert!(at("nav: mag healthy", 60.0).is_some_and(|t| t < 61.0), "{texts:?}");
+    assert_eq!(texts.iter().filter(|t| t.starts_with("nav: aligned")).count(), 1, "no reset");
+    let checks = scenarios::eval::evaluate(&s, &d);
+    for c in checks.iter().filter(|c| c.name.starts_with("nav.")) {
+        assert!(c.passed, "{}: measured {}, required {}", c.name, c.measured, c.required);
+    }
+}

@@ -390,47 +390,7 @@ fn main() -> ExitCode {
         }
         Cmd::Recover { input, out } => recover(&input, out),
         Cmd::Replay { input, nav, out } => replay(&input, nav, out),
-        Cmd::Bench {
-            runs,
-            scenario,
-            sensors,
-            nav,
-            thermal,
-            soak,
-            hours,
-            short_runs,
-            out: dir,
-            compression,
-            report,
-        } => {
-            let mut out = bench::Report::default();
-            let result = if soak {
-                if !(hours > 0.0 && hours <= 24.0) {
-                    eprintln!("error: --hours {hours}: expected 0 < hours <= 24");
-                    return ExitCode::from(2);
-                }
-                bench::soak(&mut out, hours, short_runs, &dir.unwrap_or_else(|| PathBuf::from("runs/soak")))
-            } else if nav {
-                navbench::nav(&mut out, runs)
-            } else if thermal {
-                bench::thermal(&mut out, runs)
-            } else {
-                bench::scenario(&mut out, runs, &scenario, compression)
-                    .and_then(|()| if sensors { bench::sensors(&mut out) } else { Ok(()) })
-            };
-            let command = std::env::args().skip(1).collect::<Vec<_>>();
-            let result = result.and_then(|()| match &report {
-                Some(path) => out.write_section(path, &format!("sartwin {}", bench_args(&command))),
-                None => Ok(()),
-            });
-            match result {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(2)
-                }
-            }
-        }
+        cmd @ Cmd::Bench { .. } => bench_command(cmd),
     }
 }
 
@@ -453,6 +413,42 @@ fn recover(input: &std::path::Path, out: Option<PathBuf>) -> ExitCode {
             );
             ExitCode::SUCCESS
         }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// `sartwin bench ...`: the chosen bench, its report written where asked.
+fn bench_command(cmd: Cmd) -> ExitCode {
+    let Cmd::Bench { runs, scenario, sensors, nav, thermal, soak, hours, short_runs, out: dir, compression, report } =
+        cmd
+    else {
+        return ExitCode::from(2);
+    };
+    let mut out = bench::Report::default();
+    let result = if soak {
+        if !(hours > 0.0 && hours <= 24.0) {
+            eprintln!("error: --hours {hours}: expected 0 < hours <= 24");
+            return ExitCode::from(2);
+        }
+        bench::soak(&mut out, hours, short_runs, &dir.unwrap_or_else(|| PathBuf::from("runs/soak")))
+    } else if nav {
+        navbench::nav(&mut out, runs)
+    } else if thermal {
+        bench::thermal(&mut out, runs)
+    } else {
+        bench::scenario(&mut out, runs, &scenario, compression)
+            .and_then(|()| if sensors { bench::sensors(&mut out) } else { Ok(()) })
+    };
+    let command = std::env::args().skip(1).collect::<Vec<_>>();
+    let result = result.and_then(|()| match &report {
+        Some(path) => out.write_section(path, &format!("sartwin {}", bench_args(&command))),
+        None => Ok(()),
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)

@@ -368,6 +368,36 @@ fn bounds(v: &[f64]) -> (f64, f64) {
     if lo.is_finite() && hi.is_finite() { (lo, hi) } else { (0.0, 1.0) }
 }
 
+/// The copilot's navigation figures and its sensor table, for the terminal summary.
+fn nav_lines(s: &mut String, n: &crate::navstats::NavSummary) {
+    let _ = writeln!(
+        s,
+        "copilot nav: {} estimates, RMSE {:.2} m horizontal (receiver {}), {:.2} m vertical, roll/pitch {:.2} deg, yaw {:.2} deg; mean NEES position {:.1}, velocity {:.1} (3 if consistent)",
+        n.estimates,
+        n.horizontal_rmse_m,
+        n.receiver_horizontal_rmse_m.map_or("-".to_string(), |r| format!("{r:.2} m")),
+        n.vertical_rmse_m,
+        n.roll_pitch_rmse_deg,
+        n.yaw_rmse_deg,
+        n.mean_nees_pos,
+        n.mean_nees_vel
+    );
+    for r in n.sensor_table.iter().flat_map(|t| &t.sensors) {
+        let _ = writeln!(
+            s,
+            "  {}: {} since {:.1} s ({}); {} messages, {} fused, {} refused, mean NIS {:.2}",
+            r.sensor,
+            copilot::nav::status::name(r.health),
+            r.since_s,
+            r.reason,
+            r.messages,
+            r.accepted,
+            r.rejected,
+            r.mean_nis
+        );
+    }
+}
+
 /// The end-of-run table for the terminal.
 pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
     let mut s = String::new();
@@ -427,32 +457,7 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
         }
     }
     if let Some(n) = &d.nav {
-        let _ = writeln!(
-            s,
-            "copilot nav: {} estimates, RMSE {:.2} m horizontal (receiver {}), {:.2} m vertical, roll/pitch {:.2} deg, yaw {:.2} deg; mean NEES position {:.1}, velocity {:.1} (3 if consistent)",
-            n.estimates,
-            n.horizontal_rmse_m,
-            n.receiver_horizontal_rmse_m.map_or("-".to_string(), |r| format!("{r:.2} m")),
-            n.vertical_rmse_m,
-            n.roll_pitch_rmse_deg,
-            n.yaw_rmse_deg,
-            n.mean_nees_pos,
-            n.mean_nees_vel
-        );
-        for r in n.sensor_table.iter().flat_map(|t| &t.sensors) {
-            let _ = writeln!(
-                s,
-                "  {}: {} since {:.1} s ({}); {} messages, {} fused, {} refused, mean NIS {:.2}",
-                r.sensor,
-                copilot::nav::status::name(r.health),
-                r.since_s,
-                r.reason,
-                r.messages,
-                r.accepted,
-                r.rejected,
-                r.mean_nis
-            );
-        }
+        nav_lines(&mut s, n);
     }
     if let Some(c) = &d.cameras {
         let _ = writeln!(

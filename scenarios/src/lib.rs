@@ -48,6 +48,7 @@ pub mod runner;
 pub mod schema;
 pub mod sensing;
 pub mod stats;
+pub mod sweep;
 
 use std::path::Path;
 

@@ -143,6 +143,43 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Fly a scenario with many seeds in parallel processes (or replay many recordings
+    /// with one navigation configuration) and test the navigation filter's consistency over
+    /// all of them: per run and pooled RMSE, mean NEES and NIS against their chi-square
+    /// bounds; sweep.csv, sweep.json and sweep.png. Exit status 1 when a run failed or a
+    /// figure lies outside its bounds.
+    Sweep {
+        /// Scenario name or path (a seed sweep).
+        #[arg(required_unless_present = "recordings", conflicts_with = "recordings")]
+        scenario: Option<String>,
+        /// Seeds to fly.
+        #[arg(long, default_value_t = 20)]
+        seeds: u32,
+        /// The first seed (seeds FIRST, FIRST+1, ...).
+        #[arg(long, default_value_t = 1)]
+        first_seed: u64,
+        /// Runs at a time (default: the machine's cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Change a scenario key first, e.g. copilot.nav.baro_sigma_m=0.3 (repeatable; with
+        /// --recordings only copilot.nav keys).
+        #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+        sets: Vec<String>,
+        /// Replay these recordings instead (run.mcap files, or folders holding */run.mcap,
+        /// such as an earlier sweep's).
+        #[arg(long, num_args = 1..)]
+        recordings: Vec<PathBuf>,
+        /// With --recordings: a TOML file of navigation keys to run instead of each
+        /// recording's.
+        #[arg(long, requires = "recordings")]
+        nav: Option<PathBuf>,
+        /// Draw each run's plots too.
+        #[arg(long)]
+        plots: bool,
+        /// Output folder (default: runs/sweep-SCENARIO, or runs/sweep-replay).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Fuzz an edge with seeded hostile input and report what would have taken a run
     /// down (exit status 1 when anything did).
     #[command(subcommand)]
@@ -391,6 +428,78 @@ fn main() -> ExitCode {
         Cmd::Recover { input, out } => recover(&input, out),
         Cmd::Replay { input, nav, out } => replay(&input, nav, out),
         cmd @ Cmd::Bench { .. } => bench_command(cmd),
+        cmd @ Cmd::Sweep { .. } => sweep(cmd),
+    }
+}
+
+fn read_nav_file(path: &std::path::Path) -> anyhow::Result<copilot::NavConfig> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let cfg: copilot::NavConfig =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message()))?;
+    if let Some((key, why)) = cfg.problems().into_iter().next() {
+        anyhow::bail!("{}: {key}: {why}", path.display());
+    }
+    Ok(cfg)
+}
+
+/// `sartwin sweep ...`.
+fn sweep(cmd: Cmd) -> ExitCode {
+    let Cmd::Sweep { scenario, seeds, first_seed, jobs, sets, recordings, nav, plots, out } = cmd else {
+        return ExitCode::from(2);
+    };
+    if seeds == 0 || seeds > 10_000 {
+        eprintln!("error: --seeds {seeds}: expected 1 to 10000");
+        return ExitCode::from(2);
+    }
+    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if jobs == 0 || jobs > 256 {
+        eprintln!("error: --jobs {jobs}: expected 1 to 256");
+        return ExitCode::from(2);
+    }
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
+    let result = (|| -> anyhow::Result<(scenarios::sweep::Sweep, PathBuf)> {
+        match scenario {
+            Some(name) => {
+                let stem =
+                    std::path::Path::new(&name).file_stem().map_or(name.clone(), |s| s.to_string_lossy().into_owned());
+                let out = out.unwrap_or_else(|| PathBuf::from("runs").join(format!("sweep-{stem}")));
+                let opts = scenarios::sweep::SeedSweep {
+                    scenario: name,
+                    seeds: (0..u64::from(seeds)).map(|i| first_seed.saturating_add(i)).collect(),
+                    jobs,
+                    sets,
+                    out: out.clone(),
+                    exe: std::env::current_exe().context("finding the sartwin executable")?,
+                    plots,
+                    progress: true,
+                    stop,
+                };
+                Ok((scenarios::sweep::seeds(&opts)?, out))
+            }
+            None => {
+                let out = out.unwrap_or_else(|| PathBuf::from("runs/sweep-replay"));
+                let nav = nav.as_deref().map(read_nav_file).transpose()?;
+                let opts =
+                    scenarios::sweep::RecordingSweep { recordings, nav, sets, jobs, out: out.clone(), progress: true };
+                Ok((scenarios::sweep::recordings(&opts)?, out))
+            }
+        }
+    })();
+    match result.and_then(|(s, out)| {
+        scenarios::sweep::write_outputs(&out, &s)?;
+        Ok((s, out))
+    }) {
+        Ok((s, out)) => {
+            scenarios::out!("{}", scenarios::sweep::text(&s));
+            scenarios::outln!("outputs in {}", out.display());
+            if s.passed() { ExitCode::SUCCESS } else { ExitCode::from(1) }
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
     }
 }
 
@@ -458,25 +567,16 @@ fn bench_command(cmd: Cmd) -> ExitCode {
 
 fn replay(input: &std::path::Path, nav: Option<PathBuf>, out: Option<PathBuf>) -> ExitCode {
     let run = || -> anyhow::Result<scenarios::replay::Replayed> {
-        let cfg = match &nav {
-            Some(path) => {
-                let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-                let cfg: copilot::NavConfig =
-                    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message()))?;
-                if let Some((key, why)) = cfg.problems().into_iter().next() {
-                    anyhow::bail!("{}: {key}: {why}", path.display());
-                }
-                Some(cfg)
-            }
-            None => None,
-        };
+        let cfg = nav.as_deref().map(read_nav_file).transpose()?;
         let bytes = std::fs::read(input).with_context(|| format!("reading {}", input.display()))?;
         let started = std::time::Instant::now();
         let r = scenarios::replay::replay(&bytes, &input.display().to_string(), cfg)?;
         scenarios::outln!(
-            "replayed {} estimates in {:.2} s; {} of the {} recorded identical{}; RMSE against the truth {:.2} m horizontal, {:.2} m vertical",
+            "replayed {} estimates in {:.2} s (reading {:.2} s, filter {:.2} s); {} of the {} recorded identical{}; RMSE against the truth {:.2} m horizontal, {:.2} m vertical",
             r.estimates,
             started.elapsed().as_secs_f64(),
+            r.wall_s.0,
+            r.wall_s.1,
             r.identical,
             r.recorded_estimates,
             if r.recorded_configuration { " (the recorded configuration)" } else { " (a changed configuration)" },
@@ -618,6 +718,7 @@ fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> 
     let checks = eval::evaluate(s, &data);
     let passed = checks.iter().all(|c| c.passed);
     outputs::write_summary(&opts.out_dir, &data, &checks, passed)?;
+    scenarios::navstats::write_csv(&opts.out_dir, &data.nav_rows)?;
     if opts.plots {
         outputs::write_plots(&opts.out_dir, &data).context("drawing plots")?;
         outputs::write_gnss_plot(&opts.out_dir, &data).context("drawing the GNSS plot")?;

@@ -16,13 +16,13 @@ use msgs::nav::NavEstimate;
 use msgs::state::TruthState;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use plotters::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Error samples kept for the plot.
 pub const MAX_NAV_ROWS: usize = 1 << 15;
 
 /// One estimate against the truth.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct NavRow {
     /// Time, s.
     pub t_s: f64,
@@ -34,10 +34,13 @@ pub struct NavRow {
     pub att_err_deg: [f64; 3],
     /// Position NEES.
     pub nees_pos: f64,
+    /// Velocity NEES.
+    pub nees_vel: f64,
 }
 
 /// The run's navigation figures (`summary.json` `nav`).
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct NavSummary {
     /// Estimates compared.
     pub estimates: u64,
@@ -152,7 +155,14 @@ impl NavStats {
         if err.x.abs() <= 3.0 * e.sigma_pos_ned_m[0] && err.y.abs() <= 3.0 * e.sigma_pos_ned_m[1] {
             self.inside += 1;
         }
-        self.rows.push(NavRow { t_s, err_m: err.into(), sigma_m: e.sigma_pos_ned_m, att_err_deg: att, nees_pos: np });
+        self.rows.push(NavRow {
+            t_s,
+            err_m: err.into(),
+            sigma_m: e.sigma_pos_ned_m,
+            att_err_deg: att,
+            nees_pos: np,
+            nees_vel: nv,
+        });
     }
 
     /// The figures, with the receiver's horizontal fix RMSE when known and the count of
@@ -176,6 +186,57 @@ impl NavStats {
         s.nees_bounds_95 = [(3.0 - half).max(0.0), 3.0 + half];
         s
     }
+}
+
+/// The columns of `nav.csv`.
+pub const CSV_HEADER: &str = "t_s,err_n_m,err_e_m,err_d_m,sigma_n_m,sigma_e_m,sigma_d_m,roll_err_deg,pitch_err_deg,yaw_err_deg,nees_pos,nees_vel";
+
+/// `nav.csv`: every estimate against the truth (the error series of `nav_errors.png`, up
+/// to [`MAX_NAV_ROWS`] rows evenly spread over a long run), for `sartwin sweep` and for a
+/// person's own plots. Written only for runs with the navigation filter.
+pub fn write_csv(dir: &std::path::Path, rows: &[NavRow]) -> anyhow::Result<()> {
+    use std::fmt::Write as _;
+    if rows.is_empty() {
+        return Ok(());
+    }
+    let mut text = String::with_capacity(rows.len() * 120);
+    text.push_str(CSV_HEADER);
+    text.push('\n');
+    for r in rows {
+        let (e, s, a) = (r.err_m, r.sigma_m, r.att_err_deg);
+        let _ = writeln!(
+            text,
+            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            r.t_s, e[0], e[1], e[2], s[0], s[1], s[2], a[0], a[1], a[2], r.nees_pos, r.nees_vel
+        );
+    }
+    crate::outputs::write_whole(&dir.join("nav.csv"), text.as_bytes())
+}
+
+/// Reads `nav.csv` back: the rows, or an error naming the file and the line.
+pub fn read_csv(path: &std::path::Path) -> anyhow::Result<Vec<NavRow>> {
+    use anyhow::Context as _;
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    if lines.next() != Some(CSV_HEADER) {
+        anyhow::bail!("{}: line 1: not the header of a nav.csv", path.display());
+    }
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let v: Vec<f64> = line.split(',').map(str::parse).collect::<Result<_, _>>().ok().unwrap_or_default();
+        if v.len() != 12 {
+            anyhow::bail!("{}: line {}: expected 12 numbers", path.display(), i + 2);
+        }
+        rows.push(NavRow {
+            t_s: v[0],
+            err_m: [v[1], v[2], v[3]],
+            sigma_m: [v[4], v[5], v[6]],
+            att_err_deg: [v[7], v[8], v[9]],
+            nees_pos: v[10],
+            nees_vel: v[11],
+        });
+    }
+    Ok(rows)
 }
 
 /// nav_errors.png: the copilot's position error north, east and down against time with

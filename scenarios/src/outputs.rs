@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// What a run folder holds (and what a new run of the same scenario replaces).
-pub const RUN_FILES: [&str; 12] = [
+pub const RUN_FILES: [&str; 14] = [
     "run.mcap",
     "run.incomplete.mcap",
     "summary.json",
@@ -25,6 +25,8 @@ pub const RUN_FILES: [&str; 12] = [
     "gnss.png",
     "sky.png",
     "nav_errors.png",
+    "nav.csv",
+    "nav.partial",
 ];
 
 /// Makes `dir` ready for a run of scenario `name`: a missing or empty folder is used as is;
@@ -69,7 +71,7 @@ pub fn prepare_run_dir(dir: &Path, name: &str, force: bool) -> anyhow::Result<()
 
 /// Writes `path` whole or not at all: into a temporary file beside it, renamed over it once
 /// written (a full disk leaves no half summary that reads as a result).
-fn write_whole(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+pub fn write_whole(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     let tmp = path.with_extension("partial");
     let written = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
     if written.is_err() {

@@ -24,6 +24,7 @@ use copilot::nav::{NavConfig, Navigator};
 use msgs::geo::{Lla, LocalFrame};
 use msgs::nav::NavEstimate;
 use msgs::sensors::{Delivery, SensorId, SensorMessage};
+use msgs::state::TruthState;
 use msgs::{SimDuration, SimTime};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -114,7 +115,8 @@ fn parse_message(sensor: SensorId, data: &[u8]) -> serde_json::Result<SensorMess
     })
 }
 
-fn read(bytes: &[u8], what: &str) -> anyhow::Result<Recorded> {
+/// The wiring a recording's metadata holds.
+fn wiring_of(bytes: &[u8], what: &str) -> anyhow::Result<Wiring> {
     if !bytes.starts_with(mcap::MAGIC) {
         bail!("{what}: not an MCAP file (it does not start with the MCAP magic)");
     }
@@ -131,7 +133,16 @@ fn read(bytes: &[u8], what: &str) -> anyhow::Result<Recorded> {
             "{what}: no {METADATA} metadata: the run had no [copilot.nav] (or was recovered, which keeps messages only)"
         )
     };
-    let wiring = wiring(&meta).with_context(|| format!("{what}: its {METADATA} metadata"))?;
+    wiring(&meta).with_context(|| format!("{what}: its {METADATA} metadata"))
+}
+
+/// The navigation configuration a recording was made with.
+pub fn recorded_nav(bytes: &[u8], what: &str) -> anyhow::Result<NavConfig> {
+    Ok(wiring_of(bytes, what)?.nav)
+}
+
+fn read(bytes: &[u8], what: &str) -> anyhow::Result<Recorded> {
+    let wiring = wiring_of(bytes, what)?;
     let utc_ns = wiring.utc_start_s * 1_000_000_000;
     let mut rec = Recorded { wiring, deliveries: Vec::new(), estimates: Vec::new(), truth: BTreeMap::new(), end_ns: 0 };
     for m in mcap::read::MessageStream::new(bytes).with_context(|| format!("reading {what}"))? {
@@ -182,15 +193,28 @@ pub struct Replayed {
     pub compared: usize,
     /// The recording's origin: latitude, longitude (degrees), height (m).
     pub origin: [f64; 3],
+    /// The navigation figures against the recorded truth, as a run's `summary.json` `nav`
+    /// has them (the truth's velocity: the recorded positions differenced over their
+    /// neighbours, 20 ms apart in the shipped scenarios), with the replayed status table.
+    pub summary: crate::navstats::NavSummary,
     /// The estimates, in order (not in replay.json).
     #[serde(skip)]
     pub series: Vec<NavEstimate>,
+    /// Every estimate against the truth (not in replay.json; `nav.csv` with `--out`).
+    #[serde(skip)]
+    pub rows: Vec<crate::navstats::NavRow>,
+    /// Wall time reading and parsing the recording, and running the filter, s (for the
+    /// bench; not in replay.json).
+    #[serde(skip)]
+    pub wall_s: (f64, f64),
 }
 
 /// Replays `bytes` (a recording named `what` in messages), with `nav` instead of the
 /// recorded navigation configuration when given.
 pub fn replay(bytes: &[u8], what: &str, nav: Option<NavConfig>) -> anyhow::Result<Replayed> {
+    let started = std::time::Instant::now();
     let rec = read(bytes, what)?;
+    let read_s = started.elapsed().as_secs_f64();
     let w = &rec.wiring;
     let cfg = nav.unwrap_or_else(|| w.nav.clone());
     let recorded_configuration = cfg == w.nav;
@@ -219,6 +243,7 @@ pub fn replay(bytes: &[u8], what: &str, nav: Option<NavConfig>) -> anyhow::Resul
         }
         t += period;
     }
+    let filter_s = started.elapsed().as_secs_f64() - read_s;
     let identical =
         out.iter().zip(&rec.estimates).take_while(|(e, r)| serde_json::to_vec(e).is_ok_and(|b| &b == *r)).count();
     let first_difference_s = out.get(identical).map(|e| e.time.as_secs_f64());
@@ -228,16 +253,17 @@ pub fn replay(bytes: &[u8], what: &str, nav: Option<NavConfig>) -> anyhow::Resul
         eprintln!("replayed {}\nrecorded {}", serde_json::to_string(e).unwrap_or_default(), String::from_utf8_lossy(r));
     }
     let frame = LocalFrame::new(Lla::from_deg(w.origin[0], w.origin[1], w.origin[2]));
-    let (mut h2, mut v2, mut n) = (0.0, 0.0, 0usize);
+    let mut stats = crate::navstats::NavStats::new(frame);
     for e in &out {
-        if let Some((p, _)) = rec.truth.get(&e.time.as_nanos()) {
-            let d = frame.ned_from_lla(&Lla::from_deg(e.lat_deg, e.lon_deg, e.alt_m)) - p;
-            h2 += d.x * d.x + d.y * d.y;
-            v2 += d.z * d.z;
-            n += 1;
+        if let Some(truth) = truth_at(&rec.truth, e.time) {
+            stats.estimate(e, &truth);
         }
     }
-    let k = n.max(1) as f64;
+    let end = SimTime(rec.end_ns);
+    let nav_summary = crate::navstats::NavSummary {
+        sensor_table: Some(navigator.status_table(end)),
+        ..stats.summary(None, navigator.too_late)
+    };
     Ok(Replayed {
         nav: cfg,
         recorded_configuration,
@@ -245,16 +271,45 @@ pub fn replay(bytes: &[u8], what: &str, nav: Option<NavConfig>) -> anyhow::Resul
         recorded_estimates: rec.estimates.len(),
         identical,
         first_difference_s,
-        horizontal_rmse_m: (h2 / k).sqrt(),
-        vertical_rmse_m: (v2 / k).sqrt(),
-        compared: n,
+        horizontal_rmse_m: nav_summary.horizontal_rmse_m,
+        vertical_rmse_m: nav_summary.vertical_rmse_m,
+        compared: nav_summary.estimates as usize,
         origin: w.origin,
         series: out,
+        rows: stats.rows.to_vec(),
+        summary: nav_summary,
+        wall_s: (read_s, filter_s),
     })
 }
 
-/// Writes `estimate.tum` (world frame, at the origin of the recording) and `replay.json`
-/// into `dir`.
+/// The truth at `t` when the recording has a pose there: its position and attitude, and
+/// the velocity from the poses before and after.
+fn truth_at(truth: &BTreeMap<u64, (Vector3<f64>, UnitQuaternion<f64>)>, t: SimTime) -> Option<TruthState> {
+    let ns = t.as_nanos();
+    let (p, q) = truth.get(&ns)?;
+    let before = truth.range(..ns).next_back();
+    let after = truth.range(ns + 1..).next();
+    let v = match (before, after) {
+        (Some((t0, (p0, _))), Some((t1, (p1, _)))) => (p1 - p0) / ((t1 - t0) as f64 * 1e-9),
+        (None, Some((t1, (p1, _)))) => (p1 - p) / ((t1 - ns) as f64 * 1e-9),
+        (Some((t0, (p0, _))), None) => (p - p0) / ((ns - t0) as f64 * 1e-9),
+        (None, None) => Vector3::zeros(),
+    };
+    Some(TruthState {
+        time: t,
+        p_in_ned: *p,
+        v_in_ned: v,
+        ned_from_body: *q,
+        omega_in_body_rad_s: Vector3::zeros(),
+        specific_force_in_body_mps2: Vector3::zeros(),
+        battery: Default::default(),
+        on_ground: false,
+        collisions: 0,
+    })
+}
+
+/// Writes `estimate.tum` (world frame, at the origin of the recording), `nav.csv` and
+/// `replay.json` into `dir`.
 pub fn write_outputs(dir: &std::path::Path, r: &Replayed) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let frame = LocalFrame::new(Lla::from_deg(r.origin[0], r.origin[1], r.origin[2]));
@@ -263,6 +318,7 @@ pub fn write_outputs(dir: &std::path::Path, r: &Replayed) -> anyhow::Result<()> 
         w.push(&crate::runner::estimate_sample(e, &frame));
     }
     w.finish()?;
+    crate::navstats::write_csv(dir, &r.rows)?;
     let path = dir.join("replay.json");
     std::fs::write(&path, serde_json::to_vec_pretty(r)?).with_context(|| format!("writing {}", path.display()))
 }

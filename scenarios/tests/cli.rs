@@ -293,3 +293,79 @@ fn a_closed_stdout_pipe_does_not_stop_a_run() {
         assert!(d.join(f).exists(), "{f}");
     }
 }
+
+/// A seed sweep runs its seeds as processes and tabulates them; replaying its recordings
+/// with their own configuration gives the same figures (the estimates are byte-identical);
+/// a changed configuration gives other ones; bad settings exit 2 naming the setting.
+#[test]
+fn a_sweep_tabulates_its_seeds_and_a_replay_sweep_reproduces_them() {
+    let d = tmp("sweep");
+    let out = d.join("seeds");
+    let o = out.to_str().expect("utf8");
+    let (code, text, err) = sartwin(&[
+        "sweep",
+        "open_sky",
+        "--seeds",
+        "2",
+        "--first-seed",
+        "5",
+        "--jobs",
+        "2",
+        "--set",
+        "run.duration_s=40",
+        "--out",
+        o,
+    ]);
+    assert!(code == 0 || code == 1, "{text}{err}");
+    assert!(
+        text.contains("pooled over 2 runs") && text.contains("nees_vel") && text.contains("nis_gnss_range"),
+        "{text}"
+    );
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).expect("sweep.csv");
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 4, "{csv}");
+    assert!(rows[1].starts_with("5,") && rows[2].starts_with("6,") && rows[3].starts_with("pooled,"), "{csv}");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("sweep.json")).expect("sweep.json")).expect("JSON");
+    assert!(std::fs::metadata(out.join("sweep.png")).map(|m| m.len()).unwrap_or(0) > 10_000);
+    let scenario = std::fs::read_to_string(out.join("scenario.toml")).expect("scenario.toml");
+    assert!(scenario.contains("duration_s = 40"), "{scenario}");
+    let rmse = |v: &serde_json::Value| v["pooled"]["horizontal_rmse_m"].as_f64().expect("rmse");
+    let h = rmse(&json);
+    assert!(h > 0.0 && h < 10.0, "{h}");
+
+    let again = d.join("again");
+    let (code, text, err) = sartwin(&["sweep", "--recordings", o, "--out", again.to_str().expect("utf8")]);
+    assert!(code == 0 || code == 1, "{text}{err}");
+    let replayed: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(again.join("sweep.json")).expect("sweep.json")).expect("JSON");
+    assert_eq!(rmse(&replayed), h, "{text}");
+    let nees = |v: &serde_json::Value| v["pooled"]["consistency"][0]["mean"].as_f64().expect("nees");
+    assert_eq!(nees(&replayed), nees(&json));
+
+    let changed = d.join("changed");
+    let (_, text, err) = sartwin(&[
+        "sweep",
+        "--recordings",
+        o,
+        "--set",
+        "copilot.nav.pseudorange_sigma_residual_m=5.0",
+        "--out",
+        changed.to_str().expect("utf8"),
+    ]);
+    let bytes = std::fs::read(changed.join("sweep.json")).unwrap_or_else(|e| panic!("sweep.json: {e}\n{text}{err}"));
+    let other: serde_json::Value = serde_json::from_slice(&bytes).expect("JSON");
+    assert_ne!(rmse(&other), h);
+
+    for (args, says) in [
+        (vec!["sweep", "open_sky", "--set", "run.duration_s"], "expected table.key=value"),
+        (vec!["sweep", "open_sky", "--set", "run.no_such_key=3"], "no_such_key"),
+        (vec!["sweep", "open_sky", "--seeds", "0"], "--seeds 0"),
+        (vec!["sweep", "--recordings", o, "--set", "run.seed=3"], "only copilot.nav keys"),
+        (vec!["sweep", "--recordings", "/nonexistent/x.mcap"], "/nonexistent/x.mcap"),
+    ] {
+        let (code, _, err) = sartwin(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}

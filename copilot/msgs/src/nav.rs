@@ -84,6 +84,35 @@ pub struct SensorStatus {
     /// The mean normalised innovation squared of the last accepted measurements, per
     /// degree of freedom (1 for a consistent filter).
     pub mean_nis: f64,
+    /// Every accepted measurement's NIS since the start (for GNSS: the pseudoranges').
+    pub run_nis: NisTally,
+    /// GNSS tightly coupled: the range rates' (Doppler) NIS since the start; none for the
+    /// other sensors.
+    pub rate_nis: Option<NisTally>,
+}
+
+/// Normalised innovations squared summed since the start. Only accepted measurements
+/// count: those refused by their gate are not in it, which biases the mean low when many
+/// are refused.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct NisTally {
+    /// Degrees of freedom summed (scalar measurements: how many).
+    pub dof: u64,
+    /// The NIS summed.
+    pub sum: f64,
+}
+
+impl NisTally {
+    /// Adds one measurement's NIS with its degrees of freedom.
+    pub fn add(&mut self, nis: f64, dof: u32) {
+        self.dof += u64::from(dof);
+        self.sum += nis;
+    }
+
+    /// The mean per degree of freedom (1 for a consistent filter; 0 with none).
+    pub fn mean(&self) -> f64 {
+        if self.dof == 0 { 0.0 } else { self.sum / self.dof as f64 }
+    }
 }
 
 /// The copilot's sensor status table (`/copilot/sensors`).

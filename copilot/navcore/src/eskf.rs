@@ -146,8 +146,9 @@ impl<const S: usize> ErrorStateFilter<S> {
     /// A scalar measurement (innovation `y`, sensitivity row `h`, noise variance `r`):
     /// the same as [`ErrorStateFilter::update_nis`] with `M = 1`, in `O(S^2)` instead of
     /// `O(S^3)`. The Joseph form `(I - K H) P (I - K H)^T + K r K^T` expands, with `u = P
-    /// H^T`, to `P - K u^T - u K^T + (H u + r) K K^T`, which is what is computed, then
-    /// symmetrised.
+    /// H^T` (summed over `H`'s non-zero entries only), to `P - K u^T - u K^T + (H u + r) K
+    /// K^T`, which is what is computed, on one triangle and mirrored (a symmetric `P` stays
+    /// exactly symmetric).
     pub fn update_scalar(
         &mut self,
         y: f64,
@@ -155,7 +156,13 @@ impl<const S: usize> ErrorStateFilter<S> {
         r: f64,
         gate: Option<f64>,
     ) -> Result<(SVector<f64, S>, f64), UpdateError> {
-        let u: SVector<f64, S> = self.p * h;
+        // P h over h's non-zero entries (a measurement senses a few states).
+        let mut u = SVector::<f64, S>::zeros();
+        for (j, hj) in h.iter().enumerate() {
+            if *hj != 0.0 {
+                u.axpy(*hj, &self.p.column(j), 1.0);
+            }
+        }
         let s = h.dot(&u) + r;
         if !(s > 0.0) || !s.is_finite() {
             return Err(UpdateError::Singular);
@@ -169,16 +176,13 @@ impl<const S: usize> ErrorStateFilter<S> {
         }
         let k = u / s;
         let hu = h.dot(&u);
+        // The Joseph form's terms are symmetric in (i, j): one triangle, mirrored (P stays
+        // exactly symmetric).
         for j in 0..S {
-            for i in 0..S {
-                self.p[(i, j)] += -k[i] * u[j] - u[i] * k[j] + (hu + r) * k[i] * k[j];
-            }
-        }
-        for j in 0..S {
-            for i in (j + 1)..S {
-                let m = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
-                self.p[(i, j)] = m;
-                self.p[(j, i)] = m;
+            for i in j..S {
+                let v = self.p[(i, j)] + (-k[i] * u[j] - u[i] * k[j] + (hu + r) * k[i] * k[j]);
+                self.p[(i, j)] = v;
+                self.p[(j, i)] = v;
             }
         }
         Ok((k * y, d2))
@@ -258,7 +262,11 @@ mod tests {
     fn the_scalar_update_is_the_joseph_update() {
         let a = ErrorMatrix::from_fn(|i, j| ((i * 5 + j * 3) % 7) as f64 * 0.2 + if i == j { 1.0 } else { 0.0 });
         let p0 = a * a.transpose();
-        let h = SVector::<f64, N>::from_fn(|i, _| if i % 4 == 0 { 1.0 } else { 0.1 * i as f64 });
+        let h = SVector::<f64, N>::from_fn(|i, _| match i % 4 {
+            0 => 1.0,
+            1 => 0.0,
+            _ => 0.1 * i as f64,
+        });
         let (mut general, mut scalar) = (ErrorStateFilter::new(p0), ErrorStateFilter::new(p0));
         let (dx1, nis1) = general
             .update_nis(SVector::<f64, 1>::new(0.7), h.transpose(), SVector::<f64, 1>::new(0.3), None)

@@ -16,10 +16,13 @@
 //! (Eq. 3.7), exploiting `F`'s sparsity ([`propagate_covariance`]), and updated in Joseph
 //! form (kept symmetric).
 //!
-//! **Delayed measurements**: every IMU step leaves a snapshot (state, `P`, the sample);
-//! a measurement valid at `t` is fused into the snapshot at `t` and the IMU samples after
-//! it are propagated again ([`Filter::rewind_and_replay`]), so a GNSS epoch delivered
-//! 100 ms late corrects the state it describes, not the present one.
+//! **Delayed measurements**: every IMU step leaves a snapshot (the prior state with its
+//! `P`, and the sample); a measurement valid at `t` is fused at the step of `t` and the IMU
+//! samples after it are propagated again ([`Filter::rewind_and_replay`]), so a GNSS epoch
+//! delivered 100 ms late corrects the state it describes, not the present one. The
+//! measurements fused since that step are fused again in the same pass (their effect on
+//! the present state would otherwise be lost: the barometer and magnetometer samples of
+//! the 80 ms a GNSS epoch takes to arrive were, before this).
 
 use super::config::NavConfig;
 use msgs::SimTime;
@@ -324,7 +327,8 @@ pub fn propagate_covariance(p: &mut Cov, step: &navcore::strapdown::Step, decay:
     }
 }
 
-/// One past step: the state after an IMU sample, and the sample.
+/// One past step: the state after propagating over an IMU sample, before any measurement
+/// at that step was fused (the prior), and the sample.
 #[derive(Debug, Clone, Copy)]
 struct Snapshot {
     state: State,
@@ -337,13 +341,6 @@ pub struct Filter {
     /// The present state.
     pub now: State,
     history: VecDeque<Snapshot>,
-}
-
-/// Why a measurement could not be fused at its time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Late {
-    /// Older than the history the filter keeps.
-    TooOld,
 }
 
 impl Filter {
@@ -364,67 +361,59 @@ impl Filter {
 
     /// Brings the covariance up to the present state (for publishing it).
     pub fn settle(&mut self) {
-        if self.now.pending.is_some() {
-            self.now.flush_covariance();
-            if let Some(last) = self.history.back_mut() {
-                last.state = self.now;
-            }
-        }
+        self.now.flush_covariance();
     }
 
-    /// Fuses measurements at their times of validity: `times` ascending; `fuse(i, state)`
-    /// applies the `i`-th to the state that holds at its time (the last IMU step at or
-    /// before it). Measurements older than the history are reported and skipped. After the
-    /// earliest one, the IMU samples are propagated again.
-    pub fn rewind_and_replay(
-        &mut self,
-        times: &[SimTime],
-        cfg: &NavConfig,
-        mut fuse: impl FnMut(usize, &mut State),
-    ) -> Vec<(usize, Late)> {
-        let mut late = Vec::new();
-        let Some(&first) = times.first() else { return late };
-        // The snapshot index each measurement belongs to (None: after the last one, i.e.
-        // the present state; the present state is also the last snapshot).
-        let index_of = |t: SimTime, h: &VecDeque<Snapshot>| h.iter().rposition(|s| s.state.time <= t);
-        if first >= self.now.time || self.history.is_empty() {
+    /// The oldest time a measurement can still be fused at (the oldest step kept).
+    pub fn oldest(&self) -> SimTime {
+        self.history.front().map_or(self.now.time, |s| s.state.time)
+    }
+
+    /// Where fusing a measurement valid at `t` (not older than [`Filter::oldest`]) goes
+    /// back to: the time of the step it belongs to, when that is a past one. Every
+    /// measurement already fused at or after that time must be fused again with it
+    /// ([`Filter::rewind_and_replay`] starts from that step's prior); `None` when `t` is
+    /// at or after the present state (fused into it, nothing goes back).
+    pub fn rewinds_to(&self, t: SimTime) -> Option<SimTime> {
+        if t >= self.now.time {
+            return None;
+        }
+        self.history.iter().rev().find(|s| s.state.time <= t).map(|s| s.state.time)
+    }
+
+    /// Fuses measurements at their times of validity: `times` ascending, none older than
+    /// [`Filter::oldest`]; `fuse(i, state)` applies the `i`-th to the state that holds at
+    /// its time (the last IMU step at or before it). From the earliest one's step (its
+    /// prior), the IMU samples are propagated again, so the caller must include every
+    /// measurement already fused since [`Filter::rewinds_to`] of the earliest (or they
+    /// are lost from the estimate).
+    pub fn rewind_and_replay(&mut self, times: &[SimTime], cfg: &NavConfig, mut fuse: impl FnMut(usize, &mut State)) {
+        let Some(&first) = times.first() else { return };
+        let start = match self.rewinds_to(first) {
+            Some(at) => self.history.iter().rposition(|s| s.state.time == at),
+            None => None,
+        };
+        let Some(start) = start else {
             for i in 0..times.len() {
                 fuse(i, &mut self.now);
             }
-            if let Some(last) = self.history.back_mut() {
-                last.state = self.now;
-            }
-            return late;
-        }
-        let mut k = 0;
-        let start = loop {
-            match index_of(times[k], &self.history) {
-                Some(i) => break Some(i),
-                None => {
-                    late.push((k, Late::TooOld));
-                    k += 1;
-                    if k == times.len() {
-                        break None;
-                    }
-                }
-            }
+            return;
         };
-        let Some(start) = start else { return late };
+        let mut k = 0;
         let mut state = self.history[start].state;
         for j in start..self.history.len() {
             if j > start {
                 let imu = self.history[j].imu;
                 state.propagate(&imu, cfg);
+                self.history[j].state = state;
             }
             let until = self.history.get(j + 1).map(|s| s.state.time);
             while k < times.len() && until.is_none_or(|u| times[k] < u) {
                 fuse(k, &mut state);
                 k += 1;
             }
-            self.history[j].state = state;
         }
         self.now = state;
-        late
     }
 }
 

@@ -109,6 +109,9 @@ pub struct Navigator {
     filter: Option<Filter>,
     status: StatusTable,
     pending: Vec<Pending>,
+    /// The measurements fused within the filter's history, in time order: fused again
+    /// when an earlier one rewinds the filter.
+    fused: Vec<Pending>,
     last_epoch: Option<Box<GnssEpoch>>,
     last_mag: Option<MagSample>,
     last_baro: Option<BaroSample>,
@@ -131,6 +134,7 @@ impl Navigator {
             align: Aligner::default(),
             filter: None,
             pending: Vec::new(),
+            fused: Vec::new(),
             last_epoch: None,
             last_mag: None,
             last_baro: None,
@@ -324,17 +328,37 @@ impl Navigator {
             }
         }
         self.pending = waiting;
+        let oldest = filter.oldest();
+        let before = ready.len();
+        ready.retain(|p| p.time() >= oldest);
+        self.too_late += (before - ready.len()) as u64;
         ready.sort_by_key(Pending::time);
-        let times: Vec<SimTime> = ready.iter().map(Pending::time).collect();
+        // What the rewind undoes is fused again (flagged false: not new, not counted).
+        self.fused.retain(|p| p.time() >= oldest);
+        let from = ready.first().and_then(|p| filter.rewinds_to(p.time()));
+        let again = from.map_or(0, |at| self.fused.iter().filter(|p| p.time() >= at).count());
+        let mut all: Vec<(&Pending, bool)> =
+            self.fused[self.fused.len() - again..].iter().map(|p| (p, false)).collect();
+        all.extend(ready.iter().map(|p| (p, true)));
+        all.sort_by_key(|(p, _)| p.time());
+        let times: Vec<SimTime> = all.iter().map(|(p, _)| p.time()).collect();
         let (cfg, status) = (&self.cfg, &mut self.status);
         let mut aided = None;
+        let mut accepted = vec![false; all.len()];
         let reopened = filter.now.reopened;
-        let late = filter.rewind_and_replay(&times, cfg, |i, st| {
-            if fuse(&ready[i], st, cfg, status) {
-                aided = Some(ready[i].time());
+        filter.rewind_and_replay(&times, cfg, |i, st| {
+            let (p, new) = all[i];
+            if new && fuse(p, st, cfg, Some(&mut *status)) {
+                aided = Some(p.time());
+                accepted[i] = true;
+            } else if !new {
+                fuse(p, st, cfg, None);
             }
         });
-        self.too_late += late.len() as u64;
+        let newly: Vec<Pending> =
+            all.iter().zip(&accepted).filter(|(_, a)| **a).map(|((p, _), _)| (*p).clone()).collect();
+        self.fused.extend(newly);
+        self.fused.sort_by_key(Pending::time);
         if let Some(t) = aided {
             self.last_aided = Some(self.last_aided.map_or(t, |l| l.max(t)));
         }
@@ -458,52 +482,53 @@ fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, c
 }
 
 /// Fuses one measurement into `st` when its sensor is usable; true when it was accepted.
-fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, status: &mut StatusTable) -> bool {
+/// With `status`, the table is told the outcome; without, the measurement is one fused
+/// before and fused again after a rewind (its sensor was usable then; nothing is counted).
+fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut StatusTable>) -> bool {
     let t = p.time();
     let lag_s = t.since(st.time).as_secs_f64();
-    let (sensor, o) = match p {
-        Pending::Baro(b) => {
-            if !status.usable(SensorId::Baro, t) {
-                return false;
-            }
-            (SensorId::Baro, measure::baro(st, b, cfg))
-        }
-        Pending::Mag(m) => {
-            if !status.usable(SensorId::Mag, t) {
-                return false;
-            }
-            (SensorId::Mag, measure::mag(st, m, cfg))
-        }
-        Pending::Gnss(ep) => {
-            if !status.usable(SensorId::Gnss, t) {
-                return false;
-            }
-            let o = match cfg.gnss {
-                GnssCoupling::Loose => match &ep.fix {
-                    Some(f) => measure::fix(st, f, lag_s, cfg),
-                    None => Outcome::Skipped,
-                },
-                GnssCoupling::Tight => {
-                    let r = measure::tight(st, ep, lag_s, cfg);
-                    reopen_if_disagreeing(st, &r, t, cfg);
-                    if !r.fused.is_empty() {
-                        status.parts_refused(SensorId::Gnss, r.refused + r.rates_refused);
-                        Outcome::Fused { nis: r.fused.iter().sum(), dof: r.fused.len() as u32 }
-                    } else if r.refused > 0 {
-                        Outcome::Refused
-                    } else {
-                        Outcome::Skipped
-                    }
-                }
-                GnssCoupling::Off => Outcome::Skipped,
-            };
-            (SensorId::Gnss, o)
-        }
+    let sensor = match p {
+        Pending::Baro(_) => SensorId::Baro,
+        Pending::Mag(_) => SensorId::Mag,
+        Pending::Gnss(_) => SensorId::Gnss,
     };
-    status.outcome(sensor, o, t, cfg);
+    if let Some(table) = status.as_deref_mut()
+        && !table.usable(sensor, t)
+    {
+        return false;
+    }
+    let o = match p {
+        Pending::Baro(b) => measure::baro(st, b, cfg),
+        Pending::Mag(m) => measure::mag(st, m, cfg),
+        Pending::Gnss(ep) => match cfg.gnss {
+            GnssCoupling::Loose => match &ep.fix {
+                Some(f) => measure::fix(st, f, lag_s, cfg),
+                None => Outcome::Skipped,
+            },
+            GnssCoupling::Tight => {
+                let r = measure::tight(st, ep, lag_s, cfg);
+                reopen_if_disagreeing(st, &r, t, cfg);
+                if !r.fused.is_empty() {
+                    if let Some(table) = status.as_deref_mut() {
+                        table.parts_refused(SensorId::Gnss, r.refused + r.rates_refused);
+                        table.rates_fused(SensorId::Gnss, &r.rates_fused);
+                    }
+                    Outcome::Fused { nis: r.fused.iter().sum(), dof: r.fused.len() as u32 }
+                } else if r.refused > 0 {
+                    Outcome::Refused
+                } else {
+                    Outcome::Skipped
+                }
+            }
+            GnssCoupling::Off => Outcome::Skipped,
+        },
+    };
     let fused = matches!(o, Outcome::Fused { .. });
-    if fused {
-        status.in_use(sensor, t);
+    if let Some(table) = status {
+        table.outcome(sensor, o, t, cfg);
+        if fused {
+            table.in_use(sensor, t);
+        }
     }
     fused
 }

@@ -7,7 +7,7 @@
 use super::config::NavConfig;
 use super::measure::Outcome;
 use msgs::SimTime;
-use msgs::nav::{SensorHealth, SensorStatus};
+use msgs::nav::{NisTally, SensorHealth, SensorStatus};
 use msgs::sensors::SensorId;
 use std::collections::BTreeMap;
 
@@ -29,6 +29,8 @@ struct Row {
     excluded_until: Option<SimTime>,
     /// NIS per degree of freedom of the last accepted measurements.
     nis: std::collections::VecDeque<f64>,
+    run_nis: NisTally,
+    rate_nis: Option<NisTally>,
 }
 
 /// The table.
@@ -58,6 +60,8 @@ impl StatusTable {
                         refused_since: None,
                         excluded_until: None,
                         nis: Default::default(),
+                        run_nis: NisTally::default(),
+                        rate_nis: None,
                     },
                 )
             })
@@ -118,6 +122,7 @@ impl StatusTable {
                 r.accepted += 1;
                 r.refused_since = None;
                 r.nis.push_back(nis / f64::from(dof.max(1)));
+                r.run_nis.add(nis, dof);
                 if r.nis.len() > NIS_WINDOW {
                     r.nis.pop_front();
                 }
@@ -141,6 +146,17 @@ impl StatusTable {
     pub fn parts_refused(&mut self, sensor: SensorId, n: u32) {
         if let Some(r) = self.rows.get_mut(&sensor) {
             r.rejected += u64::from(n);
+        }
+    }
+
+    /// The NIS of range rates fused with an accepted measurement of `sensor` (a GNSS
+    /// epoch's Doppler).
+    pub fn rates_fused(&mut self, sensor: SensorId, nis: &[f64]) {
+        if let Some(r) = self.rows.get_mut(&sensor) {
+            let tally = r.rate_nis.get_or_insert_default();
+            for n in nis {
+                tally.add(*n, 1);
+            }
         }
     }
 
@@ -180,6 +196,8 @@ impl StatusTable {
                 accepted: r.accepted,
                 rejected: r.rejected,
                 mean_nis: if r.nis.is_empty() { 0.0 } else { r.nis.iter().sum::<f64>() / r.nis.len() as f64 },
+                run_nis: r.run_nis,
+                rate_nis: r.rate_nis,
             })
             .collect()
     }

@@ -243,3 +243,22 @@ fn the_waypoint_square_on_a_standalone_receiver_flies_to_gnss_accuracy() {
         assert!(mean > 0.3, "seed {seed}: the receiver has a real error ({mean:.2} m)");
     }
 }
+
+/// Seed 36 of `open_sky` stood on its legs after the RTL's touchdown for 2 s before the land
+/// detector confirmed, while the rate integrators wound up against the ground and tipped it
+/// upside down (it then "landed" at rest, and the landing check passed). With the
+/// integrators held at a suspected touchdown it lands upright, and a tipped vehicle fails
+/// the landing check.
+#[test]
+fn a_landing_leaves_the_vehicle_upright() {
+    let (d, checks) = fly("open_sky", Some(36), "landing_upright");
+    assert!(d.final_tilt_deg < 5.0, "tilt {} deg", d.final_tilt_deg);
+    let landed = checks.iter().find(|c| c.name == "landed_within_m_of_home").expect("the check");
+    assert!(landed.passed && landed.required.contains("upright"), "{landed:?}");
+    let mut tipped = d.clone();
+    tipped.final_tilt_deg = 180.0;
+    let s = scenarios::load("open_sky").expect("shipped").1;
+    let again = scenarios::eval::evaluate(&s, &tipped);
+    let landed = again.iter().find(|c| c.name == "landed_within_m_of_home").expect("the check");
+    assert!(!landed.passed && landed.measured.contains("tipped over"), "{landed:?}");
+}

@@ -4,6 +4,9 @@ use crate::schema::Scenario;
 use crate::stats::RunData;
 use serde::Serialize;
 
+/// The most a landed vehicle may lean and count as upright, degrees.
+pub const MAX_LANDED_TILT_DEG: f64 = 30.0;
+
 /// One check's result.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Check {
@@ -28,15 +31,17 @@ pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
     if let Some(r) = e.landed_within_m_of_home {
         let dist = horiz(&d.final_p, &d.home);
         let landed = d.finished_at_s.is_some();
+        // A vehicle that tipped over at touchdown has "landed" for its land detector.
+        let upright = d.final_tilt_deg <= MAX_LANDED_TILT_DEG;
         out.push(Check {
             name: "landed_within_m_of_home".into(),
-            passed: landed && dist <= r,
-            measured: if landed {
-                format!("landed {dist:.2} m from home")
-            } else {
-                format!("not landed and disarmed ({dist:.2} m from home)")
+            passed: landed && upright && dist <= r,
+            measured: match (landed, upright) {
+                (true, true) => format!("landed {dist:.2} m from home"),
+                (true, false) => format!("landed {dist:.2} m from home, tipped over ({:.0} deg)", d.final_tilt_deg),
+                _ => format!("not landed and disarmed ({dist:.2} m from home)"),
             },
-            required: format!("landed and disarmed within {r} m"),
+            required: format!("landed and disarmed within {r} m, upright (tilt under {MAX_LANDED_TILT_DEG} deg)"),
         });
     }
     if let Some(r) = e.waypoints_within_m {

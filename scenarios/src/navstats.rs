@@ -32,6 +32,10 @@ pub struct NavRow {
     pub sigma_m: [f64; 3],
     /// Roll, pitch, yaw errors, degrees.
     pub att_err_deg: [f64; 3],
+    /// Velocity error, NED m/s.
+    pub vel_err_mps: [f64; 3],
+    /// The estimate's velocity sigmas, NED m/s.
+    pub vel_sigma_mps: [f64; 3],
     /// Position NEES.
     pub nees_pos: f64,
     /// Velocity NEES.
@@ -160,6 +164,8 @@ impl NavStats {
             err_m: err.into(),
             sigma_m: e.sigma_pos_ned_m,
             att_err_deg: att,
+            vel_err_mps: v_err.into(),
+            vel_sigma_mps: e.sigma_vel_ned_mps,
             nees_pos: np,
             nees_vel: nv,
         });
@@ -189,7 +195,8 @@ impl NavStats {
 }
 
 /// The columns of `nav.csv`.
-pub const CSV_HEADER: &str = "t_s,err_n_m,err_e_m,err_d_m,sigma_n_m,sigma_e_m,sigma_d_m,roll_err_deg,pitch_err_deg,yaw_err_deg,nees_pos,nees_vel";
+pub const CSV_HEADER: &str = "t_s,err_n_m,err_e_m,err_d_m,sigma_n_m,sigma_e_m,sigma_d_m,roll_err_deg,pitch_err_deg,yaw_err_deg,\
+verr_n_mps,verr_e_mps,verr_d_mps,vsigma_n_mps,vsigma_e_mps,vsigma_d_mps,nees_pos,nees_vel";
 
 /// `nav.csv`: every estimate against the truth (the error series of `nav_errors.png`, up
 /// to [`MAX_NAV_ROWS`] rows evenly spread over a long run), for `sartwin sweep` and for a
@@ -203,12 +210,11 @@ pub fn write_csv(dir: &std::path::Path, rows: &[NavRow]) -> anyhow::Result<()> {
     text.push_str(CSV_HEADER);
     text.push('\n');
     for r in rows {
-        let (e, s, a) = (r.err_m, r.sigma_m, r.att_err_deg);
-        let _ = writeln!(
-            text,
-            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
-            r.t_s, e[0], e[1], e[2], s[0], s[1], s[2], a[0], a[1], a[2], r.nees_pos, r.nees_vel
-        );
+        let _ = write!(text, "{:.3}", r.t_s);
+        for x in r.err_m.iter().chain(&r.sigma_m).chain(&r.att_err_deg).chain(&r.vel_err_mps).chain(&r.vel_sigma_mps) {
+            let _ = write!(text, ",{x:.4}");
+        }
+        let _ = writeln!(text, ",{:.4},{:.4}", r.nees_pos, r.nees_vel);
     }
     crate::outputs::write_whole(&dir.join("nav.csv"), text.as_bytes())
 }
@@ -224,16 +230,18 @@ pub fn read_csv(path: &std::path::Path) -> anyhow::Result<Vec<NavRow>> {
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let v: Vec<f64> = line.split(',').map(str::parse).collect::<Result<_, _>>().ok().unwrap_or_default();
-        if v.len() != 12 {
-            anyhow::bail!("{}: line {}: expected 12 numbers", path.display(), i + 2);
+        if v.len() != 18 {
+            anyhow::bail!("{}: line {}: expected 18 numbers", path.display(), i + 2);
         }
         rows.push(NavRow {
             t_s: v[0],
             err_m: [v[1], v[2], v[3]],
             sigma_m: [v[4], v[5], v[6]],
             att_err_deg: [v[7], v[8], v[9]],
-            nees_pos: v[10],
-            nees_vel: v[11],
+            vel_err_mps: [v[10], v[11], v[12]],
+            vel_sigma_mps: [v[13], v[14], v[15]],
+            nees_pos: v[16],
+            nees_vel: v[17],
         });
     }
     Ok(rows)

@@ -130,6 +130,8 @@ pub struct RunData {
     pub finished_at_s: Option<f64>,
     /// Final position (NED).
     pub final_p: [f64; 3],
+    /// Final tilt (the body's down axis from the vertical), degrees: 180 is upside down.
+    pub final_tilt_deg: f64,
     /// Failsafes seen (in order, unique).
     pub failsafes: Vec<flight::Failsafe>,
     /// Final autopilot mode.
@@ -359,6 +361,7 @@ impl Stats {
             flew: false,
             finished_at_s: None,
             final_p: p,
+            final_tilt_deg: 0.0,
             failsafes: Vec::new(),
             final_mode: String::new(),
             copilot_state: String::new(),

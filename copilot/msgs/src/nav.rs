@@ -39,6 +39,10 @@ pub struct NavEstimate {
     pub gyro_bias_rad_s: [f64; 3],
     /// Estimated accelerometer bias, body m/s^2.
     pub accel_bias_mps2: [f64; 3],
+    /// Estimated gyro scale-factor errors, per body axis (fractions: 0.01 reads 1 % high).
+    pub gyro_scale_factor: [f64; 3],
+    /// Estimated accelerometer scale-factor errors, per body axis (fractions).
+    pub accel_scale_factor: [f64; 3],
     /// Estimated barometer offset (barometric minus ellipsoidal height), m.
     pub baro_bias_m: f64,
     /// Estimated receiver clock bias, m (0 until pseudoranges are used).

@@ -33,10 +33,18 @@ pub struct NavConfig {
     pub accel_noise_mps2_sqrt_hz: f64,
     /// Gyro bias random walk, rad/s^2/sqrt(Hz): the 14.5 deg/h instability over ~100 s.
     pub gyro_bias_walk_rad_s2_sqrt_hz: f64,
-    /// Accelerometer bias random walk, m/s^3/sqrt(Hz): the 0.25 mg instability over ~100 s.
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz): the 0.25 mg instability reached in
+    /// ~10 s (a bias with a flat Allan floor, flicker-like, moves by its instability over
+    /// any span; a walk fitted to the 100 s level, 3e-4, left the vertical velocity
+    /// overconfident: NEES 2.7 per axis over 20 seeds of open_sky, 1.0 with this).
     pub accel_bias_walk_mps3_sqrt_hz: f64,
     /// Accelerometer turn-on bias, 1 sigma, m/s^2 (datasheet: 16 mg).
     pub accel_bias_sigma_mps2: f64,
+    /// Gyro scale-factor error, 1 sigma, fraction (the datasheet's 1 % sensitivity
+    /// tolerance); estimated, as a constant per axis.
+    pub gyro_scale_factor_sigma: f64,
+    /// Accelerometer scale-factor error, 1 sigma, fraction (1 %).
+    pub accel_scale_factor_sigma: f64,
     /// Time at rest used to level and to take the gyro bias, s.
     pub align_s: f64,
     /// The GNSS antenna in the body frame (FRD) relative to the IMU, m.
@@ -47,14 +55,16 @@ pub struct NavConfig {
     /// (multipath of the direct signal), at zenith, m; scaled by 1 / sin(elevation).
     pub pseudorange_sigma_residual_m: f64,
     /// What the broadcast ionosphere model leaves of the zenith delay, 1 sigma, m (a
-    /// Klobuchar model removes about half of a 2-10 m daytime delay).
+    /// Klobuchar model removes about half of a 2-10 m daytime delay: 1.4 m for a 3-5 m
+    /// one; 2.0 left the vertical position underconfident over 20 seeds).
     pub iono_zenith_sigma_m: f64,
     /// What the troposphere model leaves of the zenith delay, 1 sigma, m.
     pub tropo_zenith_sigma_m: f64,
     /// Correlation time of both residual delays, s.
     pub atmosphere_correlation_s: f64,
     /// A satellite's broadcast orbit and clock error along the line of sight (its
-    /// signal-in-space range error), 1 sigma, m.
+    /// signal-in-space range error), 1 sigma, m (GPS's published SISRE is under 1 m RMS
+    /// for most satellites; 1.2 m covers the older ones).
     pub satellite_range_sigma_m: f64,
     /// Correlation time of a satellite's range error, s.
     pub satellite_correlation_s: f64,
@@ -86,7 +96,7 @@ pub struct NavConfig {
     pub clock_bias_walk_m_sqrt_s: f64,
     /// Receiver clock: drift random walk, m/s/sqrt(s).
     pub clock_drift_walk_mps_sqrt_s: f64,
-    /// Barometric height noise, m.
+    /// Barometric height noise, m (MS5611 at OSR 4096: 0.012 mbar, about 10 cm).
     pub baro_sigma_m: f64,
     /// Barometer offset random walk, m/sqrt(s) (weather and temperature drift).
     pub baro_bias_walk_m_sqrt_s: f64,
@@ -150,16 +160,18 @@ impl Default for NavConfig {
             gyro_noise_rad_s_sqrt_hz: 0.66 * deg / 60.0,
             accel_noise_mps2_sqrt_hz: 0.11 / 60.0,
             gyro_bias_walk_rad_s2_sqrt_hz: 1.0e-5,
-            accel_bias_walk_mps3_sqrt_hz: 3.0e-4,
+            accel_bias_walk_mps3_sqrt_hz: 8.0e-4,
             accel_bias_sigma_mps2: 16e-3 * 9.80665,
+            gyro_scale_factor_sigma: 0.01,
+            accel_scale_factor_sigma: 0.01,
             align_s: 2.0,
             gnss_antenna_m: [0.0, 0.0, -0.2],
             pseudorange_sigma_45dbhz_m: 1.0,
             pseudorange_sigma_residual_m: 0.4,
-            iono_zenith_sigma_m: 2.0,
+            iono_zenith_sigma_m: 1.4,
             tropo_zenith_sigma_m: 0.1,
             atmosphere_correlation_s: 1800.0,
-            satellite_range_sigma_m: 1.5,
+            satellite_range_sigma_m: 1.2,
             satellite_correlation_s: 1800.0,
             los_cn0_zenith_dbhz: 49.0,
             los_cn0_horizon_dbhz: 35.0,
@@ -173,7 +185,7 @@ impl Default for NavConfig {
             rtk_sigma_m: 0.03,
             clock_bias_walk_m_sqrt_s: 0.1,
             clock_drift_walk_mps_sqrt_s: 0.05,
-            baro_sigma_m: 0.2,
+            baro_sigma_m: 0.1,
             baro_bias_walk_m_sqrt_s: 0.05,
             mag_heading_sigma_deg: 1.5,
             declination_deg: 1.5,
@@ -200,6 +212,8 @@ impl NavConfig {
             ("gyro_bias_walk_rad_s2_sqrt_hz", self.gyro_bias_walk_rad_s2_sqrt_hz),
             ("accel_bias_walk_mps3_sqrt_hz", self.accel_bias_walk_mps3_sqrt_hz),
             ("accel_bias_sigma_mps2", self.accel_bias_sigma_mps2),
+            ("gyro_scale_factor_sigma", self.gyro_scale_factor_sigma),
+            ("accel_scale_factor_sigma", self.accel_scale_factor_sigma),
             ("align_s", self.align_s),
             ("pseudorange_sigma_45dbhz_m", self.pseudorange_sigma_45dbhz_m),
             ("iono_zenith_sigma_m", self.iono_zenith_sigma_m),

@@ -8,7 +8,10 @@
 //! broadcast model leaves (m, mapped by the single-layer obliquity), the residual zenith
 //! tropospheric delay (m), and one range bias per tracked satellite in
 //! [`SAT_SLOTS`] slots (the broadcast orbit and clock error, metres, constant over
-//! minutes). Those errors last a whole flight; a filter that took them for white noise
+//! minutes), and last the gyros' and accelerometers' scale-factor errors (a MEMS IMU's are
+//! about 1 %, drawn at turn-on: a 90 deg turn leaves 0.9 deg of heading error and a 4 m/s^2
+//! acceleration 0.04 m/s^2 of velocity error, which a filter without them took for noise it
+//! did not have: velocity NEES 4-8 at every corner of a flight). Those errors last a whole flight; a filter that took them for white noise
 //! would average them away and believe itself to decimetres while metres off (the first
 //! version did: position NEES 200). Each is a first-order Gauss-Markov process.
 //! After each update the estimate is fed back into the nominal state and the error reset
@@ -50,8 +53,12 @@ pub const TROPO: usize = 19;
 pub const SAT0: usize = 20;
 /// Satellites whose range biases the filter carries at once.
 pub const SAT_SLOTS: usize = 16;
+/// Index of the gyros' scale-factor errors (x, y, z; fractions).
+pub const GYRO_SCALE: usize = SAT0 + SAT_SLOTS;
+/// Index of the accelerometers' scale-factor errors (x, y, z; fractions).
+pub const ACCEL_SCALE: usize = GYRO_SCALE + 3;
 /// The error states.
-pub const S: usize = SAT0 + SAT_SLOTS;
+pub const S: usize = ACCEL_SCALE + 3;
 /// The correlated-error states after the navigation block.
 pub const EXTRA: usize = S - NAV;
 
@@ -156,14 +163,27 @@ impl State {
             return;
         }
         let c0 = self.ins.c_bn();
-        let step = self.ins.mechanize(&imu.delta_theta_rad, &imu.delta_v_mps, dt);
+        // The scale factors' estimates corrected first (then the biases, inside).
+        let sg = Vector3::from_fn(|i, _| 1.0 - self.extra[GYRO_SCALE - NAV + i]);
+        let sa = Vector3::from_fn(|i, _| 1.0 - self.extra[ACCEL_SCALE - NAV + i]);
+        let dtheta = imu.delta_theta_rad.component_mul(&sg);
+        let step = self.ins.mechanize(&dtheta, &imu.delta_v_mps.component_mul(&sa), dt);
         for (i, e) in self.extra.iter_mut().enumerate() {
-            *e *= (-dt / self.noise.correlation(i).1).exp();
+            let tau = self.noise.correlation(i).1;
+            if tau.is_finite() {
+                *e *= (-dt / tau).exp();
+            }
         }
         self.clock_m += self.clock_drift_mps * dt;
         self.time = imu.time;
-        let acc = self.pending.get_or_insert(PendingStep { c_start: c0, f_n_dt: Vector3::zeros(), dt_s: 0.0 });
+        let acc = self.pending.get_or_insert(PendingStep {
+            c_start: c0,
+            f_n_dt: Vector3::zeros(),
+            theta_b: Vector3::zeros(),
+            dt_s: 0.0,
+        });
         acc.f_n_dt += step.ned_from_body * step.specific_force_in_body_mps2 * dt;
+        acc.theta_b += dtheta;
         acc.dt_s += dt;
         if acc.dt_s >= cfg.covariance_interval_s {
             self.flush_covariance();
@@ -189,24 +209,28 @@ impl State {
         let mut decay = [1.0; EXTRA];
         for (i, d) in decay.iter_mut().enumerate() {
             let (sigma, tau) = n.correlation(i);
-            *d = (-dt / tau).exp();
-            q[NAV + i] = sigma * sigma * (1.0 - *d * *d);
+            if tau.is_finite() {
+                *d = (-dt / tau).exp();
+                q[NAV + i] = sigma * sigma * (1.0 - *d * *d);
+            }
         }
         let step = navcore::strapdown::Step {
             ned_from_body: acc.c_start,
             specific_force_in_body_mps2: acc.c_start.transpose() * acc.f_n_dt / dt,
             dt_s: dt,
         };
-        propagate_covariance(&mut self.kf.p, &step, &decay, &q);
+        propagate_covariance(&mut self.kf.p, &step, &(acc.theta_b / dt), &decay, &q);
     }
 }
 
 /// The IMU steps whose covariance propagation is pending: the attitude at their start,
-/// the specific force's integral in NED and their length.
+/// the specific force's integral in NED, the body's rotation and their length.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PendingStep {
     c_start: nalgebra::Matrix3<f64>,
     f_n_dt: Vector3<f64>,
+    /// The rotation over the steps, body rad.
+    theta_b: Vector3<f64>,
     dt_s: f64,
 }
 
@@ -223,6 +247,8 @@ pub struct ProcessModel {
     iono: (f64, f64),
     tropo: (f64, f64),
     satellite: (f64, f64),
+    gyro_scale: f64,
+    accel_scale: f64,
 }
 
 impl ProcessModel {
@@ -239,39 +265,58 @@ impl ProcessModel {
             iono: (cfg.iono_zenith_sigma_m, cfg.atmosphere_correlation_s),
             tropo: (cfg.tropo_zenith_sigma_m, cfg.atmosphere_correlation_s),
             satellite: (cfg.satellite_range_sigma_m, cfg.satellite_correlation_s),
+            gyro_scale: cfg.gyro_scale_factor_sigma,
+            accel_scale: cfg.accel_scale_factor_sigma,
         }
     }
 
     /// The sigma and correlation time of correlated state `i` (after the navigation
-    /// block).
-    fn correlation(&self, i: usize) -> (f64, f64) {
+    /// block); the scale factors are constants (an infinite time: no decay, no noise).
+    pub fn correlation(&self, i: usize) -> (f64, f64) {
         match i + NAV {
             IONO => self.iono,
             TROPO => self.tropo,
+            j if j >= ACCEL_SCALE => (self.accel_scale, f64::INFINITY),
+            j if j >= GYRO_SCALE => (self.gyro_scale, f64::INFINITY),
             _ => self.satellite,
         }
     }
 }
 
 /// `P = Phi P Phi^T + Q` for `Phi = I + F dt + (F dt)^2 / 2` (Eq. 3.7 to second order,
-/// `F` of Eq. 3.17 with the clock's drift into its bias), the correlated-error states
-/// decaying by `decay`, and a diagonal `Q`. `Phi - I` has seven non-zero 3x3 blocks and a
-/// scalar, so the product costs a fifth of a dense one; a test checks it against the dense.
-pub fn propagate_covariance(p: &mut Cov, step: &navcore::strapdown::Step, decay: &[f64; EXTRA], q: &[f64; S]) {
+/// `F` of Eq. 3.17 with the clock's drift into its bias and the scale factors' columns
+/// `-C diag(f)` into the velocity and `-C diag(w)` into the attitude, for the body rate
+/// `w_b`), the correlated-error states decaying by `decay` (the scale factors' decay must
+/// be 1: the decay is applied before `Phi - I`, which has their columns), and a diagonal `Q`. `Phi - I`
+/// has eleven non-zero 3x3 blocks and a scalar, so the product costs a fifth of a dense
+/// one; a test checks it against the dense.
+pub fn propagate_covariance(
+    p: &mut Cov,
+    step: &navcore::strapdown::Step,
+    w_b: &Vector3<f64>,
+    decay: &[f64; EXTRA],
+    q: &[f64; S],
+) {
     use eskf::{ACCEL_BIAS as BA, ATTITUDE as AT, GYRO_BIAS as BG, POSITION as PO, VELOCITY as VE};
     use nalgebra::Matrix3;
     let dt = step.dt_s;
     let c = step.ned_from_body;
     let fx = navcore::skew(&(c * step.specific_force_in_body_mps2));
+    let cf = c * Matrix3::from_diagonal(&step.specific_force_in_body_mps2);
+    let cw = c * Matrix3::from_diagonal(w_b);
     let h = 0.5 * dt * dt;
-    let blocks: [(usize, usize, Matrix3<f64>); 7] = [
+    let blocks: [(usize, usize, Matrix3<f64>); 11] = [
         (PO, VE, Matrix3::identity() * dt),
         (PO, AT, -fx * h),
         (PO, BA, -c * h),
+        (PO, ACCEL_SCALE, -cf * h),
         (VE, AT, -fx * dt),
         (VE, BA, -c * dt),
         (VE, BG, fx * c * h),
+        (VE, ACCEL_SCALE, -cf * dt),
+        (VE, GYRO_SCALE, fx * cw * h),
         (AT, BG, -c * dt),
+        (AT, GYRO_SCALE, -cw * dt),
     ];
     // Scale the correlated states' rows and columns (Phi's diagonal there).
     for (i, &d) in decay.iter().enumerate() {
@@ -292,8 +337,8 @@ pub fn propagate_covariance(p: &mut Cov, step: &navcore::strapdown::Step, decay:
     let mut dst = mp.row_mut(CLOCK);
     dst += drift_row;
     // Phi P Phi^T = P + M P + (M P)^T + M (M P)^T; the last is non-zero only in the
-    // navigation block, and needs only MP's navigation columns.
-    let mpn = mp.fixed_columns::<NAV>(0).transpose();
+    // navigation block.
+    let mpn = mp.transpose();
     let mut mpm = SMatrix::<f64, NAV, NAV>::zeros();
     for (r, k, b) in &blocks {
         let rows = b * mpn.fixed_rows::<3>(*k);
@@ -421,29 +466,47 @@ impl Filter {
 mod tests {
     use super::*;
 
-    /// The sparse product equals the dense `Phi P Phi^T + Q` with `Phi` built from
-    /// navcore's second-order transition, the clock's drift and the decays.
+    /// The sparse product equals the dense `Phi P Phi^T + Q`, with `Phi` navcore's
+    /// second-order transition on the 15 states and, for the rest, `I + F dt + (F dt)^2 / 2`
+    /// of the dense `F` written out here (the clock's drift, the scale factors' columns),
+    /// then the decays.
     #[test]
     fn the_sparse_propagation_is_the_dense_one() {
+        use navcore::eskf::{ACCEL_BIAS, ATTITUDE, GYRO_BIAS, POSITION, VELOCITY};
         let step = navcore::strapdown::Step {
             ned_from_body: *nalgebra::Rotation3::from_euler_angles(0.1, -0.2, 2.0).matrix(),
             specific_force_in_body_mps2: Vector3::new(0.7, -0.3, -9.6),
             dt_s: 0.005,
         };
+        let w_b = Vector3::new(0.3, -0.5, 1.2);
         // A dense, symmetric, positive P.
         let a = Cov::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 * 0.1 + if i == j { 1.0 } else { 0.0 });
         let p0 = a * a.transpose();
-        let decay: [f64; EXTRA] = std::array::from_fn(|i| 1.0 - 0.001 * i as f64);
+        // The scale factors do not decay (their columns of F would not commute with it).
+        let decay: [f64; EXTRA] =
+            std::array::from_fn(|i| if NAV + i >= GYRO_SCALE { 1.0 } else { 1.0 - 0.001 * i as f64 });
         let q: [f64; S] = std::array::from_fn(|i| 1e-4 * i as f64);
-        let mut phi = Cov::identity();
-        phi.fixed_view_mut::<15, 15>(0, 0).copy_from(&transition2(&step));
-        phi[(CLOCK, CLOCK_DRIFT)] = step.dt_s;
+        let c = step.ned_from_body;
+        let f_n = c * step.specific_force_in_body_mps2;
+        let mut f = Cov::zeros();
+        let mut put = |r: usize, k: usize, m: nalgebra::Matrix3<f64>| f.fixed_view_mut::<3, 3>(r, k).copy_from(&m);
+        put(POSITION, VELOCITY, nalgebra::Matrix3::identity());
+        put(VELOCITY, ATTITUDE, -navcore::skew(&f_n));
+        put(VELOCITY, ACCEL_BIAS, -c);
+        put(ATTITUDE, GYRO_BIAS, -c);
+        put(VELOCITY, ACCEL_SCALE, -c * nalgebra::Matrix3::from_diagonal(&step.specific_force_in_body_mps2));
+        put(ATTITUDE, GYRO_SCALE, -c * nalgebra::Matrix3::from_diagonal(&w_b));
+        f[(CLOCK, CLOCK_DRIFT)] = 1.0;
+        let fdt = f * step.dt_s;
+        let mut phi = Cov::identity() + fdt + fdt * fdt * 0.5;
+        let t15 = transition2(&step);
+        assert!((phi.fixed_view::<15, 15>(0, 0) - t15).abs().max() < 1e-15, "navcore's Phi is this F's");
         for i in 0..EXTRA {
             phi[(NAV + i, NAV + i)] = decay[i];
         }
         let dense = phi * p0 * phi.transpose() + Cov::from_diagonal(&SVector::<f64, S>::from(q));
         let mut sparse = p0;
-        propagate_covariance(&mut sparse, &step, &decay, &q);
+        propagate_covariance(&mut sparse, &step, &w_b, &decay, &q);
         let worst = (dense - sparse).abs().max();
         assert!(worst < 1e-12 * dense.abs().max(), "{worst}");
     }

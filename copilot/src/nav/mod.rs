@@ -299,6 +299,10 @@ impl Navigator {
         p[(BARO_BIAS, BARO_BIAS)] = sv * sv + c.baro_sigma_m.powi(2);
         p[(BARO_BIAS, POSITION + 2)] = sv * sv;
         p[(POSITION + 2, BARO_BIAS)] = sv * sv;
+        for i in 0..3 {
+            p[(filter::GYRO_SCALE + i, filter::GYRO_SCALE + i)] = c.gyro_scale_factor_sigma.powi(2);
+            p[(filter::ACCEL_SCALE + i, filter::ACCEL_SCALE + i)] = c.accel_scale_factor_sigma.powi(2);
+        }
         p[(filter::IONO, filter::IONO)] = c.iono_zenith_sigma_m.powi(2);
         p[(filter::TROPO, filter::TROPO)] = c.tropo_zenith_sigma_m.powi(2);
         p
@@ -405,6 +409,8 @@ impl Navigator {
             cov_vel_ned_m2s2: block(VELOCITY),
             gyro_bias_rad_s: ins.gyro_bias_rad_s.into(),
             accel_bias_mps2: ins.accel_bias_mps2.into(),
+            gyro_scale_factor: std::array::from_fn(|i| st.extra[filter::GYRO_SCALE - filter::NAV + i]),
+            accel_scale_factor: std::array::from_fn(|i| st.extra[filter::ACCEL_SCALE - filter::NAV + i]),
             baro_bias_m: st.baro_bias_m,
             clock_bias_m: st.clock_m,
             clock_drift_mps: st.clock_drift_mps,

@@ -200,8 +200,19 @@ impl Autopilot {
             let _ = self.params.set_at(id::MOT_THST_HOVER, learned as f32);
         }
         self.thrust = thrust;
+        // ArduCopter's "land complete maybe": a descent is wanted, the vehicle has stopped
+        // descending and the thrust is well under hover: it stands on its legs and the land
+        // detector has not confirmed yet. The rate integrators are cleared and held: the
+        // ground keeps the vehicle from turning, so they would wind up against it (a 0.2 deg
+        // attitude error did, to a 35% motor difference in 1.5 s) and tip it over (2 of 40
+        // seeds of open_sky did, and still counted as landed).
+        let touchdown_suspected = out.landing && nav.v_in_ned.z.abs() < 0.2 && thrust < 0.8 * hover;
+        if touchdown_suspected {
+            self.rate.reset();
+        }
         let w_target = self.att.update(&self.params, &nav.ned_from_body, &q_target, out.yaw_rate);
-        let rpy = self.rate.update(&self.params, &w_target, &nav.omega_in_body_rad_s, dt_s, self.landed);
+        let hold = self.landed || touchdown_suspected;
+        let rpy = self.rate.update(&self.params, &w_target, &nav.omega_in_body_rad_s, dt_s, hold);
         MotorCommands { throttle: mix_quad_x(thrust, &rpy, self.params.at(id::MOT_SPIN_MIN) as f64) }
     }
 

@@ -510,6 +510,8 @@ impl Run<'_> {
         data.collisions = truth.collisions;
         data.ditched = self.simu.ditched();
         data.final_p = [truth.p_in_ned.x, truth.p_in_ned.y, truth.p_in_ned.z];
+        let down = truth.ned_from_body * nalgebra::Vector3::z();
+        data.final_tilt_deg = down.z.clamp(-1.0, 1.0).acos().to_degrees();
         let ap = &self.vehicle.ap;
         data.final_mode = ap.status().mode.name().to_string();
         data.copilot_state = copilot_state(&self.copilot);

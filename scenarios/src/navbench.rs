@@ -150,7 +150,7 @@ fn rates(out: &mut Report) {
         time("magnetometer", 20_000, Some((SensorId::Mag, mag))),
         time("GNSS epoch (10 satellites, tight)", 2_000, Some((SensorId::Gnss, epoch))),
     ];
-    out.line("filter alone (36 error states, synthetic messages at rest):".to_string());
+    out.line(format!("filter alone ({} error states, synthetic messages at rest):", copilot::nav::filter::S));
     out.line(format!("  {:<34} {:>9.0} per second ({:.1} us)", "IMU propagation", 1.0 / imu_only, imu_only * 1e6));
     for (what, per) in rows {
         let own = (per - imu_only).max(1e-9);

@@ -112,8 +112,9 @@ pub struct NavConfig {
     /// of freedom (16.27: 99.9 %).
     pub gate_chi2_3dof: f64,
     /// The covariance is propagated over IMU steps of at least this long, s (the state at
-    /// every sample; a measurement propagates it first). 0.01 s halves the filter's cost at
-    /// 200 Hz, for errors far below the noise.
+    /// every sample; a measurement propagates it first). 0.02 s (every fourth step at 200
+    /// Hz) costs a fifth less than 0.01 s and gives the same RMSE and NEES to three digits
+    /// over 20 seeds of open_sky.
     pub covariance_interval_s: f64,
     /// A measurement older than this is not fused (the state history the filter keeps to
     /// fuse delayed measurements at their time of validity), s.
@@ -191,7 +192,7 @@ impl Default for NavConfig {
             declination_deg: 1.5,
             gate_chi2_1dof: 10.83,
             gate_chi2_3dof: 16.27,
-            covariance_interval_s: 0.01,
+            covariance_interval_s: 0.02,
             max_delay_s: 0.5,
             timeouts_s: Timeouts::default(),
             exclude_after_s: 2.0,

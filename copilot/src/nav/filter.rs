@@ -1,5 +1,5 @@
 //! The copilot's error-state filter: the strapdown state ([`navcore::ins::Inertial`]) and
-//! three states beyond Eq. 3.16's fifteen, with the covariance of all eighteen, and a short
+//! the states beyond Eq. 3.16's fifteen (42 in all), with the covariance of all, and a short
 //! history of past states so that a measurement is fused at its time of validity.
 //!
 //! Error state: `[dr (NED m), dv (NED m/s), dpsi (rad), dw (rad/s), df (m/s^2)]` (Eq.
@@ -19,9 +19,10 @@
 //! (Eq. 3.7), exploiting `F`'s sparsity ([`propagate_covariance`]), and updated in Joseph
 //! form (kept symmetric).
 //!
-//! **Delayed measurements**: every IMU step leaves a snapshot (the prior state with its
-//! `P`, and the sample); a measurement valid at `t` is fused at the step of `t` and the IMU
-//! samples after it are propagated again ([`Filter::rewind_and_replay`]), so a GNSS epoch
+//! **Delayed measurements**: the filter keeps its recent IMU samples and every few steps a
+//! snapshot (the prior state with its `P`); a measurement valid at `t` is fused at the step
+//! of `t`, reached from the snapshot before it, and the IMU samples after it are propagated
+//! again ([`Filter::rewind_and_replay`]), so a GNSS epoch
 //! delivered 100 ms late corrects the state it describes, not the present one. The
 //! measurements fused since that step are fused again in the same pass (their effect on
 //! the present state would otherwise be lost: the barometer and magnetometer samples of
@@ -372,35 +373,48 @@ pub fn propagate_covariance(
     }
 }
 
-/// One past step: the state after propagating over an IMU sample, before any measurement
-/// at that step was fused (the prior), and the sample.
-#[derive(Debug, Clone, Copy)]
-struct Snapshot {
-    state: State,
-    imu: ImuSample,
-}
+/// A snapshot is kept every this many IMU steps (a rewind re-propagates from the one
+/// before a measurement: at 200 Hz, 20 ms at most; a snapshot at every step copied the
+/// 14 kB state 200 times a second).
+pub const SNAPSHOT_EVERY: u64 = 4;
 
-/// The filter with its history.
+/// The filter with its history: the IMU samples of the last [`NavConfig::max_delay_s`], and
+/// every [`SNAPSHOT_EVERY`]-th step's prior state (after propagating over its sample,
+/// before any measurement at that step was fused).
 #[derive(Debug, Clone)]
 pub struct Filter {
     /// The present state.
     pub now: State,
-    history: VecDeque<Snapshot>,
+    /// The IMU samples; `steps[k]` is step `first + k`.
+    steps: VecDeque<ImuSample>,
+    first: u64,
+    /// Snapshots: the step's number and its prior state.
+    snaps: VecDeque<(u64, State)>,
 }
 
 impl Filter {
     /// A filter starting at `state`.
     pub fn new(state: State) -> Filter {
-        Filter { now: state, history: VecDeque::new() }
+        Filter { now: state, steps: VecDeque::new(), first: 0, snaps: VecDeque::new() }
     }
 
     /// Propagates over an IMU sample and keeps the step.
     pub fn imu(&mut self, imu: &ImuSample, cfg: &NavConfig) {
         self.now.propagate(imu, cfg);
-        self.history.push_back(Snapshot { state: self.now, imu: *imu });
+        let n = self.first + self.steps.len() as u64;
+        self.steps.push_back(*imu);
+        if n.is_multiple_of(SNAPSHOT_EVERY) {
+            self.snaps.push_back((n, self.now));
+        }
         let keep = msgs::SimDuration::from_secs_f64(cfg.max_delay_s);
-        while self.history.len() > 1 && self.history.front().is_some_and(|s| self.now.time.since(s.state.time) > keep) {
-            self.history.pop_front();
+        // The oldest snapshot is needed while the next one is younger than the history.
+        while self.snaps.len() > 1 && self.snaps.get(1).is_some_and(|s| self.now.time.since(s.1.time) > keep) {
+            self.snaps.pop_front();
+        }
+        let from = self.snaps.front().map_or(n, |s| s.0);
+        while self.first < from && self.steps.len() > 1 {
+            self.steps.pop_front();
+            self.first += 1;
         }
     }
 
@@ -409,50 +423,58 @@ impl Filter {
         self.now.flush_covariance();
     }
 
-    /// The oldest time a measurement can still be fused at (the oldest step kept).
+    /// The oldest time a measurement can still be fused at (the oldest snapshot's).
     pub fn oldest(&self) -> SimTime {
-        self.history.front().map_or(self.now.time, |s| s.state.time)
+        self.snaps.front().map_or(self.now.time, |s| s.1.time)
     }
 
     /// Where fusing a measurement valid at `t` (not older than [`Filter::oldest`]) goes
-    /// back to: the time of the step it belongs to, when that is a past one. Every
-    /// measurement already fused at or after that time must be fused again with it
-    /// ([`Filter::rewind_and_replay`] starts from that step's prior); `None` when `t` is
-    /// at or after the present state (fused into it, nothing goes back).
+    /// back to: the time of the last snapshot at or before it, when `t` is before the
+    /// present state. Every measurement already fused at or after that time must be fused
+    /// again with it ([`Filter::rewind_and_replay`] starts from that snapshot's prior);
+    /// `None` when `t` is at or after the present state (fused into it, nothing goes back).
     pub fn rewinds_to(&self, t: SimTime) -> Option<SimTime> {
         if t >= self.now.time {
             return None;
         }
-        self.history.iter().rev().find(|s| s.state.time <= t).map(|s| s.state.time)
+        self.snaps.iter().rev().find(|s| s.1.time <= t).map(|s| s.1.time)
+    }
+
+    /// The time of step `n` (the state's after propagating over it).
+    fn step_time(&self, n: u64) -> Option<SimTime> {
+        let k = usize::try_from(n.checked_sub(self.first)?).ok()?;
+        self.steps.get(k).map(|s| s.time)
     }
 
     /// Fuses measurements at their times of validity: `times` ascending, none older than
     /// [`Filter::oldest`]; `fuse(i, state)` applies the `i`-th to the state that holds at
-    /// its time (the last IMU step at or before it). From the earliest one's step (its
-    /// prior), the IMU samples are propagated again, so the caller must include every
-    /// measurement already fused since [`Filter::rewinds_to`] of the earliest (or they
-    /// are lost from the estimate).
+    /// its time (the last IMU step at or before it). From the snapshot before the earliest
+    /// one (its prior), the IMU samples are propagated again, so the caller must include
+    /// every measurement already fused since [`Filter::rewinds_to`] of the earliest (or
+    /// they are lost from the estimate).
     pub fn rewind_and_replay(&mut self, times: &[SimTime], cfg: &NavConfig, mut fuse: impl FnMut(usize, &mut State)) {
         let Some(&first) = times.first() else { return };
-        let start = match self.rewinds_to(first) {
-            Some(at) => self.history.iter().rposition(|s| s.state.time == at),
-            None => None,
-        };
+        let start = self.rewinds_to(first).and_then(|at| self.snaps.iter().rposition(|s| s.1.time == at));
         let Some(start) = start else {
             for i in 0..times.len() {
                 fuse(i, &mut self.now);
             }
             return;
         };
+        let (n0, mut state) = self.snaps[start];
+        let last = self.first + self.steps.len() as u64;
         let mut k = 0;
-        let mut state = self.history[start].state;
-        for j in start..self.history.len() {
-            if j > start {
-                let imu = self.history[j].imu;
+        for n in n0..last {
+            if n > n0 {
+                let imu = self.steps[(n - self.first) as usize];
                 state.propagate(&imu, cfg);
-                self.history[j].state = state;
+                if n.is_multiple_of(SNAPSHOT_EVERY)
+                    && let Some(s) = self.snaps.iter_mut().find(|s| s.0 == n)
+                {
+                    s.1 = state;
+                }
             }
-            let until = self.history.get(j + 1).map(|s| s.state.time);
+            let until = self.step_time(n + 1);
             while k < times.len() && until.is_none_or(|u| times[k] < u) {
                 fuse(k, &mut state);
                 k += 1;

@@ -19,7 +19,7 @@
 //! (motion later separates them). Without a GNSS receiver wired the filter waits for one:
 //! indoor starts (a position from SLAM or the operator) are the indoor navigation issue's.
 //!
-//! Modules: [`config`] (the `[copilot.nav]` table), [`filter`] (the 18-state filter and
+//! Modules: [`config`] (the `[copilot.nav]` table), [`filter`] (the 42-state filter and
 //! its history), [`measure`] (the measurement models), [`status`] (the status table).
 
 pub mod config;
@@ -312,7 +312,7 @@ impl Navigator {
     pub fn update(&mut self, now: SimTime) {
         self.status.check_timeouts(now, &self.cfg);
         self.events.extend(self.status.take_changes());
-        let Some(mut filter) = self.filter.take() else { return };
+        let Some(filter) = self.filter.as_mut() else { return };
         let state_time = filter.now.time;
         let max_wait = msgs::SimDuration::from_secs_f64(self.cfg.max_delay_s);
         let mut ready: Vec<Pending> = Vec::new();
@@ -372,7 +372,6 @@ impl Navigator {
             self.events.push((filter.now.time, format!("nav: {why}")));
         }
         filter.settle();
-        self.filter = Some(filter);
         self.events.extend(self.status.take_changes());
     }
 
@@ -584,5 +583,47 @@ mod tests {
             reopen_if_disagreeing(&mut st, &few, at(4.0 + k as f64), &cfg);
         }
         assert_eq!(st.reopened, 1, "three satellites say too little to reopen");
+    }
+
+    /// A late measurement rewinds the filter; the ones fused since its step are fused again
+    /// with it, so fusing one on time and a late earlier one after it ends exactly where
+    /// fusing both at once in time order does (and dropping the re-fusion does not).
+    #[test]
+    fn a_late_measurement_keeps_the_ones_fused_after_it() {
+        let cfg = NavConfig::default();
+        let mut st = state();
+        st.kf.p = Cov::identity() * 4.0;
+        let sample = |k: u32| ImuSample {
+            time: SimTime::from_secs_f64(0.005 * f64::from(k)),
+            dt_s: 0.005,
+            delta_theta_rad: Vector3::new(0.0, 0.0, 0.001),
+            delta_v_mps: Vector3::new(0.01, 0.0, -9.8 * 0.005),
+            gyro_rad_s: Vector3::new(0.0, 0.0, 0.2),
+            accel_mps2: Vector3::new(2.0, 0.0, -9.8),
+        };
+        let height = |y: f64| {
+            move |s: &mut State| {
+                let mut h = nalgebra::SMatrix::<f64, 1, { filter::S }>::zeros();
+                h[(0, POSITION + 2)] = 1.0;
+                let _ = s.update(nalgebra::Vector1::new(y), h, nalgebra::Vector1::new(0.01), 100.0);
+            }
+        };
+        let (mut a, mut b, mut dropped) = (Filter::new(st), Filter::new(st), Filter::new(st));
+        for k in 1..=30 {
+            for f in [&mut a, &mut b, &mut dropped] {
+                f.imu(&sample(k), &cfg);
+            }
+        }
+        let (early, late) = (SimTime::from_secs_f64(0.0625), SimTime::from_secs_f64(0.1375));
+        // a: the later one on time, then the earlier one late, with the later again.
+        a.rewind_and_replay(&[late], &cfg, |_, s| height(0.5)(s));
+        a.rewind_and_replay(&[early, late], &cfg, |i, s| height(if i == 0 { -0.3 } else { 0.5 })(s));
+        // b: both at once.
+        b.rewind_and_replay(&[early, late], &cfg, |i, s| height(if i == 0 { -0.3 } else { 0.5 })(s));
+        assert_eq!(a.now, b.now);
+        dropped.rewind_and_replay(&[late], &cfg, |_, s| height(0.5)(s));
+        dropped.rewind_and_replay(&[early], &cfg, |_, s| height(-0.3)(s));
+        assert_ne!(dropped.now.ins.lla.alt_m, b.now.ins.lla.alt_m, "without the re-fusion the later one is lost");
+        assert!(a.oldest() <= early && a.rewinds_to(early).is_some_and(|t| t <= early));
     }
 }

@@ -27,7 +27,8 @@ pub(crate) struct Lock {
     pub(crate) smooth: Option<(f64, f64, f64)>,
     /// The path the loops are locked to (a change of path is a cycle slip).
     pub(crate) path_id: u32,
-    /// The last epoch's carrier delay over the geometric range (for the Doppler), m.
+    /// The last epoch's carrier delay over the geometric range, the path's and a spoofer's
+    /// (for the Doppler), m.
     pub(crate) last_carrier: Option<(SimTime, f64)>,
 }
 
@@ -286,12 +287,14 @@ fn observe(
     let n_now = lock.smooth.map_or(1.0, |s| (s.2 + 1.0).min(n_max));
     lock.smooth = Some((smoothed, carrier_with_amb_m, n_now));
     // The path's own rate of change (a reflection's extra length changes as the antenna
-    // moves) is in the Doppler too.
+    // moves) is in the Doppler too, and so is a spoofer's: it transmits signals whose
+    // carrier, and so Doppler, moves with the position it drags the receiver to.
+    let carrier_delay = tracked.carrier_error_m + spoof_m;
     let path_rate = match lock.last_carrier {
-        Some((t0, c0)) if t > t0 => (tracked.carrier_error_m - c0) / t.since(t0).as_secs_f64(),
+        Some((t0, c0)) if t > t0 => (carrier_delay - c0) / t.since(t0).as_secs_f64(),
         _ => 0.0,
     };
-    lock.last_carrier = Some((t, tracked.carrier_error_m));
+    lock.last_carrier = Some((t, carrier_delay));
     let range_rate = s.e.dot(&(s.vel_rx - view.vel_ecef)) + clock.1 - s.state.clock_rate_mps + path_rate;
     GnssObservation {
         constellation: s.key.0,

@@ -514,3 +514,41 @@ fn the_ionosphere_pierce_point_is_overhead_at_the_zenith_and_far_out_at_low_elev
     let (n, e) = iono_pierce_offset_m(10f64.to_radians(), 90f64.to_radians());
     assert!(n.abs() < 1e-6 && (1_150e3..1_300e3).contains(&e), "{n} {e}");
 }
+
+/// A spoofer drags every observable consistently: under a ramping offset each
+/// pseudorange grows by the offset's projection on its line of sight, and its Doppler says
+/// the same rate (a spoofer transmits signals, so the carrier moves with the fake position).
+#[test]
+fn a_spoofer_drags_the_pseudoranges_and_the_doppler_together() {
+    let frame = frame();
+    let truth = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -20.0));
+    let w = open_world();
+    let mut rx = Gnss::new(noise_free(), 3);
+    let rate_mps = 2.0;
+    let mut last: Option<GnssEpoch> = None;
+    let mut checked = 0;
+    for k in 0..20u64 {
+        let t = SimTime(k * 200_000_000);
+        let offset = Vector3::new(rate_mps * t.as_secs_f64(), 0.0, 0.0);
+        rx.set_interference(0.0, offset);
+        let ep = rx.epoch(t, UTC, &truth, &w, &frame);
+        if let Some(prev) = &last
+            && k > 2
+        {
+            for o in &ep.observations {
+                let Some(p) = prev.observations.iter().find(|p| p.prn == o.prn && p.constellation == o.constellation)
+                else {
+                    continue;
+                };
+                // Range rate from the Doppler against the pseudorange's change (satellite
+                // motion and clocks are in both; only the spoofer's part is compared).
+                let from_doppler = -o.doppler_hz * constellation::LAMBDA_L1_M;
+                let from_code = (o.pseudorange_m - p.pseudorange_m) / 0.2;
+                assert!((from_doppler - from_code).abs() < 0.05, "{}: {from_doppler} against {from_code}", o.prn);
+                checked += 1;
+            }
+        }
+        last = Some(ep);
+    }
+    assert!(checked > 50, "{checked}");
+}

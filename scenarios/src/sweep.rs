@@ -645,6 +645,15 @@ fn write_plot(path: &Path, s: &Sweep) -> anyhow::Result<()> {
     use crate::outputs::plot_err;
     crate::outputs::register_font();
     let runs: Vec<(usize, &NavSummary)> = s.runs.iter().filter_map(|r| r.nav.as_ref()).enumerate().collect();
+    let labels: Vec<&str> = s.runs.iter().filter(|r| r.nav.is_some()).map(|r| r.label.as_str()).collect();
+    let label = |x: &f64| {
+        let i = x.round();
+        if (x - i).abs() < 0.01 && i >= 0.0 {
+            labels.get(i as usize).copied().unwrap_or("").to_string()
+        } else {
+            String::new()
+        }
+    };
     let root = BitMapBackend::new(path, (1000, 1000)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
     let panels = root.split_evenly((3, 1));
@@ -663,7 +672,12 @@ fn write_plot(path: &Path, s: &Sweep) -> anyhow::Result<()> {
         .y_label_area_size(50)
         .build_cartesian_2d(-0.5..n - 0.5, 0.0..top)
         .map_err(plot_err)?;
-    c.configure_mesh().x_desc("run").y_desc("m").draw().map_err(plot_err)?;
+    c.configure_mesh()
+        .x_desc("run (seed or recording)")
+        .x_label_formatter(&label)
+        .y_desc("m")
+        .draw()
+        .map_err(plot_err)?;
     for (k, (label, colour, f)) in [
         ("horizontal", BLUE, (|r: &NavSummary| r.horizontal_rmse_m) as fn(&NavSummary) -> f64),
         ("vertical", GREEN, |r: &NavSummary| r.vertical_rmse_m),
@@ -692,7 +706,7 @@ fn write_plot(path: &Path, s: &Sweep) -> anyhow::Result<()> {
         .y_label_area_size(50)
         .build_cartesian_2d(-0.5..n - 0.5, 0.0..top)
         .map_err(plot_err)?;
-    c.configure_mesh().x_desc("run").draw().map_err(plot_err)?;
+    c.configure_mesh().x_desc("run (seed or recording)").x_label_formatter(&label).draw().map_err(plot_err)?;
     let bk = mean_bounds_95(runs.len(), 3.0, false);
     for y in bk {
         c.draw_series(LineSeries::new([(-0.5, y), (n - 0.5, y)], RED.mix(0.7))).map_err(plot_err)?;

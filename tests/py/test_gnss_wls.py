@@ -39,7 +39,13 @@ def test_fix_matches_gnss_lib_py_wls_to_a_centimetre(sartwin, tmp_path, galileo)
         scenario = tmp_path / "urban_canyon_gps.toml"
         scenario.write_text(src.replace("galileo = true", "galileo = false"))
     out = tmp_path / "run"
-    subprocess.run([sartwin, "run", str(scenario), "--out", str(out), "--no-plots"], check=True, capture_output=True)
+    # Only the receiver's recorded observables are compared here. The scenario's own checks
+    # (the copilot's filter among other things) were written for the GPS + Galileo flight;
+    # the GPS-only one may fail them (exit 1: its roll/pitch RMSE is 1.3 deg against the
+    # 1 deg check) and still record every epoch. Exit 2 (an error) fails this test.
+    r = subprocess.run([sartwin, "run", str(scenario), "--out", str(out), "--no-plots"], capture_output=True)
+    assert r.returncode in (0, 1), r.stderr.decode(errors="replace")
+    assert galileo is False or r.returncode == 0, r.stdout.decode(errors="replace")
     lat0, lon0, h0 = 41.3870, 2.1700, 40.0
     start = np.array(pymap3d.geodetic2ecef(lat0, lon0, h0) + (0.0,)).reshape(4, 1)
     compared = worst = sagnac = clocks = 0

@@ -29,6 +29,7 @@
 pub mod inputs;
 pub mod link;
 pub mod nav;
+pub mod thermal;
 
 pub use inputs::{InputStatus, SensorInputs};
 pub use link::{CompanionLink, CompanionMode, LinkState};

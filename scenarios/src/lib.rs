@@ -33,6 +33,7 @@ pub mod allan;
 pub mod build;
 pub mod cameras;
 pub mod dataset;
+pub mod detect;
 pub mod estimator;
 pub mod eval;
 pub mod fuzz;

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use scenarios::recorder::ChunkCompression;
 
 mod bench;
+mod detectbench;
 mod navbench;
 use scenarios::{eval, outputs, runner};
 use std::net::{SocketAddr, ToSocketAddrs};
@@ -82,6 +83,12 @@ enum Cmd {
         /// shipwreck-sized scene, and the dataset generation rate.
         #[arg(long)]
         thermal: bool,
+        /// Time the victim detector instead: each step per 640x512 frame beside OpenCV's.
+        #[arg(long)]
+        detect: bool,
+        /// With --detect: thermal images or folders to time on (default: procedural frames).
+        #[arg(long, num_args = 1.., requires = "detect")]
+        images: Vec<PathBuf>,
         /// Measure memory instead: a long recorded flight of the hall with every sensor,
         /// then many short runs in one process; RSS early, late and at peak, and soak.png.
         #[arg(long)]
@@ -179,6 +186,35 @@ enum Cmd {
         /// Output folder (default: runs/sweep-SCENARIO, or runs/sweep-replay).
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Run the copilot's victim detector (thesis 5.1.2-5.1.3) on thermal images (8- or
+    /// 16-bit PNG, JPEG, TIFF; files or folders) or on recordings' thermal frames; write COCO
+    /// results and annotated images, and with labels (VOC XML beside the images, a COCO file,
+    /// or a recording's truth) print precision, recall and F1 for persons. Exit status 1 when
+    /// an image could not be read (the others are still processed).
+    Detect {
+        /// Images, folders of images, or run.mcap recordings.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// A COCO labels file (default: NAME.xml beside each image, or a recording's truth).
+        #[arg(long)]
+        labels: Option<PathBuf>,
+        /// A TOML file of parameters: [normalization], [detector] (the scenario's
+        /// [copilot.thermal] layout).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Change a parameter, e.g. detector.intensity_threshold=190 (repeatable).
+        #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+        sets: Vec<String>,
+        /// Colour map of the annotated images: grey, iron or jet.
+        #[arg(long, default_value = "iron")]
+        colour: String,
+        /// Skip the annotated images.
+        #[arg(long)]
+        no_annotate: bool,
+        /// Output folder.
+        #[arg(long, default_value = "runs/detect")]
+        out: PathBuf,
     },
     /// Fuzz an edge with seeded hostile input and report what would have taken a run
     /// down (exit status 1 when anything did).
@@ -429,6 +465,48 @@ fn main() -> ExitCode {
         Cmd::Replay { input, nav, out } => replay(&input, nav, out),
         cmd @ Cmd::Bench { .. } => bench_command(cmd),
         cmd @ Cmd::Sweep { .. } => sweep(cmd),
+        cmd @ Cmd::Detect { .. } => detect(cmd),
+    }
+}
+
+/// `sartwin detect ...`.
+fn detect(cmd: Cmd) -> ExitCode {
+    let Cmd::Detect { inputs, labels, params, sets, colour, no_annotate, out } = cmd else {
+        return ExitCode::from(2);
+    };
+    let result = (|| -> anyhow::Result<scenarios::detect::DetectSummary> {
+        let text = match &params {
+            Some(p) => std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            None => String::new(),
+        };
+        let what = params.as_ref().map_or("the parameters".to_string(), |p| p.display().to_string());
+        let text = scenarios::sweep::apply_sets(&text, &sets)?;
+        let params: copilot::thermal::SearchParams =
+            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{what}: {}", e.message()))?;
+        let colour = copilot::thermal::ColorMap::ALL
+            .iter()
+            .find(|(_, n)| *n == colour)
+            .map(|(m, _)| *m)
+            .with_context(|| format!("--colour {colour}: expected grey, iron or jet"))?;
+        let opts = scenarios::detect::DetectOptions {
+            inputs,
+            labels,
+            out: out.clone(),
+            params,
+            colour,
+            annotate: !no_annotate,
+        };
+        let s = scenarios::detect::run(&opts)?;
+        scenarios::detect::print_summary(&s, &out);
+        Ok(s)
+    })();
+    match result {
+        Ok(s) if s.failed.is_empty() => ExitCode::SUCCESS,
+        Ok(_) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
     }
 }
 
@@ -531,8 +609,21 @@ fn recover(input: &std::path::Path, out: Option<PathBuf>) -> ExitCode {
 
 /// `sartwin bench ...`: the chosen bench, its report written where asked.
 fn bench_command(cmd: Cmd) -> ExitCode {
-    let Cmd::Bench { runs, scenario, sensors, nav, thermal, soak, hours, short_runs, out: dir, compression, report } =
-        cmd
+    let Cmd::Bench {
+        runs,
+        scenario,
+        sensors,
+        nav,
+        thermal,
+        detect,
+        images,
+        soak,
+        hours,
+        short_runs,
+        out: dir,
+        compression,
+        report,
+    } = cmd
     else {
         return ExitCode::from(2);
     };
@@ -547,6 +638,8 @@ fn bench_command(cmd: Cmd) -> ExitCode {
         navbench::nav(&mut out, runs)
     } else if thermal {
         bench::thermal(&mut out, runs)
+    } else if detect {
+        detectbench::detect(&mut out, runs, &images)
     } else {
         bench::scenario(&mut out, runs, &scenario, compression)
             .and_then(|()| if sensors { bench::sensors(&mut out) } else { Ok(()) })

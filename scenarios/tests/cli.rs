@@ -369,3 +369,55 @@ fn a_sweep_tabulates_its_seeds_and_a_replay_sweep_reproduces_them() {
         assert!(err.contains(says), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn detect_finds_a_warm_spot_scores_it_and_names_an_unreadable_image() {
+    let d = tmp("detect");
+    let images = d.join("images");
+    std::fs::create_dir_all(&images).expect("dir");
+    // A 16-bit frame: a 7000-count background with a gentle ramp and one person-sized warm
+    // spot (6 x 10 px, +400 counts), labelled in VOC; and a file that is not an image.
+    let (w, h) = (160u32, 128u32);
+    let mut counts: Vec<u16> = (0..w * h).map(|i| 7000 + ((i % w) / 8) as u16).collect();
+    for y in 60..70 {
+        for x in 80..86 {
+            counts[(y * w + x) as usize] += 400;
+        }
+    }
+    scenarios::dataset::write_png(&images.join("a.png"), w, h, scenarios::dataset::PngData::Gray16(&counts))
+        .expect("png");
+    std::fs::write(
+        images.join("a.xml"),
+        "<annotation><object><name>Person</name><bndbox><xmin>80</xmin><ymin>59</ymin><xmax>86</xmax><ymax>70</ymax></bndbox></object></annotation>",
+    )
+    .expect("xml");
+    std::fs::write(images.join("b.png"), b"\x89PNG but not really").expect("garbage");
+    let out = d.join("out");
+    let (code, stdout, stderr) =
+        sartwin(&["detect", images.to_str().expect("utf8"), "--out", out.to_str().expect("utf8")]);
+    assert_eq!(code, 1, "one image was unreadable: {stdout}{stderr}");
+    assert!(stdout.contains("b.png"), "{stdout}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("detect.json")).expect("detect.json")).expect("json");
+    let either = &summary["scores"]["either"];
+    assert_eq!(
+        (either["true_positives"].as_u64(), either["false_positives"].as_u64()),
+        (Some(1), Some(0)),
+        "{summary}"
+    );
+    assert!(out.join("annotated/a.png").exists());
+    // Bad parameters: exit 2, naming the key.
+    let (code, _, stderr) = sartwin(&[
+        "detect",
+        images.to_str().expect("utf8"),
+        "--set",
+        "detector.smoothing_factor=0",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("smoothing_factor"), "{stderr}");
+    let (code, _, stderr) = sartwin(&["detect", images.to_str().expect("utf8"), "--set", "detector.threshold=3"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("threshold"), "{stderr}");
+}

@@ -8,6 +8,17 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+/// `body_from_camera` for a camera on the body's x-z plane: columns are the camera's x
+/// (right), y (down) and z (optical axis) in body FRD, for an optical axis `pitch_down_deg`
+/// below body forward (90: nadir, the image's top towards the nose).
+pub fn body_from_camera(pitch_down_deg: f64) -> Matrix3<f64> {
+    let p = pitch_down_deg.to_radians();
+    let z = Vector3::new(p.cos(), 0.0, p.sin());
+    let x = Vector3::new(0.0, 1.0, 0.0);
+    let y = z.cross(&x);
+    Matrix3::from_columns(&[x, y, z])
+}
+
 /// Intrinsics and image size of an undistorted pinhole camera.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Pinhole {

@@ -69,11 +69,7 @@ impl CameraCalibration {
     /// `body_from_camera`: columns are the camera's x (right), y (down), z (optical axis) in
     /// body FRD, for an optical axis `pitch_down_deg` below body forward.
     pub fn body_from_camera(pitch_down_deg: f64) -> Matrix3<f64> {
-        let p = pitch_down_deg.to_radians();
-        let z = Vector3::new(p.cos(), 0.0, p.sin());
-        let x = Vector3::new(0.0, 1.0, 0.0);
-        let y = z.cross(&x);
-        Matrix3::from_columns(&[x, y, z])
+        msgs::camera::body_from_camera(pitch_down_deg)
     }
 
     /// Its pinhole model (Eq. 2.1 with this `k`).

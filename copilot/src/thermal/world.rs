@@ -1,0 +1,290 @@
+//! Thesis 5.1.4, the position-space tracker: one linear Kalman filter per victim on
+//! `x = [north, east, v_north, v_east]` (Eq. 5.6) in a local NED frame fixed at the first
+//! victim seen, measured by georeferenced points `z = [north, east]` (Eq. 5.7), so that a
+//! victim drifting with the current stays one track through occlusions and gaps in coverage.
+//!
+//! - Prediction (Eq. 5.8, 5.10-5.11) with `A` the first-order system over the time since the
+//!   track's last update, `dt` from the frames' timestamps (the thesis's `A` has `dt = 1`),
+//!   and `B u = 0`.
+//! - Process noise: white acceleration of spectral density `sigma_p^2` per axis (m^2/s^3),
+//!   `Q = sigma_p^2 [[dt^3/3, dt^2/2], [dt^2/2, dt]]`. The default is the thesis's
+//!   `sigma_p = 0.1`: a velocity that may wander 0.1 m/s in a second, right for people who
+//!   walk, but with points of 1 m scatter at 10 Hz the velocity estimate then scatters by
+//!   about 0.15 m/s. For victims drifting with a current, 0.02 (0.1 m/s in 25 s) follows the
+//!   drift within a few cm/s; the shipwreck scenario sets it.
+//! - Measurement noise: each point's own covariance from georeferencing plus
+//!   `sigma_n^2 I` (the thesis's `sigma_n = 1e-4` m, a floor: the filter trusts
+//!   measurements as the thesis intends, but by how much depends on the point).
+//! - Update (Eq. 5.9, 5.12-5.13) with `H = [I 0]`.
+//! - Association: a point continues the track whose predicted position is nearest, by the
+//!   haversine distance (as the thesis's Swift Nav library computes it), within
+//!   `maximum_relative_distance_m`; greedy, nearest pair first, each track and point once.
+//!   Otherwise it starts a track, with its position from the point and a velocity of zero
+//!   with `initial_speed_sigma_mps` per axis.
+//!
+//! Tracks are never dropped: a rescue team wants every victim ever seen. A track is
+//! *confirmed* (reported) after `minimum_updates` points.
+
+use super::georef::GroundFix;
+use msgs::SimTime;
+use msgs::geo::{Lla, LocalFrame, haversine_m};
+use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector3, Vector4};
+use serde::{Deserialize, Serialize};
+
+/// The position-space tracker's parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldTrackerParams {
+    /// MaximumRelativeDistance: the association gate, m.
+    pub maximum_relative_distance_m: f64,
+    /// sigma_p: process noise, white acceleration, m/s^(3/2).
+    pub sigma_p: f64,
+    /// sigma_n: measurement noise floor, m.
+    pub sigma_n: f64,
+    /// A new track's velocity uncertainty per axis, m/s.
+    pub initial_speed_sigma_mps: f64,
+    /// Points a track needs before it is reported.
+    pub minimum_updates: u32,
+}
+
+impl Default for WorldTrackerParams {
+    fn default() -> WorldTrackerParams {
+        WorldTrackerParams {
+            maximum_relative_distance_m: 4.0,
+            sigma_p: 0.1,
+            sigma_n: 1e-4,
+            initial_speed_sigma_mps: 0.5,
+            minimum_updates: 3,
+        }
+    }
+}
+
+impl WorldTrackerParams {
+    /// What is wrong with the parameters, if anything.
+    pub fn problem(&self) -> Option<String> {
+        let ok = |v: f64| v >= 0.0 && v.is_finite();
+        if !(self.maximum_relative_distance_m > 0.0 && ok(self.maximum_relative_distance_m)) {
+            return Some(format!(
+                "maximum_relative_distance_m must be positive (got {})",
+                self.maximum_relative_distance_m
+            ));
+        }
+        if !(ok(self.sigma_p) && ok(self.sigma_n) && ok(self.initial_speed_sigma_mps)) {
+            return Some("sigma_p, sigma_n and initial_speed_sigma_mps must be non-negative numbers".into());
+        }
+        None
+    }
+}
+
+/// One victim's track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VictimTrack {
+    /// Unique within the run, from 1.
+    pub id: u64,
+    /// State at `updated` (Eq. 5.6): north, east (m, in the tracker's frame), v_north, v_east.
+    pub x: Vector4<f64>,
+    /// Its covariance.
+    pub p: Matrix4<f64>,
+    /// Points fused.
+    pub updates: u32,
+    /// First point's time.
+    pub first_seen: SimTime,
+    /// Last point's time.
+    pub updated: SimTime,
+}
+
+impl VictimTrack {
+    /// State and covariance predicted to `t` (no earlier than its last update).
+    pub fn predicted(&self, t: SimTime, sigma_p: f64) -> (Vector4<f64>, Matrix4<f64>) {
+        let dt = t.since(self.updated).as_secs_f64();
+        let mut a = Matrix4::identity();
+        a[(0, 2)] = dt;
+        a[(1, 3)] = dt;
+        let q = sigma_p * sigma_p;
+        let (q11, q12, q22) = (q * dt.powi(3) / 3.0, q * dt * dt / 2.0, q * dt);
+        let mut qm = Matrix4::zeros();
+        for i in 0..2 {
+            qm[(i, i)] = q11;
+            qm[(i, i + 2)] = q12;
+            qm[(i + 2, i)] = q12;
+            qm[(i + 2, i + 2)] = q22;
+        }
+        (a * self.x, a * self.p * a.transpose() + qm)
+    }
+}
+
+/// A victim as reported.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Victim {
+    /// The track's id.
+    pub id: u64,
+    /// Estimated position at `time`.
+    pub position: Lla,
+    /// Estimated velocity, north and east, m/s.
+    pub velocity_ne_mps: [f64; 2],
+    /// Position standard deviations, north and east, m.
+    pub sigma_ne_m: [f64; 2],
+    /// Points fused.
+    pub updates: u32,
+    /// When it was first seen.
+    pub first_seen: SimTime,
+    /// When last seen.
+    pub time: SimTime,
+    /// Reported (at least `minimum_updates` points).
+    pub confirmed: bool,
+}
+
+/// The tracker.
+#[derive(Debug, Default)]
+pub struct WorldTracker {
+    frame: Option<LocalFrame>,
+    tracks: Vec<VictimTrack>,
+    next_id: u64,
+}
+
+impl WorldTracker {
+    /// Fuses one frame's georeferenced points (all at `time`); returns the track each went to.
+    pub fn update(&mut self, time: SimTime, fixes: &[GroundFix], p: &WorldTrackerParams) -> Vec<u64> {
+        if fixes.is_empty() {
+            return Vec::new();
+        }
+        let frame = *self.frame.get_or_insert_with(|| LocalFrame::new(fixes[0].position));
+        let origin_alt = frame.origin().alt_m;
+        let predicted: Vec<(Vector4<f64>, Matrix4<f64>)> =
+            self.tracks.iter().map(|t| t.predicted(time, p.sigma_p)).collect();
+        let mut pairs = Vec::new();
+        for (ti, (x, _)) in predicted.iter().enumerate() {
+            let at = frame.lla_from_ned(&Vector3::new(x[0], x[1], 0.0));
+            for (fi, f) in fixes.iter().enumerate() {
+                let d = haversine_m(&at, &f.position);
+                if d <= p.maximum_relative_distance_m {
+                    pairs.push((d, ti, fi));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let mut owner = vec![0u64; fixes.len()];
+        let mut track_used = vec![false; self.tracks.len()];
+        for (_, ti, fi) in pairs {
+            if track_used[ti] || owner[fi] != 0 {
+                continue;
+            }
+            track_used[ti] = true;
+            let (x, pm) = predicted[ti];
+            let z = frame.ned_from_lla(&Lla { alt_m: origin_alt, ..fixes[fi].position });
+            let r = fixes[fi].cov_ne_m2 + Matrix2::identity() * p.sigma_n * p.sigma_n;
+            let h = Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+            let s = h * pm * h.transpose() + r;
+            let Some(s_inv) = s.try_inverse() else { continue };
+            let k = pm * h.transpose() * s_inv;
+            let t = &mut self.tracks[ti];
+            t.x = x + k * (Vector2::new(z.x, z.y) - h * x);
+            t.p = (Matrix4::identity() - k * h) * pm;
+            t.updates += 1;
+            t.updated = time;
+            owner[fi] = t.id;
+        }
+        for (fi, f) in fixes.iter().enumerate() {
+            if owner[fi] != 0 {
+                continue;
+            }
+            let z = frame.ned_from_lla(&Lla { alt_m: origin_alt, ..f.position });
+            let mut pm = Matrix4::zeros();
+            pm.fixed_view_mut::<2, 2>(0, 0).copy_from(&(f.cov_ne_m2 + Matrix2::identity() * p.sigma_n * p.sigma_n));
+            pm[(2, 2)] = p.initial_speed_sigma_mps.powi(2);
+            pm[(3, 3)] = p.initial_speed_sigma_mps.powi(2);
+            self.next_id += 1;
+            self.tracks.push(VictimTrack {
+                id: self.next_id,
+                x: Vector4::new(z.x, z.y, 0.0, 0.0),
+                p: pm,
+                updates: 1,
+                first_seen: time,
+                updated: time,
+            });
+            owner[fi] = self.next_id;
+        }
+        owner
+    }
+
+    /// Every track as a victim report, at its last update.
+    pub fn victims(&self, p: &WorldTrackerParams) -> Vec<Victim> {
+        let Some(frame) = self.frame else { return Vec::new() };
+        self.tracks
+            .iter()
+            .map(|t| Victim {
+                id: t.id,
+                position: frame.lla_from_ned(&Vector3::new(t.x[0], t.x[1], 0.0)),
+                velocity_ne_mps: [t.x[2], t.x[3]],
+                sigma_ne_m: [t.p[(0, 0)].sqrt(), t.p[(1, 1)].sqrt()],
+                updates: t.updates,
+                first_seen: t.first_seen,
+                time: t.updated,
+                confirmed: t.updates >= p.minimum_updates,
+            })
+            .collect()
+    }
+
+    /// The tracks.
+    pub fn tracks(&self) -> &[VictimTrack] {
+        &self.tracks
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fix(frame: &LocalFrame, n: f64, e: f64, t: SimTime, sigma: f64) -> GroundFix {
+        GroundFix {
+            time: t,
+            position: frame.lla_from_ned(&Vector3::new(n, e, 0.0)),
+            cov_ne_m2: Matrix2::identity() * sigma * sigma,
+            range_m: 30.0,
+        }
+    }
+
+    #[test]
+    fn a_drifting_victim_stays_one_track_through_a_gap_and_its_drift_is_estimated() {
+        let frame = LocalFrame::new(Lla::from_deg(38.67, -9.16, 0.0));
+        // A current changes slowly: 0.02 m/s^(3/2) (the shipwreck scenario's value).
+        let p = WorldTrackerParams { sigma_p: 0.02, ..WorldTrackerParams::default() };
+        let mut w = WorldTracker::default();
+        // Two victims 6 m apart drifting at 0.3 m/s east; measured at 10 Hz with 0.8 m of
+        // noise (a fixed pseudo-random sequence), and not at all from 20 s to 40 s.
+        let mut s = 12345u64;
+        let mut noise = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.8 * 12f64.sqrt()
+        };
+        for k in 0..600u64 {
+            let t = k as f64 * 0.1;
+            if (20.0..40.0).contains(&t) {
+                continue;
+            }
+            let time = SimTime((t * 1e9) as u64);
+            let fixes: Vec<GroundFix> =
+                [0.0, 6.0].iter().map(|&n0| fix(&frame, n0 + noise(), 0.3 * t + noise(), time, 0.8)).collect();
+            w.update(time, &fixes, &p);
+        }
+        let v = w.victims(&p);
+        assert_eq!(v.len(), 2, "{v:#?}");
+        for victim in &v {
+            assert!(victim.confirmed);
+            assert!((victim.velocity_ne_mps[1] - 0.3).abs() < 0.1, "{:?}", victim.velocity_ne_mps);
+            assert!(victim.velocity_ne_mps[0].abs() < 0.1, "{:?}", victim.velocity_ne_mps);
+        }
+    }
+
+    #[test]
+    fn a_point_outside_the_gate_starts_a_new_track() {
+        let frame = LocalFrame::new(Lla::from_deg(38.67, -9.16, 0.0));
+        let p = WorldTrackerParams::default();
+        let mut w = WorldTracker::default();
+        let a = w.update(SimTime(0), &[fix(&frame, 0.0, 0.0, SimTime(0), 1.0)], &p);
+        let b = w.update(SimTime(1_000_000_000), &[fix(&frame, 10.0, 0.0, SimTime(1_000_000_000), 1.0)], &p);
+        let c = w.update(SimTime(2_000_000_000), &[fix(&frame, 0.5, 0.0, SimTime(2_000_000_000), 1.0)], &p);
+        assert_eq!((a, b, c), (vec![1], vec![2], vec![1]));
+        assert!(w.victims(&p).iter().all(|v| !v.confirmed), "two points each are not yet a victim");
+    }
+}

@@ -64,4 +64,35 @@ fn the_shipwreck_search_sees_its_victims_and_records_thermal_and_mapping_images(
     assert_eq!((info.width, info.height, info.color_type), (640, 480, png::ColorType::Rgb));
     let distinct: std::collections::BTreeSet<_> = rgb.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
     assert!(distinct.len() > 50, "a textured image, not a flat fill");
+    copilot_search_recorded(&d, &msgs);
+}
+
+/// The copilot's victim search as recorded: the operator's false-coloured feed with its
+/// detections at the thermal record rate, the victims once a second (JSON, one LocationFix
+/// per confirmed victim, a scene), and the GeoJSON of the confirmed ones.
+fn copilot_search_recorded(d: &scenarios::stats::RunData, msgs: &[(String, u64, Vec<u8>)]) {
+    use foxglove::messages::{LocationFix, SceneUpdate};
+    let on = |topic: &'static str| msgs.iter().filter(move |m| m.0 == topic);
+    let search = d.search.as_ref().expect("the search ran");
+    let images: Vec<_> = on("/copilot/thermal/image").collect();
+    assert!(images.len() as f64 >= d.sim_time_s * 0.8, "{} images", images.len());
+    assert_eq!(on("/copilot/thermal/detections").count(), images.len());
+    let img: CompressedImage = decode(&images[images.len() / 2].2);
+    let (info, _) = decode_png(&img.data);
+    assert_eq!((info.width, info.height, info.color_type), (640, 512, png::ColorType::Rgb));
+    let boxes: usize = on("/copilot/thermal/detections").map(|m| decode::<ImageAnnotations>(&m.2).points.len()).sum();
+    assert!(boxes > 20, "{boxes} detection boxes recorded");
+    let last: serde_json::Value =
+        serde_json::from_slice(&on("/copilot/victims").next_back().expect("victims").2).expect("json");
+    let confirmed = last["victims"].as_array().expect("list").iter().filter(|v| v["confirmed"] == true).count();
+    assert_eq!(confirmed as u32, search.confirmed_tracks, "the last report holds every confirmed track");
+    let fixes: std::collections::BTreeSet<String> =
+        on("/copilot/victims/fix").map(|m| decode::<LocationFix>(&m.2).frame_id).collect();
+    assert_eq!(fixes.len(), confirmed, "{fixes:?}");
+    let scene: SceneUpdate = decode(&on("/copilot/victims/scene").next_back().expect("scene").2);
+    assert_eq!(scene.entities[0].spheres.len(), confirmed);
+    let path = run_dir("shipwreck").join("victims.geojson");
+    scenarios::victims::write_geojson(&path, &search.tracks).expect("geojson");
+    let g: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
+    assert_eq!(g["features"].as_array().expect("features").len(), confirmed);
 }

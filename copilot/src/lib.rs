@@ -20,7 +20,15 @@
 //! scenario), `receive` with the bytes off the companion link, and `update` at the
 //! copilot's rate; it takes `take_outgoing`, `take_events`, and `take_estimates` (the
 //! navigation estimate after each update, with the sensor status table once a second).
-//! SLAM, thermal search and mapping plug in here with later issues.
+//! - [`thermal`] (when configured): the victim search of thesis 5.1 on the wired thermal
+//!   camera's frames, georeferenced with the navigation estimate nearest the frame's time
+//!   (a frame waits for the next update, so that the estimate at its time exists) onto the
+//!   plane its parameters set (by default the take-off point's height as the last estimate
+//!   before the autopilot armed had it: the thesis's relative altitude); its
+//!   frames' results and the victims' tracks come out as [`Output::Thermal`], and a text
+//!   event when a victim is confirmed.
+//!
+//! SLAM and mapping plug in here with later issues.
 //!
 //! It depends only on `msgs` (never on `sim`, `sensors_sim`, `flight` or `scenarios`): its
 //! components are fed bytes, messages and timestamps and cannot tell a simulator from a
@@ -36,8 +44,15 @@ pub use link::{CompanionLink, CompanionMode, LinkState};
 pub use nav::{NavConfig, Navigator};
 
 use msgs::nav::{NavEstimate, SensorStatusTable};
-use msgs::sensors::Delivery;
+use msgs::sensors::{Delivery, SensorMessage, ThermalFrame};
 use msgs::{SimDuration, SimTime};
+use std::collections::VecDeque;
+use thermal::{FrameResult, Pose, Victim, VictimSearch};
+
+/// How much pose history the victim search keeps for late frames.
+const POSE_HISTORY: SimDuration = SimDuration(2_000_000_000);
+/// A frame whose nearest estimate is farther than this in time is not georeferenced.
+const POSE_GAP: SimDuration = SimDuration(100_000_000);
 
 /// How often the status table is published.
 const STATUS_PERIOD: SimDuration = SimDuration(1_000_000_000);
@@ -49,6 +64,32 @@ pub enum Output {
     Estimate(Box<NavEstimate>),
     /// The sensor status table.
     Status(SensorStatusTable),
+    /// One thermal frame's victim search, and the victims' tracks after it.
+    Thermal(Box<ThermalOutput>),
+}
+
+/// What the victim search gave for one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThermalOutput {
+    /// The frame's result (normalized image, blobs, image tracks, georeferenced points).
+    pub result: FrameResult,
+    /// Every victim track after it.
+    pub victims: Vec<Victim>,
+    /// The plane it georeferenced onto, WGS84 height, m.
+    pub plane_alt_m: f64,
+    /// The frame's width, px.
+    pub width: u32,
+    /// The frame's height, px.
+    pub height: u32,
+}
+
+/// The victim search and what it needs between frames.
+struct Search {
+    search: VictimSearch,
+    frames: Vec<ThermalFrame>,
+    poses: VecDeque<Pose>,
+    plane_alt_m: Option<f64>,
+    confirmed: std::collections::BTreeSet<u64>,
 }
 
 /// The onboard copilot: its parts behind one way in for messages and one periodic update.
@@ -60,12 +101,40 @@ pub struct Copilot {
     inputs: SensorInputs,
     outputs: Vec<Output>,
     next_status: SimTime,
+    search: Option<Search>,
+    events: Vec<(SimTime, String)>,
 }
 
 impl Copilot {
     /// A copilot around its link to the autopilot.
     pub fn new(link: CompanionLink) -> Copilot {
-        Copilot { link, nav: None, inputs: SensorInputs::default(), outputs: Vec::new(), next_status: SimTime::ZERO }
+        Copilot {
+            link,
+            nav: None,
+            inputs: SensorInputs::default(),
+            outputs: Vec::new(),
+            next_status: SimTime::ZERO,
+            search: None,
+            events: Vec::new(),
+        }
+    }
+
+    /// With the victim search (it needs the navigation filter for its poses).
+    pub fn with_search(mut self, search: VictimSearch) -> Copilot {
+        let plane_alt_m = search.params.georef.plane_alt_m;
+        self.search = Some(Search {
+            search,
+            frames: Vec::new(),
+            poses: VecDeque::new(),
+            plane_alt_m,
+            confirmed: Default::default(),
+        });
+        self
+    }
+
+    /// The victim search, when configured (its parameters can be changed in flight).
+    pub fn search_mut(&mut self) -> Option<&mut VictimSearch> {
+        self.search.as_mut().map(|s| &mut s.search)
     }
 
     /// With a navigation filter.
@@ -79,6 +148,9 @@ impl Copilot {
         self.inputs.note(d);
         if let Some(n) = self.nav.as_mut() {
             n.feed(d);
+        }
+        if let (Some(s), SensorMessage::Thermal(f)) = (self.search.as_mut(), &d.message) {
+            s.frames.push((**f).clone());
         }
     }
 
@@ -96,12 +168,58 @@ impl Copilot {
         if let Some(n) = self.nav.as_mut() {
             n.update(now);
             if let Some(e) = n.estimate() {
+                if let Some(s) = self.search.as_mut() {
+                    // The take-off point: the last estimate before the autopilot arms.
+                    let g = s.search.params.georef;
+                    match g.plane_alt_m {
+                        Some(h) => s.plane_alt_m = Some(h),
+                        None if !self.link.progress.autopilot_armed || s.plane_alt_m.is_none() => {
+                            s.plane_alt_m = Some(e.alt_m - g.plane_below_takeoff_m);
+                        }
+                        None => {}
+                    }
+                    s.poses.push_back(Pose::from(&e));
+                    while s.poses.front().is_some_and(|p| now.since(p.time) > POSE_HISTORY) {
+                        s.poses.pop_front();
+                    }
+                }
                 self.outputs.push(Output::Estimate(Box::new(e)));
             }
             if now >= self.next_status {
                 self.outputs.push(Output::Status(n.status_table(now)));
                 self.next_status = now + STATUS_PERIOD;
             }
+        }
+        self.search_frames();
+    }
+
+    /// Runs the victim search on the frames that arrived, each with the estimate nearest its
+    /// time (none within 0.1 s: the detector stays off for it).
+    fn search_frames(&mut self) {
+        let Some(s) = self.search.as_mut() else { return };
+        for frame in std::mem::take(&mut s.frames) {
+            let pose = s
+                .poses
+                .iter()
+                .min_by_key(|p| p.time.0.abs_diff(frame.time.0))
+                .filter(|p| p.time.0.abs_diff(frame.time.0) <= POSE_GAP.0);
+            let Some(plane_alt_m) = s.plane_alt_m else { continue };
+            let Some(result) = s.search.process(&frame, pose, plane_alt_m) else { continue };
+            let victims = s.search.victims();
+            for v in victims.iter().filter(|v| v.confirmed) {
+                if s.confirmed.insert(v.id) {
+                    let text = format!(
+                        "victim {} confirmed at {:.7}, {:.7} (+/- {:.1} m)",
+                        v.id,
+                        v.position.lat_deg(),
+                        v.position.lon_deg(),
+                        v.sigma_ne_m[0].hypot(v.sigma_ne_m[1])
+                    );
+                    self.events.push((frame.time, text));
+                }
+            }
+            let (width, height) = (frame.width, frame.height);
+            self.outputs.push(Output::Thermal(Box::new(ThermalOutput { result, victims, plane_alt_m, width, height })));
         }
     }
 
@@ -121,6 +239,7 @@ impl Copilot {
         if let Some(n) = self.nav.as_mut() {
             e.extend(n.take_events());
         }
+        e.append(&mut self.events);
         e
     }
 

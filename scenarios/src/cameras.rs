@@ -131,6 +131,7 @@ impl Cameras {
         world: &sim::World,
         out: &mut Vec<CameraShot>,
     ) -> anyhow::Result<()> {
+        self.scene.advance_to(t);
         if let Some(th) = self.thermal.as_mut()
             && t >= th.next
         {

@@ -147,6 +147,7 @@ fn random_victim(world: &sim::World, ne: [f64; 2], rng: &mut ChaCha8Rng) -> Vict
         clothing: CLOTHES[rng.random_range(0..CLOTHES.len())],
         submersion: if wet { rng.random_range(0.2..0.8) } else { 0.0 },
         skin_c: rng.random_range(31.5..35.0),
+        drift_ne_mps: [0.0; 2],
     }
 }
 

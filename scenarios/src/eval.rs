@@ -102,7 +102,54 @@ pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
     if let Some(n) = &e.nav {
         nav_checks(n, d, &mut out);
     }
+    if let Some(x) = &e.search {
+        search_checks(x, d, &mut out);
+    }
     out
+}
+
+/// The `[expect.search]` checks.
+fn search_checks(x: &crate::schema::SearchExpect, d: &RunData, out: &mut Vec<Check>) {
+    let Some(s) = &d.search else {
+        out.push(Check {
+            name: "search".into(),
+            passed: false,
+            measured: "the copilot's victim search did not run (no [copilot.thermal])".into(),
+            required: "victim tracks".into(),
+        });
+        return;
+    };
+    let confirmed = s.victims.iter().filter(|v| v.track.is_some()).count() as u32;
+    let mut check = |name: &str, passed: bool, measured: String, required: String| {
+        out.push(Check { name: format!("search.{name}"), passed, measured, required });
+    };
+    if let Some(m) = x.victims_confirmed_min {
+        let missed: Vec<String> = s.victims.iter().filter(|v| v.track.is_none()).map(|v| v.index.to_string()).collect();
+        let measured = format!("{confirmed} of {} confirmed (missed: [{}])", s.victims.len(), missed.join(", "));
+        check("victims_confirmed_min", confirmed >= m, measured, format!("at least {m}"));
+    }
+    if let Some(m) = x.median_error_max_m {
+        let measured =
+            s.median_error_m.map_or("no victim confirmed".into(), |e| format!("{e:.2} m over {confirmed} victims"));
+        check("median_error_max_m", s.median_error_m.is_some_and(|e| e <= m), measured, format!("at most {m} m"));
+    }
+    if let Some(m) = x.false_tracks_max {
+        let measured = format!("{} false of {} confirmed tracks", s.false_tracks, s.confirmed_tracks);
+        check("false_tracks_max", s.false_tracks <= m, measured, format!("at most {m}"));
+    }
+    if let Some(m) = x.drift_error_max_mps {
+        let worst = s
+            .victims
+            .iter()
+            .filter_map(|v| v.drift_error_mps)
+            .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))));
+        let measured = worst.map_or("no victim confirmed".into(), |w| format!("worst {w:.3} m/s"));
+        check("drift_error_max_mps", worst.is_some_and(|w| w <= m), measured, format!("at most {m} m/s"));
+    }
+    if let Some(m) = x.first_confirmed_before_s {
+        let measured = s.first_confirmed_s.map_or("none confirmed".into(), |t| format!("{t:.1} s"));
+        check("first_confirmed_before_s", s.first_confirmed_s.is_some_and(|t| t <= m), measured, format!("by {m} s"));
+    }
 }
 
 /// The `[expect.nav]` checks.

@@ -30,6 +30,7 @@ macro_rules! out {
 }
 
 pub mod allan;
+pub mod altitude;
 pub mod build;
 pub mod cameras;
 pub mod dataset;
@@ -50,6 +51,7 @@ pub mod schema;
 pub mod sensing;
 pub mod stats;
 pub mod sweep;
+pub mod victims;
 
 use std::path::Path;
 

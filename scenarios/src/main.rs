@@ -216,6 +216,31 @@ enum Cmd {
         #[arg(long, default_value = "runs/detect")]
         out: PathBuf,
     },
+    /// The victim detector's recall and precision against altitude (thesis 5.1.5): views of
+    /// a scenario's scene rendered at each height, the detector on the raw frames;
+    /// altitude.csv, altitude.json and altitude.png.
+    DetectAltitude {
+        /// Scenario name or path (its [thermal], [dataset] and [copilot.thermal] tables).
+        scenario: String,
+        /// Lowest altitude, m.
+        #[arg(long, default_value_t = 15.0)]
+        from: f64,
+        /// Highest altitude, m.
+        #[arg(long, default_value_t = 60.0)]
+        to: f64,
+        /// Step, m.
+        #[arg(long, default_value_t = 5.0)]
+        step: f64,
+        /// Views per altitude.
+        #[arg(long, default_value_t = 20)]
+        frames: u32,
+        /// Seed (default: the scenario's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output folder.
+        #[arg(long, default_value = "runs/detect-altitude")]
+        out: PathBuf,
+    },
     /// Fuzz an edge with seeded hostile input and report what would have taken a run
     /// down (exit status 1 when anything did).
     #[command(subcommand)]
@@ -466,6 +491,26 @@ fn main() -> ExitCode {
         cmd @ Cmd::Bench { .. } => bench_command(cmd),
         cmd @ Cmd::Sweep { .. } => sweep(cmd),
         cmd @ Cmd::Detect { .. } => detect(cmd),
+        Cmd::DetectAltitude { scenario, from, to, step, frames, seed, out } => {
+            let run = || -> anyhow::Result<()> {
+                let (_file, s) = scenarios::load(&scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
+                if !(step > 0.0 && from <= to && (to - from) / step <= 100.0) {
+                    anyhow::bail!("--from {from} --to {to} --step {step}: expected from <= to and at most 100 steps");
+                }
+                let n = ((to - from) / step + 1e-9).floor() as usize;
+                let altitudes: Vec<f64> = (0..=n).map(|k| from + k as f64 * step).collect();
+                scenarios::altitude::sweep(&s, &altitudes, frames, seed.unwrap_or(s.run.seed), &out)?;
+                scenarios::outln!("wrote {}", out.join("altitude.png").display());
+                Ok(())
+            };
+            match run() {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(2)
+                }
+            }
+        }
     }
 }
 
@@ -812,6 +857,10 @@ fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> 
     let passed = checks.iter().all(|c| c.passed);
     outputs::write_summary(&opts.out_dir, &data, &checks, passed)?;
     scenarios::navstats::write_csv(&opts.out_dir, &data.nav_rows)?;
+    if let Some(search) = &data.search {
+        scenarios::victims::write_geojson(&opts.out_dir.join("victims.geojson"), &search.tracks)?;
+        scenarios::victims::write_kml(&opts.out_dir.join("victims.kml"), &search.tracks, &s.name)?;
+    }
     if opts.plots {
         outputs::write_plots(&opts.out_dir, &data).context("drawing plots")?;
         outputs::write_gnss_plot(&opts.out_dir, &data).context("drawing the GNSS plot")?;

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// What a run folder holds (and what a new run of the same scenario replaces).
-pub const RUN_FILES: [&str; 14] = [
+pub const RUN_FILES: [&str; 16] = [
     "run.mcap",
     "run.incomplete.mcap",
     "summary.json",
@@ -27,6 +27,8 @@ pub const RUN_FILES: [&str; 14] = [
     "nav_errors.png",
     "nav.csv",
     "nav.partial",
+    "victims.geojson",
+    "victims.kml",
 ];
 
 /// Makes `dir` ready for a run of scenario `name`: a missing or empty folder is used as is;

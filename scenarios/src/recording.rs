@@ -80,7 +80,7 @@ pub enum Source {
 }
 
 /// A timestamp from a log time in ns.
-fn stamp(ns: u64) -> Option<fg::Timestamp> {
+pub(crate) fn stamp(ns: u64) -> Option<fg::Timestamp> {
     Some(fg::Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32))
 }
 
@@ -100,7 +100,7 @@ fn identity() -> fg::Pose {
     pose(&Vector3::zeros(), &UnitQuaternion::identity())
 }
 
-fn color(r: f64, g: f64, b: f64, a: f64) -> Option<fg::Color> {
+pub(crate) fn color(r: f64, g: f64, b: f64, a: f64) -> Option<fg::Color> {
     Some(fg::Color { r, g, b, a })
 }
 
@@ -149,6 +149,13 @@ fn channels(s: &Scenario, gcs: bool) -> Vec<ChannelDef> {
         v.push(ChannelDef::foxglove::<fg::PoseInFrame>("/copilot/pose"));
         v.push(ChannelDef::foxglove::<fg::LocationFix>("/copilot/fix"));
     }
+    if s.copilot.thermal.is_some() {
+        v.push(ChannelDef::foxglove::<fg::CompressedImage>("/copilot/thermal/image"));
+        v.push(ChannelDef::foxglove::<fg::ImageAnnotations>("/copilot/thermal/detections"));
+        v.push(ChannelDef::json::<crate::victims::VictimsMsg>("/copilot/victims", "sartwin.Victims"));
+        v.push(ChannelDef::foxglove::<fg::LocationFix>("/copilot/victims/fix"));
+        v.push(ChannelDef::foxglove::<fg::SceneUpdate>("/copilot/victims/scene"));
+    }
     let links: &[Link] = if gcs { &[Link::Companion, Link::Gcs] } else { &[Link::Companion] };
     for l in links {
         v.push(ChannelDef::mavlink(&format!("/mavlink/{}/raw", l.name())));
@@ -165,6 +172,8 @@ pub struct Recording {
     lasers: Vec<(SensorId, fg::Pose)>,
     thermal_period: SimDuration,
     next_thermal: SimTime,
+    next_search_image: SimTime,
+    next_victims: SimTime,
     /// Thermal frames recorded.
     pub thermal_recorded: u64,
     /// The MAVLink budget of each link (companion, GCS) and way (into the autopilot, out
@@ -244,6 +253,8 @@ impl Recording {
             lasers,
             thermal_period,
             next_thermal: SimTime::ZERO,
+            next_search_image: SimTime::ZERO,
+            next_victims: SimTime::ZERO,
             thermal_recorded: 0,
             budgets: Default::default(),
         })
@@ -556,7 +567,33 @@ impl Recording {
                 let ns = self.ns(t.time);
                 self.rec.write_json("/copilot/sensors", ns, t)
             }
+            copilot::Output::Thermal(th) => self.search_output(th, frame),
         }
+    }
+
+    /// The victim search's frame (false-coloured, with its detections) at the thermal record
+    /// rate, and the victims once a second (see [`crate::victims`]).
+    fn search_output(&mut self, th: &copilot::ThermalOutput, frame: &LocalFrame) -> anyhow::Result<()> {
+        let r = &th.result;
+        let ns = self.ns(r.time);
+        if r.time >= self.next_search_image {
+            self.next_search_image = r.time + self.thermal_period;
+            let (w, h) = (th.width, th.height);
+            let rgb = copilot::thermal::ColorMap::Iron.colour(&r.mono8);
+            let png = encode_png(w, h, PngData::Rgb8(&rgb))?;
+            self.rec.write_proto("/copilot/thermal/image", ns, &image("copilot_thermal", ns, png))?;
+            self.rec.write_proto("/copilot/thermal/detections", ns, &crate::victims::detections(r, ns))?;
+        }
+        if r.time >= self.next_victims {
+            self.next_victims = r.time + SimDuration::from_secs_f64(1.0);
+            let msg = crate::victims::VictimsMsg { victims: th.victims.iter().map(Into::into).collect() };
+            self.rec.write_json("/copilot/victims", ns, &msg)?;
+            for v in th.victims.iter().filter(|v| v.confirmed) {
+                self.rec.write_proto("/copilot/victims/fix", ns, &crate::victims::fix(v, ns))?;
+            }
+            self.rec.write_proto("/copilot/victims/scene", ns, &crate::victims::scene(&th.victims, frame, ns))?;
+        }
+        Ok(())
     }
 
     /// `/world`: the static geometry as a foxglove.SceneUpdate, at time zero.

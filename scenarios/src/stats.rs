@@ -168,6 +168,8 @@ pub struct RunData {
     pub gnss_sky: Trace<(f64, u8, f64, f64, bool)>,
     /// The copilot's navigation against the truth, when its filter ran.
     pub nav: Option<crate::navstats::NavSummary>,
+    /// The copilot's victim search against the truth (with `[copilot.thermal]`).
+    pub search: Option<crate::victims::SearchSummary>,
     /// Its error series (for nav_errors.png; not in summary.json).
     #[serde(skip)]
     pub nav_rows: Vec<crate::navstats::NavRow>,
@@ -379,6 +381,7 @@ impl Stats {
             gnss: Trace::new(MAX_GNSS_ROWS),
             gnss_sky: Trace::new(MAX_SKY_POINTS),
             nav: None,
+            search: None,
             nav_rows: Vec::new(),
             cameras,
         };

@@ -421,3 +421,33 @@ fn detect_finds_a_warm_spot_scores_it_and_names_an_unreadable_image() {
     assert_eq!(code, 2);
     assert!(stderr.contains("threshold"), "{stderr}");
 }
+
+#[test]
+fn detect_altitude_tabulates_each_height_and_checks_its_range() {
+    let d = tmp("detect_altitude");
+    let out = d.join("out");
+    let o = out.to_str().expect("utf8");
+    let (code, stdout, stderr) = sartwin(&[
+        "detect-altitude",
+        "shipwreck",
+        "--from",
+        "20",
+        "--to",
+        "40",
+        "--step",
+        "20",
+        "--frames",
+        "3",
+        "--out",
+        o,
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let csv = std::fs::read_to_string(out.join("altitude.csv")).expect("altitude.csv");
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    assert!(rows[0].starts_with("20,") && rows[1].starts_with("40,"), "{csv}");
+    assert!(out.join("altitude.png").exists());
+    let (code, _, stderr) = sartwin(&["detect-altitude", "shipwreck", "--from", "50", "--to", "20", "--out", o]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("--from"), "{stderr}");
+}

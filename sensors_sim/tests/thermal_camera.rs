@@ -140,6 +140,7 @@ fn victim(position_neu_m: [f64; 3]) -> VictimSpec {
         clothing: Clothing::Medium,
         submersion: 0.0,
         skin_c: 33.5,
+        drift_ne_mps: [0.0; 2],
     }
 }
 
@@ -173,6 +174,49 @@ fn a_victim_in_the_centre_of_the_view_is_boxed_where_geometry_says() {
     let inside = shot.frame.counts[(cy as usize) * w + cx as usize];
     let outside = shot.frame.counts[(cy as usize) * w + cx as usize + 60];
     assert!(inside > outside + 100, "victim {inside} vs grass {outside}");
+}
+
+#[test]
+fn a_drifting_victim_is_rendered_and_boxed_where_its_drift_has_carried_it() {
+    let gpu = gpu();
+    let world = plate_world("grass");
+    let drifting = VictimSpec { drift_ne_mps: [0.3, -0.2], ..victim([0.0, 0.0, 1.0]) };
+    let mut scene = Scene::build(&world, std::slice::from_ref(&drifting), &[], &Materials::shipped()).expect("scene");
+    let mut cam = ThermalCamera::new(&gpu, clean_params(), 1).expect("camera");
+    cam.set_scene(&gpu, &scene);
+    let env = Environment::default();
+    let pose = CameraPose::looking(Vector3::new(0.0, 0.0, -21.0), 0.0, 90.0);
+    let warm_centroid = |frame: &msgs::sensors::ThermalFrame| {
+        let (w, mut n, mut sx, mut sy) = (frame.width as usize, 0.0, 0.0, 0.0);
+        let floor = frame.counts[0] + 100;
+        for (i, &c) in frame.counts.iter().enumerate() {
+            if c > floor {
+                (n, sx, sy) = (n + 1.0, sx + (i % w) as f64, sy + (i / w) as f64);
+            }
+        }
+        [sx / n, sy / n]
+    };
+    let mut at = Vec::new();
+    for t_s in [0.0, 10.0] {
+        let t = SimTime::from_secs_f64(t_s);
+        scene.advance_to(t);
+        let shot = cam.capture(&gpu, &scene, &pose, &env, t).expect("frame");
+        let truth = shot.truth[0].centre_px.expect("in front");
+        at.push((warm_centroid(&shot.frame), truth));
+    }
+    assert_eq!(drifting.position_at(10.0), [3.0, -2.0, 1.0]);
+    // 10 s at 0.3 m/s north and 0.2 m/s west, seen from 20 m straight down (image up is
+    // north, right is east): 3 m up the image and 2 m left of it.
+    let k = cam.calibration().k;
+    let expect = [-2.0 * k[0][0] / 19.9, -3.0 * k[1][1] / 19.9];
+    for (i, what) in [(0, "rendered"), (1, "labelled")] {
+        let (a, b) = if i == 0 { (at[0].0, at[1].0) } else { (at[0].1, at[1].1) };
+        let moved = [b[0] - a[0], b[1] - a[1]];
+        assert!(
+            (moved[0] - expect[0]).abs() < 2.0 && (moved[1] - expect[1]).abs() < 2.0,
+            "{what}: {moved:?} vs {expect:?}"
+        );
+    }
 }
 
 #[test]

@@ -66,9 +66,10 @@ def test_same_detections_as_opencv_on_real_frames(sartwin, tmp_path):
         summary = json.loads((out / "detect.json").read_text())
         ours = per_image(json.loads((out / "detections.json").read_text()))
         p = summary["params"]
-        overrides = dict(contrast_booster=p["normalization"]["contrast_booster"], **{
+        overrides = dict(contrast_booster=p["normalization"]["contrast_booster"],
+                         min_delta=p["normalization"]["min_delta"], **{
             k: p["detector"][k] for k in ("smoothing_factor", "intensity_threshold", "dilating_factor",
-                                          "min_object_size", "max_object_size")})
+                                          "min_object_size", "max_object_size", "reject_border_blobs")})
         total = matched = ref_total = 0
         for img in summary["per_image"]:
             counts = cv2.imread(str(source / img["name"]), cv2.IMREAD_UNCHANGED).astype(np.uint16)

@@ -61,8 +61,8 @@ def decode_every_channel(path):
 
 def test_every_channel_decodes_with_its_schema(sartwin, tmp_path):
     """The hall (IMU, baro, mag, GNSS, both lasers, stereo), the hover (GNSS fixes) and the
-    shipwreck (thermal and mapping cameras) between them write every kind of channel; each
-    decodes."""
+    shipwreck (thermal and mapping cameras, the copilot's navigation and victim search)
+    between them write every kind of channel; each decodes."""
     decoded = {}
     for name in ["hall", "hover", "shipwreck"]:
         run_scenario(sartwin, name, tmp_path / name)
@@ -82,6 +82,11 @@ def test_every_channel_decodes_with_its_schema(sartwin, tmp_path):
         "/mapping/image": "foxglove.CompressedImage", "/mapping/geotag": "foxglove.LocationFix",
         "/mapping/calibration": "foxglove.CameraCalibration", "/mapping/truth": "sartwin.MappingTruth",
         "/mavlink/companion/raw": None, "/mavlink/companion/decoded": "sartwin.MavlinkMessage",
+        "/copilot/nav": "sartwin.NavEstimate", "/copilot/sensors": "sartwin.SensorStatusTable",
+        "/copilot/pose": "foxglove.PoseInFrame", "/copilot/fix": "foxglove.LocationFix",
+        "/copilot/thermal/image": "foxglove.CompressedImage",
+        "/copilot/thermal/detections": "foxglove.ImageAnnotations", "/copilot/victims": "sartwin.Victims",
+        "/copilot/victims/fix": "foxglove.LocationFix", "/copilot/victims/scene": "foxglove.SceneUpdate",
     }
     assert {t: every[t][0] for t in every} == expected
     # A few values, decoded, say what they should.
@@ -95,6 +100,10 @@ def test_every_channel_decodes_with_its_schema(sartwin, tmp_path):
     assert {l.name for l in logs} == {"autopilot", "copilot"} and any("Reached" in l.message for l in logs)
     png = ship["/thermal/image"][1][0]
     assert png.format == "png" and png.data[:8] == b"\x89PNG\r\n\x1a\n"
+    victims = ship["/copilot/victims"][1][-1]["victims"]
+    confirmed = [v for v in victims if v["confirmed"]]
+    assert confirmed and all(abs(v["lat_deg"] - 42.047) < 0.001 for v in confirmed)
+    assert {f.frame_id for f in ship["/copilot/victims/fix"][1]} == {f"victim/{v['id']}" for v in confirmed}
     fix = hover["/gnss/fix"][1][-1]
     assert fix.position_covariance_type == 1 and len(fix.position_covariance) == 9
 

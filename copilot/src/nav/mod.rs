@@ -125,11 +125,14 @@ pub struct Navigator {
 }
 
 impl Navigator {
-    /// A navigator for the sensors `wired` to the onboard computer.
+    /// A navigator for the sensors `wired` to the onboard computer (its status table lists
+    /// them all but the cameras, which the victim search and the mapper use, not the filter).
     pub fn new(cfg: NavConfig, wired: &[SensorId]) -> Navigator {
+        let wired: Vec<SensorId> =
+            wired.iter().copied().filter(|s| !matches!(s, SensorId::Thermal | SensorId::Mapping)).collect();
         Navigator {
-            status: StatusTable::new(wired),
-            wired: wired.to_vec(),
+            status: StatusTable::new(&wired),
+            wired,
             cfg,
             align: Aligner::default(),
             filter: None,

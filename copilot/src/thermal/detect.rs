@@ -14,6 +14,13 @@
 //!    on the dilated image) are kept; larger ones are warm structures (roofs, the horizon),
 //!    smaller ones noise.
 //!
+//!
+//! One addition to the thesis: with `reject_border_blobs` (the default) a component that
+//! touches the image's edge is dropped. It is part of something the frame cuts off (a warm
+//! hull or roof whose visible corner passes the size filter, a person half out of view),
+//! whose centroid is not the object's; the object is judged in the frames that show it
+//! whole. `false` restores the thesis's pipeline.
+//!
 //! The minimum-altitude gate (the detector is off below `minimum_altitude_m` above the
 //! take-off point) is applied by the caller that knows the altitude
 //! ([`super::VictimSearch`]); `sartwin detect` on stored images has no altitude and skips it.
@@ -38,6 +45,8 @@ pub struct DetectorParams {
     pub max_object_size: u32,
     /// Minimum altitude above the take-off point for the detector to run, m.
     pub minimum_altitude_m: f64,
+    /// Drop components that touch the image's edge.
+    pub reject_border_blobs: bool,
 }
 
 impl Default for DetectorParams {
@@ -45,10 +54,11 @@ impl Default for DetectorParams {
         DetectorParams {
             smoothing_factor: 3,
             intensity_threshold: 200,
-            dilating_factor: 1,
+            dilating_factor: 2,
             min_object_size: 6,
-            max_object_size: 600,
+            max_object_size: 1500,
             minimum_altitude_m: 5.0,
+            reject_border_blobs: true,
         }
     }
 }
@@ -254,11 +264,15 @@ impl Detector {
         lap(&mut times.dilate_s);
         self.components = self.labeller.label(&self.dilated, width);
         let mut out = Vec::new();
+        let (right, bottom) = (width as u32 - 1, h as u32 - 1);
         for c in &self.components {
             if c.area < p.min_object_size || c.area > p.max_object_size {
                 continue;
             }
             let [x0, y0, x1, y1] = c.bounds;
+            if p.reject_border_blobs && (x0 == 0 || y0 == 0 || x1 == right || y1 == bottom) {
+                continue;
+            }
             let peak = (y0..=y1)
                 .flat_map(|y| {
                     let row = &self.smoothed[y as usize * width..][..width];
@@ -352,7 +366,8 @@ mod tests {
         paint(10, 10, 4); // a person at altitude: kept
         paint(30, 5, 30); // a roof: too big
         paint(5, 40, 1); // one hot pixel: smoothed away
-        let p = DetectorParams { max_object_size: 200, ..DetectorParams::default() };
+        paint(56, 40, 8); // cut by the right and bottom edges: dropped
+        let p = DetectorParams { max_object_size: 200, dilating_factor: 1, ..DetectorParams::default() };
         let blobs = Detector::default().detect(&img, w, &p);
         assert_eq!(blobs.len(), 1, "{blobs:?}");
         let b = blobs[0];
@@ -363,6 +378,8 @@ mod tests {
             "the 4x4 square less its corners is above threshold after smoothing, then dilated by 1"
         );
         assert_eq!(b.peak, 250);
+        let kept = Detector::default().detect(&img, w, &DetectorParams { reject_border_blobs: false, ..p });
+        assert_eq!(kept.len(), 2, "the thesis's pipeline keeps the cut one");
         assert!(DetectorParams { smoothing_factor: 0, ..p }.problem().is_some());
         assert!(DetectorParams { min_object_size: 900, ..p }.problem().is_some());
     }

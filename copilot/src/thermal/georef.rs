@@ -78,11 +78,26 @@ pub struct GeorefParams {
     pub min_depression_deg: f64,
     /// Points farther than this from the camera are dropped, m.
     pub max_range_m: f64,
+    /// The plane victims lie on, WGS84 ellipsoidal height, m, when it is known absolutely.
+    /// Unset (the default): `plane_below_takeoff_m` below the take-off point as the
+    /// navigation estimated it before take-off (the thesis's relative altitude: a vertical
+    /// error the estimate carries through the flight, a GNSS receiver's metres, cancels).
+    pub plane_alt_m: Option<f64>,
+    /// How far the plane lies below the take-off point, m (a deck above the sea: its
+    /// height; 0: taking off from the ground victims lie on).
+    pub plane_below_takeoff_m: f64,
 }
 
 impl Default for GeorefParams {
     fn default() -> GeorefParams {
-        GeorefParams { pixel_sigma_px: 1.5, plane_sigma_m: 0.3, min_depression_deg: 10.0, max_range_m: 300.0 }
+        GeorefParams {
+            pixel_sigma_px: 1.5,
+            plane_sigma_m: 0.3,
+            min_depression_deg: 10.0,
+            max_range_m: 300.0,
+            plane_alt_m: None,
+            plane_below_takeoff_m: 0.0,
+        }
     }
 }
 
@@ -95,6 +110,12 @@ impl GeorefParams {
                 "pixel_sigma_px, plane_sigma_m and max_range_m must be non-negative numbers (max_range_m positive)"
                     .into(),
             );
+        }
+        if !(-100.0..=100.0).contains(&self.plane_below_takeoff_m) {
+            return Some(format!("plane_below_takeoff_m must be -100..=100 m (got {})", self.plane_below_takeoff_m));
+        }
+        if self.plane_alt_m.is_some_and(|h| !(-500.0..9000.0).contains(&h)) {
+            return Some(format!("plane_alt_m must be a height in -500..9000 m (got {:?})", self.plane_alt_m));
         }
         if !(0.0..90.0).contains(&self.min_depression_deg) {
             return Some(format!("min_depression_deg must be 0..90 (got {})", self.min_depression_deg));

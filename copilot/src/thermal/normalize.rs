@@ -7,7 +7,12 @@
 //! - **Adaptive** (Eq. 5.4-5.5): from the frame's lowest, highest and mean counts,
 //!   `delta = min(|highest - mean|, |lowest - mean|) * contrast_booster`,
 //!   `alpha = 255 / (2 delta)`, `beta = -(mean - delta) * alpha`: the background (the mean)
-//!   lands mid-grey and the window reaches the nearer extreme. As the equation is written, a
+//!   lands mid-grey and the window reaches the nearer extreme. One addition to the thesis:
+//!   `delta` is at least `min_delta` counts (0 is the thesis exactly; the default is 100). A frame with
+//!   nothing warm in it (open sea) has its nearer extreme a few noise sigmas from the mean,
+//!   and Eq. 5.4 then stretches the noise and the waves over the whole grey scale, where
+//!   any threshold finds hundreds of "hot spots"; a floor of a few kelvin's worth of counts
+//!   keeps such a frame grey while a victim still saturates. As the equation is written, a
 //!   `contrast_booster` below 1 narrows the window (more contrast, more saturation), above 1
 //!   widens it; 1 is the thesis's plain adaptive mode. A flat frame (delta 0) becomes
 //!   mid-grey (128).
@@ -42,11 +47,20 @@ pub struct Normalization {
     pub highest: u16,
     /// Adaptive mode: multiplies delta (Eq. 5.4); 1 is the plain adaptive mode, positive.
     pub contrast_booster: f64,
+    /// Adaptive mode: the smallest delta, counts (0: Eq. 5.4 as the thesis has it; the
+    /// default 100 is about 2.5 K of the Tau2's radiometric counts near 15 C).
+    pub min_delta: f64,
 }
 
 impl Default for Normalization {
     fn default() -> Normalization {
-        Normalization { mode: NormalizationMode::Adaptive, lowest: 0, highest: 16383, contrast_booster: 1.0 }
+        Normalization {
+            mode: NormalizationMode::Adaptive,
+            lowest: 0,
+            highest: 16383,
+            contrast_booster: 1.0,
+            min_delta: 100.0,
+        }
     }
 }
 
@@ -56,9 +70,9 @@ impl Normalization {
         Normalization { mode: NormalizationMode::Fixed, lowest, highest, ..Normalization::default() }
     }
 
-    /// The adaptive window with `contrast_booster`.
+    /// The thesis's adaptive window with `contrast_booster` (no `min_delta`).
     pub fn adaptive(contrast_booster: f64) -> Normalization {
-        Normalization { contrast_booster, ..Normalization::default() }
+        Normalization { contrast_booster, min_delta: 0.0, ..Normalization::default() }
     }
 
     /// A description of what is wrong with the parameters, if anything.
@@ -70,6 +84,9 @@ impl Normalization {
             }
             NormalizationMode::Adaptive if !(booster > 0.0 && booster.is_finite()) => {
                 Some(format!("contrast_booster must be a positive number (got {booster})"))
+            }
+            NormalizationMode::Adaptive if !(self.min_delta >= 0.0 && self.min_delta <= 65535.0) => {
+                Some(format!("min_delta must be 0..=65535 counts (got {})", self.min_delta))
             }
             _ => None,
         }
@@ -127,7 +144,8 @@ pub fn normalize(counts: &[u16], mode: &Normalization, out: &mut Vec<u8>) -> Sca
             (alpha, -l * alpha)
         }
         NormalizationMode::Adaptive => {
-            let delta = (highest as f64 - mean).abs().min((lowest as f64 - mean).abs()) * mode.contrast_booster;
+            let delta = ((highest as f64 - mean).abs().min((lowest as f64 - mean).abs()) * mode.contrast_booster)
+                .max(mode.min_delta);
             if delta > 0.0 {
                 let alpha = 255.0 / (2.0 * delta);
                 (alpha, -(mean - delta) * alpha)
@@ -243,12 +261,17 @@ mod tests {
         // A booster of 0.5 halves the window: the same background, steeper.
         let b = normalize(&counts, &Normalization::adaptive(0.5), &mut out);
         assert!((b.alpha - 2.0 * s.alpha).abs() < 1e-12);
+        // A floor wider than the frame's own delta widens the window.
+        let floor = Normalization { min_delta: 400.0, ..Normalization::adaptive(1.0) };
+        let w = normalize(&counts, &floor, &mut out);
+        assert!((w.alpha - 255.0 / 800.0).abs() < 1e-12);
+        assert_eq!(out[20], 95, "the cold spot, 100.9 counts below the mean, is no longer black");
     }
 
     #[test]
     fn a_flat_frame_is_mid_grey_and_bad_parameters_are_named() {
         let mut out = Vec::new();
-        normalize(&[5u16; 16], &Normalization::default(), &mut out);
+        normalize(&[5u16; 16], &Normalization::adaptive(1.0), &mut out);
         assert!(out.iter().all(|&g| g == 128));
         assert!(Normalization::fixed(10, 10).problem().is_some());
         assert!(Normalization::adaptive(f64::NAN).problem().is_some());

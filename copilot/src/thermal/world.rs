@@ -18,7 +18,10 @@
 //! - Update (Eq. 5.9, 5.12-5.13) with `H = [I 0]`.
 //! - Association: a point continues the track whose predicted position is nearest, by the
 //!   haversine distance (as the thesis's Swift Nav library computes it), within
-//!   `maximum_relative_distance_m`; greedy, nearest pair first, each track and point once.
+//!   `maximum_relative_distance_m` widened by three of the track's predicted position sigmas
+//!   (at most doubled: a victim seen on one short pass has a velocity hardly known, and
+//!   drifts out of a fixed gate before the next pass); greedy, nearest pair first, each track
+//!   and point once.
 //!   Otherwise it starts a track, with its position from the point and a velocity of zero
 //!   with `initial_speed_sigma_mps` per axis.
 //!
@@ -153,11 +156,13 @@ impl WorldTracker {
         let predicted: Vec<(Vector4<f64>, Matrix4<f64>)> =
             self.tracks.iter().map(|t| t.predicted(time, p.sigma_p)).collect();
         let mut pairs = Vec::new();
-        for (ti, (x, _)) in predicted.iter().enumerate() {
+        for (ti, (x, pm)) in predicted.iter().enumerate() {
             let at = frame.lla_from_ned(&Vector3::new(x[0], x[1], 0.0));
+            let sigma = pm[(0, 0)].max(pm[(1, 1)]).sqrt();
+            let gate = p.maximum_relative_distance_m + (3.0 * sigma).min(p.maximum_relative_distance_m);
             for (fi, f) in fixes.iter().enumerate() {
                 let d = haversine_m(&at, &f.position);
-                if d <= p.maximum_relative_distance_m {
+                if d <= gate {
                     pairs.push((d, ti, fi));
                 }
             }

@@ -198,6 +198,8 @@ struct Run<'a> {
     estimate_tum: Option<crate::outputs::TumWriter>,
     /// The copilot's navigation against the truth (with a navigation filter).
     nav: Option<crate::navstats::NavStats>,
+    /// The copilot's victim search against the truth (with `[copilot.thermal]`).
+    search: Option<crate::victims::SearchStats>,
     stats: Stats,
     /// Deliveries for the autopilot's estimator since its last loop.
     ap_inbox: Vec<Delivery>,
@@ -322,10 +324,24 @@ impl Run<'_> {
         let mut shots: Vec<CameraShot> = Vec::new();
         c.step(t, &self.truth, &self.simu.world, &mut shots)?;
         let estimate = self.vehicle.ap.nav();
+        let wired = self.s.copilot.sensors.contains(&SensorId::Thermal);
         for shot in &shots {
             self.stats.camera(shot);
             if let Some(r) = self.rec.as_mut() {
                 r.camera(t, shot, estimate.as_ref(), &self.frame)?;
+            }
+            if let CameraShot::Thermal { shot, .. } = shot {
+                if let Some(s) = self.search.as_mut() {
+                    s.seen(&shot.truth);
+                }
+                if wired {
+                    let mut delivered_at = shot.frame.time;
+                    if let Some(ms) = self.s.copilot.latency_ms.get(&SensorId::Thermal) {
+                        delivered_at += SimDuration::from_secs_f64(ms / 1000.0);
+                    }
+                    let message = SensorMessage::Thermal(Box::new(shot.frame.clone()));
+                    self.cp_inbox.push(Delivery { sensor: SensorId::Thermal, delivered_at, message });
+                }
             }
         }
         Ok(())
@@ -427,6 +443,9 @@ impl Run<'_> {
         self.cp_inbox = later;
         self.copilot.update(t);
         for o in self.copilot.take_outputs() {
+            if let (copilot::Output::Thermal(th), Some(s)) = (&o, self.search.as_mut()) {
+                s.output(th);
+            }
             if let copilot::Output::Estimate(e) = &o {
                 if e.time == t
                     && let Some(n) = self.nav.as_mut()
@@ -554,6 +573,7 @@ impl Run<'_> {
             data.nav = Some(summary);
             data.nav_rows = n.rows.to_vec();
         }
+        data.search = self.search.map(crate::victims::SearchStats::finish);
         data.events.sort_by(|a, b| a.0.total_cmp(&b.0));
         Ok(data)
     }

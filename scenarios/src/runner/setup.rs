@@ -122,10 +122,25 @@ fn copilot(s: &Scenario, sysid: u8, items: Vec<MissionItem>, signing: Option<(Si
         CopilotMode::Mission => CompanionMode::Mission,
         CopilotMode::Monitor => CompanionMode::Monitor,
     };
-    let c = Copilot::new(CompanionLink::new(mode, sysid, items, signing));
-    match &s.copilot.nav {
-        Some(cfg) => c.with_nav(copilot::Navigator::new(cfg.clone(), &s.copilot.sensors)),
-        None => c,
+    let mut c = Copilot::new(CompanionLink::new(mode, sysid, items, signing));
+    if let Some(cfg) = &s.copilot.nav {
+        c = c.with_nav(copilot::Navigator::new(cfg.clone(), &s.copilot.sensors));
+    }
+    if let (Some(params), Some(cam)) = (&s.copilot.thermal, &s.sensors.thermal) {
+        c = c.with_search(copilot::thermal::VictimSearch::new(thermal_camera_model(cam), *params));
+    }
+    c
+}
+
+/// The thermal camera as the copilot's calibration file has it: `K_tau`, the lens and the
+/// mount of the camera a scenario flies.
+pub fn thermal_camera_model(p: &sensors_sim::thermal::ThermalParams) -> copilot::thermal::CameraModel {
+    let cal = p.camera.calibration();
+    copilot::thermal::CameraModel {
+        pinhole: cal.pinhole(),
+        distortion: cal.lens(),
+        lever_arm_m: Vector3::from(cal.position_m),
+        body_from_camera: msgs::camera::body_from_camera(p.pitch_down_from_horizontal_deg),
     }
 }
 
@@ -177,6 +192,8 @@ impl<'a> Run<'a> {
             false => None,
         };
         let nav = with_nav.then(|| crate::navstats::NavStats::new(frame));
+        let search =
+            s.copilot.thermal.is_some().then(|| crate::victims::SearchStats::new(s.thermal.victims.clone(), frame));
         let waypoints: Vec<Vector3<f64>> = planned.iter().map(|w| w.p_in_ned).collect();
         let antenna = s.sensors.gnss.as_ref().map_or([0.0; 3], |g| g.antenna_position_m);
         let stats = Stats::new(&s.name, seed, home, &waypoints, antenna, cameras.as_ref().map(Cameras::describe));
@@ -209,6 +226,7 @@ impl<'a> Run<'a> {
             tum,
             estimate_tum,
             nav,
+            search,
             stats,
             ap_inbox: Vec::new(),
             cp_inbox: Vec::new(),

@@ -425,6 +425,11 @@ pub struct CopilotSpec {
     /// runs on the wired IMU, barometer, magnetometer and GNSS; its keys are
     /// [`copilot::NavConfig`]'s.
     pub nav: Option<copilot::NavConfig>,
+    /// The copilot's victim search (`[copilot.thermal]`, thesis 5.1): present, it runs on
+    /// the wired thermal camera's frames with the navigation filter's poses; its tables
+    /// (`normalization`, `detector`, `image_tracker`, `georef`, `world_tracker`) are
+    /// [`copilot::thermal::SearchParams`]'s, every key named as the thesis names it.
+    pub thermal: Option<copilot::thermal::SearchParams>,
 }
 
 /// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.
@@ -597,6 +602,26 @@ pub struct ExpectSpec {
     pub hover: Option<HoverExpect>,
     /// The copilot's navigation against the truth (`[expect.nav]`; needs `[copilot.nav]`).
     pub nav: Option<NavExpect>,
+    /// The copilot's victim search against the truth (`[expect.search]`; needs
+    /// `[copilot.thermal]`).
+    pub search: Option<SearchExpect>,
+}
+
+/// Victim-search checks (`[expect.search]`): each key present is a check of
+/// `summary.json`'s `run.search` figures (see `scenarios::victims::SearchSummary`).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SearchExpect {
+    /// Fewest true victims with a confirmed track.
+    pub victims_confirmed_min: Option<u32>,
+    /// Largest median georeferencing error of the confirmed victims, m.
+    pub median_error_max_m: Option<f64>,
+    /// Most confirmed tracks near no victim.
+    pub false_tracks_max: Option<u32>,
+    /// Largest drift-velocity error of any confirmed victim, m/s.
+    pub drift_error_max_mps: Option<f64>,
+    /// Latest time the first victim may be confirmed, s.
+    pub first_confirmed_before_s: Option<f64>,
 }
 
 /// Navigation checks (`[expect.nav]`): each key present is a check of `summary.json`'s

@@ -45,6 +45,29 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             }
         }
     }
+    if let Some(x) = &s.expect.search {
+        if s.copilot.thermal.is_none() {
+            bad("expect.search".into(), "checks the copilot's victim search: add [copilot.thermal]".into());
+        }
+        let limits = [
+            ("median_error_max_m", x.median_error_max_m),
+            ("drift_error_max_mps", x.drift_error_max_mps),
+            ("first_confirmed_before_s", x.first_confirmed_before_s),
+        ];
+        for (k, v) in limits {
+            if let Some(v) = v
+                && !(v > 0.0 && v < 1e9)
+            {
+                bad(format!("expect.search.{k}"), format!("expected a positive number, got {v}"));
+            }
+        }
+        if x.victims_confirmed_min.is_some_and(|m| m as usize > s.thermal.victims.len()) {
+            bad(
+                "expect.search.victims_confirmed_min".into(),
+                format!("more than the {} victims", s.thermal.victims.len()),
+            );
+        }
+    }
     out
 }
 
@@ -372,6 +395,24 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
             bad(
                 "copilot.nav".into(),
                 "the navigation filter starts from a GNSS fix: add \"gnss\" to copilot.sensors".into(),
+            );
+        }
+    }
+    if let Some(t) = &s.copilot.thermal {
+        if let Some(p) = t.problem() {
+            let (table, why) = p.split_once(": ").unwrap_or(("", p.as_str()));
+            bad(format!("copilot.thermal.{table}"), why.to_string());
+        }
+        if !s.copilot.sensors.contains(&SensorId::Thermal) {
+            bad(
+                "copilot.thermal".into(),
+                "the victim search needs the thermal camera wired: add \"thermal\" to copilot.sensors".into(),
+            );
+        }
+        if s.copilot.nav.is_none() {
+            bad(
+                "copilot.thermal".into(),
+                "the victim search georeferences with the copilot's navigation: add [copilot.nav]".into(),
             );
         }
     }

@@ -66,15 +66,27 @@ pub struct VictimSpec {
     /// Exposed skin temperature, C.
     #[serde(default = "default_skin_c")]
     pub skin_c: f64,
+    /// Drift over the surface (a current carrying a victim in the water, a person walking),
+    /// north and east, m/s: the victim is at `position + drift * t` at simulated time `t`.
+    #[serde(default)]
+    pub drift_ne_mps: [f64; 2],
 }
 
 impl VictimSpec {
+    /// Where the body rests at `t_s` seconds into the run: north, east, up (m).
+    pub fn position_at(&self, t_s: f64) -> [f64; 3] {
+        let [n, e, u] = self.position_neu_m;
+        [n + self.drift_ne_mps[0] * t_s, e + self.drift_ne_mps[1] * t_s, u]
+    }
+
     /// Range checks, keys relative to the victim's table.
     pub fn validate(&self) -> Vec<ConfigError> {
         let mut e = Vec::new();
         crate::check_range("submersion", self.submersion, 0.0, 0.9, "", &mut e);
         crate::check_range("skin_c", self.skin_c, 20.0, 40.0, " C", &mut e);
         check("position_neu_m", self.position_neu_m.iter().all(|x| x.is_finite()), "expected finite numbers", &mut e);
+        let speed = self.drift_ne_mps[0].hypot(self.drift_ne_mps[1]);
+        check("drift_ne_mps", speed <= 3.0, "expected a drift of at most 3 m/s (finite numbers)", &mut e);
         e
     }
 }
@@ -186,6 +198,19 @@ pub struct Actor {
     pub centre_ned: Vector3<f64>,
     /// Radius of a sphere about `centre_ned` that holds the whole actor, m.
     pub radius_m: f64,
+    /// Drift, north and east, m/s (from its spec; zero for distractors).
+    pub drift_ne_mps: [f64; 2],
+    /// `position_ned` at time zero.
+    pub start_ned: Vector3<f64>,
+}
+
+impl Actor {
+    /// Moves it to where its drift has carried it at `t_s` seconds.
+    pub fn move_to(&mut self, t_s: f64) {
+        let p = self.start_ned + Vector3::new(self.drift_ne_mps[0] * t_s, self.drift_ne_mps[1] * t_s, 0.0);
+        self.centre_ned += p - self.position_ned;
+        self.position_ned = p;
+    }
 }
 
 /// An ellipsoid part of an actor: centre and radii along the actor's x (forward/head), y

@@ -336,6 +336,15 @@ impl Scene {
             .collect()
     }
 
+    /// Moves every actor to where its drift has carried it at `time` (the cameras call this
+    /// before each frame; a scene without drift is unchanged).
+    pub fn advance_to(&mut self, time: SimTime) {
+        let t = time.as_secs_f64();
+        for a in self.actors.iter_mut().filter(|a| a.drift_ne_mps != [0.0; 2]) {
+            a.move_to(t);
+        }
+    }
+
     /// Actor transforms (index 0 the identity), column-major.
     pub fn actor_transforms(&self) -> Vec<[[f32; 4]; 4]> {
         let mut out = vec![to_f32(&Matrix4::identity())];
@@ -409,7 +418,9 @@ fn add_victim(
         mesh.ellipsoid(part, (skin + part.surface) as u32, instance as u32);
     }
     ranges.push((start..mesh.mark(), Some(actors.len())));
-    actors.push(placed(instance, ObjectClass::Person, v.position_neu_m, v.yaw_deg, sink, &parts));
+    let mut actor = placed(instance, ObjectClass::Person, v.position_neu_m, v.yaw_deg, sink, &parts);
+    actor.drift_ne_mps = v.drift_ne_mps;
+    actors.push(actor);
 }
 
 /// A distractor's surface, mesh, draw range and actor.
@@ -467,7 +478,16 @@ pub(crate) fn placed(
         .iter()
         .map(|p| (Vector3::from(p.centre) - local).norm() + p.radii.iter().fold(0.0f64, |a, &b| a.max(b)))
         .fold(0.0, f64::max);
-    Actor { instance, class, position_ned, yaw_rad, centre_ned, radius_m }
+    Actor {
+        instance,
+        class,
+        position_ned,
+        yaw_rad,
+        centre_ned,
+        radius_m,
+        drift_ne_mps: [0.0; 2],
+        start_ned: position_ned,
+    }
 }
 
 pub(crate) fn to_f32(m: &Matrix4<f64>) -> [[f32; 4]; 4] {

@@ -491,25 +491,31 @@ fn main() -> ExitCode {
         cmd @ Cmd::Bench { .. } => bench_command(cmd),
         cmd @ Cmd::Sweep { .. } => sweep(cmd),
         cmd @ Cmd::Detect { .. } => detect(cmd),
-        Cmd::DetectAltitude { scenario, from, to, step, frames, seed, out } => {
-            let run = || -> anyhow::Result<()> {
-                let (_file, s) = scenarios::load(&scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
-                if !(step > 0.0 && from <= to && (to - from) / step <= 100.0) {
-                    anyhow::bail!("--from {from} --to {to} --step {step}: expected from <= to and at most 100 steps");
-                }
-                let n = ((to - from) / step + 1e-9).floor() as usize;
-                let altitudes: Vec<f64> = (0..=n).map(|k| from + k as f64 * step).collect();
-                scenarios::altitude::sweep(&s, &altitudes, frames, seed.unwrap_or(s.run.seed), &out)?;
-                scenarios::outln!("wrote {}", out.join("altitude.png").display());
-                Ok(())
-            };
-            match run() {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(2)
-                }
-            }
+        cmd @ Cmd::DetectAltitude { .. } => detect_altitude(cmd),
+    }
+}
+
+/// `sartwin detect-altitude ...`.
+fn detect_altitude(cmd: Cmd) -> ExitCode {
+    let Cmd::DetectAltitude { scenario, from, to, step, frames, seed, out } = cmd else {
+        return ExitCode::from(2);
+    };
+    let run = || -> anyhow::Result<()> {
+        let (_file, s) = scenarios::load(&scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
+        if !(step > 0.0 && from <= to && (to - from) / step <= 100.0) {
+            anyhow::bail!("--from {from} --to {to} --step {step}: expected from <= to and at most 100 steps");
+        }
+        let n = ((to - from) / step + 1e-9).floor() as usize;
+        let altitudes: Vec<f64> = (0..=n).map(|k| from + k as f64 * step).collect();
+        scenarios::altitude::sweep(&s, &altitudes, frames, seed.unwrap_or(s.run.seed), &out)?;
+        scenarios::outln!("wrote {}", out.join("altitude.png").display());
+        Ok(())
+    };
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
         }
     }
 }

@@ -451,3 +451,26 @@ fn detect_altitude_tabulates_each_height_and_checks_its_range() {
     assert_eq!(code, 2);
     assert!(stderr.contains("--from"), "{stderr}");
 }
+
+#[test]
+fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
+    let d = tmp("bad_search");
+    let ship = include_str!("../shipwreck.toml");
+    let cases = [
+        (ship.replace("sigma_p = 0.02", "sigma_p = 0.02\nsmoothing = 3"), "unknown field `smoothing`"),
+        (
+            ship.replace("sigma_p = 0.02", "sigma_p = 0.02\n\n[copilot.thermal.detector]\nsmoothing_factor = 0"),
+            "copilot.thermal.detector: smoothing_factor must be 1..=31 px",
+        ),
+        (ship.replace(", \"thermal\"]", "]").replace(", thermal = 30", ""), "add \"thermal\" to copilot.sensors"),
+        (ship.replacen("drift_ne_mps = [0.10, 0.30]", "drift_ne_mps = [10.0, 0.30]", 1), "drift_ne_mps"),
+    ];
+    for (i, (text, want)) in cases.iter().enumerate() {
+        assert_ne!(text, ship, "case {i} changed nothing");
+        let f = d.join(format!("bad{i}.toml"));
+        std::fs::write(&f, text).expect("write");
+        let (code, _, err) = sartwin(&["validate", f.to_str().expect("utf8")]);
+        assert_eq!(code, 2, "case {i}: {err}");
+        assert!(err.contains(want) && err.contains(&format!("bad{i}.toml:")), "case {i}: {err}");
+    }
+}

@@ -3,6 +3,8 @@
 their JSON Schemas with `jsonschema`), and it stays readable up to its last finished chunk when
 the process is killed."""
 import json
+import pathlib
+import re
 import signal
 import struct
 import subprocess
@@ -13,6 +15,8 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Message
 from mcap_protobuf.decoder import DecoderFactory
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def run_scenario(sartwin, name, out, *extra):
@@ -100,6 +104,13 @@ def test_every_channel_decodes_with_its_schema(sartwin, tmp_path):
     assert {l.name for l in logs} == {"autopilot", "copilot"} and any("Reached" in l.message for l in logs)
     png = ship["/thermal/image"][1][0]
     assert png.format == "png" and png.data[:8] == b"\x89PNG\r\n\x1a\n"
+    # The operator's layout (assets/foxglove/victim_search.json, thesis Fig. 46) names only
+    # topics the shipwreck records, and its panels are the ones its layout tree places.
+    layout = json.loads((ROOT / "assets" / "foxglove" / "victim_search.json").read_text())
+    named = set(re.findall(r'"(/[a-z_/]+)"', json.dumps(layout["configById"])))
+    assert named and named <= set(every), named - set(every)
+    placed = set(re.findall(r'"([A-Za-z0-9]+![a-z_]+)"', json.dumps(layout["layout"])))
+    assert placed == set(layout["configById"]), placed
     victims = ship["/copilot/victims"][1][-1]["victims"]
     confirmed = [v for v in victims if v["confirmed"]]
     assert confirmed and all(abs(v["lat_deg"] - 42.047) < 0.001 for v in confirmed)

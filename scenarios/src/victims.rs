@@ -396,3 +396,74 @@ fn percentile(v: &mut [f64], q: f64) -> Option<f64> {
     let k = ((v.len() - 1) as f64 * q).round() as usize;
     Some(v[k])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use copilot::thermal::{Scaling, Victim};
+    use msgs::SimTime;
+    use msgs::geo::Lla;
+    use sensors_sim::thermal::{Clothing, VictimPose, VictimSpec};
+
+    fn spec(n: f64, e: f64, drift: [f64; 2]) -> VictimSpec {
+        VictimSpec {
+            position_neu_m: [n, e, 0.0],
+            yaw_deg: 0.0,
+            pose: VictimPose::Floating,
+            clothing: Clothing::Medium,
+            submersion: 0.5,
+            skin_c: 33.5,
+            drift_ne_mps: drift,
+        }
+    }
+
+    fn track(frame: &LocalFrame, id: u64, ne: [f64; 2], v: [f64; 2], updates: u32, t_s: f64) -> Victim {
+        Victim {
+            id,
+            position: frame.lla_from_ned(&nalgebra::Vector3::new(ne[0], ne[1], 0.0)),
+            velocity_ne_mps: v,
+            sigma_ne_m: [1.0, 1.0],
+            updates,
+            first_seen: SimTime::ZERO,
+            time: SimTime::from_secs_f64(t_s),
+            confirmed: updates >= 3,
+        }
+    }
+
+    #[test]
+    fn tracks_are_matched_to_victims_where_they_were_and_the_rest_are_false() {
+        let frame = LocalFrame::new(Lla::from_deg(42.0, 3.0, 0.0));
+        let mut st = SearchStats::new(vec![spec(0.0, 0.0, [0.0, 0.5]), spec(40.0, 0.0, [0.0, 0.0])], frame);
+        // At 20 s victim 0 has drifted 10 m east. Its main track (50 points) is 1 m off with a
+        // 0.1 m/s drift error; a second short track of it (4 points) is 0.5 m off; a third
+        // track sits where victim 0 *started* (a false one: nothing is there at 20 s); one
+        // unconfirmed track is not counted at all. Victim 1 has no track.
+        let victims = vec![
+            track(&frame, 1, [0.0, 11.0], [0.0, 0.4], 50, 20.0),
+            track(&frame, 2, [0.5, 10.0], [0.0, 0.0], 4, 20.0),
+            track(&frame, 3, [0.0, 0.0], [0.0, 0.0], 9, 20.0),
+            track(&frame, 4, [40.0, 0.0], [0.0, 0.0], 2, 20.0),
+        ];
+        let result = FrameResult {
+            time: SimTime::from_secs_f64(20.0),
+            mono8: Vec::new(),
+            scaling: Scaling { lowest: 0, highest: 0, mean: 0.0, alpha: 0.0, beta: 0.0 },
+            blobs: Vec::new(),
+            tracks: Vec::new(),
+            fixes: Vec::new(),
+            gated: false,
+        };
+        st.output(&copilot::ThermalOutput { result, victims, plane_alt_m: 0.0, width: 640, height: 512 });
+        let s = st.finish();
+        assert_eq!((s.confirmed_tracks, s.false_tracks), (3, 1));
+        let v0 = &s.victims[0];
+        assert_eq!((v0.track, v0.tracks, v0.updates), (Some(1), 2, 50), "{v0:?}");
+        assert!(
+            (v0.error_m.expect("matched") - 1.0).abs() < 0.01
+                && (v0.drift_error_mps.expect("drift") - 0.1).abs() < 1e-9
+        );
+        assert_eq!(s.victims[1].track, None);
+        assert!((s.median_error_m.expect("one") - 1.0).abs() < 0.01);
+        assert_eq!(s.all_confirmed_s, None);
+    }
+}

@@ -871,6 +871,10 @@ fn run_and_write(s: &scenarios::schema::Scenario, opts: &runner::RunOptions) -> 
         outputs::write_plots(&opts.out_dir, &data).context("drawing plots")?;
         outputs::write_gnss_plot(&opts.out_dir, &data).context("drawing the GNSS plot")?;
         outputs::write_sky_plot(&opts.out_dir, &data).context("drawing the sky plot")?;
+        if let Some(search) = &data.search {
+            scenarios::victims::write_plot(&opts.out_dir.join("victims.png"), &data, search)
+                .context("drawing victims.png")?;
+        }
         scenarios::navstats::write_plot(&opts.out_dir, &data).context("drawing the navigation plot")?;
     }
     scenarios::out!("{}", outputs::table(&data, &checks, passed));

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// What a run folder holds (and what a new run of the same scenario replaces).
-pub const RUN_FILES: [&str; 16] = [
+pub const RUN_FILES: [&str; 17] = [
     "run.mcap",
     "run.incomplete.mcap",
     "summary.json",
@@ -29,6 +29,7 @@ pub const RUN_FILES: [&str; 16] = [
     "nav.partial",
     "victims.geojson",
     "victims.kml",
+    "victims.png",
 ];
 
 /// Makes `dir` ready for a run of scenario `name`: a missing or empty folder is used as is;
@@ -462,6 +463,21 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
     }
     if let Some(n) = &d.nav {
         nav_lines(&mut s, n);
+    }
+    if let Some(v) = &d.search {
+        let confirmed = v.victims.iter().filter(|o| o.track.is_some()).count();
+        let _ = writeln!(
+            s,
+            "victim search: {} frames ({} detecting), {}/{} victims confirmed (first at {}), median error {}, {} false of {} confirmed tracks",
+            v.frames,
+            v.frames_detecting,
+            confirmed,
+            v.victims.len(),
+            v.first_confirmed_s.map_or("-".into(), |t| format!("{t:.1} s")),
+            v.median_error_m.map_or("-".into(), |e| format!("{e:.2} m")),
+            v.false_tracks,
+            v.confirmed_tracks
+        );
     }
     if let Some(c) = &d.cameras {
         let _ = writeln!(

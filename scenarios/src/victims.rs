@@ -10,7 +10,9 @@
 //! - `/copilot/victims/scene`: a `foxglove.SceneUpdate` with a sphere and a label per
 //!   confirmed victim in the world's NED frame;
 //! - at the end, `victims.geojson` (RFC 7946 points, WGS84 longitude-latitude) and
-//!   `victims.kml` (placemarks), the confirmed victims with their last estimates.
+//!   `victims.kml` (placemarks), the confirmed victims with their last estimates, and
+//!   `victims.png` (the victims' true drift and the tracks' estimates over the vehicle's
+//!   track).
 
 use crate::recording::stamp;
 use copilot::thermal::{FrameResult, Victim};
@@ -253,6 +255,13 @@ pub struct SearchSummary {
     /// The final tracks (for victims.geojson and victims.kml).
     #[serde(skip)]
     pub tracks: Vec<Victim>,
+    /// Each true victim's path over the run: north, east at the start and at the end, m
+    /// (for victims.png).
+    #[serde(skip)]
+    pub truth_paths: Vec<[[f64; 2]; 2]>,
+    /// The confirmed tracks' final estimates, north, east (m), with whether each is false.
+    #[serde(skip)]
+    pub track_points: Vec<([f64; 2], bool)>,
 }
 
 /// One true victim's outcome.
@@ -344,12 +353,18 @@ impl SearchStats {
         self.summary.tracks.clone_from(&th.victims);
     }
 
-    /// The figures at the end of the run.
-    pub fn finish(mut self) -> SearchSummary {
+    /// The figures at the end of the run (`end_s`: its length).
+    pub fn finish(mut self, end_s: f64) -> SearchSummary {
         let confirmed: Vec<Victim> = self.summary.tracks.iter().filter(|v| v.confirmed).copied().collect();
         self.summary.confirmed_tracks = confirmed.len() as u32;
+        let ne = |p: [f64; 3]| [p[0], p[1]];
+        self.summary.truth_paths =
+            self.truth.iter().map(|v| [ne(v.position_at(0.0)), ne(v.position_at(end_s))]).collect();
         for v in &confirmed {
             let t = v.time.as_secs_f64();
+            let p = self.frame.ned_from_lla(&v.position);
+            let matched = self.nearest(&v.position, t).is_some_and(|(_, d)| d <= MATCH_RADIUS_M);
+            self.summary.track_points.push(([p.x, p.y], !matched));
             match self.nearest(&v.position, t) {
                 Some((i, d)) if d <= MATCH_RADIUS_M => {
                     let drift = self.truth[i].drift_ne_mps;
@@ -382,6 +397,70 @@ impl SearchStats {
         self.summary.all_confirmed_s = all.then(|| firsts.iter().copied().fold(0.0, f64::max));
         self.summary
     }
+}
+
+/// `victims.png`: the vehicle's track, each victim's true drift over the run (grey line from
+/// a hollow circle at the start to a dot at the end), and the confirmed tracks' final
+/// estimates (red crosses; black ones are false tracks), north up.
+pub fn write_plot(path: &Path, d: &crate::stats::RunData, s: &SearchSummary) -> anyhow::Result<()> {
+    use crate::outputs::plot_err;
+    use plotters::prelude::*;
+    crate::outputs::register_font();
+    let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_err)?;
+    let mut xs: Vec<f64> = d.samples.iter().map(|p| p.p[1]).collect();
+    let mut ys: Vec<f64> = d.samples.iter().map(|p| p.p[0]).collect();
+    for p in s.truth_paths.iter().flatten().chain(s.track_points.iter().map(|(p, _)| p)) {
+        xs.push(p[1]);
+        ys.push(p[0]);
+    }
+    let range = |v: &[f64]| {
+        (v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+    };
+    let ((x0, x1), (y0, y1)) = (range(&xs), range(&ys));
+    if !(x0.is_finite() && y0.is_finite()) {
+        return Ok(());
+    }
+    let half = ((x1 - x0).max(y1 - y0) / 2.0).max(5.0) * 1.1;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let confirmed = s.victims.iter().filter(|v| v.track.is_some()).count();
+    let caption = format!(
+        "{}: victims ({confirmed}/{} confirmed, median error {}, {} false tracks)",
+        d.scenario,
+        s.victims.len(),
+        s.median_error_m.map_or("-".into(), |e| format!("{e:.2} m")),
+        s.false_tracks
+    );
+    let mut c = ChartBuilder::on(&root)
+        .caption(caption, ("sans-serif", 18))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)
+        .map_err(plot_err)?;
+    c.configure_mesh().x_desc("east (m)").y_desc("north (m)").draw().map_err(plot_err)?;
+    c.draw_series(LineSeries::new(d.samples.iter().map(|p| (p.p[1], p.p[0])), BLUE.mix(0.5)))
+        .map_err(plot_err)?
+        .label("vehicle")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.mix(0.5)));
+    for [a, b] in &s.truth_paths {
+        c.draw_series(LineSeries::new([(a[1], a[0]), (b[1], b[0])], BLACK.mix(0.4).stroke_width(2)))
+            .map_err(plot_err)?;
+        c.draw_series([Circle::new((a[1], a[0]), 4, BLACK.mix(0.5))]).map_err(plot_err)?;
+    }
+    c.draw_series(s.truth_paths.iter().map(|[_, b]| Circle::new((b[1], b[0]), 4, BLACK.mix(0.6).filled())))
+        .map_err(plot_err)?
+        .label("victim at the end (truth)")
+        .legend(|(x, y)| Circle::new((x + 10, y), 4, BLACK.mix(0.6).filled()));
+    c.draw_series(
+        s.track_points.iter().map(|(p, f)| Cross::new((p[1], p[0]), 6, if *f { BLACK } else { RED }.stroke_width(2))),
+    )
+    .map_err(plot_err)?
+    .label("confirmed track (black: false)")
+    .legend(|(x, y)| Cross::new((x + 10, y), 5, RED.stroke_width(2)));
+    c.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_err)?;
+    root.present().map_err(plot_err)?;
+    Ok(())
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -454,7 +533,7 @@ mod tests {
             gated: false,
         };
         st.output(&copilot::ThermalOutput { result, victims, plane_alt_m: 0.0, width: 640, height: 512 });
-        let s = st.finish();
+        let s = st.finish(20.0);
         assert_eq!((s.confirmed_tracks, s.false_tracks), (3, 1));
         let v0 = &s.victims[0];
         assert_eq!((v0.track, v0.tracks, v0.updates), (Some(1), 2, 50), "{v0:?}");

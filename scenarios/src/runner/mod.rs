@@ -573,7 +573,8 @@ impl Run<'_> {
             data.nav = Some(summary);
             data.nav_rows = n.rows.to_vec();
         }
-        data.search = self.search.map(crate::victims::SearchStats::finish);
+        let end_s = self.t.as_secs_f64();
+        data.search = self.search.map(|s| s.finish(end_s));
         data.events.sort_by(|a, b| a.0.total_cmp(&b.0));
         Ok(data)
     }

@@ -91,6 +91,9 @@ fn copilot_search_recorded(d: &scenarios::stats::RunData, msgs: &[(String, u64, 
     assert_eq!(fixes.len(), confirmed, "{fixes:?}");
     let scene: SceneUpdate = decode(&on("/copilot/victims/scene").next_back().expect("scene").2);
     assert_eq!(scene.entities[0].spheres.len(), confirmed);
+    // Each confirmed victim was reported to the autopilot as a STATUSTEXT, once.
+    let reports = on("/mavlink/companion/raw").filter(|m| m.2.windows(7).any(|w| w == b"VICTIM ")).count();
+    assert_eq!(reports as u32, search.confirmed_tracks, "one STATUSTEXT per confirmed victim");
     let path = run_dir("shipwreck").join("victims.geojson");
     scenarios::victims::write_geojson(&path, &search.tracks).expect("geojson");
     let g: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");

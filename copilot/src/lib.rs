@@ -26,7 +26,8 @@
 //!   plane its parameters set (by default the take-off point's height as the last estimate
 //!   before the autopilot armed had it: the thesis's relative altitude); its
 //!   frames' results and the victims' tracks come out as [`Output::Thermal`], and a text
-//!   event when a victim is confirmed.
+//!   event when a victim is confirmed, also sent to the autopilot as a STATUSTEXT
+//!   (`VICTIM id lat lon +-Nm`, severity NOTICE) that it forwards to the ground stations.
 //!
 //! SLAM and mapping plug in here with later issues.
 //!
@@ -216,6 +217,15 @@ impl Copilot {
                         v.sigma_ne_m[0].hypot(v.sigma_ne_m[1])
                     );
                     self.events.push((frame.time, text));
+                    // To the operator: a stock GCS shows STATUSTEXT (the autopilot forwards it).
+                    let short = format!(
+                        "VICTIM {} {:.6} {:.6} +-{:.0}m",
+                        v.id,
+                        v.position.lat_deg(),
+                        v.position.lon_deg(),
+                        v.sigma_ne_m[0].hypot(v.sigma_ne_m[1]).ceil()
+                    );
+                    self.link.report(mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_NOTICE, &short);
                 }
             }
             let (width, height) = (frame.width, frame.height);

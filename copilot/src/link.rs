@@ -182,6 +182,18 @@ impl CompanionLink {
         self.out.push(frame);
     }
 
+    /// A text for the operator: a STATUSTEXT (at most 50 bytes, cut at a character
+    /// boundary) that the autopilot forwards to its ground stations, where every stock GCS
+    /// shows it (QGroundControl's messages, MAVProxy's console).
+    pub fn report(&mut self, severity: MavSeverity, text: &str) {
+        let mut cut = text.len().min(50);
+        while !text.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        let text = &text[..cut];
+        self.send(&MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text.into(), id: 0, chunk_seq: 0 }));
+    }
+
     fn command(&mut self, command: MavCmd, p: [f32; 7]) {
         self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             param1: p[0],

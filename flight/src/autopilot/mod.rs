@@ -339,6 +339,17 @@ impl Autopilot {
         if f.sysid == self.sysid() && f.compid == 1 {
             return true; // our own echo
         }
+        // Routing, so far one case of ArduPilot's: a text from another component of this
+        // vehicle (the companion computer's victim reports) goes on to every other link, so
+        // the ground stations show it. Other traffic is not routed yet.
+        if f.sysid == self.sysid() && matches!(msg, MavMessage::STATUSTEXT(_)) {
+            for (i, l) in self.links.iter_mut().enumerate() {
+                if i != link {
+                    l.out.push(f.raw.clone());
+                    l.stats.frames_out += 1;
+                }
+            }
+        }
         match protocol::request_of(msg, self.sysid()) {
             Some(Ok(request)) => self.handle(link, f.sysid, f.compid, request),
             Some(Err(refused)) => self.refuse(link, f.sysid, f.compid, refused),

@@ -220,3 +220,29 @@ fn a_nan_target_that_got_past_the_checks_holds_still() {
         assert!(m.throttle.iter().all(|x| x.is_finite()), "{m:?}");
     }
 }
+
+#[test]
+fn a_companion_text_goes_on_to_the_ground_station_and_a_gcs_text_does_not_come_back() {
+    let (mut ap, gcs) = autopilot();
+    let cpn = ap.add_link(crate::LinkConfig { name: "companion".into(), signing: None, link_id: 1 });
+    let text = |s: &str| {
+        MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity: MavSeverity::MAV_SEVERITY_NOTICE,
+            text: s.into(),
+            id: 0,
+            chunk_seq: 0,
+        })
+    };
+    let _ = ap.take_outgoing(gcs);
+    let _ = ap.take_outgoing(cpn);
+    // The copilot (this vehicle's system id, the onboard computer's component) reports.
+    let report = mavwire::encode(&text("VICTIM 1 42.047100 3.233100 +-2m"), 0, ap.sysid(), 191, None);
+    let accepted = ap.receive(cpn, &report, SimTime(40_000_000));
+    assert_eq!(accepted.len(), 1);
+    assert_eq!(ap.take_outgoing(gcs), vec![report.clone()], "forwarded unchanged to the GCS");
+    assert!(ap.take_outgoing(cpn).iter().all(|f| *f != report), "not echoed back");
+    // A ground station's text (another system) is not routed to the companion.
+    let chatter = mavwire::encode(&text("hello"), 0, GCS.0, GCS.1, None);
+    ap.receive(gcs, &chatter, SimTime(41_000_000));
+    assert!(ap.take_outgoing(cpn).iter().all(|f| *f != chatter));
+}

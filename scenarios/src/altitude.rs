@@ -101,7 +101,7 @@ fn write_outputs(out: &Path, rows: &[AltitudeRow]) -> anyhow::Result<()> {
     }
     let write = |name: &str, text: String| -> anyhow::Result<()> {
         let p: PathBuf = out.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+        crate::outputs::write_whole(&p, text.as_bytes())
     };
     write("altitude.csv", csv)?;
     write("altitude.json", serde_json::to_string_pretty(rows)? + "\n")?;

@@ -109,6 +109,7 @@ macro_rules! say {
         $out.line(format!($($arg)*))
     };
 }
+pub(crate) use say;
 
 /// Times `runs` rounds of the scenario, each round flying it once per recording variant
 /// (the chosen compression first, then the other two, then without recording), so that a

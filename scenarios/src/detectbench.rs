@@ -9,14 +9,10 @@
 //! else 20 procedural 14-bit frames (a textured background, warm roads and people-sized warm
 //! spots).
 
-use crate::bench::Report;
+use crate::bench::{Report, say};
 use copilot::thermal::{Detector, SearchParams, StageTimes, normalize};
 use scenarios::dataset::{PngData, write_png};
 use std::path::{Path, PathBuf};
-
-macro_rules! say {
-    ($out:expr, $($arg:tt)*) => { $out.line(format!($($arg)*)) };
-}
 
 /// 14-bit frames with texture, roads and warm spots (deterministic).
 fn procedural_frames(n: usize) -> Vec<(u32, u32, Vec<u16>)> {

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// What a run folder holds (and what a new run of the same scenario replaces).
-pub const RUN_FILES: [&str; 17] = [
+pub const RUN_FILES: [&str; 18] = [
     "run.mcap",
     "run.incomplete.mcap",
     "summary.json",
@@ -30,6 +30,7 @@ pub const RUN_FILES: [&str; 17] = [
     "victims.geojson",
     "victims.kml",
     "victims.png",
+    "victims.partial",
 ];
 
 /// Makes `dir` ready for a run of scenario `name`: a missing or empty folder is used as is;

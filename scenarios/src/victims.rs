@@ -189,8 +189,7 @@ pub fn write_geojson(path: &Path, victims: &[Victim]) -> anyhow::Result<()> {
         })
         .collect();
     let doc = serde_json::json!({"type": "FeatureCollection", "features": features});
-    std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
-        .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))
+    crate::outputs::write_whole(path, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
 }
 
 /// `victims.kml`: one placemark per confirmed victim.
@@ -216,7 +215,7 @@ pub fn write_kml(path: &Path, victims: &[Victim], run_name: &str) -> anyhow::Res
         );
     }
     k.push_str("</Document>\n</kml>\n");
-    std::fs::write(path, k).map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))
+    crate::outputs::write_whole(path, k.as_bytes())
 }
 
 /// How the victim search did against the truth (`summary.json` `search`).

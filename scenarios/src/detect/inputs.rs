@@ -190,7 +190,6 @@ pub fn recording_frames(bytes: &[u8], what: &str) -> Result<Vec<InputImage>> {
     }
     #[derive(serde::Deserialize)]
     struct Truth {
-        frame_index: u64,
         objects: Vec<Obj>,
     }
     let mut images: BTreeMap<u64, InputImage> = BTreeMap::new();
@@ -209,7 +208,6 @@ pub fn recording_frames(bytes: &[u8], what: &str) -> Result<Vec<InputImage>> {
             "/thermal/truth" => {
                 let t: Truth = serde_json::from_slice(&m.data)
                     .with_context(|| format!("{what}: /thermal/truth at log time {}", m.log_time))?;
-                let _ = t.frame_index;
                 let labels = t
                     .objects
                     .iter()

@@ -354,8 +354,7 @@ fn png_name(name: &str) -> String {
 }
 
 fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
-    let text = serde_json::to_string_pretty(v)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
+    crate::outputs::write_whole(path, (serde_json::to_string_pretty(v)? + "\n").as_bytes())
 }
 
 /// Draws a one-pixel rectangle outline `[x, y, w, h]` (pixel edges) into RGB bytes.

@@ -94,8 +94,47 @@ fn copilot_search_recorded(d: &scenarios::stats::RunData, msgs: &[(String, u64, 
     // Each confirmed victim was reported to the autopilot as a STATUSTEXT, once.
     let reports = on("/mavlink/companion/raw").filter(|m| m.2.windows(7).any(|w| w == b"VICTIM ")).count();
     assert_eq!(reports as u32, search.confirmed_tracks, "one STATUSTEXT per confirmed victim");
+    rescue_recorded(d, msgs);
     let path = run_dir("shipwreck").join("victims.geojson");
     scenarios::victims::write_geojson(&path, &search.tracks).expect("geojson");
     let g: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
     assert_eq!(g["features"].as_array().expect("features").len(), confirmed);
+}
+
+/// The rescue after the scan, as the companion link and the run's events have it: GUIDED
+/// position targets as offsets, one gripper release that the autopilot acknowledged, the
+/// lifejacket in the water near what it was dropped for, the rescue said to the operator,
+/// and the vehicle home again.
+fn rescue_recorded(d: &scenarios::stats::RunData, msgs: &[(String, u64, Vec<u8>)]) {
+    use mavlink::dialects::ardupilotmega::{MavCmd, MavFrame, MavMessage, MavResult};
+    let mut targets = 0;
+    let (mut releases, mut acks) = (0, 0);
+    let mut parser = mavwire::FrameParser::new();
+    for m in msgs.iter().filter(|m| m.0 == "/mavlink/companion/raw") {
+        parser.push(&m.2);
+    }
+    while let Some(frame) = parser.next_frame() {
+        match frame.decode() {
+            Ok(MavMessage::SET_POSITION_TARGET_LOCAL_NED(t)) => {
+                assert_eq!(t.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_OFFSET_NED);
+                targets += 1;
+            }
+            Ok(MavMessage::COMMAND_LONG(c)) if c.command == MavCmd::MAV_CMD_DO_GRIPPER => releases += 1,
+            Ok(MavMessage::COMMAND_ACK(a))
+                if a.command == MavCmd::MAV_CMD_DO_GRIPPER && a.result == MavResult::MAV_RESULT_ACCEPTED =>
+            {
+                acks += 1
+            }
+            _ => {}
+        }
+    }
+    assert!(targets > 20, "{targets} position targets");
+    assert_eq!((releases, acks), (1, 1), "one release, acknowledged");
+    let l = d.search.as_ref().and_then(|s| s.lifejacket.clone()).expect("a lifejacket dropped");
+    assert!(l.in_water && (4.0..9.0).contains(&l.release_height_m), "{l:?}");
+    let near = l.distance_m.into_iter().chain(l.distractor_distance_m).fold(f64::INFINITY, f64::min);
+    assert!(near < 3.0, "{l:?}");
+    let said = |what: &str| d.events.iter().any(|e| e.1.contains(what));
+    assert!(said("RESCUE approaching victim") && said("LIFEJACKET dropped") && said("RESCUE done: returning"));
+    assert_eq!(d.copilot_state, "Complete");
 }

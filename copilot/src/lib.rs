@@ -29,6 +29,11 @@
 //!   event when a victim is confirmed, also sent to the autopilot as a STATUSTEXT
 //!   (`VICTIM id lat lon +-Nm`, severity NOTICE) that it forwards to the ground stations.
 //!
+//! - [`mission`]: the search pattern the scenario (or a ground station) flies, planned from
+//!   the thermal camera's footprint, and (when configured) the rescue after it: GUIDED to the
+//!   isolated victim, a lifejacket dropped over its predicted position, tracking, home
+//!   ([`Copilot::with_rescue`]).
+//!
 //! SLAM and mapping plug in here with later issues.
 //!
 //! It depends only on `msgs` (never on `sim`, `sensors_sim`, `flight` or `scenarios`): its
@@ -37,6 +42,7 @@
 
 pub mod inputs;
 pub mod link;
+pub mod mission;
 pub mod nav;
 pub mod thermal;
 
@@ -103,6 +109,9 @@ pub struct Copilot {
     outputs: Vec<Output>,
     next_status: SimTime,
     search: Option<Search>,
+    rescue: Option<mission::Rescue>,
+    /// The navigation filter's latest position and velocity (for the rescue).
+    last_fix: Option<(msgs::geo::Lla, [f64; 3])>,
     events: Vec<(SimTime, String)>,
 }
 
@@ -116,8 +125,22 @@ impl Copilot {
             outputs: Vec::new(),
             next_status: SimTime::ZERO,
             search: None,
+            rescue: None,
+            last_fix: None,
             events: Vec::new(),
         }
+    }
+
+    /// With the rescue after the search mission's scan (it needs the victim search and the
+    /// navigation filter: without them it never leaves [`mission::Phase::Scanning`]).
+    pub fn with_rescue(mut self, rescue: mission::Rescue) -> Copilot {
+        self.rescue = Some(rescue);
+        self
+    }
+
+    /// The rescue, when configured.
+    pub fn rescue(&self) -> Option<&mission::Rescue> {
+        self.rescue.as_ref()
     }
 
     /// With the victim search (it needs the navigation filter for its poses).
@@ -131,6 +154,11 @@ impl Copilot {
             confirmed: Default::default(),
         });
         self
+    }
+
+    /// The victim search, when configured.
+    pub fn search(&self) -> Option<&VictimSearch> {
+        self.search.as_ref().map(|s| &s.search)
     }
 
     /// The victim search, when configured (its parameters can be changed in flight).
@@ -184,6 +212,7 @@ impl Copilot {
                         s.poses.pop_front();
                     }
                 }
+                self.last_fix = Some((msgs::geo::Lla::from_deg(e.lat_deg, e.lon_deg, e.alt_m), e.v_ned_mps));
                 self.outputs.push(Output::Estimate(Box::new(e)));
             }
             if now >= self.next_status {
@@ -192,6 +221,42 @@ impl Copilot {
             }
         }
         self.search_frames();
+        self.rescue_step(now);
+    }
+
+    /// The rescue's step: its actions become MAVLink to the autopilot and texts for the
+    /// operator.
+    fn rescue_step(&mut self, now: SimTime) {
+        let (Some(r), Some(s), Some((position, velocity_ned_mps))) =
+            (self.rescue.as_mut(), &self.search, self.last_fix)
+        else {
+            return;
+        };
+        let Some(plane_alt_m) = s.plane_alt_m else { return };
+        let victims = s.search.victims();
+        let p = &self.link.progress;
+        let situation = mission::Situation {
+            now,
+            position,
+            velocity_ned_mps,
+            victims: &victims,
+            plane_alt_m,
+            mode: p.autopilot_mode,
+            reached: &p.reached,
+            gripper_accepted: p.gripper_accepted,
+        };
+        for a in r.update(&situation) {
+            match a {
+                mission::Action::Guided => self.link.request_guided(),
+                mission::Action::Target { offset_ned_m, yaw_rad } => self.link.target_offset(offset_ned_m, yaw_rad),
+                mission::Action::Release => self.link.release_gripper(),
+                mission::Action::ReturnToLaunch => self.link.return_to_launch(),
+                mission::Action::Say(text) => {
+                    self.link.report(mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_NOTICE, &text);
+                    self.events.push((now, format!("copilot: {text}")));
+                }
+            }
+        }
     }
 
     /// Runs the victim search on the frames that arrived, each with the estimate nearest its

@@ -65,6 +65,8 @@ pub struct Progress {
     pub statustexts: Vec<(SimTime, String)>,
     /// The fix type of the autopilot's last GPS_RAW_INT (MAVLink GPS_FIX_TYPE), if any.
     pub gps_fix_type: Option<u8>,
+    /// When the autopilot last accepted a MAV_CMD_DO_GRIPPER.
+    pub gripper_accepted: Option<SimTime>,
 }
 
 /// The companion computer's MAVLink client.
@@ -194,6 +196,47 @@ impl CompanionLink {
         self.send(&MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text.into(), id: 0, chunk_seq: 0 }));
     }
 
+    /// Asks for GUIDED (the rescue's: the link's own start-up asks for it by itself).
+    pub fn request_guided(&mut self) {
+        self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, CopterMode::Guided as u32 as f32, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    }
+
+    /// A GUIDED position target `offset_ned_m` (north, east, down, m) from where the
+    /// autopilot estimates the vehicle is, facing `yaw_rad`: SET_POSITION_TARGET_LOCAL_NED in
+    /// MAV_FRAME_LOCAL_OFFSET_NED, position and yaw used.
+    pub fn target_offset(&mut self, offset_ned_m: [f64; 3], yaw_rad: f64) {
+        // Velocity, acceleration and yaw rate ignored (POSITION_TARGET_TYPEMASK bits 3-8, 11).
+        let mask = PositionTargetTypemask::from_bits_truncate(0b1001_1111_1000);
+        self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms: (self.now.0 / 1_000_000) as u32,
+            x: offset_ned_m[0] as f32,
+            y: offset_ned_m[1] as f32,
+            z: offset_ned_m[2] as f32,
+            vx: 0.0,
+            vy: 0.0,
+            vz: 0.0,
+            afx: 0.0,
+            afy: 0.0,
+            afz: 0.0,
+            yaw: yaw_rad as f32,
+            yaw_rate: 0.0,
+            type_mask: mask,
+            target_system: self.sysid,
+            target_component: COMP_ID_AUTOPILOT,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_OFFSET_NED,
+        }));
+    }
+
+    /// Opens the gripper (MAV_CMD_DO_GRIPPER, gripper 1, GRIPPER_ACTION_RELEASE).
+    pub fn release_gripper(&mut self) {
+        self.command(MavCmd::MAV_CMD_DO_GRIPPER, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    }
+
+    /// MAV_CMD_NAV_RETURN_TO_LAUNCH.
+    pub fn return_to_launch(&mut self) {
+        self.command(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7]);
+    }
+
     fn command(&mut self, command: MavCmd, p: [f32; 7]) {
         self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             param1: p[0],
@@ -259,6 +302,9 @@ impl CompanionLink {
                 }
             }
             MavMessage::COMMAND_ACK(a) => {
+                if a.command == MavCmd::MAV_CMD_DO_GRIPPER && a.result == MavResult::MAV_RESULT_ACCEPTED {
+                    self.progress.gripper_accepted = Some(self.now);
+                }
                 let refused = !matches!(a.result, MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS);
                 if refused {
                     let what = format!("{:?} refused: {:?}", a.command, a.result);
@@ -383,10 +429,7 @@ impl CompanionLink {
                 } else if self.tries >= MAX_TRIES && self.last_try.is_some_and(|t| now.since(t) >= RETRY) {
                     self.set_state(LinkState::Failed("GUIDED refused".into()));
                 } else if self.due() {
-                    self.command(
-                        MavCmd::MAV_CMD_DO_SET_MODE,
-                        [1.0, CopterMode::Guided as u32 as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
-                    );
+                    self.request_guided();
                 }
             }
             LinkState::WaitingForPosition => {

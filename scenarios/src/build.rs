@@ -124,57 +124,6 @@ pub struct PlannedWaypoint {
     pub seq: u16,
 }
 
-/// The most lawnmower lines [`lawnmower`] generates (the validator allows far fewer).
-pub const MAX_LAWNMOWER_LINES: usize = 10_000;
-
-/// Lawnmower lines over a polygon: lines at `angle_deg`, `spacing_m` apart, alternating
-/// direction, each clipped to the polygon. An error, before anything is generated, for a
-/// spacing or polygon that is not finite or would give more than [`MAX_LAWNMOWER_LINES`].
-pub fn lawnmower(polygon: &[[f64; 2]], spacing_m: f64, angle_deg: f64) -> Result<Vec<[f64; 2]>, String> {
-    let a = angle_deg.to_radians();
-    let (u, v) = ((a.cos(), a.sin()), (-a.sin(), a.cos()));
-    let proj = |p: &[f64; 2], d: (f64, f64)| p[0] * d.0 + p[1] * d.1;
-    let vmin = polygon.iter().map(|p| proj(p, v)).fold(f64::MAX, f64::min);
-    let vmax = polygon.iter().map(|p| proj(p, v)).fold(f64::MIN, f64::max);
-    let lines = (vmax - vmin) / spacing_m;
-    if !(spacing_m > 0.0 && lines.is_finite() && lines < MAX_LAWNMOWER_LINES as f64) {
-        return Err(format!(
-            "a lawnmower {} m wide at {spacing_m} m spacing: at most {MAX_LAWNMOWER_LINES} lines",
-            vmax - vmin
-        ));
-    }
-    let mut out = Vec::new();
-    let mut k = 0;
-    // Line `i` at `vmin + (i + 1/2) spacing`: counted, not accumulated, so it ends.
-    for c in (0..=lines as usize).map(|i| vmin + (i as f64 + 0.5) * spacing_m).take_while(|&c| c <= vmax) {
-        // Intersections of the line {x: proj(x, v) = c} with the polygon's edges.
-        let mut ts = Vec::new();
-        for i in 0..polygon.len() {
-            let (p, q) = (polygon[i], polygon[(i + 1) % polygon.len()]);
-            let (pv, qv) = (proj(&p, v), proj(&q, v));
-            if (pv - c) * (qv - c) <= 0.0 && (pv - qv).abs() > 1e-12 {
-                let t = (c - pv) / (qv - pv);
-                let x = [p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])];
-                ts.push(proj(&x, u));
-            }
-        }
-        if ts.len() >= 2 {
-            ts.sort_by(|a, b| a.total_cmp(b));
-            let (s0, s1) = (ts[0], ts[ts.len() - 1]);
-            let pt = |s: f64| [s * u.0 + c * v.0, s * u.1 + c * v.1];
-            if k % 2 == 0 {
-                out.push(pt(s0));
-                out.push(pt(s1));
-            } else {
-                out.push(pt(s1));
-                out.push(pt(s0));
-            }
-            k += 1;
-        }
-    }
-    Ok(out)
-}
-
 /// Mission items from the spec, plus where each waypoint is for evaluation. `home` is the
 /// vehicle's start position (NED). An error for a lawnmower [`lawnmower`] refuses or more
 /// items than a MAVLink mission holds.
@@ -214,8 +163,8 @@ pub fn mission(
         push_wp(&mut items, n, e, wp.alt_m, wp.hold_s, wp.acceptance_m);
     }
     if let Some(lm) = &m.lawnmower {
-        for p in
-            lawnmower(&lm.polygon_ne_m, lm.spacing_m, lm.angle_deg).map_err(|e| format!("mission.lawnmower: {e}"))?
+        for p in copilot::mission::lawnmower(&lm.polygon_ne_m, lm.spacing_m, lm.angle_deg)
+            .map_err(|e| format!("mission.lawnmower: {e}"))?
         {
             push_wp(&mut items, p[0], p[1], lm.alt_m, 0.0, 0.0);
         }
@@ -230,32 +179,4 @@ pub fn mission(
         return Err(format!("{} mission items: at most {}", items.len(), u16::MAX - 1));
     }
     Ok((items, planned))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn lawnmower_covers_a_square_with_alternating_lines() {
-        let sq = [[0.0, 0.0], [40.0, 0.0], [40.0, 40.0], [0.0, 40.0]];
-        let pts = lawnmower(&sq, 10.0, 0.0).expect("lines");
-        assert_eq!(pts.len(), 8);
-        // Lines run north-south (angle 0), at east = 5, 15, 25, 35, alternating.
-        assert!((pts[0][1] - 5.0).abs() < 1e-9 && pts[0][0] < pts[1][0]);
-        assert!((pts[2][1] - 15.0).abs() < 1e-9 && pts[2][0] > pts[3][0]);
-    }
-
-    /// The second wall behind the validator: no spacing or vertex makes an endless loop
-    /// or an unbounded list (a vertex at 1e20 or inf once ran until memory ran out).
-    #[test]
-    fn a_lawnmower_that_would_not_end_is_an_error() {
-        let sq = |x: f64| [[0.0, 0.0], [x, 0.0], [x, x], [0.0, x]];
-        for (poly, spacing) in [(sq(1e20), 10.0), (sq(f64::INFINITY), 10.0), (sq(40.0), 1e-300), (sq(40.0), 0.0)] {
-            let err = lawnmower(&poly, spacing, 0.0).expect_err("refused");
-            assert!(err.contains("at most 10000 lines"), "{err}");
-        }
-        assert_eq!(lawnmower(&sq(40.0), f64::NAN, 0.0).map(|p| p.len()).ok(), None);
-        assert_eq!(lawnmower(&sq(99_990.0), 10.0, 0.0).expect("9999 lines").len(), 2 * 9999);
-    }
 }

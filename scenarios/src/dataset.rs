@@ -197,6 +197,7 @@ fn random_actors(
             position_neu_m: [ne[0], ne[1], up],
             yaw_deg: rng.random_range(0.0..360.0),
             temperature_c,
+            drift_ne_mps: [0.0; 2],
         }
     };
     for x in &s.thermal.distractors {

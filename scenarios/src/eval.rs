@@ -150,6 +150,33 @@ fn search_checks(x: &crate::schema::SearchExpect, d: &RunData, out: &mut Vec<Che
         let measured = s.first_confirmed_s.map_or("none confirmed".into(), |t| format!("{t:.1} s"));
         check("first_confirmed_before_s", s.first_confirmed_s.is_some_and(|t| t <= m), measured, format!("by {m} s"));
     }
+    if let Some(m) = x.lifejacket_within_m {
+        let d = s.lifejacket.as_ref().and_then(|l| l.distance_m.filter(|_| l.in_water).map(|d| (d, l.victim)));
+        let measured = match (&s.lifejacket, d) {
+            (None, _) => "no lifejacket dropped".into(),
+            (Some(_), None) => "the lifejacket did not land in the water".into(),
+            (Some(l), Some((d, v))) => {
+                let nearer = l.distractor.zip(l.distractor_distance_m);
+                let false_track = nearer.map_or(String::new(), |(i, dd)| format!(", {dd:.2} m from distractor {i}"));
+                format!("{d:.2} m from victim {}{false_track}", v.unwrap_or(0))
+            }
+        };
+        check("lifejacket_within_m", d.is_some_and(|(d, _)| d <= m), measured, format!("in the water within {m} m"));
+    }
+    if let Some(m) = x.lifejacket_on_target_m {
+        let l = s.lifejacket.as_ref().filter(|l| l.in_water);
+        let d = l.and_then(|l| match (l.distance_m, l.distractor_distance_m) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        });
+        let measured = d.map_or("no lifejacket in the water".into(), |d| format!("{d:.2} m from the nearest object"));
+        check(
+            "lifejacket_on_target_m",
+            d.is_some_and(|d| d <= m),
+            measured,
+            format!("within {m} m of a victim or distractor"),
+        );
+    }
 }
 
 /// The `[expect.nav]` checks.

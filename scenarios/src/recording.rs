@@ -77,6 +77,8 @@ pub enum Source {
     Copilot,
     /// The recording itself (frames left out by its budget).
     Recorder,
+    /// The simulated world (where a dropped payload landed: the truth, not the vehicle's).
+    World,
 }
 
 /// A timestamp from a log time in ns.
@@ -478,6 +480,7 @@ impl Recording {
             Source::Autopilot => "autopilot",
             Source::Copilot => "copilot",
             Source::Recorder => "recorder",
+            Source::World => "world",
         };
         let log = fg::Log {
             timestamp: stamp(ns),

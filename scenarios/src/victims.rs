@@ -251,6 +251,8 @@ pub struct SearchSummary {
     pub first_confirmed_s: Option<f64>,
     /// Last of the victims confirmed (all of them confirmed), s.
     pub all_confirmed_s: Option<f64>,
+    /// The lifejacket, when the gripper released it.
+    pub lifejacket: Option<LifejacketOutcome>,
     /// The final tracks (for victims.geojson and victims.kml).
     #[serde(skip)]
     pub tracks: Vec<Victim>,
@@ -261,6 +263,31 @@ pub struct SearchSummary {
     /// The confirmed tracks' final estimates, north, east (m), with whether each is false.
     #[serde(skip)]
     pub track_points: Vec<([f64; 2], bool)>,
+}
+
+/// Where the lifejacket fell against the victims (scored when it lands: the distance to
+/// the nearest true victim then, on the water plane).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LifejacketOutcome {
+    /// When the gripper released it, s.
+    pub released_s: f64,
+    /// How long it fell, s.
+    pub fall_s: f64,
+    /// Its height above where it landed at the release, m.
+    pub release_height_m: f64,
+    /// Where it landed, north and east of the origin, m.
+    pub landed_ne_m: [f64; 2],
+    /// It landed in the water (else on a deck or a roof).
+    pub in_water: bool,
+    /// The nearest true victim when it landed (index in `[[thermal.victims]]`).
+    pub victim: Option<usize>,
+    /// Its horizontal distance from that victim, m.
+    pub distance_m: Option<f64>,
+    /// The nearest distractor (index in `[[thermal.distractors]]`) when it is nearer than
+    /// every victim: the rescue went for a false track.
+    pub distractor: Option<usize>,
+    /// Its horizontal distance from that distractor, m.
+    pub distractor_distance_m: Option<f64>,
 }
 
 /// One true victim's outcome.
@@ -292,6 +319,7 @@ pub const MATCH_RADIUS_M: f64 = 5.0;
 /// Gathers the search's outputs during a run.
 pub struct SearchStats {
     truth: Vec<sensors_sim::thermal::VictimSpec>,
+    distractors: Vec<sensors_sim::thermal::DistractorSpec>,
     frame: LocalFrame,
     summary: SearchSummary,
     point_errors: Vec<f64>,
@@ -301,9 +329,19 @@ pub struct SearchStats {
 impl SearchStats {
     /// For the scenario's victims in the world frame `frame`.
     pub fn new(truth: Vec<sensors_sim::thermal::VictimSpec>, frame: LocalFrame) -> SearchStats {
+        SearchStats::with_distractors(truth, Vec::new(), frame)
+    }
+
+    /// ... and its distractors (where a lifejacket dropped onto a false track is told).
+    pub fn with_distractors(
+        truth: Vec<sensors_sim::thermal::VictimSpec>,
+        distractors: Vec<sensors_sim::thermal::DistractorSpec>,
+        frame: LocalFrame,
+    ) -> SearchStats {
         let victims = (0..truth.len()).map(|index| VictimOutcome { index, ..Default::default() }).collect();
         SearchStats {
             truth,
+            distractors,
             frame,
             summary: SearchSummary { victims, ..Default::default() },
             point_errors: Vec::new(),
@@ -322,6 +360,64 @@ impl SearchStats {
         (0..self.truth.len())
             .map(|i| (i, msgs::geo::haversine_m(p, &self.truth_at(i, t_s))))
             .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// The lifejacket landed (`None`: on nothing within two minutes of falling); only the
+    /// first counts (the vehicle carries one). Returns the text for the run's events.
+    pub fn lifejacket(
+        &mut self,
+        released_s: f64,
+        release_p: &nalgebra::Vector3<f64>,
+        l: Option<sim::payload::Landing>,
+    ) -> String {
+        if self.summary.lifejacket.is_some() {
+            return "payload: the gripper opened again, with nothing left in it".into();
+        }
+        let Some(l) = l else {
+            self.summary.lifejacket = Some(LifejacketOutcome { released_s, ..Default::default() });
+            return "payload: the lifejacket fell onto nothing".into();
+        };
+        let t = released_s + l.fall_s;
+        let nearest = (0..self.truth.len())
+            .map(|i| {
+                let [n, e, _] = self.truth[i].position_at(t);
+                (i, (n - l.p_in_ned.x).hypot(e - l.p_in_ned.y))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let distractor = self
+            .distractors
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let [n, e, _] = d.position_neu_m;
+                let (n, e) = (n + d.drift_ne_mps[0] * t, e + d.drift_ne_mps[1] * t);
+                (i, (n - l.p_in_ned.x).hypot(e - l.p_in_ned.y))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .filter(|(_, d)| nearest.is_none_or(|v| *d < v.1));
+        let o = LifejacketOutcome {
+            distractor: distractor.map(|d| d.0),
+            distractor_distance_m: distractor.map(|d| d.1),
+            released_s,
+            fall_s: l.fall_s,
+            release_height_m: l.p_in_ned.z - release_p.z,
+            landed_ne_m: [l.p_in_ned.x, l.p_in_ned.y],
+            in_water: l.in_water,
+            victim: nearest.map(|n| n.0),
+            distance_m: nearest.map(|n| n.1),
+        };
+        let nearer = distractor.map_or(String::new(), |(i, d)| format!(" ({d:.2} m from distractor {i})"));
+        let text = match nearest {
+            Some((i, d)) => format!(
+                "payload: the lifejacket landed {} {d:.2} m from victim {i}{nearer}, {:.1} s after its release from {:.1} m",
+                if l.in_water { "in the water" } else { "on a surface" },
+                l.fall_s,
+                o.release_height_m
+            ),
+            None => "payload: the lifejacket landed, with no victim in the scene".into(),
+        };
+        self.summary.lifejacket = Some(o);
+        text
     }
 
     /// One frame's truth: which victims (instances 1..) the camera saw.

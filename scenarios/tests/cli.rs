@@ -464,6 +464,18 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
         ),
         (ship.replace(", \"thermal\"]", "]").replace(", thermal = 30", ""), "add \"thermal\" to copilot.sensors"),
         (ship.replacen("drift_ne_mps = [0.10, 0.30]", "drift_ne_mps = [10.0, 0.30]", 1), "drift_ne_mps"),
+        (ship.replace("radius_m = 70.0", "radius_m = -70.0"), "copilot.search_plan: area.radius_m must be 1..10000 m"),
+        (ship.replace("overlap = 0.2", "overlap = 0.95"), "copilot.search_plan: overlap must be 0..0.9"),
+        (ship.replace("end = \"hold\"", "end = \"rtl\""), "mission.end: the rescue flies on after the scan"),
+        (ship.replace("drop_height_m = 6.0", "drop_height_m = 0.2"), "copilot.rescue: drop_height_m must be 1..=100"),
+        (
+            ship.replace("end = \"hold\"", "end = \"hold\"\nwaypoints = [{ ne_m = [1.0, 1.0], alt_m = 5.0 }]"),
+            "mission.waypoints: the copilot plans the search",
+        ),
+        (
+            ship.replace("alt_m = 22.0\noverlap", "alt_m = 80.0\noverlap"),
+            "copilot.search_plan: the camera sees nothing",
+        ),
     ];
     for (i, (text, want)) in cases.iter().enumerate() {
         assert_ne!(text, ship, "case {i} changed nothing");

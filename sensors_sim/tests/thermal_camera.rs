@@ -237,6 +237,7 @@ fn an_occluded_victim_is_labelled_invisible() {
         position_neu_m: [0.0, -8.0, 0.0],
         yaw_deg: 30.0,
         temperature_c: None,
+        drift_ne_mps: [0.0; 2],
     }];
     let scene = Scene::build(&world, &victims, &distractors, &Materials::shipped()).expect("scene");
     let mut cam = ThermalCamera::new(&gpu, clean_params(), 1).expect("camera");

@@ -13,6 +13,7 @@
 pub mod battery;
 pub mod depth;
 pub mod fan;
+pub mod payload;
 pub mod quad;
 pub mod wind;
 pub mod world;

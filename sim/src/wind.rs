@@ -55,10 +55,16 @@ impl Wind {
                 self.gust[i] = a * self.gust[i] + b * s * n;
             }
         }
-        // Wind falls off near the ground (log profile, 0.1 m roughness, 10 m reference).
+        self.current = self.at(height_m);
+        self.current
+    }
+
+    /// The wind at height `height_m` above the origin with the gusts as they are now (no
+    /// step): the mean plus the present gust, falling off near the ground (log profile,
+    /// 0.1 m roughness, 10 m reference).
+    pub fn at(&self, height_m: f64) -> Vector3<f64> {
         let h = height_m.max(0.2);
         let shear = ((h / 0.1).ln() / (10.0_f64 / 0.1).ln()).clamp(0.0, 1.3);
-        self.current = (p.mean_in_ned_mps + self.gust) * shear;
-        self.current
+        (self.params.mean_in_ned_mps + self.gust) * shear
     }
 }

@@ -206,7 +206,8 @@ def rubble(sartwin, tmp_path_factory):
 @pytest.fixture(scope="module")
 def water(sartwin, tmp_path_factory):
     # Without the thermal camera, and so without the copilot's victim search on it.
-    drop = ["sensors.thermal", "copilot.thermal.georef", "copilot.thermal.world_tracker", "expect.search"]
+    drop = ["sensors.thermal", "copilot.thermal.georef", "copilot.thermal.world_tracker", "copilot.search_plan",
+            "copilot.rescue", "expect.search"]
     text = with_mission(SCENARIOS / "shipwreck.toml", WATER_MISSION, drop=drop)
     text = text.replace(', "thermal"]', "]").replace(", thermal = 30", "")
     return fly(sartwin, tmp_path_factory.mktemp("water"), "water_strip", text)

@@ -134,6 +134,11 @@ impl VictimSearch {
         self.world_tracker.victims(&self.params.world_tracker)
     }
 
+    /// The camera it georeferences with.
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
     /// The detector (for its intermediate images).
     pub fn detector(&self) -> &Detector {
         &self.detector

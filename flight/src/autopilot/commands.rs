@@ -88,6 +88,11 @@ pub enum Command {
         /// `angle_deg` is relative to the present heading.
         relative: bool,
     },
+    /// MAV_CMD_DO_GRIPPER: param2 0 releases the load (GRIPPER_ACTION_RELEASE), 1 grabs it.
+    Gripper {
+        /// Release (else grab).
+        release: bool,
+    },
     /// Anything else (answered UNSUPPORTED).
     Unsupported(MavCmd),
 }
@@ -123,6 +128,7 @@ impl Command {
             MavCmd::MAV_CMD_CONDITION_YAW => {
                 Command::ConditionYaw { angle_deg: p[0] as f64, direction: p[2] as f64, relative: p[3] > 0.5 }
             }
+            MavCmd::MAV_CMD_DO_GRIPPER => Command::Gripper { release: p[1] < 0.5 },
             other => Command::Unsupported(other),
         }
     }
@@ -164,6 +170,7 @@ impl Command {
             Command::HomePosition => MavCmd::MAV_CMD_GET_HOME_POSITION,
             Command::Reposition { .. } => MavCmd::MAV_CMD_DO_REPOSITION,
             Command::ConditionYaw { .. } => MavCmd::MAV_CMD_CONDITION_YAW,
+            Command::Gripper { .. } => MavCmd::MAV_CMD_DO_GRIPPER,
             Command::Unsupported(c) => *c,
         }
     }
@@ -220,8 +227,22 @@ impl Autopilot {
             Command::ConditionYaw { angle_deg, direction, relative } => {
                 self.condition_yaw(angle_deg, direction, relative)
             }
+            Command::Gripper { release } => self.gripper(release),
             Command::Unsupported(_) => MAV_RESULT_UNSUPPORTED,
         }
+    }
+
+    /// MAV_CMD_DO_GRIPPER: a release opens the gripper (ArduPilot's servo gripper, in any
+    /// mode, armed or not, as ArduPilot does) and is noted for the vehicle's payload
+    /// ([`Autopilot::take_gripper_releases`]); a grab closes it.
+    fn gripper(&mut self, release: bool) -> MavResult {
+        if release {
+            self.gripper_releases.push(self.now);
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "Gripper load released");
+        } else {
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "Gripper load grabbing");
+        }
+        MavResult::MAV_RESULT_ACCEPTED
     }
 }
 
@@ -259,6 +280,11 @@ mod tests {
         assert_eq!(
             long(MavCmd::MAV_CMD_CONDITION_YAW, [90.0, 30.0, -1.0, 1.0, 0.0, 0.0, 0.0]),
             Command::ConditionYaw { angle_deg: 90.0, direction: -1.0, relative: true }
+        );
+        assert_eq!(long(MavCmd::MAV_CMD_DO_GRIPPER, [1.0; 7]), Command::Gripper { release: false });
+        assert_eq!(
+            long(MavCmd::MAV_CMD_DO_GRIPPER, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            Command::Gripper { release: true }
         );
         assert_eq!(
             long(MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0; 7]),

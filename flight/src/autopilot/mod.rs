@@ -155,6 +155,8 @@ pub struct Autopilot {
     statustext_id: u16,
     /// When a refusal was last said, per message (each is said at most once a second).
     refusal_said: std::collections::BTreeMap<String, SimTime>,
+    /// Gripper releases not yet taken.
+    gripper_releases: Vec<SimTime>,
 }
 
 impl Autopilot {
@@ -201,6 +203,7 @@ impl Autopilot {
             battery: BatteryReading::default(),
             statustext_id: 0,
             refusal_said: Default::default(),
+            gripper_releases: Vec::new(),
         })
     }
 
@@ -244,6 +247,12 @@ impl Autopilot {
     /// Takes the events since the last call.
     pub fn take_events(&mut self) -> Vec<AutopilotEvent> {
         std::mem::take(&mut self.events)
+    }
+
+    /// Takes the times the gripper was told to release its load since the last call (the
+    /// vehicle's payload, a lifejacket, falls then).
+    pub fn take_gripper_releases(&mut self) -> Vec<SimTime> {
+        std::mem::take(&mut self.gripper_releases)
     }
 
     /// Current state.

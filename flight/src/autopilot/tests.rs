@@ -98,6 +98,17 @@ fn arming_sets_home_and_the_heartbeat_says_armed() {
 }
 
 #[test]
+fn a_gripper_release_is_acknowledged_said_and_noted_once() {
+    let (mut ap, link) = autopilot();
+    cmd(&mut ap, link, Command::Gripper { release: false });
+    assert!(ap.take_gripper_releases().is_empty(), "a grab releases nothing");
+    cmd(&mut ap, link, Command::Gripper { release: true });
+    assert_eq!(ap.take_gripper_releases().len(), 1);
+    assert!(ap.take_gripper_releases().is_empty(), "taken");
+    assert!(ap.take_events().iter().any(|e| e.text == "Gripper load released"));
+}
+
+#[test]
 fn a_parameter_set_by_request_is_range_checked_and_read_back() {
     let (mut ap, link) = autopilot();
     ap.request(link, GCS.0, GCS.1, Request::ParamSet { name: "RTL_ALT".into(), value: 2500.4 }, SimTime(30_000_000));

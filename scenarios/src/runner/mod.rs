@@ -13,6 +13,7 @@
 
 pub mod schedule;
 mod setup;
+pub(crate) use setup::search_plan;
 
 use crate::cameras::{CameraShot, Cameras};
 use crate::gcs::GcsEdge;
@@ -373,9 +374,13 @@ impl Run<'_> {
             Some(stand_in) => stand_in.drive(&mut v.ap, t, &self.truth),
             None => v.ap.update(t, &crate::estimator::power_module(&self.truth.battery)),
         };
+        let releases = v.ap.take_gripper_releases();
         let out = v.ap.take_outgoing(v.cpn);
         if let Some(r) = self.rec.as_mut() {
             r.mavlink(Link::Companion, Direction::ToCopilot, t, &out)?;
+        }
+        for at in releases {
+            self.drop_payload(at)?;
         }
         let cpn_down = Links::down(self.links.companion_down_until, t);
         for f in out {
@@ -390,6 +395,28 @@ impl Run<'_> {
         }
         let st = self.vehicle.ap.status();
         self.stats.autopilot(t, &st, &self.truth, &self.waypoints);
+        Ok(())
+    }
+
+    /// The gripper opened: the payload falls from where the vehicle truly is, with its
+    /// velocity, in the wind; where it lands is scored against the victims.
+    fn drop_payload(&mut self, at: SimTime) -> anyhow::Result<()> {
+        let (p, v) = (self.truth.p_in_ned, self.truth.v_in_ned);
+        let g = self.simu.gravity_mps2();
+        let landing = sim::payload::fall(p, v, &self.simu.world, &self.simu.wind, g, &self.s.vehicle.payload);
+        let text = match self.search.as_mut() {
+            Some(s) => s.lifejacket(at.as_secs_f64(), &p, landing),
+            None => match landing {
+                Some(l) => {
+                    format!("payload: landed at {:.1}, {:.1} m after {:.1} s", l.p_in_ned.x, l.p_in_ned.y, l.fall_s)
+                }
+                None => "payload: fell onto nothing".into(),
+            },
+        };
+        self.stats.event(at, &text);
+        if let Some(r) = self.rec.as_mut() {
+            r.event(at, Source::World, 6, &text)?;
+        }
         Ok(())
     }
 

@@ -9,7 +9,7 @@ use crate::gcs::{GcsEdge, GcsUdp};
 use crate::link::Pipe;
 use crate::recording::Recording;
 use crate::runner::schedule::{Scheduler, Task};
-use crate::schema::{CopilotMode, Scenario};
+use crate::schema::{CopilotMode, MissionSpec, Scenario, WaypointSpec};
 use crate::sensing::Sensing;
 use crate::stats::Stats;
 use anyhow::Context;
@@ -117,7 +117,37 @@ fn links(s: &Scenario, opts: &RunOptions, seed: u64) -> anyhow::Result<Links> {
     })
 }
 
-fn copilot(s: &Scenario, sysid: u8, items: Vec<MissionItem>, signing: Option<(SigningKey, u64)>) -> Copilot {
+/// The search the copilot plans (`[copilot.search_plan]`), when it has one: the lines, and
+/// the mission that flies them (the scenario's take-off, speed and end around them).
+pub fn search_plan(s: &Scenario) -> anyhow::Result<Option<(copilot::mission::SearchPlan, MissionSpec)>> {
+    let (Some(p), Some(cam), Some(th)) = (&s.copilot.search_plan, &s.sensors.thermal, &s.copilot.thermal) else {
+        return Ok(None);
+    };
+    let height = p.alt_m + th.georef.plane_below_takeoff_m;
+    let plan = copilot::mission::plan_search(p, &thermal_camera_model(cam), height, th.georef.min_depression_deg)
+        .map_err(|e| anyhow::anyhow!("copilot.search_plan: {e}"))?;
+    let waypoints = plan
+        .points_ne_m
+        .iter()
+        .map(|q| WaypointSpec {
+            ne_m: Some(*q),
+            lat_deg: None,
+            lon_deg: None,
+            alt_m: p.alt_m,
+            hold_s: 0.0,
+            acceptance_m: 0.0,
+        })
+        .collect();
+    Ok(Some((plan, MissionSpec { waypoints, lawnmower: None, ..s.mission.clone() })))
+}
+
+fn copilot(
+    s: &Scenario,
+    sysid: u8,
+    items: Vec<MissionItem>,
+    signing: Option<(SigningKey, u64)>,
+    scan_end_seq: Option<u16>,
+) -> Copilot {
     let mode = match s.copilot.mode {
         CopilotMode::Mission => CompanionMode::Mission,
         CopilotMode::Monitor => CompanionMode::Monitor,
@@ -127,7 +157,12 @@ fn copilot(s: &Scenario, sysid: u8, items: Vec<MissionItem>, signing: Option<(Si
         c = c.with_nav(copilot::Navigator::new(cfg.clone(), &s.copilot.sensors));
     }
     if let (Some(params), Some(cam)) = (&s.copilot.thermal, &s.sensors.thermal) {
-        c = c.with_search(copilot::thermal::VictimSearch::new(thermal_camera_model(cam), *params));
+        let model = thermal_camera_model(cam);
+        c = c.with_search(copilot::thermal::VictimSearch::new(model, *params));
+        if let (Some(r), Some(plan), Some(end)) = (&s.copilot.rescue, &s.copilot.search_plan, scan_end_seq) {
+            let height = plan.alt_m + params.georef.plane_below_takeoff_m;
+            c = c.with_rescue(copilot::mission::Rescue::new(*r, &model, end, height));
+        }
     }
     c
 }
@@ -163,8 +198,11 @@ impl<'a> Run<'a> {
             .transpose()
             .map_err(|e| anyhow::anyhow!("link.sign_key_hex: {e}"))?;
         let vehicle = autopilot(s, opts, seed, frame, g, signing_epoch, companion_key.clone())?;
-        let (items, planned) = build::mission(&s.mission, &frame, &home).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let copilot = copilot(s, vehicle.ap.sysid(), items, companion_key.map(|k| (k, signing_epoch)));
+        let plan = search_plan(s)?;
+        let spec = plan.as_ref().map_or(&s.mission, |(_, m)| m);
+        let (items, planned) = build::mission(spec, &frame, &home).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let scan_end = plan.as_ref().and_then(|_| planned.last()).map(|w| w.seq);
+        let copilot = copilot(s, vehicle.ap.sysid(), items, companion_key.map(|k| (k, signing_epoch)), scan_end);
         let links = links(s, opts, seed)?;
         std::fs::create_dir_all(&opts.out_dir).with_context(|| format!("creating {}", opts.out_dir.display()))?;
         let sensing = Sensing::new(s, seed, utc_start_s, simu.dt(), &simu.world)?;
@@ -192,11 +230,24 @@ impl<'a> Run<'a> {
             false => None,
         };
         let nav = with_nav.then(|| crate::navstats::NavStats::new(frame));
-        let search =
-            s.copilot.thermal.is_some().then(|| crate::victims::SearchStats::new(s.thermal.victims.clone(), frame));
+        let search = s.copilot.thermal.is_some().then(|| {
+            crate::victims::SearchStats::with_distractors(
+                s.thermal.victims.clone(),
+                s.thermal.distractors.clone(),
+                frame,
+            )
+        });
         let waypoints: Vec<Vector3<f64>> = planned.iter().map(|w| w.p_in_ned).collect();
         let antenna = s.sensors.gnss.as_ref().map_or([0.0; 3], |g| g.antenna_position_m);
-        let stats = Stats::new(&s.name, seed, home, &waypoints, antenna, cameras.as_ref().map(Cameras::describe));
+        let mut stats = Stats::new(&s.name, seed, home, &waypoints, antenna, cameras.as_ref().map(Cameras::describe));
+        if let Some((p, _)) = &plan {
+            let lines = p.points_ne_m.len() / 2;
+            let text = format!(
+                "copilot: search plan: {lines} lines {:.1} m apart (swath {:.1} m), {:.0} m long",
+                p.spacing_m, p.swath_m, p.length_m
+            );
+            stats.event(SimTime::ZERO, &text);
+        }
         let periods = Periods {
             physics: simu.dt(),
             autopilot: SimDuration::from_rate_hz(s.run.autopilot_rate_hz),

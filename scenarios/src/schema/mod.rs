@@ -353,6 +353,10 @@ pub struct VehicleSpec {
     /// Height of the surface the vehicle starts on, m up (default: the highest surface
     /// under `start_ne_m`, found by a ray cast; give 0 to start on the floor of a building).
     pub start_up_m: Option<f64>,
+    /// What the gripper carries (`[vehicle.payload]`, a lifejacket by default): it falls
+    /// when the autopilot is told MAV_CMD_DO_GRIPPER release ([`sim::payload`]).
+    #[serde(default)]
+    pub payload: sim::payload::PayloadParams,
 }
 
 /// Wind.
@@ -430,6 +434,17 @@ pub struct CopilotSpec {
     /// (`normalization`, `detector`, `image_tracker`, `georef`, `world_tracker`) are
     /// [`copilot::thermal::SearchParams`]'s, every key named as the thesis names it.
     pub thermal: Option<copilot::thermal::SearchParams>,
+    /// The search pattern the copilot plans and flies (`[copilot.search_plan]`, thesis 6.1's
+    /// scanning mission): lines over `area` (a circle `{ center_ne_m, radius_m }` or a
+    /// polygon `{ polygon_ne_m }`, north/east of the origin) spaced by the thermal camera's
+    /// footprint; [`copilot::mission::SearchPlanParams`]'s keys. It replaces
+    /// `mission.waypoints` (leave them out); `[mission]` still gives the take-off, the speed
+    /// and the end.
+    pub search_plan: Option<copilot::mission::SearchPlanParams>,
+    /// The rescue after the scan (`[copilot.rescue]`): to the isolated victim in GUIDED, a
+    /// lifejacket dropped over it, tracking, home; [`copilot::mission::RescueParams`]'s keys.
+    /// It needs `[copilot.search_plan]` and `mission.end = "hold"` (it returns itself).
+    pub rescue: Option<copilot::mission::RescueParams>,
 }
 
 /// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.
@@ -622,6 +637,12 @@ pub struct SearchExpect {
     pub drift_error_max_mps: Option<f64>,
     /// Latest time the first victim may be confirmed, s.
     pub first_confirmed_before_s: Option<f64>,
+    /// Farthest the lifejacket may land from the nearest victim, m (it must have been
+    /// dropped).
+    pub lifejacket_within_m: Option<f64>,
+    /// Farthest the lifejacket may land from the nearest victim or distractor, m: the drop's
+    /// own accuracy, whether the rescue went for a victim or for a false track.
+    pub lifejacket_on_target_m: Option<f64>,
 }
 
 /// Navigation checks (`[expect.nav]`): each key present is a check of `summary.json`'s

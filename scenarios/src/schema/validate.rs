@@ -53,6 +53,8 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             ("median_error_max_m", x.median_error_max_m),
             ("drift_error_max_mps", x.drift_error_max_mps),
             ("first_confirmed_before_s", x.first_confirmed_before_s),
+            ("lifejacket_within_m", x.lifejacket_within_m),
+            ("lifejacket_on_target_m", x.lifejacket_on_target_m),
         ];
         for (k, v) in limits {
             if let Some(v) = v
@@ -416,6 +418,54 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
             );
         }
     }
+    validate_copilot_mission(s, bad);
+}
+
+/// `[copilot.search_plan]` and `[copilot.rescue]`.
+fn validate_copilot_mission(s: &Scenario, bad: &mut Bad<'_>) {
+    if let Some(p) = &s.copilot.search_plan {
+        if let Some(why) = p.problem() {
+            bad("copilot.search_plan".into(), why);
+        } else if let Err(e) = crate::runner::search_plan(s) {
+            let e = e.to_string();
+            bad("copilot.search_plan".into(), e.trim_start_matches("copilot.search_plan: ").to_string());
+        }
+        if s.copilot.thermal.is_none() || s.sensors.thermal.is_none() {
+            bad(
+                "copilot.search_plan".into(),
+                "the lines are spaced by the thermal camera's footprint: add [sensors.thermal] and [copilot.thermal]"
+                    .into(),
+            );
+        }
+        if !s.mission.waypoints.is_empty() || s.mission.lawnmower.is_some() {
+            bad(
+                "mission.waypoints".into(),
+                "the copilot plans the search ([copilot.search_plan]): leave out mission.waypoints and mission.lawnmower"
+                    .into(),
+            );
+        }
+        if s.copilot.mode != CopilotMode::Mission {
+            bad("copilot.search_plan".into(), "the copilot flies its plan: copilot.mode must be \"mission\"".into());
+        }
+    }
+    if let Some(r) = &s.copilot.rescue {
+        if let Some(why) = r.problem() {
+            bad("copilot.rescue".into(), why);
+        }
+        if s.copilot.search_plan.is_none() {
+            bad("copilot.rescue".into(), "the rescue follows the scan: add [copilot.search_plan]".into());
+        }
+        if s.mission.end != MissionEnd::Hold {
+            bad(
+                "mission.end".into(),
+                "the rescue flies on after the scan and returns itself: expected \"hold\"".into(),
+            );
+        }
+    }
+    let t = s.vehicle.payload.terminal_speed_mps;
+    if !(0.5..=100.0).contains(&t) {
+        bad("vehicle.payload.terminal_speed_mps".into(), format!("expected 0.5..100 m/s, got {t}"));
+    }
 }
 
 fn validate_link(l: &LinkSpec, bad: &mut Bad<'_>) {
@@ -590,6 +640,12 @@ fn validate_thermal(s: &Scenario) -> Vec<Problem> {
             && !(-40.0..=600.0).contains(&c)
         {
             bad(format!("thermal.distractors[{i}].temperature_c"), format!("expected -40..600 C, got {c}"));
+        }
+        if !(d.drift_ne_mps[0].hypot(d.drift_ne_mps[1]) <= 3.0) {
+            bad(
+                format!("thermal.distractors[{i}].drift_ne_mps"),
+                "expected a drift of at most 3 m/s (finite numbers)".into(),
+            );
         }
     }
     if let Some(m) = &s.sensors.mapping

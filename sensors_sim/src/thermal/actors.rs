@@ -141,6 +141,10 @@ pub struct DistractorSpec {
     /// Surface temperature override, C.
     #[serde(default)]
     pub temperature_c: Option<f64>,
+    /// Drift over the surface (floating debris carried by the current like the people
+    /// beside it), north and east, m/s: at `position + drift * t` at simulated time `t`.
+    #[serde(default)]
+    pub drift_ne_mps: [f64; 2],
 }
 
 /// What an actor is, as labels name it (`person`, `engine`, `warm_rock`, `animal`,

@@ -453,7 +453,9 @@ fn add_distractor(
         mesh.ellipsoid(part, s as u32, instance as u32);
     }
     ranges.push((start..mesh.mark(), Some(actors.len())));
-    actors.push(placed(instance, d.kind.class(), d.position_neu_m, d.yaw_deg, 0.0, &parts));
+    let mut actor = placed(instance, d.kind.class(), d.position_neu_m, d.yaw_deg, 0.0, &parts);
+    actor.drift_ne_mps = d.drift_ne_mps;
+    actors.push(actor);
 }
 
 /// `seconds` before `time`, clamped at the start of the run.

@@ -1,0 +1,585 @@
+//! The rescue after the scan (thesis 6.1): "Since there was an isolated victim, the operator
+//! requested a waypoint (semi-autonomous) and the platform flew towards the victim. The
+//! deployment of the lifejacket is a delicate operation since you want to descent to avoid
+//! displacement caused by wind". Here the copilot does what the operator did, in GUIDED:
+//!
+//! 1. **Scanning**: the search mission flies in AUTO until its last line's end is reached.
+//! 2. **Choosing**: among the confirmed victims seen in the last `recent_s`, the most
+//!    isolated one (farthest from its nearest confirmed neighbour: the one no boat picking
+//!    up a cluster reaches soon), or the one seen most ([`TargetChoice`]). None: it says so
+//!    and returns. The search cannot tell a person from a warm floating plank (the thesis:
+//!    the detector "does obviously not differentiate whether the blob is a person"), and
+//!    neither can the choice: a false track can be chosen.
+//! 3. **Approach**: to a stand-off point short of the victim's predicted position, along the
+//!    line from where the vehicle was, at the search height, facing the victim: the stand-off
+//!    keeps the victim on the camera's optical axis (30 deg below the nose on the Tau2
+//!    mount), so the search keeps updating its track as the vehicle closes in. A track the
+//!    tracker lost and began again (a new id near the old one's prediction) takes over.
+//! 4. **Descend**: down to the drop height along the same line, the stand-off shrinking with
+//!    the height (the victim stays on the axis).
+//! 5. **Over**: the last few metres blind (a forward camera cannot see below it) onto the
+//!    victim's predicted position at the moment the lifejacket will meet the water (its fall
+//!    time taken as a vacuum fall from the drop height, `sqrt(2 h / g)`; the vehicle moves
+//!    with the victim's drift, and the lifejacket keeps that velocity). When the vehicle has
+//!    been within `accept_m` of it, at the drop height, at the victim's speed, for
+//!    `settle_s`, or after `over_timeout_s` whatever the error (the drop is then said to be
+//!    late), it releases.
+//! 6. **Release**: MAV_CMD_DO_GRIPPER (release), until the autopilot acknowledges it.
+//! 7. **Watch**: back up to the search height at the stand-off, tracking the victim for
+//!    `watch_s` ("the quadrotor remains airborne to provide a real-time tracking"), then
+//!    **Returning**: MAV_CMD_NAV_RETURN_TO_LAUNCH.
+//!
+//! Targets go to the autopilot as SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_OFFSET_NED:
+//! the offset from where the vehicle is to where it should be, computed in the copilot's own
+//! estimate (victims are georeferenced in it). The autopilot adds the offset to its own
+//! position, so the two estimates' disagreement (a metre or two between two GNSS-based
+//! filters) cancels, as it does in precision landing; the targets are sent twice a second.
+//!
+//! The operator stays in charge: a mode other than GUIDED after the rescue has had GUIDED (a
+//! GCS switching to LOITER or RTL) ends the rescue, and the copilot sends nothing more. Every
+//! step is said to the ground station (STATUSTEXT `RESCUE ...`).
+
+use crate::thermal::{CameraModel, Victim};
+use mavwire::CopterMode;
+use msgs::geo::{Lla, LocalFrame, haversine_m};
+use msgs::{SimDuration, SimTime};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Which confirmed victim to help first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetChoice {
+    /// The one farthest from its nearest confirmed neighbour (the thesis's isolated victim).
+    #[default]
+    Isolated,
+    /// The one with the most georeferenced points.
+    MostSeen,
+}
+
+/// The rescue's parameters (`[copilot.rescue]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RescueParams {
+    /// Which victim.
+    pub target: TargetChoice,
+    /// Height above the victims' plane to drop from, m.
+    pub drop_height_m: f64,
+    /// Horizontal distance from the aim point that counts as over it, m.
+    pub accept_m: f64,
+    /// How long to be over it before releasing, s.
+    pub settle_s: f64,
+    /// The longest wait over it before releasing anyway, s.
+    pub over_timeout_s: f64,
+    /// How long to watch the victim after the drop before returning, s.
+    pub watch_s: f64,
+    /// Only victims seen within this long before the scan's end are candidates, s (an old
+    /// track's prediction is metres off).
+    pub recent_s: f64,
+    /// On the way, a newer confirmed track this close to the victim's prediction takes over
+    /// from its track when that one has not been seen for 5 s (the tracker lost it and began
+    /// again), m.
+    pub reacquire_m: f64,
+}
+
+impl Default for RescueParams {
+    fn default() -> RescueParams {
+        RescueParams {
+            target: TargetChoice::Isolated,
+            drop_height_m: 6.0,
+            accept_m: 0.7,
+            settle_s: 1.0,
+            over_timeout_s: 30.0,
+            watch_s: 20.0,
+            recent_s: 60.0,
+            reacquire_m: 10.0,
+        }
+    }
+}
+
+impl RescueParams {
+    /// What is wrong with the parameters, if anything.
+    pub fn problem(&self) -> Option<String> {
+        let checks = [
+            ("drop_height_m", self.drop_height_m, 1.0, 100.0),
+            ("accept_m", self.accept_m, 0.1, 50.0),
+            ("settle_s", self.settle_s, 0.0, 60.0),
+            ("over_timeout_s", self.over_timeout_s, 1.0, 600.0),
+            ("watch_s", self.watch_s, 0.0, 3600.0),
+            ("recent_s", self.recent_s, 1.0, 3600.0),
+            ("reacquire_m", self.reacquire_m, 0.0, 100.0),
+        ];
+        checks
+            .into_iter()
+            .find(|(_, v, lo, hi)| !(lo..=hi).contains(&v))
+            .map(|(name, v, lo, hi)| format!("{name} must be {lo}..={hi} (got {v})"))
+    }
+}
+
+/// Where the rescue stands.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Phase {
+    /// Flying the search mission.
+    Scanning,
+    /// To the stand-off point at the search height.
+    Approach,
+    /// Down to the drop height.
+    Descend,
+    /// Onto the aim point.
+    Over,
+    /// Releasing the lifejacket.
+    Release,
+    /// Watching the victim after the drop.
+    Watch,
+    /// Returning to launch.
+    Returning,
+    /// Over (returned, or the operator took over): the reason.
+    Ended(String),
+}
+
+/// What the rescue wants done.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Ask for GUIDED.
+    Guided,
+    /// Fly to the offset from here (north, east, down, m), facing `yaw_rad`.
+    Target {
+        /// Offset, NED m.
+        offset_ned_m: [f64; 3],
+        /// Heading, rad.
+        yaw_rad: f64,
+    },
+    /// Release the gripper.
+    Release,
+    /// Return to launch.
+    ReturnToLaunch,
+    /// Tell the operator.
+    Say(String),
+}
+
+/// What the rescue sees at an update.
+#[derive(Debug, Clone, Copy)]
+pub struct Situation<'a> {
+    /// Now.
+    pub now: SimTime,
+    /// The copilot's latest estimate of the vehicle's position.
+    pub position: Lla,
+    /// ... and of its velocity, NED m/s.
+    pub velocity_ned_mps: [f64; 3],
+    /// Every victim track.
+    pub victims: &'a [Victim],
+    /// The victims' plane, WGS84 height, m.
+    pub plane_alt_m: f64,
+    /// The autopilot's mode.
+    pub mode: Option<CopterMode>,
+    /// Mission items the autopilot reported reached.
+    pub reached: &'a [u16],
+    /// When the autopilot last accepted a gripper command.
+    pub gripper_accepted: Option<SimTime>,
+}
+
+const TARGET_PERIOD: SimDuration = SimDuration::from_millis(500);
+const RETRY: SimDuration = SimDuration::from_millis(1000);
+/// GUIDED not given within this long: the rescue gives up.
+const GUIDED_WAIT: SimDuration = SimDuration::from_millis(10_000);
+const GRAVITY_MPS2: f64 = 9.81;
+
+/// The rescue's state machine.
+#[derive(Debug, Clone)]
+pub struct Rescue {
+    /// Its parameters.
+    pub params: RescueParams,
+    scan_end_seq: u16,
+    search_height_m: f64,
+    axis_tan: f64,
+    phase: Phase,
+    since: SimTime,
+    target: Option<u64>,
+    /// Unit approach direction, north, east.
+    dir: [f64; 2],
+    ok_since: Option<SimTime>,
+    last_sent: Option<SimTime>,
+    last_asked: Option<SimTime>,
+    had_guided: bool,
+    tries: u32,
+}
+
+impl Rescue {
+    /// A rescue after mission item `scan_end_seq` (the search's last waypoint), flying the
+    /// approach `search_height_m` above the victims' plane, for the camera `cam`.
+    pub fn new(params: RescueParams, cam: &CameraModel, scan_end_seq: u16, search_height_m: f64) -> Rescue {
+        // The optical axis's depression below the nose: the camera z column's down part.
+        let axis = cam.body_from_camera.column(2);
+        let depression = axis.z.clamp(-1.0, 1.0).asin().max(5f64.to_radians());
+        Rescue {
+            params,
+            scan_end_seq,
+            search_height_m,
+            axis_tan: depression.tan(),
+            phase: Phase::Scanning,
+            since: SimTime::ZERO,
+            target: None,
+            dir: [1.0, 0.0],
+            ok_since: None,
+            last_sent: None,
+            last_asked: None,
+            had_guided: false,
+            tries: 0,
+        }
+    }
+
+    /// Where it stands.
+    pub fn phase(&self) -> &Phase {
+        &self.phase
+    }
+
+    /// The victim it is helping.
+    pub fn target(&self) -> Option<u64> {
+        self.target
+    }
+
+    fn set(&mut self, phase: Phase, now: SimTime) {
+        self.phase = phase;
+        self.since = now;
+        self.ok_since = None;
+        self.tries = 0;
+        self.last_asked = None;
+    }
+
+    /// How far short of the victim the camera's axis meets the plane from height `h`, m.
+    fn standoff_m(&self, h: f64) -> f64 {
+        h / self.axis_tan
+    }
+
+    /// One step: what to do now.
+    pub fn update(&mut self, s: &Situation<'_>) -> Vec<Action> {
+        let mut out = Vec::new();
+        match self.phase.clone() {
+            Phase::Scanning => {
+                if s.reached.contains(&self.scan_end_seq) {
+                    self.choose(s, &mut out);
+                }
+            }
+            Phase::Returning => {
+                if s.mode == Some(CopterMode::Rtl) {
+                    self.set(Phase::Ended("returned to launch".into()), s.now);
+                } else if self.due(s.now) {
+                    out.push(Action::ReturnToLaunch);
+                }
+            }
+            Phase::Ended(_) => {}
+            _ => self.fly(s, &mut out),
+        }
+        out
+    }
+
+    /// Retries once a second.
+    fn due(&mut self, now: SimTime) -> bool {
+        let due = self.last_asked.is_none_or(|t| now.since(t) >= RETRY);
+        if due {
+            self.last_asked = Some(now);
+            self.tries += 1;
+        }
+        due
+    }
+
+    /// Picks the victim to help at the scan's end.
+    fn choose(&mut self, s: &Situation<'_>, out: &mut Vec<Action>) {
+        let recent = SimDuration::from_secs_f64(self.params.recent_s);
+        let confirmed: Vec<&Victim> =
+            s.victims.iter().filter(|v| v.confirmed && s.now.since(v.time) <= recent).collect();
+        let score = |v: &Victim| match self.params.target {
+            TargetChoice::MostSeen => f64::from(v.updates),
+            TargetChoice::Isolated => confirmed
+                .iter()
+                .filter(|o| o.id != v.id)
+                .map(|o| haversine_m(&predict(o, s.now), &predict(v, s.now)))
+                .fold(f64::INFINITY, f64::min),
+        };
+        let best = confirmed.iter().max_by(|a, b| score(a).total_cmp(&score(b)).then(b.id.cmp(&a.id)));
+        let Some(v) = best else {
+            let why = format!("no victim confirmed and seen in the last {:.0} s", self.params.recent_s);
+            out.push(Action::Say(format!("RESCUE {why}: returning")));
+            out.push(Action::ReturnToLaunch);
+            self.set(Phase::Returning, s.now);
+            self.last_asked = Some(s.now);
+            return;
+        };
+        self.target = Some(v.id);
+        let here = LocalFrame::new(s.position);
+        let p = here.ned_from_lla(&predict(v, s.now));
+        let d = p.x.hypot(p.y);
+        self.dir = if d > 1.0 { [p.x / d, p.y / d] } else { [1.0, 0.0] };
+        out.push(Action::Say(format!("RESCUE approaching victim {} ({d:.0} m)", v.id)));
+        self.set(Phase::Approach, s.now);
+    }
+
+    /// On the way to the victim, a lost track (not seen for 5 s) gives way to a newer
+    /// confirmed one near its prediction.
+    fn reacquire(&mut self, s: &Situation<'_>, out: &mut Vec<Action>) {
+        if !matches!(self.phase, Phase::Approach | Phase::Descend) {
+            return;
+        }
+        let Some(v) = self.target.and_then(|id| s.victims.iter().find(|v| v.id == id)) else { return };
+        if s.now.since(v.time) < SimDuration::from_millis(5000) {
+            return;
+        }
+        let at = predict(v, s.now);
+        let near = s
+            .victims
+            .iter()
+            .filter(|o| o.confirmed && o.id != v.id && o.time > v.time)
+            .map(|o| (o, haversine_m(&predict(o, s.now), &at)))
+            .filter(|(_, d)| *d <= self.params.reacquire_m)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((o, d)) = near {
+            out.push(Action::Say(format!(
+                "RESCUE victim {} re-acquired as {} ({d:.1} m from its prediction)",
+                v.id, o.id
+            )));
+            self.target = Some(o.id);
+        }
+    }
+
+    /// The GUIDED phases: the mode, the target, the phase's end.
+    fn fly(&mut self, s: &Situation<'_>, out: &mut Vec<Action>) {
+        if s.mode == Some(CopterMode::Guided) {
+            self.had_guided = true;
+        } else if self.had_guided {
+            let why = format!("the operator took over ({})", s.mode.map_or("unknown mode", |m| m.name()));
+            out.push(Action::Say(format!("RESCUE ended: {why}")));
+            self.set(Phase::Ended(why), s.now);
+            return;
+        } else if s.now.since(self.since) >= GUIDED_WAIT {
+            out.push(Action::Say("RESCUE ended: GUIDED refused".into()));
+            self.set(Phase::Ended("GUIDED refused".into()), s.now);
+            return;
+        } else if self.last_asked.is_none_or(|t| s.now.since(t) >= RETRY) {
+            self.last_asked = Some(s.now);
+            out.push(Action::Guided);
+        }
+        self.reacquire(s, out);
+        let Some(v) = self.target.and_then(|id| s.victims.iter().find(|v| v.id == id)) else {
+            out.push(Action::Say("RESCUE ended: the victim's track is gone: returning".into()));
+            out.push(Action::ReturnToLaunch);
+            self.set(Phase::Returning, s.now);
+            self.last_asked = Some(s.now);
+            return;
+        };
+        let here = LocalFrame::new(s.position);
+        let height = s.position.alt_m - s.plane_alt_m;
+        let vel = Vector3::from(s.velocity_ned_mps);
+        let p = &self.params;
+        let fall_s = (2.0 * p.drop_height_m / GRAVITY_MPS2).sqrt();
+        let (aim_at, standoff, goal_h) = match self.phase {
+            Phase::Approach | Phase::Watch => (s.now, self.standoff_m(self.search_height_m), self.search_height_m),
+            Phase::Descend => (s.now, self.standoff_m(p.drop_height_m), p.drop_height_m),
+            _ => (s.now + SimDuration::from_secs_f64(fall_s), 0.0, p.drop_height_m),
+        };
+        let victim = here.ned_from_lla(&predict(v, aim_at));
+        let goal = [victim.x - self.dir[0] * standoff, victim.y - self.dir[1] * standoff];
+        let off = goal[0].hypot(goal[1]);
+        let dh = (height - goal_h).abs();
+        let rel_speed = (vel.x - v.velocity_ne_mps[0]).hypot(vel.y - v.velocity_ne_mps[1]);
+        match self.phase {
+            Phase::Approach if off < 3.0 && dh < 2.0 => self.set(Phase::Descend, s.now),
+            Phase::Descend if off < 1.5 && dh < 0.7 => self.set(Phase::Over, s.now),
+            Phase::Over => {
+                let ok = off < p.accept_m && dh < 0.7 && rel_speed < 0.5;
+                self.ok_since = if ok { self.ok_since.or(Some(s.now)) } else { None };
+                let settled = self.ok_since.is_some_and(|t| s.now.since(t).as_secs_f64() >= p.settle_s);
+                let late = s.now.since(self.since).as_secs_f64() >= p.over_timeout_s;
+                if settled || late {
+                    let how = if settled { String::new() } else { format!(", late: {off:.1} m off") };
+                    out.push(Action::Say(format!("RESCUE releasing over victim {} at {height:.1} m{how}", v.id)));
+                    self.set(Phase::Release, s.now);
+                }
+            }
+            Phase::Release => {
+                if s.gripper_accepted.is_some_and(|t| t >= self.since) {
+                    out.push(Action::Say(format!("LIFEJACKET dropped for victim {}", v.id)));
+                    self.set(Phase::Watch, s.now);
+                } else if self.tries >= 5 && self.last_asked.is_some_and(|t| s.now.since(t) >= RETRY) {
+                    out.push(Action::Say("RESCUE the gripper does not answer: returning".into()));
+                    out.push(Action::ReturnToLaunch);
+                    self.set(Phase::Returning, s.now);
+                    self.last_asked = Some(s.now);
+                    return;
+                } else if self.due(s.now) {
+                    out.push(Action::Release);
+                }
+            }
+            Phase::Watch if s.now.since(self.since).as_secs_f64() >= p.watch_s => {
+                out.push(Action::Say("RESCUE done: returning".into()));
+                out.push(Action::ReturnToLaunch);
+                self.set(Phase::Returning, s.now);
+                self.last_asked = Some(s.now);
+                return;
+            }
+            _ => {}
+        }
+        if self.had_guided && self.last_sent.is_none_or(|t| s.now.since(t) >= TARGET_PERIOD) {
+            self.last_sent = Some(s.now);
+            let yaw_rad = self.dir[1].atan2(self.dir[0]);
+            out.push(Action::Target { offset_ned_m: [goal[0], goal[1], height - goal_h], yaw_rad });
+        }
+    }
+}
+
+/// A victim's position predicted to `t` with its drift (never before its last point).
+pub fn predict(v: &Victim, t: SimTime) -> Lla {
+    let dt = t.since(v.time).as_secs_f64();
+    let f = LocalFrame::new(v.position);
+    f.lla_from_ned(&Vector3::new(v.velocity_ne_mps[0] * dt, v.velocity_ne_mps[1] * dt, 0.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::camera::{Distortion, Pinhole};
+
+    fn tau2() -> CameraModel {
+        let k = [[523.91, 0.0, 343.36], [0.0, 522.38, 262.27], [0.0, 0.0, 1.0]];
+        CameraModel {
+            pinhole: Pinhole::from_k(&k, 640, 512),
+            distortion: Distortion::default(),
+            lever_arm_m: Vector3::zeros(),
+            body_from_camera: msgs::camera::body_from_camera(30.0),
+        }
+    }
+
+    /// A vehicle that goes where it is told (each target reached by the next update) over a
+    /// sea at height 0, and one victim 60 m north drifting east at 0.3 m/s.
+    struct World {
+        frame: LocalFrame,
+        p: Vector3<f64>,
+        v: Vector3<f64>,
+        now: SimTime,
+        mode: Option<CopterMode>,
+        gripper: Option<SimTime>,
+    }
+
+    impl World {
+        fn position(&self) -> Lla {
+            self.frame.lla_from_ned(&self.p)
+        }
+        fn victim(&self) -> Victim {
+            let t = self.now.as_secs_f64();
+            Victim {
+                id: 7,
+                position: self.frame.lla_from_ned(&Vector3::new(60.0, 0.3 * t, 0.0)),
+                velocity_ne_mps: [0.0, 0.3],
+                sigma_ne_m: [0.5; 2],
+                updates: 10,
+                first_seen: SimTime::ZERO,
+                time: self.now,
+                confirmed: true,
+            }
+        }
+        /// One update 0.5 s on; the actions.
+        fn step(&mut self, r: &mut Rescue) -> Vec<Action> {
+            self.now += SimDuration::from_millis(500);
+            let victims = [self.victim()];
+            let s = Situation {
+                now: self.now,
+                position: self.position(),
+                velocity_ned_mps: self.v.into(),
+                victims: &victims,
+                plane_alt_m: self.frame.origin().alt_m,
+                mode: self.mode,
+                reached: &[1, 2, 3],
+                gripper_accepted: self.gripper,
+            };
+            let out = r.update(&s);
+            for a in &out {
+                match a {
+                    Action::Guided => self.mode = Some(CopterMode::Guided),
+                    Action::Target { offset_ned_m, .. } => {
+                        let d = Vector3::from(*offset_ned_m);
+                        self.v = d / 0.5;
+                        self.p += d;
+                    }
+                    Action::Release => self.gripper = Some(self.now),
+                    Action::ReturnToLaunch => self.mode = Some(CopterMode::Rtl),
+                    Action::Say(_) => {}
+                }
+            }
+            out
+        }
+    }
+
+    fn world() -> World {
+        World {
+            frame: LocalFrame::new(Lla::from_deg(42.0, 3.0, 0.0)),
+            p: Vector3::new(0.0, 0.0, -22.0),
+            v: Vector3::zeros(),
+            now: SimTime::ZERO,
+            mode: Some(CopterMode::Auto),
+            gripper: None,
+        }
+    }
+
+    /// After the scan's last item it asks for GUIDED, stands off on the camera's axis, goes
+    /// down, releases over the aim point (where the victim will be when the lifejacket
+    /// meets the water), watches, and returns.
+    #[test]
+    fn the_rescue_flies_to_the_victim_drops_over_it_and_returns() {
+        let mut w = world();
+        let mut r = Rescue::new(RescueParams::default(), &tau2(), 3, 22.0);
+        let first = w.step(&mut r);
+        assert!(matches!(&first[0], Action::Say(t) if t.starts_with("RESCUE approaching victim 7")), "{first:?}");
+        assert_eq!(r.phase(), &Phase::Approach);
+        assert_eq!(w.step(&mut r), [Action::Guided], "GUIDED first, no target before it");
+        let Action::Target { offset_ned_m, yaw_rad } = w.step(&mut r)[0] else { panic!("a target") };
+        let standoff = 22.0 / 30f64.to_radians().tan();
+        assert!((offset_ned_m[0] - (60.0 - standoff)).abs() < 0.5 && offset_ned_m[2].abs() < 1e-6, "{offset_ned_m:?}");
+        assert!(yaw_rad.abs() < 0.01, "facing north, along the approach");
+        let mut released = None;
+        for _ in 0..200 {
+            let out = w.step(&mut r);
+            if out.contains(&Action::Release) {
+                released = Some((w.p, w.now, w.victim()));
+            }
+            if out.contains(&Action::ReturnToLaunch) {
+                break;
+            }
+        }
+        let (p, at, v) = released.expect("released");
+        let fall = SimDuration::from_secs_f64((2.0 * 6.0 / 9.81_f64).sqrt());
+        let aim = w.frame.ned_from_lla(&predict(&v, at + fall));
+        assert!((p.xy() - aim.xy()).norm() < 0.7 && (p.z + 6.0).abs() < 0.7, "{p:?} against {aim:?}");
+        assert!(at.as_secs_f64() < 40.0, "released at {at:?}");
+        w.step(&mut r);
+        assert_eq!(r.phase(), &Phase::Ended("returned to launch".into()));
+        assert!(w.step(&mut r).is_empty(), "nothing more once ended");
+    }
+
+    /// The operator switching away from GUIDED ends the rescue; with no victim confirmed it
+    /// goes home at once.
+    #[test]
+    fn the_operator_takes_over_and_no_victim_means_home() {
+        let mut w = world();
+        let mut r = Rescue::new(RescueParams::default(), &tau2(), 3, 22.0);
+        for _ in 0..4 {
+            w.step(&mut r);
+        }
+        w.mode = Some(CopterMode::Loiter);
+        let out = w.step(&mut r);
+        assert!(matches!(&out[..], [Action::Say(t)] if t.contains("operator took over (LOITER)")), "{out:?}");
+        assert!(w.step(&mut r).is_empty());
+        let mut none = Rescue::new(RescueParams::default(), &tau2(), 3, 22.0);
+        let s = Situation {
+            now: w.now,
+            position: w.position(),
+            velocity_ned_mps: [0.0; 3],
+            victims: &[],
+            plane_alt_m: 0.0,
+            mode: Some(CopterMode::Auto),
+            reached: &[3],
+            gripper_accepted: None,
+        };
+        let out = none.update(&s);
+        assert_eq!(out.last(), Some(&Action::ReturnToLaunch));
+        assert_eq!(none.phase(), &Phase::Returning);
+    }
+}

@@ -29,6 +29,9 @@
 //!   event when a victim is confirmed, also sent to the autopilot as a STATUSTEXT
 //!   (`VICTIM id lat lon +-Nm`, severity NOTICE) that it forwards to the ground stations.
 //!
+//! - [`params`]: the victim search's parameters as MAVLink parameters of the copilot's
+//!   component (191), listed, read and set by a ground station through the autopilot, like
+//!   the thesis's dynamic_reconfigure.
 //! - [`mission`]: the search pattern the scenario (or a ground station) flies, planned from
 //!   the thermal camera's footprint, and (when configured) the rescue after it: GUIDED to the
 //!   isolated victim, a lifejacket dropped over its predicted position, tracking, home
@@ -44,6 +47,7 @@ pub mod inputs;
 pub mod link;
 pub mod mission;
 pub mod nav;
+pub mod params;
 pub mod thermal;
 
 pub use inputs::{InputStatus, SensorInputs};
@@ -222,6 +226,47 @@ impl Copilot {
         }
         self.search_frames();
         self.rescue_step(now);
+        self.answer_params(now);
+    }
+
+    /// Answers the ground stations' parameter requests to this component (the victim
+    /// search's parameters, [`params`]): a list, a read, a set (applied when valid, refused
+    /// with a STATUSTEXT otherwise; the value in force comes back either way). Without the
+    /// victim search the component has no parameters and stays silent.
+    fn answer_params(&mut self, now: SimTime) {
+        let requests = self.link.take_param_requests();
+        let Some(s) = self.search.as_mut() else { return };
+        let count = params::PARAMS.len() as u16;
+        for r in requests {
+            let index = match r {
+                link::ParamRequest::List => {
+                    for (i, d) in params::PARAMS.iter().enumerate() {
+                        self.link.send_param_value(d.name, (d.get)(&s.search.params), i as u16, count);
+                    }
+                    continue;
+                }
+                link::ParamRequest::ReadIndex(i) => Some(usize::from(i)).filter(|&i| i < params::PARAMS.len()),
+                link::ParamRequest::ReadName(name) => params::index_of(&name),
+                link::ParamRequest::Set { name, value } => {
+                    let i = params::index_of(&name);
+                    if let Some(i) = i {
+                        match params::set(&mut s.search.params, i, f64::from(value)) {
+                            Ok(()) => self.events.push((now, format!("copilot: param {name} = {value}"))),
+                            Err(why) => {
+                                let warn = mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_WARNING;
+                                self.link.report(warn, &format!("Param set failed: {why}"));
+                                self.events.push((now, format!("copilot: param set refused: {why}")));
+                            }
+                        }
+                    }
+                    i
+                }
+            };
+            if let Some(i) = index {
+                let d = &params::PARAMS[i];
+                self.link.send_param_value(d.name, (d.get)(&s.search.params), i as u16, count);
+            }
+        }
     }
 
     /// The rescue's step: its actions become MAVLink to the autopilot and texts for the

@@ -50,6 +50,24 @@ pub enum LinkState {
     Failed(String),
 }
 
+/// A parameter request from a ground station to the copilot's component.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParamRequest {
+    /// PARAM_REQUEST_LIST.
+    List,
+    /// PARAM_REQUEST_READ by index.
+    ReadIndex(u16),
+    /// PARAM_REQUEST_READ by name.
+    ReadName(String),
+    /// PARAM_SET.
+    Set {
+        /// The name.
+        name: String,
+        /// The value.
+        value: f32,
+    },
+}
+
 /// Progress the copilot has observed.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Progress {
@@ -95,6 +113,7 @@ pub struct CompanionLink {
     /// Observed progress.
     pub progress: Progress,
     events: Vec<(SimTime, String)>,
+    params: Vec<ParamRequest>,
 }
 
 /// Seconds without an autopilot heartbeat before the link counts as lost.
@@ -142,6 +161,43 @@ impl CompanionLink {
             nav_ready: None,
             progress: Progress::default(),
             events: Vec::new(),
+            params: Vec::new(),
+        }
+    }
+
+    /// Takes the parameter requests addressed to the copilot's component since the last
+    /// call (from any system: a ground station's reach the copilot through the autopilot).
+    pub fn take_param_requests(&mut self) -> Vec<ParamRequest> {
+        std::mem::take(&mut self.params)
+    }
+
+    /// A PARAM_VALUE for a parameter of the copilot's component (REAL32).
+    pub fn send_param_value(&mut self, name: &str, value: f64, index: u16, count: u16) {
+        self.send(&MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: value as f32,
+            param_count: count,
+            param_index: index,
+            param_id: name.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }));
+    }
+
+    /// A parameter request addressed to this component (target system ours, component ours
+    /// or all), if `m` is one.
+    fn param_request(&self, m: &MavMessage) -> Option<ParamRequest> {
+        let ours = |s: u8, c: u8| s == self.sysid && (c == 0 || c == COMP_ID_ONBOARD_COMPUTER);
+        match m {
+            MavMessage::PARAM_REQUEST_LIST(r) if ours(r.target_system, r.target_component) => Some(ParamRequest::List),
+            MavMessage::PARAM_REQUEST_READ(r) if ours(r.target_system, r.target_component) => {
+                Some(match u16::try_from(r.param_index) {
+                    Ok(i) => ParamRequest::ReadIndex(i),
+                    Err(_) => ParamRequest::ReadName(r.param_id.to_str().unwrap_or("").to_string()),
+                })
+            }
+            MavMessage::PARAM_SET(p) if ours(p.target_system, p.target_component) => {
+                Some(ParamRequest::Set { name: p.param_id.to_str().unwrap_or("").to_string(), value: p.param_value })
+            }
+            _ => None,
         }
     }
 
@@ -258,16 +314,16 @@ impl CompanionLink {
         self.now = self.now.max(now);
         self.parser.push(bytes);
         while let Some(f) = self.parser.next_frame() {
-            if f.sysid != self.sysid || f.compid != COMP_ID_AUTOPILOT {
-                continue;
-            }
             if let Some(v) = self.verifier.as_mut()
                 && v.verify(&f, self.now).is_err()
             {
                 continue;
             }
-            if let Ok(m) = f.decode() {
+            let Ok(m) = f.decode() else { continue };
+            if f.sysid == self.sysid && f.compid == COMP_ID_AUTOPILOT {
                 self.handle(m);
+            } else if let Some(r) = self.param_request(&m) {
+                self.params.push(r);
             }
         }
     }

@@ -469,8 +469,11 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
         (ship.replace("end = \"hold\"", "end = \"rtl\""), "mission.end: the rescue flies on after the scan"),
         (ship.replace("drop_height_m = 6.0", "drop_height_m = 0.2"), "copilot.rescue: drop_height_m must be 1..=100"),
         (
-            ship.replace("end = \"hold\"", "end = \"hold\"\nwaypoints = [{ ne_m = [1.0, 1.0], alt_m = 5.0 }]"),
-            "mission.waypoints: the copilot plans the search",
+            ship.replace(
+                "end = \"hold\"",
+                "end = \"hold\"\nlawnmower = { polygon_ne_m = [[0.0, 0.0], [9.0, 0.0], [9.0, 9.0]], alt_m = 5.0, spacing_m = 3.0 }",
+            ),
+            "mission.lawnmower: the copilot plans the search",
         ),
         (
             ship.replace("alt_m = 22.0\noverlap", "alt_m = 80.0\noverlap"),

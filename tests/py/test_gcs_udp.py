@@ -1,4 +1,5 @@
-"""A stock pymavlink ground station flies the vehicle over UDP (issue 2).
+"""A stock pymavlink ground station flies the vehicle over UDP (issue 2), and lists and sets
+the copilot's parameters through the autopilot.
 
 Starts `sartwin run gcs_sandbox --realtime --speed 3 --gcs udp:127.0.0.1:PORT`, then, as a
 GCS would: reads HEARTBEAT, lists parameters, uploads a 4-item mission, arms, starts it and
@@ -8,6 +9,8 @@ unsigned arm command is refused.
 import os
 import subprocess
 import time
+
+import pytest
 
 os.environ["MAVLINK20"] = "1"
 
@@ -141,6 +144,37 @@ def test_signed_link_refuses_unsigned_commands(sartwin, tmp_path):
         # Signed with the right key: the whole flight works.
         mav.setup_signing(bytes.fromhex(KEY_HEX), sign_outgoing=True)
         fly_mission(mav)
+        mav.close()
+    finally:
+        stop(proc)
+
+
+def test_pymavlink_lists_and_sets_the_copilots_parameters(sartwin, tmp_path):
+    """The victim search's parameters, as a stock GCS sees them: component 191's heartbeat
+    comes through the autopilot, PARAM_REQUEST_LIST to it gives every TH_* parameter, and a
+    PARAM_SET is applied and answered (the thesis's live tuning)."""
+    port = free_udp_port()
+    cmd = [sartwin, "run", "shipwreck", "--realtime", "--gcs", f"udp:127.0.0.1:{port}", "--out", str(tmp_path),
+           "--no-plots"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        mav = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+        hb = recv(mav, "HEARTBEAT", 30, lambda m: m.get_srcComponent() == 191)
+        assert hb is not None, "no HEARTBEAT from the copilot's component"
+        assert hb.type == mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+        mav.mav.param_request_list_send(1, 191)
+        values, count = {}, None
+        end = time.time() + 20
+        while time.time() < end and (count is None or len(values) < count):
+            m = mav.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+            if m and m.get_srcComponent() == 191:
+                values[m.param_id] = m.param_value
+                count = m.param_count
+        assert count and len(values) == count, f"got {len(values)} of {count} parameters"
+        assert values["TH_DET_THRESH"] == 200 and values["TH_WLD_SIGP"] == pytest.approx(0.02)
+        mav.mav.param_set_send(1, 191, b"TH_DET_THRESH", 185, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+        m = recv(mav, "PARAM_VALUE", 10, lambda m: m.get_srcComponent() == 191 and m.param_id == "TH_DET_THRESH")
+        assert m is not None and m.param_value == 185
         mav.close()
     finally:
         stop(proc)

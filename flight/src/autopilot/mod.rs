@@ -14,6 +14,11 @@
 //! - [`failsafes`]: the GCS, companion, battery and fence monitors (pure), and their
 //!   actions.
 //! - [`telemetry`]: streamed and requested messages.
+//! - Routing between its links (`Autopilot::route`, a subset of ArduPilot's): messages for
+//!   the companion computer's component (a ground station's parameter requests to the
+//!   copilot) go to the link it was heard on, and its broadcasts (heartbeat, texts,
+//!   parameter values) to every other link; MAV_CMD_DO_GRIPPER releases are noted for the
+//!   vehicle's payload.
 //!
 //! Its inputs: bytes per link, the estimator's inputs, and at each loop the battery
 //! monitor's reading ([`BatteryReading`]); its outputs: motor commands, bytes per link and
@@ -157,6 +162,8 @@ pub struct Autopilot {
     refusal_said: std::collections::BTreeMap<String, SimTime>,
     /// Gripper releases not yet taken.
     gripper_releases: Vec<SimTime>,
+    /// Where each (system, component) was last heard (routing).
+    routes: std::collections::BTreeMap<(u8, u8), LinkId>,
 }
 
 impl Autopilot {
@@ -204,6 +211,7 @@ impl Autopilot {
             statustext_id: 0,
             refusal_said: Default::default(),
             gripper_releases: Vec::new(),
+            routes: Default::default(),
         })
     }
 
@@ -348,16 +356,9 @@ impl Autopilot {
         if f.sysid == self.sysid() && f.compid == 1 {
             return true; // our own echo
         }
-        // Routing, so far one case of ArduPilot's: a text from another component of this
-        // vehicle (the companion computer's victim reports) goes on to every other link, so
-        // the ground stations show it. Other traffic is not routed yet.
-        if f.sysid == self.sysid() && matches!(msg, MavMessage::STATUSTEXT(_)) {
-            for (i, l) in self.links.iter_mut().enumerate() {
-                if i != link {
-                    l.out.push(f.raw.clone());
-                    l.stats.frames_out += 1;
-                }
-            }
+        let target = self.route(link, f, &msg);
+        if target.is_some_and(|(s, c)| s == self.sysid() && c != 0 && c != 1) {
+            return true; // for another component of this vehicle: routed, not ours
         }
         match protocol::request_of(msg, self.sysid()) {
             Some(Ok(request)) => self.handle(link, f.sysid, f.compid, request),
@@ -365,6 +366,44 @@ impl Autopilot {
             None => {}
         }
         true
+    }
+
+    /// Routing, a subset of ArduPilot's: every (system, component) heard is remembered with
+    /// its link. A message targeted at another system, or at another component of this one,
+    /// goes on to the links where that target was heard (component 0: any of the system's
+    /// components); a broadcast from this vehicle's other components (the companion
+    /// computer's heartbeat, texts and parameter values) goes on to every other link, so a
+    /// ground station sees the copilot as a component and shows its victim reports.
+    /// Broadcasts from elsewhere (a ground station's heartbeat) are not forwarded. Frames go
+    /// on as they came (their sender, sequence and signature). Returns the message's target.
+    fn route(&mut self, link: LinkId, f: &Frame, msg: &MavMessage) -> Option<(u8, u8)> {
+        use mavlink::Message as _;
+        let own = self.sysid();
+        self.routes.insert((f.sysid, f.compid), link);
+        let target = msg.target_system_id().filter(|&s| s != 0).map(|s| (s, msg.target_component_id().unwrap_or(0)));
+        let to: Vec<LinkId> = match target {
+            None if f.sysid == own && f.compid != 1 => (0..self.links.len()).filter(|&i| i != link).collect(),
+            None => Vec::new(),
+            Some((s, c)) => {
+                let mut to: Vec<LinkId> = self
+                    .routes
+                    .iter()
+                    .filter(|((rs, rc), l)| {
+                        *rs == s && (c == 0 || *rc == c) && **l != link && !(*rs == own && *rc == 1)
+                    })
+                    .map(|(_, l)| *l)
+                    .collect();
+                to.sort_unstable();
+                to.dedup();
+                to
+            }
+        };
+        for i in to {
+            let l = &mut self.links[i];
+            l.out.push(f.raw.clone());
+            l.stats.frames_out += 1;
+        }
+        target
     }
 
     /// A typed request from `(sysid, compid)` over `link`, as if its message had arrived

@@ -257,3 +257,53 @@ fn a_companion_text_goes_on_to_the_ground_station_and_a_gcs_text_does_not_come_b
     ap.receive(gcs, &chatter, SimTime(41_000_000));
     assert!(ap.take_outgoing(cpn).iter().all(|f| *f != chatter));
 }
+
+/// Parameters of the copilot's component travel through the autopilot: its heartbeat goes
+/// on to the GCS (which then knows component 191), a GCS's PARAM_SET to it goes to the
+/// companion link and is not applied here, a PARAM_REQUEST_LIST to every component is
+/// answered here and passed on, and a GCS heartbeat stays where it came.
+#[test]
+fn requests_for_the_copilot_component_are_routed_to_it_and_not_handled_here() {
+    let (mut ap, gcs) = autopilot();
+    let cpn = ap.add_link(crate::LinkConfig { name: "companion".into(), signing: None, link_id: 1 });
+    let hb = |t: MavType| {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: t,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    };
+    let copilot_hb = mavwire::encode(&hb(MavType::MAV_TYPE_ONBOARD_CONTROLLER), 0, ap.sysid(), 191, None);
+    ap.receive(cpn, &copilot_hb, SimTime(40_000_000));
+    assert!(ap.take_outgoing(gcs).contains(&copilot_hb), "the copilot's heartbeat reaches the GCS");
+    let gcs_hb = mavwire::encode(&hb(MavType::MAV_TYPE_GCS), 0, GCS.0, GCS.1, None);
+    ap.receive(gcs, &gcs_hb, SimTime(40_100_000));
+    assert!(!ap.take_outgoing(cpn).contains(&gcs_hb), "a GCS broadcast is not forwarded");
+    let set = |name: &str, value: f32, comp: u8| {
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: comp,
+            param_id: name.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        })
+    };
+    let rtl = ap.params.get("RTL_ALT");
+    let to_copilot = mavwire::encode(&set("RTL_ALT", 2500.0, 191), 1, GCS.0, GCS.1, None);
+    ap.receive(gcs, &to_copilot, SimTime(40_200_000));
+    assert_eq!(ap.take_outgoing(cpn), vec![to_copilot], "forwarded as it came");
+    assert_eq!(ap.params.get("RTL_ALT"), rtl, "for component 191: not applied to the autopilot");
+    assert!(decoded(ap.take_outgoing(gcs)).iter().all(|m| !matches!(m, MavMessage::PARAM_VALUE(_))));
+    let list = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 0 });
+    let all = mavwire::encode(&list, 2, GCS.0, GCS.1, None);
+    ap.receive(gcs, &all, SimTime(40_300_000));
+    assert_eq!(ap.take_outgoing(cpn), vec![all], "to every component: the copilot too");
+    for k in 0..200 {
+        loop_at(&mut ap, SimTime(40_400_000 + k * 2_500_000));
+    }
+    let values = decoded(ap.take_outgoing(gcs)).iter().filter(|m| matches!(m, MavMessage::PARAM_VALUE(_))).count();
+    assert!(values > 10, "and answered here: {values} values");
+}

@@ -118,7 +118,8 @@ fn links(s: &Scenario, opts: &RunOptions, seed: u64) -> anyhow::Result<Links> {
 }
 
 /// The search the copilot plans (`[copilot.search_plan]`), when it has one: the lines, and
-/// the mission that flies them (the scenario's take-off, speed and end around them).
+/// the mission that flies them (the scenario's take-off, speed and waypoints before them,
+/// its end after them).
 pub fn search_plan(s: &Scenario) -> anyhow::Result<Option<(copilot::mission::SearchPlan, MissionSpec)>> {
     let (Some(p), Some(cam), Some(th)) = (&s.copilot.search_plan, &s.sensors.thermal, &s.copilot.thermal) else {
         return Ok(None);
@@ -126,18 +127,15 @@ pub fn search_plan(s: &Scenario) -> anyhow::Result<Option<(copilot::mission::Sea
     let height = p.alt_m + th.georef.plane_below_takeoff_m;
     let plan = copilot::mission::plan_search(p, &thermal_camera_model(cam), height, th.georef.min_depression_deg)
         .map_err(|e| anyhow::anyhow!("copilot.search_plan: {e}"))?;
-    let waypoints = plan
-        .points_ne_m
-        .iter()
-        .map(|q| WaypointSpec {
-            ne_m: Some(*q),
-            lat_deg: None,
-            lon_deg: None,
-            alt_m: p.alt_m,
-            hold_s: 0.0,
-            acceptance_m: 0.0,
-        })
-        .collect();
+    let lines = plan.points_ne_m.iter().map(|q| WaypointSpec {
+        ne_m: Some(*q),
+        lat_deg: None,
+        lon_deg: None,
+        alt_m: p.alt_m,
+        hold_s: 0.0,
+        acceptance_m: 0.0,
+    });
+    let waypoints = s.mission.waypoints.iter().cloned().chain(lines).collect();
     Ok(Some((plan, MissionSpec { waypoints, lawnmower: None, ..s.mission.clone() })))
 }
 

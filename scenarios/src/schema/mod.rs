@@ -437,9 +437,9 @@ pub struct CopilotSpec {
     /// The search pattern the copilot plans and flies (`[copilot.search_plan]`, thesis 6.1's
     /// scanning mission): lines over `area` (a circle `{ center_ne_m, radius_m }` or a
     /// polygon `{ polygon_ne_m }`, north/east of the origin) spaced by the thermal camera's
-    /// footprint; [`copilot::mission::SearchPlanParams`]'s keys. It replaces
-    /// `mission.waypoints` (leave them out); `[mission]` still gives the take-off, the speed
-    /// and the end.
+    /// footprint; [`copilot::mission::SearchPlanParams`]'s keys. Its lines follow
+    /// `mission.waypoints` (a mapping pass first, say; no `mission.lawnmower` with it);
+    /// `[mission]` still gives the take-off, the speed and the end.
     pub search_plan: Option<copilot::mission::SearchPlanParams>,
     /// The rescue after the scan (`[copilot.rescue]`): to the isolated victim in GUIDED, a
     /// lifejacket dropped over it, tracking, home; [`copilot::mission::RescueParams`]'s keys.

@@ -437,10 +437,10 @@ fn validate_copilot_mission(s: &Scenario, bad: &mut Bad<'_>) {
                     .into(),
             );
         }
-        if !s.mission.waypoints.is_empty() || s.mission.lawnmower.is_some() {
+        if s.mission.lawnmower.is_some() {
             bad(
-                "mission.waypoints".into(),
-                "the copilot plans the search ([copilot.search_plan]): leave out mission.waypoints and mission.lawnmower"
+                "mission.lawnmower".into(),
+                "the copilot plans the search ([copilot.search_plan]): leave out mission.lawnmower (waypoints fly first)"
                     .into(),
             );
         }

@@ -77,7 +77,7 @@ fn a_ground_station_lists_and_tunes_the_victim_search_in_flight() {
             _ => None,
         })
         .collect();
-    let count = copilot::params::PARAMS.len();
+    let count = copilot::params::table(true).len();
     assert!(values.len() >= count + 2, "the list, then an answer to each set: {values:?}");
     assert!(values.iter().all(|v| usize::from(v.2) == count));
     let names: std::collections::BTreeSet<&str> = values.iter().map(|v| v.0.as_str()).collect();
@@ -93,4 +93,5 @@ fn a_ground_station_lists_and_tunes_the_victim_search_in_flight() {
     assert!(refused, "the refusal said to the GCS");
     assert!(d.events.iter().any(|e| e.1 == "copilot: param TH_DET_THRESH = 190"), "{:?}", d.events);
     assert!(heard.iter().any(|(s, c, m)| (*s, *c) == (1, 191) && matches!(m, MavMessage::HEARTBEAT(_))));
+    assert!(names.contains("RS_DROP_HGT"), "the rescue's parameters too");
 }

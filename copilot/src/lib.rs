@@ -29,9 +29,9 @@
 //!   event when a victim is confirmed, also sent to the autopilot as a STATUSTEXT
 //!   (`VICTIM id lat lon +-Nm`, severity NOTICE) that it forwards to the ground stations.
 //!
-//! - [`params`]: the victim search's parameters as MAVLink parameters of the copilot's
-//!   component (191), listed, read and set by a ground station through the autopilot, like
-//!   the thesis's dynamic_reconfigure.
+//! - [`params`]: the victim search's (and the rescue's) parameters as MAVLink parameters
+//!   of the copilot's component (191), listed, read and set by a ground station through the
+//!   autopilot, like the thesis's dynamic_reconfigure.
 //! - [`mission`]: the search pattern the scenario (or a ground station) flies, planned from
 //!   the thermal camera's footprint, and (when configured) the rescue after it: GUIDED to the
 //!   isolated victim, a lifejacket dropped over its predicted position, tracking, home
@@ -236,21 +236,27 @@ impl Copilot {
     fn answer_params(&mut self, now: SimTime) {
         let requests = self.link.take_param_requests();
         let Some(s) = self.search.as_mut() else { return };
-        let count = params::PARAMS.len() as u16;
+        let table = params::table(self.rescue.is_some());
+        let count = table.len() as u16;
+        let mut tuning = params::Tuning {
+            search: s.search.params,
+            rescue: self.rescue.as_ref().map(|r| r.params).unwrap_or_default(),
+        };
+        let by_name = |name: &str| table.iter().position(|d| d.name == name);
         for r in requests {
             let index = match r {
                 link::ParamRequest::List => {
-                    for (i, d) in params::PARAMS.iter().enumerate() {
-                        self.link.send_param_value(d.name, (d.get)(&s.search.params), i as u16, count);
+                    for (i, d) in table.iter().enumerate() {
+                        self.link.send_param_value(d.name, (d.get)(&tuning), i as u16, count);
                     }
                     continue;
                 }
-                link::ParamRequest::ReadIndex(i) => Some(usize::from(i)).filter(|&i| i < params::PARAMS.len()),
-                link::ParamRequest::ReadName(name) => params::index_of(&name),
+                link::ParamRequest::ReadIndex(i) => Some(usize::from(i)).filter(|&i| i < table.len()),
+                link::ParamRequest::ReadName(name) => by_name(&name),
                 link::ParamRequest::Set { name, value } => {
-                    let i = params::index_of(&name);
+                    let i = by_name(&name);
                     if let Some(i) = i {
-                        match params::set(&mut s.search.params, i, f64::from(value)) {
+                        match params::set(&mut tuning, table[i], f64::from(value)) {
                             Ok(()) => self.events.push((now, format!("copilot: param {name} = {value}"))),
                             Err(why) => {
                                 let warn = mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_WARNING;
@@ -263,9 +269,12 @@ impl Copilot {
                 }
             };
             if let Some(i) = index {
-                let d = &params::PARAMS[i];
-                self.link.send_param_value(d.name, (d.get)(&s.search.params), i as u16, count);
+                self.link.send_param_value(table[i].name, (table[i].get)(&tuning), i as u16, count);
             }
+        }
+        s.search.params = tuning.search;
+        if let Some(r) = self.rescue.as_mut() {
+            r.params = tuning.rescue;
         }
     }
 

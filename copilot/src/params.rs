@@ -7,139 +7,140 @@
 //!
 //! Names are at most 16 characters, `TH_` for the thermal search, grouped by the tables of
 //! [`SearchParams`] (`TH_NORM_*` normalization, `TH_DET_*` the detector, `TH_IMG_*` the image
-//! tracker, `TH_GEO_*` georeferencing, `TH_WLD_*` the world tracker). Every value travels as
-//! a REAL32 (integers and flags as their value: 0 or 1 for a flag; the normalization mode 0
-//! fixed, 1 adaptive). A PARAM_SET is applied only when the whole table stays valid
-//! ([`SearchParams::problem`]); either way the answer is a PARAM_VALUE with the value in
-//! force, and a refusal is also said as a STATUSTEXT naming the reason (ArduPilot's way).
+//! tracker, `TH_GEO_*` georeferencing, `TH_WLD_*` the world tracker), then `RS_*` for the
+//! rescue ([`RescueParams`]) when one is configured (a change takes effect at its next
+//! step). Every value travels as a REAL32 (integers and flags as their value: 0 or 1 for a
+//! flag; the normalization mode 0 fixed, 1 adaptive; RS_TARGET 0 isolated, 1 most seen). A
+//! PARAM_SET is applied only when the whole table stays valid ([`Tuning::problem`]); either
+//! way the answer is a PARAM_VALUE with the value in force, and a refusal is also said as a
+//! STATUSTEXT naming the reason (ArduPilot's way).
 
+use crate::mission::RescueParams;
 use crate::thermal::SearchParams;
 use crate::thermal::normalize::NormalizationMode;
+
+/// What the parameters tune.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Tuning {
+    /// The victim search's parameters.
+    pub search: SearchParams,
+    /// The rescue's (its `RS_*` parameters are listed only when a rescue is configured).
+    pub rescue: RescueParams,
+}
+
+impl Tuning {
+    /// What is wrong, naming the table, if anything.
+    pub fn problem(&self) -> Option<String> {
+        self.search.problem().or_else(|| self.rescue.problem().map(|p| format!("rescue: {p}")))
+    }
+}
 
 /// One parameter: its name, how to read it, how to write it.
 pub struct ParamDef {
     /// MAVLink name (at most 16 characters).
     pub name: &'static str,
     /// Its value in `p`.
-    pub get: fn(&SearchParams) -> f64,
+    pub get: fn(&Tuning) -> f64,
     /// Sets it in `p` (the value finite; integers rounded, flags non-zero).
-    pub set: fn(&mut SearchParams, f64),
+    pub set: fn(&mut Tuning, f64),
 }
 
 fn uint(v: f64) -> u32 {
     v.round().clamp(0.0, u32::MAX as f64) as u32
 }
 
+/// A real-valued parameter at a field path of [`Tuning`].
+macro_rules! real {
+    ($name:literal, $($f:ident).+) => {
+        ParamDef { name: $name, get: |p| p.$($f).+, set: |p, v| p.$($f).+ = v }
+    };
+}
+
+/// A whole-number parameter (rounded, at least 0) at a `u32` field path.
+macro_rules! whole {
+    ($name:literal, $($f:ident).+) => {
+        ParamDef { name: $name, get: |p| f64::from(p.$($f).+), set: |p, v| p.$($f).+ = uint(v) }
+    };
+}
+
 /// Every parameter, in index order.
 pub const PARAMS: &[ParamDef] = &[
     ParamDef {
         name: "TH_NORM_MODE",
-        get: |p| f64::from(u8::from(p.normalization.mode == NormalizationMode::Adaptive)),
+        get: |p| f64::from(u8::from(p.search.normalization.mode == NormalizationMode::Adaptive)),
         set: |p, v| {
-            p.normalization.mode = if v >= 0.5 { NormalizationMode::Adaptive } else { NormalizationMode::Fixed }
+            p.search.normalization.mode = if v >= 0.5 { NormalizationMode::Adaptive } else { NormalizationMode::Fixed }
         },
     },
     ParamDef {
         name: "TH_NORM_LOW",
-        get: |p| f64::from(p.normalization.lowest),
-        set: |p, v| p.normalization.lowest = v.round().clamp(0.0, 65535.0) as u16,
+        get: |p| f64::from(p.search.normalization.lowest),
+        set: |p, v| p.search.normalization.lowest = v.round().clamp(0.0, 65535.0) as u16,
     },
     ParamDef {
         name: "TH_NORM_HIGH",
-        get: |p| f64::from(p.normalization.highest),
-        set: |p, v| p.normalization.highest = v.round().clamp(0.0, 65535.0) as u16,
+        get: |p| f64::from(p.search.normalization.highest),
+        set: |p, v| p.search.normalization.highest = v.round().clamp(0.0, 65535.0) as u16,
     },
-    ParamDef {
-        name: "TH_NORM_BOOST",
-        get: |p| p.normalization.contrast_booster,
-        set: |p, v| p.normalization.contrast_booster = v,
-    },
-    ParamDef { name: "TH_NORM_MINDLT", get: |p| p.normalization.min_delta, set: |p, v| p.normalization.min_delta = v },
-    ParamDef {
-        name: "TH_DET_SMOOTH",
-        get: |p| f64::from(p.detector.smoothing_factor),
-        set: |p, v| p.detector.smoothing_factor = uint(v),
-    },
+    real!("TH_NORM_BOOST", search.normalization.contrast_booster),
+    real!("TH_NORM_MINDLT", search.normalization.min_delta),
+    whole!("TH_DET_SMOOTH", search.detector.smoothing_factor),
     ParamDef {
         name: "TH_DET_THRESH",
-        get: |p| f64::from(p.detector.intensity_threshold),
-        set: |p, v| p.detector.intensity_threshold = v.round().clamp(0.0, 255.0) as u8,
+        get: |p| f64::from(p.search.detector.intensity_threshold),
+        set: |p, v| p.search.detector.intensity_threshold = v.round().clamp(0.0, 255.0) as u8,
     },
-    ParamDef {
-        name: "TH_DET_DILATE",
-        get: |p| f64::from(p.detector.dilating_factor),
-        set: |p, v| p.detector.dilating_factor = uint(v),
-    },
-    ParamDef {
-        name: "TH_DET_MINSIZE",
-        get: |p| f64::from(p.detector.min_object_size),
-        set: |p, v| p.detector.min_object_size = uint(v),
-    },
-    ParamDef {
-        name: "TH_DET_MAXSIZE",
-        get: |p| f64::from(p.detector.max_object_size),
-        set: |p, v| p.detector.max_object_size = uint(v),
-    },
-    ParamDef {
-        name: "TH_DET_MINALT",
-        get: |p| p.detector.minimum_altitude_m,
-        set: |p, v| p.detector.minimum_altitude_m = v,
-    },
+    whole!("TH_DET_DILATE", search.detector.dilating_factor),
+    whole!("TH_DET_MINSIZE", search.detector.min_object_size),
+    whole!("TH_DET_MAXSIZE", search.detector.max_object_size),
+    real!("TH_DET_MINALT", search.detector.minimum_altitude_m),
     ParamDef {
         name: "TH_DET_BORDER",
-        get: |p| f64::from(u8::from(p.detector.reject_border_blobs)),
-        set: |p, v| p.detector.reject_border_blobs = v != 0.0,
+        get: |p| f64::from(u8::from(p.search.detector.reject_border_blobs)),
+        set: |p, v| p.search.detector.reject_border_blobs = v != 0.0,
     },
-    ParamDef {
-        name: "TH_IMG_GATE",
-        get: |p| p.image_tracker.maximum_pixel_distance,
-        set: |p, v| p.image_tracker.maximum_pixel_distance = v,
-    },
-    ParamDef {
-        name: "TH_IMG_LIFE",
-        get: |p| f64::from(p.image_tracker.minimum_object_lifetime),
-        set: |p, v| p.image_tracker.minimum_object_lifetime = uint(v),
-    },
-    ParamDef {
-        name: "TH_IMG_MISSED",
-        get: |p| f64::from(p.image_tracker.maximum_missed_frames),
-        set: |p, v| p.image_tracker.maximum_missed_frames = uint(v),
-    },
-    ParamDef { name: "TH_GEO_PXSIG", get: |p| p.georef.pixel_sigma_px, set: |p, v| p.georef.pixel_sigma_px = v },
-    ParamDef { name: "TH_GEO_PLSIG", get: |p| p.georef.plane_sigma_m, set: |p, v| p.georef.plane_sigma_m = v },
-    ParamDef {
-        name: "TH_GEO_MINDEP",
-        get: |p| p.georef.min_depression_deg,
-        set: |p, v| p.georef.min_depression_deg = v,
-    },
-    ParamDef { name: "TH_GEO_MAXRNG", get: |p| p.georef.max_range_m, set: |p, v| p.georef.max_range_m = v },
-    ParamDef {
-        name: "TH_WLD_DIST",
-        get: |p| p.world_tracker.maximum_relative_distance_m,
-        set: |p, v| p.world_tracker.maximum_relative_distance_m = v,
-    },
-    ParamDef { name: "TH_WLD_SIGP", get: |p| p.world_tracker.sigma_p, set: |p, v| p.world_tracker.sigma_p = v },
-    ParamDef { name: "TH_WLD_SIGN", get: |p| p.world_tracker.sigma_n, set: |p, v| p.world_tracker.sigma_n = v },
-    ParamDef {
-        name: "TH_WLD_V0SIG",
-        get: |p| p.world_tracker.initial_speed_sigma_mps,
-        set: |p, v| p.world_tracker.initial_speed_sigma_mps = v,
-    },
-    ParamDef {
-        name: "TH_WLD_MINUPD",
-        get: |p| f64::from(p.world_tracker.minimum_updates),
-        set: |p, v| p.world_tracker.minimum_updates = uint(v),
-    },
+    real!("TH_IMG_GATE", search.image_tracker.maximum_pixel_distance),
+    whole!("TH_IMG_LIFE", search.image_tracker.minimum_object_lifetime),
+    whole!("TH_IMG_MISSED", search.image_tracker.maximum_missed_frames),
+    real!("TH_GEO_PXSIG", search.georef.pixel_sigma_px),
+    real!("TH_GEO_PLSIG", search.georef.plane_sigma_m),
+    real!("TH_GEO_MINDEP", search.georef.min_depression_deg),
+    real!("TH_GEO_MAXRNG", search.georef.max_range_m),
+    real!("TH_WLD_DIST", search.world_tracker.maximum_relative_distance_m),
+    real!("TH_WLD_SIGP", search.world_tracker.sigma_p),
+    real!("TH_WLD_SIGN", search.world_tracker.sigma_n),
+    real!("TH_WLD_V0SIG", search.world_tracker.initial_speed_sigma_mps),
+    whole!("TH_WLD_MINUPD", search.world_tracker.minimum_updates),
 ];
 
-/// The index of the parameter called `name`.
-pub fn index_of(name: &str) -> Option<usize> {
-    PARAMS.iter().position(|d| d.name == name)
+/// The rescue's parameters ([`RescueParams`]), after [`PARAMS`] when a rescue is configured.
+pub const RESCUE_PARAMS: &[ParamDef] = &[
+    ParamDef {
+        name: "RS_TARGET",
+        get: |p| f64::from(u8::from(p.rescue.target == crate::mission::TargetChoice::MostSeen)),
+        set: |p, v| {
+            use crate::mission::TargetChoice;
+            p.rescue.target = if v >= 0.5 { TargetChoice::MostSeen } else { TargetChoice::Isolated }
+        },
+    },
+    real!("RS_DROP_HGT", rescue.drop_height_m),
+    real!("RS_ACCEPT", rescue.accept_m),
+    real!("RS_SETTLE", rescue.settle_s),
+    real!("RS_OVER_TMO", rescue.over_timeout_s),
+    real!("RS_WATCH", rescue.watch_s),
+    real!("RS_RECENT", rescue.recent_s),
+    real!("RS_REACQUIRE", rescue.reacquire_m),
+];
+
+/// The component's parameters, in index order: the search's, then the rescue's when one is
+/// configured.
+pub fn table(with_rescue: bool) -> Vec<&'static ParamDef> {
+    let rescue = if with_rescue { RESCUE_PARAMS } else { &[] };
+    PARAMS.iter().chain(rescue).collect()
 }
 
-/// Sets parameter `i` of `p` to `value` when the table stays valid; the reason otherwise.
-pub fn set(p: &mut SearchParams, i: usize, value: f64) -> Result<(), String> {
-    let d = PARAMS.get(i).ok_or_else(|| format!("no parameter {i}"))?;
+/// Sets `d` in `p` to `value` when the whole of `p` stays valid; the reason otherwise.
+pub fn set(p: &mut Tuning, d: &ParamDef, value: f64) -> Result<(), String> {
     if !value.is_finite() {
         return Err(format!("{}: {value} is not a number", d.name));
     }
@@ -160,27 +161,30 @@ mod tests {
     /// was set, and a value that breaks its table is refused and leaves it as it was.
     #[test]
     fn every_parameter_reads_back_and_a_bad_value_is_refused() {
-        let names: std::collections::BTreeSet<_> = PARAMS.iter().map(|d| d.name).collect();
-        assert_eq!(names.len(), PARAMS.len());
-        assert!(PARAMS.iter().all(|d| d.name.len() <= 16 && d.name.starts_with("TH_")));
-        let mut p = SearchParams::default();
-        let t = index_of("TH_DET_THRESH").expect("threshold");
-        set(&mut p, t, 180.4).expect("a threshold");
-        assert_eq!(p.detector.intensity_threshold, 180);
-        assert_eq!((PARAMS[t].get)(&p), 180.0);
-        let s = index_of("TH_DET_SMOOTH").expect("smoothing");
-        let err = set(&mut p, s, 0.0).expect_err("SmoothingFactor 0");
+        let all = table(true);
+        let names: std::collections::BTreeSet<_> = all.iter().map(|d| d.name).collect();
+        assert_eq!((names.len(), table(false).len()), (all.len(), PARAMS.len()));
+        assert!(all.iter().all(|d| d.name.len() <= 16));
+        let named = |n: &str| *all.iter().find(|d| d.name == n).expect("a parameter");
+        let mut p = Tuning::default();
+        set(&mut p, named("TH_DET_THRESH"), 180.4).expect("a threshold");
+        assert_eq!(p.search.detector.intensity_threshold, 180);
+        assert_eq!((named("TH_DET_THRESH").get)(&p), 180.0);
+        let err = set(&mut p, named("TH_DET_SMOOTH"), 0.0).expect_err("SmoothingFactor 0");
         assert!(err.starts_with("TH_DET_SMOOTH: detector: smoothing_factor"), "{err}");
-        assert_eq!(p.detector.smoothing_factor, SearchParams::default().detector.smoothing_factor);
-        assert!(set(&mut p, s, f64::NAN).is_err());
-        let sigma = index_of("TH_WLD_SIGP").expect("sigma_p");
-        set(&mut p, sigma, 0.05).expect("sigma_p");
-        assert_eq!(p.world_tracker.sigma_p, 0.05);
-        for (i, d) in PARAMS.iter().enumerate() {
-            let mut q = SearchParams::default();
+        assert_eq!(p.search.detector.smoothing_factor, SearchParams::default().detector.smoothing_factor);
+        assert!(set(&mut p, named("TH_DET_SMOOTH"), f64::NAN).is_err());
+        set(&mut p, named("TH_WLD_SIGP"), 0.05).expect("sigma_p");
+        assert_eq!(p.search.world_tracker.sigma_p, 0.05);
+        set(&mut p, named("RS_DROP_HGT"), 8.0).expect("a drop height");
+        assert_eq!(p.rescue.drop_height_m, 8.0);
+        let err = set(&mut p, named("RS_DROP_HGT"), 0.1).expect_err("too low");
+        assert!(err.starts_with("RS_DROP_HGT: rescue: drop_height_m"), "{err}");
+        for d in &all {
+            let mut q = Tuning::default();
             let v = (d.get)(&q);
-            set(&mut q, i, v).unwrap_or_else(|e| panic!("{}: its own default refused: {e}", d.name));
-            assert_eq!(q, SearchParams::default(), "{}", d.name);
+            set(&mut q, d, v).unwrap_or_else(|e| panic!("{}: its own default refused: {e}", d.name));
+            assert_eq!(q, Tuning::default(), "{}", d.name);
         }
     }
 }

@@ -9,6 +9,7 @@ use scenarios::recorder::ChunkCompression;
 mod bench;
 mod detectbench;
 mod navbench;
+mod searchbench;
 use scenarios::{eval, outputs, runner};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -86,6 +87,10 @@ enum Cmd {
         /// Time the victim detector instead: each step per 640x512 frame beside OpenCV's.
         #[arg(long)]
         detect: bool,
+        /// Time the shipwreck trial instead: the thermal camera at 30 Hz with the victim
+        /// search on every frame, beside the same without the search (real-time factors).
+        #[arg(long)]
+        search: bool,
         /// With --detect: thermal images or folders to time on (default: procedural frames).
         #[arg(long, num_args = 1.., requires = "detect")]
         images: Vec<PathBuf>,
@@ -667,6 +672,7 @@ fn bench_command(cmd: Cmd) -> ExitCode {
         nav,
         thermal,
         detect,
+        search,
         images,
         soak,
         hours,
@@ -691,6 +697,8 @@ fn bench_command(cmd: Cmd) -> ExitCode {
         bench::thermal(&mut out, runs)
     } else if detect {
         detectbench::detect(&mut out, runs, &images)
+    } else if search {
+        searchbench::search(&mut out, runs)
     } else {
         bench::scenario(&mut out, runs, &scenario, compression)
             .and_then(|()| if sensors { bench::sensors(&mut out) } else { Ok(()) })

@@ -13,7 +13,7 @@
 
 pub mod schedule;
 mod setup;
-pub(crate) use setup::search_plan;
+pub use setup::search_plan;
 
 use crate::cameras::{CameraShot, Cameras};
 use crate::gcs::GcsEdge;

@@ -286,9 +286,9 @@ impl Copilot {
         else {
             return;
         };
-        let Some(plane_alt_m) = s.plane_alt_m else { return };
-        let victims = s.search.victims();
         let p = &self.link.progress;
+        let Some(plane_alt_m) = s.plane_alt_m.filter(|_| !r.idle(&p.reached)) else { return };
+        let victims = s.search.victims();
         let situation = mission::Situation {
             now,
             position,

@@ -327,13 +327,9 @@ pub struct SearchStats {
 }
 
 impl SearchStats {
-    /// For the scenario's victims in the world frame `frame`.
-    pub fn new(truth: Vec<sensors_sim::thermal::VictimSpec>, frame: LocalFrame) -> SearchStats {
-        SearchStats::with_distractors(truth, Vec::new(), frame)
-    }
-
-    /// ... and its distractors (where a lifejacket dropped onto a false track is told).
-    pub fn with_distractors(
+    /// For the scenario's victims and distractors (where a lifejacket dropped onto a false
+    /// track is told) in the world frame `frame`.
+    pub fn new(
         truth: Vec<sensors_sim::thermal::VictimSpec>,
         distractors: Vec<sensors_sim::thermal::DistractorSpec>,
         frame: LocalFrame,
@@ -378,22 +374,14 @@ impl SearchStats {
             return "payload: the lifejacket fell onto nothing".into();
         };
         let t = released_s + l.fall_s;
-        let nearest = (0..self.truth.len())
-            .map(|i| {
-                let [n, e, _] = self.truth[i].position_at(t);
-                (i, (n - l.p_in_ned.x).hypot(e - l.p_in_ned.y))
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        let distractor = self
-            .distractors
-            .iter()
-            .enumerate()
-            .map(|(i, d)| {
-                let [n, e, _] = d.position_neu_m;
-                let (n, e) = (n + d.drift_ne_mps[0] * t, e + d.drift_ne_mps[1] * t);
-                (i, (n - l.p_in_ned.x).hypot(e - l.p_in_ned.y))
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1))
+        // The nearest of some positions (north, east, up) to where it landed: index, distance.
+        let nearest_of = |at: &mut dyn Iterator<Item = [f64; 3]>| {
+            at.map(|[n, e, _]| (n - l.p_in_ned.x).hypot(e - l.p_in_ned.y))
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+        };
+        let nearest = nearest_of(&mut self.truth.iter().map(|v| v.position_at(t)));
+        let distractor = nearest_of(&mut self.distractors.iter().map(|d| d.position_at(t)))
             .filter(|(_, d)| nearest.is_none_or(|v| *d < v.1));
         let o = LifejacketOutcome {
             distractor: distractor.map(|d| d.0),
@@ -607,7 +595,7 @@ mod tests {
     #[test]
     fn tracks_are_matched_to_victims_where_they_were_and_the_rest_are_false() {
         let frame = LocalFrame::new(Lla::from_deg(42.0, 3.0, 0.0));
-        let mut st = SearchStats::new(vec![spec(0.0, 0.0, [0.0, 0.5]), spec(40.0, 0.0, [0.0, 0.0])], frame);
+        let mut st = SearchStats::new(vec![spec(0.0, 0.0, [0.0, 0.5]), spec(40.0, 0.0, [0.0, 0.0])], Vec::new(), frame);
         // At 20 s victim 0 has drifted 10 m east. Its main track (50 points) is 1 m off with a
         // 0.1 m/s drift error; a second short track of it (4 points) is 0.5 m off; a third
         // track sits where victim 0 *started* (a false one: nothing is there at 20 s); one

@@ -187,6 +187,8 @@ pub struct SearchPlan {
     pub points_ne_m: Vec<[f64; 2]>,
     /// The pattern's length, m (from its first point).
     pub length_m: f64,
+    /// The height above the victims' plane it was planned for, m.
+    pub height_m: f64,
 }
 
 /// The width across the track (m) of the plane `height_m` below the camera that `cam` sees
@@ -246,7 +248,7 @@ pub fn plan_search(
         return Err("the area gives no line to fly".into());
     }
     let length_m = points_ne_m.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
-    Ok(SearchPlan { swath_m, spacing_m, points_ne_m, length_m })
+    Ok(SearchPlan { swath_m, spacing_m, points_ne_m, length_m, height_m })
 }
 
 #[cfg(test)]

@@ -233,6 +233,16 @@ impl Rescue {
         &self.phase
     }
 
+    /// Nothing to do at this update: still scanning (the scan's last item not in `reached`)
+    /// or ended. The copilot then spares itself the victims' list.
+    pub fn idle(&self, reached: &[u16]) -> bool {
+        match self.phase {
+            Phase::Scanning => !reached.contains(&self.scan_end_seq),
+            Phase::Ended(_) => true,
+            _ => false,
+        }
+    }
+
     /// The victim it is helping.
     pub fn target(&self) -> Option<u64> {
         self.target
@@ -567,7 +577,9 @@ mod tests {
         let out = w.step(&mut r);
         assert!(matches!(&out[..], [Action::Say(t)] if t.contains("operator took over (LOITER)")), "{out:?}");
         assert!(w.step(&mut r).is_empty());
+        assert!(r.idle(&[3]), "ended: idle");
         let mut none = Rescue::new(RescueParams::default(), &tau2(), 3, 22.0);
+        assert!(none.idle(&[1, 2]) && !none.idle(&[1, 2, 3]), "idle until the scan's last item");
         let s = Situation {
             now: w.now,
             position: w.position(),

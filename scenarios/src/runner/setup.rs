@@ -144,7 +144,7 @@ fn copilot(
     sysid: u8,
     items: Vec<MissionItem>,
     signing: Option<(SigningKey, u64)>,
-    scan_end_seq: Option<u16>,
+    scan: Option<(u16, f64)>,
 ) -> Copilot {
     let mode = match s.copilot.mode {
         CopilotMode::Mission => CompanionMode::Mission,
@@ -157,8 +157,8 @@ fn copilot(
     if let (Some(params), Some(cam)) = (&s.copilot.thermal, &s.sensors.thermal) {
         let model = thermal_camera_model(cam);
         c = c.with_search(copilot::thermal::VictimSearch::new(model, *params));
-        if let (Some(r), Some(plan), Some(end)) = (&s.copilot.rescue, &s.copilot.search_plan, scan_end_seq) {
-            let height = plan.alt_m + params.georef.plane_below_takeoff_m;
+        // The rescue starts at the scan's last item, flying at the scan's height.
+        if let (Some(r), Some((end, height))) = (&s.copilot.rescue, scan) {
             c = c.with_rescue(copilot::mission::Rescue::new(*r, &model, end, height));
         }
     }
@@ -199,8 +199,8 @@ impl<'a> Run<'a> {
         let plan = search_plan(s)?;
         let spec = plan.as_ref().map_or(&s.mission, |(_, m)| m);
         let (items, planned) = build::mission(spec, &frame, &home).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let scan_end = plan.as_ref().and_then(|_| planned.last()).map(|w| w.seq);
-        let copilot = copilot(s, vehicle.ap.sysid(), items, companion_key.map(|k| (k, signing_epoch)), scan_end);
+        let scan = plan.as_ref().zip(planned.last()).map(|((p, _), w)| (w.seq, p.height_m));
+        let copilot = copilot(s, vehicle.ap.sysid(), items, companion_key.map(|k| (k, signing_epoch)), scan);
         let links = links(s, opts, seed)?;
         std::fs::create_dir_all(&opts.out_dir).with_context(|| format!("creating {}", opts.out_dir.display()))?;
         let sensing = Sensing::new(s, seed, utc_start_s, simu.dt(), &simu.world)?;
@@ -228,13 +228,10 @@ impl<'a> Run<'a> {
             false => None,
         };
         let nav = with_nav.then(|| crate::navstats::NavStats::new(frame));
-        let search = s.copilot.thermal.is_some().then(|| {
-            crate::victims::SearchStats::with_distractors(
-                s.thermal.victims.clone(),
-                s.thermal.distractors.clone(),
-                frame,
-            )
-        });
+        let search =
+            s.copilot.thermal.is_some().then(|| {
+                crate::victims::SearchStats::new(s.thermal.victims.clone(), s.thermal.distractors.clone(), frame)
+            });
         let waypoints: Vec<Vector3<f64>> = planned.iter().map(|w| w.p_in_ned).collect();
         let antenna = s.sensors.gnss.as_ref().map_or([0.0; 3], |g| g.antenna_position_m);
         let mut stats = Stats::new(&s.name, seed, home, &waypoints, antenna, cameras.as_ref().map(Cameras::describe));

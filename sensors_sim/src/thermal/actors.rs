@@ -75,8 +75,7 @@ pub struct VictimSpec {
 impl VictimSpec {
     /// Where the body rests at `t_s` seconds into the run: north, east, up (m).
     pub fn position_at(&self, t_s: f64) -> [f64; 3] {
-        let [n, e, u] = self.position_neu_m;
-        [n + self.drift_ne_mps[0] * t_s, e + self.drift_ne_mps[1] * t_s, u]
+        drifted(self.position_neu_m, self.drift_ne_mps, t_s)
     }
 
     /// Range checks, keys relative to the victim's table.
@@ -145,6 +144,18 @@ pub struct DistractorSpec {
     /// beside it), north and east, m/s: at `position + drift * t` at simulated time `t`.
     #[serde(default)]
     pub drift_ne_mps: [f64; 2],
+}
+
+impl DistractorSpec {
+    /// Where it rests at `t_s` seconds into the run: north, east, up (m).
+    pub fn position_at(&self, t_s: f64) -> [f64; 3] {
+        drifted(self.position_neu_m, self.drift_ne_mps, t_s)
+    }
+}
+
+/// `neu` carried by `drift_ne` for `t_s` seconds.
+fn drifted([n, e, u]: [f64; 3], drift_ne: [f64; 2], t_s: f64) -> [f64; 3] {
+    [n + drift_ne[0] * t_s, e + drift_ne[1] * t_s, u]
 }
 
 /// What an actor is, as labels name it (`person`, `engine`, `warm_rock`, `animal`,

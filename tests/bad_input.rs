@@ -183,3 +183,26 @@ fn signing_refuses_unsigned_and_wrongly_signed_commands() {
     nav.drive(&mut ap, SimTime(5_000_000), &truth);
     assert!(ap.status().armed, "signed arm accepted");
 }
+
+/// `[copilot.mapping]` without what it needs, or with bad values, is refused naming the
+/// table and the missing piece; `[expect.map]` needs it.
+#[test]
+fn mapping_without_its_camera_or_navigation_is_refused_by_name() {
+    let rubble = include_str!("../scenarios/rubble_field.toml");
+    scenarios::schema::parse("rubble_field.toml", rubble).expect("the shipped one is valid");
+    let unwired = rubble.replace(
+        r#"sensors = ["imu", "baro", "mag", "gnss", "mapping"]"#,
+        r#"sensors = ["imu", "baro", "mag", "gnss"]"#,
+    );
+    let msg = scenarios::schema::parse("x.toml", &unwired).expect_err("must fail").to_string();
+    assert!(msg.contains("copilot.mapping") && msg.contains("\"mapping\" to copilot.sensors"), "{msg}");
+    let bad = rubble.replace("[copilot.mapping]\n", "[copilot.mapping]\nmin_pair_overlap = 1.5\n");
+    let msg = scenarios::schema::parse("x.toml", &bad).expect_err("must fail").to_string();
+    assert!(msg.contains("min_pair_overlap"), "{msg}");
+    let unknown = rubble.replace("[copilot.mapping]\n", "[copilot.mapping]\ngsd = 0.1\n");
+    let msg = scenarios::schema::parse("x.toml", &unknown).expect_err("must fail").to_string();
+    assert!(msg.contains("gsd"), "{msg}");
+    let no_map = rubble.replace("[copilot.mapping]\n", "");
+    let msg = scenarios::schema::parse("x.toml", &no_map).expect_err("must fail").to_string();
+    assert!(msg.contains("expect.map") && msg.contains("[copilot.mapping]"), "{msg}");
+}

@@ -37,7 +37,13 @@
 //!   isolated victim, a lifejacket dropped over its predicted position, tracking, home
 //!   ([`Copilot::with_rescue`]).
 //!
-//! SLAM and mapping plug in here with later issues.
+//! - [`mapping`] (when configured): the aerial mapping of thesis chapter 4 on the wired
+//!   mapping camera's images, each geotagged with the navigation estimate at its exposure
+//!   (interpolated between the estimates around it; an image waits for the update after
+//!   its time) and matched with the earlier ones as it comes; [`Copilot::mapper`] gives the
+//!   mapper, whose `build` makes the map (the runner does at the end of a run).
+//!
+//! SLAM plugs in here with a later issue.
 //!
 //! It depends only on `msgs` (never on `sim`, `sensors_sim`, `flight` or `scenarios`): its
 //! components are fed bytes, messages and timestamps and cannot tell a simulator from a
@@ -45,6 +51,7 @@
 
 pub mod inputs;
 pub mod link;
+pub mod mapping;
 pub mod mission;
 pub mod nav;
 pub mod params;
@@ -98,9 +105,17 @@ pub struct ThermalOutput {
 struct Search {
     search: VictimSearch,
     frames: Vec<ThermalFrame>,
-    poses: VecDeque<Pose>,
     plane_alt_m: Option<f64>,
     confirmed: std::collections::BTreeSet<u64>,
+}
+
+/// The aerial mapping and the images waiting for their geotags.
+struct Mapping {
+    params: mapping::MapParams,
+    camera: mapping::Camera,
+    /// Made at the first geotagged image (its plane is the take-off point's).
+    mapper: Option<mapping::Mapper>,
+    pending: VecDeque<msgs::sensors::CameraImage>,
 }
 
 /// The onboard copilot: its parts behind one way in for messages and one periodic update.
@@ -113,6 +128,11 @@ pub struct Copilot {
     outputs: Vec<Output>,
     next_status: SimTime,
     search: Option<Search>,
+    mapping: Option<Mapping>,
+    /// The navigation estimates of the last [`POSE_HISTORY`] (with the search or mapping).
+    poses: VecDeque<Pose>,
+    /// The take-off point's estimated height: the last estimate before the autopilot armed.
+    takeoff_alt_m: Option<f64>,
     rescue: Option<mission::Rescue>,
     /// The navigation filter's latest position and velocity (for the rescue).
     last_fix: Option<(msgs::geo::Lla, [f64; 3])>,
@@ -129,6 +149,9 @@ impl Copilot {
             outputs: Vec::new(),
             next_status: SimTime::ZERO,
             search: None,
+            mapping: None,
+            poses: VecDeque::new(),
+            takeoff_alt_m: None,
             rescue: None,
             last_fix: None,
             events: Vec::new(),
@@ -150,14 +173,20 @@ impl Copilot {
     /// With the victim search (it needs the navigation filter for its poses).
     pub fn with_search(mut self, search: VictimSearch) -> Copilot {
         let plane_alt_m = search.params.georef.plane_alt_m;
-        self.search = Some(Search {
-            search,
-            frames: Vec::new(),
-            poses: VecDeque::new(),
-            plane_alt_m,
-            confirmed: Default::default(),
-        });
+        self.search = Some(Search { search, frames: Vec::new(), plane_alt_m, confirmed: Default::default() });
         self
+    }
+
+    /// With the aerial mapping of the wired mapping camera's images (it needs the navigation
+    /// filter for their geotags).
+    pub fn with_mapping(mut self, camera: mapping::Camera, params: mapping::MapParams) -> Copilot {
+        self.mapping = Some(Mapping { params, camera, mapper: None, pending: VecDeque::new() });
+        self
+    }
+
+    /// The mapper, once it has an image.
+    pub fn mapper(&self) -> Option<&mapping::Mapper> {
+        self.mapping.as_ref().and_then(|m| m.mapper.as_ref())
     }
 
     /// The victim search, when configured.
@@ -182,8 +211,10 @@ impl Copilot {
         if let Some(n) = self.nav.as_mut() {
             n.feed(d);
         }
-        if let (Some(s), SensorMessage::Thermal(f)) = (self.search.as_mut(), &d.message) {
-            s.frames.push((**f).clone());
+        match (&d.message, self.search.as_mut(), self.mapping.as_mut()) {
+            (SensorMessage::Thermal(f), Some(s), _) => s.frames.push((**f).clone()),
+            (SensorMessage::Image(i), _, Some(m)) => m.pending.push_back((**i).clone()),
+            _ => {}
         }
     }
 
@@ -201,6 +232,9 @@ impl Copilot {
         if let Some(n) = self.nav.as_mut() {
             n.update(now);
             if let Some(e) = n.estimate() {
+                if !self.link.progress.autopilot_armed || self.takeoff_alt_m.is_none() {
+                    self.takeoff_alt_m = Some(e.alt_m);
+                }
                 if let Some(s) = self.search.as_mut() {
                     // The take-off point: the last estimate before the autopilot arms.
                     let g = s.search.params.georef;
@@ -211,9 +245,11 @@ impl Copilot {
                         }
                         None => {}
                     }
-                    s.poses.push_back(Pose::from(&e));
-                    while s.poses.front().is_some_and(|p| now.since(p.time) > POSE_HISTORY) {
-                        s.poses.pop_front();
+                }
+                if self.search.is_some() || self.mapping.is_some() {
+                    self.poses.push_back(Pose::from(&e));
+                    while self.poses.front().is_some_and(|p| now.since(p.time) > POSE_HISTORY) {
+                        self.poses.pop_front();
                     }
                 }
                 self.last_fix = Some((msgs::geo::Lla::from_deg(e.lat_deg, e.lon_deg, e.alt_m), e.v_ned_mps));
@@ -225,6 +261,7 @@ impl Copilot {
             }
         }
         self.search_frames();
+        self.map_images();
         self.rescue_step(now);
         self.answer_params(now);
     }
@@ -318,7 +355,7 @@ impl Copilot {
     fn search_frames(&mut self) {
         let Some(s) = self.search.as_mut() else { return };
         for frame in std::mem::take(&mut s.frames) {
-            let pose = s
+            let pose = self
                 .poses
                 .iter()
                 .min_by_key(|p| p.time.0.abs_diff(frame.time.0))
@@ -349,6 +386,21 @@ impl Copilot {
             }
             let (width, height) = (frame.width, frame.height);
             self.outputs.push(Output::Thermal(Box::new(ThermalOutput { result, victims, plane_alt_m, width, height })));
+        }
+    }
+
+    /// Geotags the images whose exposure the pose history now brackets (interpolated, as
+    /// [`mapping::geotag`]) and adds them to the mapper; an image with no estimate within
+    /// 0.1 s is dropped (it cannot be geotagged).
+    fn map_images(&mut self) {
+        let Some(m) = self.mapping.as_mut() else { return };
+        let Some(latest) = self.poses.back().map(|p| p.time) else { return };
+        while m.pending.front().is_some_and(|i| i.time <= latest) {
+            let Some(image) = m.pending.pop_front() else { break };
+            let Some(pose) = mapping::geotag(self.poses.make_contiguous(), image.time) else { continue };
+            let Some(takeoff) = self.takeoff_alt_m else { continue };
+            let plane = m.params.plane_alt_m.unwrap_or(takeoff - m.params.plane_below_takeoff_m);
+            m.mapper.get_or_insert_with(|| mapping::Mapper::new(m.camera, m.params, plane)).add(&image, pose);
         }
     }
 

@@ -277,6 +277,7 @@ pub fn encode_png(width: u32, height: u32, data: PngData<'_>) -> Result<Vec<u8>>
             d.iter().flat_map(|v| v.to_be_bytes()).collect::<Vec<u8>>().into(),
         ),
         PngData::Rgb8(d) => (png::ColorType::Rgb, png::BitDepth::Eight, d.into()),
+        PngData::Rgba8(d) => (png::ColorType::Rgba, png::BitDepth::Eight, d.into()),
     };
     let mut out = Vec::new();
     {
@@ -305,6 +306,8 @@ pub enum PngData<'a> {
     Gray16(&'a [u16]),
     /// 8-bit RGB, three bytes a pixel.
     Rgb8(&'a [u8]),
+    /// 8-bit RGBA, four bytes a pixel (alpha not premultiplied).
+    Rgba8(&'a [u8]),
 }
 
 /// One YOLO label line for a box `[x, y, w, h]` in pixels.

@@ -105,7 +105,55 @@ pub fn evaluate(s: &Scenario, d: &RunData) -> Vec<Check> {
     if let Some(x) = &e.search {
         search_checks(x, d, &mut out);
     }
+    if let Some(x) = &e.map {
+        map_checks(x, d, &mut out);
+    }
     out
+}
+
+/// The `[expect.map]` checks.
+fn map_checks(x: &crate::schema::MapExpect, d: &RunData, out: &mut Vec<Check>) {
+    let Some(r) = d.map.as_ref().and_then(|m| m.report.as_ref()) else {
+        let why = d.map.as_ref().and_then(|m| m.error.clone());
+        out.push(Check {
+            name: "map".into(),
+            passed: false,
+            measured: why.unwrap_or_else(|| "the copilot's mapping did not run (no [copilot.mapping])".into()),
+            required: "a map".into(),
+        });
+        return;
+    };
+    let c = d.map.as_ref().and_then(|m| m.checkpoints.as_ref());
+    let mut check = |name: &str, passed: bool, measured: String, required: String| {
+        out.push(Check { name: format!("map.{name}"), passed, measured, required });
+    };
+    let none = || "no checkpoint in the map".to_string();
+    if let Some(m) = x.checkpoint_median_max_m {
+        let measured = c.map_or_else(none, |c| format!("{:.3} m over {} checkpoints", c.median_m, c.count));
+        check("checkpoint_median_max_m", c.is_some_and(|c| c.median_m <= m), measured, format!("at most {m} m"));
+    }
+    if let Some(m) = x.checkpoint_p95_max_m {
+        let measured = c.map_or_else(none, |c| format!("{:.3} m over {} checkpoints", c.p95_m, c.count));
+        check("checkpoint_p95_max_m", c.is_some_and(|c| c.p95_m <= m), measured, format!("at most {m} m"));
+    }
+    if let Some(m) = x.checkpoints_min {
+        let n = c.map_or(0, |c| c.count);
+        check("checkpoints_min", n >= m as usize, format!("{n} checkpoints in the map"), format!("at least {m}"));
+    }
+    if let Some(m) = x.mapped_fraction_min {
+        let f = r.mapped as f64 / r.images.max(1) as f64;
+        check(
+            "mapped_fraction_min",
+            f >= m,
+            format!("{} of {} images ({f:.3})", r.mapped, r.images),
+            format!("at least {m}"),
+        );
+    }
+    if let Some(m) = x.reprojection_rmse_max_px {
+        let a = r.adjust.as_ref().map(|a| a.rmse_after_px);
+        let measured = a.map_or("no adjustment".into(), |v| format!("{v:.3} px"));
+        check("reprojection_rmse_max_px", a.is_some_and(|v| v <= m), measured, format!("at most {m} px"));
+    }
 }
 
 /// The `[expect.search]` checks.

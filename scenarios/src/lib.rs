@@ -40,6 +40,7 @@ pub mod eval;
 pub mod fuzz;
 pub mod gcs;
 pub mod link;
+pub mod map;
 pub mod navstats;
 pub mod outputs;
 pub mod recorder;

@@ -8,6 +8,7 @@ use scenarios::recorder::ChunkCompression;
 
 mod bench;
 mod detectbench;
+mod mapbench;
 mod navbench;
 mod searchbench;
 use scenarios::{eval, outputs, runner};
@@ -91,6 +92,17 @@ enum Cmd {
         /// search on every frame, beside the same without the search (real-time factors).
         #[arg(long)]
         search: bool,
+        /// Time the aerial mapping instead: 100 of the rubble field's mapping images to a
+        /// georeferenced mosaic, stage by stage (target: 60 s).
+        #[arg(long)]
+        map: bool,
+        /// With --map: map this recording's images instead of flying the rubble field.
+        #[arg(long, requires = "map")]
+        recording: Option<PathBuf>,
+        /// With --map: a Python with pycolmap (e.g. .venv/bin/python) to time COLMAP on
+        /// the same images beside ours.
+        #[arg(long, requires = "map")]
+        colmap: Option<PathBuf>,
         /// With --detect: thermal images or folders to time on (default: procedural frames).
         #[arg(long, num_args = 1.., requires = "detect")]
         images: Vec<PathBuf>,
@@ -154,6 +166,23 @@ enum Cmd {
         /// Output folder for estimate.tum and replay.json (default: only print).
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Make the aerial map of a recording's mapping images (thesis chapter 4: ORB features,
+    /// pairs pre-selected by the haversine distance, matches verified by homography, bundle
+    /// adjustment on the geotags, mosaic on the flat ground): map.png, a GeoTIFF, KML, and
+    /// map.json with the report (and with --scenario the error at the world's checkpoints).
+    Map {
+        /// A run.mcap with /mapping/image and the copilot's estimate (/copilot/nav).
+        input: PathBuf,
+        /// Output folder (default: the recording's folder: map.png, map.tif, map.kml, map.json).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// The scenario flown (name or path): its ground marks become checkpoints.
+        #[arg(long)]
+        scenario: Option<String>,
+        /// A TOML file of mapping parameters (copilot::mapping::MapParams) to use.
+        #[arg(long)]
+        params: Option<PathBuf>,
     },
     /// Fly a scenario with many seeds in parallel processes (or replay many recordings
     /// with one navigation configuration) and test the navigation filter's consistency over
@@ -493,6 +522,7 @@ fn main() -> ExitCode {
         }
         Cmd::Recover { input, out } => recover(&input, out),
         Cmd::Replay { input, nav, out } => replay(&input, nav, out),
+        Cmd::Map { input, out, scenario, params } => map(&input, out, scenario, params),
         cmd @ Cmd::Bench { .. } => bench_command(cmd),
         cmd @ Cmd::Sweep { .. } => sweep(cmd),
         cmd @ Cmd::Detect { .. } => detect(cmd),
@@ -516,13 +546,7 @@ fn detect_altitude(cmd: Cmd) -> ExitCode {
         scenarios::outln!("wrote {}", out.join("altitude.png").display());
         Ok(())
     };
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    exit_code(run())
 }
 
 /// `sartwin detect ...`.
@@ -673,6 +697,9 @@ fn bench_command(cmd: Cmd) -> ExitCode {
         thermal,
         detect,
         search,
+        map,
+        recording,
+        colmap,
         images,
         soak,
         hours,
@@ -699,6 +726,8 @@ fn bench_command(cmd: Cmd) -> ExitCode {
         detectbench::detect(&mut out, runs, &images)
     } else if search {
         searchbench::search(&mut out, runs)
+    } else if map {
+        mapbench::map(&mut out, runs, recording.as_deref(), colmap.as_deref())
     } else {
         bench::scenario(&mut out, runs, &scenario, compression)
             .and_then(|()| if sensors { bench::sensors(&mut out) } else { Ok(()) })
@@ -748,6 +777,96 @@ fn replay(input: &std::path::Path, nav: Option<PathBuf>, out: Option<PathBuf>) -
             ExitCode::from(2)
         }
     }
+}
+
+/// 0 on success; 2 with the error (and its causes) on stderr.
+fn exit_code(r: anyhow::Result<()>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// `sartwin map ...`.
+fn map(input: &std::path::Path, out: Option<PathBuf>, scenario: Option<String>, params: Option<PathBuf>) -> ExitCode {
+    let run = || -> anyhow::Result<()> {
+        let params = match &params {
+            Some(path) => {
+                let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+                let p = toml::from_str::<copilot::mapping::MapParams>(&text)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                if let Some(why) = p.problem() {
+                    anyhow::bail!("{}: {why}", path.display());
+                }
+                p
+            }
+            None => copilot::mapping::MapParams::default(),
+        };
+        let scenario = scenario.as_deref().map(scenarios::load).transpose().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let bytes = std::fs::read(input).with_context(|| format!("reading {}", input.display()))?;
+        let started = std::time::Instant::now();
+        let rec = scenarios::map::read(&bytes, &input.display().to_string())?;
+        let mapper = scenarios::map::map_recording(&rec, params)?;
+        let matched = started.elapsed().as_secs_f64();
+        let map = mapper.build()?;
+        let checkpoints =
+            scenario.as_ref().and_then(|(_, s)| scenarios::map::checkpoints(s, &rec.world, &rec.truth, &mapper, &map));
+        let r = &map.report;
+        scenarios::outln!(
+            "mapped {} of {} images in {:.1} s (features and matching {:.1} s): {} of {} pairs verified (median {} matches), {} tracks",
+            r.mapped,
+            r.images,
+            started.elapsed().as_secs_f64(),
+            matched,
+            r.pairs_verified,
+            r.pairs_tried,
+            r.median_inliers,
+            r.tracks
+        );
+        if let Some(a) = &r.adjust {
+            scenarios::outln!(
+                "bundle adjustment: {} cameras, {} points, reprojection RMSE {:.2} px -> {:.2} px ({:.0} % inliers), cameras moved {:.2} m RMS",
+                a.cameras,
+                a.points,
+                a.rmse_before_px,
+                a.rmse_after_px,
+                100.0 * a.inlier_fraction,
+                a.rms_camera_shift_m
+            );
+        }
+        if !r.unmatched_times_s.is_empty() {
+            scenarios::outln!(
+                "{} images matched no other and are not in the map (too little overlap, or featureless ground such as water, which cannot be mapped)",
+                r.unmatched_times_s.len()
+            );
+        }
+        if let Some(c) = &checkpoints {
+            scenarios::outln!(
+                "checkpoints: {} seen, error median {:.2} m, 95th percentile {:.2} m (geotags alone: {:.2} m, {:.2} m)",
+                c.count,
+                c.median_m,
+                c.p95_m,
+                c.geotags_median_m,
+                c.geotags_p95_m
+            );
+        }
+        let dir = out.unwrap_or_else(|| input.parent().unwrap_or(std::path::Path::new(".")).to_path_buf());
+        let name = scenario.as_ref().map_or("sartwin".to_string(), |(_, s)| s.name.clone());
+        scenarios::map::write(&dir, &name, &mapper, &map, checkpoints)?;
+        scenarios::outln!(
+            "map {} x {} px at {:.3} m, {:.0} % covered: {}",
+            r.width,
+            r.height,
+            r.gsd_m,
+            100.0 * r.coverage,
+            dir.join("map.tif").display()
+        );
+        Ok(())
+    };
+    exit_code(run())
 }
 
 fn fuzz(target: FuzzTarget) -> ExitCode {

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// What a run folder holds (and what a new run of the same scenario replaces).
-pub const RUN_FILES: [&str; 18] = [
+pub const RUN_FILES: [&str; 23] = [
     "run.mcap",
     "run.incomplete.mcap",
     "summary.json",
@@ -31,6 +31,11 @@ pub const RUN_FILES: [&str; 18] = [
     "victims.kml",
     "victims.png",
     "victims.partial",
+    "map.png",
+    "map.tif",
+    "map.kml",
+    "map.json",
+    "map.partial",
 ];
 
 /// Makes `dir` ready for a run of scenario `name`: a missing or empty folder is used as is;
@@ -480,6 +485,9 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
             v.confirmed_tracks
         );
     }
+    if let Some(m) = &d.map {
+        map_line(&mut s, m);
+    }
     if let Some(c) = &d.cameras {
         let _ = writeln!(
             s,
@@ -516,6 +524,29 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
     }
     let _ = writeln!(s, "{}", if passed { "PASSED" } else { "FAILED" });
     s
+}
+
+/// The summary's line on the copilot's aerial map.
+fn map_line(s: &mut String, m: &crate::map::MapSummary) {
+    use std::fmt::Write as _;
+    let Some(r) = &m.report else {
+        let _ = writeln!(s, "map: none ({})", m.error.as_deref().unwrap_or("no reason given"));
+        return;
+    };
+    let adjusted = r.adjust.as_ref().map_or(String::new(), |a| {
+        format!(", adjusted {:.2} -> {:.2} px reprojection RMSE", a.rmse_before_px, a.rmse_after_px)
+    });
+    let checked = m.checkpoints.as_ref().map_or(String::new(), |c| {
+        format!(
+            ", checkpoints {} median {:.2} m, 95% {:.2} m (geotags alone {:.2} m, {:.2} m)",
+            c.count, c.median_m, c.p95_m, c.geotags_median_m, c.geotags_p95_m
+        )
+    });
+    let _ = writeln!(
+        s,
+        "map: {} of {} images, {} of {} pairs verified{adjusted}; {} x {} px at {:.3} m{checked}",
+        r.mapped, r.images, r.pairs_verified, r.pairs_tried, r.width, r.height, r.gsd_m
+    );
 }
 
 #[cfg(test)]

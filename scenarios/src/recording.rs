@@ -158,6 +158,9 @@ fn channels(s: &Scenario, gcs: bool) -> Vec<ChannelDef> {
         v.push(ChannelDef::foxglove::<fg::LocationFix>("/copilot/victims/fix"));
         v.push(ChannelDef::foxglove::<fg::SceneUpdate>("/copilot/victims/scene"));
     }
+    if s.copilot.mapping.is_some() {
+        v.push(ChannelDef::foxglove::<fg::Grid>("/copilot/map"));
+    }
     let links: &[Link] = if gcs { &[Link::Companion, Link::Gcs] } else { &[Link::Companion] };
     for l in links {
         v.push(ChannelDef::mavlink(&format!("/mavlink/{}/raw", l.name())));
@@ -279,6 +282,20 @@ impl Recording {
     /// Writes the summary and closes the file.
     pub fn finish(self) -> anyhow::Result<()> {
         self.rec.finish()
+    }
+
+    /// The copilot's map at `t`, as a `foxglove.Grid` in the `ned` frame (see
+    /// [`crate::map::grid`]).
+    pub fn map(
+        &mut self,
+        t: SimTime,
+        map: &copilot::mapping::Map,
+        world: &msgs::geo::LocalFrame,
+    ) -> anyhow::Result<()> {
+        let ns = self.ns(t);
+        let mut grid = crate::map::grid(map, world, crate::map::RECORDED_MAP_SIDE_PX);
+        grid.timestamp = stamp(ns);
+        self.rec.write_proto("/copilot/map", ns, &grid)
     }
 
     /// A sensor delivery, logged at its arrival.

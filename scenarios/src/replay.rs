@@ -116,7 +116,7 @@ fn parse_message(sensor: SensorId, data: &[u8]) -> serde_json::Result<SensorMess
 }
 
 /// The wiring a recording's metadata holds.
-fn wiring_of(bytes: &[u8], what: &str) -> anyhow::Result<Wiring> {
+pub(crate) fn wiring_of(bytes: &[u8], what: &str) -> anyhow::Result<Wiring> {
     if !bytes.starts_with(mcap::MAGIC) {
         bail!("{what}: not an MCAP file (it does not start with the MCAP magic)");
     }

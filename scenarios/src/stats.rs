@@ -170,6 +170,8 @@ pub struct RunData {
     pub nav: Option<crate::navstats::NavSummary>,
     /// The copilot's victim search against the truth (with `[copilot.thermal]`).
     pub search: Option<crate::victims::SearchSummary>,
+    /// The copilot's aerial map (with `[copilot.mapping]`).
+    pub map: Option<crate::map::MapSummary>,
     /// Its error series (for nav_errors.png; not in summary.json).
     #[serde(skip)]
     pub nav_rows: Vec<crate::navstats::NavRow>,
@@ -382,6 +384,7 @@ impl Stats {
             gnss_sky: Trace::new(MAX_SKY_POINTS),
             nav: None,
             search: None,
+            map: None,
             nav_rows: Vec::new(),
             cameras,
         };

@@ -489,3 +489,48 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
         assert!(err.contains(want) && err.contains(&format!("bad{i}.toml:")), "case {i}: {err}");
     }
 }
+
+/// `sartwin map` on what is not a mapping recording, or with bad parameters: exit 2 with a
+/// message naming the file and what is wrong, never a panic.
+#[test]
+fn map_refuses_bad_recordings_and_parameters_by_name() {
+    let d = tmp("map_bad");
+    let missing = d.join("none.mcap");
+    let (code, _, err) = sartwin(&["map", missing.to_str().expect("utf8")]);
+    assert!(code == 2 && err.contains("reading") && err.contains("none.mcap"), "{code}: {err}");
+    let text = d.join("text.mcap");
+    std::fs::write(&text, "not a recording").expect("write");
+    let (code, _, err) = sartwin(&["map", text.to_str().expect("utf8")]);
+    assert!(code == 2 && err.contains("not an MCAP file"), "{code}: {err}");
+
+    // A recording with the copilot's estimate but no mapping camera.
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/open_sky.toml")).expect("open_sky");
+    let short: String = src
+        .lines()
+        .map(|l| if l.starts_with("duration_s") { "duration_s = 6".to_string() } else { l.to_string() })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let scenario = d.join("short.toml");
+    std::fs::write(&scenario, short).expect("write");
+    let run = d.join("run");
+    let (code, out, err) =
+        sartwin(&["run", scenario.to_str().expect("utf8"), "--out", run.to_str().expect("utf8"), "--no-plots"]);
+    assert!(code == 0 || code == 1, "{out}{err}");
+    let mcap = run.join("run.mcap");
+    let (code, _, err) = sartwin(&["map", mcap.to_str().expect("utf8")]);
+    assert!(code == 2 && err.contains("no /mapping/image messages"), "{code}: {err}");
+    // Cut short: an error, not a panic.
+    let bytes = std::fs::read(&mcap).expect("mcap");
+    let cut = d.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("write");
+    let (code, _, err) = sartwin(&["map", cut.to_str().expect("utf8")]);
+    assert!(code == 2 && err.contains("cut.mcap") && !err.contains("panicked"), "{code}: {err}");
+
+    for (params, says) in [("[orb]\nmax_features = 0\n", "orb: max_features"), ("[matching]\nratio_x = 1\n", "ratio_x")]
+    {
+        let p = d.join("params.toml");
+        std::fs::write(&p, params).expect("write");
+        let (code, _, err) = sartwin(&["map", mcap.to_str().expect("utf8"), "--params", p.to_str().expect("utf8")]);
+        assert!(code == 2 && err.contains(says), "{params}: {code}: {err}");
+    }
+}

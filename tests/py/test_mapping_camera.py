@@ -198,7 +198,9 @@ def ransac_with_true_shift(s1, s2, calib, heights=(0.0,)):
 
 @pytest.fixture(scope="module")
 def rubble(sartwin, tmp_path_factory):
-    text = with_mission(SCENARIOS / "rubble_field.toml", RUBBLE_MISSION)
+    # The camera only: the copilot's map of these two strips is not what is checked here
+    # (test_map.py checks the mapper).
+    text = with_mission(SCENARIOS / "rubble_field.toml", RUBBLE_MISSION, drop=["copilot.mapping", "expect.map"])
     shots, calib = fly(sartwin, tmp_path_factory.mktemp("rubble"), "rubble_strips", text)
     return shots, calib, surface_heights(text)
 
@@ -210,7 +212,9 @@ def water(sartwin, tmp_path_factory):
             "copilot.rescue", "expect.search"]
     text = with_mission(SCENARIOS / "shipwreck.toml", WATER_MISSION, drop=drop)
     text = text.replace(', "thermal"]', "]").replace(", thermal = 30", "")
-    return fly(sartwin, tmp_path_factory.mktemp("water"), "water_strip", text)
+    tmp = tmp_path_factory.mktemp("water")
+    shots, calib = fly(sartwin, tmp, "water_strip", text)
+    return shots, calib, tmp / "water_strip" / "run.mcap"
 
 
 def test_default_orb_finds_a_thousand_keypoints_in_every_land_image_at_30_and_60_m(rubble):
@@ -291,7 +295,7 @@ def test_images_are_exposed_noisy_and_unsaturated_like_a_camera(rubble):
 def test_water_is_nearly_featureless_for_a_mapper(water):
     """Waves move, glints and foam change: consecutive images over open water share no
     world-fixed features (thesis 6.1: mapping on water is not feasible)."""
-    shots, calib = water
+    shots, calib, _ = water
     # Past the wreck and the people around it: open water only.
     # (30 m over the deck the mission starts from: 33 m over the water.)
     strip = [s for s in on_strip(shots, 33.25) if s[2]["camera_position_ned_m"][1] > 38.0]
@@ -299,3 +303,20 @@ def test_water_is_nearly_featureless_for_a_mapper(water):
     confirmed = np.array([ransac_with_true_shift(a, b, calib)[1] for a, b in legs(strip)])
     print(f"water: true-shift inliers per pair median {np.median(confirmed):.0f} max {confirmed.max()}")
     assert confirmed.max() < 30
+
+
+def test_the_mapper_leaves_open_water_out_and_says_so(sartwin, water, tmp_path):
+    """`sartwin map` on the water strip: the images over open water match nothing and are
+    left out of the map (named in its report), rather than pasted in unverified; only the
+    take-off over the wreck's deck (which has texture) can be mapped, if anything."""
+    shots, _, mcap = water
+    over_water = [s for s in on_strip(shots, 33.25) if s[2]["camera_position_ned_m"][1] > 38.0]
+    r = subprocess.run([sartwin, "map", str(mcap), "--out", str(tmp_path)], capture_output=True, text=True,
+                       timeout=600)
+    print(r.stdout[-1500:], r.stderr[-1500:])
+    if r.returncode != 0:
+        assert "mapping is not feasible" in r.stderr, r.stderr
+        return
+    report = json.loads((tmp_path / "map.json").read_text())["report"]
+    assert len(report["unmatched_times_s"]) >= len(over_water), report
+    assert report["mapped"] < report["images"] - len(over_water) + 1, report

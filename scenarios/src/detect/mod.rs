@@ -256,7 +256,7 @@ fn load(opts: &DetectOptions) -> Result<(Vec<InputImage>, Vec<String>)> {
     Ok((images, failed))
 }
 
-fn progress(n: usize) -> Option<indicatif::ProgressBar> {
+pub(crate) fn progress(n: usize) -> Option<indicatif::ProgressBar> {
     use std::io::IsTerminal;
     if !std::io::stderr().is_terminal() || std::env::var_os("CI").is_some() || n < 20 {
         return None;

@@ -201,6 +201,8 @@ struct Run<'a> {
     nav: Option<crate::navstats::NavStats>,
     /// The copilot's victim search against the truth (with `[copilot.thermal]`).
     search: Option<crate::victims::SearchStats>,
+    /// The mapping camera's true poses by image time, ns (with `[copilot.mapping]`).
+    mapping_truth: Option<std::collections::BTreeMap<u64, copilot::mapping::CameraPose>>,
     stats: Stats,
     /// Deliveries for the autopilot's estimator since its last loop.
     ap_inbox: Vec<Delivery>,
@@ -330,6 +332,19 @@ impl Run<'_> {
             self.stats.camera(shot);
             if let Some(r) = self.rec.as_mut() {
                 r.camera(t, shot, estimate.as_ref(), &self.frame)?;
+            }
+            if let CameraShot::Mapping { image, pose, .. } = shot {
+                if let Some(m) = self.mapping_truth.as_mut() {
+                    m.insert(image.time.0, crate::map::camera_pose(pose));
+                }
+                if self.s.copilot.sensors.contains(&SensorId::Mapping) {
+                    let mut delivered_at = image.time;
+                    if let Some(ms) = self.s.copilot.latency_ms.get(&SensorId::Mapping) {
+                        delivered_at += SimDuration::from_secs_f64(ms / 1000.0);
+                    }
+                    let message = SensorMessage::Image(image.clone());
+                    self.cp_inbox.push(Delivery { sensor: SensorId::Mapping, delivered_at, message });
+                }
             }
             if let CameraShot::Thermal { shot, .. } = shot {
                 if let Some(s) = self.search.as_mut() {
@@ -577,7 +592,17 @@ impl Run<'_> {
                 datagrams_dropped: self.links.gcs_dropped,
                 unrecorded_frames: self.rec.as_ref().map_or(0, |r| r.unrecorded(Link::Gcs)),
             });
-        if let Some(r) = self.rec {
+        // The map is made before the recording closes: it is recorded too.
+        let mut rec = self.rec;
+        if let Some(truth) = &self.mapping_truth {
+            let mapper = self.copilot.mapper();
+            let (summary, map) = crate::map::at_end_of_run(self.s, &self.frame, truth, mapper, &self.opts.out_dir)?;
+            if let (Some(r), Some(map)) = (rec.as_mut(), &map) {
+                r.map(self.t, map, &self.frame)?;
+            }
+            data.map = Some(summary);
+        }
+        if let Some(r) = rec {
             if let Some(c) = data.cameras.as_mut() {
                 c.recorded = r.thermal_recorded;
             }
@@ -602,6 +627,7 @@ impl Run<'_> {
         }
         let end_s = self.t.as_secs_f64();
         data.search = self.search.map(|s| s.finish(end_s));
+
         data.events.sort_by(|a, b| a.0.total_cmp(&b.0));
         Ok(data)
     }

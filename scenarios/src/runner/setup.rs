@@ -162,6 +162,9 @@ fn copilot(
             c = c.with_rescue(copilot::mission::Rescue::new(*r, &model, end, height));
         }
     }
+    if let Some(m) = &s.copilot.mapping {
+        c = c.with_mapping(crate::map::mapping_camera(), *m);
+    }
     c
 }
 
@@ -273,6 +276,7 @@ impl<'a> Run<'a> {
             estimate_tum,
             nav,
             search,
+            mapping_truth: s.copilot.mapping.is_some().then(Default::default),
             stats,
             ap_inbox: Vec::new(),
             cp_inbox: Vec::new(),

@@ -445,6 +445,12 @@ pub struct CopilotSpec {
     /// lifejacket dropped over it, tracking, home; [`copilot::mission::RescueParams`]'s keys.
     /// It needs `[copilot.search_plan]` and `mission.end = "hold"` (it returns itself).
     pub rescue: Option<copilot::mission::RescueParams>,
+    /// The aerial mapping (`[copilot.mapping]`, thesis chapter 4): present, the copilot
+    /// geotags the wired mapping camera's images with its navigation estimate, matches them
+    /// as they come, and at the end of the run makes the map (`map.png`, `map.tif`,
+    /// `map.kml`, `map.json` in the run folder); its keys are
+    /// [`copilot::mapping::MapParams`]'s.
+    pub mapping: Option<copilot::mapping::MapParams>,
 }
 
 /// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.
@@ -620,6 +626,26 @@ pub struct ExpectSpec {
     /// The copilot's victim search against the truth (`[expect.search]`; needs
     /// `[copilot.thermal]`).
     pub search: Option<SearchExpect>,
+    /// The copilot's aerial map against the world's checkpoints (`[expect.map]`; needs
+    /// `[copilot.mapping]`).
+    pub map: Option<MapExpect>,
+}
+
+/// Aerial-map checks (`[expect.map]`): each key present is a check of `summary.json`'s
+/// `run.map` figures.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapExpect {
+    /// Largest median error at the checkpoints (the ground marks' corners), m.
+    pub checkpoint_median_max_m: Option<f64>,
+    /// Largest 95th-percentile error at the checkpoints, m.
+    pub checkpoint_p95_max_m: Option<f64>,
+    /// Fewest checkpoints the map must show.
+    pub checkpoints_min: Option<u32>,
+    /// Smallest fraction of the images in the map.
+    pub mapped_fraction_min: Option<f64>,
+    /// Largest reprojection RMSE after the bundle adjustment, px.
+    pub reprojection_rmse_max_px: Option<f64>,
 }
 
 /// Victim-search checks (`[expect.search]`): each key present is a check of

@@ -45,6 +45,26 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             }
         }
     }
+    if let Some(x) = &s.expect.map {
+        if s.copilot.mapping.is_none() {
+            bad("expect.map".into(), "checks the copilot's aerial map: add [copilot.mapping]".into());
+        }
+        let limits = [
+            ("checkpoint_median_max_m", x.checkpoint_median_max_m),
+            ("checkpoint_p95_max_m", x.checkpoint_p95_max_m),
+            ("reprojection_rmse_max_px", x.reprojection_rmse_max_px),
+        ];
+        for (k, v) in limits {
+            if let Some(v) = v
+                && !(v > 0.0 && v < 1e9)
+            {
+                bad(format!("expect.map.{k}"), format!("expected a positive number, got {v}"));
+            }
+        }
+        if x.mapped_fraction_min.is_some_and(|f| !(0.0..=1.0).contains(&f)) {
+            bad("expect.map.mapped_fraction_min".into(), "expected a fraction in 0..=1".into());
+        }
+    }
     if let Some(x) = &s.expect.search {
         if s.copilot.thermal.is_none() {
             bad("expect.search".into(), "checks the copilot's victim search: add [copilot.thermal]".into());
@@ -415,6 +435,23 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
             bad(
                 "copilot.thermal".into(),
                 "the victim search georeferences with the copilot's navigation: add [copilot.nav]".into(),
+            );
+        }
+    }
+    if let Some(m) = &s.copilot.mapping {
+        if let Some(p) = m.problem() {
+            bad("copilot.mapping".into(), p);
+        }
+        if !s.copilot.sensors.contains(&SensorId::Mapping) || s.sensors.mapping.is_none() {
+            bad(
+                "copilot.mapping".into(),
+                "the mapping needs the mapping camera on and wired: add [sensors.mapping] and \"mapping\" to copilot.sensors".into(),
+            );
+        }
+        if s.copilot.nav.is_none() {
+            bad(
+                "copilot.mapping".into(),
+                "the images are geotagged with the copilot's navigation: add [copilot.nav]".into(),
             );
         }
     }

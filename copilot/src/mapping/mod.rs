@@ -1,0 +1,771 @@
+//! Fast aerial mapping (thesis chapter 4) from the nadir mapping camera's geotagged images.
+//!
+//! [`Mapper`] takes the images one by one as they are captured, each with the copilot's
+//! navigation estimate at its exposure ([`Pose`]: position, attitude and their
+//! uncertainty; thesis 4.1's geotag), and does the matcher's work incrementally (4.2): the
+//! image's features ([`features`], ORB), the earlier images close enough to overlap
+//! (pre-selection by the haversine distance between the viewpoints, Eq. 4.1-4.3), and for
+//! each of those the matches and their geometric verification ([`matching`]). A verified
+//! pair must also agree with the geotags: the homography's transfer of the image centre
+//! within `max_geotag_disagreement_px` of where the two poses put it (repetitive texture
+//! can verify a wrong homography; the geotags cannot be that wrong).
+//!
+//! [`Mapper::build`] then makes the map: the adjustment of the poses on the matches
+//! ([`adjust`], thesis 4.3), the mosaic on the flat ground (4.4) and its grid in WGS84
+//! ([`mosaic`], 4.5). Images that matched no other image are left out and named in the
+//! report: over water or another featureless surface nothing can be verified (thesis 6.1,
+//! "mapping on water is not feasible"), and the mapper says so rather than paste
+//! unverified images into a map.
+//!
+//! The ground plane is the take-off point's height as the estimate had it before the
+//! vehicle took off, less `plane_below_takeoff_m` (the thesis's relative altitude, as the
+//! victim search does it), or an absolute height.
+
+pub mod adjust;
+pub mod features;
+pub mod matching;
+pub mod mosaic;
+
+pub use crate::thermal::{CameraModel as Camera, Pose};
+pub use features::{Features, Gray, OrbParams, orb};
+pub use matching::MatchParams;
+pub use mosaic::{GeoGrid, Mosaic};
+
+use msgs::SimTime;
+use msgs::geo::{Lla, LocalFrame, haversine_m};
+use msgs::sensors::CameraImage;
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Every parameter of the mapper.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapParams {
+    /// Features.
+    pub orb: OrbParams,
+    /// Matching and verification.
+    pub matching: MatchParams,
+    /// Images are paired when their viewpoints are closer than this, m. Unset: the nadir
+    /// footprint's shorter side at the lower image's height, times `1 - min_pair_overlap`.
+    pub pair_distance_m: Option<f64>,
+    /// The overlap a pair is expected to have at least, for the default pairing distance.
+    pub min_pair_overlap: f64,
+    /// A verified homography may move the image centre this far from the geotags'
+    /// prediction, px.
+    pub max_geotag_disagreement_px: f64,
+    /// The map's pixel size on the ground, m. Unset: the images' own at their median height.
+    pub gsd_m: Option<f64>,
+    /// The ground plane's WGS84 height, m, when known absolutely (unset: relative to the
+    /// take-off point).
+    pub plane_alt_m: Option<f64>,
+    /// How far the ground lies below the take-off point's estimated height, m.
+    pub plane_below_takeoff_m: f64,
+    /// The bundle adjustment.
+    pub adjust: adjust::AdjustParams,
+}
+
+impl Default for MapParams {
+    fn default() -> MapParams {
+        MapParams {
+            orb: OrbParams::default(),
+            matching: MatchParams::default(),
+            pair_distance_m: None,
+            min_pair_overlap: 0.3,
+            max_geotag_disagreement_px: 40.0,
+            gsd_m: None,
+            plane_alt_m: None,
+            plane_below_takeoff_m: 0.0,
+            adjust: adjust::AdjustParams::default(),
+        }
+    }
+}
+
+impl MapParams {
+    /// What is wrong with the parameters, naming the section, if anything.
+    pub fn problem(&self) -> Option<String> {
+        if let Some(p) = self.orb.problem() {
+            return Some(format!("orb: {p}"));
+        }
+        if let Some(p) = self.matching.problem() {
+            return Some(format!("matching: {p}"));
+        }
+        if let Some(p) = self.adjust.problem() {
+            return Some(format!("adjust: {p}"));
+        }
+        let positive = |v: Option<f64>| v.is_none_or(|v| v > 0.0 && v < 10_000.0);
+        if !positive(self.pair_distance_m) || !positive(self.gsd_m) {
+            return Some("pair_distance_m and gsd_m must be positive lengths in metres when set".into());
+        }
+        if !(0.0..1.0).contains(&self.min_pair_overlap) {
+            return Some(format!("min_pair_overlap must be in [0, 1) (got {})", self.min_pair_overlap));
+        }
+        if !(self.max_geotag_disagreement_px > 0.0) {
+            return Some("max_geotag_disagreement_px must be positive".into());
+        }
+        if !(-100.0..=100.0).contains(&self.plane_below_takeoff_m) {
+            return Some(format!("plane_below_takeoff_m must be -100..=100 m (got {})", self.plane_below_takeoff_m));
+        }
+        None
+    }
+}
+
+/// Why no map could be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MapError {
+    /// No image was given.
+    #[error("no images to map")]
+    NoImages,
+    /// No pair of images could be verified.
+    #[error(
+        "no pair of the {0} images could be matched and verified: nothing can be mapped (over water or another featureless surface mapping is not feasible)"
+    )]
+    NoMatches(usize),
+    /// The images do not meet the ground plane.
+    #[error("the images' footprints do not meet the ground plane (is the camera pointing at the sky?)")]
+    NoFootprint,
+    /// The map would be too large.
+    #[error("the map would be {0} x {1} pixels: too large (raise gsd_m)")]
+    TooLarge(usize, usize),
+}
+
+/// An image the mapper keeps: its geotag, pixels, features.
+pub struct Shot {
+    /// Exposure time.
+    pub time: SimTime,
+    /// The geotag.
+    pub pose: Pose,
+    /// Row-major RGB.
+    pub rgb: Vec<u8>,
+    /// Its features.
+    pub features: Features,
+    /// The keypoints undistorted (ideal pinhole pixels through the calibration's `K`).
+    pub undistorted: Vec<[f64; 2]>,
+    /// The camera's pose in the mapper's frame from the geotag.
+    pub camera: CameraPose,
+}
+
+/// A camera pose in the mapper's local NED frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraPose {
+    /// Camera position, m.
+    pub position_ned_m: Vector3<f64>,
+    /// `camera_from_ned`.
+    pub camera_from_ned: Matrix3<f64>,
+}
+
+/// A pair of images that was tried.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pair {
+    /// The earlier image.
+    pub a: usize,
+    /// The later image.
+    pub b: usize,
+    /// Haversine distance between the viewpoints, m (Eq. 4.1-4.3).
+    pub distance_m: f64,
+    /// Mutual ratio-test matches.
+    pub putative: usize,
+    /// Verified matches `(keypoint in a, keypoint in b)` (empty: not verified).
+    pub inliers: Vec<(u32, u32)>,
+    /// Why a pair with a homography was refused, if it was.
+    pub refused: Option<String>,
+}
+
+/// What adding an image did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Added {
+    /// Its index.
+    pub index: usize,
+    /// Its keypoints.
+    pub keypoints: usize,
+    /// Earlier images in range (pairs tried).
+    pub tried: usize,
+    /// Pairs verified.
+    pub verified: usize,
+}
+
+/// The incremental mapper.
+pub struct Mapper {
+    /// Its parameters.
+    pub params: MapParams,
+    camera: Camera,
+    plane_alt_m: f64,
+    frame: Option<LocalFrame>,
+    shots: Vec<Shot>,
+    pairs: Vec<Pair>,
+}
+
+impl Mapper {
+    /// A mapper for `camera`, mapping onto the ground at `plane_alt_m` (WGS84 height, m:
+    /// the caller resolves the parameters' plane, [`MapParams::plane_alt_m`] or relative).
+    pub fn new(camera: Camera, params: MapParams, plane_alt_m: f64) -> Mapper {
+        Mapper { params, camera, plane_alt_m, frame: None, shots: Vec::new(), pairs: Vec::new() }
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The ground plane's WGS84 height, m.
+    pub fn plane_alt_m(&self) -> f64 {
+        self.plane_alt_m
+    }
+
+    /// The local NED frame of the mapper (origin: the first image's viewpoint on the plane).
+    pub fn frame(&self) -> Option<&LocalFrame> {
+        self.frame.as_ref()
+    }
+
+    /// The images so far.
+    pub fn shots(&self) -> &[Shot] {
+        &self.shots
+    }
+
+    /// The pairs tried so far.
+    pub fn pairs(&self) -> &[Pair] {
+        &self.pairs
+    }
+
+    /// The camera pose a geotag gives, in `frame`.
+    pub fn camera_pose(&self, frame: &LocalFrame, pose: &Pose) -> CameraPose {
+        let r_nb = pose.attitude.to_rotation_matrix();
+        let body = frame.ned_from_lla(&pose.position);
+        CameraPose {
+            position_ned_m: body + r_nb * self.camera.lever_arm_m,
+            camera_from_ned: (r_nb.matrix() * self.camera.body_from_camera).transpose(),
+        }
+    }
+
+    /// The nadir footprint's shorter side at a camera height, m.
+    fn footprint_short_side_m(&self, camera: &CameraPose) -> f64 {
+        let k = &self.camera.pinhole;
+        let agl = (-camera.position_ned_m.z).max(0.0);
+        (agl * f64::from(k.width_px) / k.fx_px).min(agl * f64::from(k.height_px) / k.fy_px)
+    }
+
+    /// Adds an image with its geotag: its features, its pairs with the earlier images in
+    /// range, their matches and verification.
+    pub fn add(&mut self, image: &CameraImage, pose: Pose) -> Added {
+        let frame = *self.frame.get_or_insert_with(|| {
+            LocalFrame::new(Lla::from_deg(pose.position.lat_deg(), pose.position.lon_deg(), self.plane_alt_m))
+        });
+        let (w, h) = (image.width as usize, image.height as usize);
+        let gray = Gray::from_rgb8(w, h, &image.data);
+        let features = orb(&gray, &self.params.orb);
+        let cam = &self.camera;
+        let undistorted = features
+            .keypoints
+            .iter()
+            .map(|k| {
+                let r = cam.distortion.ray(&cam.pinhole, [f64::from(k.x), f64::from(k.y)]);
+                [cam.pinhole.fx_px * r.x + cam.pinhole.cx_px, cam.pinhole.fy_px * r.y + cam.pinhole.cy_px]
+            })
+            .collect();
+        let camera = self.camera_pose(&frame, &pose);
+        let shot = Shot { time: image.time, pose, rgb: image.data.clone(), features, undistorted, camera };
+        let index = self.shots.len();
+        let (mut tried, mut verified) = (0, 0);
+        for a in 0..index {
+            let distance_m = haversine_m(&self.shots[a].pose.position, &shot.pose.position);
+            let limit = self.params.pair_distance_m.unwrap_or_else(|| {
+                let side = self.footprint_short_side_m(&self.shots[a].camera).min(self.footprint_short_side_m(&camera));
+                side * (1.0 - self.params.min_pair_overlap)
+            });
+            if distance_m > limit {
+                continue;
+            }
+            tried += 1;
+            let pair = self.verify(a, &shot, index, distance_m);
+            verified += usize::from(!pair.inliers.is_empty());
+            self.pairs.push(pair);
+        }
+        let keypoints = shot.features.keypoints.len();
+        self.shots.push(shot);
+        Added { index, keypoints, tried, verified }
+    }
+
+    /// Matches image `a` with the new `shot` (index `b`) and verifies the matches.
+    fn verify(&self, a: usize, shot: &Shot, b: usize, distance_m: f64) -> Pair {
+        let sa = &self.shots[a];
+        let putative =
+            matching::match_descriptors(&sa.features.descriptors, &shot.features.descriptors, &self.params.matching);
+        let corr: Vec<_> = putative.iter().map(|&(i, j)| (sa.undistorted[i], shot.undistorted[j])).collect();
+        let mut pair = Pair { a, b, distance_m, putative: putative.len(), inliers: Vec::new(), refused: None };
+        let seed = (a as u64) << 32 | b as u64;
+        let Some(v) = matching::ransac_homography(&corr, &self.params.matching, seed) else { return pair };
+        // The geotags' prediction of where a's centre lands in b, through the ground plane.
+        let k = &self.camera.pinhole;
+        let centre = [k.cx_px, k.cy_px];
+        let predicted = ground_transfer(k, &sa.camera, &shot.camera, centre);
+        let verified = matching::apply(&v.h, centre);
+        match (predicted, verified) {
+            (Some(p), Some(q)) if (p[0] - q[0]).hypot(p[1] - q[1]) <= self.params.max_geotag_disagreement_px => {
+                pair.inliers = v.inliers.iter().map(|&m| (putative[m].0 as u32, putative[m].1 as u32)).collect();
+            }
+            (Some(p), Some(q)) => {
+                pair.refused = Some(format!(
+                    "the homography moves the centre {:.0} px from the geotags' prediction",
+                    (p[0] - q[0]).hypot(p[1] - q[1])
+                ));
+            }
+            _ => pair.refused = Some("the geotags put the image centre off the other image's ground".into()),
+        }
+        pair
+    }
+}
+
+/// The geotag of an exposure at `t` from a pose history in time order: the poses around
+/// `t` interpolated (position linearly, attitude by slerp, the covariance of the nearer);
+/// `None` when no pose lies within 0.1 s of `t`.
+pub fn geotag(poses: &[Pose], t: SimTime) -> Option<Pose> {
+    let i = poses.partition_point(|p| p.time <= t);
+    let a = poses.get(i.checked_sub(1)?)?;
+    let b = poses.get(i).unwrap_or(a);
+    let gap = |p: &Pose| p.time.0.abs_diff(t.0);
+    if gap(a).min(gap(b)) > 100_000_000 {
+        return None;
+    }
+    let span = b.time.0.saturating_sub(a.time.0);
+    let f = if span == 0 { 0.0 } else { (t.0 - a.time.0) as f64 / span as f64 };
+    let lerp = |x: f64, y: f64| x + f * (y - x);
+    let mut pose = if f < 0.5 { a.clone() } else { b.clone() };
+    pose.time = t;
+    pose.position = Lla::from_deg(
+        lerp(a.position.lat_deg(), b.position.lat_deg()),
+        lerp(a.position.lon_deg(), b.position.lon_deg()),
+        lerp(a.position.alt_m, b.position.alt_m),
+    );
+    pose.attitude = a.attitude.slerp(&b.attitude, f);
+    Some(pose)
+}
+
+/// Where ideal pixel `px` of camera `a` lands in camera `b` through the plane `z = 0`
+/// (local NED), `None` when the ray misses it or lands behind `b`.
+pub fn ground_transfer(k: &msgs::camera::Pinhole, a: &CameraPose, b: &CameraPose, px: [f64; 2]) -> Option<[f64; 2]> {
+    let dir = a.camera_from_ned.transpose() * k.ray(px);
+    let t = -a.position_ned_m.z / dir.z;
+    if !(dir.z > 1e-6 && t > 0.0) {
+        return None;
+    }
+    let g = a.position_ned_m + t * dir;
+    k.project(&(b.camera_from_ned * (g - b.position_ned_m)), 0.1)
+}
+
+/// What a map's making did, for the run's summary.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MapReport {
+    /// Images given.
+    pub images: usize,
+    /// Images in the map (in at least one verified pair).
+    pub mapped: usize,
+    /// Images left out, with their exposure times, s (no verified pair: a featureless
+    /// surface such as water, or too little overlap).
+    pub unmatched_times_s: Vec<f64>,
+    /// Pairs pre-selected and tried.
+    pub pairs_tried: usize,
+    /// Pairs verified.
+    pub pairs_verified: usize,
+    /// Pairs with a homography the geotags refused.
+    pub pairs_refused: usize,
+    /// Median verified matches per verified pair.
+    pub median_inliers: usize,
+    /// Tracks (points seen by two or more images).
+    pub tracks: usize,
+    /// The adjustment, when it ran.
+    pub adjust: Option<adjust::Report>,
+    /// The ground plane the images were projected onto, WGS84 height, m: the adjusted
+    /// points' median height (the thesis's flat ground through the corrected points) when
+    /// the adjustment ran with at least 100 points, else the take-off plane.
+    pub plane_alt_m: f64,
+    /// The take-off plane (relative altitude), WGS84 height, m.
+    pub takeoff_plane_alt_m: f64,
+    /// The adjusted points' median height above the take-off plane, m.
+    pub points_median_height_m: Option<f64>,
+    /// The map's pixel size, m.
+    pub gsd_m: f64,
+    /// Map columns.
+    pub width: usize,
+    /// Map rows.
+    pub height: usize,
+    /// Fraction of the map's rectangle that images cover.
+    pub coverage: f64,
+}
+
+/// The map and how it was made.
+pub struct Map {
+    /// The north-aligned mosaic on its WGS84 grid.
+    pub mosaic: Mosaic,
+    /// The report.
+    pub report: MapReport,
+    /// Each mapped image's index and its camera pose as the map used it (adjusted).
+    pub cameras: Vec<(usize, CameraPose)>,
+    /// The local frame of the poses.
+    pub frame: LocalFrame,
+    /// The ground plane's down coordinate in `frame`, m.
+    pub plane_down_m: f64,
+}
+
+/// Largest map, pixels.
+const MAX_MAP_PIXELS: usize = 64_000_000;
+
+/// Tracks from the verified pairs: each a list of `(image, keypoint)`, seen by at least two
+/// images and by each image once, the ones seen most first.
+fn tracks(shots: &[Shot], pairs: &[Pair]) -> Vec<Vec<(usize, u32)>> {
+    let offsets: Vec<usize> = shots
+        .iter()
+        .scan(0, |acc, s| {
+            let o = *acc;
+            *acc += s.features.keypoints.len();
+            Some(o)
+        })
+        .collect();
+    let total = shots.iter().map(|s| s.features.keypoints.len()).sum();
+    let mut parent: Vec<usize> = (0..total).collect();
+    let mut linked = vec![false; total];
+    fn root(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    for p in pairs {
+        for &(i, j) in &p.inliers {
+            let (na, nb) = (offsets[p.a] + i as usize, offsets[p.b] + j as usize);
+            linked[na] = true;
+            linked[nb] = true;
+            let (a, b) = (root(&mut parent, na), root(&mut parent, nb));
+            if a != b {
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut nodes: Vec<(usize, usize, u32)> = Vec::new();
+    for (img, o) in offsets.iter().enumerate() {
+        for k in 0..shots[img].features.keypoints.len() {
+            if linked[o + k] {
+                nodes.push((root(&mut parent, o + k), img, k as u32));
+            }
+        }
+    }
+    nodes.sort_unstable();
+    let mut out: Vec<Vec<(usize, u32)>> = nodes
+        .chunk_by(|a, b| a.0 == b.0)
+        .map(|g| g.iter().map(|&(_, img, k)| (img, k)).collect::<Vec<_>>())
+        .filter(|t| t.len() >= 2 && t.windows(2).all(|w| w[0].0 != w[1].0))
+        .collect();
+    out.sort_by(|a, b| b.len().cmp(&a.len()).then(a[0].cmp(&b[0])));
+    out
+}
+
+impl Mapper {
+    /// The adjustment's problem over the mapped images (`used`, in order) and `tracks`.
+    fn problem(&self, used: &[usize], tracks: &[Vec<(usize, u32)>]) -> adjust::Problem {
+        let p = &self.params.adjust;
+        let column = |i: usize| used.binary_search(&i).ok();
+        let priors = used
+            .iter()
+            .map(|&i| {
+                let s = &self.shots[i];
+                let sp =
+                    Vector3::from_fn(|a, _| s.pose.cov_pos_ned_m2[(a, a)].max(0.0).sqrt().max(p.min_position_sigma_m));
+                let min_att = p.min_attitude_sigma_deg.to_radians();
+                let sa = s.pose.sigma_att_rad.map(|v| v.max(min_att));
+                adjust::Prior { pose: s.camera, sigma_position_m: sp, sigma_attitude_rad: sa }
+            })
+            .collect::<Vec<_>>();
+        let (mut points, mut observations) = (Vec::new(), Vec::new());
+        for t in tracks.iter().take(p.max_points) {
+            // Start on the plane: the mean of the views' ground points.
+            let grounds: Vec<Vector3<f64>> = t
+                .iter()
+                .filter_map(|&(img, k)| {
+                    let c = &self.shots[img].camera;
+                    let dir = c.camera_from_ned.transpose()
+                        * self.camera.pinhole.ray(self.shots[img].undistorted[k as usize]);
+                    let s = -c.position_ned_m.z / dir.z;
+                    (dir.z > 1e-6 && s > 0.0).then(|| c.position_ned_m + s * dir)
+                })
+                .collect();
+            if grounds.len() != t.len() {
+                continue;
+            }
+            let j = points.len();
+            points.push(grounds.iter().sum::<Vector3<f64>>() / grounds.len() as f64);
+            for &(img, k) in t {
+                let Some(camera) = column(img) else { continue };
+                observations.push(adjust::Observation {
+                    camera,
+                    point: j,
+                    px: self.shots[img].undistorted[k as usize],
+                });
+            }
+        }
+        adjust::Problem {
+            pinhole: self.camera.pinhole,
+            cameras: priors.iter().map(|p| p.pose).collect(),
+            priors,
+            points,
+            observations,
+        }
+    }
+
+    /// Makes the map of the images so far: the adjustment, the mosaic, the report.
+    pub fn build(&self) -> Result<Map, MapError> {
+        let frame = *self.frame.as_ref().ok_or(MapError::NoImages)?;
+        let verified: Vec<&Pair> = self.pairs.iter().filter(|p| !p.inliers.is_empty()).collect();
+        let mut used: Vec<usize> = verified.iter().flat_map(|p| [p.a, p.b]).collect();
+        used.sort_unstable();
+        used.dedup();
+        if used.is_empty() {
+            return Err(MapError::NoMatches(self.shots.len()));
+        }
+        let tracks = tracks(&self.shots, &self.pairs);
+        let mut problem = self.problem(&used, &tracks);
+        let adjusted = self.params.adjust.enabled.then(|| adjust::adjust(&mut problem, &self.params.adjust));
+        let mut heights: Vec<f64> = problem.points.iter().map(|x| -x.z).collect();
+        heights.sort_by(f64::total_cmp);
+        let median_height = heights.get(heights.len() / 2).copied();
+        let plane_down_m = match median_height {
+            Some(h) if adjusted.is_some() && heights.len() >= 100 => -h,
+            _ => 0.0,
+        };
+        let cameras: Vec<(usize, CameraPose)> = used.iter().copied().zip(problem.cameras.iter().copied()).collect();
+        let views: Vec<mosaic::View<'_>> = cameras
+            .iter()
+            .map(|(i, c)| mosaic::View {
+                rgb: &self.shots[*i].rgb,
+                position_ned_m: c.position_ned_m,
+                camera_from_ned: c.camera_from_ned,
+            })
+            .collect();
+        let footprints: Vec<_> =
+            views.iter().filter_map(|v| mosaic::footprint(&self.camera, v, plane_down_m)).collect();
+        let mut agl: Vec<f64> = cameras.iter().map(|(_, c)| plane_down_m - c.position_ned_m.z).collect();
+        agl.sort_by(f64::total_cmp);
+        let gsd_m = self.params.gsd_m.unwrap_or(agl[agl.len() / 2].max(1.0) / self.camera.pinhole.fx_px);
+        let grid = mosaic::grid_around(&frame, &footprints, gsd_m).ok_or(MapError::NoFootprint)?;
+        if grid.width.saturating_mul(grid.height) > MAX_MAP_PIXELS {
+            return Err(MapError::TooLarge(grid.width, grid.height));
+        }
+        let mosaic = mosaic::blend(&self.camera, &frame, &views, plane_down_m, grid);
+        let mut inliers: Vec<usize> = verified.iter().map(|p| p.inliers.len()).collect();
+        inliers.sort_unstable();
+        let report = MapReport {
+            images: self.shots.len(),
+            mapped: used.len(),
+            unmatched_times_s: (0..self.shots.len())
+                .filter(|i| used.binary_search(i).is_err())
+                .map(|i| self.shots[i].time.as_secs_f64())
+                .collect(),
+            pairs_tried: self.pairs.len(),
+            pairs_verified: verified.len(),
+            pairs_refused: self.pairs.iter().filter(|p| p.refused.is_some()).count(),
+            median_inliers: inliers[inliers.len() / 2],
+            tracks: tracks.len(),
+            adjust: adjusted,
+            plane_alt_m: self.plane_alt_m - plane_down_m,
+            takeoff_plane_alt_m: self.plane_alt_m,
+            points_median_height_m: median_height,
+            gsd_m,
+            width: grid.width,
+            height: grid.height,
+            coverage: mosaic.coverage(),
+        };
+        Ok(Map { mosaic, report, cameras, frame, plane_down_m })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::camera::{Distortion, Pinhole};
+    use nalgebra::{Rotation3, UnitQuaternion};
+
+    /// A world-fixed texture: discs of 0.3-0.7 m on a jittered 1.5 m grid over a smooth
+    /// gradient, grey levels 30-230.
+    fn ground(n: f64, e: f64) -> u8 {
+        let hash = |i: i64, j: i64, k: u64| {
+            let mut h =
+                (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ k;
+            h ^= h >> 29;
+            h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            (h >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (ci, cj) = ((n / 1.5).floor() as i64, (e / 1.5).floor() as i64);
+        let mut v = 110.0 + 20.0 * (n / 17.0).sin() + 20.0 * (e / 23.0).cos();
+        for i in ci - 1..=ci + 1 {
+            for j in cj - 1..=cj + 1 {
+                let (cn, ce) = ((i as f64 + hash(i, j, 1)) * 1.5, (j as f64 + hash(i, j, 2)) * 1.5);
+                if (n - cn).hypot(e - ce) < 0.3 + 0.4 * hash(i, j, 3) {
+                    v = 30.0 + 200.0 * hash(i, j, 4);
+                }
+            }
+        }
+        v as u8
+    }
+
+    fn camera() -> Camera {
+        Camera {
+            pinhole: Pinhole { fx_px: 300.0, fy_px: 300.0, cx_px: 160.0, cy_px: 120.0, width_px: 320, height_px: 240 },
+            distortion: Distortion([-0.05, 0.01, 0.0, 0.0, 0.0]),
+            lever_arm_m: Vector3::zeros(),
+            body_from_camera: msgs::camera::body_from_camera(90.0),
+        }
+    }
+
+    /// The image a camera at `pose` (true) sees, grey in RGB.
+    fn render(cam: &Camera, pose: &CameraPose, time: SimTime) -> CameraImage {
+        let k = &cam.pinhole;
+        let mut data = Vec::with_capacity((k.width_px * k.height_px * 3) as usize);
+        for v in 0..k.height_px {
+            for u in 0..k.width_px {
+                let dir = pose.camera_from_ned.transpose() * cam.distortion.ray(k, [f64::from(u), f64::from(v)]);
+                let g = pose.position_ned_m + dir * (-pose.position_ned_m.z / dir.z);
+                let value = ground(g.x, g.y);
+                data.extend([value; 3]);
+            }
+        }
+        CameraImage { time, width: k.width_px, height: k.height_px, encoding: "rgb8".into(), data }
+    }
+
+    /// Mean absolute difference between a map's covered pixels and the ground at their
+    /// points, grey levels, and how many pixels were compared.
+    fn map_error(map: &Map, frame: &LocalFrame) -> (f64, u32) {
+        let g = map.mosaic.grid;
+        let [m_lat, m_lon] = mosaic::metres_per_deg(frame.origin().lat_deg());
+        let (mut diff, mut n) = (0.0, 0);
+        for row in (0..g.height).step_by(3) {
+            for col in (0..g.width).step_by(3) {
+                let px = &map.mosaic.rgba[(row * g.width + col) * 4..][..4];
+                if px[3] == 0 {
+                    continue;
+                }
+                let [lat, lon] = g.lat_lon([col as f64 + 0.5, row as f64 + 0.5]);
+                let (north, east) =
+                    ((lat - frame.origin().lat_deg()) * m_lat, (lon - frame.origin().lon_deg()) * m_lon);
+                diff += (f64::from(px[0]) - f64::from(ground(north, east))).abs();
+                n += 1;
+            }
+        }
+        (diff / f64::from(n.max(1)), n)
+    }
+
+    /// Two lines of 7 images at 40 m, north along east 0 then south along east 18 (the image
+    /// turned by 180 degrees), geotagged up to a metre and half a degree off (errors of zero
+    /// mean over the block: the block's gauge is the geotags' average), into `mapper`; the
+    /// true camera poses.
+    fn fly_two_lines(mapper: &mut Mapper, frame: &LocalFrame) -> Vec<CameraPose> {
+        let cam = *mapper.camera();
+        let mut s = 5u64;
+        let mut noise = move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut errors: Vec<(Vector3<f64>, Vector3<f64>)> = (0..14)
+            .map(|_| (2.0 * Vector3::new(noise(), noise(), noise()), 0.02 * Vector3::new(noise(), noise(), noise())))
+            .collect();
+        let mean =
+            errors.iter().fold((Vector3::zeros(), Vector3::zeros()), |a, e| (a.0 + e.0 / 14.0, a.1 + e.1 / 14.0));
+        for e in errors.iter_mut() {
+            *e = (e.0 - mean.0, e.1 - mean.1);
+        }
+        let mut truth = Vec::new();
+        for (i, (dp, da)) in errors.iter().enumerate() {
+            let (n, e, yaw) =
+                if i < 7 { (8.0 * i as f64, 0.0, 0.0) } else { (8.0 * (13 - i) as f64, 18.0, std::f64::consts::PI) };
+            let attitude = UnitQuaternion::from_euler_angles(0.01 * noise(), 0.01 * noise(), yaw);
+            let body = Vector3::new(n, e, -40.0);
+            let true_pose = Pose {
+                time: SimTime::from_secs_f64(i as f64),
+                position: frame.lla_from_ned(&body),
+                attitude,
+                cov_pos_ned_m2: Matrix3::identity() * 0.33,
+                sigma_att_rad: Vector3::repeat(0.006),
+            };
+            let camera_true = mapper.camera_pose(frame, &true_pose);
+            let image = render(&cam, &camera_true, true_pose.time);
+            let mut tag = true_pose.clone();
+            tag.position = frame.lla_from_ned(&(body + dp));
+            tag.attitude = UnitQuaternion::from_scaled_axis(*da) * attitude;
+            mapper.add(&image, tag);
+            truth.push(camera_true);
+        }
+        truth
+    }
+
+    #[test]
+    fn two_lines_flown_both_ways_map_onto_the_ground_they_saw() {
+        let frame = LocalFrame::new(Lla::from_deg(50.0, 5.0, 200.0));
+        let mut mapper = Mapper::new(camera(), MapParams::default(), 200.0);
+        let truth = fly_two_lines(&mut mapper, &frame);
+        let map = mapper.build().expect("a map");
+        let r = &map.report;
+        assert_eq!(r.mapped, 14, "{r:?}");
+        // Pairs across the lines (the half turn) are verified, not only along them.
+        let across = mapper.pairs().iter().filter(|p| (p.a < 7) != (p.b < 7) && !p.inliers.is_empty()).count();
+        assert!(across >= 6, "{across} pairs across the lines: {r:?}");
+        let a = r.adjust.expect("adjusted");
+        assert!(a.rmse_before_px > 3.0 && a.rmse_after_px < 0.6, "{a:?}");
+        // The adjusted cameras' heights above the ground are closer to the truth than the
+        // geotags' (a horizontal offset trades against a tilt over flat ground: those two
+        // stay as the priors weigh them; the ground points they give do not, below).
+        let rms = |d: &mut dyn Iterator<Item = f64>| {
+            let d: Vec<_> = d.collect();
+            (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt()
+        };
+        let tags =
+            rms(&mut mapper.shots().iter().zip(&truth).map(|(s, t)| s.camera.position_ned_m.z - t.position_ned_m.z));
+        let heights = rms(&mut map
+            .cameras
+            .iter()
+            .map(|(i, c)| c.position_ned_m.z - map.plane_down_m - truth[*i].position_ned_m.z));
+        assert!(heights < 0.5 * tags, "camera height error {heights:.3} m adjusted, {tags:.3} m geotags");
+        // The ground plane through the points is the true one (within the block scale the
+        // geotags fix: 1 % at most).
+        assert!(r.points_median_height_m.is_some_and(|h| h.abs() < 0.4), "{r:?}");
+        // The mosaic shows the ground, and better than one of the geotags alone.
+        let (err, n) = map_error(&map, &frame);
+        let mut unadjusted = Mapper::new(
+            camera(),
+            MapParams { adjust: adjust::AdjustParams { enabled: false, ..Default::default() }, ..Default::default() },
+            200.0,
+        );
+        fly_two_lines(&mut unadjusted, &frame);
+        let (err_tags, _) = map_error(&unadjusted.build().expect("a map"), &frame);
+        // (Measured: 7.9 and 22.1; resampling the sharp discs leaves a few levels even at
+        // the true poses.)
+        assert!(
+            n > 10_000 && err < 10.0 && err < 0.5 * err_tags,
+            "mean |map - ground| {err:.1} (geotags alone {err_tags:.1}) grey levels over {n} pixels; {r:?}"
+        );
+        assert!(r.coverage > 0.6, "{r:?}");
+    }
+
+    #[test]
+    fn images_that_match_nothing_are_left_out_and_none_is_an_error() {
+        let cam = camera();
+        let mut mapper = Mapper::new(cam, MapParams::default(), 0.0);
+        let flat = CameraImage {
+            time: SimTime::ZERO,
+            width: 320,
+            height: 240,
+            encoding: "rgb8".into(),
+            data: vec![90; 320 * 240 * 3],
+        };
+        for i in 0..3 {
+            let pose = Pose {
+                time: SimTime::from_secs_f64(f64::from(i)),
+                position: Lla::from_deg(50.0, 5.0 + 1e-5 * f64::from(i), 40.0),
+                attitude: UnitQuaternion::identity(),
+                cov_pos_ned_m2: Matrix3::identity(),
+                sigma_att_rad: Vector3::repeat(0.01),
+            };
+            let added = mapper.add(&flat, pose);
+            assert_eq!((added.keypoints, added.verified), (0, 0));
+        }
+        assert_eq!(mapper.pairs().len(), 3, "all three are within pairing distance");
+        assert_eq!(mapper.build().err(), Some(MapError::NoMatches(3)));
+        let _ = Rotation3::<f64>::identity();
+    }
+}

@@ -149,6 +149,12 @@ fn map_checks(x: &crate::schema::MapExpect, d: &RunData, out: &mut Vec<Check>) {
             format!("at least {m}"),
         );
     }
+    if let Some(m) = x.class_accuracy_min {
+        let a = d.map.as_ref().and_then(|m| m.classes.as_ref());
+        let why = d.map.as_ref().and_then(|m| m.classes_error.clone()).unwrap_or_else(|| "no classified map".into());
+        let measured = a.map_or(why, |c| format!("{:.3} over {} pixels", c.accuracy, c.compared));
+        check("class_accuracy_min", a.is_some_and(|c| c.accuracy >= m), measured, format!("at least {m}"));
+    }
     if let Some(m) = x.reprojection_rmse_max_px {
         let a = r.adjust.as_ref().map(|a| a.rmse_after_px);
         let measured = a.map_or("no adjustment".into(), |v| format!("{v:.3} px"));

@@ -856,6 +856,20 @@ fn map(input: &std::path::Path, out: Option<PathBuf>, scenario: Option<String>, 
         let dir = out.unwrap_or_else(|| input.parent().unwrap_or(std::path::Path::new(".")).to_path_buf());
         let name = scenario.as_ref().map_or("sartwin".to_string(), |(_, s)| s.name.clone());
         scenarios::map::write(&dir, &name, &mapper, &map, checkpoints)?;
+        if let Some((_, s)) = &scenario
+            && let Some(c) = scenarios::map::classify_and_write(s, &rec.world, &rec.truth, &mapper, &map, &dir)?
+        {
+            let names = copilot::mapping::classify::Class::ALL.map(|c| c.name());
+            scenarios::outln!(
+                "classes: {:.1} % right over {} pixels; rows true, columns mapped ({}):",
+                100.0 * c.accuracy,
+                c.compared,
+                names.join(", ")
+            );
+            for (name, row) in names.iter().zip(&c.confusion) {
+                scenarios::outln!("  {name:>10} {row:?}");
+            }
+        }
         scenarios::outln!(
             "map {} x {} px at {:.3} m, {:.0} % covered: {}",
             r.width,

@@ -99,6 +99,7 @@ pub fn map(out: &mut Report, runs: u32, given: Option<&Path>, colmap: Option<&Pa
         let features = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let mut mapper = Mapper::new(camera, params, plane);
+        // (`build` = tracks, the adjustment, the mosaic; the adjustment is timed alone below.)
         for (img, pose) in &tagged {
             mapper.add(img, pose.clone());
         }
@@ -106,10 +107,10 @@ pub fn map(out: &mut Report, runs: u32, given: Option<&Path>, colmap: Option<&Pa
         let t = Instant::now();
         let map = mapper.build()?;
         let build = t.elapsed().as_secs_f64();
-        mapper.params.adjust.enabled = false;
+        let mut problem = mapper.adjustment_problem().ok_or_else(|| anyhow::anyhow!("no verified pair"))?;
         let t = Instant::now();
-        std::hint::black_box(mapper.build()?);
-        let mosaic = t.elapsed().as_secs_f64();
+        std::hint::black_box(copilot::mapping::adjust::adjust(&mut problem, &mapper.params.adjust));
+        let adjust = t.elapsed().as_secs_f64();
         let total = add + build;
         ours = ours.min(total);
         let r = &map.report;
@@ -122,9 +123,9 @@ pub fn map(out: &mut Report, runs: u32, given: Option<&Path>, colmap: Option<&Pa
             features,
             add - features,
             r.pairs_tried,
-            (build - mosaic).max(0.0),
+            adjust,
             r.adjust.map_or(0, |a| a.points),
-            mosaic,
+            (build - adjust).max(0.0),
             r.width,
             r.height
         );

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// What a run folder holds (and what a new run of the same scenario replaces).
-pub const RUN_FILES: [&str; 23] = [
+pub const RUN_FILES: [&str; 26] = [
     "run.mcap",
     "run.incomplete.mcap",
     "summary.json",
@@ -36,6 +36,9 @@ pub const RUN_FILES: [&str; 23] = [
     "map.kml",
     "map.json",
     "map.partial",
+    "classes.png",
+    "classes.tif",
+    "classes.partial",
 ];
 
 /// Makes `dir` ready for a run of scenario `name`: a missing or empty folder is used as is;
@@ -542,9 +545,14 @@ fn map_line(s: &mut String, m: &crate::map::MapSummary) {
             c.count, c.median_m, c.p95_m, c.geotags_median_m, c.geotags_p95_m
         )
     });
+    let classified = match (&m.classes, &m.classes_error) {
+        (Some(c), _) => format!("; classes {:.1} % right over {} pixels", 100.0 * c.accuracy, c.compared),
+        (None, Some(e)) => format!("; not classified: {e}"),
+        (None, None) => String::new(),
+    };
     let _ = writeln!(
         s,
-        "map: {} of {} images, {} of {} pairs verified{adjusted}; {} x {} px at {:.3} m{checked}",
+        "map: {} of {} images, {} of {} pairs verified{adjusted}; {} x {} px at {:.3} m{checked}{classified}",
         r.mapped, r.images, r.pairs_verified, r.pairs_tried, r.width, r.height, r.gsd_m
     );
 }

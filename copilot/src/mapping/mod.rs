@@ -22,6 +22,7 @@
 //! victim search does it), or an absolute height.
 
 pub mod adjust;
+pub mod classify;
 pub mod features;
 pub mod matching;
 pub mod mosaic;
@@ -510,13 +511,27 @@ impl Mapper {
         }
     }
 
+    /// The images in at least one verified pair, in order.
+    fn used(&self) -> Vec<usize> {
+        let mut used: Vec<usize> =
+            self.pairs.iter().filter(|p| !p.inliers.is_empty()).flat_map(|p| [p.a, p.b]).collect();
+        used.sort_unstable();
+        used.dedup();
+        used
+    }
+
+    /// The bundle adjustment's problem over the images so far (as [`Mapper::build`] sets it
+    /// up; for timing it alone), `None` before any pair is verified.
+    pub fn adjustment_problem(&self) -> Option<adjust::Problem> {
+        let used = self.used();
+        (!used.is_empty()).then(|| self.problem(&used, &tracks(&self.shots, &self.pairs)))
+    }
+
     /// Makes the map of the images so far: the adjustment, the mosaic, the report.
     pub fn build(&self) -> Result<Map, MapError> {
         let frame = *self.frame.as_ref().ok_or(MapError::NoImages)?;
         let verified: Vec<&Pair> = self.pairs.iter().filter(|p| !p.inliers.is_empty()).collect();
-        let mut used: Vec<usize> = verified.iter().flat_map(|p| [p.a, p.b]).collect();
-        used.sort_unstable();
-        used.dedup();
+        let used = self.used();
         if used.is_empty() {
             return Err(MapError::NoMatches(self.shots.len()));
         }

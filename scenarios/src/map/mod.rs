@@ -27,6 +27,7 @@
 //! map shows the mark, and the distance to the mark's true position is its error. The same
 //! with the geotags' poses (no adjustment, onto the take-off plane) is reported beside it.
 
+pub mod classes;
 pub mod geotiff;
 
 use crate::dataset::{PngData, write_png};
@@ -382,6 +383,10 @@ pub struct MapSummary {
     pub error: Option<String>,
     /// The map's error at the world's checkpoints.
     pub checkpoints: Option<Checkpoints>,
+    /// The classified map against the truth (with `[copilot.classify]`).
+    pub classes: Option<classes::ClassSummary>,
+    /// Why the map could not be classified (with `[copilot.classify]`: too few samples).
+    pub classes_error: Option<String>,
 }
 
 /// The copilot's map at the end of a run of `s`: made, scored against the checkpoints
@@ -396,16 +401,42 @@ pub fn at_end_of_run(
 ) -> Result<(MapSummary, Option<Map>)> {
     let Some(mapper) = mapper else {
         let error = Some("no mapping image was geotagged (none taken, or no estimate at their times)".into());
-        return Ok((MapSummary { report: None, error, checkpoints: None }, None));
+        return Ok((MapSummary { report: None, error, checkpoints: None, classes: None, classes_error: None }, None));
     };
     match mapper.build() {
         Ok(map) => {
             let checkpoints = checkpoints(s, world, truth, mapper, &map);
             write(dir, &s.name, mapper, &map, checkpoints.clone())?;
-            Ok((MapSummary { report: Some(map.report.clone()), error: None, checkpoints }, Some(map)))
+            let (classes, classes_error) = match classify_and_write(s, world, truth, mapper, &map, dir) {
+                Ok(c) => (c, None),
+                Err(e) => (None, Some(format!("{e:#}"))),
+            };
+            let report = Some(map.report.clone());
+            Ok((MapSummary { report, error: None, checkpoints, classes, classes_error }, Some(map)))
         }
-        Err(e) => Ok((MapSummary { report: None, error: Some(e.to_string()), checkpoints: None }, None)),
+        Err(e) => {
+            let error = Some(e.to_string());
+            Ok((MapSummary { report: None, error, checkpoints: None, classes: None, classes_error: None }, None))
+        }
     }
+}
+
+/// With `[copilot.classify]`: the classified map (`classes.png`, `classes.tif` in `dir`) and
+/// its accuracy against the truth.
+pub fn classify_and_write(
+    s: &crate::schema::Scenario,
+    world: &LocalFrame,
+    truth: &BTreeMap<u64, CameraPose>,
+    mapper: &Mapper,
+    map: &Map,
+    dir: &Path,
+) -> Result<Option<classes::ClassSummary>> {
+    let Some(spec) = &s.copilot.classify else { return Ok(None) };
+    let (rgba, summary) = classes::classify(s, spec, world, truth, mapper, map)?;
+    let g = &map.mosaic.grid;
+    write_png(&dir.join("classes.png"), g.width as u32, g.height as u32, PngData::Rgba8(&rgba))?;
+    crate::outputs::write_whole(&dir.join("classes.tif"), &geotiff::encode(g, &rgba)?)?;
+    Ok(Some(summary))
 }
 
 /// The longest side of the map as recorded in the MCAP, px.

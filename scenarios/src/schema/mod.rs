@@ -451,6 +451,11 @@ pub struct CopilotSpec {
     /// `map.kml`, `map.json` in the run folder); its keys are
     /// [`copilot::mapping::MapParams`]'s.
     pub mapping: Option<copilot::mapping::MapParams>,
+    /// The map's classification (`[copilot.classify]`, thesis 4.7): the operator's training
+    /// regions (`samples = [{ class, polygon_ne_m }]`, classes `vegetation`, `concrete`,
+    /// `houses`, `soil`, `water`) and the classifier's `params`; the classified map is
+    /// written beside the map (`classes.png`, `classes.tif`). Needs `[copilot.mapping]`.
+    pub classify: Option<crate::map::classes::ClassifySpec>,
 }
 
 /// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.
@@ -646,6 +651,9 @@ pub struct MapExpect {
     pub mapped_fraction_min: Option<f64>,
     /// Largest reprojection RMSE after the bundle adjustment, px.
     pub reprojection_rmse_max_px: Option<f64>,
+    /// Smallest fraction of the classified map's pixels of the right class (needs
+    /// `[copilot.classify]`).
+    pub class_accuracy_min: Option<f64>,
 }
 
 /// Victim-search checks (`[expect.search]`): each key present is a check of

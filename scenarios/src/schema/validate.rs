@@ -64,6 +64,15 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
         if x.mapped_fraction_min.is_some_and(|f| !(0.0..=1.0).contains(&f)) {
             bad("expect.map.mapped_fraction_min".into(), "expected a fraction in 0..=1".into());
         }
+        if x.class_accuracy_min.is_some_and(|f| !(0.0..=1.0).contains(&f)) {
+            bad("expect.map.class_accuracy_min".into(), "expected a fraction in 0..=1".into());
+        }
+        if x.class_accuracy_min.is_some() && s.copilot.classify.is_none() {
+            bad(
+                "expect.map.class_accuracy_min".into(),
+                "checks the map's classification: add [copilot.classify]".into(),
+            );
+        }
     }
     if let Some(x) = &s.expect.search {
         if s.copilot.thermal.is_none() {

@@ -12,7 +12,8 @@
 //!
 //! [`Mapper::build`] then makes the map: the adjustment of the poses on the matches
 //! ([`adjust`], thesis 4.3), the mosaic on the flat ground (4.4) and its grid in WGS84
-//! ([`mosaic`], 4.5). Images that matched no other image are left out and named in the
+//! ([`mosaic`], 4.5), with Eq. 4.5 between the adjusted and the geotagged cameras as a
+//! check ([`georef`]); [`classify`] classifies a map (4.7). Images that matched no other image are left out and named in the
 //! report: over water or another featureless surface nothing can be verified (thesis 6.1,
 //! "mapping on water is not feasible"), and the mapper says so rather than paste
 //! unverified images into a map.
@@ -24,6 +25,7 @@
 pub mod adjust;
 pub mod classify;
 pub mod features;
+pub mod georef;
 pub mod matching;
 pub mod mosaic;
 
@@ -374,6 +376,10 @@ pub struct MapReport {
     pub tracks: usize,
     /// The adjustment, when it ran.
     pub adjust: Option<adjust::Report>,
+    /// Eq. 4.5 between the adjusted and the geotagged camera centres (north, east; RANSAC,
+    /// 2 m threshold): a check that the reconstruction kept to its geotags, not applied
+    /// ([`georef`]).
+    pub georef: Option<georef::Eq45>,
     /// The ground plane the images were projected onto, WGS84 height, m: the adjusted
     /// points' median height (the thesis's flat ground through the corrected points) when
     /// the adjustment ran with at least 100 points, else the take-off plane.
@@ -564,6 +570,14 @@ impl Mapper {
             return Err(MapError::TooLarge(grid.width, grid.height));
         }
         let mosaic = mosaic::blend(&self.camera, &frame, &views, plane_down_m, grid);
+        let (adjusted_ne, tagged_ne): (Vec<[f64; 2]>, Vec<[f64; 2]>) = cameras
+            .iter()
+            .map(|(i, c)| {
+                let t = self.shots[*i].camera.position_ned_m;
+                ([c.position_ned_m.x, c.position_ned_m.y], [t.x, t.y])
+            })
+            .unzip();
+        let georef = georef::ransac(&adjusted_ne, &tagged_ne, 2.0, 200, 0x4_5).map(|(_, e)| e);
         let mut inliers: Vec<usize> = verified.iter().map(|p| p.inliers.len()).collect();
         inliers.sort_unstable();
         let report = MapReport {
@@ -579,6 +593,7 @@ impl Mapper {
             median_inliers: inliers[inliers.len() / 2],
             tracks: tracks.len(),
             adjust: adjusted,
+            georef,
             plane_alt_m: self.plane_alt_m - plane_down_m,
             takeoff_plane_alt_m: self.plane_alt_m,
             points_median_height_m: median_height,

@@ -204,5 +204,14 @@ fn mapping_without_its_camera_or_navigation_is_refused_by_name() {
     assert!(msg.contains("gsd"), "{msg}");
     let no_map = rubble.replace("[copilot.mapping]\n", "");
     let msg = scenarios::schema::parse("x.toml", &no_map).expect_err("must fail").to_string();
-    assert!(msg.contains("expect.map") && msg.contains("[copilot.mapping]"), "{msg}");
+    assert!(
+        msg.contains("expect.map") && msg.contains("copilot.classify") && msg.contains("[copilot.mapping]"),
+        "{msg}"
+    );
+    let one_class = rubble
+        .replace(r#"class = "concrete""#, r#"class = "vegetation""#)
+        .replace(r#"class = "houses""#, r#"class = "vegetation""#)
+        .replace(r#"class = "soil""#, r#"class = "vegetation""#);
+    let msg = scenarios::schema::parse("x.toml", &one_class).expect_err("must fail").to_string();
+    assert!(msg.contains("copilot.classify.samples") && msg.contains("two classes"), "{msg}");
 }

@@ -200,7 +200,7 @@ def ransac_with_true_shift(s1, s2, calib, heights=(0.0,)):
 def rubble(sartwin, tmp_path_factory):
     # The camera only: the copilot's map of these two strips is not what is checked here
     # (test_map.py checks the mapper).
-    text = with_mission(SCENARIOS / "rubble_field.toml", RUBBLE_MISSION, drop=["copilot.mapping", "expect.map"])
+    text = with_mission(SCENARIOS / "rubble_field.toml", RUBBLE_MISSION, drop=["copilot.mapping", "copilot.classify", "expect.map"])
     shots, calib = fly(sartwin, tmp_path_factory.mktemp("rubble"), "rubble_strips", text)
     return shots, calib, surface_heights(text)
 

@@ -464,7 +464,32 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
             );
         }
     }
+    if let Some(c) = &s.copilot.classify {
+        validate_classify(s, c, bad);
+    }
     validate_copilot_mission(s, bad);
+}
+
+/// `[copilot.classify]`.
+fn validate_classify(s: &Scenario, c: &crate::map::classes::ClassifySpec, bad: &mut Bad<'_>) {
+    if s.copilot.mapping.is_none() {
+        bad("copilot.classify".into(), "classifies the copilot's map: add [copilot.mapping]".into());
+    }
+    if let Some(p) = c.params.problem() {
+        bad("copilot.classify.params".into(), p);
+    }
+    for (i, r) in c.samples.iter().enumerate() {
+        if r.polygon_ne_m.len() < 3 || r.polygon_ne_m.iter().flatten().any(|v| !v.is_finite()) {
+            bad(
+                format!("copilot.classify.samples[{i}].polygon_ne_m"),
+                "expected at least three finite vertices".into(),
+            );
+        }
+    }
+    let classes: std::collections::BTreeSet<_> = c.samples.iter().map(|r| r.class).collect();
+    if classes.len() < 2 {
+        bad("copilot.classify.samples".into(), "expected regions of at least two classes".into());
+    }
 }
 
 /// `[copilot.search_plan]` and `[copilot.rescue]`.

@@ -18,9 +18,14 @@
 //! "mapping on water is not feasible"), and the mapper says so rather than paste
 //! unverified images into a map.
 //!
-//! The ground plane is the take-off point's height as the estimate had it before the
-//! vehicle took off, less `plane_below_takeoff_m` (the thesis's relative altitude, as the
-//! victim search does it), or an absolute height.
+//! The mapper keeps every image's pixels for the mosaic (0.9 MB a 640x480 image: about
+//! 300 MB for the rubble field's 333) and its features (about 0.1 MB).
+//!
+//! The take-off plane (the take-off point's height as the estimate had it before the
+//! vehicle took off, less `plane_below_takeoff_m`: the thesis's relative altitude, as the
+//! victim search does it; or an absolute height) serves the pairing and the points' start;
+//! the mosaic projects onto the adjusted points' median height when the adjustment ran
+//! ([`MapReport::plane_alt_m`]).
 
 pub mod adjust;
 pub mod classify;
@@ -610,7 +615,7 @@ impl Mapper {
 mod tests {
     use super::*;
     use msgs::camera::{Distortion, Pinhole};
-    use nalgebra::{Rotation3, UnitQuaternion};
+    use nalgebra::UnitQuaternion;
 
     /// A world-fixed texture: discs of 0.3-0.7 m on a jittered 1.5 m grid over a smooth
     /// gradient, grey levels 30-230.
@@ -796,6 +801,5 @@ mod tests {
         }
         assert_eq!(mapper.pairs().len(), 3, "all three are within pairing distance");
         assert_eq!(mapper.build().err(), Some(MapError::NoMatches(3)));
-        let _ = Rotation3::<f64>::identity();
     }
 }

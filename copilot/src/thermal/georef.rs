@@ -53,10 +53,11 @@ impl From<&NavEstimate> for Pose {
     }
 }
 
-/// The thermal camera as the copilot knows it (its calibration file).
+/// A camera as the copilot knows it (its calibration file): the thermal camera for the
+/// victim search, the mapping camera for the aerial map (`copilot::mapping::Camera`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraModel {
-    /// `K_tau` and the image size.
+    /// `K` (the Tau2's `K_tau`) and the image size.
     pub pinhole: Pinhole,
     /// The lens (zero: none).
     pub distortion: Distortion,

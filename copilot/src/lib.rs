@@ -236,15 +236,8 @@ impl Copilot {
                     self.takeoff_alt_m = Some(e.alt_m);
                 }
                 if let Some(s) = self.search.as_mut() {
-                    // The take-off point: the last estimate before the autopilot arms.
                     let g = s.search.params.georef;
-                    match g.plane_alt_m {
-                        Some(h) => s.plane_alt_m = Some(h),
-                        None if !self.link.progress.autopilot_armed || s.plane_alt_m.is_none() => {
-                            s.plane_alt_m = Some(e.alt_m - g.plane_below_takeoff_m);
-                        }
-                        None => {}
-                    }
+                    s.plane_alt_m = g.plane_alt_m.or(self.takeoff_alt_m.map(|t| t - g.plane_below_takeoff_m));
                 }
                 if self.search.is_some() || self.mapping.is_some() {
                     self.poses.push_back(Pose::from(&e));

@@ -766,12 +766,13 @@ struct ThermalTruthMsg {
 
 /// `sartwin.MappingTruth`: where the mapping camera truly was for an image (the geotag on
 /// `/mapping/geotag` is the autopilot's estimate).
-#[derive(Serialize, JsonSchema)]
-struct MappingTruthMsg {
+/// `sartwin map` reads it back.
+#[derive(Serialize, serde::Deserialize, JsonSchema)]
+pub(crate) struct MappingTruthMsg {
     /// The camera's centre, NED m.
-    camera_position_ned_m: [f64; 3],
+    pub(crate) camera_position_ned_m: [f64; 3],
     /// `ned_from_camera` (camera x right, y down, z along the optical axis), w x y z.
-    ned_from_camera_wxyz: [f64; 4],
+    pub(crate) ned_from_camera_wxyz: [f64; 4],
 }
 
 /// A camera's calibration as `foxglove.CameraCalibration`: K, the plumb_bob distortion

@@ -15,13 +15,8 @@
 //! their edges and no image's border shows.
 
 use super::Camera;
-use msgs::geo::{Lla, LocalFrame};
+use msgs::geo::{Lla, LocalFrame, WGS84_A_M, WGS84_E2};
 use nalgebra::Vector3;
-
-/// WGS84 semi-major axis, m.
-const A_M: f64 = 6_378_137.0;
-/// WGS84 first eccentricity squared.
-const E2: f64 = 6.694_379_990_14e-3;
 
 /// A north-aligned grid of map pixels in latitude and longitude.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,9 +62,9 @@ impl GeoGrid {
 /// prime-vertical radii).
 pub fn metres_per_deg(lat_deg: f64) -> [f64; 2] {
     let s = lat_deg.to_radians().sin();
-    let w = 1.0 - E2 * s * s;
-    let meridian = A_M * (1.0 - E2) / w.powf(1.5);
-    let prime = A_M / w.sqrt();
+    let w = 1.0 - WGS84_E2 * s * s;
+    let meridian = WGS84_A_M * (1.0 - WGS84_E2) / w.powf(1.5);
+    let prime = WGS84_A_M / w.sqrt();
     [meridian.to_radians(), (prime * lat_deg.to_radians().cos()).to_radians()]
 }
 
@@ -174,12 +169,9 @@ pub fn blend(cam: &Camera, frame: &LocalFrame, views: &[View<'_>], plane_down_m:
         (0..grid.width).map(|c| (grid.lat_lon([c as f64 + 0.5, 0.0])[1] - o.lon_deg()) * m_lon).collect();
     let (w, h) = (cam.pinhole.width_px as usize, cam.pinhole.height_px as usize);
     let mut acc = vec![[0.0f32; 4]; grid.width * grid.height];
+    let (gsd_n, gsd_e) = (grid.dlat_deg * m_lat, grid.dlon_deg * m_lon);
     for v in views {
         let Some(fp) = footprint(cam, v, plane_down_m) else { continue };
-        let gsd_n = (north_of_row.first().copied().unwrap_or(0.0) - north_of_row.last().copied().unwrap_or(0.0))
-            / (grid.height.max(2) - 1) as f64;
-        let gsd_e = (east_of_col.last().copied().unwrap_or(0.0) - east_of_col.first().copied().unwrap_or(0.0))
-            / (grid.width.max(2) - 1) as f64;
         let rows = fp.iter().map(|p| ((north_of_row[0] - p[0]) / gsd_n).round() as i64);
         let cols = fp.iter().map(|p| ((p[1] - east_of_col[0]) / gsd_e).round() as i64);
         let (r0, r1) = (rows.clone().min().unwrap_or(0).max(0), rows.max().unwrap_or(-1).min(grid.height as i64 - 1));

@@ -38,16 +38,9 @@ use msgs::geo::{Lla, LocalFrame};
 use msgs::nav::NavEstimate;
 use msgs::sensors::CameraImage;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// A true camera pose as `/mapping/truth` records it.
-#[derive(Debug, Clone, Copy, Deserialize)]
-struct TruthMsg {
-    camera_position_ned_m: [f64; 3],
-    ned_from_camera_wxyz: [f64; 4],
-}
 
 /// What a recording gives the mapper.
 pub struct Recorded {
@@ -94,7 +87,7 @@ pub fn read(bytes: &[u8], what: &str) -> Result<Recorded> {
                 });
             }
             "/mapping/truth" => {
-                let t: TruthMsg = serde_json::from_slice(&m.data).with_context(at)?;
+                let t: crate::recording::MappingTruthMsg = serde_json::from_slice(&m.data).with_context(at)?;
                 let [w, x, y, z] = t.ned_from_camera_wxyz;
                 let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
                 let pose = CameraPose {

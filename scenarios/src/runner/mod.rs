@@ -308,13 +308,7 @@ impl Run<'_> {
         if let Some(r) = self.rec.as_mut() {
             r.delivery(&d)?;
         }
-        if self.s.copilot.sensors.contains(&d.sensor) {
-            let mut d = d.clone();
-            if let Some(ms) = self.s.copilot.latency_ms.get(&d.sensor) {
-                d.delivered_at += SimDuration::from_secs_f64(ms / 1000.0);
-            }
-            self.cp_inbox.push(d);
-        }
+        self.deliver_to_copilot(d.sensor, d.delivered_at, || d.message.clone());
         let for_estimator = matches!(d.sensor, SensorId::Imu | SensorId::Baro | SensorId::Mag | SensorId::Gnss);
         if self.vehicle.truth_nav.is_none() && for_estimator {
             self.ap_inbox.push(d);
@@ -322,12 +316,24 @@ impl Run<'_> {
         Ok(())
     }
 
+    /// A sensor's message to the copilot, when the sensor is wired to it: delivered at
+    /// `time` plus the wiring's latency.
+    fn deliver_to_copilot(&mut self, sensor: SensorId, time: SimTime, message: impl FnOnce() -> SensorMessage) {
+        if !self.s.copilot.sensors.contains(&sensor) {
+            return;
+        }
+        let mut delivered_at = time;
+        if let Some(ms) = self.s.copilot.latency_ms.get(&sensor) {
+            delivered_at += SimDuration::from_secs_f64(ms / 1000.0);
+        }
+        self.cp_inbox.push(Delivery { sensor, delivered_at, message: message() });
+    }
+
     fn cameras(&mut self, t: SimTime) -> anyhow::Result<()> {
         let Some(c) = self.cameras.as_mut() else { return Ok(()) };
         let mut shots: Vec<CameraShot> = Vec::new();
         c.step(t, &self.truth, &self.simu.world, &mut shots)?;
         let estimate = self.vehicle.ap.nav();
-        let wired = self.s.copilot.sensors.contains(&SensorId::Thermal);
         for shot in &shots {
             self.stats.camera(shot);
             if let Some(r) = self.rec.as_mut() {
@@ -337,27 +343,15 @@ impl Run<'_> {
                 if let Some(m) = self.mapping_truth.as_mut() {
                     m.insert(image.time.0, crate::map::camera_pose(pose));
                 }
-                if self.s.copilot.sensors.contains(&SensorId::Mapping) {
-                    let mut delivered_at = image.time;
-                    if let Some(ms) = self.s.copilot.latency_ms.get(&SensorId::Mapping) {
-                        delivered_at += SimDuration::from_secs_f64(ms / 1000.0);
-                    }
-                    let message = SensorMessage::Image(image.clone());
-                    self.cp_inbox.push(Delivery { sensor: SensorId::Mapping, delivered_at, message });
-                }
+                self.deliver_to_copilot(SensorId::Mapping, image.time, || SensorMessage::Image(image.clone()));
             }
             if let CameraShot::Thermal { shot, .. } = shot {
                 if let Some(s) = self.search.as_mut() {
                     s.seen(&shot.truth);
                 }
-                if wired {
-                    let mut delivered_at = shot.frame.time;
-                    if let Some(ms) = self.s.copilot.latency_ms.get(&SensorId::Thermal) {
-                        delivered_at += SimDuration::from_secs_f64(ms / 1000.0);
-                    }
-                    let message = SensorMessage::Thermal(Box::new(shot.frame.clone()));
-                    self.cp_inbox.push(Delivery { sensor: SensorId::Thermal, delivered_at, message });
-                }
+                self.deliver_to_copilot(SensorId::Thermal, shot.frame.time, || {
+                    SensorMessage::Thermal(Box::new(shot.frame.clone()))
+                });
             }
         }
         Ok(())
@@ -627,7 +621,6 @@ impl Run<'_> {
         }
         let end_s = self.t.as_secs_f64();
         data.search = self.search.map(|s| s.finish(end_s));
-
         data.events.sort_by(|a, b| a.0.total_cmp(&b.0));
         Ok(data)
     }

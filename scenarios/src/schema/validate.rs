@@ -448,26 +448,31 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
         }
     }
     if let Some(m) = &s.copilot.mapping {
-        if let Some(p) = m.problem() {
-            bad("copilot.mapping".into(), p);
-        }
-        if !s.copilot.sensors.contains(&SensorId::Mapping) || s.sensors.mapping.is_none() {
-            bad(
-                "copilot.mapping".into(),
-                "the mapping needs the mapping camera on and wired: add [sensors.mapping] and \"mapping\" to copilot.sensors".into(),
-            );
-        }
-        if s.copilot.nav.is_none() {
-            bad(
-                "copilot.mapping".into(),
-                "the images are geotagged with the copilot's navigation: add [copilot.nav]".into(),
-            );
-        }
+        validate_mapping(s, m, bad);
     }
     if let Some(c) = &s.copilot.classify {
         validate_classify(s, c, bad);
     }
     validate_copilot_mission(s, bad);
+}
+
+/// `[copilot.mapping]`.
+fn validate_mapping(s: &Scenario, m: &copilot::mapping::MapParams, bad: &mut Bad<'_>) {
+    if let Some(p) = m.problem() {
+        bad("copilot.mapping".into(), p);
+    }
+    if !s.copilot.sensors.contains(&SensorId::Mapping) || s.sensors.mapping.is_none() {
+        bad(
+            "copilot.mapping".into(),
+            "the mapping needs the mapping camera on and wired: add [sensors.mapping] and \"mapping\" to copilot.sensors".into(),
+        );
+    }
+    if s.copilot.nav.is_none() {
+        bad(
+            "copilot.mapping".into(),
+            "the images are geotagged with the copilot's navigation: add [copilot.nav]".into(),
+        );
+    }
 }
 
 /// `[copilot.classify]`.

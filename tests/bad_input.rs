@@ -214,4 +214,23 @@ fn mapping_without_its_camera_or_navigation_is_refused_by_name() {
         .replace(r#"class = "soil""#, r#"class = "vegetation""#);
     let msg = scenarios::schema::parse("x.toml", &one_class).expect_err("must fail").to_string();
     assert!(msg.contains("copilot.classify.samples") && msg.contains("two classes"), "{msg}");
+    // Control points need the mapping and sane counts; the mapping's legs and the
+    // camera's mount are bounded.
+    let controlled =
+        rubble.replace("[copilot.mapping]\n", "[copilot.control_points]\ncount = 4\n\n[copilot.mapping]\n");
+    scenarios::schema::parse("x.toml", &controlled).expect("control points are valid");
+    let msg = scenarios::schema::parse("x.toml", &controlled.replace("count = 4", "count = 0"))
+        .expect_err("must fail")
+        .to_string();
+    assert!(msg.contains("copilot.control_points") && msg.contains("count"), "{msg}");
+    let msg = scenarios::schema::parse("x.toml", &controlled.replace("[copilot.mapping]\n", ""))
+        .expect_err("must fail")
+        .to_string();
+    assert!(msg.contains("copilot.control_points") && msg.contains("[copilot.mapping]"), "{msg}");
+    let legs = rubble.replace("[copilot.mapping]\n", "[copilot.mapping]\nleg_turn_deg = 0.0\n");
+    let msg = scenarios::schema::parse("x.toml", &legs).expect_err("must fail").to_string();
+    assert!(msg.contains("leg_turn_deg"), "{msg}");
+    let sky = rubble.replace("forward_overlap = 0.75\n", "forward_overlap = 0.75\npitch_down_deg = 10.0\n");
+    let msg = scenarios::schema::parse("x.toml", &sky).expect_err("must fail").to_string();
+    assert!(msg.contains("sensors.mapping.pitch_down_deg"), "{msg}");
 }

@@ -40,8 +40,11 @@
 //! - [`mapping`] (when configured): the aerial mapping of thesis chapter 4 on the wired
 //!   mapping camera's images, each geotagged with the navigation estimate at its exposure
 //!   (interpolated between the estimates around it; an image waits for the update after
-//!   its time) and matched with the earlier ones as it comes; [`Copilot::mapper`] gives the
-//!   mapper, whose `build` makes the map (the runner does at the end of a run).
+//!   its time) and matched with the earlier ones as it comes. At the end of each leg (a
+//!   turn after a straight run of images) it makes a map of the images so far, coarser than
+//!   the final one ([`Output::Map`]): the thesis maps after landing, a rescue team wants the
+//!   first part while the drone still flies. [`Copilot::mapper`] gives the mapper, whose
+//!   `build` makes the final map (the runner does at the end of a run).
 //!
 //! SLAM plugs in here with a later issue.
 //!
@@ -84,6 +87,18 @@ pub enum Output {
     Status(SensorStatusTable),
     /// One thermal frame's victim search, and the victims' tracks after it.
     Thermal(Box<ThermalOutput>),
+    /// An in-flight map of the images so far, made at the end of a leg.
+    Map(Box<MapOutput>),
+}
+
+/// An in-flight map ([`mapping::MapParams::in_flight`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapOutput {
+    /// When it was made (the update after the leg's end: the time it takes to make is not
+    /// simulated; `sartwin bench --map` measures it).
+    pub time: SimTime,
+    /// The map.
+    pub map: mapping::Map,
 }
 
 /// What the victim search gave for one frame.
@@ -254,7 +269,7 @@ impl Copilot {
             }
         }
         self.search_frames();
-        self.map_images();
+        self.map_images(now);
         self.rescue_step(now);
         self.answer_params(now);
     }
@@ -384,8 +399,9 @@ impl Copilot {
 
     /// Geotags the images whose exposure the pose history now brackets (interpolated, as
     /// [`mapping::geotag`]) and adds them to the mapper; an image with no estimate within
-    /// 0.1 s is dropped (it cannot be geotagged).
-    fn map_images(&mut self) {
+    /// 0.1 s is dropped (it cannot be geotagged). An image that ends a leg makes an in-flight
+    /// map of the images so far ([`Output::Map`]; one that cannot be made is an event).
+    fn map_images(&mut self, now: SimTime) {
         let Some(m) = self.mapping.as_mut() else { return };
         let Some(latest) = self.poses.back().map(|p| p.time) else { return };
         while m.pending.front().is_some_and(|i| i.time <= latest) {
@@ -393,7 +409,13 @@ impl Copilot {
             let Some(pose) = mapping::geotag(self.poses.make_contiguous(), image.time) else { continue };
             let Some(takeoff) = self.takeoff_alt_m else { continue };
             let plane = m.params.plane_alt_m.unwrap_or(takeoff - m.params.plane_below_takeoff_m);
-            m.mapper.get_or_insert_with(|| mapping::Mapper::new(m.camera, m.params, plane)).add(&image, pose);
+            let mapper = m.mapper.get_or_insert_with(|| mapping::Mapper::new(m.camera, m.params, plane));
+            if mapper.add(&image, pose).leg_ended && m.params.in_flight {
+                match mapper.build_preview(m.params.in_flight_side_px) {
+                    Ok(map) => self.outputs.push(Output::Map(Box::new(MapOutput { time: now, map }))),
+                    Err(e) => self.events.push((now, format!("copilot: no in-flight map at a leg's end: {e}"))),
+                }
+            }
         }
     }
 

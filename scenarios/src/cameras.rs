@@ -99,7 +99,9 @@ impl Cameras {
         };
         let mapping = match &s.sensors.mapping {
             Some(m) => {
-                let mut camera = MappingCamera::new(&gpu, stream_seed(seed, "mapping"))?;
+                let cal = crate::map::mapping_calibration(m.pitch_down_deg);
+                let sensor = sensors_sim::thermal::MappingSensor::default();
+                let mut camera = MappingCamera::with(&gpu, cal, sensor, stream_seed(seed, "mapping"))?;
                 camera.set_scene(&gpu, &scene);
                 // The first image one period in, when the autopilot has an estimate to stamp.
                 let period = SimDuration::from_rate_hz(m.rate_hz);
@@ -189,7 +191,9 @@ impl Mapping {
             return false;
         }
         let cal = self.camera.calibration();
-        let footprint_m = height_m * cal.height_px as f64 / cal.k[1][1];
+        // The nadir footprint at its height; an oblique mount's at its slant range.
+        let slant_m = height_m / cal.pitch_down_from_horizontal_deg.to_radians().sin();
+        let footprint_m = slant_m * cal.height_px as f64 / cal.k[1][1];
         let Some([n, e]) = self.last_ne_m else { return true };
         let moved = (pose.position_ned.x - n).hypot(pose.position_ned.y - e);
         moved >= (1.0 - overlap) * footprint_m

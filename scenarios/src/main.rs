@@ -811,9 +811,9 @@ fn map(input: &std::path::Path, out: Option<PathBuf>, scenario: Option<String>, 
         let rec = scenarios::map::read(&bytes, &input.display().to_string())?;
         let mapper = scenarios::map::map_recording(&rec, params)?;
         let matched = started.elapsed().as_secs_f64();
-        let map = mapper.build()?;
-        let checkpoints =
-            scenario.as_ref().and_then(|(_, s)| scenarios::map::checkpoints(s, &rec.world, &rec.truth, &mapper, &map));
+        let s = scenario.as_ref().map(|(_, s)| s);
+        let seed = s.map_or(0, |s| s.run.seed);
+        let (map, checkpoints) = scenarios::map::make(s, &rec.world, &rec.truth, &mapper, seed)?;
         let r = &map.report;
         scenarios::outln!(
             "mapped {} of {} images in {:.1} s (features and matching {:.1} s): {} of {} pairs verified (median {} matches), {} tracks",

@@ -75,7 +75,7 @@ pub fn map(out: &mut Report, runs: u32, given: Option<&Path>, colmap: Option<&Pa
     rec.images.truncate(IMAGES);
     let poses: Vec<Pose> = rec.estimates.iter().map(Pose::from).collect();
     let plane = scenarios::map::takeoff_alt_m(&rec.estimates).unwrap_or(0.0);
-    let camera = scenarios::map::mapping_camera();
+    let camera = scenarios::map::mapping_camera(rec.pitch_down_deg);
     let tagged: Vec<_> =
         rec.images.iter().filter_map(|i| Some((i, copilot::mapping::geotag(&poses, i.time)?))).collect();
     say!(

@@ -588,6 +588,7 @@ impl Recording {
                 self.rec.write_json("/copilot/sensors", ns, t)
             }
             copilot::Output::Thermal(th) => self.search_output(th, frame),
+            copilot::Output::Map(m) => self.map(m.time, &m.map, frame),
         }
     }
 

@@ -40,7 +40,7 @@ pub fn metadata(
     utc_start_s: u64,
 ) -> anyhow::Result<BTreeMap<String, String>> {
     let o = &s.world.origin;
-    Ok(BTreeMap::from([
+    let mut meta = BTreeMap::from([
         ("scenario".to_string(), s.name.clone()),
         ("nav".to_string(), serde_json::to_string(nav)?),
         ("sensors".to_string(), serde_json::to_string(&s.copilot.sensors)?),
@@ -48,7 +48,12 @@ pub fn metadata(
         ("copilot_rate_hz".to_string(), serde_json::to_string(&s.run.copilot_rate_hz)?),
         ("origin".to_string(), serde_json::to_string(&[o.lat_deg, o.lon_deg, o.alt_m])?),
         ("utc_start_s".to_string(), utc_start_s.to_string()),
-    ]))
+    ]);
+    // Only when tilted: a nadir camera's recordings stay as they were.
+    if let Some(p) = s.sensors.mapping.as_ref().and_then(|m| m.pitch_down_deg) {
+        meta.insert("mapping_pitch_down_deg".to_string(), serde_json::to_string(&p)?);
+    }
+    Ok(meta)
 }
 
 /// What a recording says about its copilot.
@@ -68,6 +73,8 @@ pub struct Wiring {
     pub origin: [f64; 3],
     /// UTC of time zero, s (log times are it plus simulated time).
     pub utc_start_s: u64,
+    /// The mapping camera's mount when the scenario tilted it, deg below the horizontal.
+    pub mapping_pitch_down_deg: Option<f64>,
 }
 
 fn wiring(m: &BTreeMap<String, String>) -> anyhow::Result<Wiring> {
@@ -80,6 +87,10 @@ fn wiring(m: &BTreeMap<String, String>) -> anyhow::Result<Wiring> {
         copilot_rate_hz: serde_json::from_str(get("copilot_rate_hz")?).context("its 'copilot_rate_hz'")?,
         origin: serde_json::from_str(get("origin")?).context("its 'origin'")?,
         utc_start_s: get("utc_start_s")?.parse().context("its 'utc_start_s'")?,
+        mapping_pitch_down_deg: m
+            .get("mapping_pitch_down_deg")
+            .map(|v| serde_json::from_str(v).context("its 'mapping_pitch_down_deg'"))
+            .transpose()?,
     })
 }
 

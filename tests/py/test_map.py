@@ -149,18 +149,28 @@ def test_the_roads_edges_are_where_the_world_has_them(run):
     assert np.abs(err).max() < 0.5
 
 
-def test_the_map_is_recorded_as_a_foxglove_grid(run):
+def test_the_maps_in_flight_and_at_the_end_are_recorded_as_foxglove_grids(run):
     out, _ = run
     factory = DecoderFactory()
     with open(out / "run.mcap", "rb") as f:
         msgs = [(s, c, m) for s, c, m in make_reader(f).iter_messages(topics=["/copilot/map"])]
-    assert len(msgs) == 1
-    s, c, m = msgs[0]
-    g = factory.decoder_for(c.message_encoding, s)(m.data)
-    assert s.name == "foxglove.Grid" and g.frame_id == "ned"
-    assert [f.name for f in g.fields] == ["red", "green", "blue", "alpha"]
-    rows = len(g.data) // g.row_stride
-    assert g.row_stride == 4 * g.column_count and max(rows, g.column_count) <= 1024 and rows * g.row_stride == len(g.data)
+    # One map at the end of each leg while flying (the first line's), then the final one.
+    in_flight = json.loads((out / "summary.json").read_text())["run"]["map"]["in_flight"]
+    assert len(in_flight) >= 1 and len(msgs) == len(in_flight) + 1
+    times = [m.log_time for _, _, m in msgs]
+    assert times == sorted(times)
+    covered = []
+    for s, c, m in msgs:
+        g = factory.decoder_for(c.message_encoding, s)(m.data)
+        assert s.name == "foxglove.Grid" and g.frame_id == "ned"
+        assert [f.name for f in g.fields] == ["red", "green", "blue", "alpha"]
+        rows = len(g.data) // g.row_stride
+        assert g.row_stride == 4 * g.column_count and max(rows, g.column_count) <= 1024 and rows * g.row_stride == len(g.data)
+        alpha = np.frombuffer(g.data, dtype=np.uint8)[3::4]
+        covered.append((alpha > 0).sum() * g.cell_size.x * g.cell_size.y)
+    # The map grows: the final one covers more ground than the first line's (measured: 1.5 times;
+    # the lines are 16 m apart).
+    assert covered[-1] > 1.3 * covered[0], covered
 
 
 def umeyama(src, dst):

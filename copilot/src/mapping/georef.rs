@@ -5,11 +5,17 @@
 //! In the thesis the reconstruction (Bundler's) lives in an arbitrary frame and this
 //! transform ties it to the world from the camera centres' GPS positions. Here the bundle
 //! adjustment is solved in the world's frame already (the geotags are its priors,
-//! [`super::adjust`]), so the map does not need it; the mapper still estimates it between
-//! the adjusted and the geotagged camera centres and reports it
+//! [`super::adjust`]), so the map does not need it for that; the mapper still estimates it
+//! between the adjusted and the geotagged camera centres and reports it
 //! ([`super::MapReport::georef`]) as the thesis's check that the two agree: a rotation
 //! near 0, scales near 1, a shift near 0 and the geotags' scatter as its residual; a
-//! reconstruction that drifted from its geotags shows there. It is not applied to the map.
+//! reconstruction that drifted from its geotags shows there. That one is not applied.
+//!
+//! With ground control points ([`super::ControlPoint`], [`super::Mapper::build_with_control`])
+//! the same estimation runs between where the map shows each point and where it was
+//! surveyed (the thesis's world <-> map transform from control points), and that one is
+//! applied: the mosaic is drawn through it. It removes what the geotags cannot: a receiver's
+//! bias, the same metres on every image.
 
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use serde::Serialize;
@@ -36,6 +42,17 @@ impl Affine {
         let inv = m.try_inverse()?;
         let (x, y) = (inv * Vector3::from_fn(|r, _| dst[r][0]), inv * Vector3::from_fn(|r, _| dst[r][1]));
         Some(Affine { a: Matrix2::new(x[0], x[1], y[0], y[1]), t: Vector2::new(x[2], y[2]) })
+    }
+
+    /// A pure shift.
+    pub fn shift(t: [f64; 2]) -> Affine {
+        Affine { a: Matrix2::identity(), t: Vector2::from(t) }
+    }
+
+    /// The inverse, `None` when singular.
+    pub fn inverse(&self) -> Option<Affine> {
+        let a = self.a.try_inverse()?;
+        Some(Affine { a, t: -(a * self.t) })
     }
 
     /// Least squares through many pairs.

@@ -13,10 +13,25 @@
 //! [`Mapper::build`] then makes the map: the adjustment of the poses on the matches
 //! ([`adjust`], thesis 4.3), the mosaic on the flat ground (4.4) and its grid in WGS84
 //! ([`mosaic`], 4.5), with Eq. 4.5 between the adjusted and the geotagged cameras as a
-//! check ([`georef`]); [`classify`] classifies a map (4.7). Images that matched no other image are left out and named in the
-//! report: over water or another featureless surface nothing can be verified (thesis 6.1,
-//! "mapping on water is not feasible"), and the mapper says so rather than paste
-//! unverified images into a map.
+//! check ([`georef`]); [`Mapper::build_with_control`] ties the map to surveyed ground
+//! control points by Eq. 4.5 (applied); [`classify`] classifies a map (4.7). Images that
+//! matched no other image are left out and named in the report: over water or another
+//! featureless surface nothing can be verified (thesis 6.1, "mapping on water is not
+//! feasible"), and the mapper says so rather than paste unverified images into a map.
+//!
+//! **In flight** ([`MapParams::in_flight`]): the mapper notices where the flight's legs end
+//! (a turn after at least `min_leg_images` images in one direction, from the geotags) and
+//! [`Mapper::build_preview`] makes a map of the images so far, coarser (its longest side
+//! `in_flight_side_px`): the thesis maps after landing; a rescue team wants the first
+//! part while the drone still flies. Each is the whole adjustment again (warm starts are
+//! not needed at these sizes: the rubble field's 11 in-flight maps add 19 s to its 88 s
+//! run on this 2-core machine, 1.7 s each on average).
+//!
+//! **Oblique images**: nothing assumes a nadir mount. The pairing's viewpoint is where the
+//! mount's axis meets the ground ahead ([`Shot::viewpoint`]) and its distance limit the
+//! footprint at the slant range; the mosaic maps an image's ground up to
+//! [`mosaic::MAX_GROUND_RANGE_AGL`] heights away and prefers the finer pixels where images
+//! overlap.
 //!
 //! The mapper keeps every image's pixels for the mosaic (0.9 MB a 640x480 image: about
 //! 300 MB for the rubble field's 333) and its features (about 0.1 MB).
@@ -70,6 +85,17 @@ pub struct MapParams {
     pub plane_below_takeoff_m: f64,
     /// The bundle adjustment.
     pub adjust: adjust::AdjustParams,
+    /// Maps in flight: a map of the images so far at the end of each leg, so that a rescue
+    /// team has the first part while the drone still flies (`false`: only at the end).
+    pub in_flight: bool,
+    /// A leg ends where the direction of travel between successive images turns by more
+    /// than this, deg.
+    pub leg_turn_deg: f64,
+    /// A leg has at least this many images (the turns between a lawnmower's lines have
+    /// fewer, and end no leg).
+    pub min_leg_images: usize,
+    /// The in-flight maps' longest side, px: coarser than the final map's, to be quick.
+    pub in_flight_side_px: usize,
 }
 
 impl Default for MapParams {
@@ -84,6 +110,10 @@ impl Default for MapParams {
             plane_alt_m: None,
             plane_below_takeoff_m: 0.0,
             adjust: adjust::AdjustParams::default(),
+            in_flight: true,
+            leg_turn_deg: 45.0,
+            min_leg_images: 8,
+            in_flight_side_px: 1024,
         }
     }
 }
@@ -109,6 +139,15 @@ impl MapParams {
         }
         if !(self.max_geotag_disagreement_px > 0.0) {
             return Some("max_geotag_disagreement_px must be positive".into());
+        }
+        if !(5.0..=175.0).contains(&self.leg_turn_deg) {
+            return Some(format!("leg_turn_deg must be 5..=175 deg (got {})", self.leg_turn_deg));
+        }
+        if !(2..=10_000).contains(&self.min_leg_images) {
+            return Some(format!("min_leg_images must be 2..=10000 (got {})", self.min_leg_images));
+        }
+        if !(64..=8192).contains(&self.in_flight_side_px) {
+            return Some(format!("in_flight_side_px must be 64..=8192 px (got {})", self.in_flight_side_px));
         }
         if !(-100.0..=100.0).contains(&self.plane_below_takeoff_m) {
             return Some(format!("plane_below_takeoff_m must be -100..=100 m (got {})", self.plane_below_takeoff_m));
@@ -150,6 +189,9 @@ pub struct Shot {
     pub undistorted: Vec<[f64; 2]>,
     /// The camera's pose in the mapper's frame from the geotag.
     pub camera: CameraPose,
+    /// Its viewpoint for the pairing: the geotag's position, moved (for an oblique mount)
+    /// to where the mount's axis, levelled on the geotag's heading, meets the plane.
+    pub viewpoint: Lla,
 }
 
 /// A camera pose in the mapper's local NED frame.
@@ -189,6 +231,48 @@ pub struct Added {
     pub tried: usize,
     /// Pairs verified.
     pub verified: usize,
+    /// The image began a new leg after a leg of at least `min_leg_images` images: the
+    /// moment for an in-flight map ([`Mapper::build_preview`]).
+    pub leg_ended: bool,
+}
+
+/// Where the flight's legs end, from the geotags: a leg is flown in one direction, and a
+/// turn of more than `turn_deg` between its direction (from its first image to its last)
+/// and the step to the next image ends it.
+#[derive(Debug, Clone, Default)]
+struct Legs {
+    first: Option<[f64; 2]>,
+    last: Option<[f64; 2]>,
+    images: usize,
+}
+
+impl Legs {
+    /// The next image's position (north, east, m); whether it ended a leg of at least
+    /// `min_images` images.
+    fn step(&mut self, p: [f64; 2], turn_deg: f64, min_images: usize) -> bool {
+        let (Some(first), Some(last)) = (self.first, self.last) else {
+            (self.first, self.last, self.images) = (Some(p), Some(p), 1);
+            return false;
+        };
+        let step = [p[0] - last[0], p[1] - last[1]];
+        let along = [last[0] - first[0], last[1] - first[1]];
+        let (ns, na) = (step[0].hypot(step[1]), along[0].hypot(along[1]));
+        // Hovering, or the leg's direction not yet known: the image belongs to the leg.
+        if ns < 0.5 || na < 1.0 {
+            self.last = Some(p);
+            self.images += 1;
+            return false;
+        }
+        let cos = (step[0] * along[0] + step[1] * along[1]) / (ns * na);
+        if cos >= turn_deg.to_radians().cos() {
+            self.last = Some(p);
+            self.images += 1;
+            return false;
+        }
+        let ended = self.images >= min_images;
+        (self.first, self.last, self.images) = (Some(last), Some(p), 2);
+        ended
+    }
 }
 
 /// The incremental mapper.
@@ -200,13 +284,14 @@ pub struct Mapper {
     frame: Option<LocalFrame>,
     shots: Vec<Shot>,
     pairs: Vec<Pair>,
+    legs: Legs,
 }
 
 impl Mapper {
     /// A mapper for `camera`, mapping onto the ground at `plane_alt_m` (WGS84 height, m:
     /// the caller resolves the parameters' plane, [`MapParams::plane_alt_m`] or relative).
     pub fn new(camera: Camera, params: MapParams, plane_alt_m: f64) -> Mapper {
-        Mapper { params, camera, plane_alt_m, frame: None, shots: Vec::new(), pairs: Vec::new() }
+        Mapper { params, camera, plane_alt_m, frame: None, shots: Vec::new(), pairs: Vec::new(), legs: Legs::default() }
     }
 
     /// The camera.
@@ -244,11 +329,32 @@ impl Mapper {
         }
     }
 
-    /// The nadir footprint's shorter side at a camera height, m.
+    /// The mount's optical axis in the body frame.
+    fn mount_axis(&self) -> Vector3<f64> {
+        self.camera.body_from_camera * Vector3::z()
+    }
+
+    /// The footprint's shorter side at a camera height, m: the nadir footprint's, at the
+    /// slant range along the mount's axis for an oblique mount.
     fn footprint_short_side_m(&self, camera: &CameraPose) -> f64 {
         let k = &self.camera.pinhole;
-        let agl = (-camera.position_ned_m.z).max(0.0);
-        (agl * f64::from(k.width_px) / k.fx_px).min(agl * f64::from(k.height_px) / k.fy_px)
+        let slant = (-camera.position_ned_m.z).max(0.0) / self.mount_axis().z.max(0.1);
+        (slant * f64::from(k.width_px) / k.fx_px).min(slant * f64::from(k.height_px) / k.fy_px)
+    }
+
+    /// The pairing's viewpoint of a geotag (see [`Shot::viewpoint`]).
+    fn viewpoint(&self, frame: &LocalFrame, pose: &Pose, camera: &CameraPose) -> Lla {
+        let axis = self.mount_axis();
+        let forward = axis.xy();
+        if forward.norm() < 1e-9 || axis.z < 0.1 {
+            return pose.position;
+        }
+        let (_, _, yaw) = pose.attitude.euler_angles();
+        let (s, c) = yaw.sin_cos();
+        let ahead = (-camera.position_ned_m.z).max(0.0) / axis.z;
+        let offset = Vector3::new(c * forward.x - s * forward.y, s * forward.x + c * forward.y, 0.0) * ahead;
+        let p = frame.ned_from_lla(&pose.position) + offset;
+        frame.lla_from_ned(&p)
     }
 
     /// Adds an image with its geotag: its features, its pairs with the earlier images in
@@ -270,11 +376,12 @@ impl Mapper {
             })
             .collect();
         let camera = self.camera_pose(&frame, &pose);
-        let shot = Shot { time: image.time, pose, rgb: image.data.clone(), features, undistorted, camera };
+        let viewpoint = self.viewpoint(&frame, &pose, &camera);
+        let shot = Shot { time: image.time, pose, rgb: image.data.clone(), features, undistorted, camera, viewpoint };
         let index = self.shots.len();
         let (mut tried, mut verified) = (0, 0);
         for a in 0..index {
-            let distance_m = haversine_m(&self.shots[a].pose.position, &shot.pose.position);
+            let distance_m = haversine_m(&self.shots[a].viewpoint, &shot.viewpoint);
             let limit = self.params.pair_distance_m.unwrap_or_else(|| {
                 let side = self.footprint_short_side_m(&self.shots[a].camera).min(self.footprint_short_side_m(&camera));
                 side * (1.0 - self.params.min_pair_overlap)
@@ -288,8 +395,10 @@ impl Mapper {
             self.pairs.push(pair);
         }
         let keypoints = shot.features.keypoints.len();
+        let p = shot.camera.position_ned_m;
+        let leg_ended = self.legs.step([p.x, p.y], self.params.leg_turn_deg, self.params.min_leg_images);
         self.shots.push(shot);
-        Added { index, keypoints, tried, verified }
+        Added { index, keypoints, tried, verified, leg_ended }
     }
 
     /// Matches image `a` with the new `shot` (index `b`) and verifies the matches.
@@ -393,6 +502,8 @@ pub struct MapReport {
     pub takeoff_plane_alt_m: f64,
     /// The adjusted points' median height above the take-off plane, m.
     pub points_median_height_m: Option<f64>,
+    /// What the control points did, when some were given.
+    pub control: Option<ControlReport>,
     /// The map's pixel size, m.
     pub gsd_m: f64,
     /// Map columns.
@@ -404,6 +515,7 @@ pub struct MapReport {
 }
 
 /// The map and how it was made.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Map {
     /// The north-aligned mosaic on its WGS84 grid.
     pub mosaic: Mosaic,
@@ -415,7 +527,62 @@ pub struct Map {
     pub frame: LocalFrame,
     /// The ground plane's down coordinate in `frame`, m.
     pub plane_down_m: f64,
+    /// The control points' Eq. 4.5 from the plane's north-east in `frame` (where the
+    /// cameras put a ground point) to the map's (where the map shows it), when applied.
+    pub to_world: Option<georef::Affine>,
 }
+
+impl Map {
+    /// Where the map shows the plane's point `p` (north, east in `frame`).
+    pub fn shown(&self, p: [f64; 2]) -> [f64; 2] {
+        self.to_world.as_ref().map_or(p, |f| f.apply(p))
+    }
+
+    /// A point (a camera's centre) moved as the map moved the plane's points, local NED.
+    pub fn placed(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        let [n, e] = self.shown([p.x, p.y]);
+        Vector3::new(n, e, p.z)
+    }
+
+    /// The plane's point (north, east in `frame`) that the map shows at `p`.
+    pub fn plane_point(&self, p: [f64; 2]) -> [f64; 2] {
+        self.to_world.as_ref().and_then(georef::Affine::inverse).map_or(p, |f| f.apply(p))
+    }
+}
+
+/// A ground control point (thesis 4.5's control points): a point on the ground whose
+/// position was surveyed (an RTK rover's, a painted target's), and where an operator marked
+/// it in the images.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ControlPoint {
+    /// Its name.
+    pub name: String,
+    /// Its surveyed position.
+    pub position: Lla,
+    /// Its marks: an image's exposure time and the pixel there (as the image has it, through
+    /// the lens).
+    pub marks: Vec<(SimTime, [f64; 2])>,
+}
+
+/// What the control points did to a map ([`Mapper::build_with_control`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ControlReport {
+    /// Control points given.
+    pub given: usize,
+    /// Of them, marked in a mapped image (so located on the map).
+    pub located: usize,
+    /// `"affine"`: Eq. 4.5 by the thesis's RANSAC (three or more located, not collinear);
+    /// `"shift"`: the mean offset (one or two, or no three in agreement); `"none"`.
+    pub model: &'static str,
+    /// Eq. 4.5's parameters, with `"affine"`.
+    pub eq45: Option<georef::Eq45>,
+    /// Each located point: its name, and its distance from its surveyed position on the map
+    /// before and after, m.
+    pub points: Vec<(String, f64, f64)>,
+}
+
+/// Control points within this of the fitted Eq. 4.5 agree with it, m.
+const CONTROL_AGREEMENT_M: f64 = 1.0;
 
 /// Largest map, pixels.
 const MAX_MAP_PIXELS: usize = 64_000_000;
@@ -540,6 +707,84 @@ impl Mapper {
 
     /// Makes the map of the images so far: the adjustment, the mosaic, the report.
     pub fn build(&self) -> Result<Map, MapError> {
+        self.build_at(None, &[])
+    }
+
+    /// Makes the map as [`Mapper::build`], tied to the world by ground control points
+    /// (thesis 4.5): where the adjusted cameras put each point's marks on the plane (their
+    /// mean), Eq. 4.5 from there to the surveyed positions (a shift with fewer than three),
+    /// and the mosaic drawn through it. The geotags alone place a map as well as the
+    /// receiver knew where it was (a standalone receiver's bias of metres moves the whole
+    /// map); the control points place it as well as they were surveyed and marked.
+    pub fn build_with_control(&self, control: &[ControlPoint]) -> Result<Map, MapError> {
+        self.build_at(None, control)
+    }
+
+    /// Makes an in-flight map of the images so far: as [`Mapper::build`], with the pixel
+    /// size raised where needed for the map's longest side to be at most `max_side_px`.
+    pub fn build_preview(&self, max_side_px: usize) -> Result<Map, MapError> {
+        self.build_at(Some(max_side_px.max(1)), &[])
+    }
+
+    /// Where the map on the plane `plane_down_m` of `frame` with `cameras` shows each control
+    /// point, and the Eq. 4.5 that moves them onto their surveyed positions; `None` without
+    /// control points.
+    fn control(
+        &self,
+        frame: &LocalFrame,
+        cameras: &[(usize, CameraPose)],
+        plane_down_m: f64,
+        control: &[ControlPoint],
+    ) -> Option<(Option<georef::Affine>, ControlReport)> {
+        if control.is_empty() {
+            return None;
+        }
+        let k = &self.camera.pinhole;
+        let (mut names, mut src, mut dst) = (Vec::new(), Vec::new(), Vec::new());
+        for p in control {
+            let grounds: Vec<[f64; 2]> = p
+                .marks
+                .iter()
+                .filter_map(|(t, px)| {
+                    let i = self.shots.binary_search_by_key(t, |s| s.time).ok()?;
+                    let c = &cameras[cameras.binary_search_by_key(&i, |c| c.0).ok()?].1;
+                    let dir = c.camera_from_ned.transpose() * self.camera.distortion.ray(k, *px);
+                    let s = (plane_down_m - c.position_ned_m.z) / dir.z;
+                    (dir.z > 1e-6 && s > 0.0).then(|| [c.position_ned_m.x + s * dir.x, c.position_ned_m.y + s * dir.y])
+                })
+                .collect();
+            if grounds.is_empty() {
+                continue;
+            }
+            let n = grounds.len() as f64;
+            src.push([grounds.iter().map(|g| g[0]).sum::<f64>() / n, grounds.iter().map(|g| g[1]).sum::<f64>() / n]);
+            let q = frame.ned_from_lla(&p.position);
+            dst.push([q.x, q.y]);
+            names.push(p.name.clone());
+        }
+        let fitted = if src.len() >= 3 { georef::ransac(&src, &dst, CONTROL_AGREEMENT_M, 200, 0x4_5C) } else { None };
+        let (to_world, model, eq45) = match fitted {
+            Some((f, e)) => (Some(f), "affine", Some(e)),
+            None if !src.is_empty() => {
+                let n = src.len() as f64;
+                let mean = |c: usize| src.iter().zip(&dst).map(|(s, d)| d[c] - s[c]).sum::<f64>() / n;
+                (Some(georef::Affine::shift([mean(0), mean(1)])), "shift", None)
+            }
+            None => (None, "none", None),
+        };
+        let miss = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        let points = (0..src.len())
+            .map(|i| {
+                let after = to_world.as_ref().map_or(src[i], |f| f.apply(src[i]));
+                (names[i].clone(), miss(src[i], dst[i]), miss(after, dst[i]))
+            })
+            .collect();
+        Some((to_world, ControlReport { given: control.len(), located: src.len(), model, eq45, points }))
+    }
+
+    /// The map, its longest side at most `max_side_px` when given, through the control
+    /// points when given.
+    fn build_at(&self, max_side_px: Option<usize>, control: &[ControlPoint]) -> Result<Map, MapError> {
         let frame = *self.frame.as_ref().ok_or(MapError::NoImages)?;
         let verified: Vec<&Pair> = self.pairs.iter().filter(|p| !p.inliers.is_empty()).collect();
         let used = self.used();
@@ -565,16 +810,25 @@ impl Mapper {
                 camera_from_ned: c.camera_from_ned,
             })
             .collect();
-        let footprints: Vec<_> =
-            views.iter().filter_map(|v| mosaic::footprint(&self.camera, v, plane_down_m)).collect();
+        let (to_world, control) = self.control(&frame, &cameras, plane_down_m, control).unzip();
+        let to_world = to_world.flatten();
+        let footprints: Vec<Vec<[f64; 2]>> = views
+            .iter()
+            .filter_map(|v| mosaic::footprint(&self.camera, v, plane_down_m))
+            .map(|fp| fp.into_iter().map(|p| to_world.as_ref().map_or(p, |f| f.apply(p))).collect())
+            .collect();
         let mut agl: Vec<f64> = cameras.iter().map(|(_, c)| plane_down_m - c.position_ned_m.z).collect();
         agl.sort_by(f64::total_cmp);
-        let gsd_m = self.params.gsd_m.unwrap_or(agl[agl.len() / 2].max(1.0) / self.camera.pinhole.fx_px);
-        let grid = mosaic::grid_around(&frame, &footprints, gsd_m).ok_or(MapError::NoFootprint)?;
+        let mut gsd_m = self.params.gsd_m.unwrap_or(agl[agl.len() / 2].max(1.0) / self.camera.pinhole.fx_px);
+        let mut grid = mosaic::grid_around(&frame, &footprints, gsd_m).ok_or(MapError::NoFootprint)?;
+        if let Some(side) = max_side_px.filter(|&s| grid.width.max(grid.height) > s) {
+            gsd_m *= grid.width.max(grid.height) as f64 / side as f64;
+            grid = mosaic::grid_around(&frame, &footprints, gsd_m).ok_or(MapError::NoFootprint)?;
+        }
         if grid.width.saturating_mul(grid.height) > MAX_MAP_PIXELS {
             return Err(MapError::TooLarge(grid.width, grid.height));
         }
-        let mosaic = mosaic::blend(&self.camera, &frame, &views, plane_down_m, grid);
+        let mosaic = mosaic::blend(&self.camera, &frame, &views, plane_down_m, grid, to_world.as_ref());
         let (adjusted_ne, tagged_ne): (Vec<[f64; 2]>, Vec<[f64; 2]>) = cameras
             .iter()
             .map(|(i, c)| {
@@ -602,12 +856,13 @@ impl Mapper {
             plane_alt_m: self.plane_alt_m - plane_down_m,
             takeoff_plane_alt_m: self.plane_alt_m,
             points_median_height_m: median_height,
+            control,
             gsd_m,
             width: grid.width,
             height: grid.height,
             coverage: mosaic.coverage(),
         };
-        Ok(Map { mosaic, report, cameras, frame, plane_down_m })
+        Ok(Map { mosaic, report, cameras, frame, plane_down_m, to_world })
     }
 }
 
@@ -691,6 +946,11 @@ mod tests {
     /// mean over the block: the block's gauge is the geotags' average), into `mapper`; the
     /// true camera poses.
     fn fly_two_lines(mapper: &mut Mapper, frame: &LocalFrame) -> Vec<CameraPose> {
+        fly_two_lines_tagged(mapper, frame, 1.0)
+    }
+
+    /// [`fly_two_lines`] with geotag position errors of up to `tag_error_m` a coordinate.
+    fn fly_two_lines_tagged(mapper: &mut Mapper, frame: &LocalFrame, tag_error_m: f64) -> Vec<CameraPose> {
         let cam = *mapper.camera();
         let mut s = 5u64;
         let mut noise = move || {
@@ -698,7 +958,10 @@ mod tests {
             (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
         let mut errors: Vec<(Vector3<f64>, Vector3<f64>)> = (0..14)
-            .map(|_| (2.0 * Vector3::new(noise(), noise(), noise()), 0.02 * Vector3::new(noise(), noise(), noise())))
+            .map(|_| {
+                let position = 2.0 * tag_error_m * Vector3::new(noise(), noise(), noise());
+                (position, 0.02 * Vector3::new(noise(), noise(), noise()))
+            })
             .collect();
         let mean =
             errors.iter().fold((Vector3::zeros(), Vector3::zeros()), |a, e| (a.0 + e.0 / 14.0, a.1 + e.1 / 14.0));
@@ -775,6 +1038,86 @@ mod tests {
             "mean |map - ground| {err:.1} (geotags alone {err_tags:.1}) grey levels over {n} pixels; {r:?}"
         );
         assert!(r.coverage > 0.6, "{r:?}");
+    }
+
+    #[test]
+    fn oblique_images_map_onto_the_ground_they_saw() {
+        // The same two lines with the camera tilted 40 degrees forward of nadir (50 below
+        // the horizon), geotags within 0.2 m (an oblique map's far field magnifies the
+        // block's scale error, which the geotags alone fix): each line looks ahead, so the
+        // two see the ground 67 m apart along it.
+        let frame = LocalFrame::new(Lla::from_deg(50.0, 5.0, 200.0));
+        let oblique = Camera { body_from_camera: msgs::camera::body_from_camera(50.0), ..camera() };
+        let mut mapper = Mapper::new(oblique, MapParams::default(), 200.0);
+        let truth = fly_two_lines_tagged(&mut mapper, &frame, 0.2);
+        // The viewpoints are the axes' ground points, 40 / tan(50 deg) = 33.6 m ahead.
+        let ahead = |i: usize| {
+            let s = &mapper.shots()[i];
+            let d = frame.ned_from_lla(&s.viewpoint) - frame.ned_from_lla(&s.pose.position);
+            d.x
+        };
+        assert!((ahead(0) - 33.6).abs() < 1.5 && (ahead(10) + 33.6).abs() < 1.5, "{} {}", ahead(0), ahead(10));
+        let map = mapper.build().expect("a map");
+        let r = &map.report;
+        assert_eq!(r.mapped, 14, "{r:?}");
+        let a = r.adjust.expect("adjusted");
+        assert!(a.rmse_after_px < 0.6, "{a:?}");
+        let (err, n) = map_error(&map, &frame);
+        let mut unadjusted = Mapper::new(
+            oblique,
+            MapParams { adjust: adjust::AdjustParams { enabled: false, ..Default::default() }, ..Default::default() },
+            200.0,
+        );
+        fly_two_lines_tagged(&mut unadjusted, &frame, 0.2);
+        let (err_tags, _) = map_error(&unadjusted.build().expect("a map"), &frame);
+        // The far part of an oblique image resamples the sharp discs coarsely: the mosaic
+        // from the true poses on the same grid is the floor. (Measured: 12.4 adjusted, 6.0
+        // true poses, 22.0 geotags; what is left is the block's scale, which only the
+        // geotags fix: the points' plane lies 8 cm high, 15 cm on the ground 1.9 heights
+        // ahead.)
+        let views: Vec<mosaic::View<'_>> = map
+            .cameras
+            .iter()
+            .map(|(i, _)| mosaic::View {
+                rgb: &mapper.shots()[*i].rgb,
+                position_ned_m: truth[*i].position_ned_m,
+                camera_from_ned: truth[*i].camera_from_ned,
+            })
+            .collect();
+        let floor = Map { mosaic: mosaic::blend(&oblique, &frame, &views, 0.0, map.mosaic.grid, None), ..map.clone() };
+        let (err_true, _) = map_error(&floor, &frame);
+        println!(
+            "oblique: mean |map - ground| {err:.1}, true poses {err_true:.1}, geotags {err_tags:.1} over {n} px; {r:?}"
+        );
+        assert!(
+            n > 10_000 && err - err_true < 0.5 * (err_tags - err_true),
+            "{err:.1} (true poses {err_true:.1}, geotags {err_tags:.1}) over {n}; {r:?}"
+        );
+    }
+
+    #[test]
+    fn legs_end_at_the_turns_after_long_lines_not_in_the_short_crossings() {
+        // A lawnmower: three 100 m lines north-south, 10 m apart in images, joined by 20 m
+        // crossings (two images), with a hover at the start of the second line.
+        let mut path = Vec::new();
+        for line in 0..3 {
+            let e = 20.0 * f64::from(line);
+            let north: Vec<f64> = (0..=10).map(|i| 10.0 * f64::from(i)).collect();
+            let north = if line % 2 == 0 { north } else { north.into_iter().rev().collect() };
+            if line == 1 {
+                path.extend([[100.0, e], [100.0, e + 0.2]]);
+            }
+            path.extend(north.iter().map(|&n| [n, e]));
+            if line < 2 {
+                path.push([if line % 2 == 0 { 100.0 } else { 0.0 }, e + 10.0]);
+            }
+        }
+        let mut legs = Legs::default();
+        let ended: Vec<usize> =
+            path.iter().enumerate().filter(|(_, p)| legs.step(**p, 45.0, 8)).map(|(i, _)| i).collect();
+        // The first line's end is seen at the crossing's image (index 11); the second's at
+        // the image after it (11 + 1 + 2 + 11 = 25).
+        assert_eq!(ended, vec![11, 25], "{path:?}");
     }
 
     #[test]

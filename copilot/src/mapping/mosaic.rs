@@ -12,9 +12,14 @@
 //!
 //! Blending: each image's pixel is weighted by the square of its distance to the image's
 //! nearest edge (feathering), so seams fall where neighbouring images are equally far from
-//! their edges and no image's border shows.
+//! their edges and no image's border shows, and by the square of the camera's height over
+//! its range to the point (its pixels' ground size, relatively): where an oblique image
+//! overlaps a nearer or a nadir one, the finer pixels win. An oblique image maps the
+//! ground up to [`MAX_GROUND_RANGE_AGL`] times the camera's height away (rays about 14 deg
+//! below the horizon): farther, and above the horizon, there is nothing a map can use.
 
 use super::Camera;
+use super::georef::Affine;
 use msgs::geo::{Lla, LocalFrame, WGS84_A_M, WGS84_E2};
 use nalgebra::Vector3;
 
@@ -96,8 +101,30 @@ impl Mosaic {
     }
 }
 
+/// The farthest ground point an image maps, horizontally, in camera heights over the plane.
+pub const MAX_GROUND_RANGE_AGL: f64 = 4.0;
+
+/// Where a ray from a camera at `position` lands on the plane `plane_down_m`, north-east,
+/// clipped to [`MAX_GROUND_RANGE_AGL`] (a ray that misses the plane, or meets it farther,
+/// gives the point at that distance in its direction); `None` when the camera is not above
+/// the plane or the ray is vertical upwards.
+fn ground_point(position: &Vector3<f64>, dir: &Vector3<f64>, plane_down_m: f64) -> Option<[f64; 2]> {
+    let agl = plane_down_m - position.z;
+    if !(agl > 0.0) {
+        return None;
+    }
+    let limit = MAX_GROUND_RANGE_AGL * agl;
+    let horizontal = dir.xy().norm();
+    if dir.z > 1e-6 && agl / dir.z * horizontal <= limit {
+        let t = agl / dir.z;
+        return Some([position.x + t * dir.x, position.y + t * dir.y]);
+    }
+    (horizontal > 1e-9).then(|| [position.x + dir.x / horizontal * limit, position.y + dir.y / horizontal * limit])
+}
+
 /// Where a view's image border lands on the plane `plane_down_m` (local NED), sampled along
-/// the edges; `None` where a ray misses the plane.
+/// the edges and clipped to [`MAX_GROUND_RANGE_AGL`]; `None` when the camera is not above
+/// the plane.
 pub fn footprint(cam: &Camera, v: &View<'_>, plane_down_m: f64) -> Option<Vec<[f64; 2]>> {
     let (w, h) = (f64::from(cam.pinhole.width_px) - 1.0, f64::from(cam.pinhole.height_px) - 1.0);
     let mut border = Vec::new();
@@ -109,9 +136,7 @@ pub fn footprint(cam: &Camera, v: &View<'_>, plane_down_m: f64) -> Option<Vec<[f
     border
         .iter()
         .map(|px| {
-            let dir = ned_from_camera * cam.distortion.ray(&cam.pinhole, *px);
-            let t = (plane_down_m - v.position_ned_m.z) / dir.z;
-            (dir.z > 1e-6 && t > 0.0).then(|| [v.position_ned_m.x + t * dir.x, v.position_ned_m.y + t * dir.y])
+            ground_point(&v.position_ned_m, &(ned_from_camera * cam.distortion.ray(&cam.pinhole, *px)), plane_down_m)
         })
         .collect()
 }
@@ -159,8 +184,25 @@ fn sample(rgb: &[u8], w: usize, h: usize, u: f64, v: f64) -> Option<[f32; 3]> {
     Some(out)
 }
 
-/// The mosaic of `views` on `grid` over the plane `plane_down_m` (local NED of `frame`).
-pub fn blend(cam: &Camera, frame: &LocalFrame, views: &[View<'_>], plane_down_m: f64, grid: GeoGrid) -> Mosaic {
+/// The blend's weight of an image's pixel `edge_px` from the image's nearest edge that sees
+/// a ground point at `range_m` from a camera `agl_m` above the plane.
+pub fn weight(edge_px: f64, agl_m: f64, range_m: f64) -> f64 {
+    let edge = edge_px + 0.5;
+    edge * edge * (agl_m / range_m).powi(2)
+}
+
+/// The mosaic of `views` on `grid` over the plane `plane_down_m` (local NED of `frame`);
+/// with `to_world` (the control points' Eq. 4.5, from the plane's north-east in `frame` to
+/// the world's), each map pixel shows the plane's point that it maps to the pixel's place.
+pub fn blend(
+    cam: &Camera,
+    frame: &LocalFrame,
+    views: &[View<'_>],
+    plane_down_m: f64,
+    grid: GeoGrid,
+    to_world: Option<&Affine>,
+) -> Mosaic {
+    let from_world = to_world.and_then(Affine::inverse);
     let o = frame.origin();
     let [m_lat, m_lon] = metres_per_deg(o.lat_deg());
     let north_of_row: Vec<f64> =
@@ -171,7 +213,12 @@ pub fn blend(cam: &Camera, frame: &LocalFrame, views: &[View<'_>], plane_down_m:
     let mut acc = vec![[0.0f32; 4]; grid.width * grid.height];
     let (gsd_n, gsd_e) = (grid.dlat_deg * m_lat, grid.dlon_deg * m_lon);
     for v in views {
-        let Some(fp) = footprint(cam, v, plane_down_m) else { continue };
+        let Some(mut fp) = footprint(cam, v, plane_down_m) else { continue };
+        if let Some(f) = to_world {
+            fp.iter_mut().for_each(|p| *p = f.apply(*p));
+        }
+        let agl = plane_down_m - v.position_ned_m.z;
+        let limit2 = (MAX_GROUND_RANGE_AGL * agl).powi(2);
         let rows = fp.iter().map(|p| ((north_of_row[0] - p[0]) / gsd_n).round() as i64);
         let cols = fp.iter().map(|p| ((p[1] - east_of_col[0]) / gsd_e).round() as i64);
         let (r0, r1) = (rows.clone().min().unwrap_or(0).max(0), rows.max().unwrap_or(-1).min(grid.height as i64 - 1));
@@ -179,13 +226,18 @@ pub fn blend(cam: &Camera, frame: &LocalFrame, views: &[View<'_>], plane_down_m:
         for r in r0..=r1 {
             let n = north_of_row[r as usize];
             for c in c0..=c1 {
-                let p = Vector3::new(n, east_of_col[c as usize], plane_down_m) - v.position_ned_m;
+                let at = [n, east_of_col[c as usize]];
+                let [pn, pe] = from_world.as_ref().map_or(at, |f| f.apply(at));
+                let p = Vector3::new(pn, pe, plane_down_m) - v.position_ned_m;
+                if p.xy().norm_squared() > limit2 {
+                    continue;
+                }
                 let Some([u, vv]) = cam.distortion.project(&cam.pinhole, &(v.camera_from_ned * p), 0.1) else {
                     continue;
                 };
                 let Some(rgb) = sample(v.rgb, w, h, u, vv) else { continue };
-                let edge = u.min(vv).min((w - 1) as f64 - u).min((h - 1) as f64 - vv) as f32 + 0.5;
-                let wt = edge * edge;
+                let edge = u.min(vv).min((w - 1) as f64 - u).min((h - 1) as f64 - vv);
+                let wt = weight(edge, agl, p.norm()) as f32;
                 let a = &mut acc[r as usize * grid.width + c as usize];
                 for k in 0..3 {
                     a[k] += wt * rgb[k];

@@ -197,15 +197,18 @@ fn truth_at(
 ) -> Option<Class> {
     let cam = mapper.camera();
     let k = &cam.pinhole;
-    let g = map.frame.ned_from_lla(&Lla::from_deg(lat_lon[0], lat_lon[1], map.report.plane_alt_m));
+    let shown = map.frame.ned_from_lla(&Lla::from_deg(lat_lon[0], lat_lon[1], map.report.plane_alt_m));
+    let [n, e] = map.plane_point([shown.x, shown.y]);
+    let g = Vector3::new(n, e, shown.z);
     let mut best: Option<(f64, usize, [f64; 2])> = None;
     for (i, pose) in &map.cameras {
         let Some(px) = cam.distortion.project(k, &(pose.camera_from_ned * (g - pose.position_ned_m)), 0.1) else {
             continue;
         };
         let edge = px[0].min(px[1]).min(f64::from(k.width_px) - 1.0 - px[0]).min(f64::from(k.height_px) - 1.0 - px[1]);
-        if edge >= 0.0 && best.is_none_or(|b| edge > b.0) {
-            best = Some((edge, *i, px));
+        let w = copilot::mapping::mosaic::weight(edge, g.z - pose.position_ned_m.z, (g - pose.position_ned_m).norm());
+        if edge >= 0.0 && best.is_none_or(|b| w > b.0) {
+            best = Some((w, *i, px));
         }
     }
     let (_, i, px) = best?;

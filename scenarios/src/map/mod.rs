@@ -26,8 +26,17 @@
 //! map's pose for that image puts it at; their blend (the mosaic's weights) is where the
 //! map shows the mark, and the distance to the mark's true position is its error. The same
 //! with the geotags' poses (no adjustment, onto the take-off plane) is reported beside it.
+//!
+//! **Control points** (with a scenario that has `[copilot.control_points]`, [`control`]):
+//! some of those corners are surveyed and marked in the images, the map is drawn through
+//! them, and they are left out of the checkpoints. `sartwin map --scenario` does the same
+//! with the scenario's seed.
+//!
+//! **In flight**: the runner scores each of the copilot's in-flight maps at the checkpoints
+//! as it comes ([`InFlightMap`]; without control points: those come after the flight).
 
 pub mod classes;
+pub mod control;
 pub mod geotiff;
 
 use crate::dataset::{PngData, write_png};
@@ -52,6 +61,8 @@ pub struct Recorded {
     pub images: Vec<CameraImage>,
     /// True camera poses in the world's frame, by image time (ns).
     pub truth: BTreeMap<u64, CameraPose>,
+    /// The mapping camera's mount when the scenario tilted it, deg below the horizontal.
+    pub pitch_down_deg: Option<f64>,
 }
 
 /// Reads what mapping needs from a recording.
@@ -64,6 +75,7 @@ pub fn read(bytes: &[u8], what: &str) -> Result<Recorded> {
         estimates: Vec::new(),
         images: Vec::new(),
         truth: BTreeMap::new(),
+        pitch_down_deg: wiring.mapping_pitch_down_deg,
     };
     for m in mcap::read::MessageStream::new(bytes).with_context(|| format!("reading {what}"))? {
         let m = m.with_context(|| format!("reading {what}"))?;
@@ -124,9 +136,20 @@ pub fn takeoff_alt_m(estimates: &[NavEstimate]) -> Option<f64> {
     alts.get(alts.len() / 2).copied()
 }
 
-/// The mapping camera as the copilot's calibration file has it.
-pub fn mapping_camera() -> Camera {
-    let cal = sensors_sim::thermal::mapping_camera_calibration();
+/// The mapping camera's calibration, its mount `pitch_down_deg` below the horizontal when
+/// given (else the file's: nadir).
+pub fn mapping_calibration(pitch_down_deg: Option<f64>) -> sensors_sim::thermal::CameraCalibration {
+    let mut cal = sensors_sim::thermal::mapping_camera_calibration();
+    if let Some(p) = pitch_down_deg {
+        cal.pitch_down_from_horizontal_deg = p;
+    }
+    cal
+}
+
+/// The mapping camera as the copilot's calibration file has it, with the mount the
+/// scenario flies (`[sensors.mapping] pitch_down_deg`; a recording keeps it).
+pub fn mapping_camera(pitch_down_deg: Option<f64>) -> Camera {
+    let cal = mapping_calibration(pitch_down_deg);
     Camera {
         pinhole: cal.pinhole(),
         distortion: cal.lens(),
@@ -147,7 +170,7 @@ pub fn map_recording(rec: &Recorded, params: MapParams) -> Result<Mapper> {
                 - params.plane_below_takeoff_m
         }
     };
-    let camera = mapping_camera();
+    let camera = mapping_camera(rec.pitch_down_deg);
     let mut mapper = Mapper::new(camera, params, plane);
     let poses: Vec<Pose> = rec.estimates.iter().map(Pose::from).collect();
     let bar = crate::detect::progress(rec.images.len());
@@ -210,12 +233,14 @@ pub fn checkpoints_of(s: &crate::schema::Scenario) -> Vec<Vector3<f64>> {
     out
 }
 
-/// Camera poses as a map placed its images: in `frame`, onto the plane `plane_down_m`.
+/// Camera poses as a map placed its images: in `frame`, onto the plane `plane_down_m`,
+/// through the control points' Eq. 4.5 when it had one.
 #[derive(Clone, Copy)]
 struct Placed<'a> {
     frame: &'a LocalFrame,
     plane_down_m: f64,
     poses: &'a [(usize, CameraPose)],
+    to_world: Option<&'a copilot::mapping::georef::Affine>,
 }
 
 /// Where a map built with `poses` (mapper frame, by image index) shows the world point
@@ -228,7 +253,7 @@ fn shown_at(
     placed: &Placed<'_>,
     x: &Vector3<f64>,
 ) -> Option<[f64; 2]> {
-    let Placed { frame, plane_down_m, poses } = *placed;
+    let Placed { frame, plane_down_m, poses, to_world } = *placed;
     let k = &cam.pinhole;
     let (mut sum, mut weight) = ([0.0; 2], 0.0);
     for (i, pose) in poses {
@@ -247,8 +272,13 @@ fn shown_at(
             continue;
         }
         let g = pose.position_ned_m + t * dir;
-        let world = world.ned_from_lla(&frame.lla_from_ned(&Vector3::new(g.x, g.y, plane_down_m)));
-        let w = (edge + 0.5).powi(2);
+        let [n, e] = to_world.map_or([g.x, g.y], |f| f.apply([g.x, g.y]));
+        let world = world.ned_from_lla(&frame.lla_from_ned(&Vector3::new(n, e, plane_down_m)));
+        let w = copilot::mapping::mosaic::weight(
+            edge,
+            plane_down_m - pose.position_ned_m.z,
+            (g - pose.position_ned_m).norm(),
+        );
         sum[0] += w * world.x;
         sum[1] += w * world.y;
         weight += w;
@@ -256,21 +286,48 @@ fn shown_at(
     (weight > 0.0).then(|| [sum[0] / weight, sum[1] / weight])
 }
 
-/// The map's (and the geotags') error at the scenario's checkpoints, from the true camera
-/// poses (world frame `world`, by image time in ns).
+/// The map of `mapper`'s images and its error at the checkpoints, with the scenario: through
+/// its `[copilot.control_points]` when it has them (the survey and the operator's marks
+/// simulated with `seed`, [`control`]), scored at the checkpoints that are not control
+/// points.
+pub fn make(
+    s: Option<&crate::schema::Scenario>,
+    world: &LocalFrame,
+    truth: &BTreeMap<u64, CameraPose>,
+    mapper: &Mapper,
+    seed: u64,
+) -> Result<(Map, Option<Checkpoints>), copilot::mapping::MapError> {
+    let (control, points) = match (s, s.and_then(|s| s.copilot.control_points.as_ref())) {
+        (Some(s), Some(spec)) => control::control_points(s, spec, world, truth, mapper, seed),
+        _ => (Vec::new(), Vec::new()),
+    };
+    let map = mapper.build_with_control(&points)?;
+    let checkpoints = s.and_then(|s| checkpoints(s, world, truth, mapper, &map, &control));
+    Ok((map, checkpoints))
+}
+
+/// The map's (and the geotags') error at the scenario's checkpoints but the `control` ones
+/// (indices in [`checkpoints_of`]'s order), from the true camera poses (world frame `world`,
+/// by image time in ns).
 pub fn checkpoints(
     s: &crate::schema::Scenario,
     world: &LocalFrame,
     truth: &BTreeMap<u64, CameraPose>,
     mapper: &Mapper,
     map: &Map,
+    control: &[usize],
 ) -> Option<Checkpoints> {
     let cam = mapper.camera();
     let geotags: Vec<(usize, CameraPose)> = map.cameras.iter().map(|(i, _)| (*i, mapper.shots()[*i].camera)).collect();
-    let adjusted = Placed { frame: &map.frame, plane_down_m: map.plane_down_m, poses: &map.cameras };
-    let tagged = Placed { frame: &map.frame, plane_down_m: 0.0, poses: &geotags };
+    let adjusted = Placed {
+        frame: &map.frame,
+        plane_down_m: map.plane_down_m,
+        poses: &map.cameras,
+        to_world: map.to_world.as_ref(),
+    };
+    let tagged = Placed { frame: &map.frame, plane_down_m: 0.0, poses: &geotags, to_world: None };
     let mut points = Vec::new();
-    for x in checkpoints_of(s) {
+    for (_, x) in checkpoints_of(s).into_iter().enumerate().filter(|(i, _)| !control.contains(i)) {
         let (Some(a), Some(g)) =
             (shown_at(cam, world, truth, mapper, &adjusted, &x), shown_at(cam, world, truth, mapper, &tagged, &x))
         else {
@@ -313,7 +370,7 @@ pub fn kml(map: &Map, name: &str, image_href: &str) -> String {
         .cameras
         .iter()
         .map(|(_, c)| {
-            let p = map.frame.lla_from_ned(&c.position_ned_m);
+            let p = map.frame.lla_from_ned(&map.placed(&c.position_ned_m));
             format!("{:.8},{:.8},{:.2}", p.lon_deg(), p.lat_deg(), p.alt_m)
         })
         .collect();
@@ -358,7 +415,7 @@ pub fn write(dir: &Path, name: &str, mapper: &Mapper, map: &Map, checkpoints: Op
             .cameras
             .iter()
             .map(|(i, c)| {
-                let p = map.frame.lla_from_ned(&c.position_ned_m);
+                let p = map.frame.lla_from_ned(&map.placed(&c.position_ned_m));
                 [mapper.shots()[*i].time.as_secs_f64(), p.lat_deg(), p.lon_deg(), p.alt_m]
             })
             .collect(),
@@ -380,6 +437,52 @@ pub struct MapSummary {
     pub classes: Option<classes::ClassSummary>,
     /// Why the map could not be classified (with `[copilot.classify]`: too few samples).
     pub classes_error: Option<String>,
+    /// The maps the copilot made in flight, at the end of each leg, in time order.
+    pub in_flight: Vec<InFlightMap>,
+}
+
+/// One of the copilot's in-flight maps, scored against the checkpoints.
+#[derive(Debug, Clone, Serialize)]
+pub struct InFlightMap {
+    /// When it was made, s.
+    pub t_s: f64,
+    /// Images taken so far.
+    pub images: usize,
+    /// Images in it.
+    pub mapped: usize,
+    /// Its pixel size, m.
+    pub gsd_m: f64,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// The reprojection RMSE after the adjustment, px.
+    pub rmse_px: Option<f64>,
+    /// Checkpoints in it.
+    pub checkpoints: usize,
+    /// Their median error, m.
+    pub checkpoint_median_m: Option<f64>,
+    /// Their 95th percentile, m.
+    pub checkpoint_p95_m: Option<f64>,
+}
+
+impl InFlightMap {
+    /// The summary of an in-flight map and its checkpoints.
+    pub fn new(m: &copilot::MapOutput, c: Option<&Checkpoints>) -> InFlightMap {
+        let r = &m.map.report;
+        InFlightMap {
+            t_s: m.time.as_secs_f64(),
+            images: r.images,
+            mapped: r.mapped,
+            gsd_m: r.gsd_m,
+            width: r.width,
+            height: r.height,
+            rmse_px: r.adjust.as_ref().map(|a| a.rmse_after_px),
+            checkpoints: c.map_or(0, |c| c.count),
+            checkpoint_median_m: c.map(|c| c.median_m),
+            checkpoint_p95_m: c.map(|c| c.p95_m),
+        }
+    }
 }
 
 /// The copilot's map at the end of a run of `s`: made, scored against the checkpoints
@@ -391,26 +494,33 @@ pub fn at_end_of_run(
     truth: &BTreeMap<u64, CameraPose>,
     mapper: Option<&Mapper>,
     dir: &Path,
+    seed: u64,
 ) -> Result<(MapSummary, Option<Map>)> {
-    let Some(mapper) = mapper else {
-        let error = Some("no mapping image was geotagged (none taken, or no estimate at their times)".into());
-        return Ok((MapSummary { report: None, error, checkpoints: None, classes: None, classes_error: None }, None));
+    let failed = |error: String| MapSummary {
+        report: None,
+        error: Some(error),
+        checkpoints: None,
+        classes: None,
+        classes_error: None,
+        in_flight: Vec::new(),
     };
-    match mapper.build() {
-        Ok(map) => {
-            let checkpoints = checkpoints(s, world, truth, mapper, &map);
+    let Some(mapper) = mapper else {
+        return Ok((failed("no mapping image was geotagged (none taken, or no estimate at their times)".into()), None));
+    };
+    match make(Some(s), world, truth, mapper, seed) {
+        Ok((map, checkpoints)) => {
             write(dir, &s.name, mapper, &map, checkpoints.clone())?;
             let (classes, classes_error) = match classify_and_write(s, world, truth, mapper, &map, dir) {
                 Ok(c) => (c, None),
                 Err(e) => (None, Some(format!("{e:#}"))),
             };
             let report = Some(map.report.clone());
-            Ok((MapSummary { report, error: None, checkpoints, classes, classes_error }, Some(map)))
+            Ok((
+                MapSummary { report, error: None, checkpoints, classes, classes_error, in_flight: Vec::new() },
+                Some(map),
+            ))
         }
-        Err(e) => {
-            let error = Some(e.to_string());
-            Ok((MapSummary { report: None, error, checkpoints: None, classes: None, classes_error: None }, None))
-        }
+        Err(e) => Ok((failed(e.to_string()), None)),
     }
 }
 

@@ -203,6 +203,8 @@ struct Run<'a> {
     search: Option<crate::victims::SearchStats>,
     /// The mapping camera's true poses by image time, ns (with `[copilot.mapping]`).
     mapping_truth: Option<std::collections::BTreeMap<u64, copilot::mapping::CameraPose>>,
+    /// The copilot's in-flight maps, scored as they come.
+    in_flight_maps: Vec<crate::map::InFlightMap>,
     stats: Stats,
     /// Deliveries for the autopilot's estimator since its last loop.
     ap_inbox: Vec<Delivery>,
@@ -482,6 +484,12 @@ impl Run<'_> {
             if let (copilot::Output::Thermal(th), Some(s)) = (&o, self.search.as_mut()) {
                 s.output(th);
             }
+            if let (copilot::Output::Map(m), Some(truth)) = (&o, &self.mapping_truth)
+                && let Some(mapper) = self.copilot.mapper()
+            {
+                let checkpoints = crate::map::checkpoints(self.s, &self.frame, truth, mapper, &m.map, &[]);
+                self.in_flight_maps.push(crate::map::InFlightMap::new(m, checkpoints.as_ref()));
+            }
             if let copilot::Output::Estimate(e) = &o {
                 if e.time == t
                     && let Some(n) = self.nav.as_mut()
@@ -590,7 +598,15 @@ impl Run<'_> {
         let mut rec = self.rec;
         if let Some(truth) = &self.mapping_truth {
             let mapper = self.copilot.mapper();
-            let (summary, map) = crate::map::at_end_of_run(self.s, &self.frame, truth, mapper, &self.opts.out_dir)?;
+            let (mut summary, map) = crate::map::at_end_of_run(
+                self.s,
+                &self.frame,
+                truth,
+                mapper,
+                &self.opts.out_dir,
+                self.opts.seed.unwrap_or(self.s.run.seed),
+            )?;
+            summary.in_flight = self.in_flight_maps;
             if let (Some(r), Some(map)) = (rec.as_mut(), &map) {
                 r.map(self.t, map, &self.frame)?;
             }

@@ -163,7 +163,8 @@ fn copilot(
         }
     }
     if let Some(m) = &s.copilot.mapping {
-        c = c.with_mapping(crate::map::mapping_camera(), *m);
+        let pitch = s.sensors.mapping.as_ref().and_then(|m| m.pitch_down_deg);
+        c = c.with_mapping(crate::map::mapping_camera(pitch), *m);
     }
     c
 }
@@ -277,6 +278,7 @@ impl<'a> Run<'a> {
             nav,
             search,
             mapping_truth: s.copilot.mapping.is_some().then(Default::default),
+            in_flight_maps: Vec::new(),
             stats,
             ap_inbox: Vec::new(),
             cp_inbox: Vec::new(),

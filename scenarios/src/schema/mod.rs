@@ -173,7 +173,8 @@ pub struct SensorsSpec {
     pub laser_forward: Option<sensors_sim::laser::LaserParams>,
     /// The FLIR Tau2-like thermal camera (calibration from `assets/calibration/flir_tau2.toml`).
     pub thermal: Option<sensors_sim::thermal::ThermalParams>,
-    /// The nadir RGB mapping camera (calibration from `assets/calibration/mapping_camera.toml`).
+    /// The RGB mapping camera (calibration from `assets/calibration/mapping_camera.toml`:
+    /// nadir unless `pitch_down_deg` tilts it).
     pub mapping: Option<MappingSpec>,
     /// The downward-vertical cross-track 2D laser: the same keys, with the down mount as
     /// the default (see [`SensorsSpec::laser_down_params`]).
@@ -222,11 +223,15 @@ pub struct MappingSpec {
     /// `1 - forward_overlap` of its along-track ground footprint (photogrammetry wants
     /// 0.7-0.8), above 5 m over the ground. `None`: every `1 / rate_hz` s.
     pub forward_overlap: Option<f64>,
+    /// The mount, degrees below the horizontal along the body's forward axis: 90 looks
+    /// straight down (the calibration's, when unset); less is an oblique camera looking
+    /// ahead. The copilot's calibration of the camera has the same mount.
+    pub pitch_down_deg: Option<f64>,
 }
 
 impl Default for MappingSpec {
     fn default() -> Self {
-        MappingSpec { rate_hz: 1.0, forward_overlap: None }
+        MappingSpec { rate_hz: 1.0, forward_overlap: None, pitch_down_deg: None }
     }
 }
 
@@ -456,6 +461,11 @@ pub struct CopilotSpec {
     /// `houses`, `soil`, `water`) and the classifier's `params`; the classified map is
     /// written beside the map (`classes.png`, `classes.tif`). Needs `[copilot.mapping]`.
     pub classify: Option<crate::map::classes::ClassifySpec>,
+    /// Ground control points for the map (`[copilot.control_points]`, thesis 4.5): `count`
+    /// of the ground marks' corners, surveyed and marked in the images by an operator
+    /// (simulated: [`crate::map::control`]); the map is drawn through Eq. 4.5 to them and
+    /// the other corners stay checkpoints. Needs `[copilot.mapping]`.
+    pub control_points: Option<crate::map::control::ControlSpec>,
 }
 
 /// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.

@@ -453,6 +453,14 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
     if let Some(c) = &s.copilot.classify {
         validate_classify(s, c, bad);
     }
+    if let Some(c) = &s.copilot.control_points {
+        if s.copilot.mapping.is_none() {
+            bad("copilot.control_points".into(), "ties the copilot's map to the ground: add [copilot.mapping]".into());
+        }
+        if let Some(p) = c.problem() {
+            bad("copilot.control_points".into(), p);
+        }
+    }
     validate_copilot_mission(s, bad);
 }
 
@@ -733,6 +741,14 @@ fn validate_thermal(s: &Scenario) -> Vec<Problem> {
         && !(0.0..=0.95).contains(&o)
     {
         bad("sensors.mapping.forward_overlap".into(), format!("expected 0..0.95, got {o}"));
+    }
+    if let Some(p) = s.sensors.mapping.as_ref().and_then(|m| m.pitch_down_deg)
+        && !(30.0..=90.0).contains(&p)
+    {
+        bad(
+            "sensors.mapping.pitch_down_deg".into(),
+            format!("expected 30..=90 deg below the horizontal (90: nadir; a map needs the ground in view), got {p}"),
+        );
     }
     let d = &s.dataset;
     let ranges = [

@@ -3,14 +3,37 @@
 //! scenario's `[expect.map]`, and whose files are written; the copilot made a map at the
 //! end of each line while it flew.
 
-#[test]
-fn the_rubble_field_is_mapped_and_classified_within_its_expectations() {
-    let (_, s) = scenarios::load("rubble_field").expect("shipped");
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("mapping_rubble_field");
+/// Flies `s` headless (no plots) into the test folder `name`.
+fn fly(s: &scenarios::schema::Scenario, name: &str) -> (std::path::PathBuf, scenarios::stats::RunData) {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&dir);
     let mut opts = scenarios::runner::RunOptions::headless(dir.clone());
     opts.plots = false;
-    let d = scenarios::runner::run(&s, &opts).expect("flies");
+    let d = scenarios::runner::run(s, &opts).expect("flies");
+    (dir, d)
+}
+
+/// A map's images, pairs, reprojection error and checkpoints, for the log.
+fn describe(r: &copilot::mapping::MapReport, c: &scenarios::map::Checkpoints) -> String {
+    format!(
+        "{} of {} images, {} of {} pairs, {:?} px; checkpoints {} median {:.3} m, 95% {:.3} m (geotags {:.3}, {:.3})",
+        r.mapped,
+        r.images,
+        r.pairs_verified,
+        r.pairs_tried,
+        r.adjust.as_ref().map(|a| (a.rmse_before_px, a.rmse_after_px)),
+        c.count,
+        c.median_m,
+        c.p95_m,
+        c.geotags_median_m,
+        c.geotags_p95_m
+    )
+}
+
+#[test]
+fn the_rubble_field_is_mapped_and_classified_within_its_expectations() {
+    let (_, s) = scenarios::load("rubble_field").expect("shipped");
+    let (dir, d) = fly(&s, "mapping_rubble_field");
     let checks = scenarios::eval::evaluate(&s, &d);
     let map: Vec<_> = checks.iter().filter(|c| c.name.starts_with("map.")).collect();
     assert_eq!(map.len(), 6, "{checks:?}");
@@ -70,27 +93,11 @@ fn an_oblique_camera_maps_its_strips_onto_the_checkpoints() {
     // Its checks are the whole survey's.
     s.expect.map = None;
     s.copilot.classify = None;
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("mapping_oblique");
-    let _ = std::fs::remove_dir_all(&dir);
-    let mut opts = scenarios::runner::RunOptions::headless(dir.clone());
-    opts.plots = false;
-    let d = scenarios::runner::run(&s, &opts).expect("flies");
+    let (dir, d) = fly(&s, "mapping_oblique");
     let m = d.map.expect("a map summary");
     let r = m.report.as_ref().unwrap_or_else(|| panic!("no map: {:?}", m.error));
     let c = m.checkpoints.as_ref().expect("checkpoints in view");
-    println!(
-        "oblique: {} of {} images, {} of {} pairs, {:?} px; checkpoints {} median {:.3} m, 95% {:.3} m (geotags {:.3}, {:.3})",
-        r.mapped,
-        r.images,
-        r.pairs_verified,
-        r.pairs_tried,
-        r.adjust.as_ref().map(|a| (a.rmse_before_px, a.rmse_after_px)),
-        c.count,
-        c.median_m,
-        c.p95_m,
-        c.geotags_median_m,
-        c.geotags_p95_m
-    );
+    println!("oblique: {}", describe(r, c));
     assert!(r.images >= 30 && r.mapped * 10 >= r.images * 9, "{r:?}");
     assert!(r.adjust.as_ref().is_some_and(|a| a.rmse_after_px < 1.0), "{r:?}");
     assert!(c.count >= 2 && c.median_m < 1.0 && c.p95_m < 3.0, "{c:?}");
@@ -109,11 +116,7 @@ fn control_points_tie_a_standalone_receivers_map_to_the_ground() {
     s.copilot.control_points = Some(Default::default());
     s.copilot.classify = None;
     s.expect.map.as_mut().expect("map checks").class_accuracy_min = None;
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("mapping_control");
-    let _ = std::fs::remove_dir_all(&dir);
-    let mut opts = scenarios::runner::RunOptions::headless(dir.clone());
-    opts.plots = false;
-    let d = scenarios::runner::run(&s, &opts).expect("flies");
+    let (_, d) = fly(&s, "mapping_control");
     for c in scenarios::eval::evaluate(&s, &d) {
         assert!(c.passed, "{}: {} (required {})", c.name, c.measured, c.required);
     }
@@ -133,4 +136,56 @@ fn control_points_tie_a_standalone_receivers_map_to_the_ground() {
             .iter()
             .all(|p| !control.points.iter().any(|(n, _, _)| n.contains(&format!("({:.1} N, {:.1} E)", p[0], p[1]))))
     );
+}
+
+#[test]
+fn the_thermal_camera_maps_the_rubble_field_at_night() {
+    // Thesis Fig. 63's thermal map: the nadir thermal camera at 3 Hz over the west of the
+    // field at 23 h (warm roads and roofs over cooling grass), four lines 21 m apart at 50 m.
+    // (Measured: 66 of 70 frames mapped, 234 of 312 pairs, 1.54 -> 0.49 px; 9 checkpoints,
+    // median 0.10 m and 95 % 0.90 m, the geotags alone 0.13 m and 0.30 m: the worst is a
+    // corner at the map's edge that only a banked frame saw.)
+    let (_, mut s) = scenarios::load("rubble_field").expect("shipped");
+    let line = |n: f64, e: f64| scenarios::schema::WaypointSpec {
+        ne_m: Some([n, e]),
+        lat_deg: None,
+        lon_deg: None,
+        alt_m: 50.0,
+        hold_s: 0.0,
+        acceptance_m: 2.0,
+    };
+    s.mission.waypoints = vec![
+        line(-70.0, -105.0),
+        line(120.0, -105.0),
+        line(120.0, -84.0),
+        line(-70.0, -84.0),
+        line(-70.0, -63.0),
+        line(120.0, -63.0),
+        line(120.0, -42.0),
+        line(-70.0, -42.0),
+    ];
+    s.run.duration_s = 170.0;
+    s.thermal.environment.time_of_day_h = 23.0;
+    s.sensors.thermal = Some(sensors_sim::thermal::ThermalParams {
+        rate_hz: 3.0,
+        pitch_down_from_horizontal_deg: 90.0,
+        ..Default::default()
+    });
+    s.sensors.mapping = None;
+    s.copilot.sensors.retain(|x| *x != msgs::sensors::SensorId::Mapping);
+    s.copilot.sensors.push(msgs::sensors::SensorId::Thermal);
+    (s.copilot.mapping, s.copilot.classify, s.expect.map) = (None, None, None);
+    s.copilot.thermal_map = Some(Default::default());
+    let (dir, d) = fly(&s, "mapping_thermal");
+    let m = d.thermal_map.expect("a thermal map summary");
+    let r = m.report.as_ref().unwrap_or_else(|| panic!("no thermal map: {:?}", m.error));
+    let c = m.checkpoints.as_ref().expect("checkpoints in view");
+    println!("thermal map: {}", describe(r, c));
+    assert!(r.images >= 40 && r.mapped * 10 >= r.images * 8, "{r:?}");
+    assert!(r.adjust.as_ref().is_some_and(|a| a.rmse_after_px < 1.0), "{r:?}");
+    assert!(c.count >= 4 && c.median_m < 1.0 && c.p95_m < 3.0, "{c:?}");
+    for f in ["thermal_map.png", "thermal_map.tif", "thermal_map.kml", "thermal_map.json"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    assert!(d.map.is_none());
 }

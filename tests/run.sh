@@ -17,7 +17,7 @@ cargo clippy --release --workspace --all-targets -- -D warnings
 cargo build --release --workspace --all-targets
 cargo test --release --workspace
 
-if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import pymavlink, pymap3d, mcap, mcap_protobuf, jsonschema, pytest, MAVProxy, gnss_lib_py, pycocotools, cv2, allantools, scipy, rasterio, pycolmap" 2>/dev/null; then
+if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import pymavlink, pymap3d, mcap, mcap_protobuf, jsonschema, pytest, MAVProxy, gnss_lib_py, pycocotools, cv2, allantools, scipy, rasterio, pycolmap, pykml, lxml" 2>/dev/null; then
   python3 -m venv .venv
   .venv/bin/pip install --quiet --upgrade pip
   .venv/bin/pip install --quiet -r tests/py/requirements.txt

@@ -44,7 +44,11 @@
 //!   turn after a straight run of images) it makes a map of the images so far, coarser than
 //!   the final one ([`Output::Map`]): the thesis maps after landing, a rescue team wants the
 //!   first part while the drone still flies. [`Copilot::mapper`] gives the mapper, whose
-//!   `build` makes the final map (the runner does at the end of a run).
+//!   `build` makes the final map (the runner does at the end of a run). With a thermal map
+//!   ([`Copilot::with_thermal_map`], [`mapping::thermal`]) a second mapper takes the
+//!   wired thermal camera's frames (kept for the forward overlap, greyed through one fixed
+//!   window); [`Copilot::thermal_mapper`] gives it. An image or frame whose size is not
+//!   its camera calibration's is dropped (a mapping image with an event).
 //!
 //! SLAM plugs in here with a later issue.
 //!
@@ -133,6 +137,23 @@ struct Mapping {
     pending: VecDeque<msgs::sensors::CameraImage>,
 }
 
+/// The thermal map ([`mapping::thermal`]) and the frames waiting for their geotags.
+struct ThermalMapping {
+    params: mapping::ThermalMapParams,
+    camera: mapping::Camera,
+    mapper: Option<mapping::Mapper>,
+    pending: VecDeque<ThermalFrame>,
+    /// The map's and the features' grey windows, from the first kept frame.
+    windows: Option<((u16, u16), (u16, u16))>,
+    /// The last kept frame's position.
+    last: Option<msgs::geo::Lla>,
+}
+
+/// The bytes an RGB image of its size has.
+fn image_len(i: &msgs::sensors::CameraImage) -> usize {
+    i.width as usize * i.height as usize * 3
+}
+
 /// The onboard copilot: its parts behind one way in for messages and one periodic update.
 pub struct Copilot {
     /// The MAVLink link to the autopilot.
@@ -144,6 +165,7 @@ pub struct Copilot {
     next_status: SimTime,
     search: Option<Search>,
     mapping: Option<Mapping>,
+    thermal_map: Option<ThermalMapping>,
     /// The navigation estimates of the last [`POSE_HISTORY`] (with the search or mapping).
     poses: VecDeque<Pose>,
     /// The take-off point's estimated height: the last estimate before the autopilot armed.
@@ -165,6 +187,7 @@ impl Copilot {
             next_status: SimTime::ZERO,
             search: None,
             mapping: None,
+            thermal_map: None,
             poses: VecDeque::new(),
             takeoff_alt_m: None,
             rescue: None,
@@ -204,6 +227,21 @@ impl Copilot {
         self.mapping.as_ref().and_then(|m| m.mapper.as_ref())
     }
 
+    /// With a thermal map of the wired thermal camera's frames (it needs the navigation
+    /// filter for their geotags).
+    pub fn with_thermal_map(mut self, camera: mapping::Camera, params: mapping::ThermalMapParams) -> Copilot {
+        let mut params = params;
+        params.mapping.in_flight = false;
+        self.thermal_map =
+            Some(ThermalMapping { params, camera, mapper: None, pending: VecDeque::new(), windows: None, last: None });
+        self
+    }
+
+    /// The thermal map's mapper, once it has a frame.
+    pub fn thermal_mapper(&self) -> Option<&mapping::Mapper> {
+        self.thermal_map.as_ref().and_then(|m| m.mapper.as_ref())
+    }
+
     /// The victim search, when configured.
     pub fn search(&self) -> Option<&VictimSearch> {
         self.search.as_ref().map(|s| &s.search)
@@ -227,7 +265,14 @@ impl Copilot {
             n.feed(d);
         }
         match (&d.message, self.search.as_mut(), self.mapping.as_mut()) {
-            (SensorMessage::Thermal(f), Some(s), _) => s.frames.push((**f).clone()),
+            (SensorMessage::Thermal(f), s, _) => {
+                if let Some(s) = s {
+                    s.frames.push((**f).clone());
+                }
+                if let Some(t) = self.thermal_map.as_mut() {
+                    t.pending.push_back((**f).clone());
+                }
+            }
             (SensorMessage::Image(i), _, Some(m)) => m.pending.push_back((**i).clone()),
             _ => {}
         }
@@ -254,7 +299,7 @@ impl Copilot {
                     let g = s.search.params.georef;
                     s.plane_alt_m = g.plane_alt_m.or(self.takeoff_alt_m.map(|t| t - g.plane_below_takeoff_m));
                 }
-                if self.search.is_some() || self.mapping.is_some() {
+                if self.search.is_some() || self.mapping.is_some() || self.thermal_map.is_some() {
                     self.poses.push_back(Pose::from(&e));
                     while self.poses.front().is_some_and(|p| now.since(p.time) > POSE_HISTORY) {
                         self.poses.pop_front();
@@ -270,6 +315,7 @@ impl Copilot {
         }
         self.search_frames();
         self.map_images(now);
+        self.thermal_map_frames();
         self.rescue_step(now);
         self.answer_params(now);
     }
@@ -408,6 +454,17 @@ impl Copilot {
             let Some(image) = m.pending.pop_front() else { break };
             let Some(pose) = mapping::geotag(self.poses.make_contiguous(), image.time) else { continue };
             let Some(takeoff) = self.takeoff_alt_m else { continue };
+            let k = &m.camera.pinhole;
+            if (image.width, image.height) != (k.width_px, k.height_px) || image.data.len() != image_len(&image) {
+                self.events.push((
+                    now,
+                    format!(
+                        "copilot: a {} x {} mapping image is not the calibration's {} x {}: dropped",
+                        image.width, image.height, k.width_px, k.height_px
+                    ),
+                ));
+                continue;
+            }
             let plane = m.params.plane_alt_m.unwrap_or(takeoff - m.params.plane_below_takeoff_m);
             let mapper = m.mapper.get_or_insert_with(|| mapping::Mapper::new(m.camera, m.params, plane));
             if mapper.add(&image, pose).leg_ended && m.params.in_flight {
@@ -416,6 +473,48 @@ impl Copilot {
                     Err(e) => self.events.push((now, format!("copilot: no in-flight map at a leg's end: {e}"))),
                 }
             }
+        }
+    }
+
+    /// Geotags the thermal frames the pose history now brackets and adds to the thermal
+    /// map those that have moved on far enough ([`mapping::thermal`]).
+    fn thermal_map_frames(&mut self) {
+        let Some(m) = self.thermal_map.as_mut() else { return };
+        let Some(latest) = self.poses.back().map(|p| p.time) else { return };
+        while m.pending.front().is_some_and(|f| f.time <= latest) {
+            let Some(frame) = m.pending.pop_front() else { break };
+            let (Some(pose), Some(takeoff)) =
+                (mapping::geotag(self.poses.make_contiguous(), frame.time), self.takeoff_alt_m)
+            else {
+                continue;
+            };
+            let k = &m.camera.pinhole;
+            let pixels = frame.width as usize * frame.height as usize;
+            if frame.ffc_in_progress
+                || (frame.width, frame.height) != (k.width_px, k.height_px)
+                || frame.counts.len() != pixels
+            {
+                continue;
+            }
+            let plane = m.params.mapping.plane_alt_m.unwrap_or(takeoff - m.params.mapping.plane_below_takeoff_m);
+            let axis_z = (m.camera.body_from_camera * nalgebra::Vector3::z()).z.max(0.1);
+            let height = pose.position.alt_m - plane;
+            let footprint = height.max(0.0) / axis_z * f64::from(k.height_px) / k.fy_px;
+            if height < mapping::thermal::MIN_HEIGHT_M {
+                continue;
+            }
+            if m.last.is_some_and(|l| {
+                msgs::geo::haversine_m(&l, &pose.position) < (1.0 - m.params.forward_overlap) * footprint
+            }) {
+                continue;
+            }
+            let (window, features) =
+                *m.windows.get_or_insert_with(|| (m.params.window(&frame), mapping::thermal::feature_window(&frame)));
+            m.last = Some(pose.position);
+            let image = mapping::thermal::grey_image(&frame, window);
+            let gray = mapping::thermal::feature_gray(&frame, features);
+            let mapper = m.mapper.get_or_insert_with(|| mapping::Mapper::new(m.camera, m.params.mapping, plane));
+            mapper.add_with_gray(&image, &gray, pose);
         }
     }
 

@@ -855,7 +855,7 @@ fn map(input: &std::path::Path, out: Option<PathBuf>, scenario: Option<String>, 
         }
         let dir = out.unwrap_or_else(|| input.parent().unwrap_or(std::path::Path::new(".")).to_path_buf());
         let name = scenario.as_ref().map_or("sartwin".to_string(), |(_, s)| s.name.clone());
-        scenarios::map::write(&dir, &name, &mapper, &map, checkpoints)?;
+        scenarios::map::write(&dir, "map", &name, &mapper, &map, checkpoints)?;
         if let Some((_, s)) = &scenario
             && let Some(c) = scenarios::map::classify_and_write(s, &rec.world, &rec.truth, &mapper, &map, &dir)?
         {

@@ -111,6 +111,10 @@ pub fn map(out: &mut Report, runs: u32, given: Option<&Path>, colmap: Option<&Pa
         let t = Instant::now();
         std::hint::black_box(copilot::mapping::adjust::adjust(&mut problem, &mapper.params.adjust));
         let adjust = t.elapsed().as_secs_f64();
+        // An in-flight map of the same images (what the copilot makes at a leg's end).
+        let t = Instant::now();
+        let preview = mapper.build_preview(mapper.params.in_flight_side_px)?;
+        let in_flight = t.elapsed().as_secs_f64();
         let total = add + build;
         ours = ours.min(total);
         let r = &map.report;
@@ -128,6 +132,15 @@ pub fn map(out: &mut Report, runs: u32, given: Option<&Path>, colmap: Option<&Pa
             (build - adjust).max(0.0),
             r.width,
             r.height
+        );
+        say!(
+            out,
+            "round {}: an in-flight map of them ({}x{} px) {:.1} s, {:.2}x the final map's making",
+            round + 1,
+            preview.report.width,
+            preview.report.height,
+            in_flight,
+            in_flight / build.max(1e-9)
         );
     }
     say!(out, "target: 100 images in at most 60 s: {}", if ours <= 60.0 { "met" } else { "NOT met" });

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// What a run folder holds (and what a new run of the same scenario replaces).
-pub const RUN_FILES: [&str; 26] = [
+pub const RUN_FILES: [&str; 31] = [
     "run.mcap",
     "run.incomplete.mcap",
     "summary.json",
@@ -39,6 +39,11 @@ pub const RUN_FILES: [&str; 26] = [
     "classes.png",
     "classes.tif",
     "classes.partial",
+    "thermal_map.png",
+    "thermal_map.tif",
+    "thermal_map.kml",
+    "thermal_map.json",
+    "thermal_map.partial",
 ];
 
 /// Makes `dir` ready for a run of scenario `name`: a missing or empty folder is used as is;
@@ -489,7 +494,10 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
         );
     }
     if let Some(m) = &d.map {
-        map_line(&mut s, m);
+        map_line(&mut s, "map", m);
+    }
+    if let Some(m) = &d.thermal_map {
+        map_line(&mut s, "thermal map", m);
     }
     if let Some(c) = &d.cameras {
         let _ = writeln!(
@@ -529,11 +537,11 @@ pub fn table(d: &RunData, checks: &[Check], passed: bool) -> String {
     s
 }
 
-/// The summary's line on the copilot's aerial map.
-fn map_line(s: &mut String, m: &crate::map::MapSummary) {
+/// The summary's line on the copilot's aerial map (or its thermal map), `label` first.
+fn map_line(s: &mut String, label: &str, m: &crate::map::MapSummary) {
     use std::fmt::Write as _;
     let Some(r) = &m.report else {
-        let _ = writeln!(s, "map: none ({})", m.error.as_deref().unwrap_or("no reason given"));
+        let _ = writeln!(s, "{label}: none ({})", m.error.as_deref().unwrap_or("no reason given"));
         return;
     };
     let adjusted = r.adjust.as_ref().map_or(String::new(), |a| {
@@ -552,7 +560,7 @@ fn map_line(s: &mut String, m: &crate::map::MapSummary) {
     };
     let _ = writeln!(
         s,
-        "map: {} of {} images, {} of {} pairs verified{adjusted}; {} x {} px at {:.3} m{checked}{classified}",
+        "{label}: {} of {} images, {} of {} pairs verified{adjusted}; {} x {} px at {:.3} m{checked}{classified}",
         r.mapped, r.images, r.pairs_verified, r.pairs_tried, r.width, r.height, r.gsd_m
     );
 }

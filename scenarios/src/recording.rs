@@ -161,6 +161,9 @@ fn channels(s: &Scenario, gcs: bool) -> Vec<ChannelDef> {
     if s.copilot.mapping.is_some() {
         v.push(ChannelDef::foxglove::<fg::Grid>("/copilot/map"));
     }
+    if s.copilot.thermal_map.is_some() {
+        v.push(ChannelDef::foxglove::<fg::Grid>("/copilot/thermal_map"));
+    }
     let links: &[Link] = if gcs { &[Link::Companion, Link::Gcs] } else { &[Link::Companion] };
     for l in links {
         v.push(ChannelDef::mavlink(&format!("/mavlink/{}/raw", l.name())));
@@ -292,10 +295,21 @@ impl Recording {
         map: &copilot::mapping::Map,
         world: &msgs::geo::LocalFrame,
     ) -> anyhow::Result<()> {
+        self.map_on("/copilot/map", t, map, world)
+    }
+
+    /// A map as a `foxglove.Grid` on `topic` (`/copilot/map`, `/copilot/thermal_map`).
+    pub fn map_on(
+        &mut self,
+        topic: &str,
+        t: SimTime,
+        map: &copilot::mapping::Map,
+        world: &msgs::geo::LocalFrame,
+    ) -> anyhow::Result<()> {
         let ns = self.ns(t);
         let mut grid = crate::map::grid(map, world, crate::map::RECORDED_MAP_SIDE_PX);
         grid.timestamp = stamp(ns);
-        self.rec.write_proto("/copilot/map", ns, &grid)
+        self.rec.write_proto(topic, ns, &grid)
     }
 
     /// A sensor delivery, logged at its arrival.

@@ -172,6 +172,8 @@ pub struct RunData {
     pub search: Option<crate::victims::SearchSummary>,
     /// The copilot's aerial map (with `[copilot.mapping]`).
     pub map: Option<crate::map::MapSummary>,
+    /// The copilot's thermal map (with `[copilot.thermal_map]`).
+    pub thermal_map: Option<crate::map::MapSummary>,
     /// Its error series (for nav_errors.png; not in summary.json).
     #[serde(skip)]
     pub nav_rows: Vec<crate::navstats::NavRow>,
@@ -385,6 +387,7 @@ impl Stats {
             nav: None,
             search: None,
             map: None,
+            thermal_map: None,
             nav_rows: Vec::new(),
             cameras,
         };

@@ -7,7 +7,8 @@ writes map.png, map.tif, map.kml and map.json (scenarios/src/map/mod.rs) and rec
 map on /copilot/map.
 
 - rasterio (GDAL) reads the GeoTIFF: its CRS, bounds and pixels;
-- the KML parses and its GroundOverlay covers the GeoTIFF's bounds;
+- the KML validates against OGC KML 2.2's schema and its GroundOverlay covers the GeoTIFF's
+  bounds;
 - the road's two long edges, found in the map by rasterio's own pixel lookup of points that
   pymap3d puts at known north-east offsets, lie where the world has them;
 - COLMAP (pycolmap, SIFT and incremental SfM, its own bundle adjustment) reconstructs the
@@ -25,6 +26,8 @@ import pycolmap
 import pymap3d
 import pytest
 import rasterio
+from lxml import etree
+from pykml.parser import Schema
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -96,7 +99,15 @@ def test_the_geotiff_reads_in_rasterio_with_its_crs_bounds_and_pixels(run):
 
 
 def test_the_kml_overlay_covers_the_geotiff(run):
+    """It validates against OGC KML 2.2's schema (the XSD pykml ships, through lxml: the
+    standard Google Earth reads), and its overlay is the GeoTIFF's box."""
     out, _ = run
+    schema = Schema("ogckml22.xsd")
+    doc = etree.parse(str(out / "map.kml"))
+    schema.assertValid(doc)
+    # The check can fail: a misspelt element is refused.
+    broken = (out / "map.kml").read_text().replace("<north>", "<nord>").replace("</north>", "</nord>")
+    assert not schema.validate(etree.fromstring(broken.encode()))
     ns = {"k": "http://www.opengis.net/kml/2.2"}
     root = ET.parse(out / "map.kml").getroot()
     box = root.find(".//k:GroundOverlay/k:LatLonBox", ns)

@@ -11,9 +11,11 @@ import subprocess
 import time
 
 import jsonschema
+from lxml import etree
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Message
+from pykml.parser import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -115,6 +117,8 @@ def test_every_channel_decodes_with_its_schema(sartwin, tmp_path):
     confirmed = [v for v in victims if v["confirmed"]]
     assert confirmed and all(abs(v["lat_deg"] - 42.047) < 0.001 for v in confirmed)
     assert {f.frame_id for f in ship["/copilot/victims/fix"][1]} == {f"victim/{v['id']}" for v in confirmed}
+    # The victims' KML in the run folder validates against OGC KML 2.2's schema.
+    Schema("ogckml22.xsd").assertValid(etree.parse(str(tmp_path / "shipwreck" / "victims.kml")))
     fix = hover["/gnss/fix"][1][-1]
     assert fix.position_covariance_type == 1 and len(fix.position_covariance) == 9
 

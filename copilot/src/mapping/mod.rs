@@ -48,11 +48,13 @@ pub mod features;
 pub mod georef;
 pub mod matching;
 pub mod mosaic;
+pub mod thermal;
 
 pub use crate::thermal::{CameraModel as Camera, Pose};
 pub use features::{Features, Gray, OrbParams, orb};
 pub use matching::MatchParams;
 pub use mosaic::{GeoGrid, Mosaic};
+pub use thermal::ThermalMapParams;
 
 use msgs::SimTime;
 use msgs::geo::{Lla, LocalFrame, haversine_m};
@@ -360,12 +362,17 @@ impl Mapper {
     /// Adds an image with its geotag: its features, its pairs with the earlier images in
     /// range, their matches and verification.
     pub fn add(&mut self, image: &CameraImage, pose: Pose) -> Added {
+        let gray = Gray::from_rgb8(image.width as usize, image.height as usize, &image.data);
+        self.add_with_gray(image, &gray, pose)
+    }
+
+    /// [`Mapper::add`] with the features found on `gray` (the same size) rather than on the
+    /// image's luma (a thermal frame's own contrast stretch, [`thermal`]).
+    pub fn add_with_gray(&mut self, image: &CameraImage, gray: &Gray, pose: Pose) -> Added {
         let frame = *self.frame.get_or_insert_with(|| {
             LocalFrame::new(Lla::from_deg(pose.position.lat_deg(), pose.position.lon_deg(), self.plane_alt_m))
         });
-        let (w, h) = (image.width as usize, image.height as usize);
-        let gray = Gray::from_rgb8(w, h, &image.data);
-        let features = orb(&gray, &self.params.orb);
+        let features = orb(gray, &self.params.orb);
         let cam = &self.camera;
         let undistorted = features
             .keypoints

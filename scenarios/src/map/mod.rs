@@ -399,14 +399,22 @@ pub fn kml(map: &Map, name: &str, image_href: &str) -> String {
     )
 }
 
-/// Writes `map.png`, `map.tif`, `map.kml` and `map.json` into `dir`.
-pub fn write(dir: &Path, name: &str, mapper: &Mapper, map: &Map, checkpoints: Option<Checkpoints>) -> Result<()> {
+/// Writes `STEM.png`, `STEM.tif`, `STEM.kml` and `STEM.json` into `dir` (`map`; the
+/// thermal map's `thermal_map`).
+pub fn write(
+    dir: &Path,
+    stem: &str,
+    name: &str,
+    mapper: &Mapper,
+    map: &Map,
+    checkpoints: Option<Checkpoints>,
+) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let g = &map.mosaic.grid;
-    write_png(&dir.join("map.png"), g.width as u32, g.height as u32, PngData::Rgba8(&map.mosaic.rgba))?;
+    write_png(&dir.join(format!("{stem}.png")), g.width as u32, g.height as u32, PngData::Rgba8(&map.mosaic.rgba))?;
     let tif = geotiff::encode(g, &map.mosaic.rgba)?;
-    crate::outputs::write_whole(&dir.join("map.tif"), &tif)?;
-    crate::outputs::write_whole(&dir.join("map.kml"), kml(map, name, "map.png").as_bytes())?;
+    crate::outputs::write_whole(&dir.join(format!("{stem}.tif")), &tif)?;
+    crate::outputs::write_whole(&dir.join(format!("{stem}.kml")), kml(map, name, &format!("{stem}.png")).as_bytes())?;
     let file = MapFile {
         report: &map.report,
         bounds_deg: [g.north_deg, g.south_deg(), g.east_deg(), g.west_deg],
@@ -421,7 +429,7 @@ pub fn write(dir: &Path, name: &str, mapper: &Mapper, map: &Map, checkpoints: Op
             .collect(),
         params: mapper.params,
     };
-    crate::outputs::write_whole(&dir.join("map.json"), serde_json::to_string_pretty(&file)?.as_bytes())
+    crate::outputs::write_whole(&dir.join(format!("{stem}.json")), serde_json::to_string_pretty(&file)?.as_bytes())
 }
 
 /// `summary.json`'s `run.map`: the copilot's map at the end of a run.
@@ -509,7 +517,7 @@ pub fn at_end_of_run(
     };
     match make(Some(s), world, truth, mapper, seed) {
         Ok((map, checkpoints)) => {
-            write(dir, &s.name, mapper, &map, checkpoints.clone())?;
+            write(dir, "map", &s.name, mapper, &map, checkpoints.clone())?;
             let (classes, classes_error) = match classify_and_write(s, world, truth, mapper, &map, dir) {
                 Ok(c) => (c, None),
                 Err(e) => (None, Some(format!("{e:#}"))),
@@ -521,6 +529,38 @@ pub fn at_end_of_run(
             ))
         }
         Err(e) => Ok((failed(e.to_string()), None)),
+    }
+}
+
+/// The copilot's thermal map at the end of a run of `s` (with `[copilot.thermal_map]`):
+/// made, scored at the checkpoints (the thermal camera's true poses `truth`) and written
+/// into `dir` as `thermal_map.*`; the map too, for the recording.
+pub fn thermal_at_end_of_run(
+    s: &crate::schema::Scenario,
+    world: &LocalFrame,
+    truth: &BTreeMap<u64, CameraPose>,
+    mapper: Option<&Mapper>,
+    dir: &Path,
+) -> Result<(MapSummary, Option<Map>)> {
+    let summary = |report, error, checkpoints| MapSummary {
+        report,
+        error,
+        checkpoints,
+        classes: None,
+        classes_error: None,
+        in_flight: Vec::new(),
+    };
+    let Some(mapper) = mapper else {
+        let why = "no thermal frame was geotagged (none taken, or no estimate at their times)";
+        return Ok((summary(None, Some(why.into()), None), None));
+    };
+    match mapper.build() {
+        Ok(map) => {
+            let checkpoints = checkpoints(s, world, truth, mapper, &map, &[]);
+            write(dir, "thermal_map", &s.name, mapper, &map, checkpoints.clone())?;
+            Ok((summary(Some(map.report.clone()), None, checkpoints), Some(map)))
+        }
+        Err(e) => Ok((summary(None, Some(e.to_string()), None), None)),
     }
 }
 

@@ -203,6 +203,8 @@ struct Run<'a> {
     search: Option<crate::victims::SearchStats>,
     /// The mapping camera's true poses by image time, ns (with `[copilot.mapping]`).
     mapping_truth: Option<std::collections::BTreeMap<u64, copilot::mapping::CameraPose>>,
+    /// The thermal camera's true poses by frame time, ns (with `[copilot.thermal_map]`).
+    thermal_truth: Option<std::collections::BTreeMap<u64, copilot::mapping::CameraPose>>,
     /// The copilot's in-flight maps, scored as they come.
     in_flight_maps: Vec<crate::map::InFlightMap>,
     stats: Stats,
@@ -347,7 +349,10 @@ impl Run<'_> {
                 }
                 self.deliver_to_copilot(SensorId::Mapping, image.time, || SensorMessage::Image(image.clone()));
             }
-            if let CameraShot::Thermal { shot, .. } = shot {
+            if let CameraShot::Thermal { shot, pose, .. } = shot {
+                if let Some(m) = self.thermal_truth.as_mut() {
+                    m.insert(shot.frame.time.0, crate::map::camera_pose(pose));
+                }
                 if let Some(s) = self.search.as_mut() {
                     s.seen(&shot.truth);
                 }
@@ -611,6 +616,15 @@ impl Run<'_> {
                 r.map(self.t, map, &self.frame)?;
             }
             data.map = Some(summary);
+        }
+        if let Some(truth) = &self.thermal_truth {
+            let mapper = self.copilot.thermal_mapper();
+            let (summary, map) =
+                crate::map::thermal_at_end_of_run(self.s, &self.frame, truth, mapper, &self.opts.out_dir)?;
+            if let (Some(r), Some(map)) = (rec.as_mut(), &map) {
+                r.map_on("/copilot/thermal_map", self.t, map, &self.frame)?;
+            }
+            data.thermal_map = Some(summary);
         }
         if let Some(r) = rec {
             if let Some(c) = data.cameras.as_mut() {

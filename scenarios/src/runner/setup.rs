@@ -166,6 +166,9 @@ fn copilot(
         let pitch = s.sensors.mapping.as_ref().and_then(|m| m.pitch_down_deg);
         c = c.with_mapping(crate::map::mapping_camera(pitch), *m);
     }
+    if let (Some(p), Some(cam)) = (&s.copilot.thermal_map, &s.sensors.thermal) {
+        c = c.with_thermal_map(thermal_camera_model(cam), *p);
+    }
     c
 }
 
@@ -279,6 +282,7 @@ impl<'a> Run<'a> {
             search,
             mapping_truth: s.copilot.mapping.is_some().then(Default::default),
             in_flight_maps: Vec::new(),
+            thermal_truth: s.copilot.thermal_map.is_some().then(Default::default),
             stats,
             ap_inbox: Vec::new(),
             cp_inbox: Vec::new(),

@@ -466,6 +466,11 @@ pub struct CopilotSpec {
     /// (simulated: [`crate::map::control`]); the map is drawn through Eq. 4.5 to them and
     /// the other corners stay checkpoints. Needs `[copilot.mapping]`.
     pub control_points: Option<crate::map::control::ControlSpec>,
+    /// A thermal map of the wired thermal camera's frames (`[copilot.thermal_map]`, after
+    /// thesis Fig. 63): the mapping pipeline on frames kept for `forward_overlap`, greyed
+    /// through one fixed window; `thermal_map.png`, `.tif`, `.kml`, `.json` at the end of the
+    /// run ([`copilot::mapping::thermal`]). Its `mapping` keys are `[copilot.mapping]`'s.
+    pub thermal_map: Option<copilot::mapping::ThermalMapParams>,
 }
 
 /// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.

@@ -453,6 +453,23 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
     if let Some(c) = &s.copilot.classify {
         validate_classify(s, c, bad);
     }
+    if let Some(t) = &s.copilot.thermal_map {
+        if let Some(p) = t.problem() {
+            bad("copilot.thermal_map".into(), p);
+        }
+        if !s.copilot.sensors.contains(&SensorId::Thermal) || s.sensors.thermal.is_none() {
+            bad(
+                "copilot.thermal_map".into(),
+                "the thermal map needs the thermal camera on and wired: add [sensors.thermal] and \"thermal\" to copilot.sensors".into(),
+            );
+        }
+        if s.copilot.nav.is_none() {
+            bad(
+                "copilot.thermal_map".into(),
+                "the frames are geotagged with the copilot's navigation: add [copilot.nav]".into(),
+            );
+        }
+    }
     if let Some(c) = &s.copilot.control_points {
         if s.copilot.mapping.is_none() {
             bad("copilot.control_points".into(), "ties the copilot's map to the ground: add [copilot.mapping]".into());

@@ -1,6 +1,6 @@
 //! The copilot's navigation (the navigation issue): the shipped scenarios' `[expect.nav]`
-//! checks, delayed GNSS fused at its time of validity, and a 30 s GNSS outage and its
-//! return, each in what the run measured against the truth.
+//! checks, delayed GNSS fused at its time of validity, a 30 s GNSS outage and its return,
+//! and 30 s with two satellites, each in what the run measured against the truth.
 
 use sartwin_tests::{fly, test_dir};
 
@@ -114,6 +114,64 @@ fn a_30_s_gnss_outage_stays_inside_the_envelope_and_recovers() {
     let worst_after = after.iter().map(|r| r.err_m[0].hypot(r.err_m[1])).fold(0.0, f64::max);
     assert!(worst_after < 5.0, "{worst_after} m ten seconds after GNSS returned");
     eprintln!("horizontal error when GNSS returned after 30 s: {at_return:.2} m");
+}
+
+/// The sky blocked for 30 s in flight but for its two highest satellites (the `obstruction`
+/// fault): the receiver has no fix, and the tightly coupled filter goes on with two
+/// pseudoranges and two Dopplers a second. The issue's target: at most 5 m of horizontal
+/// error after the 30 s, inside the 3-sigma envelope throughout, GNSS never marked
+/// disconnected and the estimate without a gap. The same flight with GNSS unplugged for
+/// the 30 s (free inertial but for the barometer and the magnetometer) is the reference
+/// the two satellites must beat: they must leave a smaller horizontal uncertainty. (The
+/// autopilot flies on the truth, as in the outage above: its EKF uses the fix, which is
+/// gone.)
+#[test]
+fn two_satellites_for_30_s_keep_the_tightly_coupled_estimate_within_5_m() {
+    let with = |fault: &str, dir: &str| {
+        let src = include_str!("../scenarios/open_sky.toml").replace("\n[ekf]\n", "\n").replace(
+            "[params]",
+            &format!(
+                "[[events]]\nat_s = 40.0\nkind = \"sensor_fault\"\nsensor = \"gnss\"\nduration_s = 30.0\n\
+                 fault = {fault}\n\n[params]"
+            ),
+        );
+        fly_text(&src, dir)
+    };
+    let d = with("{ type = \"obstruction\", satellites = 2 }", "nav_two_satellites");
+    let unplugged = with("{ type = \"unplug\" }", "nav_two_satellites_reference");
+    let n = nav(&d);
+    let text: Vec<&str> = d.events.iter().map(|e| e.1.as_str()).collect();
+    assert!(!text.iter().any(|t| t.starts_with("nav: gnss disconnected")), "{text:?}");
+    assert!(!text.iter().any(|t| t.contains("aligned") && !t.starts_with("nav: aligned (")), "no reset");
+    assert!(n.longest_gap_s < 0.1, "{}", n.longest_gap_s);
+    let blocked = |d: &scenarios::stats::RunData| -> Vec<scenarios::navstats::NavRow> {
+        d.nav_rows.iter().filter(|r| r.t_s > 40.0 && r.t_s < 70.0).cloned().collect()
+    };
+    let (rows, reference) = (blocked(&d), blocked(&unplugged));
+    assert!(rows.len() > 1000, "{}", rows.len());
+    let outside: usize =
+        rows.iter().map(|r| (0..3).filter(|&axis| r.err_m[axis].abs() > 3.0 * r.sigma_m[axis]).count()).sum();
+    let horizontal = |r: &scenarios::navstats::NavRow| (r.err_m[0].hypot(r.err_m[1]), r.sigma_m[0].hypot(r.sigma_m[1]));
+    let (first, last) = (horizontal(&rows[0]), horizontal(&rows[rows.len() - 1]));
+    let reference_last = horizontal(&reference[reference.len() - 1]);
+    eprintln!(
+        "two satellites for 30 s: horizontal error {:.2} -> {:.2} m, sigma {:.2} -> {:.2} m, {outside} of {} axis \
+         samples outside 3 sigma; unplugged: error {:.2} m, sigma {:.2} m",
+        first.0,
+        last.0,
+        first.1,
+        last.1,
+        3 * rows.len(),
+        reference_last.0,
+        reference_last.1
+    );
+    assert_eq!(outside, 0, "truth left the 3-sigma envelope");
+    assert!(last.0 <= 5.0, "{} m after 30 s with two satellites", last.0);
+    // The satellites are used: without them the horizontal uncertainty grows half again as
+    // much (measured, seed 1: 4.1 m against 6.5 m). The error itself does not tell them
+    // apart here: unplugged, the estimate also ends within 5 m (2.2 m against 2.5 m), most
+    // of either being the receiver's own 2 m bias carried into the outage.
+    assert!(last.1 < 0.8 * reference_last.1, "sigma {:.2} m, unplugged {:.2} m", last.1, reference_last.1);
 }
 
 /// `sartwin replay`: the recorded configuration reproduces the recorded estimates byte for

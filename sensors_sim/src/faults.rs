@@ -83,6 +83,15 @@ pub enum FaultSpec {
         #[serde(default)]
         ramp_s: f64,
     },
+    /// GNSS: the sky is blocked but for the `satellites` highest satellites (a receiver
+    /// beside a cliff, in a courtyard or a deep street): the receiver reports only those and,
+    /// with fewer than four, no fix; `satellites` is therefore 0..=3. It acts on the
+    /// receiver's output: the hidden satellites' lock times run on behind it (the copilot
+    /// does not use lock times), and the almanac's `satellites_above_mask` is unchanged.
+    Obstruction {
+        /// Satellites still tracked, the highest in elevation, 0..=3.
+        satellites: u8,
+    },
 }
 
 /// Sensors a fault can name (the cameras have faults of their own: FFC freezes).
@@ -144,6 +153,18 @@ impl FaultSpec {
                 }
                 if !(*ramp_s >= 0.0) || offset_ne_m.iter().chain([offset_up_m]).any(|v| !v.is_finite()) {
                     return Err("spoofing needs finite offsets and ramp_s >= 0".into());
+                }
+                Ok(())
+            }
+            FaultSpec::Obstruction { satellites } => {
+                if sensor != Gnss {
+                    return Err("an obstruction applies to gnss".into());
+                }
+                if *satellites > 3 {
+                    return Err(format!(
+                        "an obstruction leaves 0 to 3 satellites (no fix; with 4 or more a fault of the fix \
+                         itself is needed), got {satellites}"
+                    ));
                 }
                 Ok(())
             }
@@ -282,6 +303,7 @@ impl Outlet {
                     }
                 }
                 FaultSpec::BiasStep { value, channel } => bias(&mut msg, Vector3::from(*value), *channel),
+                FaultSpec::Obstruction { satellites } => obstruct(&mut msg, usize::from(*satellites)),
                 FaultSpec::Saturation => {
                     if let (Some((gr, ar)), SensorMessage::Imu(s)) = (self.full_scale, &mut msg) {
                         s.gyro_rad_s = s.gyro_rad_s.map(|x| if x < 0.0 { -gr } else { gr });
@@ -312,6 +334,21 @@ impl Outlet {
         }
         None
     }
+}
+
+/// Keeps the `n` highest satellites of a GNSS epoch (in their order) and drops the fix.
+fn obstruct(msg: &mut SensorMessage, n: usize) {
+    let SensorMessage::Gnss(ep) = msg else { return };
+    let mut by_elevation: Vec<(f64, usize)> =
+        ep.observations.iter().enumerate().map(|(i, o)| (o.elevation_deg, i)).collect();
+    by_elevation.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    let keep: Vec<usize> = by_elevation.iter().take(n).map(|&(_, i)| i).collect();
+    let mut i = 0;
+    ep.observations.retain(|_| {
+        i += 1;
+        keep.contains(&(i - 1))
+    });
+    ep.fix = None;
 }
 
 /// Adds a bias step to an IMU channel, a barometer (`value[0]` Pa) or a magnetometer.
@@ -460,5 +497,67 @@ mod tests {
         assert_eq!(s.gyro_rad_s, Vector3::new(5.0, -5.0, 5.0));
         assert_eq!(s.accel_mps2, Vector3::new(180.0, 180.0, -180.0));
         assert_eq!(s.delta_theta_rad, s.gyro_rad_s * 0.005);
+    }
+
+    fn observation(prn: u8, elevation_deg: f64) -> msgs::sensors::GnssObservation {
+        msgs::sensors::GnssObservation {
+            constellation: msgs::sensors::Constellation::Gps,
+            prn,
+            pseudorange_m: 2.2e7,
+            smoothed_pseudorange_m: 2.2e7,
+            carrier_phase_cycles: 0.0,
+            doppler_hz: 0.0,
+            cn0_dbhz: 45.0,
+            lock_time_s: 10.0,
+            sat_pos_ecef_m: [2.2e7, 0.0, 0.0],
+            sat_clock_bias_m: 0.0,
+            sat_vel_ecef_mps: [0.0; 3],
+            elevation_deg,
+            azimuth_deg: 0.0,
+            iono_model_m: 0.0,
+            tropo_model_m: 0.0,
+            path: msgs::sensors::SignalPath::Direct,
+        }
+    }
+
+    #[test]
+    fn an_obstruction_leaves_the_highest_satellites_and_no_fix() {
+        assert!(FaultSpec::Obstruction { satellites: 2 }.validate(SensorId::Gnss).is_ok());
+        assert!(FaultSpec::Obstruction { satellites: 4 }.validate(SensorId::Gnss).is_err());
+        assert!(FaultSpec::Obstruction { satellites: 2 }.validate(SensorId::Baro).is_err());
+        let fix = msgs::sensors::GnssFix {
+            lat_deg: 41.0,
+            lon_deg: 2.0,
+            alt_m: 100.0,
+            clock_bias_m: 0.0,
+            satellites_used: 5,
+            hdop: 1.0,
+            vdop: 1.5,
+            mode: msgs::sensors::FixMode::Standalone,
+            wrong_fix: false,
+        };
+        let epoch = |t_ms: u64| {
+            SensorMessage::Gnss(Box::new(msgs::sensors::GnssEpoch {
+                time: SimTime(t_ms * 1_000_000),
+                gps_time_s: 0.0,
+                satellites_above_mask: 5,
+                observations: [(3, 20.0), (7, 75.0), (9, 40.0), (12, 60.0), (21, 15.0)]
+                    .map(|(p, e)| observation(p, e))
+                    .to_vec(),
+                fix: Some(fix),
+                base: None,
+            }))
+        };
+        let mut out = Outlet::new(SensorId::Gnss, vec![window(FaultSpec::Obstruction { satellites: 2 }, 100, 200)], 1);
+        for t in [0, 100, 200] {
+            out.offer(SimTime(t * 1_000_000), epoch(t));
+        }
+        let got: Vec<(Vec<u8>, bool)> = std::iter::from_fn(|| out.pop_due(SimTime(1_000_000_000)))
+            .map(|d| match d.message {
+                SensorMessage::Gnss(e) => (e.observations.iter().map(|o| o.prn).collect(), e.fix.is_some()),
+                _ => panic!("not gnss"),
+            })
+            .collect();
+        assert_eq!(got, [(vec![3, 7, 9, 12, 21], true), (vec![7, 12], false), (vec![3, 7, 9, 12, 21], true)]);
     }
 }

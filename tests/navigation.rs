@@ -229,3 +229,56 @@ fn barometer_and_magnetometer_unplugged_and_replugged_are_survived() {
         assert!(c.passed, "{}: measured {}, required {}", c.name, c.measured, c.required);
     }
 }
+
+/// IMU bias steps in flight (a shock, a temperature jump: 30 mg on the down accelerometer,
+/// 0.5 deg/s on the down gyro, for the rest of the flight) are detected by the IMU-fault
+/// monitor (two independent aiding sensors far from the INS at once) and absorbed: the
+/// flight's errors stay those of a flight without the step. A barometer step is that
+/// sensor's fault and must not be blamed on the IMU. (Measured with seed 1: found 4.3 s
+/// after the accelerometer step and 19.7 s after the gyro step, once the heading was
+/// 2-3 deg off. Without the monitor the accelerometer step diverged to 98 m of vertical
+/// error, a vertical RMSE of 48 m, and the gyro step left a yaw RMSE of 2.8 deg. A
+/// horizontal accelerometer or a roll or pitch gyro step is seen by GNSS alone and is not
+/// detected.)
+#[test]
+fn imu_bias_steps_are_detected_and_absorbed() {
+    let with = |sensor: &str, fault: &str, dir: &str| {
+        let src = include_str!("../scenarios/open_sky.toml").replace("\n[ekf]\n", "\n").replace(
+            "[params]",
+            &format!(
+                "[[events]]\nat_s = 60.0\nkind = \"sensor_fault\"\nsensor = \"{sensor}\"\nduration_s = 200.0\n\
+                 fault = {fault}\n\n[params]"
+            ),
+        );
+        fly_text(&src, dir)
+    };
+    let blamed = |d: &scenarios::stats::RunData| {
+        d.events.iter().filter(|e| e.1.contains("IMU biases reopened")).map(|e| e.0).collect::<Vec<f64>>()
+    };
+    let accel = with("imu", "{ type = \"bias_step\", channel = \"accel\", value = [0.0, 0.0, 0.3] }", "nav_accel_step");
+    let gyro = with("imu", "{ type = \"bias_step\", channel = \"gyro\", value = [0.0, 0.0, 0.0087] }", "nav_gyro_step");
+    let baro = with("baro", "{ type = \"bias_step\", value = [100.0, 0.0, 0.0] }", "nav_baro_step");
+    for (name, d) in [("accelerometer", &accel), ("gyro", &gyro), ("barometer", &baro)] {
+        let n = nav(d);
+        eprintln!(
+            "{name} step: blamed on the IMU at {:?} s; RMSE horizontal {:.2} m, vertical {:.2} m, roll/pitch {:.2} deg, \
+             yaw {:.2} deg; inside 3 sigma {:.3}; largest horizontal error {:.2} m",
+            blamed(d),
+            n.horizontal_rmse_m,
+            n.vertical_rmse_m,
+            n.roll_pitch_rmse_deg,
+            n.yaw_rmse_deg,
+            n.inside_3_sigma,
+            n.max_horizontal_error_m
+        );
+    }
+    let (a, g) = (nav(&accel), nav(&gyro));
+    let first = |d| blamed(d).first().copied().unwrap_or(f64::NAN);
+    assert!((60.0..66.0).contains(&first(&accel)), "{:?}", blamed(&accel));
+    assert!((60.0..90.0).contains(&first(&gyro)), "{:?}", blamed(&gyro));
+    assert!(blamed(&baro).is_empty(), "a barometer step blamed on the IMU: {:?}", baro.events);
+    assert_eq!((blamed(&accel).len(), blamed(&gyro).len()), (1, 1), "each step is found once");
+    // The open_sky checks still hold with either step.
+    assert!(a.vertical_rmse_m < 4.0 && a.roll_pitch_rmse_deg < 0.5 && a.inside_3_sigma > 0.99, "{a:?}");
+    assert!(g.yaw_rmse_deg < 2.0 && g.roll_pitch_rmse_deg < 0.7 && g.inside_3_sigma > 0.99, "{g:?}");
+}

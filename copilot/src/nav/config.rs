@@ -131,6 +131,19 @@ pub struct NavConfig {
     pub reopen_after_s: f64,
     /// The position sigma added when it does, m.
     pub reopen_position_sigma_m: f64,
+    /// The IMU-fault monitor's window: each aiding sensor's NIS per degree of freedom is
+    /// averaged over about this long (an exponential average), s. 0 turns the monitor off.
+    pub imu_fault_window_s: f64,
+    /// Two independent aiding sensors (of the barometer, GNSS and the magnetometer) whose
+    /// averaged NIS both exceed this at once mean the INS is what is wrong (two sensors
+    /// cannot both be wrong the same way), and the IMU's biases are reopened. A consistent
+    /// filter averages 1.
+    pub imu_fault_nis: f64,
+    /// The gyro bias step the reopening allows for, 1 sigma, deg/s (an ADIS16448's bias
+    /// shifts by tenths of a degree a second after a shock or a temperature jump).
+    pub imu_step_gyro_sigma_deg_s: f64,
+    /// The accelerometer bias step it allows for, 1 sigma, m/s^2.
+    pub imu_step_accel_sigma_mps2: f64,
 }
 
 /// Per-sensor delivery timeouts, s.
@@ -199,6 +212,10 @@ impl Default for NavConfig {
             readmit_after_s: 5.0,
             reopen_after_s: 2.0,
             reopen_position_sigma_m: 20.0,
+            imu_fault_window_s: 1.0,
+            imu_fault_nis: 3.0,
+            imu_step_gyro_sigma_deg_s: 1.0,
+            imu_step_accel_sigma_mps2: 0.5,
         }
     }
 }
@@ -237,6 +254,9 @@ impl NavConfig {
             ("gate_chi2_3dof", self.gate_chi2_3dof),
             ("max_delay_s", self.max_delay_s),
             ("readmit_after_s", self.readmit_after_s),
+            ("imu_fault_nis", self.imu_fault_nis),
+            ("imu_step_gyro_sigma_deg_s", self.imu_step_gyro_sigma_deg_s),
+            ("imu_step_accel_sigma_mps2", self.imu_step_accel_sigma_mps2),
             ("exclude_after_s", self.exclude_after_s),
             ("reopen_after_s", self.reopen_after_s),
             ("reopen_position_sigma_m", self.reopen_position_sigma_m),
@@ -255,6 +275,7 @@ impl NavConfig {
             ("clock_bias_walk_m_sqrt_s", self.clock_bias_walk_m_sqrt_s),
             ("baro_bias_walk_m_sqrt_s", self.baro_bias_walk_m_sqrt_s),
             ("min_cn0_dbhz", self.min_cn0_dbhz),
+            ("imu_fault_window_s", self.imu_fault_window_s),
         ];
         for (k, v) in non_negative {
             if !(0.0..1e9).contains(&v) {

@@ -96,8 +96,23 @@ pub struct State {
     pub gnss_disagree_since: Option<SimTime>,
     /// How often the position uncertainty was reopened by that check.
     pub reopened: u32,
+    /// The IMU-fault monitor's memory ([`ImuWatch`]).
+    pub imu_watch: ImuWatch,
     /// The covariance.
     pub kf: ErrorStateFilter<S>,
+}
+
+/// How far each independent aiding sensor's innovations have lately been from what the
+/// filter expects, and how often the INS was found at fault (see `nav::watch_the_imu`).
+/// Kept in the state so that a rewind and replay reaches the same decisions.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ImuWatch {
+    /// Per sensor (barometer, GNSS, magnetometer): the mean NIS per degree of freedom over
+    /// about the last [`super::NavConfig::imu_fault_window_s`] (1 when consistent), and when
+    /// it was last updated.
+    pub mean_nis: [Option<(f64, SimTime)>; 3],
+    /// How often the IMU's biases were reopened.
+    pub reopened: u32,
 }
 
 /// A satellite's slot.

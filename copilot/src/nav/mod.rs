@@ -19,6 +19,11 @@
 //! (motion later separates them). Without a GNSS receiver wired the filter waits for one:
 //! indoor starts (a position from SLAM or the operator) are the indoor navigation issue's.
 //!
+//! Monitors: the status table's (connection, gates, exclusion and re-admission), the GNSS
+//! integrity check that reopens the position when most satellites disagree
+//! (`reopen_if_disagreeing`) and the IMU-fault monitor that reopens the IMU's biases when
+//! two independent aiding sensors disagree with the INS at once (`watch_the_imu`).
+//!
 //! Modules: [`config`] (the `[copilot.nav]` table), [`filter`] (the 42-state filter and
 //! its history), [`measure`] (the measurement models), [`status`] (the status table).
 
@@ -246,6 +251,7 @@ impl Navigator {
             pending: None,
             gnss_disagree_since: None,
             reopened: 0,
+            imu_watch: Default::default(),
             kf: ErrorStateFilter::new(p),
         };
         self.filter = Some(Filter::new(state));
@@ -352,7 +358,7 @@ impl Navigator {
         let (cfg, status) = (&self.cfg, &mut self.status);
         let mut aided = None;
         let mut accepted = vec![false; all.len()];
-        let reopened = filter.now.reopened;
+        let (reopened, imu_reopened) = (filter.now.reopened, filter.now.imu_watch.reopened);
         filter.rewind_and_replay(&times, cfg, |i, st| {
             let (p, new) = all[i];
             if new && fuse(p, st, cfg, Some(&mut *status)) {
@@ -368,6 +374,13 @@ impl Navigator {
         self.fused.sort_by_key(Pending::time);
         if let Some(t) = aided {
             self.last_aided = Some(self.last_aided.map_or(t, |l| l.max(t)));
+        }
+        if filter.now.imu_watch.reopened > imu_reopened {
+            let why = format!(
+                "two aiding sensors far from the INS at once (mean NIS over {} for {} s): IMU biases reopened",
+                self.cfg.imu_fault_nis, self.cfg.imu_fault_window_s
+            );
+            self.events.push((filter.now.time, format!("nav: {why}")));
         }
         if filter.now.reopened > reopened {
             let why =
@@ -489,6 +502,79 @@ fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, c
     }
 }
 
+/// An epoch's NIS per part, tightly coupled: the larger of its pseudoranges' mean and
+/// its range rates' mean, each refused part counted at the gate (a lower bound of what it
+/// was). The larger, because an INS error shows in one kind first (a velocity error in
+/// the range rates) and the other kind's many consistent parts would dilute it.
+fn gnss_nis(r: &measure::TightResult, gate: f64) -> Option<f64> {
+    let mean = |fused: &[f64], refused: u32| {
+        let n = fused.len() + refused as usize;
+        (n > 0).then(|| (fused.iter().sum::<f64>() + f64::from(refused) * gate) / n as f64)
+    };
+    match (mean(&r.fused, r.refused), mean(&r.rates_fused, r.rates_refused)) {
+        (Some(a), Some(b)) => Some(a.max(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// The IMU-fault monitor (thesis 3.2's integrity check, turned on the INS). Each aiding
+/// sensor's NIS per degree of freedom is averaged over [`NavConfig::imu_fault_window_s`]
+/// (a refused measurement counts at its gate). One sensor far from the INS may be that
+/// sensor's fault (a barometer step, a reflection, a spoofer: its gate and the status
+/// table deal with it), but two independent sensors far from it at once, averaging over
+/// [`NavConfig::imu_fault_nis`], mean the INS is what is wrong: an IMU bias step (a shock,
+/// a temperature jump) that the slow bias walks cannot follow. A vertical accelerometer
+/// step shows in the barometer and GNSS, a heading gyro step in the magnetometer and
+/// GNSS; a horizontal accelerometer or a roll or pitch gyro step shows in GNSS alone and
+/// is not told from a GNSS fault here. The channel the far sensors see is reopened: for
+/// the barometer, the down accelerometer's bias (by the step the configuration allows
+/// for) with the vertical velocity and position errors such a step makes in two windows;
+/// for the magnetometer, the down gyro's bias and the heading. The aiding sensors are then
+/// accepted again and estimate the new bias. Counted in `ImuWatch::reopened`.
+fn watch_the_imu(st: &mut State, sensor: SensorId, nis: Option<f64>, t: SimTime, cfg: &NavConfig) {
+    let slot = match sensor {
+        SensorId::Baro => 0,
+        SensorId::Gnss => 1,
+        SensorId::Mag => 2,
+        _ => return,
+    };
+    let (Some(x), true) = (nis, cfg.imu_fault_window_s > 0.0) else { return };
+    let w = &mut st.imu_watch;
+    let mean = match w.mean_nis[slot] {
+        Some((m, last)) => {
+            let a = (-t.since(last).as_secs_f64() / cfg.imu_fault_window_s).exp();
+            a * m + (1.0 - a) * x
+        }
+        None => x,
+    };
+    w.mean_nis[slot] = Some((mean, t));
+    let far: Vec<bool> = w.mean_nis.iter().map(|m| m.is_some_and(|(m, _)| m > cfg.imu_fault_nis)).collect();
+    if far.iter().filter(|f| **f).count() < 2 {
+        return;
+    }
+    // The barometer sees the vertical channel (the accelerometers' down axis when level),
+    // the magnetometer the heading (the gyros' down axis); GNSS both.
+    let (vertical, heading) = (far[0], far[2]);
+    let seen_after_s = 2.0 * cfg.imu_fault_window_s;
+    let gyro = cfg.imu_step_gyro_sigma_deg_s.to_radians();
+    let accel = cfg.imu_step_accel_sigma_mps2;
+    st.flush_covariance();
+    let p = &mut st.kf.p;
+    if vertical {
+        let dv = accel * seen_after_s;
+        p[(ACCEL_BIAS + 2, ACCEL_BIAS + 2)] += accel * accel;
+        p[(VELOCITY + 2, VELOCITY + 2)] += dv * dv;
+        p[(POSITION + 2, POSITION + 2)] += (dv * seen_after_s / 2.0).powi(2);
+    }
+    if heading {
+        p[(GYRO_BIAS + 2, GYRO_BIAS + 2)] += gyro * gyro;
+        p[(ATTITUDE + 2, ATTITUDE + 2)] += (gyro * seen_after_s).powi(2);
+    }
+    // The averages start again from consistent, so that one more far sample is not taken
+    // for a second step.
+    st.imu_watch = filter::ImuWatch { mean_nis: [Some((1.0, t)); 3], reopened: st.imu_watch.reopened + 1 };
+}
+
 /// Fuses one measurement into `st` when its sensor is usable; true when it was accepted.
 /// With `status`, the table is told the outcome; without, the measurement is one fused
 /// before and fused again after a rewind (its sensor was usable then; nothing is counted).
@@ -505,6 +591,7 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
     {
         return false;
     }
+    let mut gnss_nis_per_part = None;
     let o = match p {
         Pending::Baro(b) => measure::baro(st, b, cfg),
         Pending::Mag(m) => measure::mag(st, m, cfg),
@@ -516,6 +603,7 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
             GnssCoupling::Tight => {
                 let r = measure::tight(st, ep, lag_s, cfg);
                 reopen_if_disagreeing(st, &r, t, cfg);
+                gnss_nis_per_part = gnss_nis(&r, cfg.gate_chi2_1dof);
                 if !r.fused.is_empty() {
                     if let Some(table) = status.as_deref_mut() {
                         table.parts_refused(SensorId::Gnss, r.refused + r.rates_refused);
@@ -532,6 +620,13 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
         },
     };
     let fused = matches!(o, Outcome::Fused { .. });
+    let nis = match (sensor, o) {
+        (SensorId::Gnss, _) if gnss_nis_per_part.is_some() => gnss_nis_per_part,
+        (_, Outcome::Fused { nis, dof }) => Some(nis / f64::from(dof.max(1))),
+        (_, Outcome::Refused) => Some(cfg.gate_chi2_1dof),
+        (_, Outcome::Skipped) => None,
+    };
+    watch_the_imu(st, sensor, nis, t, cfg);
     if let Some(table) = status {
         table.outcome(sensor, o, t, cfg);
         if fused {
@@ -560,6 +655,7 @@ mod tests {
             pending: None,
             gnss_disagree_since: None,
             reopened: 0,
+            imu_watch: Default::default(),
             kf: ErrorStateFilter::new(Cov::identity()),
         }
     }

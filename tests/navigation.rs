@@ -282,3 +282,31 @@ fn imu_bias_steps_are_detected_and_absorbed() {
     assert!(a.vertical_rmse_m < 4.0 && a.roll_pitch_rmse_deg < 0.5 && a.inside_3_sigma > 0.99, "{a:?}");
     assert!(g.yaw_rmse_deg < 2.0 && g.roll_pitch_rmse_deg < 0.7 && g.inside_3_sigma > 0.99, "{g:?}");
 }
+
+/// A roll gyro step (0.5 deg/s) is seen by GNSS alone: the estimate drifts until most
+/// satellites disagree, and the GNSS integrity check then reopens the tilt and the
+/// horizontal biases with the position. Found late and not fully absorbed (measured, seed
+/// 1: 19 s after the step; horizontal RMSE 4.3 m, roll/pitch 1.3 deg, the largest error
+/// 29 m, 95 % of the flight inside 3 sigma), but bounded: reopening the position alone
+/// left 8.1 m, 4.8 deg and 80 %, the roll error still growing (12.8 deg at 100 s).
+#[test]
+fn a_roll_gyro_step_seen_by_gnss_alone_is_bounded() {
+    let src = include_str!("../scenarios/open_sky.toml").replace("\n[ekf]\n", "\n").replace(
+        "[params]",
+        "[[events]]\nat_s = 60.0\nkind = \"sensor_fault\"\nsensor = \"imu\"\nduration_s = 200.0\n\
+         fault = { type = \"bias_step\", channel = \"gyro\", value = [0.0087, 0.0, 0.0] }\n\n[params]",
+    );
+    let d = fly_text(&src, "nav_roll_gyro_step");
+    let n = nav(&d);
+    let reopened: Vec<f64> =
+        d.events.iter().filter(|e| e.1.contains("position uncertainty reopened")).map(|e| e.0).collect();
+    eprintln!(
+        "roll gyro step: reopened at {reopened:?} s; RMSE horizontal {:.2} m, roll/pitch {:.2} deg; inside 3 sigma \
+         {:.3}; largest horizontal error {:.2} m",
+        n.horizontal_rmse_m, n.roll_pitch_rmse_deg, n.inside_3_sigma, n.max_horizontal_error_m
+    );
+    assert!(reopened.first().is_some_and(|t| (60.0..90.0).contains(t)), "{reopened:?}");
+    assert!(n.horizontal_rmse_m < 6.0 && n.roll_pitch_rmse_deg < 2.5 && n.inside_3_sigma > 0.9, "{n:?}");
+    let late = d.nav_rows.iter().filter(|r| r.t_s > 100.0).map(|r| r.att_err_deg[0].abs()).fold(0.0, f64::max);
+    assert!(late < 6.0, "roll still {late:.1} deg off after 100 s");
+}

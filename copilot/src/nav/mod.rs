@@ -480,9 +480,11 @@ fn yaw_known(wired: &[SensorId]) -> bool {
 
 /// The GNSS integrity check against a wrong state: when most of the satellites have been
 /// refused for [`NavConfig::reopen_after_s`] (the estimate has gone somewhere the
-/// line-of-sight signals disagree with, typically after a start on a reflected fix), the
-/// position, velocity and clock uncertainty is reopened so that the pseudoranges can pull
-/// the estimate back. Counted in `State::reopened`.
+/// line-of-sight signals disagree with, typically after a start on a reflected fix, or
+/// where a roll or pitch gyro or a horizontal accelerometer has stepped, which GNSS alone
+/// sees), the position, velocity and clock uncertainty is reopened, with the tilt and the
+/// horizontal IMU biases by the step [`NavConfig`] allows for, so that the pseudoranges can
+/// pull the estimate back. Counted in `State::reopened`.
 fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, cfg: &NavConfig) {
     let offered = r.fused.len() as u32 + r.refused;
     if offered < 4 || r.refused * 2 <= offered {
@@ -497,6 +499,14 @@ fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, c
             st.kf.p[(VELOCITY + i, VELOCITY + i)] += 1.0;
         }
         st.kf.p[(filter::CLOCK, filter::CLOCK)] += cfg.reopen_position_sigma_m.powi(2);
+        // The INS is the suspect: its tilt and horizontal biases too (a roll or pitch gyro
+        // step or a horizontal accelerometer step shows in GNSS alone).
+        let (gyro, accel) = (cfg.imu_step_gyro_sigma_deg_s.to_radians(), cfg.imu_step_accel_sigma_mps2);
+        for i in 0..2 {
+            st.kf.p[(ATTITUDE + i, ATTITUDE + i)] += (gyro * cfg.reopen_after_s).powi(2);
+            st.kf.p[(GYRO_BIAS + i, GYRO_BIAS + i)] += gyro * gyro;
+            st.kf.p[(ACCEL_BIAS + i, ACCEL_BIAS + i)] += accel * accel;
+        }
         st.gnss_disagree_since = None;
         st.reopened += 1;
     }

@@ -558,7 +558,11 @@ fn watch_the_imu(st: &mut State, sensor: SensorId, nis: Option<f64>, t: SimTime,
         None => x,
     };
     w.mean_nis[slot] = Some((mean, t));
-    let far: Vec<bool> = w.mean_nis.iter().map(|m| m.is_some_and(|(m, _)| m > cfg.imu_fault_nis)).collect();
+    // A sensor silent for two windows (excluded, unplugged) no longer counts: its last
+    // average says nothing about now.
+    let recent = |last: SimTime| t.since(last).as_secs_f64() < 2.0 * cfg.imu_fault_window_s;
+    let far: Vec<bool> =
+        w.mean_nis.iter().map(|m| m.is_some_and(|(m, last)| m > cfg.imu_fault_nis && recent(last))).collect();
     if far.iter().filter(|f| **f).count() < 2 {
         return;
     }

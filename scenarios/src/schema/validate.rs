@@ -393,6 +393,12 @@ fn validate_sensors(s: &Scenario, bad: &mut Bad<'_>) {
             }
         }
     }
+    validate_copilot(s, bad);
+}
+
+/// `[copilot]`: which sensors are wired and how late, and each of its parts' tables with
+/// what that part needs wired.
+fn validate_copilot(s: &Scenario, bad: &mut Bad<'_>) {
     for (i, sensor) in s.copilot.sensors.iter().enumerate() {
         if !s.sensors.has(*sensor) {
             bad(

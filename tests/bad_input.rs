@@ -190,9 +190,10 @@ fn signing_refuses_unsigned_and_wrongly_signed_commands() {
 fn mapping_without_its_camera_or_navigation_is_refused_by_name() {
     let rubble = include_str!("../scenarios/rubble_field.toml");
     scenarios::schema::parse("rubble_field.toml", rubble).expect("the shipped one is valid");
+    assert!(rubble.contains(r#""gnss", "mapping", "thermal"]"#), "the test edits the shipped sensors line");
     let unwired = rubble.replace(
-        r#"sensors = ["imu", "baro", "mag", "gnss", "mapping"]"#,
-        r#"sensors = ["imu", "baro", "mag", "gnss"]"#,
+        r#"sensors = ["imu", "baro", "mag", "gnss", "mapping", "thermal"]"#,
+        r#"sensors = ["imu", "baro", "mag", "gnss", "thermal"]"#,
     );
     let msg = scenarios::schema::parse("x.toml", &unwired).expect_err("must fail").to_string();
     assert!(msg.contains("copilot.mapping") && msg.contains("\"mapping\" to copilot.sensors"), "{msg}");

@@ -1,7 +1,8 @@
-//! The shipped rubble field as a mapping test (issue 17, thesis chapter 4): its 333 images
+//! The shipped rubble field as a mapping test (issue 17, thesis chapter 4): its 456 images
 //! become a map whose checkpoints, reprojection error and classification meet the
 //! scenario's `[expect.map]`, and whose files are written; the copilot made a map at the
-//! end of each line while it flew.
+//! end of each line while it flew. The same flight's victim search (issue 16, thesis 6.2)
+//! meets its `[expect.search]`; the night variant is `tests/rubble_search.rs`.
 
 /// Flies `s` headless (no plots) into the test folder `name`.
 fn fly(s: &scenarios::schema::Scenario, name: &str) -> (std::path::PathBuf, scenarios::stats::RunData) {
@@ -37,6 +38,11 @@ fn the_rubble_field_is_mapped_and_classified_within_its_expectations() {
     let checks = scenarios::eval::evaluate(&s, &d);
     let map: Vec<_> = checks.iter().filter(|c| c.name.starts_with("map.")).collect();
     assert_eq!(map.len(), 6, "{checks:?}");
+    let search: Vec<_> = checks.iter().filter(|c| c.name.starts_with("search.")).collect();
+    assert_eq!(search.len(), 4, "{checks:?}");
+    for c in &checks {
+        println!("{}: {} (required {})", c.name, c.measured, c.required);
+    }
     for c in &checks {
         assert!(c.passed, "{}: {} (required {})", c.name, c.measured, c.required);
     }
@@ -76,7 +82,8 @@ fn an_oblique_camera_maps_its_strips_onto_the_checkpoints() {
     // 9 checkpoints, median 0.25 m and 95 % 1.23 m, the geotags alone 1.15 m and 4.49 m:
     // farther from the nadir, each pixel's ground is larger and the flat-ground assumption
     // moves more.)
-    let (_, mut s) = scenarios::load("rubble_field").expect("shipped");
+    // The mapping pass alone.
+    let mut s = scenarios::load("rubble_field").expect("shipped").1.without_victim_search();
     let line = |n: f64, e: f64| scenarios::schema::WaypointSpec {
         ne_m: Some([n, e]),
         lat_deg: None,
@@ -84,6 +91,7 @@ fn an_oblique_camera_maps_its_strips_onto_the_checkpoints() {
         alt_m: 40.0,
         hold_s: 0.0,
         acceptance_m: 2.0,
+        speed_mps: 0.0,
     };
     s.mission.takeoff_alt_m = 40.0;
     s.mission.speed_mps = 6.0;
@@ -111,7 +119,8 @@ fn control_points_tie_a_standalone_receivers_map_to_the_ground() {
     // images, tie it back, and the other corners check it. (Measured, seed 1: checkpoints
     // 16, median 0.06 m and 95 % 0.20 m; the geotags alone 2.23 m and 2.35 m; without
     // the control points the adjusted map is 2.2 m off too.)
-    let (_, mut s) = scenarios::load("rubble_field").expect("shipped");
+    // The mapping pass alone.
+    let mut s = scenarios::load("rubble_field").expect("shipped").1.without_victim_search();
     s.sensors.gnss.as_mut().expect("a receiver").rtk = None;
     s.copilot.control_points = Some(Default::default());
     s.copilot.classify = None;
@@ -145,7 +154,8 @@ fn the_thermal_camera_maps_the_rubble_field_at_night() {
     // (Measured: 66 of 70 frames mapped, 234 of 312 pairs, 1.54 -> 0.49 px; 9 checkpoints,
     // median 0.10 m and 95 % 0.90 m, the geotags alone 0.13 m and 0.30 m: the worst is a
     // corner at the map's edge that only a banked frame saw.)
-    let (_, mut s) = scenarios::load("rubble_field").expect("shipped");
+    // The mapping pass alone.
+    let mut s = scenarios::load("rubble_field").expect("shipped").1.without_victim_search();
     let line = |n: f64, e: f64| scenarios::schema::WaypointSpec {
         ne_m: Some([n, e]),
         lat_deg: None,
@@ -153,6 +163,7 @@ fn the_thermal_camera_maps_the_rubble_field_at_night() {
         alt_m: 50.0,
         hold_s: 0.0,
         acceptance_m: 2.0,
+        speed_mps: 0.0,
     };
     s.mission.waypoints = vec![
         line(-70.0, -105.0),
@@ -165,7 +176,8 @@ fn the_thermal_camera_maps_the_rubble_field_at_night() {
         line(-70.0, -42.0),
     ];
     s.run.duration_s = 170.0;
-    s.thermal.environment.time_of_day_h = 23.0;
+    // (The measured figures are at the 21 C the field had then; it now flies at 14 C.)
+    (s.thermal.environment.time_of_day_h, s.thermal.environment.ambient_c) = (23.0, 21.0);
     s.sensors.thermal = Some(sensors_sim::thermal::ThermalParams {
         rate_hz: 3.0,
         pitch_down_from_horizontal_deg: 90.0,

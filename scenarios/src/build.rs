@@ -160,6 +160,9 @@ pub fn mission(
             }
             _ => continue,
         };
+        if wp.speed_mps > 0.0 {
+            items.push(MissionItem::change_speed(wp.speed_mps as f32));
+        }
         push_wp(&mut items, n, e, wp.alt_m, wp.hold_s, wp.acceptance_m);
     }
     if let Some(lm) = &m.lawnmower {

@@ -191,6 +191,13 @@ fn search_checks(x: &crate::schema::SearchExpect, d: &RunData, out: &mut Vec<Che
         let measured = format!("{} false of {} confirmed tracks", s.false_tracks, s.confirmed_tracks);
         check("false_tracks_max", s.false_tracks <= m, measured, format!("at most {m}"));
     }
+    if let Some(m) = x.unseen_reported_max {
+        let unseen: Vec<&crate::victims::VictimOutcome> = s.victims.iter().filter(|v| v.frames_visible == 0).collect();
+        let reported: Vec<String> = unseen.iter().filter(|v| v.track.is_some()).map(|v| v.index.to_string()).collect();
+        let measured =
+            format!("{} of {} unseen victims reported: [{}]", reported.len(), unseen.len(), reported.join(", "));
+        check("unseen_reported_max", reported.len() as u32 <= m, measured, format!("at most {m}"));
+    }
     if let Some(m) = x.drift_error_max_mps {
         let worst = s
             .victims

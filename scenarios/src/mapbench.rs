@@ -53,7 +53,7 @@ fn recording(given: Option<&Path>, dir: &Path) -> anyhow::Result<PathBuf> {
     if let Some(p) = given {
         return Ok(p.to_path_buf());
     }
-    let (_, mut s) = scenarios::load("rubble_field")?;
+    let mut s = scenarios::load("rubble_field")?.1.without_victim_search();
     s.copilot.mapping = None;
     s.expect = Default::default();
     let mut opts = runner::RunOptions::headless(dir.to_path_buf());

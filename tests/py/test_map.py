@@ -31,7 +31,7 @@ from pykml.parser import Schema
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from test_mapping_camera import with_mission
+from test_mapping_camera import with_mission, without_search
 
 HERE = pathlib.Path(__file__).resolve().parent
 SCENARIOS = HERE.parents[1] / "scenarios"
@@ -56,6 +56,7 @@ ROAD_EDGES_E_M = (-92.0, -84.0)
 def run(sartwin, tmp_path_factory):
     # Its own checks are for the whole survey; the run ends over the second line.
     text = with_mission(SCENARIOS / "rubble_field.toml", MISSION, drop=["expect.map"])
+    text = without_search(text)
     text = re.sub(r"^duration_s = .*$", "duration_s = 150", text, count=1, flags=re.M)
     tmp = tmp_path_factory.mktemp("map")
     (tmp / "strips.toml").write_text(text)

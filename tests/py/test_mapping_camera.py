@@ -73,6 +73,21 @@ def with_mission(src, mission, drop=()):
     return text
 
 
+# The tables of the rubble field's victim search after its mapping pass.
+RUBBLE_SEARCH = ["sensors.thermal", "copilot.thermal.normalization", "copilot.search_plan", "expect.search"]
+
+
+def without_search(text):
+    """A rubble-field text without its victim search (its thermal camera, detector, search
+    lines and search checks): the mapping pass alone."""
+    for table in RUBBLE_SEARCH:
+        text, n = re.subn(rf"^\[{re.escape(table)}\]\n.*?(?=^\[|\Z)", "", text, count=1, flags=re.S | re.M)
+        assert n == 1, f"no [{table}] table"
+    text, n = re.subn(r', "thermal"\]', "]", text, count=1)
+    assert n == 1, "thermal not among the copilot's sensors"
+    return text.replace(", thermal = 30", "")
+
+
 def fly(sartwin, tmp, name, text):
     path = tmp / f"{name}.toml"
     path.write_text(text)
@@ -201,6 +216,7 @@ def rubble(sartwin, tmp_path_factory):
     # The camera only: the copilot's map of these two strips is not what is checked here
     # (test_map.py checks the mapper).
     text = with_mission(SCENARIOS / "rubble_field.toml", RUBBLE_MISSION, drop=["copilot.mapping", "copilot.classify", "expect.map"])
+    text = without_search(text)
     shots, calib = fly(sartwin, tmp_path_factory.mktemp("rubble"), "rubble_strips", text)
     return shots, calib, surface_heights(text)
 

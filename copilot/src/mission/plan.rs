@@ -128,6 +128,12 @@ pub struct SearchPlanParams {
     /// Direction of the lines, degrees clockwise from north.
     #[serde(default)]
     pub angle_deg: f64,
+    /// Ground speed over the lines, m/s (0: the mission's). Decision: a search over clutter
+    /// flies slower than a mapping pass, so a victim stays in view for more frames (the
+    /// image tracker confirms after `minimum_object_lifetime` of them) and the camera's
+    /// motion blur stays under a pixel.
+    #[serde(default)]
+    pub speed_mps: f64,
 }
 
 fn default_alt() -> f64 {
@@ -170,6 +176,9 @@ impl SearchPlanParams {
         }
         if !self.angle_deg.is_finite() {
             return Some("angle_deg must be a number".into());
+        }
+        if !(0.0..=20.0).contains(&self.speed_mps) {
+            return Some(format!("speed_mps must be 0..20 m/s (got {})", self.speed_mps));
         }
         None
     }
@@ -315,6 +324,7 @@ mod tests {
             overlap: 0.2,
             reliable_range_m: 45.0,
             angle_deg: 0.0,
+            speed_mps: 0.0,
         };
         let plan = plan_search(&p, &tau2(30.0), 22.0, 10.0).expect("plan");
         assert!(plan.spacing_m <= 0.8 * plan.swath_m);
@@ -327,7 +337,9 @@ mod tests {
         let too_high = SearchPlanParams { alt_m: 60.0, ..p.clone() };
         let err = plan_search(&too_high, &tau2(30.0), 60.0, 10.0).expect_err("refused");
         assert!(err.contains("fly lower"), "{err}");
-        let bad = SearchPlanParams { overlap: 1.5, ..p };
+        let bad = SearchPlanParams { overlap: 1.5, ..p.clone() };
         assert!(plan_search(&bad, &tau2(30.0), 22.0, 10.0).expect_err("refused").contains("overlap"));
+        let too_fast = SearchPlanParams { speed_mps: 25.0, ..p };
+        assert!(plan_search(&too_fast, &tau2(30.0), 22.0, 10.0).expect_err("refused").contains("speed_mps"));
     }
 }

@@ -127,13 +127,15 @@ pub fn search_plan(s: &Scenario) -> anyhow::Result<Option<(copilot::mission::Sea
     let height = p.alt_m + th.georef.plane_below_takeoff_m;
     let plan = copilot::mission::plan_search(p, &thermal_camera_model(cam), height, th.georef.min_depression_deg)
         .map_err(|e| anyhow::anyhow!("copilot.search_plan: {e}"))?;
-    let lines = plan.points_ne_m.iter().map(|q| WaypointSpec {
+    let lines = plan.points_ne_m.iter().enumerate().map(|(i, q)| WaypointSpec {
         ne_m: Some(*q),
         lat_deg: None,
         lon_deg: None,
         alt_m: p.alt_m,
         hold_s: 0.0,
         acceptance_m: 0.0,
+        // The search's speed from its first point on (0: the mission's).
+        speed_mps: if i == 0 { p.speed_mps } else { 0.0 },
     });
     let waypoints = s.mission.waypoints.iter().cloned().chain(lines).collect();
     Ok(Some((plan, MissionSpec { waypoints, lawnmower: None, ..s.mission.clone() })))

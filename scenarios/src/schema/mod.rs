@@ -65,6 +65,18 @@ pub struct Scenario {
     pub dataset: DatasetSpec,
 }
 
+impl Scenario {
+    /// The scenario without its thermal victim search: no thermal camera, detector, search
+    /// lines, rescue or search checks (the rubble field's mapping pass alone, say).
+    pub fn without_victim_search(mut self) -> Scenario {
+        (self.copilot.search_plan, self.copilot.thermal, self.copilot.rescue) = (None, None, None);
+        self.expect.search = None;
+        self.sensors.thermal = None;
+        self.copilot.sensors.retain(|x| *x != SensorId::Thermal);
+        self
+    }
+}
+
 /// The thermal scene (`[thermal.environment]`, `[[thermal.victims]]`,
 /// `[[thermal.distractors]]`).
 #[derive(Debug, Clone, Deserialize, Default)]
@@ -538,6 +550,10 @@ pub struct WaypointSpec {
     /// Acceptance radius, m (0: WPNAV_RADIUS).
     #[serde(default)]
     pub acceptance_m: f64,
+    /// Ground speed from this waypoint on, m/s: a DO_CHANGE_SPEED item before it (0: keep
+    /// the speed flown so far).
+    #[serde(default)]
+    pub speed_mps: f64,
 }
 
 /// A boustrophedon survey over a polygon.
@@ -690,6 +706,10 @@ pub struct SearchExpect {
     pub median_error_max_m: Option<f64>,
     /// Most confirmed tracks near no victim.
     pub false_tracks_max: Option<u32>,
+    /// Most victims the thermal camera never saw (buried, hidden under a roof) with a
+    /// confirmed track all the same: a report of a person no camera could see is a false
+    /// report however near it lands (a warm patch of rubble over them, say).
+    pub unseen_reported_max: Option<u32>,
     /// Largest drift-velocity error of any confirmed victim, m/s.
     pub drift_error_max_mps: Option<f64>,
     /// Latest time the first victim may be confirmed, s.

@@ -639,6 +639,9 @@ fn validate_mission(m: &MissionSpec, origin: &OriginSpec, bad: &mut Bad<'_>) {
         if wp.hold_s < 0.0 || wp.acceptance_m < 0.0 {
             bad(format!("mission.waypoints[{i}]"), "hold_s and acceptance_m must not be negative".into());
         }
+        if !(0.0..=20.0).contains(&wp.speed_mps) {
+            bad(format!("mission.waypoints[{i}].speed_mps"), format!("expected 0..20 m/s, got {}", wp.speed_mps));
+        }
     }
     if let Some(lm) = &m.lawnmower {
         if lm.polygon_ne_m.len() > MAX_POLYGON_VERTICES {

@@ -453,6 +453,29 @@ fn detect_altitude_tabulates_each_height_and_checks_its_range() {
 }
 
 #[test]
+fn detection_falls_off_with_altitude_as_the_thesis_found() {
+    // Thesis 5.1.5: reliable at 20-25 m, not above about 45 m. (Measured, seed 3, 80 views
+    // an altitude: recall 0.92 at 20 m, 0.77 at 45 m, 0.69 at 60 m; F1 0.85, 0.63, 0.52. Seed
+    // 4: recall 0.81, 0.68, 0.52. The fall is gradual, not the sharp limit the thesis
+    // describes.)
+    let d = tmp("detect_altitude_falls");
+    let out = d.join("out");
+    let o = out.to_str().expect("utf8");
+    let args = ["detect-altitude", "shipwreck", "--from", "20", "--to", "60", "--step", "40", "--frames", "80"];
+    let (code, stdout, stderr) = sartwin(&[&args[..], &["--seed", "3", "--out", o]].concat());
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let csv = std::fs::read_to_string(out.join("altitude.csv")).expect("altitude.csv");
+    let col = |row: &str, i: usize| row.split(',').nth(i).and_then(|v| v.parse::<f64>().ok()).expect("a number");
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    let (low, high) = (rows[0], rows[1]);
+    assert!(col(low, 0) == 20.0 && col(high, 0) == 60.0, "{csv}");
+    // Recall (column 5) and F1 (column 7).
+    assert!(col(low, 5) > 0.85 && col(low, 5) > col(high, 5) + 0.15, "{csv}");
+    assert!(col(low, 7) > col(high, 7) + 0.2, "{csv}");
+}
+
+#[test]
 fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
     let d = tmp("bad_search");
     let ship = include_str!("../shipwreck.toml");

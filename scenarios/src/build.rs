@@ -183,3 +183,36 @@ pub fn mission(
     }
     Ok((items, planned))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schema::WaypointSpec;
+    use msgs::mission::{CMD_DO_CHANGE_SPEED, CMD_NAV_WAYPOINT};
+
+    /// A waypoint's `speed_mps` is a DO_CHANGE_SPEED just before it, and the planned
+    /// waypoints still name their own items.
+    #[test]
+    fn a_waypoint_speed_is_a_change_of_speed_before_it() {
+        let wp = |n: f64, speed_mps: f64| WaypointSpec {
+            ne_m: Some([n, 0.0]),
+            lat_deg: None,
+            lon_deg: None,
+            alt_m: 20.0,
+            hold_s: 0.0,
+            acceptance_m: 0.0,
+            speed_mps,
+        };
+        let m = MissionSpec { speed_mps: 10.0, waypoints: vec![wp(10.0, 0.0), wp(20.0, 3.0)], ..Default::default() };
+        let frame = LocalFrame::new(Lla::from_deg(50.0, 5.0, 200.0));
+        let (items, planned) = mission(&m, &frame, &Vector3::zeros()).expect("a mission");
+        let commands: Vec<u16> = items.iter().map(|i| i.command).collect();
+        let speeds: Vec<f32> = items.iter().filter(|i| i.command == CMD_DO_CHANGE_SPEED).map(|i| i.params[1]).collect();
+        assert_eq!(commands[1..5], [CMD_DO_CHANGE_SPEED, CMD_NAV_WAYPOINT, CMD_DO_CHANGE_SPEED, CMD_NAV_WAYPOINT]);
+        assert_eq!(speeds, [10.0, 3.0]);
+        // Item 0 is home on the wire: a planned waypoint's seq is its index + 1.
+        let seqs: Vec<u16> = planned.iter().map(|p| p.seq).collect();
+        assert_eq!(seqs, [3, 5]);
+        assert!(seqs.iter().all(|&s| items[s as usize - 1].command == CMD_NAV_WAYPOINT));
+    }
+}

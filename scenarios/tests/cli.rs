@@ -489,6 +489,14 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
         (ship.replacen("drift_ne_mps = [0.10, 0.30]", "drift_ne_mps = [10.0, 0.30]", 1), "drift_ne_mps"),
         (ship.replace("radius_m = 70.0", "radius_m = -70.0"), "copilot.search_plan: area.radius_m must be 1..10000 m"),
         (ship.replace("overlap = 0.2", "overlap = 0.95"), "copilot.search_plan: overlap must be 0..0.9"),
+        (
+            ship.replace("overlap = 0.2", "overlap = 0.2\nspeed_mps = 30.0"),
+            "copilot.search_plan: speed_mps must be 0..20 m/s",
+        ),
+        (
+            ship.replace("end = \"hold\"", "end = \"hold\"\nwaypoints = [{ ne_m = [5.0, 5.0], alt_m = 10.0, speed_mps = -1.0 }]"),
+            "mission.waypoints[0].speed_mps",
+        ),
         (ship.replace("end = \"hold\"", "end = \"rtl\""), "mission.end: the rescue flies on after the scan"),
         (ship.replace("drop_height_m = 6.0", "drop_height_m = 0.2"), "copilot.rescue: drop_height_m must be 1..=100"),
         (

@@ -1,6 +1,6 @@
 //! The copilot's navigation (the navigation issue): the shipped scenarios' `[expect.nav]`
 //! checks, delayed GNSS fused at its time of validity, a 30 s GNSS outage and its return,
-//! and 30 s with two satellites, each in what the run measured against the truth.
+//! 30 s with two satellites, a spoofer, each in what the run measured against the truth.
 
 use sartwin_tests::{fly, test_dir};
 
@@ -172,6 +172,76 @@ fn two_satellites_for_30_s_keep_the_tightly_coupled_estimate_within_5_m() {
     // apart here: unplugged, the estimate also ends within 5 m (2.2 m against 2.5 m), most
     // of either being the receiver's own 2 m bias carried into the outage.
     assert!(last.1 < 0.8 * reference_last.1, "sigma {:.2} m, unplugged {:.2} m", last.1, reference_last.1);
+}
+
+/// A spoofer (the navigation issue's section 5): the `spoofing` fault drags every
+/// pseudorange and Doppler together, as a spoofer's signals would. A 30 s ramp of 40 m
+/// north from 40 s (1.3 m/s), then the spoofer stops; and a spoofer that moves the fix 50 m
+/// at once. The target: the spoofer detected and GNSS excluded before the copilot's
+/// estimate has moved 3 m from the truth. Without the monitor the estimate is dragged to
+/// the spoofer's 40 m, which is what shows the check can fail. (The autopilot flies on the
+/// truth with errors, as in the outage above, so the flight is the same in every run.
+/// Measured, seed 1: detected at 40.6 and 40.4 s, three epochs after the spoofer began;
+/// the largest horizontal error after 40 s 3.4 m for both (2.6 m with no spoofer), 39.6 m
+/// without the monitor. A slow ramp, 10 or 15 m over 30 s, is not detected: see
+/// `copilot::nav::spoofing` for what it does then.)
+#[test]
+fn a_spoofer_is_detected_and_gnss_excluded_before_the_estimate_moves_3_m() {
+    let with = |fault: &str, nav: &str, dir: &str| {
+        let src = include_str!("../scenarios/open_sky.toml").replace("\n[ekf]\n", "\n").replace(
+            "[params]",
+            &format!(
+                "[[events]]\nat_s = 40.0\nkind = \"sensor_fault\"\nsensor = \"gnss\"\nduration_s = 30.0\n\
+                 fault = {fault}\n\n[params]"
+            ),
+        );
+        let src = src.replace("[copilot.nav]\n", &format!("[copilot.nav]\n{nav}"));
+        fly_text(&src, dir)
+    };
+    let ramp = "{ type = \"spoofing\", offset_ne_m = [40.0, 0.0], ramp_s = 30.0 }";
+    let jump = "{ type = \"spoofing\", offset_ne_m = [50.0, 0.0], ramp_s = 0.0 }";
+    let runs = [
+        ("ramp", with(ramp, "", "nav_spoof_ramp")),
+        ("jump", with(jump, "", "nav_spoof_jump")),
+        ("ramp, no monitor", with(ramp, "spoofing_monitor = false\n", "nav_spoof_off")),
+    ];
+    let horizontal = |r: &scenarios::navstats::NavRow| r.err_m[0].hypot(r.err_m[1]);
+    let error_at = |d: &scenarios::stats::RunData, t: f64| {
+        d.nav_rows.iter().find(|r| r.t_s >= t).map(horizontal).unwrap_or(f64::NAN)
+    };
+    for (name, d) in &runs[..2] {
+        let text: Vec<&str> = d.events.iter().map(|e| e.1.as_str()).collect();
+        let excluded = d.events.iter().find(|e| e.1.starts_with("nav: gnss excluded (spoofing suspected"));
+        let readmitted = d.events.iter().find(|e| e.1.starts_with("nav: gnss healthy") && e.0 > 40.0);
+        let Some(&(at, _)) = excluded else { panic!("{name}: not detected: {text:?}") };
+        // Moved: the estimate's error against its error when the spoofer began (the
+        // receiver's own 2-3 m bias is in both).
+        let start = error_at(d, 40.0);
+        let moved = d
+            .nav_rows
+            .iter()
+            .filter(|r| r.t_s >= 40.0 && r.t_s <= at)
+            .map(|r| (horizontal(r) - start).abs())
+            .fold(0.0, f64::max);
+        let worst = d.nav_rows.iter().filter(|r| r.t_s > 40.0).map(horizontal).fold(0.0, f64::max);
+        eprintln!(
+            "spoofer ({name}): excluded at {at:.1} s, moved {moved:.2} m by then; readmitted {:?}; largest error \
+             after 40 s {worst:.2} m",
+            readmitted.map(|e| e.0)
+        );
+        assert!((40.0..41.5).contains(&at), "{name}: excluded at {at} s");
+        assert!(moved < 3.0, "{name}: the estimate moved {moved:.2} m before GNSS was excluded");
+        assert!(worst < 8.0, "{name}: {worst:.2} m off after the spoofer began");
+        // Back after the spoofer stopped (at 70 s), with no reset and no gap.
+        assert!(readmitted.is_some_and(|e| (70.0..76.0).contains(&e.0)), "{name}: {text:?}");
+        assert!(error_at(d, 90.0) < 4.0, "{name}: {:.2} m at 90 s", error_at(d, 90.0));
+        assert!(!text.iter().any(|t| t.contains("aligned") && !t.starts_with("nav: aligned (")), "no reset");
+        assert!(nav(d).longest_gap_s < 0.1, "{}", nav(d).longest_gap_s);
+    }
+    let off = &runs[2].1;
+    assert!(!off.events.iter().any(|e| e.1.contains("spoofing")), "the monitor is off");
+    let dragged = error_at(off, 69.0);
+    assert!(dragged > 30.0, "without the monitor the estimate follows the spoofer: {dragged:.2} m at 69 s");
 }
 
 /// `sartwin replay`: the recorded configuration reproduces the recorded estimates byte for

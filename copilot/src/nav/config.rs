@@ -144,6 +144,35 @@ pub struct NavConfig {
     pub imu_step_gyro_sigma_deg_s: f64,
     /// The accelerometer bias step it allows for, 1 sigma, m/s^2.
     pub imu_step_accel_sigma_mps2: f64,
+    /// The spoofing monitor ([`super::spoofing`], tightly coupled): on unless false.
+    pub spoofing_monitor: bool,
+    /// An epoch whose satellites agree with each other on a velocity offset from the INS
+    /// with a chi-square (3 degrees of freedom) over this, one epoch after they agreed with
+    /// the INS, is taken for a spoofer's start (with [`NavConfig::spoofing_confirm_epochs`]).
+    /// 30.66 is a 1e-6 chance per epoch for a consistent filter. Measured over 12 seeds
+    /// each: held for three epochs in a row it reached 5.4 in open_sky and 14.5 in
+    /// urban_canyon (single epochs 12 and 28.5); a spoofer's 1.3 m/s ramp gives 136.
+    pub spoofing_velocity_jump_chi2: f64,
+    /// The same for the position offset from the pseudoranges. Higher, because their
+    /// errors are correlated in time (multipath, reflections the C/N0 test misses) and the
+    /// fit runs high among buildings (median 18 in urban_canyon, against 3): held for three
+    /// epochs in a row it reached 14 in 12 seeds of open_sky, 18-67 in 11 of urban_canyon
+    /// and 109 in seed 8 (the estimate was off at the street's end; it grew from 39 rather
+    /// than jumping). A spoofer's 50 m jump gives 1,680.
+    pub spoofing_position_jump_chi2: f64,
+    /// The jump must hold for this many epochs in a row (the first included) before GNSS
+    /// is excluded; they are not fused meanwhile. One epoch's jump of the fit happens
+    /// among a street's reflections; a spoofer's holds.
+    pub spoofing_confirm_epochs: u32,
+    /// An excluded receiver is re-admitted once its epochs have agreed with the INS (both
+    /// offsets inside [`NavConfig::gate_chi2_3dof`]) for this long, s.
+    pub spoofing_clear_s: f64,
+    /// The longest a receiver stays excluded for a suspected spoofer, s. Then it is
+    /// re-admitted with the position's uncertainty reopened: the INS drifts meanwhile
+    /// (an ADIS16448's tilt and bias leave it 5-20 m off after 30 s), and a jump the
+    /// monitor took for a spoofer's start may have been the end of one it did not see
+    /// start (a slow ramp), the INS then being the one that is wrong.
+    pub spoofing_exclude_max_s: f64,
 }
 
 /// Per-sensor delivery timeouts, s.
@@ -216,6 +245,12 @@ impl Default for NavConfig {
             imu_fault_nis: 3.0,
             imu_step_gyro_sigma_deg_s: 1.0,
             imu_step_accel_sigma_mps2: 0.5,
+            spoofing_monitor: true,
+            spoofing_velocity_jump_chi2: 30.66,
+            spoofing_position_jump_chi2: 100.0,
+            spoofing_confirm_epochs: 3,
+            spoofing_clear_s: 5.0,
+            spoofing_exclude_max_s: 30.0,
         }
     }
 }
@@ -257,6 +292,10 @@ impl NavConfig {
             ("imu_fault_nis", self.imu_fault_nis),
             ("imu_step_gyro_sigma_deg_s", self.imu_step_gyro_sigma_deg_s),
             ("imu_step_accel_sigma_mps2", self.imu_step_accel_sigma_mps2),
+            ("spoofing_clear_s", self.spoofing_clear_s),
+            ("spoofing_velocity_jump_chi2", self.spoofing_velocity_jump_chi2),
+            ("spoofing_position_jump_chi2", self.spoofing_position_jump_chi2),
+            ("spoofing_exclude_max_s", self.spoofing_exclude_max_s),
             ("exclude_after_s", self.exclude_after_s),
             ("reopen_after_s", self.reopen_after_s),
             ("reopen_position_sigma_m", self.reopen_position_sigma_m),
@@ -292,6 +331,12 @@ impl NavConfig {
             out.push((
                 "covariance_interval_s".into(),
                 format!("expected 0..0.1 s, got {}", self.covariance_interval_s),
+            ));
+        }
+        if !(1..=50).contains(&self.spoofing_confirm_epochs) {
+            out.push((
+                "spoofing_confirm_epochs".into(),
+                format!("expected 1..50 epochs, got {}", self.spoofing_confirm_epochs),
             ));
         }
         if self.max_delay_s > 5.0 {

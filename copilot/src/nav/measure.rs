@@ -228,7 +228,7 @@ pub fn tight(st: &mut State, ep: &GnssEpoch, lag_s: f64, cfg: &NavConfig) -> Tig
             res.unused += 1;
             continue;
         };
-        let (y, h, r) = range_row(st, o, slot, lag_s, cfg);
+        let (y, h, r) = range_row(st, o, Some(slot), lag_s, cfg);
         match st.update(Vector1::new(y), h, Vector1::new(r), cfg.gate_chi2_1dof) {
             Ok(nis) => res.fused.push(nis),
             Err(UpdateError::Gated { .. }) => res.refused += 1,
@@ -256,14 +256,15 @@ fn antenna_ecef(st: &State, lag_s: f64, cfg: &NavConfig) -> (Vector3<f64>, Matri
 }
 
 /// Pseudorange innovation, sensitivity and noise of one satellite (its range bias in
-/// `slot`).
-fn range_row(st: &State, o: &GnssObservation, slot: usize, lag_s: f64, cfg: &NavConfig) -> (f64, Row, f64) {
+/// `slot`; without one, the bias's prior is counted as noise).
+fn range_row(st: &State, o: &GnssObservation, slot: Option<usize>, lag_s: f64, cfg: &NavConfig) -> (f64, Row, f64) {
     let (ant, r, lever) = antenna_ecef(st, lag_s, cfg);
     let g = geometry(o, &ant, &r);
     let el = o.elevation_deg.to_radians();
     let (fi, mt) = (iono_obliquity(el), tropo_mapping(el));
     let z = o.pseudorange_m + o.sat_clock_bias_m - o.iono_model_m - o.tropo_model_m;
-    let correlated = fi * st.extra[IONO - NAV] + mt * st.extra[TROPO - NAV] + st.extra[SAT0 + slot - NAV];
+    let sat_bias = slot.map_or(0.0, |k| st.extra[SAT0 + k - NAV]);
+    let correlated = fi * st.extra[IONO - NAV] + mt * st.extra[TROPO - NAV] + sat_bias;
     let y = z - (g.range_m + st.clock_m + st.clock_drift_mps * lag_s + correlated);
     let mut h = Row::zeros();
     let hp = -g.e_ned.transpose();
@@ -272,8 +273,12 @@ fn range_row(st: &State, o: &GnssObservation, slot: usize, lag_s: f64, cfg: &Nav
     h[(0, CLOCK)] = 1.0;
     h[(0, IONO)] = fi;
     h[(0, TROPO)] = mt;
-    h[(0, SAT0 + slot)] = 1.0;
-    (y, h, pseudorange_sigma_m(o, cfg).powi(2))
+    let mut r = pseudorange_sigma_m(o, cfg).powi(2);
+    match slot {
+        Some(k) => h[(0, SAT0 + k)] = 1.0,
+        None => r += cfg.satellite_range_sigma_m.powi(2),
+    }
+    (y, h, r)
 }
 
 /// The antenna's velocity, NED m/s: the IMU's plus the lever arm's turn `C (w x l)`.
@@ -319,9 +324,183 @@ fn set_clock(st: &mut State, obs: &[&GnssObservation], lag_s: f64, cfg: &NavConf
     st.clock_set = true;
 }
 
+/// How far an epoch's satellites, taken together, put the antenna from the INS: one offset
+/// (3 axes, NED) and a clock term fitted to the epoch's innovations by generalised least
+/// squares, weighted by their full covariance (the filter's `H P H^T` and the noise, so
+/// that the atmosphere's and the orbits' errors, shared by the satellites and carried in
+/// the state, are not counted as evidence), before anything of the epoch is fused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Agreement {
+    /// The fitted offset, NED: m for the pseudoranges, m/s for the range rates.
+    pub offset_ned: Vector3<f64>,
+    /// Its chi-square against its covariance, 3 degrees of freedom: how far the
+    /// satellites together put the antenna from the INS.
+    pub chi2: f64,
+    /// The satellites agree with each other on that offset: at least 6 of them, and the
+    /// fit's residual chi-square (n - 4 degrees of freedom) inside its 99.9 % bound. A
+    /// reflection or a satellite's fault moves one of them; a spoofer moves them all.
+    pub agree: bool,
+}
+
+/// An epoch's [`Agreement`]s: the pseudoranges' position offset and the range rates'
+/// velocity offset.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Consistency {
+    /// From the pseudoranges.
+    pub position: Agreement,
+    /// From the range rates (Doppler).
+    pub velocity: Agreement,
+    /// Satellites used (above the mask, strong enough, not suspected of a reflection),
+    /// sorted.
+    pub satellites: Vec<(msgs::sensors::Constellation, u8)>,
+}
+
+/// The epoch's [`Consistency`] with the INS (the state is not changed but for the
+/// covariance's pending propagation, which any update does first), from the satellites
+/// that look like line-of-sight signals (a group of reflections from one street can move
+/// together, as a spoofer's signals do); `None` before the clock is set or with fewer than
+/// five of them.
+pub fn consistency(st: &mut State, ep: &GnssEpoch, lag_s: f64, cfg: &NavConfig) -> Option<Consistency> {
+    if !st.clock_set {
+        return None;
+    }
+    let obs: Vec<&GnssObservation> = ep
+        .observations
+        .iter()
+        .filter(|o| o.elevation_deg >= cfg.elevation_mask_deg && o.cn0_dbhz >= cfg.min_cn0_dbhz)
+        .filter(|o| !nlos_suspect(o, cfg))
+        .collect();
+    if obs.len() < 5 {
+        return None;
+    }
+    st.flush_covariance();
+    let mut ranges = Vec::with_capacity(obs.len());
+    let mut rates = Vec::with_capacity(obs.len());
+    for o in &obs {
+        let key = (o.constellation, o.prn);
+        let slot = st.slots.iter().position(|s| s.is_some_and(|s| s.key == key));
+        ranges.push(range_row(st, o, slot, lag_s, cfg));
+        rates.push(rate_row(st, o, cfg));
+    }
+    let p = nalgebra::DMatrix::from_column_slice(S, S, st.kf.p.as_slice());
+    let mut satellites: Vec<_> = obs.iter().map(|o| (o.constellation, o.prn)).collect();
+    satellites.sort();
+    Some(Consistency {
+        position: agreement(&p, &ranges, POSITION, CLOCK)?,
+        velocity: agreement(&p, &rates, VELOCITY, CLOCK_DRIFT)?,
+        satellites,
+    })
+}
+
+/// The fit of [`Agreement`] to `rows` (innovation, sensitivity, noise variance): the offset
+/// is the error state at `offset_at` (3 axes), the clock term the one at `clock_at`.
+fn agreement(
+    p: &nalgebra::DMatrix<f64>,
+    rows: &[(f64, Row, f64)],
+    offset_at: usize,
+    clock_at: usize,
+) -> Option<Agreement> {
+    use nalgebra::{DMatrix, DVector};
+    let n = rows.len();
+    let h = DMatrix::from_fn(n, S, |i, j| rows[i].1[(0, j)]);
+    let mut cov = &h * p * h.transpose();
+    for (i, r) in rows.iter().enumerate() {
+        cov[(i, i)] += r.2;
+    }
+    let chol = cov.cholesky()?;
+    let y = DVector::from_fn(n, |i, _| rows[i].0);
+    let a = DMatrix::from_fn(n, 4, |i, j| h[(i, if j < 3 { offset_at + j } else { clock_at })]);
+    let w_a = chol.solve(&a);
+    let normal_inv = (a.transpose() * &w_a).try_inverse()?;
+    let x = &normal_inv * (a.transpose() * chol.solve(&y));
+    let offset = Vector3::new(x[0], x[1], x[2]);
+    let offset_cov = Matrix3::from_fn(|i, j| normal_inv[(i, j)]);
+    let chi2 = offset.dot(&(offset_cov.try_inverse()? * offset));
+    let residual = &y - &a * &x;
+    let fit_chi2 = residual.dot(&chol.solve(&residual));
+    let agree = n >= 6 && fit_chi2 <= chi2_999(n - 4);
+    Some(Agreement { offset_ned: offset, chi2, agree })
+}
+
+/// The 99.9 % point of chi-square with `k` degrees of freedom (Wilson-Hilferty's cube-root
+/// approximation: 13.9 for 2, against 13.8; 26.3 for 8, against 26.1).
+fn chi2_999(k: usize) -> f64 {
+    let k = k as f64;
+    let c = 2.0 / (9.0 * k);
+    k * (1.0 - c + 3.090_2 * c.sqrt()).powi(3)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Ten satellites at rest over the sky seen by an antenna at rest, the pseudoranges
+    /// from where the antenna is pretended to be (`moved`, NED) and the range rates of a
+    /// velocity `drifting` (NED), with `bias` on the first satellite's pseudorange.
+    fn epoch(st: &State, moved: Vector3<f64>, drifting: Vector3<f64>, bias: f64) -> GnssEpoch {
+        let rx = ecef_from_lla(&st.ins.lla);
+        let r = ned_from_ecef_rotation(st.ins.lla.lat_rad, st.ins.lla.lon_rad).transpose();
+        let observations = (0..10u8)
+            .map(|k| {
+                let (az, el) = ((f64::from(k) * 37.0).to_radians(), (15.0 + 7.0 * f64::from(k)).to_radians());
+                let los = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());
+                let sat = rx + r * los * 2.2e7;
+                let range = navcore::gnss::geometric_range_m(&sat, &(rx + r * moved));
+                GnssObservation {
+                    constellation: msgs::sensors::Constellation::Gps,
+                    prn: k + 1,
+                    pseudorange_m: range + if k == 0 { bias } else { 0.0 },
+                    smoothed_pseudorange_m: 0.0,
+                    carrier_phase_cycles: 0.0,
+                    // The range rate of an antenna moving at `drifting`: -e . v.
+                    doppler_hz: los.dot(&drifting) / LAMBDA_L1_M,
+                    cn0_dbhz: 50.0,
+                    lock_time_s: 10.0,
+                    sat_pos_ecef_m: sat.into(),
+                    sat_clock_bias_m: 0.0,
+                    sat_vel_ecef_mps: [0.0; 3],
+                    elevation_deg: el.to_degrees(),
+                    azimuth_deg: az.to_degrees(),
+                    iono_model_m: 0.0,
+                    tropo_model_m: 0.0,
+                    path: msgs::sensors::SignalPath::Direct,
+                }
+            })
+            .collect();
+        GnssEpoch { time: st.time, gps_time_s: 0.0, satellites_above_mask: 10, observations, fix: None, base: None }
+    }
+
+    /// The spoofing monitor's fit: signals consistent with the antenna where the INS is
+    /// give small chi-squares; all of them moved 20 m north give that offset, large and
+    /// agreed on; so does a 1 m/s velocity; one satellite 30 m off is a disagreement, not an
+    /// offset; fewer than five satellites give nothing.
+    #[test]
+    fn the_epoch_fit_finds_an_offset_all_satellites_agree_on() {
+        let cfg = NavConfig { gnss_antenna_m: [0.0; 3], ..NavConfig::default() };
+        let mut st = crate::nav::tests::state();
+        st.kf.p = super::super::filter::Cov::identity() * 0.01;
+        let zero = Vector3::zeros();
+        let ep = epoch(&st, zero, zero, 0.0);
+        let c = consistency(&mut st, &ep, 0.0, &cfg).expect("ten satellites");
+        assert!(c.position.chi2 < 1e-3 && c.velocity.chi2 < 1e-3, "{c:?}");
+        assert!(c.position.agree && c.velocity.agree && c.satellites.len() == 10);
+        let north = Vector3::new(20.0, 0.0, 0.0);
+        let ep = epoch(&st, north, zero, 0.0);
+        let c = consistency(&mut st, &ep, 0.0, &cfg).expect("fit");
+        assert!((c.position.offset_ned - north).norm() < 0.01, "{:?}", c.position.offset_ned);
+        assert!(c.position.chi2 > 100.0 && c.position.agree && c.velocity.chi2 < 1e-3, "{c:?}");
+        let east = Vector3::new(0.0, 1.0, 0.0);
+        let ep = epoch(&st, zero, east, 0.0);
+        let c = consistency(&mut st, &ep, 0.0, &cfg).expect("fit");
+        assert!((c.velocity.offset_ned - east).norm() < 1e-4, "{:?}", c.velocity.offset_ned);
+        assert!(c.velocity.chi2 > 30.0 && c.velocity.agree && c.position.chi2 < 1e-3, "{c:?}");
+        let ep = epoch(&st, zero, zero, 30.0);
+        let c = consistency(&mut st, &ep, 0.0, &cfg).expect("fit");
+        assert!(!c.position.agree && c.velocity.agree, "{c:?}");
+        let mut few = epoch(&st, north, zero, 0.0);
+        few.observations.truncate(4);
+        assert!(consistency(&mut st, &few, 0.0, &cfg).is_none());
+    }
 
     #[test]
     fn angles_wrap_into_a_half_open_turn() {

@@ -21,15 +21,19 @@
 //!
 //! Monitors: the status table's (connection, gates, exclusion and re-admission), the GNSS
 //! integrity check that reopens the position when most satellites disagree
-//! (`reopen_if_disagreeing`) and the IMU-fault monitor that reopens the IMU's biases when
-//! two independent aiding sensors disagree with the INS at once (`watch_the_imu`).
+//! (`reopen_if_disagreeing`), the IMU-fault monitor that reopens the IMU's biases when
+//! two independent aiding sensors disagree with the INS at once (`watch_the_imu`) and the
+//! spoofing monitor that excludes GNSS when all its satellites jump away from the INS
+//! together ([`spoofing`]).
 //!
 //! Modules: [`config`] (the `[copilot.nav]` table), [`filter`] (the 42-state filter and
-//! its history), [`measure`] (the measurement models), [`status`] (the status table).
+//! its history), [`measure`] (the measurement models), [`spoofing`] (the spoofing
+//! monitor), [`status`] (the status table).
 
 pub mod config;
 pub mod filter;
 pub mod measure;
+pub mod spoofing;
 pub mod status;
 
 pub use config::{GnssCoupling, NavConfig};
@@ -44,6 +48,7 @@ use nalgebra::{Matrix2x3, UnitQuaternion, Vector3};
 use navcore::eskf::ErrorStateFilter;
 use navcore::eskf::{ACCEL_BIAS, ATTITUDE, GYRO_BIAS, POSITION, VELOCITY};
 use navcore::ins::{Inertial, earth_rate_in_ned};
+use spoofing::{SpoofWatch, Verdict};
 use status::StatusTable;
 
 /// Without an accepted aiding measurement for this long the filter reports `inertial`, s.
@@ -113,6 +118,7 @@ pub struct Navigator {
     align: Aligner,
     filter: Option<Filter>,
     status: StatusTable,
+    spoof: SpoofWatch,
     pending: Vec<Pending>,
     /// The measurements fused within the filter's history, in time order: fused again
     /// when an earlier one rewinds the filter.
@@ -137,6 +143,7 @@ impl Navigator {
             wired.iter().copied().filter(|s| !matches!(s, SensorId::Thermal | SensorId::Mapping)).collect();
         Navigator {
             status: StatusTable::new(&wired),
+            spoof: SpoofWatch::default(),
             wired,
             cfg,
             align: Aligner::default(),
@@ -355,13 +362,13 @@ impl Navigator {
         all.extend(ready.iter().map(|p| (p, true)));
         all.sort_by_key(|(p, _)| p.time());
         let times: Vec<SimTime> = all.iter().map(|(p, _)| p.time()).collect();
-        let (cfg, status) = (&self.cfg, &mut self.status);
+        let (cfg, status, spoof) = (&self.cfg, &mut self.status, &mut self.spoof);
         let mut aided = None;
         let mut accepted = vec![false; all.len()];
         let (reopened, imu_reopened) = (filter.now.reopened, filter.now.imu_watch.reopened);
         filter.rewind_and_replay(&times, cfg, |i, st| {
             let (p, new) = all[i];
-            if new && fuse(p, st, cfg, Some(&mut *status)) {
+            if new && screen(p, st, cfg, spoof, status) && fuse(p, st, cfg, Some(&mut *status)) {
                 aided = Some(p.time());
                 accepted[i] = true;
             } else if !new {
@@ -493,12 +500,7 @@ fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, c
     }
     let since = *st.gnss_disagree_since.get_or_insert(t);
     if t.since(since).as_secs_f64() >= cfg.reopen_after_s {
-        st.flush_covariance();
-        for i in 0..3 {
-            st.kf.p[(POSITION + i, POSITION + i)] += cfg.reopen_position_sigma_m.powi(2);
-            st.kf.p[(VELOCITY + i, VELOCITY + i)] += 1.0;
-        }
-        st.kf.p[(filter::CLOCK, filter::CLOCK)] += cfg.reopen_position_sigma_m.powi(2);
+        reopen_position(st, cfg);
         // The INS is the suspect: its tilt and horizontal biases too (a roll or pitch gyro
         // step or a horizontal accelerometer step shows in GNSS alone).
         let (gyro, accel) = (cfg.imu_step_gyro_sigma_deg_s.to_radians(), cfg.imu_step_accel_sigma_mps2);
@@ -510,6 +512,17 @@ fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, c
         st.gnss_disagree_since = None;
         st.reopened += 1;
     }
+}
+
+/// Reopens the position (by [`NavConfig::reopen_position_sigma_m`]), the velocity (1 m/s)
+/// and the receiver clock's uncertainty, so that the pseudoranges can pull the estimate.
+fn reopen_position(st: &mut State, cfg: &NavConfig) {
+    st.flush_covariance();
+    for i in 0..3 {
+        st.kf.p[(POSITION + i, POSITION + i)] += cfg.reopen_position_sigma_m.powi(2);
+        st.kf.p[(VELOCITY + i, VELOCITY + i)] += 1.0;
+    }
+    st.kf.p[(filter::CLOCK, filter::CLOCK)] += cfg.reopen_position_sigma_m.powi(2);
 }
 
 /// An epoch's NIS per part, tightly coupled: the larger of its pseudoranges' mean and
@@ -589,6 +602,33 @@ fn watch_the_imu(st: &mut State, sensor: SensorId, nis: Option<f64>, t: SimTime,
     st.imu_watch = filter::ImuWatch { mean_nis: [Some((1.0, t)); 3], reopened: st.imu_watch.reopened + 1 };
 }
 
+/// The spoofing monitor's look at a new GNSS epoch before it is fused (tightly coupled):
+/// false when the epoch must not be fused, the receiver being excluded for a suspected
+/// spoofer. Exclusion and re-admission go to the status table (and so to the events).
+fn screen(p: &Pending, st: &mut State, cfg: &NavConfig, spoof: &mut SpoofWatch, table: &mut StatusTable) -> bool {
+    let (Pending::Gnss(ep), GnssCoupling::Tight, true) = (p, cfg.gnss, cfg.spoofing_monitor) else { return true };
+    let t = p.time();
+    let lag_s = t.since(st.time).as_secs_f64();
+    let c = measure::consistency(st, ep, lag_s, cfg);
+    match spoof.judge(c.as_ref(), t, cfg) {
+        Verdict::Fuse => true,
+        Verdict::Refuse => false,
+        Verdict::Detected(why) => {
+            table.exclude(SensorId::Gnss, &why, t);
+            false
+        }
+        Verdict::Cleared { why, reopen } => {
+            table.readmit(SensorId::Gnss, &why, t);
+            // The integrity check's clock starts again with the receiver.
+            st.gnss_disagree_since = None;
+            if reopen {
+                reopen_position(st, cfg);
+            }
+            true
+        }
+    }
+}
+
 /// Fuses one measurement into `st` when its sensor is usable; true when it was accepted.
 /// With `status`, the table is told the outcome; without, the measurement is one fused
 /// before and fused again after a rewind (its sensor was usable then; nothing is counted).
@@ -654,7 +694,8 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
 mod tests {
     use super::*;
 
-    fn state() -> State {
+    /// A filter state at rest at 41 N 2 E, 100 m, level, with an identity covariance.
+    pub(super) fn state() -> State {
         let cfg = NavConfig::default();
         State {
             time: SimTime::ZERO,

@@ -114,6 +114,23 @@ impl StatusTable {
         }
     }
 
+    /// Excludes `sensor` at `t` for `why` until [`StatusTable::readmit`] (a monitor that
+    /// keeps testing it decides: the spoofing monitor), not for a fixed time.
+    pub fn exclude(&mut self, sensor: SensorId, why: &str, t: SimTime) {
+        if let Some(r) = self.rows.get_mut(&sensor) {
+            r.excluded_until = None;
+            r.refused_since = None;
+        }
+        self.set(sensor, SensorHealth::Excluded, why, t);
+    }
+
+    /// Re-admits a sensor that [`StatusTable::exclude`] excluded.
+    pub fn readmit(&mut self, sensor: SensorId, why: &str, t: SimTime) {
+        if self.rows.get(&sensor).is_some_and(|r| r.health == SensorHealth::Excluded) {
+            self.set(sensor, SensorHealth::Healthy, why, t);
+        }
+    }
+
     /// What became of one of `sensor`'s measurements at `t`.
     pub fn outcome(&mut self, sensor: SensorId, o: Outcome, t: SimTime, cfg: &NavConfig) {
         let Some(r) = self.rows.get_mut(&sensor) else { return };

@@ -107,17 +107,13 @@ fn mag(t: SimTime) -> SensorMessage {
     })
 }
 
-/// Seconds of wall time per message when `n` messages of one kind are fed, one with each
-/// IMU sample (whose own time, measured alone with an update every fourth sample as the
-/// copilot runs at 50 Hz, is taken out).
-fn rates(out: &mut Report) {
+/// A navigator with `cfg`, aligned: 2.5 s at rest with a fix and a magnetometer.
+fn aligned(cfg: NavConfig) -> (Navigator, SimTime) {
     let wired = [SensorId::Imu, SensorId::Baro, SensorId::Mag, SensorId::Gnss];
-    let mut nav = Navigator::new(NavConfig::default(), &wired);
-    let step = SimDuration::from_millis(5);
+    let mut nav = Navigator::new(cfg, &wired);
     let mut t = SimTime::ZERO;
-    // Align: 2.5 s at rest with a fix and a magnetometer.
     for k in 0..500 {
-        t += step;
+        t += SimDuration::from_millis(5);
         nav.feed(&deliver(SensorId::Imu, imu(t)));
         if k % 4 == 0 {
             nav.feed(&deliver(SensorId::Mag, mag(t)));
@@ -128,28 +124,46 @@ fn rates(out: &mut Report) {
         }
         nav.update(t);
     }
-    let mut time = |what: &str, n: u32, with: Option<Source>| {
-        let start = Instant::now();
-        for k in 0..n {
-            t += step;
-            nav.feed(&deliver(SensorId::Imu, imu(t)));
-            if let Some((id, make)) = with {
-                nav.feed(&deliver(id, make(t)));
-            }
-            // The copilot's rate: every fourth IMU sample, and after each measurement.
-            if with.is_some() || k % 4 == 3 {
-                nav.update(t);
-            }
+    (nav, t)
+}
+
+/// Seconds of wall time per IMU sample when `n` are fed, each with one message `with`.
+fn time(nav: &mut Navigator, t: &mut SimTime, n: u32, with: Option<Source>) -> f64 {
+    let start = Instant::now();
+    for k in 0..n {
+        *t += SimDuration::from_millis(5);
+        nav.feed(&deliver(SensorId::Imu, imu(*t)));
+        if let Some((id, make)) = with {
+            nav.feed(&deliver(id, make(*t)));
         }
-        let per_s = start.elapsed().as_secs_f64() / f64::from(n);
-        (what.to_string(), per_s)
-    };
-    let (_, imu_only) = time("imu", 20_000, None);
-    let rows = [
-        time("barometer", 20_000, Some((SensorId::Baro, baro))),
-        time("magnetometer", 20_000, Some((SensorId::Mag, mag))),
-        time("GNSS epoch (10 satellites, tight)", 2_000, Some((SensorId::Gnss, epoch))),
+        // The copilot's rate: every fourth IMU sample, and after each measurement.
+        if with.is_some() || k % 4 == 3 {
+            nav.update(*t);
+        }
+    }
+    start.elapsed().as_secs_f64() / f64::from(n)
+}
+
+/// Seconds of wall time per message when messages of one kind are fed, one with each IMU
+/// sample (whose own time, measured alone with an update every fourth sample as the
+/// copilot runs at 50 Hz, is taken out); GNSS epochs also with the spoofing monitor off,
+/// in alternating rounds.
+fn rates(out: &mut Report) {
+    let (mut nav, mut t) = aligned(NavConfig::default());
+    let imu_only = time(&mut nav, &mut t, 20_000, None);
+    let mut rows = vec![
+        ("barometer".to_string(), time(&mut nav, &mut t, 20_000, Some((SensorId::Baro, baro)))),
+        ("magnetometer".to_string(), time(&mut nav, &mut t, 20_000, Some((SensorId::Mag, mag)))),
     ];
+    let off = NavConfig { spoofing_monitor: false, ..NavConfig::default() };
+    let (mut nav_off, mut t_off) = aligned(off);
+    let (mut on_s, mut off_s) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..3 {
+        on_s = on_s.min(time(&mut nav, &mut t, 1_000, Some((SensorId::Gnss, epoch))));
+        off_s = off_s.min(time(&mut nav_off, &mut t_off, 1_000, Some((SensorId::Gnss, epoch))));
+    }
+    rows.push(("GNSS epoch (10 satellites, tight)".to_string(), on_s));
+    rows.push(("  the same, spoofing monitor off".to_string(), off_s));
     out.line(format!("filter alone ({} error states, synthetic messages at rest):", copilot::nav::filter::S));
     out.line(format!("  {:<34} {:>9.0} per second ({:.1} us)", "IMU propagation", 1.0 / imu_only, imu_only * 1e6));
     for (what, per) in rows {

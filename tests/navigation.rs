@@ -19,6 +19,28 @@ fn fly_text(src: &str, dir: &str) -> scenarios::stats::RunData {
     scenarios::runner::run(&s, &opts).expect("run")
 }
 
+/// `open_sky` with the autopilot on the truth with errors (no `[ekf]`, so that the flight is
+/// the same whatever the copilot's filter does), one sensor fault from `at_s` for
+/// `duration_s`, and `nav` lines added to `[copilot.nav]`.
+fn open_sky_with_fault(
+    sensor: &str,
+    at_s: f64,
+    duration_s: f64,
+    fault: &str,
+    nav: &str,
+    dir: &str,
+) -> scenarios::stats::RunData {
+    let src = include_str!("../scenarios/open_sky.toml").replace("\n[ekf]\n", "\n").replace(
+        "[params]",
+        &format!(
+            "[[events]]\nat_s = {at_s}\nkind = \"sensor_fault\"\nsensor = \"{sensor}\"\nduration_s = {duration_s}\n\
+             fault = {fault}\n\n[params]"
+        ),
+    );
+    assert!(src.contains("[copilot.nav]\n") && !src.contains("[ekf]"), "open_sky.toml changed");
+    fly_text(&src.replace("[copilot.nav]\n", &format!("[copilot.nav]\n{nav}")), dir)
+}
+
 fn nav(d: &scenarios::stats::RunData) -> &scenarios::navstats::NavSummary {
     d.nav.as_ref().expect("the copilot's navigation ran")
 }
@@ -187,17 +209,7 @@ fn two_satellites_for_30_s_keep_the_tightly_coupled_estimate_within_5_m() {
 /// `copilot::nav::spoofing` for what it does then.)
 #[test]
 fn a_spoofer_is_detected_and_gnss_excluded_before_the_estimate_moves_3_m() {
-    let with = |fault: &str, nav: &str, dir: &str| {
-        let src = include_str!("../scenarios/open_sky.toml").replace("\n[ekf]\n", "\n").replace(
-            "[params]",
-            &format!(
-                "[[events]]\nat_s = 40.0\nkind = \"sensor_fault\"\nsensor = \"gnss\"\nduration_s = 30.0\n\
-                 fault = {fault}\n\n[params]"
-            ),
-        );
-        let src = src.replace("[copilot.nav]\n", &format!("[copilot.nav]\n{nav}"));
-        fly_text(&src, dir)
-    };
+    let with = |fault: &str, nav: &str, dir: &str| open_sky_with_fault("gnss", 40.0, 30.0, fault, nav, dir);
     let ramp = "{ type = \"spoofing\", offset_ne_m = [40.0, 0.0], ramp_s = 30.0 }";
     let jump = "{ type = \"spoofing\", offset_ne_m = [50.0, 0.0], ramp_s = 0.0 }";
     let runs = [
@@ -353,30 +365,47 @@ fn imu_bias_steps_are_detected_and_absorbed() {
     assert!(g.yaw_rmse_deg < 2.0 && g.roll_pitch_rmse_deg < 0.7 && g.inside_3_sigma > 0.99, "{g:?}");
 }
 
-/// A roll gyro step (0.5 deg/s) is seen by GNSS alone: the estimate drifts until most
-/// satellites disagree, and the GNSS integrity check then reopens the tilt and the
-/// horizontal biases with the position. Found late and not fully absorbed (measured, seed
-/// 1: 19 s after the step; horizontal RMSE 4.3 m, roll/pitch 1.3 deg, the largest error
-/// 29 m, 95 % of the flight inside 3 sigma), but bounded: reopening the position alone
-/// left 8.1 m, 4.8 deg and 80 %, the roll error still growing (12.8 deg at 100 s).
+/// Steps seen by GNSS alone (a roll or a pitch gyro, 0.5 deg/s; a horizontal
+/// accelerometer, 0.3 m/s^2): the satellites agree, epoch after epoch, on a horizontal
+/// velocity offset from the INS that did not jump there, while the barometer and the
+/// magnetometer agree with it, and the INS-drift check reopens its attitude and horizontal
+/// biases (`copilot::nav::spoofing`). Measured, seed 1: found 5.4, 11.0 and 4.0 s after
+/// the step; horizontal RMSE 2.48, 2.17 and 2.56 m, the largest error 4.2 m; inside 3 sigma
+/// 100 %, 95 % and 100 % of the flight. Without the check (the reference here) the roll
+/// step was found by the GNSS integrity check only after 19 s: 4.3 m, the largest error
+/// 29 m, 95 % inside 3 sigma. Not absorbed at once: the roll is still up to 2.6 deg off
+/// after 100 s, and the accelerometer step is partly taken for a tilt (roll/pitch RMSE
+/// 1.01 deg against 0.50 without the check).
 #[test]
-fn a_roll_gyro_step_seen_by_gnss_alone_is_bounded() {
-    let src = include_str!("../scenarios/open_sky.toml").replace("\n[ekf]\n", "\n").replace(
-        "[params]",
-        "[[events]]\nat_s = 60.0\nkind = \"sensor_fault\"\nsensor = \"imu\"\nduration_s = 200.0\n\
-         fault = { type = \"bias_step\", channel = \"gyro\", value = [0.0087, 0.0, 0.0] }\n\n[params]",
-    );
-    let d = fly_text(&src, "nav_roll_gyro_step");
-    let n = nav(&d);
-    let reopened: Vec<f64> =
-        d.events.iter().filter(|e| e.1.contains("position uncertainty reopened")).map(|e| e.0).collect();
-    eprintln!(
-        "roll gyro step: reopened at {reopened:?} s; RMSE horizontal {:.2} m, roll/pitch {:.2} deg; inside 3 sigma \
-         {:.3}; largest horizontal error {:.2} m",
-        n.horizontal_rmse_m, n.roll_pitch_rmse_deg, n.inside_3_sigma, n.max_horizontal_error_m
-    );
-    assert!(reopened.first().is_some_and(|t| (60.0..90.0).contains(t)), "{reopened:?}");
-    assert!(n.horizontal_rmse_m < 6.0 && n.roll_pitch_rmse_deg < 2.5 && n.inside_3_sigma > 0.9, "{n:?}");
-    let late = d.nav_rows.iter().filter(|r| r.t_s > 100.0).map(|r| r.att_err_deg[0].abs()).fold(0.0, f64::max);
-    assert!(late < 6.0, "roll still {late:.1} deg off after 100 s");
+fn steps_seen_by_gnss_alone_are_found_as_the_ins_drifting() {
+    let with = |fault: &str, nav: &str, dir: &str| open_sky_with_fault("imu", 60.0, 200.0, fault, nav, dir);
+    let roll = "{ type = \"bias_step\", channel = \"gyro\", value = [0.0087, 0.0, 0.0] }";
+    let pitch = "{ type = \"bias_step\", channel = \"gyro\", value = [0.0, 0.0087, 0.0] }";
+    let accel = "{ type = \"bias_step\", channel = \"accel\", value = [0.3, 0.0, 0.0] }";
+    let runs = [
+        ("roll gyro", with(roll, "", "nav_roll_gyro_step")),
+        ("pitch gyro", with(pitch, "", "nav_pitch_gyro_step")),
+        ("horizontal accelerometer", with(accel, "", "nav_horizontal_accel_step")),
+        ("roll gyro, no drift check", with(roll, "ins_drift_s = 0.0\n", "nav_roll_gyro_step_unchecked")),
+    ];
+    let mut bounded = Vec::new();
+    for (name, d) in &runs {
+        let n = nav(d);
+        let found: Vec<f64> = d.events.iter().filter(|e| e.1.contains("the INS has drifted")).map(|e| e.0).collect();
+        let late = d.nav_rows.iter().filter(|r| r.t_s > 100.0).map(|r| r.att_err_deg[0].abs()).fold(0.0, f64::max);
+        eprintln!(
+            "{name} step: found at {found:?} s; RMSE horizontal {:.2} m, roll/pitch {:.2} deg; inside 3 sigma {:.3}; \
+             largest horizontal error {:.2} m; roll after 100 s {late:.2} deg",
+            n.horizontal_rmse_m, n.roll_pitch_rmse_deg, n.inside_3_sigma, n.max_horizontal_error_m
+        );
+        bounded.push(
+            found.first().is_some_and(|t| (60.0..75.0).contains(t))
+                && n.horizontal_rmse_m < 3.0
+                && n.max_horizontal_error_m < 6.0
+                && n.inside_3_sigma > 0.95
+                && n.roll_pitch_rmse_deg < 1.2
+                && late < 4.0,
+        );
+    }
+    assert_eq!(bounded, [true, true, true, false], "see the figures above");
 }

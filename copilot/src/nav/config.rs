@@ -77,7 +77,11 @@ pub struct NavConfig {
     /// reflection (non-line-of-sight: a wall reflection costs ~10 dB), dB.
     pub nlos_cn0_deficit_db: f64,
     /// Its pseudorange and Doppler noise is multiplied by this (it still helps a little
-    /// where nothing else is tracked).
+    /// where nothing else is tracked). 20, measured with `sartwin sweep urban_canyon`: over
+    /// seeds 1-8 (horizontal RMSE 1.99 -> 1.66 m, position NEES 6.3 -> 5.2) and over seeds
+    /// 9-16, not used to choose it (1.83 -> 1.38 m, NEES 5.2 -> 3.8, inside its 95 %
+    /// bounds), against 10; 40 and 100 changed nothing more. Seeds 9-20: 1.53 m, NEES 4.6
+    /// (bound 4.5). open_sky and shipwreck have no suspect and are unchanged.
     pub nlos_sigma_scale: f64,
     /// Range-rate noise from the Doppler, m/s.
     pub doppler_sigma_mps: f64,
@@ -173,6 +177,24 @@ pub struct NavConfig {
     /// monitor took for a spoofer's start may have been the end of one it did not see
     /// start (a slow ramp), the INS then being the one that is wrong.
     pub spoofing_exclude_max_s: f64,
+    /// The INS-drift check ([`super::spoofing`], part of the spoofing monitor): the
+    /// satellites agreeing on a horizontal velocity offset from the INS with a chi-square
+    /// (2 degrees of freedom) over [`NavConfig::ins_drift_chi2`], with no jump, for this
+    /// long, while the barometer and magnetometer agree with the INS, reopen the INS's
+    /// attitude and horizontal biases, s; 0 turns it off. Held for 1 s (5 epochs) the
+    /// whole offset's chi-square stayed under 5.3 in 12 seeds each of open_sky and
+    /// urban_canyon.
+    pub ins_drift_s: f64,
+    /// Its threshold (13.82: 99.9 %).
+    pub ins_drift_chi2: f64,
+    /// The magnetometer agrees with the INS while its averaged NIS (as the IMU-fault
+    /// monitor keeps it) is at most this; the barometer while at most
+    /// [`NavConfig::imu_fault_nis`]. Lower for the magnetometer: its NIS runs near 0.2 (its
+    /// noise is set wide for its correlated errors), so a rise towards a consistent
+    /// sensor's 1 is a heading fault starting, which the IMU-fault monitor then finds with
+    /// GNSS (a heading gyro step, open_sky: yaw RMSE 1.26 deg; taken for a drift at 3, 1.67
+    /// deg).
+    pub ins_drift_mag_nis: f64,
 }
 
 /// Per-sensor delivery timeouts, s.
@@ -219,7 +241,7 @@ impl Default for NavConfig {
             los_cn0_zenith_dbhz: 49.0,
             los_cn0_horizon_dbhz: 35.0,
             nlos_cn0_deficit_db: 6.0,
-            nlos_sigma_scale: 10.0,
+            nlos_sigma_scale: 20.0,
             doppler_sigma_mps: 0.1,
             elevation_mask_deg: 10.0,
             min_cn0_dbhz: 28.0,
@@ -251,6 +273,9 @@ impl Default for NavConfig {
             spoofing_confirm_epochs: 3,
             spoofing_clear_s: 5.0,
             spoofing_exclude_max_s: 30.0,
+            ins_drift_s: 1.0,
+            ins_drift_chi2: 13.82,
+            ins_drift_mag_nis: 1.0,
         }
     }
 }
@@ -294,6 +319,8 @@ impl NavConfig {
             ("imu_step_accel_sigma_mps2", self.imu_step_accel_sigma_mps2),
             ("spoofing_clear_s", self.spoofing_clear_s),
             ("spoofing_velocity_jump_chi2", self.spoofing_velocity_jump_chi2),
+            ("ins_drift_chi2", self.ins_drift_chi2),
+            ("ins_drift_mag_nis", self.ins_drift_mag_nis),
             ("spoofing_position_jump_chi2", self.spoofing_position_jump_chi2),
             ("spoofing_exclude_max_s", self.spoofing_exclude_max_s),
             ("exclude_after_s", self.exclude_after_s),
@@ -315,6 +342,7 @@ impl NavConfig {
             ("baro_bias_walk_m_sqrt_s", self.baro_bias_walk_m_sqrt_s),
             ("min_cn0_dbhz", self.min_cn0_dbhz),
             ("imu_fault_window_s", self.imu_fault_window_s),
+            ("ins_drift_s", self.ins_drift_s),
         ];
         for (k, v) in non_negative {
             if !(0.0..1e9).contains(&v) {

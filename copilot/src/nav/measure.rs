@@ -336,6 +336,8 @@ pub struct Agreement {
     /// Its chi-square against its covariance, 3 degrees of freedom: how far the
     /// satellites together put the antenna from the INS.
     pub chi2: f64,
+    /// The chi-square of its horizontal part alone, 2 degrees of freedom.
+    pub horizontal_chi2: f64,
     /// The satellites agree with each other on that offset: at least 6 of them, and the
     /// fit's residual chi-square (n - 4 degrees of freedom) inside its 99.9 % bound. A
     /// reflection or a satellite's fault moves one of them; a spoofer moves them all.
@@ -416,10 +418,12 @@ fn agreement(
     let offset = Vector3::new(x[0], x[1], x[2]);
     let offset_cov = Matrix3::from_fn(|i, j| normal_inv[(i, j)]);
     let chi2 = offset.dot(&(offset_cov.try_inverse()? * offset));
+    let ne = nalgebra::Vector2::new(offset.x, offset.y);
+    let horizontal_chi2 = ne.dot(&(offset_cov.fixed_view::<2, 2>(0, 0).into_owned().try_inverse()? * ne));
     let residual = &y - &a * &x;
     let fit_chi2 = residual.dot(&chol.solve(&residual));
     let agree = n >= 6 && fit_chi2 <= chi2_999(n - 4);
-    Some(Agreement { offset_ned: offset, chi2, agree })
+    Some(Agreement { offset_ned: offset, chi2, horizontal_chi2, agree })
 }
 
 /// The 99.9 % point of chi-square with `k` degrees of freedom (Wilson-Hilferty's cube-root

@@ -503,12 +503,7 @@ fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, c
         reopen_position(st, cfg);
         // The INS is the suspect: its tilt and horizontal biases too (a roll or pitch gyro
         // step or a horizontal accelerometer step shows in GNSS alone).
-        let (gyro, accel) = (cfg.imu_step_gyro_sigma_deg_s.to_radians(), cfg.imu_step_accel_sigma_mps2);
-        for i in 0..2 {
-            st.kf.p[(ATTITUDE + i, ATTITUDE + i)] += (gyro * cfg.reopen_after_s).powi(2);
-            st.kf.p[(GYRO_BIAS + i, GYRO_BIAS + i)] += gyro * gyro;
-            st.kf.p[(ACCEL_BIAS + i, ACCEL_BIAS + i)] += accel * accel;
-        }
+        reopen_ins(st, cfg, cfg.reopen_after_s);
         st.gnss_disagree_since = None;
         st.reopened += 1;
     }
@@ -523,6 +518,19 @@ fn reopen_position(st: &mut State, cfg: &NavConfig) {
         st.kf.p[(VELOCITY + i, VELOCITY + i)] += 1.0;
     }
     st.kf.p[(filter::CLOCK, filter::CLOCK)] += cfg.reopen_position_sigma_m.powi(2);
+}
+
+/// Reopens the INS's tilt and horizontal biases by the steps [`NavConfig`] allows for (the
+/// tilt by the gyro step over `over_s`): what a roll or pitch gyro or a horizontal
+/// accelerometer step leaves, which GNSS alone sees.
+fn reopen_ins(st: &mut State, cfg: &NavConfig, over_s: f64) {
+    st.flush_covariance();
+    let (gyro, accel) = (cfg.imu_step_gyro_sigma_deg_s.to_radians(), cfg.imu_step_accel_sigma_mps2);
+    for i in 0..2 {
+        st.kf.p[(ATTITUDE + i, ATTITUDE + i)] += (gyro * over_s).powi(2);
+        st.kf.p[(GYRO_BIAS + i, GYRO_BIAS + i)] += gyro * gyro;
+        st.kf.p[(ACCEL_BIAS + i, ACCEL_BIAS + i)] += accel * accel;
+    }
 }
 
 /// An epoch's NIS per part, tightly coupled: the larger of its pseudoranges' mean and
@@ -610,12 +618,28 @@ fn screen(p: &Pending, st: &mut State, cfg: &NavConfig, spoof: &mut SpoofWatch, 
     let t = p.time();
     let lag_s = t.since(st.time).as_secs_f64();
     let c = measure::consistency(st, ep, lag_s, cfg);
-    match spoof.judge(c.as_ref(), t, cfg) {
+    // The barometer and the magnetometer agree with the INS (their averaged NIS, as the
+    // IMU-fault monitor keeps it).
+    let calm = |slot: usize, bound: f64| st.imu_watch.mean_nis[slot].is_none_or(|(m, _)| m <= bound);
+    let others_agree = calm(0, cfg.imu_fault_nis) && calm(2, cfg.ins_drift_mag_nis);
+    match spoof.judge(c.as_ref(), others_agree, t, cfg) {
         Verdict::Fuse => true,
         Verdict::Refuse => false,
         Verdict::Detected(why) => {
             table.exclude(SensorId::Gnss, &why, t);
             false
+        }
+        Verdict::InsDrift(why) => {
+            reopen_ins(st, cfg, cfg.ins_drift_s);
+            // The heading too: its error turns the velocity as a tilt's does.
+            let gyro = cfg.imu_step_gyro_sigma_deg_s.to_radians();
+            st.kf.p[(ATTITUDE + 2, ATTITUDE + 2)] += (gyro * cfg.ins_drift_s).powi(2);
+            st.kf.p[(GYRO_BIAS + 2, GYRO_BIAS + 2)] += gyro * gyro;
+            for i in 0..3 {
+                st.kf.p[(VELOCITY + i, VELOCITY + i)] += 1.0;
+            }
+            table.event(t, format!("nav: {why}"));
+            true
         }
         Verdict::Cleared { why, reopen } => {
             table.readmit(SensorId::Gnss, &why, t);

@@ -23,6 +23,14 @@
 //! inside the 3-dof gate for [`NavConfig::spoofing_clear_s`], the receiver is re-admitted
 //! (and for as long again no jump is taken from the filter's own correction).
 //!
+//! The same fit gives the other half of the INS-or-GNSS decision: satellites that agree
+//! with each other on a horizontal velocity offset from the INS, epoch after epoch, with
+//! no jump, for [`NavConfig::ins_drift_s`], while the barometer and the magnetometer agree
+//! with the INS, mean the INS has drifted (a roll or pitch gyro step, a horizontal
+//! accelerometer step: what GNSS alone sees); its attitude and horizontal biases are
+//! reopened ([`Verdict::InsDrift`]). A vertical or heading fault, which the barometer or
+//! the magnetometer sees too, is left to the IMU-fault monitor.
+//!
 //! Limits (measured in `open_sky`, seed 1, spoofers from 40 s for 30 s):
 //! - A spoofer that starts slowly is not told from an INS fault and is not detected: a
 //!   0.5 m/s ramp (15 m over 30 s) gives a velocity chi-square of 27.5 falling to 13.5 in
@@ -57,6 +65,10 @@ pub struct SpoofWatch {
     agree_since: Option<SimTime>,
     /// When the receiver was last re-admitted.
     cleared_at: Option<SimTime>,
+    /// Since when the satellites have agreed on a velocity offset without a jump.
+    drift_since: Option<SimTime>,
+    /// INS drifts found in the run.
+    pub drifts: u32,
     /// Spoofers detected in the run.
     pub detections: u32,
 }
@@ -70,6 +82,9 @@ pub enum Verdict {
     Refuse,
     /// A spoofer is detected now: exclude the receiver, for this reason.
     Detected(String),
+    /// The INS has drifted from the satellites: reopen its tilt and horizontal biases, for
+    /// this reason, and fuse the epoch.
+    InsDrift(String),
     /// Re-admit the receiver (and fuse the epoch), for this reason: its signals agree with
     /// the INS again, or (`reopen`) they have disagreed for
     /// [`NavConfig::spoofing_exclude_max_s`] and the position is reopened onto them.
@@ -89,7 +104,10 @@ impl SpoofWatch {
 
     /// Judges one epoch valid at `t` by its consistency with the INS (`None`: too few
     /// satellites or no clock yet; a suspected receiver then stays excluded).
-    pub fn judge(&mut self, c: Option<&Consistency>, t: SimTime, cfg: &NavConfig) -> Verdict {
+    /// `others_agree`: the barometer and the magnetometer agree with the INS (the
+    /// INS-drift check is for what GNSS alone sees; what they see too is the IMU-fault
+    /// monitor's).
+    pub fn judge(&mut self, c: Option<&Consistency>, others_agree: bool, t: SimTime, cfg: &NavConfig) -> Verdict {
         if !cfg.spoofing_monitor {
             return Verdict::Fuse;
         }
@@ -119,13 +137,15 @@ impl SpoofWatch {
                 // come into view, at a street's end, the fit changes for that alone), and
                 // not just after a re-admission, whose large correction moves the next
                 // epochs' offsets.
-                let Some((last, _)) = last.filter(|(_, sats)| *sats == c.satellites) else { return Verdict::Fuse };
                 if self.cleared_at.is_some_and(|c| t.since(c).as_secs_f64() < cfg.spoofing_clear_s) {
                     return Verdict::Fuse;
                 }
+                let Some((last, _)) = last.filter(|(_, sats)| *sats == c.satellites) else {
+                    return self.drift(c, others_agree, t, cfg);
+                };
                 let inside = cfg.gate_chi2_3dof;
                 let Some(kind) = (0..2).find(|&k| far(k) && last[k] <= inside) else {
-                    return Verdict::Fuse;
+                    return self.drift(c, others_agree, t, cfg);
                 };
                 (t, kind, 1)
             }
@@ -145,6 +165,34 @@ impl SpoofWatch {
             c.satellites.len(),
             a.offset_ned.norm(),
             a.chi2
+        ))
+    }
+
+    /// The other half of the decision: the satellites agree with each other on a
+    /// horizontal velocity offset from the INS over [`NavConfig::ins_drift_chi2`], epoch
+    /// after epoch, with no jump, for [`NavConfig::ins_drift_s`], while the barometer and
+    /// the magnetometer agree with the INS. The INS has drifted away from them: a roll or
+    /// pitch gyro or a horizontal accelerometer step, which GNSS alone sees (a spoofer
+    /// would have jumped). Its attitude and horizontal biases are reopened.
+    fn drift(&mut self, c: &Consistency, others_agree: bool, t: SimTime, cfg: &NavConfig) -> Verdict {
+        let v = &c.velocity;
+        if cfg.ins_drift_s <= 0.0 || !others_agree || !(v.agree && v.horizontal_chi2 > cfg.ins_drift_chi2) {
+            self.drift_since = None;
+            return Verdict::Fuse;
+        }
+        let since = *self.drift_since.get_or_insert(t);
+        let for_s = t.since(since).as_secs_f64();
+        if for_s < cfg.ins_drift_s {
+            return Verdict::Fuse;
+        }
+        self.drift_since = None;
+        self.drifts += 1;
+        Verdict::InsDrift(format!(
+            "{} satellites agree on a horizontal velocity {:.2} m/s from the INS for {for_s:.1} s, without a jump \
+             (chi-square {:.0}): the INS has drifted; its attitude and horizontal biases reopened",
+            c.satellites.len(),
+            v.offset_ned.xy().norm(),
+            v.horizontal_chi2
         ))
     }
 
@@ -185,7 +233,12 @@ mod tests {
     use nalgebra::Vector3;
 
     fn epoch(pos_chi2: f64, vel_chi2: f64, agree: bool) -> Consistency {
-        let a = |chi2| crate::nav::measure::Agreement { offset_ned: Vector3::new(1.0, 0.0, 0.0), chi2, agree };
+        let a = |chi2| crate::nav::measure::Agreement {
+            offset_ned: Vector3::new(1.0, 0.0, 0.0),
+            chi2,
+            horizontal_chi2: chi2,
+            agree,
+        };
         let satellites = (1..=8).map(|prn| (msgs::sensors::Constellation::Gps, prn)).collect();
         Consistency { position: a(pos_chi2), velocity: a(vel_chi2), satellites }
     }
@@ -193,7 +246,8 @@ mod tests {
     /// A jump after consistent epochs, held for the confirmation's epochs, is detected; a
     /// gradual rise (an INS fault), a jump the satellites disagree on (a reflection) and a
     /// one-epoch jump are not; the receiver comes back after the signals have agreed with
-    /// the INS for the clearing time, not before, or after the longest exclusion.
+    /// the INS for the clearing time, not before, or after the longest exclusion. A held
+    /// velocity offset with no jump is the INS's drift.
     #[test]
     fn a_sudden_jump_of_all_satellites_excludes_the_receiver_until_they_agree_again() {
         let cfg = NavConfig::default();
@@ -201,7 +255,7 @@ mod tests {
         let at = |s: f64| SimTime::from_secs_f64(s);
         let mut w = SpoofWatch::default();
         let judge = |w: &mut SpoofWatch, pos: f64, vel: f64, agree: bool, t: f64| {
-            w.judge(Some(&epoch(pos, vel, agree)), at(t), &cfg)
+            w.judge(Some(&epoch(pos, vel, agree)), true, at(t), &cfg)
         };
         assert_eq!(judge(&mut w, 3.0, 3.0, true, 0.0), Verdict::Fuse);
         // A gradual rise: never a jump from inside the gate.
@@ -223,7 +277,7 @@ mod tests {
         assert!(matches!(judge(&mut w, 3.0, 180.0, true, 2.4), Verdict::Detected(_)));
         assert!(w.suspected());
         assert_eq!(judge(&mut w, 3.0, 200.0, true, 2.6), Verdict::Refuse);
-        assert_eq!(w.judge(None, at(2.8), &cfg), Verdict::Refuse);
+        assert_eq!(w.judge(None, true, at(2.8), &cfg), Verdict::Refuse);
         // Agreeing again: re-admitted only after spoofing_clear_s of agreement.
         let back = 3.0;
         let mut t = back;
@@ -252,10 +306,23 @@ mod tests {
         let v = judge(&mut w, 300.0, 3.0, true, start + cfg.spoofing_exclude_max_s);
         assert!(matches!(v, Verdict::Cleared { reopen: true, .. }), "{v:?}");
         assert_eq!(w.detections, 2);
+        // A velocity offset the satellites agree on, held without a jump: the INS drifted.
+        let mut w = SpoofWatch::default();
+        judge(&mut w, 3.0, 3.0, true, 60.0);
+        for k in 1..=6 {
+            let v = judge(&mut w, 3.0, 25.0, true, 60.0 + 0.2 * k as f64);
+            assert_eq!(matches!(v, Verdict::InsDrift(_)), k == 6, "epoch {k}: {v:?}");
+        }
+        assert_eq!((w.drifts, w.detections), (1, 0));
+        // Not when they disagree with each other (a reflection), nor when it comes and goes.
+        for k in 0..20 {
+            let v = judge(&mut w, 3.0, 25.0, k % 3 != 0, 62.0 + 0.2 * k as f64);
+            assert_eq!(v, Verdict::Fuse, "epoch {k}");
+        }
         // Off: everything is fused.
         let off = NavConfig { spoofing_monitor: false, ..cfg };
         let mut w = SpoofWatch::default();
-        w.judge(Some(&epoch(3.0, 3.0, true)), at(0.0), &off);
-        assert_eq!(w.judge(Some(&epoch(3.0, 200.0, true)), at(0.2), &off), Verdict::Fuse);
+        w.judge(Some(&epoch(3.0, 3.0, true)), true, at(0.0), &off);
+        assert_eq!(w.judge(Some(&epoch(3.0, 200.0, true)), true, at(0.2), &off), Verdict::Fuse);
     }
 }

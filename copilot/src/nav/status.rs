@@ -124,6 +124,11 @@ impl StatusTable {
         self.set(sensor, SensorHealth::Excluded, why, t);
     }
 
+    /// A monitor's event at `t`, given out with the changes of state.
+    pub fn event(&mut self, t: SimTime, text: String) {
+        self.changes.push((t, text));
+    }
+
     /// Re-admits a sensor that [`StatusTable::exclude`] excluded.
     pub fn readmit(&mut self, sensor: SensorId, why: &str, t: SimTime) {
         if self.rows.get(&sensor).is_some_and(|r| r.health == SensorHealth::Excluded) {

@@ -190,6 +190,11 @@ fn slot_of(st: &mut State, key: (msgs::sensors::Constellation, u8), cfg: &NavCon
     Some(free)
 }
 
+/// A satellite the filter uses: above the elevation mask and strong enough.
+fn usable(o: &GnssObservation, cfg: &NavConfig) -> bool {
+    o.elevation_deg >= cfg.elevation_mask_deg && o.cn0_dbhz >= cfg.min_cn0_dbhz
+}
+
 /// What the tight coupling did with an epoch.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TightResult {
@@ -210,7 +215,7 @@ pub fn tight(st: &mut State, ep: &GnssEpoch, lag_s: f64, cfg: &NavConfig) -> Tig
     let mut res = TightResult::default();
     let mut obs: Vec<&GnssObservation> = Vec::new();
     for o in &ep.observations {
-        if o.elevation_deg >= cfg.elevation_mask_deg && o.cn0_dbhz >= cfg.min_cn0_dbhz {
+        if usable(o, cfg) {
             obs.push(o);
         } else {
             res.unused += 1;
@@ -366,12 +371,8 @@ pub fn consistency(st: &mut State, ep: &GnssEpoch, lag_s: f64, cfg: &NavConfig) 
     if !st.clock_set {
         return None;
     }
-    let obs: Vec<&GnssObservation> = ep
-        .observations
-        .iter()
-        .filter(|o| o.elevation_deg >= cfg.elevation_mask_deg && o.cn0_dbhz >= cfg.min_cn0_dbhz)
-        .filter(|o| !nlos_suspect(o, cfg))
-        .collect();
+    let obs: Vec<&GnssObservation> =
+        ep.observations.iter().filter(|o| usable(o, cfg) && !nlos_suspect(o, cfg)).collect();
     if obs.len() < 5 {
         return None;
     }

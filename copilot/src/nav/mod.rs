@@ -24,7 +24,8 @@
 //! (`reopen_if_disagreeing`), the IMU-fault monitor that reopens the IMU's biases when
 //! two independent aiding sensors disagree with the INS at once (`watch_the_imu`) and the
 //! spoofing monitor that excludes GNSS when all its satellites jump away from the INS
-//! together ([`spoofing`]).
+//! together, with its other half, the INS-drift check that reopens the attitude when they
+//! agree on a velocity offset that grew without a jump ([`spoofing`]).
 //!
 //! Modules: [`config`] (the `[copilot.nav]` table), [`filter`] (the 42-state filter and
 //! its history), [`measure`] (the measurement models), [`spoofing`] (the spoofing

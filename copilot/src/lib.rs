@@ -23,8 +23,11 @@
 //! - [`thermal`] (when configured): the victim search of thesis 5.1 on the wired thermal
 //!   camera's frames, georeferenced with the navigation estimate nearest the frame's time
 //!   (a frame waits for the next update, so that the estimate at its time exists) onto the
-//!   plane its parameters set (by default the take-off point's height as the last estimate
-//!   before the autopilot armed had it: the thesis's relative altitude); its
+//!   plane its parameters set (by default the take-off point's: its barometric height in
+//!   the last estimate before the autopilot armed, less the barometer offset the filter
+//!   estimates now, so that heights above it are the barometric climb since take-off, the
+//!   thesis's relative altitude, and do not move with the metres GNSS drags the estimate's
+//!   heights by; without a barometer, the take-off estimate's height); its
 //!   frames' results and the victims' tracks come out as [`Output::Thermal`], and a text
 //!   event when a victim is confirmed, also sent to the autopilot as a STATUSTEXT
 //!   (`VICTIM id lat lon +-Nm`, severity NOTICE) that it forwards to the ground stations.
@@ -170,6 +173,9 @@ pub struct Copilot {
     poses: VecDeque<Pose>,
     /// The take-off point's estimated height: the last estimate before the autopilot armed.
     takeoff_alt_m: Option<f64>,
+    /// The take-off point's barometric height (the estimate's height plus its barometer
+    /// offset), from the same estimate.
+    takeoff_baro_m: Option<f64>,
     rescue: Option<mission::Rescue>,
     /// The navigation filter's latest position and velocity (for the rescue).
     last_fix: Option<(msgs::geo::Lla, [f64; 3])>,
@@ -190,6 +196,7 @@ impl Copilot {
             thermal_map: None,
             poses: VecDeque::new(),
             takeoff_alt_m: None,
+            takeoff_baro_m: None,
             rescue: None,
             last_fix: None,
             events: Vec::new(),
@@ -294,10 +301,16 @@ impl Copilot {
             if let Some(e) = n.estimate() {
                 if !self.link.progress.autopilot_armed || self.takeoff_alt_m.is_none() {
                     self.takeoff_alt_m = Some(e.alt_m);
+                    self.takeoff_baro_m = Some(e.alt_m + e.baro_bias_m);
                 }
                 if let Some(s) = self.search.as_mut() {
                     let g = s.search.params.georef;
-                    s.plane_alt_m = g.plane_alt_m.or(self.takeoff_alt_m.map(|t| t - g.plane_below_takeoff_m));
+                    // The take-off point in the estimate's heights now: its barometric height
+                    // less the barometer's offset as estimated now, so that the height above
+                    // the plane is the barometric climb since take-off (ArduPilot's relative
+                    // altitude) even when GNSS drags the estimate's heights by metres.
+                    let takeoff = self.takeoff_baro_m.map(|b| b - e.baro_bias_m);
+                    s.plane_alt_m = g.plane_alt_m.or(takeoff.map(|t| t - g.plane_below_takeoff_m));
                 }
                 if self.search.is_some() || self.mapping.is_some() || self.thermal_map.is_some() {
                     self.poses.push_back(Pose::from(&e));
@@ -405,15 +418,17 @@ impl Copilot {
     }
 
     /// Runs the victim search on the frames that arrived, each with the estimate nearest its
-    /// time (none within 0.1 s: the detector stays off for it).
+    /// time (none within 0.1 s, or the rescue on its way home: the detector stays off for
+    /// it, the frames are still normalized and shown).
     fn search_frames(&mut self) {
         let Some(s) = self.search.as_mut() else { return };
+        let searching = self.rescue.as_ref().is_none_or(|r| !r.homeward());
         for frame in std::mem::take(&mut s.frames) {
             let pose = self
                 .poses
                 .iter()
                 .min_by_key(|p| p.time.0.abs_diff(frame.time.0))
-                .filter(|p| p.time.0.abs_diff(frame.time.0) <= POSE_GAP.0);
+                .filter(|p| searching && p.time.0.abs_diff(frame.time.0) <= POSE_GAP.0);
             let Some(plane_alt_m) = s.plane_alt_m else { continue };
             let Some(result) = s.search.process(&frame, pose, plane_alt_m) else { continue };
             let victims = s.search.victims();

@@ -63,6 +63,17 @@ macro_rules! whole {
     };
 }
 
+/// A count of the thermal camera (rounded, 0..=65535) at a `u16` field path.
+macro_rules! counts {
+    ($name:literal, $($f:ident).+) => {
+        ParamDef {
+            name: $name,
+            get: |p| f64::from(p.$($f).+),
+            set: |p, v| p.$($f).+ = v.round().clamp(0.0, 65535.0) as u16,
+        }
+    };
+}
+
 /// Every parameter, in index order.
 pub const PARAMS: &[ParamDef] = &[
     ParamDef {
@@ -72,16 +83,8 @@ pub const PARAMS: &[ParamDef] = &[
             p.search.normalization.mode = if v >= 0.5 { NormalizationMode::Adaptive } else { NormalizationMode::Fixed }
         },
     },
-    ParamDef {
-        name: "TH_NORM_LOW",
-        get: |p| f64::from(p.search.normalization.lowest),
-        set: |p, v| p.search.normalization.lowest = v.round().clamp(0.0, 65535.0) as u16,
-    },
-    ParamDef {
-        name: "TH_NORM_HIGH",
-        get: |p| f64::from(p.search.normalization.highest),
-        set: |p, v| p.search.normalization.highest = v.round().clamp(0.0, 65535.0) as u16,
-    },
+    counts!("TH_NORM_LOW", search.normalization.lowest),
+    counts!("TH_NORM_HIGH", search.normalization.highest),
     real!("TH_NORM_BOOST", search.normalization.contrast_booster),
     real!("TH_NORM_MINDLT", search.normalization.min_delta),
     whole!("TH_DET_SMOOTH", search.detector.smoothing_factor),
@@ -110,7 +113,10 @@ pub const PARAMS: &[ParamDef] = &[
     real!("TH_WLD_SIGP", search.world_tracker.sigma_p),
     real!("TH_WLD_SIGN", search.world_tracker.sigma_n),
     real!("TH_WLD_V0SIG", search.world_tracker.initial_speed_sigma_mps),
+    real!("TH_WLD_VMAX", search.world_tracker.maximum_speed_mps),
     whole!("TH_WLD_MINUPD", search.world_tracker.minimum_updates),
+    counts!("TH_WLD_MINPK", search.world_tracker.minimum_peak_counts),
+    counts!("TH_WLD_MAXPK", search.world_tracker.maximum_peak_counts),
 ];
 
 /// The rescue's parameters ([`RescueParams`]), after [`PARAMS`] when a rescue is configured.

@@ -42,6 +42,8 @@ pub struct VictimMsg {
     pub first_seen_s: f64,
     /// Last seen, s.
     pub last_seen_s: f64,
+    /// The highest raw thermal count it was seen at (`minimum_peak_counts`).
+    pub peak_counts: u16,
     /// Reported.
     pub confirmed: bool,
 }
@@ -64,6 +66,7 @@ impl From<&Victim> for VictimMsg {
             updates: v.updates,
             first_seen_s: v.first_seen.as_secs_f64(),
             last_seen_s: v.time.as_secs_f64(),
+            peak_counts: v.peak_counts,
             confirmed: v.confirmed,
         }
     }
@@ -588,6 +591,7 @@ mod tests {
             updates,
             first_seen: SimTime::ZERO,
             time: SimTime::from_secs_f64(t_s),
+            peak_counts: 5000,
             confirmed: updates >= 3,
         }
     }

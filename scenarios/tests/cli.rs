@@ -482,10 +482,26 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
     let cases = [
         (ship.replace("sigma_p = 0.02", "sigma_p = 0.02\nsmoothing = 3"), "unknown field `smoothing`"),
         (
-            ship.replace("sigma_p = 0.02", "sigma_p = 0.02\n\n[copilot.thermal.detector]\nsmoothing_factor = 0"),
+            ship.replace(
+                "maximum_speed_mps = 0.6",
+                "maximum_speed_mps = 0.6\n\n[copilot.thermal.detector]\nsmoothing_factor = 0",
+            ),
             "copilot.thermal.detector: smoothing_factor must be 1..=31 px",
         ),
         (ship.replace(", \"thermal\"]", "]").replace(", thermal = 30", ""), "add \"thermal\" to copilot.sensors"),
+        (
+            ship.replace("maximum_speed_mps = 0.6", "maximum_speed_mps = -0.6"),
+            "copilot.thermal.world_tracker: sigma_p, sigma_n, initial_speed_sigma_mps and maximum_speed_mps",
+        ),
+        // Beyond the counts' range: the line's number and the type.
+        (ship.replace("minimum_peak_counts = 4620", "minimum_peak_counts = 70000"), "integer `70000`, expected u16"),
+        // The navigation filter's monitors, in the same file.
+        (
+            ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nspoofing_clear_s = -5.0"),
+            "copilot.nav.spoofing_clear_s: expected a positive number",
+        ),
+        (ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nins_drift_s = -1.0"), "copilot.nav.ins_drift_s"),
+        (ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nspoofing_monitor = 3"), "integer `3`, expected a boolean"),
         (ship.replacen("drift_ne_mps = [0.10, 0.30]", "drift_ne_mps = [10.0, 0.30]", 1), "drift_ne_mps"),
         (ship.replace("radius_m = 70.0", "radius_m = -70.0"), "copilot.search_plan: area.radius_m must be 1..10000 m"),
         (ship.replace("overlap = 0.2", "overlap = 0.95"), "copilot.search_plan: overlap must be 0..0.9"),

@@ -7,9 +7,12 @@
 //! 2. **Choosing**: among the confirmed victims seen in the last `recent_s`, the most
 //!    isolated one (farthest from its nearest confirmed neighbour: the one no boat picking
 //!    up a cluster reaches soon), or the one seen most ([`TargetChoice`]). None: it says so
-//!    and returns. The search cannot tell a person from a warm floating plank (the thesis:
-//!    the detector "does obviously not differentiate whether the blob is a person"), and
-//!    neither can the choice: a false track can be chosen.
+//!    and returns. The hot-spot detector cannot tell a person from a warm floating plank
+//!    (the thesis: it "does obviously not differentiate whether the blob is a person");
+//!    the tracker's `minimum_peak_counts` keeps most such tracks unreported, but a false
+//!    track can still be chosen, and so can a true one whose drift was measured over a few
+//!    seconds and is wrong: the choice does not weigh how well a prediction is known, and
+//!    the most isolated prediction is the likeliest to be a wrong one.
 //! 3. **Approach**: to a stand-off point short of the victim's predicted position, along the
 //!    line from where the vehicle was, at the search height, facing the victim: the stand-off
 //!    keeps the victim on the camera's optical axis (30 deg below the nose on the Tau2
@@ -202,6 +205,7 @@ pub struct Rescue {
     last_asked: Option<SimTime>,
     had_guided: bool,
     tries: u32,
+    homeward: bool,
 }
 
 impl Rescue {
@@ -225,6 +229,7 @@ impl Rescue {
             last_asked: None,
             had_guided: false,
             tries: 0,
+            homeward: false,
         }
     }
 
@@ -243,12 +248,21 @@ impl Rescue {
         }
     }
 
+    /// It has sent the vehicle home (from [`Phase::Returning`] on, whatever comes after):
+    /// the search is over. The copilot then stops detecting: the way home crosses the
+    /// wreck and ends on its deck, where warm patches of a structure above the victims'
+    /// plane georeference metres off and would only add false tracks or drag old ones.
+    pub fn homeward(&self) -> bool {
+        self.homeward
+    }
+
     /// The victim it is helping.
     pub fn target(&self) -> Option<u64> {
         self.target
     }
 
     fn set(&mut self, phase: Phase, now: SimTime) {
+        self.homeward |= phase == Phase::Returning;
         self.phase = phase;
         self.since = now;
         self.ok_since = None;
@@ -483,6 +497,7 @@ mod tests {
                 updates: 10,
                 first_seen: SimTime::ZERO,
                 time: self.now,
+                peak_counts: 5000,
                 confirmed: true,
             }
         }
@@ -546,6 +561,7 @@ mod tests {
         assert!(yaw_rad.abs() < 0.01, "facing north, along the approach");
         let mut released = None;
         for _ in 0..200 {
+            assert!(!r.homeward(), "searching until it sends the vehicle home");
             let out = w.step(&mut r);
             if out.contains(&Action::Release) {
                 released = Some((w.p, w.now, w.victim()));
@@ -554,6 +570,7 @@ mod tests {
                 break;
             }
         }
+        assert!(r.homeward(), "the search ends with the return");
         let (p, at, v) = released.expect("released");
         let fall = SimDuration::from_secs_f64((2.0 * 6.0 / 9.81_f64).sqrt());
         let aim = w.frame.ned_from_lla(&predict(&v, at + fall));
@@ -561,6 +578,7 @@ mod tests {
         assert!(at.as_secs_f64() < 40.0, "released at {at:?}");
         w.step(&mut r);
         assert_eq!(r.phase(), &Phase::Ended("returned to launch".into()));
+        assert!(r.homeward(), "and stays ended once home");
         assert!(w.step(&mut r).is_empty(), "nothing more once ended");
     }
 

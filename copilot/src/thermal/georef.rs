@@ -136,6 +136,10 @@ pub struct GroundFix {
     pub cov_ne_m2: Matrix2<f64>,
     /// Distance from the camera, m.
     pub range_m: f64,
+    /// The highest raw count of the frame inside the blob's box (the hottest apparent
+    /// temperature the point was seen at; [`crate::thermal::VictimSearch`] sets it, 0 from
+    /// [`georeference`] alone).
+    pub peak_counts: u16,
 }
 
 /// Perturbations: position NED (3), attitude (3), pixel (2), plane height (1).
@@ -200,7 +204,7 @@ pub fn georeference(
     let cov_ne_m2 = jac * s * jac.transpose();
     let down = pose.position.alt_m - plane_alt_m;
     let position = LocalFrame::new(pose.position).lla_from_ned(&Vector3::new(n, e, down));
-    Some(GroundFix { time: pose.time, position, cov_ne_m2, range_m })
+    Some(GroundFix { time: pose.time, position, cov_ne_m2, range_m, peak_counts: 0 })
 }
 
 #[cfg(test)]

@@ -78,6 +78,16 @@ pub struct FrameResult {
     pub gated: bool,
 }
 
+/// The highest count inside `bbox` (x, y, width, height) of a `w`-wide image.
+fn box_peak(counts: &[u16], w: usize, bbox: [u32; 4]) -> u16 {
+    let [x, y, bw, bh] = bbox.map(|v| v as usize);
+    (y..y + bh)
+        .filter_map(|row| counts.get(row * w + x..(row * w + x + bw).min((row + 1) * w)))
+        .flat_map(|r| r.iter().copied())
+        .max()
+        .unwrap_or(0)
+}
+
 /// The victim search for one thermal camera.
 pub struct VictimSearch {
     /// Its parameters (change them between frames).
@@ -119,7 +129,8 @@ impl VictimSearch {
             let mut points = Vec::new();
             for t in tracks.iter().filter(|t| t.confirmed && t.missed == 0) {
                 if let Some(f) = georeference(t.blob.centroid_px, pose, &self.camera, plane_alt_m, &p.georef) {
-                    points.push((t.id, GroundFix { time: frame.time, ..f }));
+                    let peak_counts = box_peak(&frame.counts, w, t.blob.bbox);
+                    points.push((t.id, GroundFix { time: frame.time, peak_counts, ..f }));
                 }
             }
             let ground: Vec<GroundFix> = points.iter().map(|(_, f)| *f).collect();
@@ -142,5 +153,22 @@ impl VictimSearch {
     /// The detector (for its intermediate images).
     pub fn detector(&self) -> &Detector {
         &self.detector
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::box_peak;
+
+    #[test]
+    fn a_blobs_peak_is_the_hottest_count_in_its_box_clipped_to_the_image() {
+        let (w, h) = (8usize, 4usize);
+        let mut counts = vec![4000u16; w * h];
+        counts[2 * w + 5] = 4800;
+        counts[3 * w + 7] = 5000;
+        assert_eq!(box_peak(&counts, w, [4, 1, 3, 2]), 4800);
+        assert_eq!(box_peak(&counts, w, [0, 0, 4, 4]), 4000);
+        assert_eq!(box_peak(&counts, w, [6, 2, 10, 10]), 5000, "clipped at the image's edges");
+        assert_eq!(box_peak(&counts, w, [20, 20, 2, 2]), 0, "outside: nothing");
     }
 }

@@ -19,14 +19,20 @@
 //! - Association: a point continues the track whose predicted position is nearest, by the
 //!   haversine distance (as the thesis's Swift Nav library computes it), within
 //!   `maximum_relative_distance_m` widened by three of the track's predicted position sigmas
-//!   (at most doubled: a victim seen on one short pass has a velocity hardly known, and
-//!   drifts out of a fixed gate before the next pass); greedy, nearest pair first, each track
-//!   and point once.
+//!   (a victim seen on one short pass has a velocity hardly known, and drifts out of a fixed
+//!   gate before the next pass), at most doubled; greedy, nearest pair first, each track
+//!   and point once. With `maximum_speed_mps`, a lost track's gate widens further, up to
+//!   that speed times the time since it was seen (where its victim cannot have gone,
+//!   however uncertain its velocity), but only where that is unambiguous: the one point in
+//!   the widened gate and in no other track's. So an isolated victim seen on two passes a
+//!   minute apart is one track whose drift both passes measure, while a cluster whose
+//!   members come back together starts new tracks rather than guess who is who.
 //!   Otherwise it starts a track, with its position from the point and a velocity of zero
 //!   with `initial_speed_sigma_mps` per axis.
 //!
 //! Tracks are never dropped: a rescue team wants every victim ever seen. A track is
-//! *confirmed* (reported) after `minimum_updates` points.
+//! *confirmed* (reported) after `minimum_updates` points, one of them at least as hot as
+//! `minimum_peak_counts` (off by default; see [`WorldTrackerParams::minimum_peak_counts`]).
 
 use super::georef::GroundFix;
 use msgs::SimTime;
@@ -46,8 +52,26 @@ pub struct WorldTrackerParams {
     pub sigma_n: f64,
     /// A new track's velocity uncertainty per axis, m/s.
     pub initial_speed_sigma_mps: f64,
+    /// The fastest a victim moves, m/s: bounds how far a lost track's gate widens with the
+    /// time since it was seen (a drifting victim: the current's speed and some). 0 (the
+    /// default): the widening is at most the gate itself, whatever the time.
+    pub maximum_speed_mps: f64,
     /// Points a track needs before it is reported.
     pub minimum_updates: u32,
+    /// The raw count one of its points must have peaked at before a track is reported (0:
+    /// no such test, the thesis's tracker). Not in the thesis: a radiometric camera's counts
+    /// are an apparent temperature, and where sun-warmed things (planks, a hull) are as warm
+    /// as a person seen from afar, only a person seen near enough to resolve the face or
+    /// head reaches a skin's temperature. Dim, far points still start and feed tracks (so a
+    /// victim's drift is known early); a track is reported once it has been seen hot. It is
+    /// the thesis's fixed normalization ("quickly discard those regions that are either too
+    /// cold or hot to be human bodies") applied to a track instead of to each frame.
+    pub minimum_peak_counts: u16,
+    /// Points whose blob peaked hotter than this are not tracked at all (raw counts; the
+    /// default, 65535, tracks everything): the other side of the thesis's fixed window,
+    /// "too hot to be human bodies" (an engine, a fire), which a lost track's widened gate
+    /// would otherwise take for its victim.
+    pub maximum_peak_counts: u16,
 }
 
 impl Default for WorldTrackerParams {
@@ -57,7 +81,10 @@ impl Default for WorldTrackerParams {
             sigma_p: 0.1,
             sigma_n: 1e-4,
             initial_speed_sigma_mps: 0.5,
+            maximum_speed_mps: 0.0,
             minimum_updates: 3,
+            minimum_peak_counts: 0,
+            maximum_peak_counts: u16::MAX,
         }
     }
 }
@@ -72,8 +99,10 @@ impl WorldTrackerParams {
                 self.maximum_relative_distance_m
             ));
         }
-        if !(ok(self.sigma_p) && ok(self.sigma_n) && ok(self.initial_speed_sigma_mps)) {
-            return Some("sigma_p, sigma_n and initial_speed_sigma_mps must be non-negative numbers".into());
+        if !(ok(self.sigma_p) && ok(self.sigma_n) && ok(self.initial_speed_sigma_mps) && ok(self.maximum_speed_mps)) {
+            return Some(
+                "sigma_p, sigma_n, initial_speed_sigma_mps and maximum_speed_mps must be non-negative numbers".into(),
+            );
         }
         None
     }
@@ -94,6 +123,8 @@ pub struct VictimTrack {
     pub first_seen: SimTime,
     /// Last point's time.
     pub updated: SimTime,
+    /// The highest raw count of its points ([`GroundFix::peak_counts`]).
+    pub peak_counts: u16,
 }
 
 impl VictimTrack {
@@ -133,7 +164,9 @@ pub struct Victim {
     pub first_seen: SimTime,
     /// When last seen.
     pub time: SimTime,
-    /// Reported (at least `minimum_updates` points).
+    /// The highest raw count it was seen at.
+    pub peak_counts: u16,
+    /// Reported (at least `minimum_updates` points, one at `minimum_peak_counts`).
     pub confirmed: bool,
 }
 
@@ -146,7 +179,8 @@ pub struct WorldTracker {
 }
 
 impl WorldTracker {
-    /// Fuses one frame's georeferenced points (all at `time`); returns the track each went to.
+    /// Fuses one frame's georeferenced points (all at `time`); returns the track each went to
+    /// (0: none, a point too hot to be a person).
     pub fn update(&mut self, time: SimTime, fixes: &[GroundFix], p: &WorldTrackerParams) -> Vec<u64> {
         if fixes.is_empty() {
             return Vec::new();
@@ -155,18 +189,7 @@ impl WorldTracker {
         let origin_alt = frame.origin().alt_m;
         let predicted: Vec<(Vector4<f64>, Matrix4<f64>)> =
             self.tracks.iter().map(|t| t.predicted(time, p.sigma_p)).collect();
-        let mut pairs = Vec::new();
-        for (ti, (x, pm)) in predicted.iter().enumerate() {
-            let at = frame.lla_from_ned(&Vector3::new(x[0], x[1], 0.0));
-            let sigma = pm[(0, 0)].max(pm[(1, 1)]).sqrt();
-            let gate = p.maximum_relative_distance_m + (3.0 * sigma).min(p.maximum_relative_distance_m);
-            for (fi, f) in fixes.iter().enumerate() {
-                let d = haversine_m(&at, &f.position);
-                if d <= gate {
-                    pairs.push((d, ti, fi));
-                }
-            }
-        }
+        let mut pairs = self.candidates(time, fixes, &predicted, &frame, p);
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let mut owner = vec![0u64; fixes.len()];
         let mut track_used = vec![false; self.tracks.len()];
@@ -187,10 +210,11 @@ impl WorldTracker {
             t.p = (Matrix4::identity() - k * h) * pm;
             t.updates += 1;
             t.updated = time;
+            t.peak_counts = t.peak_counts.max(fixes[fi].peak_counts);
             owner[fi] = t.id;
         }
         for (fi, f) in fixes.iter().enumerate() {
-            if owner[fi] != 0 {
+            if owner[fi] != 0 || f.peak_counts > p.maximum_peak_counts {
                 continue;
             }
             let z = frame.ned_from_lla(&Lla { alt_m: origin_alt, ..f.position });
@@ -206,10 +230,51 @@ impl WorldTracker {
                 updates: 1,
                 first_seen: time,
                 updated: time,
+                peak_counts: f.peak_counts,
             });
             owner[fi] = self.next_id;
         }
         owner
+    }
+
+    /// The (distance, track, point) pairs within the gates: every point within a track's
+    /// gate, and beyond it, within the distance a lost track's victim could have drifted,
+    /// only where that is unambiguous (the one point in the track's widened gate and in no
+    /// other track's: an isolated victim found again, not a cluster's members to be guessed
+    /// among).
+    fn candidates(
+        &self,
+        time: SimTime,
+        fixes: &[GroundFix],
+        predicted: &[(Vector4<f64>, Matrix4<f64>)],
+        frame: &LocalFrame,
+        p: &WorldTrackerParams,
+    ) -> Vec<(f64, usize, usize)> {
+        let d0 = p.maximum_relative_distance_m;
+        let mut near = Vec::new();
+        let mut wide = Vec::new();
+        for (ti, (x, pm)) in predicted.iter().enumerate() {
+            let at = frame.lla_from_ned(&Vector3::new(x[0], x[1], 0.0));
+            let widening = 3.0 * pm[(0, 0)].max(pm[(1, 1)]).sqrt();
+            let since_s = time.since(self.tracks[ti].updated).as_secs_f64();
+            let reach = (p.maximum_speed_mps * since_s).max(d0);
+            for (fi, f) in fixes.iter().enumerate().filter(|(_, f)| f.peak_counts <= p.maximum_peak_counts) {
+                let d = haversine_m(&at, &f.position);
+                if d <= d0 + widening.min(d0) {
+                    near.push((d, ti, fi));
+                } else if d <= d0 + widening.min(reach) {
+                    wide.push((d, ti, fi));
+                }
+            }
+        }
+        let mut per_track = vec![0u32; predicted.len()];
+        let mut per_point = vec![0u32; fixes.len()];
+        for &(_, ti, fi) in near.iter().chain(&wide) {
+            per_track[ti] += 1;
+            per_point[fi] += 1;
+        }
+        near.extend(wide.into_iter().filter(|&(_, ti, fi)| per_track[ti] == 1 && per_point[fi] == 1));
+        near
     }
 
     /// Every track as a victim report, at its last update.
@@ -225,7 +290,8 @@ impl WorldTracker {
                 updates: t.updates,
                 first_seen: t.first_seen,
                 time: t.updated,
-                confirmed: t.updates >= p.minimum_updates,
+                peak_counts: t.peak_counts,
+                confirmed: t.updates >= p.minimum_updates && t.peak_counts >= p.minimum_peak_counts,
             })
             .collect()
     }
@@ -246,6 +312,7 @@ mod tests {
             position: frame.lla_from_ned(&Vector3::new(n, e, 0.0)),
             cov_ne_m2: Matrix2::identity() * sigma * sigma,
             range_m: 30.0,
+            peak_counts: 5000,
         }
     }
 
@@ -279,6 +346,69 @@ mod tests {
             assert!((victim.velocity_ne_mps[1] - 0.3).abs() < 0.1, "{:?}", victim.velocity_ne_mps);
             assert!(victim.velocity_ne_mps[0].abs() < 0.1, "{:?}", victim.velocity_ne_mps);
         }
+    }
+
+    /// A track is reported once one of its points peaked at `minimum_peak_counts`: dim
+    /// points start and feed it before that, and a sun-warmed plank that never gets as hot
+    /// as a face stays unreported however often it is seen.
+    #[test]
+    fn a_track_is_reported_only_once_seen_as_hot_as_a_person() {
+        let frame = LocalFrame::new(Lla::from_deg(38.67, -9.16, 0.0));
+        let p = WorldTrackerParams { minimum_peak_counts: 4620, ..WorldTrackerParams::default() };
+        let mut w = WorldTracker::default();
+        let at = |k: u64| SimTime(k * 100_000_000);
+        let point = |n: f64, k: u64, peak: u16| GroundFix { peak_counts: peak, ..fix(&frame, n, 0.0, at(k), 0.5) };
+        for k in 0..20 {
+            let peak = if k == 12 { 4700 } else { 4450 };
+            w.update(at(k), &[point(0.0, k, peak), point(20.0, k, 4550)], &p);
+            let v = w.victims(&p);
+            assert_eq!(v.len(), 2);
+            assert_eq!(v[0].confirmed, k >= 12, "frame {k}: {:?}", v[0]);
+            assert!(!v[1].confirmed, "the plank at frame {k}");
+        }
+        let v = w.victims(&p);
+        assert_eq!((v[0].peak_counts, v[1].peak_counts, v[1].updates), (4700, 4550, 20));
+        let off = WorldTrackerParams { minimum_peak_counts: 0, ..p };
+        assert!(w.victims(&off).iter().all(|v| v.confirmed), "0: the thesis's tracker, no such test");
+        let capped = WorldTrackerParams { maximum_peak_counts: 6000, ..p };
+        let engine = w.update(at(20), &[point(0.3, 20, 7100), point(40.0, 20, 7100)], &capped);
+        assert_eq!(engine, vec![0, 0], "an engine is neither a victim's point nor a new track");
+        assert_eq!(w.victims(&p).len(), 2);
+    }
+
+    /// A victim seen for 3 s at 0.1 m/s, then lost for 40 s while the current took it 9 m
+    /// farther than that speed says (its drift seen on so short a pass is poor): with
+    /// `maximum_speed_mps` its track's gate widens with the time it could have drifted, and
+    /// the same track takes it back (its drift then known from both passes); without, it
+    /// becomes a new track. A point farther than the victim could have gone is never taken.
+    #[test]
+    fn a_lost_track_takes_its_victim_back_within_the_distance_it_could_have_drifted() {
+        let frame = LocalFrame::new(Lla::from_deg(38.67, -9.16, 0.0));
+        let at = |t: f64| SimTime((t * 1e9).round() as u64);
+        let run = |p: &WorldTrackerParams, east_at_43_s: &[f64]| {
+            let mut w = WorldTracker::default();
+            for k in 0..30 {
+                let t = k as f64 * 0.1;
+                w.update(at(t), &[fix(&frame, 0.0, 0.1 * t, at(t), 0.5)], p);
+            }
+            let points: Vec<GroundFix> = east_at_43_s.iter().map(|&e| fix(&frame, 0.0, e, at(43.0), 0.5)).collect();
+            w.update(at(43.0), &points, p)
+        };
+        let p = WorldTrackerParams { sigma_p: 0.02, maximum_speed_mps: 0.6, ..WorldTrackerParams::default() };
+        assert_eq!(run(&p, &[12.9]), vec![1], "back to its track");
+        assert_eq!(run(&p, &[40.0]), vec![2], "40 m in 40 s is not a drifting victim");
+        assert_eq!(run(&p, &[12.9, 17.0]), vec![2, 3], "two in the widened gate: a cluster, not guessed");
+        let thesis = WorldTrackerParams { maximum_speed_mps: 0.0, ..p };
+        let sigma_v = {
+            let mut w = WorldTracker::default();
+            for k in 0..30 {
+                let t = k as f64 * 0.1;
+                w.update(at(t), &[fix(&frame, 0.0, 0.1 * t, at(t), 0.5)], &thesis);
+            }
+            w.tracks()[0].p[(3, 3)].sqrt()
+        };
+        assert!(sigma_v * 40.0 * 3.0 > 9.0, "the miss is inside its 3 sigmas: {sigma_v}");
+        assert_eq!(run(&thesis, &[12.9]), vec![2], "a new track without the speed bound");
     }
 
     #[test]

@@ -493,6 +493,10 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
             ship.replace("maximum_speed_mps = 0.6", "maximum_speed_mps = -0.6"),
             "copilot.thermal.world_tracker: sigma_p, sigma_n, initial_speed_sigma_mps and maximum_speed_mps",
         ),
+        (
+            ship.replace("maximum_peak_counts = 6000", "maximum_peak_counts = 4000"),
+            "copilot.thermal.world_tracker: minimum_peak_counts (4620) is above maximum_peak_counts (4000)",
+        ),
         // Beyond the counts' range: the line's number and the type.
         (ship.replace("minimum_peak_counts = 4620", "minimum_peak_counts = 70000"), "integer `70000`, expected u16"),
         // The navigation filter's monitors, in the same file.

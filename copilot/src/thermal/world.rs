@@ -104,6 +104,12 @@ impl WorldTrackerParams {
                 "sigma_p, sigma_n, initial_speed_sigma_mps and maximum_speed_mps must be non-negative numbers".into(),
             );
         }
+        if self.minimum_peak_counts > self.maximum_peak_counts {
+            return Some(format!(
+                "minimum_peak_counts ({}) is above maximum_peak_counts ({}): no track could be reported",
+                self.minimum_peak_counts, self.maximum_peak_counts
+            ));
+        }
         None
     }
 }

@@ -117,6 +117,11 @@ pub const PARAMS: &[ParamDef] = &[
     whole!("TH_WLD_MINUPD", search.world_tracker.minimum_updates),
     counts!("TH_WLD_MINPK", search.world_tracker.minimum_peak_counts),
     counts!("TH_WLD_MAXPK", search.world_tracker.maximum_peak_counts),
+    ParamDef {
+        name: "TH_WLD_HOFS",
+        get: |p| f64::from(u8::from(p.search.world_tracker.height_offset)),
+        set: |p, v| p.search.world_tracker.height_offset = v != 0.0,
+    },
 ];
 
 /// The rescue's parameters ([`RescueParams`]), after [`PARAMS`] when a rescue is configured.

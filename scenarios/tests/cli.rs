@@ -507,6 +507,11 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
         (ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nins_drift_s = -1.0"), "copilot.nav.ins_drift_s"),
         (ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nspoofing_monitor = 3"), "integer `3`, expected a boolean"),
         (ship.replacen("drift_ne_mps = [0.10, 0.30]", "drift_ne_mps = [10.0, 0.30]", 1), "drift_ne_mps"),
+        // A swimmer upstream of the hull, whom the current would carry through it.
+        (
+            ship.replace("position_neu_m = [24.0, -22.0, 0.0]", "position_neu_m = [2.0, -18.0, 0.0]"),
+            "thermal.victims[3].drift_ne_mps: drifts into world.extrusions[0] at 39 s",
+        ),
         (ship.replace("radius_m = 70.0", "radius_m = -70.0"), "copilot.search_plan: area.radius_m must be 1..10000 m"),
         (ship.replace("overlap = 0.2", "overlap = 0.95"), "copilot.search_plan: overlap must be 0..0.9"),
         (

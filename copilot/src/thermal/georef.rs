@@ -140,6 +140,18 @@ pub struct GroundFix {
     /// temperature the point was seen at; [`crate::thermal::VictimSearch`] sets it, 0 from
     /// [`georeference`] alone).
     pub peak_counts: u16,
+    /// How the point moves per metre of error in the camera's height above the plane,
+    /// north and east (m/m): about the horizontal offset from the camera over that height,
+    /// so that a plane 1 m too low puts a point seen 40 m away from 20 m up 2 m farther
+    /// along the line of sight, and one seen from the other side 2 m the other way.
+    pub height_jacobian_ne: [f64; 2],
+    /// The variance of that height error `cov_ne_m2` counts (the estimate's vertical
+    /// variance and `plane_sigma_m` squared), m^2.
+    pub height_var_m2: f64,
+    /// `cov_ne_m2` less the height error's part (and its correlation with the horizontal
+    /// position), m^2: what is left for a tracker that estimates the height error itself
+    /// ([`crate::thermal::WorldTrackerParams::height_offset`]).
+    pub level_cov_ne_m2: Matrix2<f64>,
 }
 
 /// Perturbations: position NED (3), attitude (3), pixel (2), plane height (1).
@@ -202,9 +214,25 @@ pub fn georeference(
     s[(7, 7)] = p.pixel_sigma_px.powi(2);
     s[(8, 8)] = p.plane_sigma_m.powi(2);
     let cov_ne_m2 = jac * s * jac.transpose();
+    // The height terms: the estimate's vertical (perturbation 2) and the plane (8).
+    let height_var_m2 = s[(2, 2)] + s[(8, 8)];
+    for k in [2, 8] {
+        s.row_mut(k).fill(0.0);
+        s.column_mut(k).fill(0.0);
+    }
+    let level_cov_ne_m2 = jac * s * jac.transpose();
     let down = pose.position.alt_m - plane_alt_m;
     let position = LocalFrame::new(pose.position).lla_from_ned(&Vector3::new(n, e, down));
-    Some(GroundFix { time: pose.time, position, cov_ne_m2, range_m, peak_counts: 0 })
+    Some(GroundFix {
+        time: pose.time,
+        position,
+        cov_ne_m2,
+        range_m,
+        peak_counts: 0,
+        height_jacobian_ne: [jac[(0, 8)], jac[(1, 8)]],
+        height_var_m2,
+        level_cov_ne_m2,
+    })
 }
 
 #[cfg(test)]

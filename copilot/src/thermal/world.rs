@@ -29,6 +29,17 @@
 //!   members come back together starts new tracks rather than guess who is who.
 //!   Otherwise it starts a track, with its position from the point and a velocity of zero
 //!   with `initial_speed_sigma_mps` per axis.
+//! - With `height_offset` (not in the thesis; off by default), each track also estimates the
+//!   error of the camera's height above the victims' plane, `b` (m), as a fifth state: a
+//!   point is `z = [north, east] + J b` with `J` the point's
+//!   [`GroundFix::height_jacobian_ne`] (the offset from the camera over the height), so the
+//!   same height error throws the points of one victim seen from the south north of it and
+//!   from the north south of it. Without it, those two passes make a victim appear to move
+//!   (a barometer that drifted 1.3 m since take-off put a shipwreck victim's points 2.6 m
+//!   beyond it from the south and 2 m beyond it from the north: a drift 0.13 m/s off). The
+//!   points' own covariance is then [`GroundFix::level_cov_ne_m2`] (less the height terms)
+//!   and `b` starts at 0 with the height variance the point carries, and wanders as a random
+//!   walk of [`HEIGHT_OFFSET_WALK`] (the barometer's drift).
 //!
 //! Tracks are never dropped: a rescue team wants every victim ever seen. A track is
 //! *confirmed* (reported) after `minimum_updates` points, one of them at least as hot as
@@ -37,7 +48,7 @@
 use super::georef::GroundFix;
 use msgs::SimTime;
 use msgs::geo::{Lla, LocalFrame, haversine_m};
-use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector3, Vector4};
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// The position-space tracker's parameters.
@@ -72,7 +83,17 @@ pub struct WorldTrackerParams {
     /// "too hot to be human bodies" (an engine, a fire), which a lost track's widened gate
     /// would otherwise take for its victim.
     pub maximum_peak_counts: u16,
+    /// Each track estimates the error of the camera's height above the plane as a fifth
+    /// state (see the module's docs); false (the default): the thesis's four states.
+    pub height_offset: bool,
 }
+
+/// The random walk of a track's height offset, m/s^(1/2) (0.2 m in 100 s: a barometer's
+/// drift over a search).
+pub const HEIGHT_OFFSET_WALK: f64 = 0.02;
+
+type State = SVector<f64, 5>;
+type Cov = SMatrix<f64, 5, 5>;
 
 impl Default for WorldTrackerParams {
     fn default() -> WorldTrackerParams {
@@ -85,6 +106,7 @@ impl Default for WorldTrackerParams {
             minimum_updates: 3,
             minimum_peak_counts: 0,
             maximum_peak_counts: u16::MAX,
+            height_offset: false,
         }
     }
 }
@@ -114,15 +136,23 @@ impl WorldTrackerParams {
     }
 }
 
+/// A point's measurement covariance: its own (less the height terms where the track
+/// estimates the height offset) and the `sigma_n` floor.
+fn covariance(f: &GroundFix, p: &WorldTrackerParams) -> Matrix2<f64> {
+    let own = if p.height_offset { f.level_cov_ne_m2 } else { f.cov_ne_m2 };
+    own + Matrix2::identity() * p.sigma_n * p.sigma_n
+}
+
 /// One victim's track.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VictimTrack {
     /// Unique within the run, from 1.
     pub id: u64,
-    /// State at `updated` (Eq. 5.6): north, east (m, in the tracker's frame), v_north, v_east.
-    pub x: Vector4<f64>,
+    /// State at `updated` (Eq. 5.6): north, east (m, in the tracker's frame), v_north,
+    /// v_east, and the height offset `b` (m; 0 with no variance unless `height_offset`).
+    pub x: State,
     /// Its covariance.
-    pub p: Matrix4<f64>,
+    pub p: Cov,
     /// Points fused.
     pub updates: u32,
     /// First point's time.
@@ -134,20 +164,52 @@ pub struct VictimTrack {
 }
 
 impl VictimTrack {
+    /// A track begun at `time` by point `f`, at `z` in the tracker's frame.
+    fn start(id: u64, time: SimTime, z: Vector2<f64>, f: &GroundFix, p: &WorldTrackerParams) -> VictimTrack {
+        let mut pm = Cov::zeros();
+        // With the height offset: the position is the point less J b, b ~ N(0, height
+        // variance), so its covariance is the level one plus J J^T var, correlated with b.
+        let r = covariance(f, p);
+        let (j, var) = if p.height_offset {
+            (Vector2::from(f.height_jacobian_ne), f.height_var_m2)
+        } else {
+            (Vector2::zeros(), 0.0)
+        };
+        pm.fixed_view_mut::<2, 2>(0, 0).copy_from(&(r + j * j.transpose() * var));
+        pm.fixed_view_mut::<2, 1>(0, 4).copy_from(&(-j * var));
+        pm.fixed_view_mut::<1, 2>(4, 0).copy_from(&(-j * var).transpose());
+        pm[(2, 2)] = p.initial_speed_sigma_mps.powi(2);
+        pm[(3, 3)] = p.initial_speed_sigma_mps.powi(2);
+        pm[(4, 4)] = var;
+        VictimTrack {
+            id,
+            x: State::new(z.x, z.y, 0.0, 0.0, 0.0),
+            p: pm,
+            updates: 1,
+            first_seen: time,
+            updated: time,
+            peak_counts: f.peak_counts,
+        }
+    }
+
     /// State and covariance predicted to `t` (no earlier than its last update).
-    pub fn predicted(&self, t: SimTime, sigma_p: f64) -> (Vector4<f64>, Matrix4<f64>) {
+    pub fn predicted(&self, t: SimTime, sigma_p: f64) -> (State, Cov) {
         let dt = t.since(self.updated).as_secs_f64();
-        let mut a = Matrix4::identity();
+        let mut a = Cov::identity();
         a[(0, 2)] = dt;
         a[(1, 3)] = dt;
         let q = sigma_p * sigma_p;
         let (q11, q12, q22) = (q * dt.powi(3) / 3.0, q * dt * dt / 2.0, q * dt);
-        let mut qm = Matrix4::zeros();
+        let mut qm = Cov::zeros();
         for i in 0..2 {
             qm[(i, i)] = q11;
             qm[(i, i + 2)] = q12;
             qm[(i + 2, i)] = q12;
             qm[(i + 2, i + 2)] = q22;
+        }
+        // The height offset wanders only where it is estimated.
+        if self.p[(4, 4)] > 0.0 {
+            qm[(4, 4)] = HEIGHT_OFFSET_WALK * HEIGHT_OFFSET_WALK * dt;
         }
         (a * self.x, a * self.p * a.transpose() + qm)
     }
@@ -193,8 +255,7 @@ impl WorldTracker {
         }
         let frame = *self.frame.get_or_insert_with(|| LocalFrame::new(fixes[0].position));
         let origin_alt = frame.origin().alt_m;
-        let predicted: Vec<(Vector4<f64>, Matrix4<f64>)> =
-            self.tracks.iter().map(|t| t.predicted(time, p.sigma_p)).collect();
+        let predicted: Vec<(State, Cov)> = self.tracks.iter().map(|t| t.predicted(time, p.sigma_p)).collect();
         let mut pairs = self.candidates(time, fixes, &predicted, &frame, p);
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let mut owner = vec![0u64; fixes.len()];
@@ -205,15 +266,17 @@ impl WorldTracker {
             }
             track_used[ti] = true;
             let (x, pm) = predicted[ti];
-            let z = frame.ned_from_lla(&Lla { alt_m: origin_alt, ..fixes[fi].position });
-            let r = fixes[fi].cov_ne_m2 + Matrix2::identity() * p.sigma_n * p.sigma_n;
-            let h = Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+            let f = &fixes[fi];
+            let z = frame.ned_from_lla(&Lla { alt_m: origin_alt, ..f.position });
+            let r = covariance(f, p);
+            let j = if p.height_offset { f.height_jacobian_ne } else { [0.0; 2] };
+            let h = SMatrix::<f64, 2, 5>::new(1.0, 0.0, 0.0, 0.0, j[0], 0.0, 1.0, 0.0, 0.0, j[1]);
             let s = h * pm * h.transpose() + r;
             let Some(s_inv) = s.try_inverse() else { continue };
             let k = pm * h.transpose() * s_inv;
             let t = &mut self.tracks[ti];
             t.x = x + k * (Vector2::new(z.x, z.y) - h * x);
-            t.p = (Matrix4::identity() - k * h) * pm;
+            t.p = (Cov::identity() - k * h) * pm;
             t.updates += 1;
             t.updated = time;
             t.peak_counts = t.peak_counts.max(fixes[fi].peak_counts);
@@ -224,20 +287,8 @@ impl WorldTracker {
                 continue;
             }
             let z = frame.ned_from_lla(&Lla { alt_m: origin_alt, ..f.position });
-            let mut pm = Matrix4::zeros();
-            pm.fixed_view_mut::<2, 2>(0, 0).copy_from(&(f.cov_ne_m2 + Matrix2::identity() * p.sigma_n * p.sigma_n));
-            pm[(2, 2)] = p.initial_speed_sigma_mps.powi(2);
-            pm[(3, 3)] = p.initial_speed_sigma_mps.powi(2);
             self.next_id += 1;
-            self.tracks.push(VictimTrack {
-                id: self.next_id,
-                x: Vector4::new(z.x, z.y, 0.0, 0.0),
-                p: pm,
-                updates: 1,
-                first_seen: time,
-                updated: time,
-                peak_counts: f.peak_counts,
-            });
+            self.tracks.push(VictimTrack::start(self.next_id, time, Vector2::new(z.x, z.y), f, p));
             owner[fi] = self.next_id;
         }
         owner
@@ -252,7 +303,7 @@ impl WorldTracker {
         &self,
         time: SimTime,
         fixes: &[GroundFix],
-        predicted: &[(Vector4<f64>, Matrix4<f64>)],
+        predicted: &[(State, Cov)],
         frame: &LocalFrame,
         p: &WorldTrackerParams,
     ) -> Vec<(f64, usize, usize)> {
@@ -260,11 +311,17 @@ impl WorldTracker {
         let mut near = Vec::new();
         let mut wide = Vec::new();
         for (ti, (x, pm)) in predicted.iter().enumerate() {
-            let at = frame.lla_from_ned(&Vector3::new(x[0], x[1], 0.0));
-            let widening = 3.0 * pm[(0, 0)].max(pm[(1, 1)]).sqrt();
             let since_s = time.since(self.tracks[ti].updated).as_secs_f64();
             let reach = (p.maximum_speed_mps * since_s).max(d0);
             for (fi, f) in fixes.iter().enumerate().filter(|(_, f)| f.peak_counts <= p.maximum_peak_counts) {
+                // Where the track would put this point: its position, thrown by its height
+                // offset as this point's geometry throws it; and how well it knows that (the
+                // predicted point's variance: the position's, less what the height offset's
+                // correlation with it takes away along the line of sight).
+                let j = if p.height_offset { f.height_jacobian_ne } else { [0.0; 2] };
+                let at = frame.lla_from_ned(&Vector3::new(x[0] + j[0] * x[4], x[1] + j[1] * x[4], 0.0));
+                let var = |i: usize| pm[(i, i)] + 2.0 * j[i] * pm[(i, 4)] + j[i] * j[i] * pm[(4, 4)];
+                let widening = 3.0 * var(0).max(var(1)).max(0.0).sqrt();
                 let d = haversine_m(&at, &f.position);
                 if d <= d0 + widening.min(d0) {
                     near.push((d, ti, fi));
@@ -319,7 +376,53 @@ mod tests {
             cov_ne_m2: Matrix2::identity() * sigma * sigma,
             range_m: 30.0,
             peak_counts: 5000,
+            height_jacobian_ne: [0.0; 2],
+            height_var_m2: 0.0,
+            level_cov_ne_m2: Matrix2::identity() * sigma * sigma,
         }
+    }
+
+    /// A victim drifting east at 0.3 m/s, seen from 25 m up on a pass from the south and,
+    /// 10 s later, on one from the north, with the camera's height above the plane 1.3 m
+    /// off: every point is thrown 1.3 m times its offset from the camera over the height,
+    /// beyond the victim. The thesis's four states take the throw for a drift (north
+    /// velocity well off); the fifth state finds the height error and the true drift.
+    #[test]
+    fn the_height_offset_state_tells_a_plane_error_from_a_drift() {
+        let frame = LocalFrame::new(Lla::from_deg(38.67, -9.16, 0.0));
+        let (b, h) = (1.3, 25.0);
+        let point = |k: u64| {
+            let t = k as f64 / 10.0;
+            let victim = Vector2::new(0.0, 0.3 * t);
+            let north = if t <= 10.0 { -50.0 + 3.0 * t } else { 50.0 - 3.0 * (t - 20.0) };
+            let j = (victim - Vector2::new(north, victim.y)) / h;
+            let level = Matrix2::identity() * 0.09;
+            let z = victim + j * b;
+            GroundFix {
+                height_jacobian_ne: [j.x, j.y],
+                height_var_m2: 4.0,
+                level_cov_ne_m2: level,
+                cov_ne_m2: level + j * j.transpose() * 4.0,
+                ..fix(&frame, z.x, z.y, SimTime::from_secs_f64(t), 0.3)
+            }
+        };
+        let frames: Vec<u64> = (0..=100).chain(200..=300).collect();
+        let run = |height_offset: bool| {
+            let p = WorldTrackerParams { sigma_p: 0.02, height_offset, ..WorldTrackerParams::default() };
+            let mut w = WorldTracker::default();
+            for &k in &frames {
+                w.update(SimTime::from_secs_f64(k as f64 / 10.0), &[point(k)], &p);
+            }
+            assert_eq!(w.tracks().len(), 1, "one track through both passes");
+            (w.tracks()[0].clone(), w.victims(&p)[0])
+        };
+        let (four, _) = run(false);
+        assert!(four.x[2].abs() > 0.05, "the thesis's filter takes the throw for a drift: {:?}", four.x);
+        let (five, victim) = run(true);
+        let error = haversine_m(&victim.position, &frame.lla_from_ned(&Vector3::new(0.0, 9.0, 0.0)));
+        assert!(error < 0.3, "{error} m off");
+        assert!(five.x[2].abs() < 0.03 && (five.x[3] - 0.3).abs() < 0.03, "drift {:?}", five.x);
+        assert!((five.x[4] - b).abs() < 0.2, "the height error {:?}", five.x);
     }
 
     #[test]

@@ -5,6 +5,7 @@
 use msgs::sensors::SensorId;
 use serde::Deserialize;
 
+pub mod drift;
 mod validate;
 
 use std::collections::BTreeMap;

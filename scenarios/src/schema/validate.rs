@@ -758,6 +758,24 @@ fn validate_thermal(s: &Scenario) -> Vec<Problem> {
             );
         }
     }
+    let drifters = t.victims.iter().enumerate().map(|(i, v)| super::drift::Drifter {
+        path: format!("thermal.victims[{i}]"),
+        start_neu_m: v.position_neu_m,
+        drift_ne_mps: v.drift_ne_mps,
+    });
+    let drifters = drifters.chain(t.distractors.iter().enumerate().map(|(i, d)| super::drift::Drifter {
+        path: format!("thermal.distractors[{i}]"),
+        start_neu_m: d.position_neu_m,
+        drift_ne_mps: d.drift_ne_mps,
+    }));
+    // (Only for a file within the actors' limit: one over it is refused already, and its
+    // thousands of drifters need not be tested against thousands of solids.)
+    let drifters: Vec<_> = drifters.collect();
+    if drifters.len() <= max_actors {
+        for (path, why) in super::drift::problems(&s.world, &drifters, s.run.duration_s) {
+            bad(path, why);
+        }
+    }
     if let Some(m) = &s.sensors.mapping
         && !(m.rate_hz > 0.0 && m.rate_hz <= 30.0)
     {

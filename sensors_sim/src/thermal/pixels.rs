@@ -81,25 +81,79 @@ pub(crate) fn image_velocity_px_s(k: &msgs::camera::Pinhole, pose: &CameraPose, 
     [k.fx_px * (-w.y - tx), k.fy_px * (w.x - ty)]
 }
 
-/// Rows `y0..` of `src` (`w x h`) smeared by the motion taps (bilinear, clamped at the
-/// image's edges) into `out`.
-pub(crate) fn smear_rows(src: &[f32], w: usize, h: usize, y0: usize, taps: &[[f32; 3]], out: &mut [f32]) {
-    let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
+/// The motion smear of one frame, its column tables worked out once for all its rows: per
+/// tap, the fraction from each column's left sample towards the right one, and the runs of
+/// columns `(first, end, first's left sample)` whose left samples are consecutive (the
+/// image's inside: all but the clamped edges), read as slices, which the compiler vectorises.
+pub(crate) struct Smear<'a> {
+    taps: &'a [[f32; 3]],
+    columns: Vec<(Vec<f32>, Vec<Run>)>,
+}
+
+/// Columns `first..end` whose left samples are consecutive from `first`'s.
+type Run = (usize, usize, usize);
+
+impl<'a> Smear<'a> {
+    /// The smear by `taps` of frames `w` wide.
+    pub(crate) fn new(taps: &'a [[f32; 3]], w: usize) -> Smear<'a> {
+        let wm = (w - 1) as f32;
+        let columns = taps
+            .iter()
+            .map(|&[dx, _, _]| {
+                // The clamped coordinate is never negative, so truncation is its floor.
+                let (x0s, fxs): (Vec<usize>, Vec<f32>) = (0..w)
+                    .map(|x| {
+                        let sx = (x as f32 + dx).clamp(0.0, wm);
+                        let x0 = ((sx as u32) as f32).min(wm - 1.0).max(0.0);
+                        (x0 as usize, sx - x0)
+                    })
+                    .unzip();
+                let mut runs = Vec::new();
+                let mut start = 0;
+                for x in 1..=w {
+                    if x == w || x0s[x] != x0s[x - 1] + 1 {
+                        runs.push((start, x, x0s[start]));
+                        start = x;
+                    }
+                }
+                (fxs, runs)
+            })
+            .collect();
+        Smear { taps, columns }
+    }
+}
+
+/// Rows `y0..` of `src` (`w x h`, `w` as the smear's) smeared by the motion taps (bilinear,
+/// clamped at the image's edges) into `out`. Each tap's sample is at `(x + dx, y + dy)`
+/// clamped to the image, its column part depending on `x` and the tap only and its row
+/// part on `y` and the tap only: both are worked out once (the columns once a frame,
+/// [`Smear::new`], the rows once a row), not once per pixel and tap, and the taps are
+/// summed per pixel in order, so the result is the per-pixel formula's to the bit
+/// (`reference_smear` in the tests).
+pub(crate) fn smear_rows(src: &[f32], w: usize, h: usize, y0: usize, smear: &Smear, out: &mut [f32]) {
+    let hm = (h - 1) as f32;
+    let mut acc = vec![0.0f32; w];
     for (k, row) in out.chunks_exact_mut(w).enumerate() {
         let y = (y0 + k) as f32;
-        for (x, o) in row.iter_mut().enumerate() {
-            let mut acc = 0.0f32;
-            for &[dx, dy, wt] in taps {
-                let (sx, sy) = ((x as f32 + dx).clamp(0.0, wm), (y + dy).clamp(0.0, hm));
-                let (x0, y0) = (sx.floor().min(wm - 1.0).max(0.0), sy.floor().min(hm - 1.0).max(0.0));
-                let (fx, fy) = (sx - x0, sy - y0);
-                let i = y0 as usize * w + x0 as usize;
-                let top = src[i] + (src[i + 1] - src[i]) * fx;
-                let bottom = src[i + w] + (src[i + w + 1] - src[i + w]) * fx;
-                acc += wt * (top + (bottom - top) * fy);
+        acc.fill(0.0);
+        for (&[_, dy, wt], (fxs, runs)) in smear.taps.iter().zip(&smear.columns) {
+            let sy = (y + dy).clamp(0.0, hm);
+            let r0 = ((sy as u32) as f32).min(hm - 1.0).max(0.0);
+            let fy = sy - r0;
+            let (top_row, bottom_row) = (&src[r0 as usize * w..], &src[(r0 as usize + 1) * w..]);
+            for &(a, b, base) in runs {
+                let n = b - a;
+                let (t0, t1) = (&top_row[base..base + n], &top_row[base + 1..base + 1 + n]);
+                let (b0, b1) = (&bottom_row[base..base + n], &bottom_row[base + 1..base + 1 + n]);
+                let rows = t0.iter().zip(t1).zip(b0.iter().zip(b1));
+                for ((o, &fx), ((&t0, &t1), (&b0, &b1))) in acc[a..b].iter_mut().zip(&fxs[a..b]).zip(rows) {
+                    let top = t0 + (t1 - t0) * fx;
+                    let bottom = b0 + (b1 - b0) * fx;
+                    *o += wt * (top + (bottom - top) * fy);
+                }
             }
-            *o = acc;
         }
+        row.copy_from_slice(&acc);
     }
 }
 
@@ -539,9 +593,10 @@ fn decode_with(
             .map(|(band, o)| (band * BAND_ROWS, o))
             .partition(|(y0, _)| (y0 / BAND_ROWS).is_multiple_of(2));
         let src = &*blurred_x;
+        let tables = Smear::new(taps, w);
         let smear = |bands: Vec<(usize, &mut [f32])>| {
             for (y0, o) in bands {
-                smear_rows(src, w, h, y0, taps, o);
+                smear_rows(src, w, h, y0, &tables, o);
             }
         };
         rayon::join(|| smear(even), || smear(odd));
@@ -570,4 +625,56 @@ fn decode_with(
         })
         .collect();
     Decoded { counts, instances, boxes }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The smear as one formula per pixel and tap (what `smear_rows` computes faster).
+    fn reference_smear(src: &[f32], w: usize, h: usize, taps: &[[f32; 3]]) -> Vec<f32> {
+        let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
+        let mut out = vec![0.0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = 0.0f32;
+                for &[dx, dy, wt] in taps {
+                    let (sx, sy) = ((x as f32 + dx).clamp(0.0, wm), (y as f32 + dy).clamp(0.0, hm));
+                    let (x0, y0) = (sx.floor().min(wm - 1.0).max(0.0), sy.floor().min(hm - 1.0).max(0.0));
+                    let (fx, fy) = (sx - x0, sy - y0);
+                    let i = y0 as usize * w + x0 as usize;
+                    let top = src[i] + (src[i + 1] - src[i]) * fx;
+                    let bottom = src[i + w] + (src[i + w + 1] - src[i + w]) * fx;
+                    acc += wt * (top + (bottom - top) * fy);
+                }
+                out[y * w + x] = acc;
+            }
+        }
+        out
+    }
+
+    /// Bit for bit the per-pixel formula, for smears every way (off the edges too), done in
+    /// bands as the camera's workers do.
+    #[test]
+    fn the_smear_is_the_per_pixel_formula_to_the_bit() {
+        let (w, h) = (37, 23);
+        let mut x = 12345u32;
+        let src: Vec<f32> = (0..w * h)
+            .map(|_| {
+                x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (x >> 8) as f32 / 4096.0
+            })
+            .collect();
+        for vel in [[200.0, 0.0], [-350.0, 120.0], [30.0, -900.0], [-0.5, 2000.0]] {
+            let taps = motion_taps(vel, 0.01).expect("a smear");
+            let want = reference_smear(&src, w, h, &taps);
+            let mut got = vec![0.0f32; w * h];
+            let (top, bottom) = got.split_at_mut(9 * w);
+            let smear = Smear::new(&taps, w);
+            smear_rows(&src, w, h, 0, &smear, top);
+            smear_rows(&src, w, h, 9, &smear, bottom);
+            let same = want.iter().zip(&got).all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "velocity {vel:?}: {} pixels differ", want.iter().zip(&got).filter(|(a, b)| a != b).count());
+        }
+    }
 }

@@ -122,6 +122,7 @@ pub const PARAMS: &[ParamDef] = &[
         get: |p| f64::from(u8::from(p.search.world_tracker.height_offset)),
         set: |p, v| p.search.world_tracker.height_offset = v != 0.0,
     },
+    real!("TH_WLD_HOFSIG", search.world_tracker.height_offset_sigma_m),
 ];
 
 /// The rescue's parameters ([`RescueParams`]), after [`PARAMS`] when a rescue is configured.
@@ -141,6 +142,7 @@ pub const RESCUE_PARAMS: &[ParamDef] = &[
     real!("RS_WATCH", rescue.watch_s),
     real!("RS_RECENT", rescue.recent_s),
     real!("RS_REACQUIRE", rescue.reacquire_m),
+    real!("RS_CLEAR", rescue.clearance_m),
 ];
 
 /// The component's parameters, in index order: the search's, then the rescue's when one is

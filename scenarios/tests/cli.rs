@@ -497,6 +497,28 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
             ship.replace("maximum_peak_counts = 6000", "maximum_peak_counts = 4000"),
             "copilot.thermal.world_tracker: minimum_peak_counts (4620) is above maximum_peak_counts (4000)",
         ),
+        (
+            ship.replace("height_offset_sigma_m = 0.7", "height_offset_sigma_m = -0.7"),
+            "copilot.thermal.world_tracker: height_offset_sigma_m must be 0..=100 m",
+        ),
+        // The rescue's keep-out zones.
+        (ship.replace("top_m = 12.0", "top_m = -1.0"), "copilot.keep_out[0].top_m: expected 0..2000 m above the origin"),
+        (
+            ship.replace(
+                "polygon_ne_m = [[-20.0, -4.5], [-10.0, -4.5], [-10.0, 4.5], [-20.0, 4.5]]",
+                "polygon_ne_m = [[-20.0, -4.5], [-10.0, -4.5]]",
+            ),
+            "copilot.keep_out[0].polygon_ne_m: expected 3 to 1000 vertices within the world, got 2",
+        ),
+        (ship.replace("top_m = 12.0", "top_m = 12.0\nheight = 3"), "unknown field `height`"),
+        (
+            ship.replace("[copilot.rescue]\ntarget = \"isolated\"\ndrop_height_m = 6.0\n", ""),
+            "copilot.keep_out: the zones keep the rescue's legs clear: add [copilot.rescue]",
+        ),
+        (
+            ship.replace("drop_height_m = 6.0", "drop_height_m = 6.0\nclearance_m = 0.1"),
+            "copilot.rescue: clearance_m must be 0.5..=50",
+        ),
         // Beyond the counts' range: the line's number and the type.
         (ship.replace("minimum_peak_counts = 4620", "minimum_peak_counts = 70000"), "integer `70000`, expected u16"),
         // The navigation filter's monitors, in the same file.

@@ -13,6 +13,7 @@ pub mod camera;
 pub mod geo;
 pub mod mission;
 pub mod nav;
+pub mod planar;
 pub mod seed;
 pub mod sensors;
 pub mod state;

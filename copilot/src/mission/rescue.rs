@@ -14,7 +14,11 @@
 //!    seconds and is wrong: the choice does not weigh how well a prediction is known, and
 //!    the most isolated prediction is the likeliest to be a wrong one.
 //! 3. **Approach**: to a stand-off point short of the victim's predicted position, along the
-//!    line from where the vehicle was, at the search height, facing the victim: the stand-off
+//!    line from where the vehicle was (turned 5 deg at a time until the approach, the descent
+//!    and the drop keep `clearance_m` from the operator's keep-out zones, for the victim's
+//!    next 90 s of drift; a victim that cannot be reached so gives way to the next, and none
+//!    sends the vehicle home: [`Rescue::with_keep_out`]), at the search height, facing the
+//!    victim: the stand-off
 //!    keeps the victim on the camera's optical axis (30 deg below the nose on the Tau2
 //!    mount), so the search keeps updating its track as the vehicle closes in. A track the
 //!    tracker lost and began again (a new id near the old one's prediction) takes over.
@@ -42,6 +46,7 @@
 //! GCS switching to LOITER or RTL) ends the rescue, and the copilot sends nothing more. Every
 //! step is said to the ground station (STATUSTEXT `RESCUE ...`).
 
+use super::keepout::{KeepOut, leg_blocked};
 use crate::thermal::{CameraModel, Victim};
 use mavwire::CopterMode;
 use msgs::geo::{Lla, LocalFrame, haversine_m};
@@ -83,6 +88,8 @@ pub struct RescueParams {
     /// from its track when that one has not been seen for 5 s (the tracker lost it and began
     /// again), m.
     pub reacquire_m: f64,
+    /// How far every leg keeps from the keep-out zones ([`Rescue::with_keep_out`]), m.
+    pub clearance_m: f64,
 }
 
 impl Default for RescueParams {
@@ -96,6 +103,7 @@ impl Default for RescueParams {
             watch_s: 20.0,
             recent_s: 60.0,
             reacquire_m: 10.0,
+            clearance_m: 3.0,
         }
     }
 }
@@ -111,6 +119,7 @@ impl RescueParams {
             ("watch_s", self.watch_s, 0.0, 3600.0),
             ("recent_s", self.recent_s, 1.0, 3600.0),
             ("reacquire_m", self.reacquire_m, 0.0, 100.0),
+            ("clearance_m", self.clearance_m, 0.5, 50.0),
         ];
         checks
             .into_iter()
@@ -206,7 +215,12 @@ pub struct Rescue {
     had_guided: bool,
     tries: u32,
     homeward: bool,
+    keep_out: Vec<KeepOut>,
 }
+
+/// The victim's drift is followed this long ahead when the legs are checked against the
+/// keep-out zones (the approach, the descent, the drop and the watch take about a minute).
+const CLEAR_AHEAD_S: [f64; 4] = [0.0, 30.0, 60.0, 90.0];
 
 impl Rescue {
     /// A rescue after mission item `scan_end_seq` (the search's last waypoint), flying the
@@ -230,7 +244,50 @@ impl Rescue {
             had_guided: false,
             tries: 0,
             homeward: false,
+            keep_out: Vec::new(),
         }
+    }
+
+    /// With keep-out zones: the rescue goes to a victim only along legs that keep
+    /// `clearance_m` from them (see [`Rescue::choose`]'s approach).
+    pub fn with_keep_out(mut self, zones: Vec<KeepOut>) -> Rescue {
+        self.keep_out = zones;
+        self
+    }
+
+    /// The approach direction (north, east, unit) nearest the straight line from the vehicle
+    /// to `v` whose legs keep clear of the keep-out zones: to the stand-off at the search
+    /// height, down the camera's axis to the drop height, the last metres onto the victim
+    /// (and back, to watch), for where the victim will be over the next minute and a half;
+    /// tried every 5 deg either side. `None`: no clear way.
+    fn clear_direction(&self, s: &Situation<'_>, v: &Victim) -> Option<[f64; 2]> {
+        let here = LocalFrame::new(s.position);
+        let p0 = here.ned_from_lla(&predict(v, s.now));
+        let d = p0.x.hypot(p0.y);
+        let straight = if d > 1.0 { [p0.x / d, p0.y / d] } else { [1.0, 0.0] };
+        if self.keep_out.is_empty() {
+            return Some(straight);
+        }
+        let down = |h: f64| s.position.alt_m - (s.plane_alt_m + h);
+        let (hs, hd) = (self.search_height_m, self.params.drop_height_m);
+        let clear = |dir: [f64; 2]| {
+            let dir = Vector3::new(dir[0], dir[1], 0.0);
+            CLEAR_AHEAD_S.iter().all(|ahead| {
+                let mut p = here.ned_from_lla(&predict(v, s.now + SimDuration::from_secs_f64(*ahead)));
+                p.z = 0.0;
+                let a = p - dir * self.standoff_m(hs) + Vector3::new(0.0, 0.0, down(hs));
+                let b = p - dir * self.standoff_m(hd) + Vector3::new(0.0, 0.0, down(hd));
+                let c = p + Vector3::new(0.0, 0.0, down(hd));
+                let legs = [(a, b), (b, c)];
+                let approach = (*ahead == 0.0).then_some((Vector3::zeros(), a));
+                legs.iter()
+                    .chain(&approach)
+                    .all(|(from, to)| !leg_blocked(&self.keep_out, &here, *from, *to, self.params.clearance_m))
+            })
+        };
+        let base = straight[1].atan2(straight[0]);
+        let turned = (1..=36).flat_map(|k| [k, -k]).map(|k| base + f64::from(k) * 5f64.to_radians());
+        std::iter::once(straight).chain(turned.map(|t| [t.cos(), t.sin()])).find(|dir| clear(*dir))
     }
 
     /// Where it stands.
@@ -320,9 +377,16 @@ impl Rescue {
                 .map(|o| haversine_m(&predict(o, s.now), &predict(v, s.now)))
                 .fold(f64::INFINITY, f64::min),
         };
-        let best = confirmed.iter().max_by(|a, b| score(a).total_cmp(&score(b)).then(b.id.cmp(&a.id)));
-        let Some(v) = best else {
-            let why = format!("no victim confirmed and seen in the last {:.0} s", self.params.recent_s);
+        let mut ranked = confirmed.clone();
+        ranked.sort_by(|a, b| score(b).total_cmp(&score(a)).then(a.id.cmp(&b.id)));
+        // The best-placed victim that can be reached clear of the keep-out zones.
+        let best = ranked.iter().find_map(|v| self.clear_direction(s, v).map(|dir| (*v, dir)));
+        let Some((v, dir)) = best else {
+            let why = if confirmed.is_empty() {
+                format!("no victim confirmed and seen in the last {:.0} s", self.params.recent_s)
+            } else {
+                format!("none of {} victims can be reached clear of the keep-out zones", confirmed.len())
+            };
             out.push(Action::Say(format!("RESCUE {why}: returning")));
             out.push(Action::ReturnToLaunch);
             self.set(Phase::Returning, s.now);
@@ -333,7 +397,7 @@ impl Rescue {
         let here = LocalFrame::new(s.position);
         let p = here.ned_from_lla(&predict(v, s.now));
         let d = p.x.hypot(p.y);
-        self.dir = if d > 1.0 { [p.x / d, p.y / d] } else { [1.0, 0.0] };
+        self.dir = dir;
         out.push(Action::Say(format!("RESCUE approaching victim {} ({d:.0} m)", v.id)));
         self.set(Phase::Approach, s.now);
     }
@@ -580,6 +644,44 @@ mod tests {
         assert_eq!(r.phase(), &Phase::Ended("returned to launch".into()));
         assert!(r.homeward(), "and stays ended once home");
         assert!(w.step(&mut r).is_empty(), "nothing more once ended");
+    }
+
+    /// A structure 15 m tall stands where the straight approach would descend (40-55 m
+    /// north, across the approach line): the rescue turns its approach until every leg keeps
+    /// its clearance, flies it without coming near the structure, and still drops over the
+    /// victim. A victim inside a zone cannot be reached: it says so and goes home.
+    #[test]
+    fn the_rescue_keeps_clear_of_the_keep_out_zones() {
+        let mut w = world();
+        let at = |n: f64, e: f64| w.frame.lla_from_ned(&Vector3::new(n, e, 0.0));
+        let tower = KeepOut::new(&[at(40.0, -4.0), at(55.0, -4.0), at(55.0, 4.0), at(40.0, 4.0)], 15.0);
+        let mut r = Rescue::new(RescueParams::default(), &tau2(), 3, 22.0).with_keep_out(vec![tower.clone()]);
+        w.step(&mut r);
+        assert!((r.dir[0] - 1.0).abs() > 0.05, "not straight north: {:?}", r.dir);
+        let mut released = None;
+        for _ in 0..200 {
+            let out = w.step(&mut r);
+            assert!(!tower.near(&w.position(), 2.5), "at {:?}, in phase {:?}", w.p, r.phase());
+            if out.contains(&Action::Release) {
+                released = Some((w.p, w.now, w.victim()));
+            }
+            if out.contains(&Action::ReturnToLaunch) {
+                break;
+            }
+        }
+        let (p, at_t, v) = released.expect("released");
+        let fall = SimDuration::from_secs_f64((2.0 * 6.0 / 9.81_f64).sqrt());
+        let aim = w.frame.ned_from_lla(&predict(&v, at_t + fall));
+        assert!((p.xy() - aim.xy()).norm() < 0.7, "{p:?} against {aim:?}");
+
+        let mut w = world();
+        let around = |n: f64, e: f64| w.frame.lla_from_ned(&Vector3::new(n, e, 0.0));
+        let wall =
+            KeepOut::new(&[around(55.0, -80.0), around(70.0, -80.0), around(70.0, 80.0), around(55.0, 80.0)], 30.0);
+        let mut r = Rescue::new(RescueParams::default(), &tau2(), 3, 22.0).with_keep_out(vec![wall]);
+        let out = w.step(&mut r);
+        assert!(matches!(&out[0], Action::Say(t) if t.contains("none of 1 victims can be reached")), "{out:?}");
+        assert_eq!(r.phase(), &Phase::Returning);
     }
 
     /// The operator switching away from GUIDED ends the rescue; with no victim confirmed it

@@ -38,8 +38,13 @@
 //!   (a barometer that drifted 1.3 m since take-off put a shipwreck victim's points 2.6 m
 //!   beyond it from the south and 2 m beyond it from the north: a drift 0.13 m/s off). The
 //!   points' own covariance is then [`GroundFix::level_cov_ne_m2`] (less the height terms)
-//!   and `b` starts at 0 with the height variance the point carries, and wanders as a random
-//!   walk of [`HEIGHT_OFFSET_WALK`] (the barometer's drift).
+//!   and `b` starts at 0 with `height_offset_sigma_m` (or the height variance the point
+//!   carries), and wanders as a random walk of [`HEIGHT_OFFSET_WALK`] (the barometer's
+//!   drift). On the shipwreck over seeds 1-8, with 0.7 m: the victims' mean drift error
+//!   0.048 -> 0.036 m/s, 9 -> 7 of 72 over 0.1 m/s, the median position error 1.08 ->
+//!   1.18 m (a track seen from one side only may take some of its drift for a height
+//!   error); with the points' own height variance (the estimate's GNSS-driven vertical,
+//!   metres) the drift gained less and a cluster's members swapped in one flight.
 //!
 //! Tracks are never dropped: a rescue team wants every victim ever seen. A track is
 //! *confirmed* (reported) after `minimum_updates` points, one of them at least as hot as
@@ -86,6 +91,11 @@ pub struct WorldTrackerParams {
     /// Each track estimates the error of the camera's height above the plane as a fifth
     /// state (see the module's docs); false (the default): the thesis's four states.
     pub height_offset: bool,
+    /// The height offset's standard deviation when a track begins, m (0: the point's own
+    /// height variance, [`GroundFix::height_var_m2`]: the estimate's vertical and the
+    /// plane's). The victims' plane follows the barometer, whose drift over a search is well
+    /// under the GNSS-driven vertical error the estimate's covariance carries.
+    pub height_offset_sigma_m: f64,
 }
 
 /// The random walk of a track's height offset, m/s^(1/2) (0.2 m in 100 s: a barometer's
@@ -107,6 +117,7 @@ impl Default for WorldTrackerParams {
             minimum_peak_counts: 0,
             maximum_peak_counts: u16::MAX,
             height_offset: false,
+            height_offset_sigma_m: 0.0,
         }
     }
 }
@@ -125,6 +136,9 @@ impl WorldTrackerParams {
             return Some(
                 "sigma_p, sigma_n, initial_speed_sigma_mps and maximum_speed_mps must be non-negative numbers".into(),
             );
+        }
+        if !(ok(self.height_offset_sigma_m) && self.height_offset_sigma_m <= 100.0) {
+            return Some(format!("height_offset_sigma_m must be 0..=100 m (got {})", self.height_offset_sigma_m));
         }
         if self.minimum_peak_counts > self.maximum_peak_counts {
             return Some(format!(
@@ -171,7 +185,8 @@ impl VictimTrack {
         // variance), so its covariance is the level one plus J J^T var, correlated with b.
         let r = covariance(f, p);
         let (j, var) = if p.height_offset {
-            (Vector2::from(f.height_jacobian_ne), f.height_var_m2)
+            let var = if p.height_offset_sigma_m > 0.0 { p.height_offset_sigma_m.powi(2) } else { f.height_var_m2 };
+            (Vector2::from(f.height_jacobian_ne), var)
         } else {
             (Vector2::zeros(), 0.0)
         };

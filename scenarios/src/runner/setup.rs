@@ -161,7 +161,14 @@ fn copilot(
         c = c.with_search(copilot::thermal::VictimSearch::new(model, *params));
         // The rescue starts at the scan's last item, flying at the scan's height.
         if let (Some(r), Some((end, height))) = (&s.copilot.rescue, scan) {
-            c = c.with_rescue(copilot::mission::Rescue::new(*r, &model, end, height));
+            let origin = LocalFrame::new(build::origin(s));
+            let zones = s.copilot.keep_out.iter().map(|z| {
+                let footprint: Vec<_> =
+                    z.polygon_ne_m.iter().map(|[n, e]| origin.lla_from_ned(&Vector3::new(*n, *e, 0.0))).collect();
+                copilot::mission::KeepOut::new(&footprint, origin.origin().alt_m + z.top_m)
+            });
+            let rescue = copilot::mission::Rescue::new(*r, &model, end, height).with_keep_out(zones.collect());
+            c = c.with_rescue(rescue);
         }
     }
     if let Some(m) = &s.copilot.mapping {

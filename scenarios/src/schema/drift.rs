@@ -11,6 +11,7 @@
 //! segment test per solid footprint edge, whatever the run's length.
 
 use crate::schema::WorldSpec;
+use msgs::planar::{in_polygon, to_polygon, to_segment};
 
 /// A body's horizontal reach from its position, m: half a person's (or a bicycle's) width.
 /// A floating person is 1.8 m long, but which way a body lies is not counted: the check
@@ -64,14 +65,6 @@ fn solids(w: &WorldSpec) -> Vec<Solid> {
     boxes.chain(buildings).chain(extrusions).collect()
 }
 
-/// Distance from `p` to the segment `a`-`b`, and where along it (0..1) the nearest point is.
-fn to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, f64) {
-    let d = [b[0] - a[0], b[1] - a[1]];
-    let len2 = d[0] * d[0] + d[1] * d[1];
-    let u = if len2 > 0.0 { (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
-    ((p[0] - a[0] - u * d[0]).hypot(p[1] - a[1] - u * d[1]), u)
-}
-
 fn cross(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 }
@@ -81,26 +74,6 @@ fn crossing(p: [f64; 2], q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> Option<f64> {
     let (d1, d2) = (cross(a, b, p), cross(a, b, q));
     let (d3, d4) = (cross(p, q, a), cross(p, q, b));
     ((d1 > 0.0) != (d2 > 0.0) && (d3 > 0.0) != (d4 > 0.0)).then(|| d1 / (d1 - d2))
-}
-
-/// `p` inside the polygon (even-odd rule).
-fn in_polygon(p: [f64; 2], poly: &[[f64; 2]]) -> bool {
-    let mut inside = false;
-    for (i, a) in poly.iter().enumerate() {
-        let b = poly[(i + 1) % poly.len()];
-        if (a[1] > p[1]) != (b[1] > p[1]) && p[0] < a[0] + (p[1] - a[1]) / (b[1] - a[1]) * (b[0] - a[0]) {
-            inside = !inside;
-        }
-    }
-    inside
-}
-
-/// Distance from `p` to the polygon (0 inside it).
-fn distance_to_polygon(p: [f64; 2], poly: &[[f64; 2]]) -> f64 {
-    if in_polygon(p, poly) {
-        return 0.0;
-    }
-    (0..poly.len()).map(|i| to_segment(p, poly[i], poly[(i + 1) % poly.len()]).0).fold(f64::INFINITY, f64::min)
 }
 
 /// The earliest fraction (0..1) of the path `p`-`q` at which a body on it is within `r`
@@ -169,7 +142,7 @@ pub fn problems(world: &WorldSpec, drifters: &[Drifter], duration_s: f64) -> Vec
             let steps = (contact_s / step_s).ceil() as u64;
             let t = (0..=steps)
                 .map(|k| k as f64 * step_s)
-                .find(|t| distance_to_polygon(along(*t), &s.corners) < BODY_RADIUS_M)
+                .find(|t| to_polygon(along(*t), &s.corners) < BODY_RADIUS_M)
                 .unwrap_or(contact_s);
             let at = along(t);
             out.push((

@@ -471,6 +471,11 @@ pub struct CopilotSpec {
     /// lifejacket dropped over it, tracking, home; [`copilot::mission::RescueParams`]'s keys.
     /// It needs `[copilot.search_plan]` and `mission.end = "hold"` (it returns itself).
     pub rescue: Option<copilot::mission::RescueParams>,
+    /// What the operator knows of the obstacles around the search (`[[copilot.keep_out]]`,
+    /// each `{ polygon_ne_m = [[n, e], ...], top_m }`: a footprint north/east of the origin
+    /// and its top above the origin, m): the rescue's legs keep `clearance_m` from them
+    /// ([`copilot::mission::KeepOut`]). Needs `[copilot.rescue]`.
+    pub keep_out: Vec<KeepOutSpec>,
     /// The aerial mapping (`[copilot.mapping]`, thesis chapter 4): present, the copilot
     /// geotags the wired mapping camera's images with its navigation estimate, matches them
     /// as they come, and at the end of the run makes the map (`map.png`, `map.tif`,
@@ -492,6 +497,16 @@ pub struct CopilotSpec {
     /// through one fixed window; `thermal_map.png`, `.tif`, `.kml`, `.json` at the end of the
     /// run ([`copilot::mapping::thermal`]). Its `mapping` keys are `[copilot.mapping]`'s.
     pub thermal_map: Option<copilot::mapping::ThermalMapParams>,
+}
+
+/// One keep-out zone (`[[copilot.keep_out]]`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KeepOutSpec {
+    /// Footprint vertices north, east of the origin, m, in order.
+    pub polygon_ne_m: Vec<[f64; 2]>,
+    /// Its top above the origin, m.
+    pub top_m: f64,
 }
 
 /// The mission: a take-off, then explicit waypoints or a lawnmower over a polygon, then an end.

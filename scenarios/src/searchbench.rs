@@ -24,6 +24,7 @@ fn variants() -> anyhow::Result<[(&'static str, Scenario); 3]> {
     scan.mission.end = MissionEnd::Rtl;
     scan.copilot.search_plan = None;
     scan.copilot.rescue = None;
+    scan.copilot.keep_out.clear();
     scan.expect = Default::default();
     let mut bare = scan.clone();
     bare.copilot.thermal = None;

@@ -227,6 +227,9 @@ def water(sartwin, tmp_path_factory):
     drop = ["sensors.thermal", "copilot.thermal.georef", "copilot.thermal.world_tracker", "copilot.search_plan",
             "copilot.rescue", "expect.search"]
     text = with_mission(SCENARIOS / "shipwreck.toml", WATER_MISSION, drop=drop)
+    # The rescue's keep-out zones go with it.
+    text, n = re.subn(r"^\[\[copilot\.keep_out\]\]\n.*?(?=^\[|\Z)", "", text, flags=re.S | re.M)
+    assert n >= 1, "no [[copilot.keep_out]] table"
     text = text.replace(', "thermal"]', "]").replace(", thermal = 30", "")
     tmp = tmp_path_factory.mktemp("water")
     shots, calib = fly(sartwin, tmp, "water_strip", text)

@@ -68,9 +68,11 @@ pub struct Scenario {
 
 impl Scenario {
     /// The scenario without its thermal victim search: no thermal camera, detector, search
-    /// lines, rescue or search checks (the rubble field's mapping pass alone, say).
+    /// lines, rescue (nor its keep-out zones) or search checks (the rubble field's mapping
+    /// pass alone, say).
     pub fn without_victim_search(mut self) -> Scenario {
         (self.copilot.search_plan, self.copilot.thermal, self.copilot.rescue) = (None, None, None);
+        self.copilot.keep_out.clear();
         self.expect.search = None;
         self.sensors.thermal = None;
         self.copilot.sensors.retain(|x| *x != SensorId::Thermal);

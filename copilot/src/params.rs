@@ -74,6 +74,13 @@ macro_rules! counts {
     };
 }
 
+/// A flag (0 or 1; any non-zero value sets it) at a `bool` field path.
+macro_rules! flag {
+    ($name:literal, $($f:ident).+) => {
+        ParamDef { name: $name, get: |p| f64::from(u8::from(p.$($f).+)), set: |p, v| p.$($f).+ = v != 0.0 }
+    };
+}
+
 /// Every parameter, in index order.
 pub const PARAMS: &[ParamDef] = &[
     ParamDef {
@@ -97,11 +104,7 @@ pub const PARAMS: &[ParamDef] = &[
     whole!("TH_DET_MINSIZE", search.detector.min_object_size),
     whole!("TH_DET_MAXSIZE", search.detector.max_object_size),
     real!("TH_DET_MINALT", search.detector.minimum_altitude_m),
-    ParamDef {
-        name: "TH_DET_BORDER",
-        get: |p| f64::from(u8::from(p.search.detector.reject_border_blobs)),
-        set: |p, v| p.search.detector.reject_border_blobs = v != 0.0,
-    },
+    flag!("TH_DET_BORDER", search.detector.reject_border_blobs),
     real!("TH_IMG_GATE", search.image_tracker.maximum_pixel_distance),
     whole!("TH_IMG_LIFE", search.image_tracker.minimum_object_lifetime),
     whole!("TH_IMG_MISSED", search.image_tracker.maximum_missed_frames),
@@ -117,11 +120,7 @@ pub const PARAMS: &[ParamDef] = &[
     whole!("TH_WLD_MINUPD", search.world_tracker.minimum_updates),
     counts!("TH_WLD_MINPK", search.world_tracker.minimum_peak_counts),
     counts!("TH_WLD_MAXPK", search.world_tracker.maximum_peak_counts),
-    ParamDef {
-        name: "TH_WLD_HOFS",
-        get: |p| f64::from(u8::from(p.search.world_tracker.height_offset)),
-        set: |p, v| p.search.world_tracker.height_offset = v != 0.0,
-    },
+    flag!("TH_WLD_HOFS", search.world_tracker.height_offset),
     real!("TH_WLD_HOFSIG", search.world_tracker.height_offset_sigma_m),
 ];
 

@@ -34,6 +34,7 @@ pub mod altitude;
 pub mod build;
 pub mod cameras;
 pub mod dataset;
+pub mod decimal;
 pub mod detect;
 pub mod estimator;
 pub mod eval;

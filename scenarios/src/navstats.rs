@@ -202,7 +202,6 @@ verr_n_mps,verr_e_mps,verr_d_mps,vsigma_n_mps,vsigma_e_mps,vsigma_d_mps,nees_pos
 /// to [`MAX_NAV_ROWS`] rows evenly spread over a long run), for `sartwin sweep` and for a
 /// person's own plots. Written only for runs with the navigation filter.
 pub fn write_csv(dir: &std::path::Path, rows: &[NavRow]) -> anyhow::Result<()> {
-    use std::fmt::Write as _;
     if rows.is_empty() {
         return Ok(());
     }
@@ -210,11 +209,14 @@ pub fn write_csv(dir: &std::path::Path, rows: &[NavRow]) -> anyhow::Result<()> {
     text.push_str(CSV_HEADER);
     text.push('\n');
     for r in rows {
-        let _ = write!(text, "{:.3}", r.t_s);
-        for x in r.err_m.iter().chain(&r.sigma_m).chain(&r.att_err_deg).chain(&r.vel_err_mps).chain(&r.vel_sigma_mps) {
-            let _ = write!(text, ",{x:.4}");
+        // `{:.3}` for the time, `{:.4}` for the rest.
+        crate::decimal::push(&mut text, r.t_s, 3);
+        let rest = r.err_m.iter().chain(&r.sigma_m).chain(&r.att_err_deg).chain(&r.vel_err_mps).chain(&r.vel_sigma_mps);
+        for x in rest.chain(&[r.nees_pos, r.nees_vel]) {
+            text.push(',');
+            crate::decimal::push(&mut text, *x, 4);
         }
-        let _ = writeln!(text, ",{:.4},{:.4}", r.nees_pos, r.nees_vel);
+        text.push('\n');
     }
     crate::outputs::write_whole(&dir.join("nav.csv"), text.as_bytes())
 }

@@ -137,11 +137,16 @@ impl TumWriter {
         use std::io::Write as _;
         let (Some(out), None) = (self.out.as_mut(), &self.error) else { return };
         self.line.clear();
-        let _ = writeln!(
-            self.line,
-            "{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}",
-            p.t_s, p.p[0], p.p[1], p.p[2], p.q[0], p.q[1], p.q[2], p.q[3]
-        );
+        // `{:.6}` for the time and position, `{:.9}` for the quaternion.
+        for (k, (x, d)) in
+            [p.t_s, p.p[0], p.p[1], p.p[2]].map(|x| (x, 6)).into_iter().chain(p.q.map(|x| (x, 9))).enumerate()
+        {
+            if k > 0 {
+                self.line.push(' ');
+            }
+            crate::decimal::push(&mut self.line, x, d);
+        }
+        self.line.push('\n');
         if let Err(e) = out.write_all(self.line.as_bytes()) {
             self.error = Some(e);
         }

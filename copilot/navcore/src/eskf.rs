@@ -147,8 +147,7 @@ impl<const S: usize> ErrorStateFilter<S> {
     /// the same as [`ErrorStateFilter::update_nis`] with `M = 1`, in `O(S^2)` instead of
     /// `O(S^3)`. The Joseph form `(I - K H) P (I - K H)^T + K r K^T` expands, with `u = P
     /// H^T` (summed over `H`'s non-zero entries only), to `P - K u^T - u K^T + (H u + r) K
-    /// K^T`, which is what is computed, on one triangle and mirrored (a symmetric `P` stays
-    /// exactly symmetric).
+    /// K^T`, which is what is computed (a symmetric `P` stays exactly symmetric).
     pub fn update_scalar(
         &mut self,
         y: f64,
@@ -176,13 +175,22 @@ impl<const S: usize> ErrorStateFilter<S> {
         }
         let k = u / s;
         let hu = h.dot(&u);
-        // The Joseph form's terms are symmetric in (i, j): one triangle, mirrored (P stays
-        // exactly symmetric).
-        for j in 0..S {
-            for i in j..S {
-                let v = self.p[(i, j)] + (-k[i] * u[j] - u[i] * k[j] + (hu + r) * k[i] * k[j]);
-                self.p[(i, j)] = v;
-                self.p[(j, i)] = v;
+        // Entry (i, j) for i >= j is `p + ((-k_i u_j - u_i k_j) + (hu + r) k_i k_j)`, and
+        // entry (j, i) the same number, written with (i, j) swapped, so that a symmetric
+        // `P` stays exactly symmetric; each column is two contiguous runs (above and below
+        // the diagonal), which the compiler vectorises.
+        let c = hu + r;
+        let nk: [f64; S] = std::array::from_fn(|i| -k[i]);
+        let ck: [f64; S] = std::array::from_fn(|i| c * k[i]);
+        let (us, ks) = (u.as_slice(), k.as_slice());
+        for (j, col) in self.p.as_mut_slice().chunks_exact_mut(S).enumerate() {
+            let (above, below) = col.split_at_mut(j);
+            let (nkj, uj, kj, ckj) = (nk[j], us[j], ks[j], ck[j]);
+            for ((x, ui), ki) in above.iter_mut().zip(&us[..j]).zip(&ks[..j]) {
+                *x += (nkj * ui - uj * ki) + ckj * ki;
+            }
+            for (((x, nki), ui), cki) in below.iter_mut().zip(&nk[j..]).zip(&us[j..]).zip(&ck[j..]) {
+                *x += (nki * uj - ui * kj) + cki * kj;
             }
         }
         Ok((k * y, d2))

@@ -184,11 +184,9 @@ impl State {
         let sa = Vector3::from_fn(|i, _| 1.0 - self.extra[ACCEL_SCALE - NAV + i]);
         let dtheta = imu.delta_theta_rad.component_mul(&sg);
         let step = self.ins.mechanize(&dtheta, &imu.delta_v_mps.component_mul(&sa), dt);
-        for (i, e) in self.extra.iter_mut().enumerate() {
-            let tau = self.noise.correlation(i).1;
-            if tau.is_finite() {
-                *e *= (-dt / tau).exp();
-            }
+        let decay = self.noise.decays(dt);
+        for (e, d) in self.extra.iter_mut().zip(decay) {
+            *e *= d;
         }
         self.clock_m += self.clock_drift_mps * dt;
         self.time = imu.time;
@@ -222,12 +220,11 @@ impl State {
         q[CLOCK] = n.clock_walk.powi(2) * dt;
         q[CLOCK_DRIFT] = n.drift_walk.powi(2) * dt;
         // Gauss-Markov decay and the noise that keeps each process stationary.
-        let mut decay = [1.0; EXTRA];
-        for (i, d) in decay.iter_mut().enumerate() {
+        let decay = n.decays(dt);
+        for (i, d) in decay.iter().enumerate() {
             let (sigma, tau) = n.correlation(i);
             if tau.is_finite() {
-                *d = (-dt / tau).exp();
-                q[NAV + i] = sigma * sigma * (1.0 - *d * *d);
+                q[NAV + i] = sigma * sigma * (1.0 - d * d);
             }
         }
         let step = navcore::strapdown::Step {
@@ -286,6 +283,20 @@ impl ProcessModel {
         }
     }
 
+    /// Each correlated state's decay over `dt` s, `exp(-dt / tau)` (1 for the constants).
+    /// Three exponentials (the ionosphere's, the troposphere's and the satellites'
+    /// correlation times), not one a state at every IMU step.
+    pub fn decays(&self, dt: f64) -> [f64; EXTRA] {
+        let of = |tau: f64| if tau.is_finite() { (-dt / tau).exp() } else { 1.0 };
+        let (iono, tropo, satellite) = (of(self.iono.1), of(self.tropo.1), of(self.satellite.1));
+        std::array::from_fn(|i| match i + NAV {
+            IONO => iono,
+            TROPO => tropo,
+            j if j >= GYRO_SCALE => 1.0,
+            _ => satellite,
+        })
+    }
+
     /// The sigma and correlation time of correlated state `i` (after the navigation
     /// block); the scale factors are constants (an infinite time: no decay, no noise).
     pub fn correlation(&self, i: usize) -> (f64, f64) {
@@ -305,7 +316,7 @@ impl ProcessModel {
 /// `w_b`), the correlated-error states decaying by `decay` (the scale factors' decay must
 /// be 1: the decay is applied before `Phi - I`, which has their columns), and a diagonal `Q`. `Phi - I`
 /// has eleven non-zero 3x3 blocks and a scalar, so the product costs a fifth of a dense
-/// one; a test checks it against the dense.
+/// one; a test checks it against the dense. A symmetric `P` stays exactly symmetric.
 pub fn propagate_covariance(
     p: &mut Cov,
     step: &navcore::strapdown::Step,
@@ -313,6 +324,60 @@ pub fn propagate_covariance(
     decay: &[f64; EXTRA],
     q: &[f64; S],
 ) {
+    let dt = step.dt_s;
+    let blocks = transition_blocks(step, w_b);
+    scale_by_decays(p, decay);
+    // With M = Phi - I (non-zero only on the navigation rows), Phi P Phi^T = P + A + A^T
+    // + M A^T for A = M P. P is symmetric, so A^T = P M^T is built from P's columns
+    // (contiguous), and M A^T = M P M^T is non-zero only in the navigation block.
+    let mut at = SMatrix::<f64, S, NAV>::zeros();
+    for (r, k, b) in &blocks {
+        let cols = p.fixed_columns::<3>(*k) * b.transpose();
+        let mut dst = at.fixed_columns_mut::<3>(*r);
+        dst += cols;
+    }
+    {
+        let drift = p.column(CLOCK_DRIFT) * dt;
+        let mut dst = at.column_mut(CLOCK);
+        dst += drift;
+    }
+    let mut mam = SMatrix::<f64, NAV, NAV>::zeros();
+    for (r, k, b) in &blocks {
+        let rows = b * at.fixed_rows::<3>(*k);
+        let mut dst = mam.fixed_rows_mut::<3>(*r);
+        dst += rows;
+    }
+    {
+        let drift = at.row(CLOCK_DRIFT) * dt;
+        let mut dst = mam.row_mut(CLOCK);
+        dst += drift;
+    }
+    // The sum on the lower triangle of the navigation columns, mirrored (exactly
+    // symmetric); beyond them only the diagonal's Q changes.
+    for j in 0..NAV {
+        for i in j..S {
+            let mut v = p[(i, j)] + at[(i, j)];
+            if i < NAV {
+                v += at[(j, i)] + mam[(i, j)];
+            }
+            if i == j {
+                v += q[i];
+            }
+            p[(i, j)] = v;
+            p[(j, i)] = v;
+        }
+    }
+    for (i, qi) in q.iter().enumerate().skip(NAV) {
+        p[(i, i)] += qi;
+    }
+}
+
+/// `Phi - I`'s eleven 3x3 blocks off the diagonal (row, column, block), the clock's
+/// scalar aside.
+fn transition_blocks(
+    step: &navcore::strapdown::Step,
+    w_b: &Vector3<f64>,
+) -> [(usize, usize, nalgebra::Matrix3<f64>); 11] {
     use eskf::{ACCEL_BIAS as BA, ATTITUDE as AT, GYRO_BIAS as BG, POSITION as PO, VELOCITY as VE};
     use nalgebra::Matrix3;
     let dt = step.dt_s;
@@ -321,7 +386,7 @@ pub fn propagate_covariance(
     let cf = c * Matrix3::from_diagonal(&step.specific_force_in_body_mps2);
     let cw = c * Matrix3::from_diagonal(w_b);
     let h = 0.5 * dt * dt;
-    let blocks: [(usize, usize, Matrix3<f64>); 11] = [
+    [
         (PO, VE, Matrix3::identity() * dt),
         (PO, AT, -fx * h),
         (PO, BA, -c * h),
@@ -333,57 +398,27 @@ pub fn propagate_covariance(
         (VE, GYRO_SCALE, fx * cw * h),
         (AT, BG, -c * dt),
         (AT, GYRO_SCALE, -cw * dt),
-    ];
-    // Scale the correlated states' rows and columns (Phi's diagonal there).
-    for (i, &d) in decay.iter().enumerate() {
-        if d != 1.0 {
-            p.row_mut(NAV + i).scale_mut(d);
-            p.column_mut(NAV + i).scale_mut(d);
-        }
+    ]
+}
+
+/// `D P D` for the decays `D` (Phi's diagonal on the correlated states): entry (i, j)
+/// times `d_i d_j`, which keeps `P` exactly symmetric. Where `d_j` is 1 only the
+/// correlated rows change.
+fn scale_by_decays(p: &mut Cov, decay: &[f64; EXTRA]) {
+    if decay.iter().all(|&x| x == 1.0) {
+        return;
     }
-    // M P over all columns (M = Phi - I, non-zero only on the navigation rows and
-    // columns): MP = (M P)[nav rows].
-    let mut mp = SMatrix::<f64, NAV, S>::zeros();
-    for (r, k, b) in &blocks {
-        let rows = b * p.fixed_rows::<3>(*k);
-        let mut dst = mp.fixed_rows_mut::<3>(*r);
-        dst += rows;
-    }
-    let drift_row = p.row(CLOCK_DRIFT) * dt;
-    let mut dst = mp.row_mut(CLOCK);
-    dst += drift_row;
-    // Phi P Phi^T = P + M P + (M P)^T + M (M P)^T; the last is non-zero only in the
-    // navigation block.
-    let mpn = mp.transpose();
-    let mut mpm = SMatrix::<f64, NAV, NAV>::zeros();
-    for (r, k, b) in &blocks {
-        let rows = b * mpn.fixed_rows::<3>(*k);
-        let mut dst = mpm.fixed_rows_mut::<3>(*r);
-        dst += rows;
-    }
-    let drift_row = mpn.row(CLOCK_DRIFT) * dt;
-    let mut dst = mpm.row_mut(CLOCK);
-    dst += drift_row;
-    {
-        let mut top = p.fixed_rows_mut::<NAV>(0);
-        top += mp;
-    }
-    {
-        let mut left = p.fixed_columns_mut::<NAV>(0);
-        left += mp.transpose();
-    }
-    {
-        let mut nav = p.fixed_view_mut::<NAV, NAV>(0, 0);
-        nav += mpm;
-    }
-    for (i, qi) in q.iter().enumerate() {
-        p[(i, i)] += qi;
-    }
-    for j in 0..S {
-        for i in (j + 1)..S {
-            let m = 0.5 * (p[(i, j)] + p[(j, i)]);
-            p[(i, j)] = m;
-            p[(j, i)] = m;
+    let d: [f64; S] = std::array::from_fn(|i| if i >= NAV { decay[i - NAV] } else { 1.0 });
+    for (j, col) in p.as_mut_slice().chunks_exact_mut(S).enumerate() {
+        let dj = d[j];
+        if dj == 1.0 {
+            for (x, di) in col[NAV..].iter_mut().zip(&d[NAV..]) {
+                *x *= di;
+            }
+        } else {
+            for (x, di) in col.iter_mut().zip(&d) {
+                *x *= di * dj;
+            }
         }
     }
 }
@@ -546,5 +581,6 @@ mod tests {
         propagate_covariance(&mut sparse, &step, &w_b, &decay, &q);
         let worst = (dense - sparse).abs().max();
         assert!(worst < 1e-12 * dense.abs().max(), "{worst}");
+        assert_eq!(sparse, sparse.transpose(), "exactly symmetric");
     }
 }

@@ -1,6 +1,7 @@
 //! The copilot's navigation (the navigation issue): the shipped scenarios' `[expect.nav]`
 //! checks, delayed GNSS fused at its time of validity, a 30 s GNSS outage and its return,
-//! 30 s with two satellites, a spoofer, each in what the run measured against the truth.
+//! 30 s with two satellites, a spoofer, the down laser's height above the surface below,
+//! each in what the run measured against the truth.
 
 use sartwin_tests::{fly, test_dir};
 
@@ -408,4 +409,122 @@ fn steps_seen_by_gnss_alone_are_found_as_the_ins_drifting() {
         );
     }
     assert_eq!(bounded, [true, true, true, false], "see the figures above");
+}
+
+/// The block the down-laser flight passes over: its centre north, half its side, its
+/// height (m).
+const BLOCK: (f64, f64, f64) = (60.0, 10.0, 3.0);
+
+/// `open_sky` at 10 m over [`BLOCK`] on the first leg, with and without the down laser
+/// wired to the copilot (30 ms late).
+fn laser_flights() -> (String, String) {
+    let (n, half, h) = BLOCK;
+    let base = include_str!("../scenarios/open_sky.toml")
+        .replace("takeoff_alt_m = 20.0", "takeoff_alt_m = 10.0")
+        .replace("alt_m = 20.0, acceptance", "alt_m = 10.0, acceptance")
+        .replace("alt_m = 30.0, acceptance", "alt_m = 10.0, acceptance")
+        .replace(
+            "[mission]",
+            &format!(
+                "[[world.boxes]]\ncenter_neu_m = [{n}, 0.0, {}]\nsize_m = [{}, {}, {h}]\nmaterial = \"concrete\"\n\n[mission]",
+                h / 2.0,
+                2.0 * half,
+                2.0 * half
+            ),
+        );
+    assert!(base.contains("sensors = [\"imu\", \"baro\", \"mag\", \"gnss\"]"), "open_sky.toml changed");
+    let with = base
+        .replace(
+            "sensors = [\"imu\", \"baro\", \"mag\", \"gnss\"]",
+            "sensors = [\"imu\", \"baro\", \"mag\", \"gnss\", \"laser_down\"]",
+        )
+        .replace("[sensors.gnss]", "[sensors.gnss]\n[sensors.laser_down]")
+        .replace("latency_ms = { gnss = 80 }", "latency_ms = { gnss = 80, laser_down = 30 }");
+    (with, base)
+}
+
+/// The copilot's height above the surface below less the truth's (from `truth.tum`, NED,
+/// the block's top while over it), for each estimate that has one, 2 m or more up and not
+/// within 2 m of the block's edges (there the laser's returns straddle both); and how many
+/// of those were over the block.
+fn height_above_surface_errors(dir: &str) -> (Vec<f64>, usize) {
+    let truth: Vec<[f64; 4]> = std::fs::read_to_string(sartwin_tests::run_dir(dir).join("truth.tum"))
+        .expect("truth.tum")
+        .lines()
+        .map(|l| {
+            let v: Vec<f64> = l.split(' ').map(|x| x.parse().expect("number")).collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect();
+    let (block_n, half, block_h) = BLOCK;
+    let over = |n: f64, e: f64, margin: f64| (n - block_n).abs() < half + margin && e.abs() < half + margin;
+    let mut errors = Vec::new();
+    let mut on_block = 0;
+    let recorded = sartwin_tests::mcap_messages(&sartwin_tests::run_dir(dir).join("run.mcap"));
+    for (_, _, payload) in recorded.into_iter().filter(|m| m.0 == "/copilot/nav") {
+        let est: msgs::nav::NavEstimate = serde_json::from_slice(&payload).expect("a NavEstimate");
+        let t = est.time.as_secs_f64();
+        let nearest = truth.iter().min_by(|a, b| (a[0] - t).abs().total_cmp(&(b[0] - t).abs()));
+        let (Some(h), Some(&[_, n, e, down])) = (est.height_above_surface_m, nearest) else { continue };
+        if (over(n, e, 2.0) && !over(n, e, -2.0)) || -down < 2.0 {
+            continue;
+        }
+        let surface = if over(n, e, 0.0) { block_h } else { 0.0 };
+        on_block += usize::from(surface > 0.0);
+        errors.push(h - (-down - surface));
+    }
+    (errors, on_block)
+}
+
+/// `open_sky` at 10 m with the down laser wired to the copilot, over a 3 m block on the
+/// first leg (flat grass elsewhere): the copilot's height above the surface below follows
+/// the truth's (the block's top while over it) within centimetres, it takes a new surface
+/// at the block's edges (the event), the laser does not cost the vertical channel anything
+/// against the same flight without it, and a replay reproduces the estimates.
+#[test]
+fn the_down_laser_holds_the_height_above_the_surface_below_and_its_edges() {
+    let (with, without) = laser_flights();
+    let run = |src: &str, dir: &str| {
+        let s = scenarios::schema::parse("inline.toml", src).expect("the scenario is valid");
+        let mut opts = scenarios::runner::RunOptions::headless(test_dir(dir));
+        opts.plots = false;
+        opts.tum = true;
+        scenarios::runner::run(&s, &opts).expect("run")
+    };
+    let d = run(&with, "nav_laser_down");
+    let without = run(&without, "nav_laser_down_without");
+    let (errors, on_block) = height_above_surface_errors("nav_laser_down");
+    assert!(
+        errors.len() > 2000 && on_block > 50,
+        "{} estimates with a surface, {on_block} over the block",
+        errors.len()
+    );
+    let rms = (errors.iter().map(|x| x * x).sum::<f64>() / errors.len() as f64).sqrt();
+    let worst = errors.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(rms < 0.1 && worst < 0.4, "height above the surface: RMS {rms:.3} m, worst {worst:.3} m");
+    let edges = d.events.iter().filter(|e| e.1.contains("down laser's surface changed")).count();
+    assert!((2..=20).contains(&edges), "{edges} new surfaces taken");
+    let (a, b) = (nav(&d), nav(&without));
+    eprintln!(
+        "height above the surface: RMS {rms:.3} m, worst {worst:.3} m over {} estimates ({on_block} over the block); \
+         {edges} new surfaces; vertical RMSE {:.2} m with the laser, {:.2} m without",
+        errors.len(),
+        a.vertical_rmse_m,
+        b.vertical_rmse_m
+    );
+    assert!(
+        a.vertical_rmse_m < b.vertical_rmse_m + 0.1 && a.mean_nees_pos < 9.0,
+        "vertical RMSE {:.2} m with the laser, {:.2} m without; position NEES {:.1}",
+        a.vertical_rmse_m,
+        b.vertical_rmse_m,
+        a.mean_nees_pos
+    );
+    let row =
+        a.sensor_table.as_ref().and_then(|t| t.sensors.iter().find(|r| r.sensor == msgs::sensors::SensorId::LaserDown));
+    assert!(row.is_some_and(|r| r.health == msgs::nav::SensorHealth::Healthy), "{row:?}");
+    // A replay feeds the recorded scans (30 ms late, as the wiring says) and reproduces
+    // the estimates to the byte.
+    let bytes = std::fs::read(sartwin_tests::run_dir("nav_laser_down").join("run.mcap")).expect("recorded");
+    let same = scenarios::replay::replay(&bytes, "run.mcap", None).expect("replays");
+    assert_eq!((same.identical, same.estimates), (same.recorded_estimates, same.recorded_estimates));
 }

@@ -11,7 +11,7 @@
 //!   rejected) as explicit states.
 //! - [`inputs`]: what each wired sensor has delivered (counts, latency, age).
 //! - [`nav`] (when configured): the navigation filter of thesis chapter 3 on the wired
-//!   IMU, barometer, magnetometer and GNSS receiver: strapdown mechanization, the
+//!   IMU, barometer, magnetometer, GNSS receiver and down laser: strapdown mechanization, the
 //!   error-state Kalman filter with loosely or tightly coupled GNSS, the sensor status
 //!   table and its monitors.
 //!

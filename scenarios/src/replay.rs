@@ -6,8 +6,8 @@
 //! A run with `[copilot.nav]` records its copilot's wiring and configuration in an MCAP
 //! metadata record ([`METADATA`]: the navigation keys, the wired sensors, their latencies,
 //! the copilot's rate, the origin and the UTC of time zero). The replay reads the wired
-//! sensors' deliveries (`/imu`, `/baro`, `/mag`, `/gnss/raw`: each logged when its driver
-//! delivered it, with its time of validity inside), and hands them to a fresh
+//! sensors' deliveries (`/imu`, `/baro`, `/mag`, `/gnss/raw`, `/laser/down`: each logged
+//! when its driver delivered it, with its time of validity inside), and hands them to a fresh
 //! [`copilot::Navigator`] exactly as the runner did: at each copilot tick (`k / rate`),
 //! what has been delivered by then, each wired sensor's latency added, in the order the
 //! recording has them, then one update. With the recorded configuration its estimates are
@@ -113,16 +113,50 @@ fn sensor_of(topic: &str) -> Option<SensorId> {
         "/baro" => SensorId::Baro,
         "/mag" => SensorId::Mag,
         "/gnss/raw" => SensorId::Gnss,
+        "/laser/down" => SensorId::LaserDown,
         _ => return None,
     })
 }
 
-fn parse_message(sensor: SensorId, data: &[u8]) -> serde_json::Result<SensorMessage> {
+/// A recorded message as the copilot was fed it; `utc_ns` is the recording's start (log
+/// times and stamps are it plus simulated time).
+fn parse_message(sensor: SensorId, data: &[u8], utc_ns: u64) -> anyhow::Result<SensorMessage> {
     Ok(match sensor {
         SensorId::Imu => SensorMessage::Imu(serde_json::from_slice(data)?),
         SensorId::Baro => SensorMessage::Baro(serde_json::from_slice(data)?),
         SensorId::Mag => SensorMessage::Mag(serde_json::from_slice(data)?),
+        SensorId::LaserDown => SensorMessage::Laser(laser_scan(data, utc_ns)?),
         _ => SensorMessage::Gnss(Box::new(serde_json::from_slice(data)?)),
+    })
+}
+
+/// A `foxglove.LaserScan` back into the scan the copilot was fed: its stamp is the
+/// sweep's time (the recording's deliveries carry no latency), its ranges the scan's (float32 values, exact), its angle step the one
+/// whose last beam is the recorded end angle (the recorder wrote `start + step (n - 1)`;
+/// the quotient is that step, or a neighbour of it by an ulp, tried here, so that a replay
+/// sees the same beams to the bit). What the copilot does not use (the sweep's timing,
+/// the valid range) is not recorded.
+fn laser_scan(data: &[u8], utc_ns: u64) -> anyhow::Result<msgs::sensors::LaserScan> {
+    let m: foxglove::messages::LaserScan = foxglove::Decode::decode(data).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let stamp = m.timestamp.map_or(0, |t| u64::from(t.sec()) * 1_000_000_000 + u64::from(t.nsec()));
+    let n = m.ranges.len();
+    let mut step = if n > 1 { (m.end_angle - m.start_angle) / (n - 1) as f64 } else { 0.0 };
+    if n > 1 {
+        let end_of = |s: f64| m.start_angle + s * (n - 1) as f64;
+        let up = f64::from_bits(step.to_bits() + 1);
+        let down = f64::from_bits(step.to_bits() - 1);
+        step = [step, down, up].into_iter().find(|s| end_of(*s) == m.end_angle).unwrap_or(step);
+    }
+    Ok(msgs::sensors::LaserScan {
+        time: SimTime(stamp.saturating_sub(utc_ns)),
+        frame_id: "down".into(),
+        angle_min_rad: m.start_angle,
+        angle_increment_rad: step,
+        time_increment_s: 0.0,
+        range_min_m: 0.0,
+        range_max_m: f64::INFINITY,
+        ranges_m: m.ranges.iter().map(|&r| r as f32).collect(),
+        intensities: m.intensities.iter().map(|&i| i as f32).collect(),
     })
 }
 
@@ -173,7 +207,7 @@ fn read(bytes: &[u8], what: &str) -> anyhow::Result<Recorded> {
                 rec.truth.insert(t_ns, (Vector3::new(pos.x, pos.y, pos.z), q));
             }
         } else if let Some(sensor) = sensor_of(topic).filter(|s| rec.wiring.sensors.contains(s)) {
-            let message = parse_message(sensor, &m.data)
+            let message = parse_message(sensor, &m.data, utc_ns)
                 .with_context(|| format!("{what}: {topic} at {:.3} s", t_ns as f64 * 1e-9))?;
             rec.deliveries.push(Delivery { sensor, delivered_at: SimTime(t_ns), message });
         }

@@ -527,6 +527,20 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
             "copilot.nav.spoofing_clear_s: expected a positive number",
         ),
         (ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nins_drift_s = -1.0"), "copilot.nav.ins_drift_s"),
+        // The down laser's keys.
+        (
+            ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nlaser_nadir_window_deg = 90"),
+            "copilot.nav.laser_nadir_window_deg: expected 0..60 degrees, got 90",
+        ),
+        (
+            ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nlaser_down_rpy_deg = [0, 1000, 0]"),
+            "copilot.nav.laser_down_rpy_deg: expected degrees within 360",
+        ),
+        (ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nlaser_min_beams = 0"), "copilot.nav.laser_min_beams"),
+        (
+            ship.replace(", \"thermal\"]", ", \"thermal\", \"laser_down\"]"),
+            "copilot.sensors[5]: sensor 'laser_down' is not switched on: add [sensors.laser_down]",
+        ),
         (ship.replace("gnss = \"tight\"", "gnss = \"tight\"\nspoofing_monitor = 3"), "integer `3`, expected a boolean"),
         (ship.replacen("drift_ne_mps = [0.10, 0.30]", "drift_ne_mps = [10.0, 0.30]", 1), "drift_ne_mps"),
         // A swimmer upstream of the hull, whom the current would carry through it.

@@ -49,6 +49,13 @@ pub struct NavEstimate {
     pub clock_bias_m: f64,
     /// Estimated receiver clock drift, m/s.
     pub clock_drift_mps: f64,
+    /// The height above the surface below (the down laser's: the ground, a roof, a
+    /// table), m; absent until the laser has seen one, and without a down laser wired.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_above_surface_m: Option<f64>,
+    /// Its standard deviation, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_height_above_surface_m: Option<f64>,
     /// The filter's mode: `aligning`, `inertial` (no aiding for a while), `aided`.
     pub mode: String,
 }

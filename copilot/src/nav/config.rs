@@ -104,6 +104,28 @@ pub struct NavConfig {
     pub baro_sigma_m: f64,
     /// Barometer offset random walk, m/sqrt(s) (weather and temperature drift).
     pub baro_bias_walk_m_sqrt_s: f64,
+    /// The down laser's mount in the body frame (FRD) relative to the IMU, m (the
+    /// airframe drawing's; the simulator's default mount is the same).
+    pub laser_down_position_m: [f64; 3],
+    /// The down laser's mount attitude from the body frame, roll, pitch, yaw (ZYX),
+    /// degrees; the scan plane is the mount's x-y plane (`[0, -90, 0]`: the centre beam
+    /// down, sweeping across the track).
+    pub laser_down_rpy_deg: [f64; 3],
+    /// Beams used for the height: those within this angle of the vertical, degrees.
+    pub laser_nadir_window_deg: f64,
+    /// Fewest returns within the window for a height, beams.
+    pub laser_min_beams: u32,
+    /// The surface below is taken as flat when its returns' spread (the interquartile
+    /// range of their depths below the laser over 1.349) is under this, m; a
+    /// wider spread (rubble, an edge, a person) gives no height.
+    pub laser_flat_m: f64,
+    /// Height-above-surface noise, m, besides the returns' spread (the surface's own
+    /// roughness within the footprint; the ranges' 1-3 cm noise is smaller).
+    pub laser_height_sigma_m: f64,
+    /// How far the height of the surface below wanders per square root of the distance
+    /// flown, m/sqrt(m) (gentle terrain; a step beyond the gate is a new surface, taken
+    /// again from the scan).
+    pub ground_walk_m_sqrt_m: f64,
     /// Magnetic heading noise (with the uncalibrated hard iron), degrees.
     pub mag_heading_sigma_deg: f64,
     /// Local magnetic declination, degrees east (a real system takes it from a model such
@@ -209,11 +231,13 @@ pub struct Timeouts {
     pub mag: f64,
     /// GNSS receiver.
     pub gnss: f64,
+    /// The down laser.
+    pub laser_down: f64,
 }
 
 impl Default for Timeouts {
     fn default() -> Timeouts {
-        Timeouts { imu: 0.1, baro: 0.5, mag: 0.5, gnss: 1.5 }
+        Timeouts { imu: 0.1, baro: 0.5, mag: 0.5, gnss: 1.5, laser_down: 0.5 }
     }
 }
 
@@ -252,6 +276,13 @@ impl Default for NavConfig {
             clock_drift_walk_mps_sqrt_s: 0.05,
             baro_sigma_m: 0.1,
             baro_bias_walk_m_sqrt_s: 0.05,
+            laser_down_position_m: [0.0, 0.0, 0.12],
+            laser_down_rpy_deg: [0.0, -90.0, 0.0],
+            laser_nadir_window_deg: 10.0,
+            laser_min_beams: 5,
+            laser_flat_m: 0.15,
+            laser_height_sigma_m: 0.05,
+            ground_walk_m_sqrt_m: 0.02,
             mag_heading_sigma_deg: 1.5,
             declination_deg: 1.5,
             gate_chi2_1dof: 10.83,
@@ -330,6 +361,9 @@ impl NavConfig {
             ("timeouts_s.baro", self.timeouts_s.baro),
             ("timeouts_s.mag", self.timeouts_s.mag),
             ("timeouts_s.gnss", self.timeouts_s.gnss),
+            ("timeouts_s.laser_down", self.timeouts_s.laser_down),
+            ("laser_flat_m", self.laser_flat_m),
+            ("laser_height_sigma_m", self.laser_height_sigma_m),
         ];
         for (k, v) in positive {
             if !(v > 0.0 && v < 1e9) {
@@ -340,6 +374,7 @@ impl NavConfig {
             ("pseudorange_sigma_residual_m", self.pseudorange_sigma_residual_m),
             ("clock_bias_walk_m_sqrt_s", self.clock_bias_walk_m_sqrt_s),
             ("baro_bias_walk_m_sqrt_s", self.baro_bias_walk_m_sqrt_s),
+            ("ground_walk_m_sqrt_m", self.ground_walk_m_sqrt_m),
             ("min_cn0_dbhz", self.min_cn0_dbhz),
             ("imu_fault_window_s", self.imu_fault_window_s),
             ("ins_drift_s", self.ins_drift_s),
@@ -348,6 +383,27 @@ impl NavConfig {
             if !(0.0..1e9).contains(&v) {
                 out.push((k.to_string(), format!("expected a number >= 0, got {v}")));
             }
+        }
+        if !(self.laser_nadir_window_deg > 0.0 && self.laser_nadir_window_deg <= 60.0) {
+            out.push((
+                "laser_nadir_window_deg".into(),
+                format!("expected 0..60 degrees, got {}", self.laser_nadir_window_deg),
+            ));
+        }
+        if self.laser_min_beams == 0 {
+            out.push(("laser_min_beams".into(), "expected at least 1 beam".into()));
+        }
+        if !self.laser_down_position_m.iter().all(|v| v.abs() <= 10.0) {
+            out.push((
+                "laser_down_position_m".into(),
+                format!("expected metres within 10 m of the IMU, got {:?}", self.laser_down_position_m),
+            ));
+        }
+        if !self.laser_down_rpy_deg.iter().all(|v| v.abs() <= 360.0) {
+            out.push((
+                "laser_down_rpy_deg".into(),
+                format!("expected degrees within 360, got {:?}", self.laser_down_rpy_deg),
+            ));
         }
         if !(0.0..90.0).contains(&self.elevation_mask_deg) {
             out.push(("elevation_mask_deg".into(), format!("expected 0..90, got {}", self.elevation_mask_deg)));

@@ -1,5 +1,5 @@
 //! The copilot's error-state filter: the strapdown state ([`navcore::ins::Inertial`]) and
-//! the states beyond Eq. 3.16's fifteen (42 in all), with the covariance of all, and a short
+//! the states beyond Eq. 3.16's fifteen (43 in all), with the covariance of all, and a short
 //! history of past states so that a measurement is fused at its time of validity.
 //!
 //! Error state: `[dr (NED m), dv (NED m/s), dpsi (rad), dw (rad/s), df (m/s^2)]` (Eq.
@@ -11,7 +11,10 @@
 //! minutes), and last the gyros' and accelerometers' scale-factor errors (a MEMS IMU's are
 //! about 1 %, drawn at turn-on: a 90 deg turn leaves 0.9 deg of heading error and a 4 m/s^2
 //! acceleration 0.04 m/s^2 of velocity error, which a filter without them took for noise it
-//! did not have: velocity NEES 4-8 at every corner of a flight). Those errors last a whole flight; a filter that took them for white noise
+//! did not have: velocity NEES 4-8 at every corner of a flight), and last the height of the
+//! surface below (ellipsoidal, m), which the down laser measures the vehicle against
+//! ([`super::measure::laser_height`]; a random walk in the distance flown, uncorrelated
+//! with the rest until the first scan). Those errors last a whole flight; a filter that took them for white noise
 //! would average them away and believe itself to decimetres while metres off (the first
 //! version did: position NEES 200). Each is a first-order Gauss-Markov process.
 //! After each update the estimate is fed back into the nominal state and the error reset
@@ -58,8 +61,10 @@ pub const SAT_SLOTS: usize = 16;
 pub const GYRO_SCALE: usize = SAT0 + SAT_SLOTS;
 /// Index of the accelerometers' scale-factor errors (x, y, z; fractions).
 pub const ACCEL_SCALE: usize = GYRO_SCALE + 3;
+/// Index of the height of the surface below (ellipsoidal, m).
+pub const GROUND: usize = ACCEL_SCALE + 3;
 /// The error states.
-pub const S: usize = ACCEL_SCALE + 3;
+pub const S: usize = GROUND + 1;
 /// The correlated-error states after the navigation block.
 pub const EXTRA: usize = S - NAV;
 
@@ -83,9 +88,14 @@ pub struct State {
     pub clock_drift_mps: f64,
     /// Whether the clock states hold a value (set by the first pseudorange epoch).
     pub clock_set: bool,
-    /// The correlated pseudorange errors' estimates: zenith ionosphere, zenith
-    /// troposphere, then one per satellite slot (m).
+    /// The states after the navigation block: zenith ionosphere, zenith troposphere, one
+    /// per satellite slot (m), the scale factors, the height of the surface below (m).
     pub extra: [f64; EXTRA],
+    /// Whether the surface's height holds a value (set by the first down-laser scan, and
+    /// taken again where the surface below changes).
+    pub ground_set: bool,
+    /// How often the surface's height was taken again from a scan.
+    pub ground_resets: u32,
     /// Which satellite each slot holds, and when it was last used.
     pub slots: [Option<SatSlot>; SAT_SLOTS],
     /// The process noise.
@@ -195,10 +205,12 @@ impl State {
             f_n_dt: Vector3::zeros(),
             theta_b: Vector3::zeros(),
             dt_s: 0.0,
+            horizontal_m: 0.0,
         });
         acc.f_n_dt += step.ned_from_body * step.specific_force_in_body_mps2 * dt;
         acc.theta_b += dtheta;
         acc.dt_s += dt;
+        acc.horizontal_m += self.ins.v_in_ned.xy().norm() * dt;
         if acc.dt_s >= cfg.covariance_interval_s {
             self.flush_covariance();
         }
@@ -219,6 +231,7 @@ impl State {
         q[BARO_BIAS] = n.baro_walk.powi(2) * dt;
         q[CLOCK] = n.clock_walk.powi(2) * dt;
         q[CLOCK_DRIFT] = n.drift_walk.powi(2) * dt;
+        q[GROUND] = n.ground_walk.powi(2) * acc.horizontal_m;
         // Gauss-Markov decay and the noise that keeps each process stationary.
         let decay = n.decays(dt);
         for (i, d) in decay.iter().enumerate() {
@@ -245,6 +258,8 @@ pub struct PendingStep {
     /// The rotation over the steps, body rad.
     theta_b: Vector3<f64>,
     dt_s: f64,
+    /// The horizontal distance flown over them, m (the surface's height wanders with it).
+    horizontal_m: f64,
 }
 
 /// The process noise the filter models (from [`NavConfig`]).
@@ -262,6 +277,7 @@ pub struct ProcessModel {
     satellite: (f64, f64),
     gyro_scale: f64,
     accel_scale: f64,
+    ground_walk: f64,
 }
 
 impl ProcessModel {
@@ -280,6 +296,7 @@ impl ProcessModel {
             satellite: (cfg.satellite_range_sigma_m, cfg.satellite_correlation_s),
             gyro_scale: cfg.gyro_scale_factor_sigma,
             accel_scale: cfg.accel_scale_factor_sigma,
+            ground_walk: cfg.ground_walk_m_sqrt_m,
         }
     }
 
@@ -298,11 +315,13 @@ impl ProcessModel {
     }
 
     /// The sigma and correlation time of correlated state `i` (after the navigation
-    /// block); the scale factors are constants (an infinite time: no decay, no noise).
+    /// block); the scale factors are constants (an infinite time: no decay, no noise), the
+    /// surface's height a random walk (no decay; its noise is the distance's).
     pub fn correlation(&self, i: usize) -> (f64, f64) {
         match i + NAV {
             IONO => self.iono,
             TROPO => self.tropo,
+            GROUND => (0.0, f64::INFINITY),
             j if j >= ACCEL_SCALE => (self.accel_scale, f64::INFINITY),
             j if j >= GYRO_SCALE => (self.gyro_scale, f64::INFINITY),
             _ => self.satellite,

@@ -3,6 +3,8 @@
 //! and applies it through the gate.
 //!
 //! - barometer: `h_baro = h + b_baro`;
+//! - down laser ([`laser_height`]): the depth of the surface below the laser, `h - (C_b^n
+//!   l)_down - h_ground`, from the returns near the vertical;
 //! - magnetometer heading: the field turned into NED by the attitude must point at the
 //!   declination (the exact sensitivity, tilt terms included);
 //! - GNSS fix (loose): the antenna `r + C_b^n l` against the fix;
@@ -16,11 +18,11 @@
 //! Every model uses only what a receiver or sensor reports (never the recorded `path`).
 
 use super::config::NavConfig;
-use super::filter::{BARO_BIAS, CLOCK, CLOCK_DRIFT, IONO, NAV, S, SAT_SLOTS, SAT0, SatSlot, State, TROPO};
+use super::filter::{BARO_BIAS, CLOCK, CLOCK_DRIFT, GROUND, IONO, NAV, S, SAT_SLOTS, SAT0, SatSlot, State, TROPO};
 use msgs::SimTime;
 use msgs::geo::{Lla, ecef_from_lla, ned_from_ecef_rotation};
-use msgs::sensors::{BaroSample, FixMode, GnssEpoch, GnssFix, GnssObservation, MagSample, isa_altitude_m};
-use nalgebra::{Matrix3, SMatrix, Vector1, Vector3};
+use msgs::sensors::{BaroSample, FixMode, GnssEpoch, GnssFix, GnssObservation, LaserScan, MagSample, isa_altitude_m};
+use nalgebra::{Matrix3, SMatrix, UnitQuaternion, Vector1, Vector3};
 use navcore::eskf::{ATTITUDE, POSITION, UpdateError, VELOCITY};
 use navcore::gnss::sat_in_reception_frame;
 use navcore::skew;
@@ -62,6 +64,92 @@ pub fn baro(st: &mut State, b: &BaroSample, cfg: &NavConfig) -> Outcome {
     h[(0, POSITION + 2)] = -1.0;
     h[(0, BARO_BIAS)] = 1.0;
     outcome(st.update(Vector1::new(y), h, Vector1::new(cfg.baro_sigma_m.powi(2)), cfg.gate_chi2_1dof), 1)
+}
+
+/// The depth of the surface below the down laser: the median of `range * (C_b^n d)_down`
+/// over the returns whose direction `d` is within [`NavConfig::laser_nadir_window_deg`] of
+/// the vertical, when there are [`NavConfig::laser_min_beams`] of them and their spread is
+/// under [`NavConfig::laser_flat_m`] (else none: no return over water or beyond the range,
+/// or not one flat surface). Returns the depth and the spread (the interquartile range
+/// over 1.349, a Gaussian's sigma), m.
+pub fn surface_depth(st: &State, scan: &LaserScan, cfg: &NavConfig) -> Option<(f64, f64)> {
+    let [r, p, y] = cfg.laser_down_rpy_deg.map(f64::to_radians);
+    let ned_from_mount = st.ins.ned_from_body * UnitQuaternion::from_euler_angles(r, p, y);
+    let cos_window = cfg.laser_nadir_window_deg.to_radians().cos();
+    let mut depths: Vec<f64> = scan
+        .ranges_m
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| **r > 0.0 && r.is_finite())
+        .filter_map(|(k, r)| {
+            let a = scan.angle_min_rad + k as f64 * scan.angle_increment_rad;
+            let down = (ned_from_mount * Vector3::new(a.cos(), a.sin(), 0.0)).z;
+            (down >= cos_window).then(|| f64::from(*r) * down)
+        })
+        .collect();
+    if depths.len() < cfg.laser_min_beams as usize {
+        return None;
+    }
+    depths.sort_by(f64::total_cmp);
+    // The median, and the interquartile range as a sigma (a quarter of the returns may
+    // be off the surface: mixed pixels at an edge, a person below).
+    let quantile = |q: f64| {
+        let x = q * (depths.len() - 1) as f64;
+        let (i, f) = (x.floor() as usize, x.fract());
+        depths[i] + f * (depths[(i + 1).min(depths.len() - 1)] - depths[i])
+    };
+    let spread = (quantile(0.75) - quantile(0.25)) / 1.349;
+    (spread <= cfg.laser_flat_m).then_some((quantile(0.5), spread))
+}
+
+/// The down laser (thesis 3.10's altitude estimator, in the filter): the depth of the
+/// surface below ([`surface_depth`]) against the laser's height less the surface's
+/// ([`super::filter::GROUND`]): `z = h - (C_b^n l)_down - h_ground`, so `H` is -1 on the
+/// down position error and -1 on the surface's; the attitude's part (through the mount's
+/// lever `l`, centimetres, and the returns' directions, second order near the vertical) is
+/// left out, its share in the noise. The first scan, and a scan the gate refuses (the
+/// vehicle has flown over an edge onto another surface: a roof, a table, rubble), take the
+/// surface's height from the scan, correlated with the height as it is (`h_ground = h -
+/// (C l)_down - z`: its error is the height's plus the scan's noise), so that the next
+/// scans hold the height above it; such a scan is `Skipped`, and counted in
+/// `State::ground_resets`. The laser holds the height above the surface, not the height
+/// above the ellipsoid: a vertical error the INS made before the surface was taken stays
+/// for the barometer and GNSS to correct.
+pub fn laser_height(st: &mut State, scan: &LaserScan, cfg: &NavConfig) -> Outcome {
+    let Some((depth, spread)) = surface_depth(st, scan, cfg) else { return Outcome::Skipped };
+    let mount_down = (st.ins.c_bn() * Vector3::from(cfg.laser_down_position_m)).z;
+    let laser_h = st.ins.lla.alt_m - mount_down;
+    let r = cfg.laser_height_sigma_m.powi(2) + spread * spread;
+    if !st.ground_set {
+        take_ground(st, laser_h - depth, r);
+        return Outcome::Skipped;
+    }
+    let y = depth - (laser_h - st.extra[GROUND - NAV]);
+    let mut h = Row::zeros();
+    h[(0, POSITION + 2)] = -1.0;
+    h[(0, GROUND)] = -1.0;
+    match st.update(Vector1::new(y), h, Vector1::new(r), cfg.gate_chi2_1dof) {
+        Err(UpdateError::Gated { .. }) => {
+            take_ground(st, laser_h - depth, r);
+            st.ground_resets += 1;
+            Outcome::Skipped
+        }
+        other => outcome(other, 1),
+    }
+}
+
+/// Sets the surface's height to `height_m`, taken from a scan with noise variance `r`
+/// against the present height: its error is the height's (`-dr_down`) plus the scan's.
+fn take_ground(st: &mut State, height_m: f64, r: f64) {
+    st.flush_covariance();
+    let p = &mut st.kf.p;
+    let column: SMatrix<f64, S, 1> = -p.column(POSITION + 2);
+    let var = p[(POSITION + 2, POSITION + 2)] + r;
+    p.set_column(GROUND, &column);
+    p.set_row(GROUND, &column.transpose());
+    p[(GROUND, GROUND)] = var;
+    st.extra[GROUND - NAV] = height_m;
+    st.ground_set = true;
 }
 
 /// Magnetic heading.
@@ -438,6 +526,92 @@ fn chi2_999(k: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A down scan of a surface at `surface_m` (ellipsoidal) from a laser whose IMU is at
+    /// `alt_m` with `st`'s attitude, every other return `rough_m` deeper.
+    fn down_scan(st: &State, alt_m: f64, surface_m: f64, rough_m: f64, cfg: &NavConfig) -> LaserScan {
+        let [r, p, y] = cfg.laser_down_rpy_deg.map(f64::to_radians);
+        let ned_from_mount = st.ins.ned_from_body * UnitQuaternion::from_euler_angles(r, p, y);
+        let laser_h = alt_m - (st.ins.c_bn() * Vector3::from(cfg.laser_down_position_m)).z;
+        let (first, step) = (-135f64.to_radians(), 0.25f64.to_radians());
+        let ranges_m = (0..1081)
+            .map(|k| {
+                let a = first + f64::from(k) * step;
+                let down = (ned_from_mount * Vector3::new(a.cos(), a.sin(), 0.0)).z;
+                let depth = laser_h - surface_m + if k % 2 == 1 { rough_m } else { 0.0 };
+                if down > 0.05 && depth / down < 30.0 { (depth / down) as f32 } else { 0.0 }
+            })
+            .collect();
+        LaserScan {
+            time: st.time,
+            frame_id: "down".into(),
+            angle_min_rad: first,
+            angle_increment_rad: step,
+            time_increment_s: 0.0,
+            range_min_m: 0.1,
+            range_max_m: 30.0,
+            ranges_m,
+            intensities: Vec::new(),
+        }
+    }
+
+    /// The first scan takes the surface (correlated with the height: its error is the
+    /// height's); later scans correct the height above it; a scan over a 2 m roof is a new
+    /// surface, taken again and counted, the height left alone; rubble (a spread of returns)
+    /// and no returns give nothing; a 15 deg roll reads the same depth.
+    #[test]
+    fn the_down_laser_holds_the_height_above_the_surface_and_takes_a_new_one_at_an_edge() {
+        let cfg = NavConfig::default();
+        let mut st = crate::nav::tests::state();
+        let g = GROUND - NAV;
+        assert_eq!(
+            {
+                let scan = down_scan(&st, 100.0, 90.0, 0.0, &cfg);
+                laser_height(&mut st, &scan, &cfg)
+            },
+            Outcome::Skipped
+        );
+        assert!(st.ground_set && (st.extra[g] - 90.0).abs() < 1e-4, "surface {}", st.extra[g]);
+        assert_eq!(st.kf.p[(GROUND, POSITION + 2)], -st.kf.p[(POSITION + 2, POSITION + 2)]);
+        // The height drifts while unaided; the truth is 0.3 m higher than the INS says.
+        st.kf.p[(POSITION + 2, POSITION + 2)] += 1.0;
+        let o = {
+            let scan = down_scan(&st, 100.3, 90.0, 0.0, &cfg);
+            laser_height(&mut st, &scan, &cfg)
+        };
+        assert!(matches!(o, Outcome::Fused { .. }), "{o:?}");
+        assert!((st.ins.lla.alt_m - 100.3).abs() < 0.05, "height {}", st.ins.lla.alt_m);
+        assert!((st.extra[g] - 90.0).abs() < 0.05, "surface {}", st.extra[g]);
+        // Over a roof 2 m up.
+        let alt = st.ins.lla.alt_m;
+        assert_eq!(
+            {
+                let scan = down_scan(&st, alt, 92.0, 0.0, &cfg);
+                laser_height(&mut st, &scan, &cfg)
+            },
+            Outcome::Skipped
+        );
+        assert_eq!(st.ground_resets, 1);
+        assert!((st.extra[g] - 92.0).abs() < 1e-3 && st.ins.lla.alt_m == alt, "surface {}", st.extra[g]);
+        // Rubble and nothing.
+        let before = st.kf.p;
+        assert_eq!(
+            {
+                let scan = down_scan(&st, alt, 92.0, 0.6, &cfg);
+                laser_height(&mut st, &scan, &cfg)
+            },
+            Outcome::Skipped
+        );
+        let mut empty = down_scan(&st, alt, 92.0, 0.0, &cfg);
+        empty.ranges_m.iter_mut().for_each(|r| *r = 0.0);
+        assert_eq!(laser_height(&mut st, &empty, &cfg), Outcome::Skipped);
+        assert_eq!((st.kf.p, st.ground_resets), (before, 1), "neither changed the filter");
+        // Rolled 15 deg: the returns near the vertical still read the depth.
+        st.ins.ned_from_body = UnitQuaternion::from_euler_angles(15f64.to_radians(), 0.0, 0.0);
+        let (depth, spread) = surface_depth(&st, &down_scan(&st, alt, 92.0, 0.0, &cfg), &cfg).expect("a surface");
+        let laser_h = alt - (st.ins.c_bn() * Vector3::from(cfg.laser_down_position_m)).z;
+        assert!((depth - (laser_h - 92.0)).abs() < 1e-4 && spread < 1e-4, "depth {depth}, spread {spread}");
+    }
 
     /// Ten satellites at rest over the sky seen by an antenna at rest, the pseudoranges
     /// from where the antenna is pretended to be (`moved`, NED) and the range rates of a

@@ -1,7 +1,7 @@
 //! The copilot's navigation (thesis chapter 3): strapdown inertial navigation on the
 //! onboard IMU, corrected by an error-state Kalman filter with the barometer, the
-//! magnetometer and GNSS (loosely or tightly coupled), a sensor status table and its
-//! monitors.
+//! magnetometer, GNSS (loosely or tightly coupled) and the down laser's height above the
+//! surface below, a sensor status table and its monitors.
 //!
 //! Data flow: [`Navigator::feed`] takes every delivery of a wired sensor. IMU samples
 //! propagate the filter at once; the other measurements wait in a queue until
@@ -27,7 +27,7 @@
 //! together, with its other half, the INS-drift check that reopens the attitude when they
 //! agree on a velocity offset that grew without a jump ([`spoofing`]).
 //!
-//! Modules: [`config`] (the `[copilot.nav]` table), [`filter`] (the 42-state filter and
+//! Modules: [`config`] (the `[copilot.nav]` table), [`filter`] (the 43-state filter and
 //! its history), [`measure`] (the measurement models), [`spoofing`] (the spoofing
 //! monitor), [`status`] (the status table).
 
@@ -44,7 +44,7 @@ use measure::Outcome;
 use msgs::SimTime;
 use msgs::geo::Lla;
 use msgs::nav::{NavEstimate, SensorStatusTable};
-use msgs::sensors::{BaroSample, Delivery, GnssEpoch, ImuSample, MagSample, SensorId, SensorMessage};
+use msgs::sensors::{BaroSample, Delivery, GnssEpoch, ImuSample, LaserScan, MagSample, SensorId, SensorMessage};
 use nalgebra::{Matrix2x3, UnitQuaternion, Vector3};
 use navcore::eskf::ErrorStateFilter;
 use navcore::eskf::{ACCEL_BIAS, ATTITUDE, GYRO_BIAS, POSITION, VELOCITY};
@@ -64,6 +64,7 @@ enum Pending {
     Baro(BaroSample),
     Mag(MagSample),
     Gnss(Box<GnssEpoch>),
+    LaserDown(Box<LaserScan>),
 }
 
 impl Pending {
@@ -72,6 +73,7 @@ impl Pending {
             Pending::Baro(b) => b.time,
             Pending::Mag(m) => m.time,
             Pending::Gnss(g) => g.time,
+            Pending::LaserDown(l) => l.time,
         }
     }
 }
@@ -187,6 +189,9 @@ impl Navigator {
                     self.queue(Pending::Gnss(g.clone()));
                 }
             }
+            SensorMessage::Laser(l) if d.sensor == SensorId::LaserDown => {
+                self.queue(Pending::LaserDown(Box::new(l.clone())));
+            }
             _ => {}
         }
     }
@@ -254,6 +259,8 @@ impl Navigator {
             clock_drift_mps: 0.0,
             clock_set: false,
             extra: [0.0; filter::EXTRA],
+            ground_set: false,
+            ground_resets: 0,
             slots: [None; filter::SAT_SLOTS],
             noise: filter::ProcessModel::new(&self.cfg),
             pending: None,
@@ -366,7 +373,8 @@ impl Navigator {
         let (cfg, status, spoof) = (&self.cfg, &mut self.status, &mut self.spoof);
         let mut aided = None;
         let mut accepted = vec![false; all.len()];
-        let (reopened, imu_reopened) = (filter.now.reopened, filter.now.imu_watch.reopened);
+        let (reopened, imu_reopened, ground_resets) =
+            (filter.now.reopened, filter.now.imu_watch.reopened, filter.now.ground_resets);
         filter.rewind_and_replay(&times, cfg, |i, st| {
             let (p, new) = all[i];
             if new && screen(p, st, cfg, spoof, status) && fuse(p, st, cfg, Some(&mut *status)) {
@@ -388,6 +396,10 @@ impl Navigator {
                 "two aiding sensors far from the INS at once (mean NIS over {} for {} s): IMU biases reopened",
                 self.cfg.imu_fault_nis, self.cfg.imu_fault_window_s
             );
+            self.events.push((filter.now.time, format!("nav: {why}")));
+        }
+        if filter.now.ground_resets > ground_resets {
+            let why = "the down laser's surface changed (an edge): its height taken again from the scan";
             self.events.push((filter.now.time, format!("nav: {why}")));
         }
         if filter.now.reopened > reopened {
@@ -437,6 +449,12 @@ impl Navigator {
             baro_bias_m: st.baro_bias_m,
             clock_bias_m: st.clock_m,
             clock_drift_mps: st.clock_drift_mps,
+            height_above_surface_m: st.ground_set.then(|| ins.lla.alt_m - st.extra[filter::GROUND - filter::NAV]),
+            sigma_height_above_surface_m: st.ground_set.then(|| {
+                let (d, g) = (POSITION + 2, filter::GROUND);
+                // Var(dh - dg), with dh = -dr_down.
+                (p[(d, d)] + p[(g, g)] + 2.0 * p[(d, g)]).max(0.0).sqrt()
+            }),
             mode: if aided { "aided" } else { "inertial" }.into(),
         })
     }
@@ -445,7 +463,8 @@ impl Navigator {
     /// sensors in use correct, by the textbook's rules for this set (GNSS: position,
     /// velocity and, through them, tilt, the horizontal gyro biases and the accelerometer
     /// biases, yaw only while the vehicle accelerates; magnetometer: yaw and the vertical
-    /// gyro bias; barometer: height), not a rank test of the filter's matrices.
+    /// gyro bias; barometer: height; down laser: the height above the surface below), not
+    /// a rank test of the filter's matrices.
     pub fn status_table(&self, now: SimTime) -> SensorStatusTable {
         use msgs::nav::SensorHealth::Healthy;
         let ok = |s: SensorId| self.status.health(s) == Some(Healthy);
@@ -462,6 +481,9 @@ impl Navigator {
             }
             if ok(SensorId::Mag) {
                 observable.extend(["yaw", "gyro_bias_z"]);
+            }
+            if ok(SensorId::LaserDown) {
+                observable.push("height_above_surface");
             }
         }
         SensorStatusTable {
@@ -664,6 +686,7 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
         Pending::Baro(_) => SensorId::Baro,
         Pending::Mag(_) => SensorId::Mag,
         Pending::Gnss(_) => SensorId::Gnss,
+        Pending::LaserDown(_) => SensorId::LaserDown,
     };
     if let Some(table) = status.as_deref_mut()
         && !table.usable(sensor, t)
@@ -674,6 +697,7 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
     let o = match p {
         Pending::Baro(b) => measure::baro(st, b, cfg),
         Pending::Mag(m) => measure::mag(st, m, cfg),
+        Pending::LaserDown(l) => measure::laser_height(st, l, cfg),
         Pending::Gnss(ep) => match cfg.gnss {
             GnssCoupling::Loose => match &ep.fix {
                 Some(f) => measure::fix(st, f, lag_s, cfg),
@@ -730,6 +754,8 @@ mod tests {
             clock_drift_mps: 0.0,
             clock_set: true,
             extra: [0.0; filter::EXTRA],
+            ground_set: false,
+            ground_resets: 0,
             slots: [None; filter::SAT_SLOTS],
             noise: filter::ProcessModel::new(&cfg),
             pending: None,

@@ -237,6 +237,7 @@ fn timeout_s(s: SensorId, cfg: &NavConfig) -> Option<f64> {
         SensorId::Baro => Some(t.baro),
         SensorId::Mag => Some(t.mag),
         SensorId::Gnss => Some(t.gnss),
+        SensorId::LaserDown => Some(t.laser_down),
         _ => None,
     }
 }

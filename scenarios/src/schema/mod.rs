@@ -454,7 +454,7 @@ pub struct CopilotSpec {
     /// `latency_ms = { gnss = 80 }`; on top of any `latency` fault.
     pub latency_ms: std::collections::BTreeMap<SensorId, f64>,
     /// The copilot's navigation filter (`[copilot.nav]`, thesis chapter 3): present, it
-    /// runs on the wired IMU, barometer, magnetometer and GNSS; its keys are
+    /// runs on the wired IMU, barometer, magnetometer, GNSS and down laser; its keys are
     /// [`copilot::NavConfig`]'s.
     pub nav: Option<copilot::NavConfig>,
     /// The copilot's victim search (`[copilot.thermal]`, thesis 5.1): present, it runs on

@@ -505,6 +505,16 @@ fn the_down_laser_holds_the_height_above_the_surface_below_and_its_edges() {
     let edges = d.events.iter().filter(|e| e.1.contains("down laser's surface changed")).count();
     assert!((2..=20).contains(&edges), "{edges} new surfaces taken");
     let (a, b) = (nav(&d), nav(&without));
+    // The run's own figure, against the world straight below, edges included: for the
+    // 1-2 m where the returns straddle the edge (no height: not one flat surface) the
+    // height stays above the surface left behind, 3 m off the truth (0.15 m RMS here).
+    let summary = a.height_above_surface_rmse_m.expect("the summary has the laser's figure");
+    assert!(summary < 0.25 && a.height_above_surface_estimates > 4000, "{summary:.3} m");
+    assert!(b.height_above_surface_rmse_m.is_none() && b.height_above_surface_estimates == 0);
+    eprintln!(
+        "summary: height above the surface RMSE {summary:.3} m over {} estimates",
+        a.height_above_surface_estimates
+    );
     eprintln!(
         "height above the surface: RMS {rms:.3} m, worst {worst:.3} m over {} estimates ({on_block} over the block); \
          {edges} new surfaces; vertical RMSE {:.2} m with the laser, {:.2} m without",

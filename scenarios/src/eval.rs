@@ -269,6 +269,17 @@ fn nav_checks(n: &crate::schema::NavExpect, d: &RunData, out: &mut Vec<Check>) {
     at_most("yaw_rmse_deg", s.yaw_rmse_deg, n.yaw_rmse_deg, "deg");
     at_most("mean_nees_pos_max", s.mean_nees_pos, n.mean_nees_pos_max, "");
     at_most("longest_gap_s", s.longest_gap_s, n.longest_gap_s, "s");
+    if let Some(l) = n.height_above_surface_rmse_m {
+        let rmse = s.height_above_surface_rmse_m;
+        out.push(Check {
+            name: "nav.height_above_surface_rmse_m".into(),
+            passed: aligned && rmse.is_some_and(|r| r <= l),
+            measured: rmse.map_or("no height above the surface (is the down laser wired?)".into(), |r| {
+                format!("{r:.3} m over {} estimates", s.height_above_surface_estimates)
+            }),
+            required: format!("at most {l} m"),
+        });
+    }
     if let Some(r) = n.horizontal_rmse_vs_receiver_max {
         let ratio = s.receiver_horizontal_rmse_m.map(|rx| s.horizontal_rmse_m / rx.max(1e-9));
         out.push(Check {

@@ -77,6 +77,12 @@ pub struct NavSummary {
     pub aligned_at_s: Option<f64>,
     /// Measurements that arrived later than the filter's history reaches (not fused).
     pub late_measurements: u64,
+    /// The down laser's height above the surface below against the truth's (the static
+    /// world straight below the vehicle), RMSE over the estimates that had one, m; none
+    /// without a down laser wired (and in a replay, which has no world).
+    pub height_above_surface_rmse_m: Option<f64>,
+    /// Estimates with a height above the surface.
+    pub height_above_surface_estimates: u64,
     /// The copilot's sensor status table at the end of the run.
     pub sensor_table: Option<msgs::nav::SensorStatusTable>,
 }
@@ -91,6 +97,7 @@ pub struct NavStats {
     sum_y2: f64,
     sum_nees_p: f64,
     sum_nees_v: f64,
+    sum_hs2: f64,
     inside: u64,
     summary: NavSummary,
     last_t: Option<f64>,
@@ -117,6 +124,7 @@ impl NavStats {
             sum_y2: 0.0,
             sum_nees_p: 0.0,
             sum_nees_v: 0.0,
+            sum_hs2: 0.0,
             inside: 0,
             summary: NavSummary::default(),
             last_t: None,
@@ -124,8 +132,14 @@ impl NavStats {
         }
     }
 
-    /// One estimate with the truth at its time.
-    pub fn estimate(&mut self, e: &NavEstimate, truth: &TruthState) {
+    /// One estimate with the truth at its time and, when it has a height above the
+    /// surface below, the truth's (`surface_depth_m`: how far below the vehicle the static
+    /// world is; none when nothing is within reach).
+    pub fn estimate(&mut self, e: &NavEstimate, truth: &TruthState, surface_depth_m: Option<f64>) {
+        if let (Some(h), Some(d)) = (e.height_above_surface_m, surface_depth_m) {
+            self.summary.height_above_surface_estimates += 1;
+            self.sum_hs2 += (h - d).powi(2);
+        }
         let t_s = e.time.as_secs_f64();
         let s = &mut self.summary;
         s.aligned_at_s.get_or_insert(t_s);
@@ -184,6 +198,8 @@ impl NavStats {
         s.mean_nees_pos = self.sum_nees_p / n;
         s.mean_nees_vel = self.sum_nees_v / n;
         s.inside_3_sigma = self.inside as f64 / n;
+        let k = s.height_above_surface_estimates;
+        s.height_above_surface_rmse_m = (k > 0).then(|| (self.sum_hs2 / k as f64).sqrt());
         s.receiver_horizontal_rmse_m = receiver_rmse_m;
         // Independent samples: about one a second of flight.
         let span = self.rows.last().map_or(0.0, |l| l.t_s) - self.summary.aligned_at_s.unwrap_or(0.0);

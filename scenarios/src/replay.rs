@@ -301,7 +301,7 @@ pub fn replay(bytes: &[u8], what: &str, nav: Option<NavConfig>) -> anyhow::Resul
     let mut stats = crate::navstats::NavStats::new(frame);
     for e in &out {
         if let Some(truth) = truth_at(&rec.truth, e.time) {
-            stats.estimate(e, &truth);
+            stats.estimate(e, &truth, None);
         }
     }
     let end = SimTime(rec.end_ns);

@@ -499,7 +499,12 @@ impl Run<'_> {
                 if e.time == t
                     && let Some(n) = self.nav.as_mut()
                 {
-                    n.estimate(e, &self.truth);
+                    // The truth's height above the surface below, when the estimate has one.
+                    let depth = e.height_above_surface_m.and_then(|_| {
+                        let down = nalgebra::Vector3::new(0.0, 0.0, 1.0);
+                        self.simu.world.cast_ray_m(&self.truth.p_in_ned, &down, 200.0)
+                    });
+                    n.estimate(e, &self.truth, depth);
                 }
                 if let Some(w) = self.estimate_tum.as_mut() {
                     w.push(&estimate_sample(e, &self.frame));

@@ -763,6 +763,8 @@ pub struct NavExpect {
     pub horizontal_rmse_vs_receiver_max: Option<f64>,
     /// Longest gap between estimates once aligned, s.
     pub longest_gap_s: Option<f64>,
+    /// Largest RMSE of the height above the surface below (the down laser's), m.
+    pub height_above_surface_rmse_m: Option<f64>,
 }
 
 /// Hover-hold check over a time window.

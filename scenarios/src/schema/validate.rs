@@ -36,6 +36,7 @@ pub fn validate(s: &Scenario) -> Vec<Problem> {
             ("horizontal_rmse_vs_receiver_max", n.horizontal_rmse_vs_receiver_max),
             ("longest_gap_s", n.longest_gap_s),
             ("inside_3_sigma_min", n.inside_3_sigma_min),
+            ("height_above_surface_rmse_m", n.height_above_surface_rmse_m),
         ];
         for (k, v) in limits {
             if let Some(v) = v

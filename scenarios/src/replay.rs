@@ -143,8 +143,8 @@ fn laser_scan(data: &[u8], utc_ns: u64) -> anyhow::Result<msgs::sensors::LaserSc
     let mut step = if n > 1 { (m.end_angle - m.start_angle) / (n - 1) as f64 } else { 0.0 };
     if n > 1 {
         let end_of = |s: f64| m.start_angle + s * (n - 1) as f64;
-        let up = f64::from_bits(step.to_bits() + 1);
-        let down = f64::from_bits(step.to_bits() - 1);
+        let up = f64::from_bits(step.to_bits().wrapping_add(1));
+        let down = f64::from_bits(step.to_bits().wrapping_sub(1));
         step = [step, down, up].into_iter().find(|s| end_of(*s) == m.end_angle).unwrap_or(step);
     }
     Ok(msgs::sensors::LaserScan {
@@ -366,4 +366,44 @@ pub fn write_outputs(dir: &std::path::Path, r: &Replayed) -> anyhow::Result<()> 
     crate::navstats::write_csv(dir, &r.rows)?;
     let path = dir.join("replay.json");
     std::fs::write(&path, serde_json::to_vec_pretty(r)?).with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use foxglove::Encode as _;
+
+    fn encoded(start: f64, end: f64, ranges: Vec<f64>) -> Vec<u8> {
+        let msg = foxglove::messages::LaserScan {
+            timestamp: crate::recording::stamp(5_000_000_123),
+            frame_id: "base_link".into(),
+            pose: None,
+            start_angle: start,
+            end_angle: end,
+            ranges,
+            intensities: Vec::new(),
+        };
+        let mut buf = Vec::new();
+        msg.encode(&mut buf).expect("encodes");
+        buf
+    }
+
+    /// A recorded scan comes back with the recorder's step to the bit, its time less the
+    /// recording's start; a degenerate one (end equal to start) and an empty one decode
+    /// without a panic; bytes that are not a scan are an error.
+    #[test]
+    fn a_recorded_down_scan_decodes_to_the_scan_the_copilot_was_fed() {
+        let (fov, beams) = (270f64.to_radians(), 1081usize);
+        let step = fov / (beams - 1) as f64;
+        let start = -fov / 2.0;
+        let end = start + step * (beams - 1) as f64;
+        let scan = laser_scan(&encoded(start, end, vec![2.5; beams]), 1_000_000_000).expect("decodes");
+        assert_eq!((scan.angle_increment_rad, scan.angle_min_rad, scan.ranges_m.len()), (step, start, beams));
+        assert_eq!(scan.time, SimTime(4_000_000_123));
+        assert!(scan.ranges_m.iter().all(|&r| r == 2.5));
+        let flat = laser_scan(&encoded(0.5, 0.5, vec![1.0; 5]), 0).expect("decodes");
+        assert_eq!(flat.angle_increment_rad, 0.0);
+        assert!(laser_scan(&encoded(0.0, 0.0, Vec::new()), 0).expect("decodes").ranges_m.is_empty());
+        assert!(laser_scan(b"\xff\xff\xff not a scan", 0).is_err());
+    }
 }

@@ -179,6 +179,9 @@ pub struct Copilot {
     rescue: Option<mission::Rescue>,
     /// The navigation filter's latest position and velocity (for the rescue).
     last_fix: Option<(msgs::geo::Lla, [f64; 3])>,
+    /// Where the vehicle armed, in the same estimate (the autopilot's home: the rescue's
+    /// way home keeps clear of the keep-out zones).
+    home: Option<msgs::geo::Lla>,
     events: Vec<(SimTime, String)>,
 }
 
@@ -199,6 +202,7 @@ impl Copilot {
             takeoff_baro_m: None,
             rescue: None,
             last_fix: None,
+            home: None,
             events: Vec::new(),
         }
     }
@@ -302,6 +306,7 @@ impl Copilot {
                 if !self.link.progress.autopilot_armed || self.takeoff_alt_m.is_none() {
                     self.takeoff_alt_m = Some(e.alt_m);
                     self.takeoff_baro_m = Some(e.alt_m + e.baro_bias_m);
+                    self.home = Some(msgs::geo::Lla::from_deg(e.lat_deg, e.lon_deg, e.alt_m));
                 }
                 if let Some(s) = self.search.as_mut() {
                     let g = s.search.params.georef;
@@ -402,6 +407,7 @@ impl Copilot {
             mode: p.autopilot_mode,
             reached: &p.reached,
             gripper_accepted: p.gripper_accepted,
+            home: self.home,
         };
         for a in r.update(&situation) {
             match a {

@@ -6,7 +6,8 @@
 //! They come from the scenario (what the operator drew before the flight); a ground station
 //! cannot upload or change them in flight (MAVLink's fence protocol, MAV_MISSION_TYPE_FENCE,
 //! is not implemented), and the search's own lines do not avoid them (they fly above the
-//! zones' tops in the shipped scenarios).
+//! zones' tops in the shipped scenarios). The way home does: where the straight line home
+//! at the present height passes a zone, the rescue climbs above it before the RTL.
 
 use msgs::geo::{Lla, LocalFrame};
 use msgs::planar::{Point, to_polygon};
@@ -28,6 +29,11 @@ impl KeepOut {
             LocalFrame::new(footprint.first().copied().unwrap_or(Lla { lat_rad: 0.0, lon_rad: 0.0, alt_m: 0.0 }));
         let footprint_ne_m = footprint.iter().map(|v| frame.ned_from_lla(v)).map(|p| [p.x, p.y]).collect();
         KeepOut { frame, footprint_ne_m, top_alt_m }
+    }
+
+    /// The height of its top, WGS84 m.
+    pub fn top_alt_m(&self) -> f64 {
+        self.top_alt_m
     }
 
     /// `p` is within `clearance_m` of the zone: horizontally within it of the footprint (or

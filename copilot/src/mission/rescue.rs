@@ -34,7 +34,13 @@
 //! 6. **Release**: MAV_CMD_DO_GRIPPER (release), until the autopilot acknowledges it.
 //! 7. **Watch**: back up to the search height at the stand-off, tracking the victim for
 //!    `watch_s` ("the quadrotor remains airborne to provide a real-time tracking"), then
-//!    **Returning**: MAV_CMD_NAV_RETURN_TO_LAUNCH.
+//!    **Returning**: MAV_CMD_NAV_RETURN_TO_LAUNCH. The autopilot's RTL climbs to RTL_ALT
+//!    only when lower and flies straight home at that height or the present one, whichever
+//!    is higher; where that straight line at the present height passes within
+//!    `clearance_m` of a keep-out zone, the rescue first climbs in place, in GUIDED, to
+//!    1 m over the highest such zone's top plus `clearance_m` (**Climbing**), then sends
+//!    the RTL. Home is where the autopilot armed (the copilot's estimate then); unknown, the
+//!    RTL goes at once.
 //!
 //! Targets go to the autopilot as SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_OFFSET_NED:
 //! the offset from where the vehicle is to where it should be, computed in the copilot's own
@@ -143,6 +149,9 @@ pub enum Phase {
     Release,
     /// Watching the victim after the drop.
     Watch,
+    /// Up in place to this height (WGS84 m) before the way home, over the keep-out zones it
+    /// passes.
+    Climbing(f64),
     /// Returning to launch.
     Returning,
     /// Over (returned, or the operator took over): the reason.
@@ -188,6 +197,8 @@ pub struct Situation<'a> {
     pub reached: &'a [u16],
     /// When the autopilot last accepted a gripper command.
     pub gripper_accepted: Option<SimTime>,
+    /// Where the vehicle armed (the autopilot's home), when known.
+    pub home: Option<Lla>,
 }
 
 const TARGET_PERIOD: SimDuration = SimDuration::from_millis(500);
@@ -319,7 +330,7 @@ impl Rescue {
     }
 
     fn set(&mut self, phase: Phase, now: SimTime) {
-        self.homeward |= phase == Phase::Returning;
+        self.homeward |= matches!(phase, Phase::Returning | Phase::Climbing(_));
         self.phase = phase;
         self.since = now;
         self.ok_since = None;
@@ -348,10 +359,65 @@ impl Rescue {
                     out.push(Action::ReturnToLaunch);
                 }
             }
+            Phase::Climbing(alt_m) => self.climb(s, alt_m, &mut out),
             Phase::Ended(_) => {}
             _ => self.fly(s, &mut out),
         }
         out
+    }
+
+    /// Sends the vehicle home: the RTL, or first the climb over the keep-out zones the
+    /// straight way home passes ([`Rescue::home_climb`]).
+    fn head_home(&mut self, s: &Situation<'_>, out: &mut Vec<Action>) {
+        match self.home_climb(s) {
+            Some(alt_m) => {
+                out.push(Action::Say(format!(
+                    "RESCUE climbing to {:.0} m first: the way home passes the keep-out zones",
+                    alt_m - s.plane_alt_m
+                )));
+                self.set(Phase::Climbing(alt_m), s.now);
+            }
+            None => {
+                out.push(Action::ReturnToLaunch);
+                self.set(Phase::Returning, s.now);
+                self.last_asked = Some(s.now);
+            }
+        }
+    }
+
+    /// The height (WGS84 m) to climb to before the RTL: 1 m over `clearance_m` above the
+    /// highest top of the zones the straight line home at the present height passes within
+    /// `clearance_m` of; `None` when it passes none (or home is unknown).
+    fn home_climb(&self, s: &Situation<'_>) -> Option<f64> {
+        let home = s.home.filter(|_| !self.keep_out.is_empty())?;
+        let here = LocalFrame::new(s.position);
+        let mut to = here.ned_from_lla(&home);
+        to.z = 0.0;
+        let c = self.params.clearance_m;
+        self.keep_out
+            .iter()
+            .filter(|z| leg_blocked(std::slice::from_ref(*z), &here, Vector3::zeros(), to, c))
+            .map(|z| z.top_alt_m() + c + 1.0)
+            .reduce(f64::max)
+            .filter(|alt| *alt > s.position.alt_m)
+    }
+
+    /// Climbing in place before the RTL (in GUIDED, asked for when the rescue comes from
+    /// the scan's AUTO; [`Rescue::keep_guided`]).
+    fn climb(&mut self, s: &Situation<'_>, alt_m: f64, out: &mut Vec<Action>) {
+        if !self.keep_guided(s, out) || !self.had_guided {
+            return;
+        }
+        if s.position.alt_m >= alt_m - 0.5 {
+            out.push(Action::Say("RESCUE clear of the keep-out zones: returning".into()));
+            out.push(Action::ReturnToLaunch);
+            self.set(Phase::Returning, s.now);
+            self.last_asked = Some(s.now);
+        } else if self.last_sent.is_none_or(|t| s.now.since(t) >= TARGET_PERIOD) {
+            self.last_sent = Some(s.now);
+            let yaw_rad = self.dir[1].atan2(self.dir[0]);
+            out.push(Action::Target { offset_ned_m: [0.0, 0.0, s.position.alt_m - alt_m], yaw_rad });
+        }
     }
 
     /// Retries once a second.
@@ -388,9 +454,7 @@ impl Rescue {
                 format!("none of {} victims can be reached clear of the keep-out zones", confirmed.len())
             };
             out.push(Action::Say(format!("RESCUE {why}: returning")));
-            out.push(Action::ReturnToLaunch);
-            self.set(Phase::Returning, s.now);
-            self.last_asked = Some(s.now);
+            self.head_home(s, out);
             return;
         };
         self.target = Some(v.id);
@@ -429,29 +493,37 @@ impl Rescue {
         }
     }
 
-    /// The GUIDED phases: the mode, the target, the phase's end.
-    fn fly(&mut self, s: &Situation<'_>, out: &mut Vec<Action>) {
+    /// GUIDED's bookkeeping: notes that the autopilot is in it, asks for it (once a second,
+    /// for [`GUIDED_WAIT`]), or ends the rescue when the operator switched away from it or
+    /// it was refused. False when the rescue ended.
+    fn keep_guided(&mut self, s: &Situation<'_>, out: &mut Vec<Action>) -> bool {
         if s.mode == Some(CopterMode::Guided) {
             self.had_guided = true;
         } else if self.had_guided {
             let why = format!("the operator took over ({})", s.mode.map_or("unknown mode", |m| m.name()));
             out.push(Action::Say(format!("RESCUE ended: {why}")));
             self.set(Phase::Ended(why), s.now);
-            return;
+            return false;
         } else if s.now.since(self.since) >= GUIDED_WAIT {
             out.push(Action::Say("RESCUE ended: GUIDED refused".into()));
             self.set(Phase::Ended("GUIDED refused".into()), s.now);
-            return;
+            return false;
         } else if self.last_asked.is_none_or(|t| s.now.since(t) >= RETRY) {
             self.last_asked = Some(s.now);
             out.push(Action::Guided);
         }
+        true
+    }
+
+    /// The GUIDED phases: the mode, the target, the phase's end.
+    fn fly(&mut self, s: &Situation<'_>, out: &mut Vec<Action>) {
+        if !self.keep_guided(s, out) {
+            return;
+        }
         self.reacquire(s, out);
         let Some(v) = self.target.and_then(|id| s.victims.iter().find(|v| v.id == id)) else {
             out.push(Action::Say("RESCUE ended: the victim's track is gone: returning".into()));
-            out.push(Action::ReturnToLaunch);
-            self.set(Phase::Returning, s.now);
-            self.last_asked = Some(s.now);
+            self.head_home(s, out);
             return;
         };
         let here = LocalFrame::new(s.position);
@@ -489,9 +561,7 @@ impl Rescue {
                     self.set(Phase::Watch, s.now);
                 } else if self.tries >= 5 && self.last_asked.is_some_and(|t| s.now.since(t) >= RETRY) {
                     out.push(Action::Say("RESCUE the gripper does not answer: returning".into()));
-                    out.push(Action::ReturnToLaunch);
-                    self.set(Phase::Returning, s.now);
-                    self.last_asked = Some(s.now);
+                    self.head_home(s, out);
                     return;
                 } else if self.due(s.now) {
                     out.push(Action::Release);
@@ -499,9 +569,7 @@ impl Rescue {
             }
             Phase::Watch if s.now.since(self.since).as_secs_f64() >= p.watch_s => {
                 out.push(Action::Say("RESCUE done: returning".into()));
-                out.push(Action::ReturnToLaunch);
-                self.set(Phase::Returning, s.now);
-                self.last_asked = Some(s.now);
+                self.head_home(s, out);
                 return;
             }
             _ => {}
@@ -545,6 +613,7 @@ mod tests {
         now: SimTime,
         mode: Option<CopterMode>,
         gripper: Option<SimTime>,
+        home: Option<Lla>,
     }
 
     impl World {
@@ -578,6 +647,7 @@ mod tests {
                 mode: self.mode,
                 reached: &[1, 2, 3],
                 gripper_accepted: self.gripper,
+                home: self.home,
             };
             let out = r.update(&s);
             for a in &out {
@@ -605,6 +675,7 @@ mod tests {
             now: SimTime::ZERO,
             mode: Some(CopterMode::Auto),
             gripper: None,
+            home: None,
         }
     }
 
@@ -684,6 +755,50 @@ mod tests {
         assert_eq!(r.phase(), &Phase::Returning);
     }
 
+    /// Home lies 60 m south past a 30 m structure that the way back from the victim at the
+    /// search height would cross: after the watch the rescue climbs in place (GUIDED) to
+    /// over the structure's top plus its clearance, and only then sends the RTL; the
+    /// detector is off from the climb on. With no zone on the way it returns at once.
+    #[test]
+    fn the_way_home_climbs_over_the_keep_out_zones_it_passes() {
+        let mut w = world();
+        w.home = Some(w.frame.lla_from_ned(&Vector3::new(-60.0, 0.0, 0.0)));
+        let at = |n: f64, e: f64| w.frame.lla_from_ned(&Vector3::new(n, e, 0.0));
+        let tower = KeepOut::new(&[at(-30.0, -10.0), at(-20.0, -10.0), at(-20.0, 10.0), at(-30.0, 10.0)], 30.0);
+        let mut r = Rescue::new(RescueParams::default(), &tau2(), 3, 22.0).with_keep_out(vec![tower]);
+        let mut climbed = None;
+        let mut rtl_at = None;
+        for _ in 0..300 {
+            let out = w.step(&mut r);
+            if out.iter().any(|a| matches!(a, Action::Say(t) if t.starts_with("RESCUE climbing to 34 m first"))) {
+                climbed = Some(w.now);
+                assert!(r.homeward() && matches!(r.phase(), Phase::Climbing(_)), "{:?}", r.phase());
+            }
+            if out.contains(&Action::ReturnToLaunch) {
+                rtl_at = Some(-w.p.z);
+                break;
+            }
+        }
+        assert!(climbed.is_some(), "it climbed first");
+        let h = rtl_at.expect("returned");
+        assert!(h >= 33.5, "the RTL sent at {h:.1} m, not over the structure's 30 m and 3 m clearance");
+        // The same flight with home north of the victim: nothing on the way, no climb.
+        let mut w = world();
+        w.home = Some(w.frame.lla_from_ned(&Vector3::new(100.0, 0.0, 0.0)));
+        let at = |n: f64, e: f64| w.frame.lla_from_ned(&Vector3::new(n, e, 0.0));
+        let tower = KeepOut::new(&[at(-30.0, -10.0), at(-20.0, -10.0), at(-20.0, 10.0), at(-30.0, 10.0)], 30.0);
+        let mut r = Rescue::new(RescueParams::default(), &tau2(), 3, 22.0).with_keep_out(vec![tower]);
+        for _ in 0..300 {
+            let out = w.step(&mut r);
+            assert!(!matches!(r.phase(), Phase::Climbing(_)), "no climb with nothing on the way");
+            if out.contains(&Action::ReturnToLaunch) {
+                assert!(-w.p.z < 25.0, "returned from the search height");
+                return;
+            }
+        }
+        panic!("never returned");
+    }
+
     /// The operator switching away from GUIDED ends the rescue; with no victim confirmed it
     /// goes home at once.
     #[test]
@@ -709,6 +824,7 @@ mod tests {
             mode: Some(CopterMode::Auto),
             reached: &[3],
             gripper_accepted: None,
+            home: None,
         };
         let out = none.update(&s);
         assert_eq!(out.last(), Some(&Action::ReturnToLaunch));

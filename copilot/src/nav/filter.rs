@@ -14,9 +14,11 @@
 //! did not have: velocity NEES 4-8 at every corner of a flight), and last the height of the
 //! surface below (ellipsoidal, m), which the down laser measures the vehicle against
 //! ([`super::measure::laser_height`]; a random walk in the distance flown, uncorrelated
-//! with the rest until the first scan). Those errors last a whole flight; a filter that took them for white noise
-//! would average them away and believe itself to decimetres while metres off (the first
-//! version did: position NEES 200). Each is a first-order Gauss-Markov process.
+//! with the rest until the first scan). Those errors last a whole flight; a filter that
+//! took them for white noise would average them away and believe itself to decimetres
+//! while metres off (the first version did: position NEES 200). The pseudoranges' are
+//! first-order Gauss-Markov processes, the scale factors constants, the surface's height a
+//! random walk.
 //! After each update the estimate is fed back into the nominal state and the error reset
 //! (closed loop, section 3.5). `P` is propagated with `Phi = exp(F dt)` to second order
 //! (Eq. 3.7), exploiting `F`'s sparsity ([`propagate_covariance`]), and updated in Joseph

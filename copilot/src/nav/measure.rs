@@ -42,6 +42,9 @@ pub enum Outcome {
     },
     /// Refused by the gate.
     Refused,
+    /// Used to take a state afresh (the down laser's surface), with no innovation to test:
+    /// kept in the history (fused again after a rewind), no NIS.
+    Taken,
     /// Not usable (a singular innovation covariance, too few satellites, no clock yet).
     Skipped,
 }
@@ -111,8 +114,8 @@ pub fn surface_depth(st: &State, scan: &LaserScan, cfg: &NavConfig) -> Option<(f
 /// vehicle has flown over an edge onto another surface: a roof, a table, rubble), take the
 /// surface's height from the scan, correlated with the height as it is (`h_ground = h -
 /// (C l)_down - z`: its error is the height's plus the scan's noise), so that the next
-/// scans hold the height above it; such a scan is `Skipped`, and counted in
-/// `State::ground_resets`. The laser holds the height above the surface, not the height
+/// scans hold the height above it; such a scan is `Taken` (a new surface is counted in
+/// `State::ground_resets`). The laser holds the height above the surface, not the height
 /// above the ellipsoid: a vertical error the INS made before the surface was taken stays
 /// for the barometer and GNSS to correct.
 pub fn laser_height(st: &mut State, scan: &LaserScan, cfg: &NavConfig) -> Outcome {
@@ -122,7 +125,7 @@ pub fn laser_height(st: &mut State, scan: &LaserScan, cfg: &NavConfig) -> Outcom
     let r = cfg.laser_height_sigma_m.powi(2) + spread * spread;
     if !st.ground_set {
         take_ground(st, laser_h - depth, r);
-        return Outcome::Skipped;
+        return Outcome::Taken;
     }
     let y = depth - (laser_h - st.extra[GROUND - NAV]);
     let mut h = Row::zeros();
@@ -132,7 +135,7 @@ pub fn laser_height(st: &mut State, scan: &LaserScan, cfg: &NavConfig) -> Outcom
         Err(UpdateError::Gated { .. }) => {
             take_ground(st, laser_h - depth, r);
             st.ground_resets += 1;
-            Outcome::Skipped
+            Outcome::Taken
         }
         other => outcome(other, 1),
     }
@@ -569,7 +572,7 @@ mod tests {
                 let scan = down_scan(&st, 100.0, 90.0, 0.0, &cfg);
                 laser_height(&mut st, &scan, &cfg)
             },
-            Outcome::Skipped
+            Outcome::Taken
         );
         assert!(st.ground_set && (st.extra[g] - 90.0).abs() < 1e-4, "surface {}", st.extra[g]);
         assert_eq!(st.kf.p[(GROUND, POSITION + 2)], -st.kf.p[(POSITION + 2, POSITION + 2)]);
@@ -589,7 +592,7 @@ mod tests {
                 let scan = down_scan(&st, alt, 92.0, 0.0, &cfg);
                 laser_height(&mut st, &scan, &cfg)
             },
-            Outcome::Skipped
+            Outcome::Taken
         );
         assert_eq!(st.ground_resets, 1);
         assert!((st.extra[g] - 92.0).abs() < 1e-3 && st.ins.lla.alt_m == alt, "surface {}", st.extra[g]);

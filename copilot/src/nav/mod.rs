@@ -722,12 +722,13 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
             GnssCoupling::Off => Outcome::Skipped,
         },
     };
-    let fused = matches!(o, Outcome::Fused { .. });
+    // Kept in the history (fused again after a rewind) when it changed the state.
+    let fused = matches!(o, Outcome::Fused { .. } | Outcome::Taken);
     let nis = match (sensor, o) {
         (SensorId::Gnss, _) if gnss_nis_per_part.is_some() => gnss_nis_per_part,
         (_, Outcome::Fused { nis, dof }) => Some(nis / f64::from(dof.max(1))),
         (_, Outcome::Refused) => Some(cfg.gate_chi2_1dof),
-        (_, Outcome::Skipped) => None,
+        (_, Outcome::Skipped | Outcome::Taken) => None,
     };
     watch_the_imu(st, sensor, nis, t, cfg);
     if let Some(table) = status {

@@ -159,6 +159,10 @@ impl StatusTable {
                     self.set(sensor, SensorHealth::Excluded, &why, t);
                 }
             }
+            Outcome::Taken => {
+                r.accepted += 1;
+                r.refused_since = None;
+            }
             Outcome::Skipped => {}
         }
     }

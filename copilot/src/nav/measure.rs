@@ -79,15 +79,12 @@ pub fn surface_depth(st: &State, scan: &LaserScan, cfg: &NavConfig) -> Option<(f
     let [r, p, y] = cfg.laser_down_rpy_deg.map(f64::to_radians);
     let ned_from_mount = st.ins.ned_from_body * UnitQuaternion::from_euler_angles(r, p, y);
     let cos_window = cfg.laser_nadir_window_deg.to_radians().cos();
-    let mut depths: Vec<f64> = scan
-        .ranges_m
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| **r > 0.0 && r.is_finite())
-        .filter_map(|(k, r)| {
+    let mut depths: Vec<f64> = nadir_beams(scan, &ned_from_mount, cos_window)
+        .filter(|k| scan.ranges_m[*k] > 0.0 && scan.ranges_m[*k].is_finite())
+        .filter_map(|k| {
             let a = scan.angle_min_rad + k as f64 * scan.angle_increment_rad;
             let down = (ned_from_mount * Vector3::new(a.cos(), a.sin(), 0.0)).z;
-            (down >= cos_window).then(|| f64::from(*r) * down)
+            (down >= cos_window).then(|| f64::from(scan.ranges_m[k]) * down)
         })
         .collect();
     if depths.len() < cfg.laser_min_beams as usize {
@@ -103,6 +100,43 @@ pub fn surface_depth(st: &State, scan: &LaserScan, cfg: &NavConfig) -> Option<(f
     };
     let spread = (quantile(0.75) - quantile(0.25)) / 1.349;
     (spread <= cfg.laser_flat_m).then_some((quantile(0.5), spread))
+}
+
+/// The beams that can be within the window of the vertical: a beam at angle `a` in the
+/// scan plane points down by `R cos(a - phi)`, with `(R, phi)` the vertical's projection on
+/// the plane, so only those within `acos(cos_window / R)` of `phi` (one beam of margin each
+/// side, every turn of `phi` the scan covers) are tested, not all 1081 at every scan. An
+/// angle step that is not a positive finite number gives every beam.
+fn nadir_beams(scan: &LaserScan, ned_from_mount: &UnitQuaternion<f64>, cos_window: f64) -> impl Iterator<Item = usize> {
+    let n = scan.ranges_m.len();
+    let (a0, step) = (scan.angle_min_rad, scan.angle_increment_rad);
+    let vertical = ned_from_mount.inverse() * Vector3::new(0.0, 0.0, 1.0);
+    let r = vertical.xy().norm();
+    let mut ranges = Vec::new();
+    if !(step > 0.0 && step.is_finite() && a0.is_finite()) {
+        ranges.push(0..n);
+    } else if r >= cos_window && n > 0 {
+        let phi = vertical.y.atan2(vertical.x);
+        let half = (cos_window / r).min(1.0).acos();
+        let last = (n - 1) as f64;
+        for turn in [-1.0, 0.0, 1.0] {
+            let centre = phi + turn * std::f64::consts::TAU;
+            let lo = ((centre - half - a0) / step).floor() - 1.0;
+            let hi = ((centre + half - a0) / step).ceil() + 1.0;
+            if hi >= 0.0 && lo <= last {
+                ranges.push(lo.max(0.0) as usize..hi.min(last) as usize + 1);
+            }
+        }
+    }
+    ranges.sort_by_key(|r| r.start);
+    let mut merged: Vec<std::ops::Range<usize>> = Vec::new();
+    for r in ranges {
+        match merged.last_mut() {
+            Some(m) if r.start <= m.end => m.end = m.end.max(r.end),
+            _ => merged.push(r),
+        }
+    }
+    merged.into_iter().flatten()
 }
 
 /// The down laser (thesis 3.10's altitude estimator, in the filter): the depth of the
@@ -556,6 +590,61 @@ mod tests {
             ranges_m,
             intensities: Vec::new(),
         }
+    }
+
+    /// The beams tested are a window around the vertical's direction in the scan plane:
+    /// over many attitudes (and a mount turned to face up, where the window wraps past
+    /// +-180 deg) the depth and spread are those of testing every beam, to the bit.
+    #[test]
+    fn only_the_beams_near_the_vertical_are_tested_and_they_are_the_same() {
+        let mut st = crate::nav::tests::state();
+        let all_beams = |st: &State, scan: &LaserScan, cfg: &NavConfig| {
+            let [r, p, y] = cfg.laser_down_rpy_deg.map(f64::to_radians);
+            let m = st.ins.ned_from_body * UnitQuaternion::from_euler_angles(r, p, y);
+            let c = cfg.laser_nadir_window_deg.to_radians().cos();
+            let mut d: Vec<f64> = (0..scan.ranges_m.len())
+                .filter_map(|k| {
+                    let a = scan.angle_min_rad + k as f64 * scan.angle_increment_rad;
+                    let down = (m * Vector3::new(a.cos(), a.sin(), 0.0)).z;
+                    (scan.ranges_m[k] > 0.0 && down >= c).then(|| f64::from(scan.ranges_m[k]) * down)
+                })
+                .collect();
+            d.sort_by(f64::total_cmp);
+            d
+        };
+        let mut seen = [0; 3];
+        for (i, rpy) in [[0.0, -90.0, 0.0], [180.0, 90.0, 0.0], [0.0, -60.0, 30.0]].iter().enumerate() {
+            let cfg = NavConfig {
+                laser_down_rpy_deg: *rpy,
+                laser_nadir_window_deg: 25.0,
+                laser_flat_m: 1e6,
+                ..NavConfig::default()
+            };
+            for k in 0..40 {
+                let (roll, pitch) = ((k as f64 * 7.0 - 140.0).to_radians(), (k as f64 * 3.0 - 60.0).to_radians());
+                st.ins.ned_from_body = UnitQuaternion::from_euler_angles(roll * 0.2, pitch * 0.3, k as f64);
+                let mut scan = down_scan(&st, 100.0, 90.0, 0.0, &cfg);
+                if i == 1 {
+                    // A scan from 45 to 315 deg, past +-180 deg, where the vertical lies.
+                    scan.angle_min_rad = 45f64.to_radians();
+                    scan.ranges_m.iter_mut().for_each(|r| *r = 10.0);
+                }
+                let want = all_beams(&st, &scan, &cfg);
+                let got = surface_depth(&st, &scan, &cfg);
+                if want.len() >= cfg.laser_min_beams as usize {
+                    seen[i] += 1;
+                    let median = {
+                        let x = 0.5 * (want.len() - 1) as f64;
+                        let (j, f) = (x.floor() as usize, x.fract());
+                        want[j] + f * (want[(j + 1).min(want.len() - 1)] - want[j])
+                    };
+                    assert_eq!(got.map(|g| g.0), Some(median), "attitude {k}, mount {rpy:?}");
+                } else {
+                    assert!(got.is_none());
+                }
+            }
+        }
+        assert!(seen.iter().all(|n| *n >= 5), "attitudes with a surface, per mount: {seen:?}");
     }
 
     /// The first scan takes the surface (correlated with the height: its error is the

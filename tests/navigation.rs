@@ -1,7 +1,7 @@
 //! The copilot's navigation (the navigation issue): the shipped scenarios' `[expect.nav]`
 //! checks, delayed GNSS fused at its time of validity, a 30 s GNSS outage and its return,
 //! 30 s with two satellites, a spoofer, the down laser's height above the surface below,
-//! each in what the run measured against the truth.
+//! the pitch at rest with a perfect IMU, each in what the run measured against the truth.
 
 use sartwin_tests::{fly, test_dir};
 
@@ -409,6 +409,32 @@ fn steps_seen_by_gnss_alone_are_found_as_the_ins_drifting() {
         );
     }
     assert_eq!(bounded, [true, true, true, false], "see the figures above");
+}
+
+/// At rest before take-off with a perfect IMU (`preset = "ideal"`), facing north, the
+/// copilot's pitch stays where the accelerometers levelled it: GNSS cannot tell a tilt
+/// from an accelerometer bias there, so any mean in an update's push along that pair walks
+/// it. The magnetometer's had one (its tilt sensitivity was taken at the noisy measured
+/// field): 1.6 deg of pitch by 10 s, 5.6 deg with its noise at the sensor's 0.7 deg.
+/// Measured now, seeds 1-3: at most 0.09 deg. The roll, about the north axis, moves with
+/// the heading (the magnetometer senses their sum, the field dipping 54.5 deg): up to 0.36
+/// deg with the heading 0.55 deg, inside the 0.9 deg the accelerometer's bias leaves it.
+#[test]
+fn at_rest_the_pitch_holds_with_a_perfect_imu() {
+    let src = include_str!("../scenarios/open_sky.toml")
+        .replace("[sensors.imu]\n", "[sensors.imu]\npreset = \"ideal\"\n")
+        .replace("duration_s = 200", "duration_s = 10");
+    assert!(src.contains("preset = \"ideal\"") && src.contains("duration_s = 10\n"), "open_sky.toml changed");
+    for seed in 1..=3 {
+        let src = src.replace("seed = 1\n", &format!("seed = {seed}\n"));
+        let d = fly_text(&src, &format!("nav_tilt_at_rest_{seed}"));
+        let worst = |i: usize| d.nav_rows.iter().map(|r| r.att_err_deg[i].abs()).fold(0.0, f64::max);
+        let (roll, pitch) = (worst(0), worst(1));
+        eprintln!("seed {seed}: {} estimates, worst roll {roll:.3} deg, pitch {pitch:.3} deg", d.nav_rows.len());
+        assert!(d.nav_rows.len() > 300, "{}", d.nav_rows.len());
+        assert!(pitch < 0.2, "seed {seed}: the pitch walked {pitch:.3} deg at rest");
+        assert!(roll < 0.6, "seed {seed}: the roll moved {roll:.3} deg at rest");
+    }
 }
 
 /// The block the down-laser flight passes over: its centre north, half its side, its

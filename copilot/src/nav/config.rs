@@ -126,7 +126,9 @@ pub struct NavConfig {
     /// flown, m/sqrt(m) (gentle terrain; a step beyond the gate is a new surface, taken
     /// again from the scan).
     pub ground_walk_m_sqrt_m: f64,
-    /// Magnetic heading noise (with the uncalibrated hard iron), degrees.
+    /// Magnetic heading noise, degrees. The default is the default magnetometer's: 0.3 uT
+    /// of noise per axis against the 26 uT horizontal field near Barcelona, 0.66 deg (an
+    /// uncalibrated hard iron or a nearby steel structure needs more).
     pub mag_heading_sigma_deg: f64,
     /// Local magnetic declination, degrees east (a real system takes it from a model such
     /// as the WMM at its position).
@@ -211,11 +213,12 @@ pub struct NavConfig {
     pub ins_drift_chi2: f64,
     /// The magnetometer agrees with the INS while its averaged NIS (as the IMU-fault
     /// monitor keeps it) is at most this; the barometer while at most
-    /// [`NavConfig::imu_fault_nis`]. Lower for the magnetometer: its NIS runs near 0.2 (its
-    /// noise is set wide for its correlated errors), so a rise towards a consistent
-    /// sensor's 1 is a heading fault starting, which the IMU-fault monitor then finds with
-    /// GNSS (a heading gyro step, open_sky: yaw RMSE 1.26 deg; taken for a drift at 3, 1.67
-    /// deg).
+    /// [`NavConfig::imu_fault_nis`]. The default lets the heading innovations' RMS reach
+    /// 1.5 deg (4.5 times the variance of the default 0.7 deg noise, whose NIS runs near
+    /// 0.9): a roll or pitch error also turns the measured heading (by the dip's tangent,
+    /// 1.4 near Barcelona), so a lower bound would refuse the check the tilt faults it is
+    /// for; a higher one takes a heading gyro fault, which the IMU-fault monitor finds
+    /// with GNSS, for a drift.
     pub ins_drift_mag_nis: f64,
 }
 
@@ -283,7 +286,7 @@ impl Default for NavConfig {
             laser_flat_m: 0.15,
             laser_height_sigma_m: 0.05,
             ground_walk_m_sqrt_m: 0.02,
-            mag_heading_sigma_deg: 1.5,
+            mag_heading_sigma_deg: 0.7,
             declination_deg: 1.5,
             gate_chi2_1dof: 10.83,
             gate_chi2_3dof: 16.27,
@@ -306,7 +309,7 @@ impl Default for NavConfig {
             spoofing_exclude_max_s: 30.0,
             ins_drift_s: 1.0,
             ins_drift_chi2: 13.82,
-            ins_drift_mag_nis: 1.0,
+            ins_drift_mag_nis: 4.5,
         }
     }
 }

@@ -189,17 +189,29 @@ fn take_ground(st: &mut State, height_m: f64, r: f64) {
     st.ground_set = true;
 }
 
-/// Magnetic heading.
+/// Magnetic heading: the field measured in the body, levelled with the estimate's
+/// attitude, against the declination.
+///
+/// The sensitivity to the tilt errors is the heading's derivative at the field the
+/// estimate predicts (horizontal along the declination, at the measured dip `m_z / m_h`),
+/// not at the measured field: the measured field's east component carries the noise that
+/// also makes the innovation, and a sensitivity taken from it correlates with the
+/// innovation. That product has a mean, `E[h_E y]`, which pushed the tilt and the
+/// accelerometer bias together (a direction nothing observes at rest) by about 0.1 deg/s
+/// on the ground: 1.5 deg of pitch before take-off with a perfect IMU, 5.6 deg with the
+/// magnetometer's noise at its true 0.7 deg (`open_sky`, seed 2, 8 s after alignment).
 pub fn mag(st: &mut State, m: &MagSample, cfg: &NavConfig) -> Outcome {
     let m_n = st.ins.c_bn() * m.field_ut;
     let mh2 = m_n.x * m_n.x + m_n.y * m_n.y;
     if mh2 < 1.0 {
         return Outcome::Skipped;
     }
-    let y = wrap_pi(cfg.declination_deg.to_radians() - m_n.y.atan2(m_n.x));
+    let declination = cfg.declination_deg.to_radians();
+    let y = wrap_pi(declination - m_n.y.atan2(m_n.x));
+    let dip = m_n.z / mh2.sqrt();
     let mut h = Row::zeros();
-    h[(0, ATTITUDE)] = -m_n.x * m_n.z / mh2;
-    h[(0, ATTITUDE + 1)] = -m_n.y * m_n.z / mh2;
+    h[(0, ATTITUDE)] = -declination.cos() * dip;
+    h[(0, ATTITUDE + 1)] = -declination.sin() * dip;
     h[(0, ATTITUDE + 2)] = 1.0;
     let r = cfg.mag_heading_sigma_deg.to_radians().powi(2);
     outcome(st.update(Vector1::new(y), h, Vector1::new(r), cfg.gate_chi2_1dof), 1)
@@ -745,6 +757,52 @@ mod tests {
     /// give small chi-squares; all of them moved 20 m north give that offset, large and
     /// agreed on; so does a 1 m/s velocity; one satellite 30 m off is a disagreement, not an
     /// offset; fewer than five satellites give nothing.
+    /// Gaussian draws from a fixed seed (xorshift64* and Box-Muller): the crate has no
+    /// random-number dependency.
+    fn gaussians(seed: u64) -> impl FnMut() -> f64 {
+        let mut x = seed;
+        let mut uniform = move || {
+            x ^= x >> 12;
+            x ^= x << 25;
+            x ^= x >> 27;
+            ((x.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        move || (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos()
+    }
+
+    /// At rest, level and facing north in the field near Barcelona (45 uT, dip 54.5 deg,
+    /// declination 1.5 deg), 500 magnetometer samples with 0.3 uT of noise per axis (10 s
+    /// at 50 Hz), the tilt uncertain by 0.9 deg and nothing else aiding: the pitch (about
+    /// east, which the heading hardly senses) stays where it was. With the tilt's
+    /// sensitivity taken at the noisy measured field instead of the predicted one, the
+    /// noise's product with the innovation has a mean, and the same samples walked the
+    /// pitch 6.6 deg.
+    #[test]
+    fn noisy_magnetometer_samples_leave_the_tilt_where_it_was() {
+        let mut st = crate::nav::tests::state();
+        let cfg = NavConfig::default();
+        st.kf.p = crate::nav::filter::Cov::identity() * 1e-8;
+        let tilt = 0.9f64.to_radians().powi(2);
+        st.kf.p[(ATTITUDE, ATTITUDE)] = tilt;
+        st.kf.p[(ATTITUDE + 1, ATTITUDE + 1)] = tilt;
+        st.kf.p[(ATTITUDE + 2, ATTITUDE + 2)] = 1.4f64.to_radians().powi(2);
+        let (dip, dec) = (54.5f64.to_radians(), 1.5f64.to_radians());
+        let field = Vector3::new(dip.cos() * dec.cos(), dip.cos() * dec.sin(), dip.sin()) * 45.0;
+        let mut noise = gaussians(7);
+        let mut fused = 0;
+        for k in 0..500u64 {
+            let n = Vector3::new(noise(), noise(), noise()) * 0.3;
+            let m = MagSample { time: SimTime(k * 20_000_000), field_ut: field + n };
+            fused += u32::from(matches!(mag(&mut st, &m, &cfg), Outcome::Fused { .. }));
+        }
+        let (roll, pitch, yaw) = st.ins.ned_from_body.euler_angles();
+        let deg = |a: f64| a.to_degrees();
+        eprintln!("roll {:.3} pitch {:.3} yaw {:.3} deg, {fused} fused", deg(roll), deg(pitch), deg(yaw));
+        assert!(fused >= 495, "{fused}");
+        assert!(deg(pitch).abs() < 0.1, "the pitch walked {:.3} deg", deg(pitch));
+        assert!(deg(yaw).abs() < 0.2 && deg(roll).abs() < 0.2, "{roll} {yaw}");
+    }
+
     #[test]
     fn the_epoch_fit_finds_an_offset_all_satellites_agree_on() {
         let cfg = NavConfig { gnss_antenna_m: [0.0; 3], ..NavConfig::default() };

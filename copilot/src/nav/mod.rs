@@ -231,13 +231,13 @@ impl Navigator {
         let roll = (-f.y).atan2(-f.z);
         let pitch = f.x.atan2((f.y * f.y + f.z * f.z).sqrt());
         let tilt = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
-        let yaw = match (&self.last_mag, self.wired.contains(&SensorId::Mag)) {
+        let (yaw, mag_tilt) = match (&self.last_mag, self.wired.contains(&SensorId::Mag)) {
             (Some(m), _) => {
-                let m_l = tilt * m.field_ut;
-                self.cfg.declination_deg.to_radians() - m_l.y.atan2(m_l.x)
+                let (yaw, sensitivity) = heading_from_mag(m, &tilt, self.cfg.declination_deg.to_radians());
+                (yaw, Some(sensitivity))
             }
             (None, true) => return,
-            (None, false) => 0.0,
+            (None, false) => (0.0, None),
         };
         let Some(fix) = self.last_epoch.as_ref().and_then(|e| e.fix) else { return };
         let att = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
@@ -250,7 +250,8 @@ impl Navigator {
         ins.inject(&dx);
         ins.gyro_bias_rad_s = w - att.inverse() * earth_rate_in_ned(ins.lla.lat_rad);
         let baro_bias_m = self.last_baro.map_or(0.0, |b| msgs::sensors::isa_altitude_m(b.pressure_pa) - ins.lla.alt_m);
-        let p = self.initial_covariance(&att, fix.hdop, fix.vdop, self.align.span_s(), yaw_known(&self.wired));
+        let mag_tilt = mag_tilt.filter(|_| yaw_known(&self.wired));
+        let p = self.initial_covariance(&att, fix.hdop, fix.vdop, self.align.span_s(), mag_tilt);
         let state = State {
             time: t,
             ins,
@@ -282,8 +283,20 @@ impl Navigator {
         ));
     }
 
-    /// The covariance that alignment leaves (see the module's notes).
-    fn initial_covariance(&self, att: &UnitQuaternion<f64>, hdop: f64, vdop: f64, span_s: f64, yaw_known: bool) -> Cov {
+    /// The covariance that alignment leaves (see the module's notes). `mag_tilt`: the
+    /// heading came from the magnetometer, which a tilt error `psi` turns by
+    /// `mag_tilt . psi`; the heading's error is then `-mag_tilt . psi` plus the
+    /// magnetometer's own, correlated with the tilt and the accelerometer bias (an
+    /// ADIS16448's 16 mg bias tilts it about 0.9 deg, which turns the heading 1.3 deg near
+    /// Barcelona); `None`: the heading is unknown.
+    fn initial_covariance(
+        &self,
+        att: &UnitQuaternion<f64>,
+        hdop: f64,
+        vdop: f64,
+        span_s: f64,
+        mag_tilt: Option<[f64; 2]>,
+    ) -> Cov {
         let c = &self.cfg;
         let g = 9.8;
         let mut p = Cov::zeros();
@@ -316,8 +329,19 @@ impl Navigator {
                 p[(ACCEL_BIAS + j, ATTITUDE + i)] = cross[(i, j)];
             }
         }
-        let yaw_sigma = if yaw_known { 2.0 * c.mag_heading_sigma_deg.to_radians() } else { std::f64::consts::PI };
-        p[(ATTITUDE + 2, ATTITUDE + 2)] = yaw_sigma * yaw_sigma;
+        let yaw = ATTITUDE + 2;
+        match mag_tilt {
+            Some(h) => {
+                // Row `yaw` = -h . (the tilt rows), then its own variance.
+                for j in 0..filter::S {
+                    p[(yaw, j)] = -(h[0] * p[(ATTITUDE, j)] + h[1] * p[(ATTITUDE + 1, j)]);
+                    p[(j, yaw)] = p[(yaw, j)];
+                }
+                let own = -(h[0] * p[(ATTITUDE, yaw)] + h[1] * p[(ATTITUDE + 1, yaw)]);
+                p[(yaw, yaw)] = own + (2.0 * c.mag_heading_sigma_deg.to_radians()).powi(2);
+            }
+            None => p[(yaw, yaw)] = std::f64::consts::PI.powi(2),
+        }
         // The barometer's offset is taken against the same fix: its error is the fix's
         // height error (dx_baro = dx_down), fully correlated with the position's.
         p[(BARO_BIAS, BARO_BIAS)] = sv * sv + c.baro_sigma_m.powi(2);
@@ -502,6 +526,15 @@ impl Navigator {
     pub fn state(&self) -> Option<&State> {
         self.filter.as_ref().map(|f| &f.now)
     }
+}
+
+/// The heading from a magnetometer sample levelled with `tilt`, and how a tilt error
+/// (north, east) turns it: the magnetometer update's sensitivity (`measure::mag`), at the
+/// field the heading predicts.
+fn heading_from_mag(m: &MagSample, tilt: &UnitQuaternion<f64>, declination: f64) -> (f64, [f64; 2]) {
+    let m_l = tilt * m.field_ut;
+    let dip = m_l.z / (m_l.x * m_l.x + m_l.y * m_l.y).sqrt().max(1e-9);
+    (declination - m_l.y.atan2(m_l.x), [-declination.cos() * dip, -declination.sin() * dip])
 }
 
 fn yaw_known(wired: &[SensorId]) -> bool {

@@ -3,7 +3,8 @@
 //! synthetic messages: a vehicle at rest under ten satellites), then the cost in a whole
 //! run: `open_sky` flown with its filter and without it (the same scenario, `[copilot.nav]`
 //! dropped), alternating, so that a noisy machine slows both alike. Target: the filter
-//! costs at most 10 % of the run.
+//! costs at most 10 % of the run. Its synthetic vehicle also serves a test of the filter's
+//! history: a down-laser surface taken at an edge kept through late GNSS's rewinds.
 
 use crate::bench::Report;
 use copilot::nav::{NavConfig, Navigator};
@@ -109,8 +110,12 @@ fn mag(t: SimTime) -> SensorMessage {
 
 /// A navigator with `cfg`, aligned: 2.5 s at rest with a fix and a magnetometer.
 fn aligned(cfg: NavConfig) -> (Navigator, SimTime) {
-    let wired = [SensorId::Imu, SensorId::Baro, SensorId::Mag, SensorId::Gnss];
-    let mut nav = Navigator::new(cfg, &wired);
+    aligned_with(cfg, &[SensorId::Imu, SensorId::Baro, SensorId::Mag, SensorId::Gnss])
+}
+
+/// [`aligned`] with these sensors wired.
+fn aligned_with(cfg: NavConfig, wired: &[SensorId]) -> (Navigator, SimTime) {
+    let mut nav = Navigator::new(cfg, wired);
     let mut t = SimTime::ZERO;
     for k in 0..500 {
         t += SimDuration::from_millis(5);
@@ -227,4 +232,73 @@ pub fn nav(out: &mut Report, runs: u32) -> anyhow::Result<()> {
     let verdict = if cost <= 0.10 { "met" } else { "NOT met" };
     out.line(format!("  the filter costs {:.0} % of the run (target at most 10 %): {verdict}", cost * 100.0));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::sensors::LaserScan;
+
+    /// A down-laser scan (the default mount: the scan plane vertical, beam 0 straight
+    /// down) of a flat surface `depth_m` below the laser, the vehicle level.
+    fn scan(t: SimTime, depth_m: f64) -> SensorMessage {
+        let (first, step) = (-135f64.to_radians(), 0.25f64.to_radians());
+        let ranges_m = (0..1081)
+            .map(|k| {
+                let down = (first + f64::from(k) * step).cos();
+                if down > 0.5 { (depth_m / down) as f32 } else { 0.0 }
+            })
+            .collect();
+        SensorMessage::Laser(LaserScan::instant(t, "down", first, step, ranges_m))
+    }
+
+    /// A surface the down laser takes at an edge is kept through the rewinds of late GNSS:
+    /// at rest, scans at 10 Hz of a floor 1.0 m below the laser, then of a box 0.5 m below
+    /// it (an edge, a new surface taken from the scan), with GNSS epochs at 5 Hz, each
+    /// valid 50 ms before a scan and delivered 80 ms late, so that each epoch rewinds the
+    /// filter past a scan, the edge's among them. The edge is found once (one event, one reset) and the
+    /// height above the surface is the box's. Were the take dropped from the history, the
+    /// rewind would undo it, and the next scan would find the same edge again.
+    #[test]
+    fn a_surface_taken_at_an_edge_survives_the_rewinds_of_late_gnss() {
+        let wired = [SensorId::Imu, SensorId::Baro, SensorId::Mag, SensorId::Gnss, SensorId::LaserDown];
+        let (mut nav, mut t) = aligned_with(NavConfig::default(), &wired);
+        let start = t;
+        let mut late: Vec<Delivery> = Vec::new();
+        let mut events = Vec::new();
+        let mut rewound_past_the_edge = false;
+        let edge_at = start + SimDuration::from_secs_f64(1.05);
+        for k in 1..=600u32 {
+            t += SimDuration::from_millis(5);
+            nav.feed(&deliver(SensorId::Imu, imu(t)));
+            if k % 4 == 0 {
+                nav.feed(&deliver(SensorId::Mag, mag(t)));
+                nav.feed(&deliver(SensorId::Baro, baro(t)));
+            }
+            if k % 20 == 10 {
+                let depth = if t >= edge_at { 0.5 } else { 1.0 };
+                nav.feed(&deliver(SensorId::LaserDown, scan(t, depth)));
+            }
+            if k % 40 == 0 {
+                let mut d = deliver(SensorId::Gnss, epoch(t));
+                d.delivered_at = t + SimDuration::from_millis(80);
+                late.push(d);
+            }
+            for d in late.iter().filter(|d| d.delivered_at <= t) {
+                rewound_past_the_edge |= d.message.time() < edge_at && edge_at < t;
+                nav.feed(d);
+            }
+            late.retain(|d| d.delivered_at > t);
+            nav.update(t);
+            events.extend(nav.take_events());
+        }
+        assert!(rewound_past_the_edge, "an epoch valid before the edge's scan came after it");
+        let edges: Vec<_> = events.iter().filter(|e| e.1.contains("surface changed")).collect();
+        let st = nav.state().expect("aligned");
+        assert_eq!((edges.len(), st.ground_resets), (1, 1), "{edges:?}");
+        let e = nav.estimate().expect("an estimate");
+        let above = e.height_above_surface_m.expect("a height above the surface");
+        // The box is 0.5 m below the laser, which is 0.12 m below the IMU.
+        assert!((above - 0.62).abs() < 0.02, "{above} m above the box");
+    }
 }

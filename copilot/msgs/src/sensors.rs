@@ -106,6 +106,30 @@ pub struct LaserScan {
     pub intensities: Vec<f32>,
 }
 
+impl LaserScan {
+    /// A sweep measured at one instant (no time between beams), with the UTM-30LX's limits
+    /// (0.1-30 m) and no intensities: what tests and synthetic inputs need.
+    pub fn instant(
+        time: SimTime,
+        frame_id: &str,
+        angle_min_rad: f64,
+        angle_increment_rad: f64,
+        ranges_m: Vec<f32>,
+    ) -> LaserScan {
+        LaserScan {
+            time,
+            frame_id: frame_id.into(),
+            angle_min_rad,
+            angle_increment_rad,
+            time_increment_s: 0.0,
+            range_min_m: 0.1,
+            range_max_m: 30.0,
+            ranges_m,
+            intensities: Vec::new(),
+        }
+    }
+}
+
 /// How a satellite's signal reached the antenna (simulation truth, recorded for analysis;
 /// a real receiver cannot tell).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]

@@ -591,17 +591,7 @@ mod tests {
                 if down > 0.05 && depth / down < 30.0 { (depth / down) as f32 } else { 0.0 }
             })
             .collect();
-        LaserScan {
-            time: st.time,
-            frame_id: "down".into(),
-            angle_min_rad: first,
-            angle_increment_rad: step,
-            time_increment_s: 0.0,
-            range_min_m: 0.1,
-            range_max_m: 30.0,
-            ranges_m,
-            intensities: Vec::new(),
-        }
+        LaserScan::instant(st.time, "down", first, step, ranges_m)
     }
 
     /// The beams tested are a window around the vertical's direction in the scan plane:
@@ -753,10 +743,6 @@ mod tests {
         GnssEpoch { time: st.time, gps_time_s: 0.0, satellites_above_mask: 10, observations, fix: None, base: None }
     }
 
-    /// The spoofing monitor's fit: signals consistent with the antenna where the INS is
-    /// give small chi-squares; all of them moved 20 m north give that offset, large and
-    /// agreed on; so does a 1 m/s velocity; one satellite 30 m off is a disagreement, not an
-    /// offset; fewer than five satellites give nothing.
     /// Gaussian draws from a fixed seed (xorshift64* and Box-Muller): the crate has no
     /// random-number dependency.
     fn gaussians(seed: u64) -> impl FnMut() -> f64 {
@@ -800,9 +786,13 @@ mod tests {
         eprintln!("roll {:.3} pitch {:.3} yaw {:.3} deg, {fused} fused", deg(roll), deg(pitch), deg(yaw));
         assert!(fused >= 495, "{fused}");
         assert!(deg(pitch).abs() < 0.1, "the pitch walked {:.3} deg", deg(pitch));
-        assert!(deg(yaw).abs() < 0.2 && deg(roll).abs() < 0.2, "{roll} {yaw}");
+        assert!(deg(yaw).abs() < 0.2 && deg(roll).abs() < 0.2, "roll {:.3} yaw {:.3} deg", deg(roll), deg(yaw));
     }
 
+    /// The spoofing monitor's fit: signals consistent with the antenna where the INS is
+    /// give small chi-squares; all of them moved 20 m north give that offset, large and
+    /// agreed on; so does a 1 m/s velocity; one satellite 30 m off is a disagreement, not an
+    /// offset; fewer than five satellites give nothing.
     #[test]
     fn the_epoch_fit_finds_an_offset_all_satellites_agree_on() {
         let cfg = NavConfig { gnss_antenna_m: [0.0; 3], ..NavConfig::default() };

@@ -197,9 +197,9 @@ fn take_ground(st: &mut State, height_m: f64, r: f64) {
 /// not at the measured field: the measured field's east component carries the noise that
 /// also makes the innovation, and a sensitivity taken from it correlates with the
 /// innovation. That product has a mean, `E[h_E y]`, which pushed the tilt and the
-/// accelerometer bias together (a direction nothing observes at rest) by about 0.1 deg/s
-/// on the ground: 1.5 deg of pitch before take-off with a perfect IMU, 5.6 deg with the
-/// magnetometer's noise at its true 0.7 deg (`open_sky`, seed 2, 8 s after alignment).
+/// accelerometer bias together (a direction nothing observes at rest) on the ground: 1.5
+/// deg of pitch before take-off with a perfect IMU, 5.6 deg with the magnetometer's noise
+/// at its true 0.7 deg (`open_sky`, seed 2, 8 s after alignment: 0.2 and 0.7 deg/s).
 pub fn mag(st: &mut State, m: &MagSample, cfg: &NavConfig) -> Outcome {
     let m_n = st.ins.c_bn() * m.field_ut;
     let mh2 = m_n.x * m_n.x + m_n.y * m_n.y;

@@ -206,15 +206,24 @@ pub fn mag(st: &mut State, m: &MagSample, cfg: &NavConfig) -> Outcome {
     if mh2 < 1.0 {
         return Outcome::Skipped;
     }
-    let declination = cfg.declination_deg.to_radians();
-    let y = wrap_pi(declination - m_n.y.atan2(m_n.x));
-    let dip = m_n.z / mh2.sqrt();
+    let (heading, tilt) = mag_heading(&m_n, cfg.declination_deg.to_radians());
+    let y = wrap_pi(heading);
     let mut h = Row::zeros();
-    h[(0, ATTITUDE)] = -declination.cos() * dip;
-    h[(0, ATTITUDE + 1)] = -declination.sin() * dip;
+    h[(0, ATTITUDE)] = tilt[0];
+    h[(0, ATTITUDE + 1)] = tilt[1];
     h[(0, ATTITUDE + 2)] = 1.0;
     let r = cfg.mag_heading_sigma_deg.to_radians().powi(2);
     outcome(st.update(Vector1::new(y), h, Vector1::new(r), cfg.gate_chi2_1dof), 1)
+}
+
+/// What a magnetometer's field levelled into NED, `m_l`, says of the heading: the
+/// declination less the field's azimuth (the heading's error when `m_l` was levelled with
+/// the estimate's attitude; the heading itself when levelled with the tilt alone), and
+/// how a tilt error (north, east) turns it, taken at the field the heading predicts
+/// (horizontal along the declination, at the measured dip; see [`mag`]).
+pub fn mag_heading(m_l: &Vector3<f64>, declination: f64) -> (f64, [f64; 2]) {
+    let dip = m_l.z / (m_l.x * m_l.x + m_l.y * m_l.y).sqrt().max(1e-9);
+    (declination - m_l.y.atan2(m_l.x), [-declination.cos() * dip, -declination.sin() * dip])
 }
 
 /// An angle into (-pi, pi].

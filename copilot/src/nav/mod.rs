@@ -233,7 +233,8 @@ impl Navigator {
         let tilt = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
         let (yaw, mag_tilt) = match (&self.last_mag, self.wired.contains(&SensorId::Mag)) {
             (Some(m), _) => {
-                let (yaw, sensitivity) = heading_from_mag(m, &tilt, self.cfg.declination_deg.to_radians());
+                let (yaw, sensitivity) =
+                    measure::mag_heading(&(tilt * m.field_ut), self.cfg.declination_deg.to_radians());
                 (yaw, Some(sensitivity))
             }
             (None, true) => return,
@@ -526,15 +527,6 @@ impl Navigator {
     pub fn state(&self) -> Option<&State> {
         self.filter.as_ref().map(|f| &f.now)
     }
-}
-
-/// The heading from a magnetometer sample levelled with `tilt`, and how a tilt error
-/// (north, east) turns it: the magnetometer update's sensitivity (`measure::mag`), at the
-/// field the heading predicts.
-fn heading_from_mag(m: &MagSample, tilt: &UnitQuaternion<f64>, declination: f64) -> (f64, [f64; 2]) {
-    let m_l = tilt * m.field_ut;
-    let dip = m_l.z / (m_l.x * m_l.x + m_l.y * m_l.y).sqrt().max(1e-9);
-    (declination - m_l.y.atan2(m_l.x), [-declination.cos() * dip, -declination.sin() * dip])
 }
 
 fn yaw_known(wired: &[SensorId]) -> bool {

@@ -142,6 +142,10 @@ pub const RESCUE_PARAMS: &[ParamDef] = &[
     real!("RS_RECENT", rescue.recent_s),
     real!("RS_REACQUIRE", rescue.reacquire_m),
     real!("RS_CLEAR", rescue.clearance_m),
+    flag!("RS_TRACK", rescue.tracking),
+    real!("RS_CLUSTER", rescue.cluster_m),
+    real!("RS_TRK_SHORT", rescue.tracking_short_m),
+    real!("RS_TRK_TMO", rescue.tracking_timeout_s),
 ];
 
 /// The component's parameters, in index order: the search's, then the rescue's when one is

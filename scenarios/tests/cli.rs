@@ -512,12 +512,16 @@ fn a_bad_victim_search_table_exits_2_naming_key_and_line() {
         ),
         (ship.replace("top_m = 12.0", "top_m = 12.0\nheight = 3"), "unknown field `height`"),
         (
-            ship.replace("[copilot.rescue]\ntarget = \"isolated\"\ndrop_height_m = 6.0\n", ""),
+            ship.replace("[copilot.rescue]\ntarget = \"isolated\"\ndrop_height_m = 6.0\ntracking = true\n", ""),
             "copilot.keep_out: the zones keep the rescue's legs clear: add [copilot.rescue]",
         ),
         (
             ship.replace("drop_height_m = 6.0", "drop_height_m = 6.0\nclearance_m = 0.1"),
             "copilot.rescue: clearance_m must be 0.5..=50",
+        ),
+        (
+            ship.replace("tracking = true", "tracking = true\ntracking_timeout_s = 0"),
+            "copilot.rescue: tracking_timeout_s must be 1..=3600",
         ),
         // Beyond the counts' range: the line's number and the type.
         (ship.replace("minimum_peak_counts = 4620", "minimum_peak_counts = 70000"), "integer `70000`, expected u16"),

@@ -4,6 +4,20 @@
 //! displacement caused by wind". Here the copilot does what the operator did, in GUIDED:
 //!
 //! 1. **Scanning**: the search mission flies in AUTO until its last line's end is reached.
+//!    With `tracking` (the issue's "a scanning mission around the boat, then tracking"; off
+//!    by default), **Tracking** follows: the confirmed victims are grouped into clusters
+//!    (members within `cluster_m` of another, on their predictions), and the vehicle flies
+//!    once at each cluster in GUIDED, nearest first, at the search height, facing it, to
+//!    `tracking_short_m` short of where the cluster will be on arrival: the camera (30 deg
+//!    below the nose) has it in view from far out until it leaves the image's bottom edge.
+//!    A victim seen on one straight line has its drift along the line poorly known: there
+//!    an error `b` of the camera's height above the sea throws its points by `b` times
+//!    their offset from the camera over the height, which changes at the vehicle's speed
+//!    over the height, so it moves them as a drift of `-b v / h` along the line would (the
+//!    world tracker's `height_offset` state cannot tell the two apart on one line; on the
+//!    shipwreck 0.1-0.13 m/s off in 5 of 8 seeds). Seen again from elsewhere a minute or two
+//!    later, the drift is the distance over that time. A leg that would pass a keep-out zone is
+//!    skipped (said to the ground station), and one not done in `tracking_timeout_s` ends.
 //! 2. **Choosing**: among the confirmed victims seen in the last `recent_s`, the most
 //!    isolated one (farthest from its nearest confirmed neighbour: the one no boat picking
 //!    up a cluster reaches soon), or the one seen most ([`TargetChoice`]). None: it says so
@@ -96,6 +110,15 @@ pub struct RescueParams {
     pub reacquire_m: f64,
     /// How far every leg keeps from the keep-out zones ([`Rescue::with_keep_out`]), m.
     pub clearance_m: f64,
+    /// After the scan, a pass at each cluster of confirmed victims before the rescue (see the
+    /// module's docs).
+    pub tracking: bool,
+    /// Victims this close to another (on their predictions) are one cluster, m.
+    pub cluster_m: f64,
+    /// A tracking pass ends this far short of the cluster's predicted centre, m.
+    pub tracking_short_m: f64,
+    /// The longest a tracking pass may take, s.
+    pub tracking_timeout_s: f64,
 }
 
 impl Default for RescueParams {
@@ -110,6 +133,10 @@ impl Default for RescueParams {
             recent_s: 60.0,
             reacquire_m: 10.0,
             clearance_m: 3.0,
+            tracking: false,
+            cluster_m: 15.0,
+            tracking_short_m: 15.0,
+            tracking_timeout_s: 60.0,
         }
     }
 }
@@ -126,6 +153,9 @@ impl RescueParams {
             ("recent_s", self.recent_s, 1.0, 3600.0),
             ("reacquire_m", self.reacquire_m, 0.0, 100.0),
             ("clearance_m", self.clearance_m, 0.5, 50.0),
+            ("cluster_m", self.cluster_m, 0.0, 500.0),
+            ("tracking_short_m", self.tracking_short_m, 0.0, 500.0),
+            ("tracking_timeout_s", self.tracking_timeout_s, 1.0, 3600.0),
         ];
         checks
             .into_iter()
@@ -139,6 +169,8 @@ impl RescueParams {
 pub enum Phase {
     /// Flying the search mission.
     Scanning,
+    /// A pass at the `n`th cluster of confirmed victims (from 0).
+    Tracking(usize),
     /// To the stand-off point at the search height.
     Approach,
     /// Down to the drop height.
@@ -227,6 +259,10 @@ pub struct Rescue {
     tries: u32,
     homeward: bool,
     keep_out: Vec<KeepOut>,
+    /// The clusters the tracking passes go to (their victims' ids).
+    clusters: Vec<Vec<u64>>,
+    /// Where the present tracking pass ends.
+    pass_goal: Option<Lla>,
 }
 
 /// The victim's drift is followed this long ahead when the legs are checked against the
@@ -256,6 +292,8 @@ impl Rescue {
             tries: 0,
             homeward: false,
             keep_out: Vec::new(),
+            clusters: Vec::new(),
+            pass_goal: None,
         }
     }
 
@@ -349,9 +387,14 @@ impl Rescue {
         match self.phase.clone() {
             Phase::Scanning => {
                 if s.reached.contains(&self.scan_end_seq) {
-                    self.choose(s, &mut out);
+                    if self.params.tracking {
+                        self.plan_tracking(s, &mut out);
+                    } else {
+                        self.choose(s, &mut out);
+                    }
                 }
             }
+            Phase::Tracking(n) => self.track(s, n, &mut out),
             Phase::Returning => {
                 if s.mode == Some(CopterMode::Rtl) {
                     self.set(Phase::Ended("returned to launch".into()), s.now);
@@ -428,6 +471,121 @@ impl Rescue {
             self.tries += 1;
         }
         due
+    }
+
+    /// The tracking passes at the scan's end: the confirmed victims' clusters (single
+    /// linkage within `cluster_m` on their predictions now), ordered nearest first from
+    /// where the vehicle is, each from where the last one left it.
+    fn plan_tracking(&mut self, s: &Situation<'_>, out: &mut Vec<Action>) {
+        let here = LocalFrame::new(s.position);
+        let confirmed: Vec<(u64, Vector3<f64>)> =
+            s.victims.iter().filter(|v| v.confirmed).map(|v| (v.id, here.ned_from_lla(&predict(v, s.now)))).collect();
+        let mut cluster_of: Vec<usize> = (0..confirmed.len()).collect();
+        for i in 0..confirmed.len() {
+            for j in 0..i {
+                let d = (confirmed[i].1 - confirmed[j].1).xy().norm();
+                let (a, b) = (cluster_of[i], cluster_of[j]);
+                if d <= self.params.cluster_m && a != b {
+                    cluster_of.iter_mut().filter(|c| **c == a).for_each(|c| *c = b);
+                }
+            }
+        }
+        let mut groups: Vec<(Vec<u64>, Vector3<f64>)> = Vec::new();
+        for c in 0..confirmed.len() {
+            let members: Vec<usize> = (0..confirmed.len()).filter(|&i| cluster_of[i] == c).collect();
+            if !members.is_empty() {
+                let centre = members.iter().map(|&i| confirmed[i].1).sum::<Vector3<f64>>() / members.len() as f64;
+                groups.push((members.iter().map(|&i| confirmed[i].0).collect(), centre));
+            }
+        }
+        let mut at = Vector3::zeros();
+        self.clusters.clear();
+        while !groups.is_empty() {
+            let (k, _) = groups
+                .iter()
+                .enumerate()
+                .map(|(k, g)| (k, (g.1 - at).xy().norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("not empty");
+            let (ids, centre) = groups.remove(k);
+            at = centre;
+            self.clusters.push(ids);
+        }
+        if !self.clusters.is_empty() {
+            let n = self.clusters.len();
+            out.push(Action::Say(format!("RESCUE tracking {n} clusters of confirmed victims first")));
+        }
+        self.start_pass(s, 0, out);
+    }
+
+    /// The `n`th tracking pass begins (or, past the last, the choice of whom to help): to
+    /// `tracking_short_m` short of where its victims' centre will be when the vehicle gets
+    /// there, along the straight line, unless that line passes a keep-out zone.
+    fn start_pass(&mut self, s: &Situation<'_>, n: usize, out: &mut Vec<Action>) {
+        let Some(ids) = self.clusters.get(n) else {
+            self.pass_goal = None;
+            self.choose(s, out);
+            return;
+        };
+        let here = LocalFrame::new(s.position);
+        let members: Vec<&Victim> = s.victims.iter().filter(|v| ids.contains(&v.id)).collect();
+        let centre_at = |t: SimTime| {
+            let sum: Vector3<f64> = members.iter().map(|v| here.ned_from_lla(&predict(v, t))).sum();
+            let mut c = sum / members.len().max(1) as f64;
+            c.z = 0.0;
+            c
+        };
+        // The vehicle's speed: as fast as it flies now, at least 3 m/s.
+        let speed = Vector3::from(s.velocity_ned_mps).xy().norm().max(3.0);
+        let now = centre_at(s.now);
+        let arrival = s.now + SimDuration::from_secs_f64((now.norm() - self.params.tracking_short_m).max(0.0) / speed);
+        let centre = centre_at(arrival);
+        let d = centre.norm();
+        if members.is_empty() || d < 1.0 {
+            self.start_pass(s, n + 1, out);
+            return;
+        }
+        let dir = [centre.x / d, centre.y / d];
+        let goal = centre - Vector3::new(dir[0], dir[1], 0.0) * self.params.tracking_short_m.min(d);
+        if leg_blocked(&self.keep_out, &here, Vector3::zeros(), goal, self.params.clearance_m) {
+            out.push(Action::Say(format!("RESCUE tracking pass {} skipped: it passes a keep-out zone", n + 1)));
+            self.start_pass(s, n + 1, out);
+            return;
+        }
+        self.dir = dir;
+        self.pass_goal = Some(here.lla_from_ned(&goal));
+        let list: Vec<String> = ids.iter().map(u64::to_string).collect();
+        out.push(Action::Say(format!(
+            "RESCUE tracking pass {} of {}: victims {} ({d:.0} m)",
+            n + 1,
+            self.clusters.len(),
+            list.join(", ")
+        )));
+        self.set(Phase::Tracking(n), s.now);
+    }
+
+    /// A tracking pass: GUIDED at the search height to its goal, facing the cluster; the
+    /// next pass within 3 m of the goal, or after `tracking_timeout_s`.
+    fn track(&mut self, s: &Situation<'_>, n: usize, out: &mut Vec<Action>) {
+        if !self.keep_guided(s, out) {
+            return;
+        }
+        let Some(goal) = self.pass_goal else { return self.start_pass(s, n + 1, out) };
+        let here = LocalFrame::new(s.position);
+        let g = here.ned_from_lla(&goal);
+        let height = s.position.alt_m - s.plane_alt_m;
+        let done = g.xy().norm() < 3.0 && (height - self.search_height_m).abs() < 2.0;
+        if done || s.now.since(self.since).as_secs_f64() >= self.params.tracking_timeout_s {
+            if !done {
+                out.push(Action::Say(format!("RESCUE tracking pass {} timed out", n + 1)));
+            }
+            return self.start_pass(s, n + 1, out);
+        }
+        if self.had_guided && self.last_sent.is_none_or(|t| s.now.since(t) >= TARGET_PERIOD) {
+            self.last_sent = Some(s.now);
+            let yaw_rad = self.dir[1].atan2(self.dir[0]);
+            out.push(Action::Target { offset_ned_m: [g.x, g.y, height - self.search_height_m], yaw_rad });
+        }
     }
 
     /// Picks the victim to help at the scan's end.
@@ -593,6 +751,7 @@ pub fn predict(v: &Victim, t: SimTime) -> Lla {
 mod tests {
     use super::*;
     use msgs::camera::{Distortion, Pinhole};
+    use nalgebra::Vector2;
 
     fn tau2() -> CameraModel {
         let k = [[523.91, 0.0, 343.36], [0.0, 522.38, 262.27], [0.0, 0.0, 1.0]];
@@ -614,6 +773,8 @@ mod tests {
         mode: Option<CopterMode>,
         gripper: Option<SimTime>,
         home: Option<Lla>,
+        /// More victims: id, north and east at time 0, drift north and east.
+        others: Vec<(u64, [f64; 4])>,
     }
 
     impl World {
@@ -634,10 +795,20 @@ mod tests {
                 confirmed: true,
             }
         }
+        fn victims(&self) -> Vec<Victim> {
+            let t = self.now.as_secs_f64();
+            let other = |&(id, [n, e, vn, ve]): &(u64, [f64; 4])| Victim {
+                id,
+                position: self.frame.lla_from_ned(&Vector3::new(n + vn * t, e + ve * t, 0.0)),
+                velocity_ne_mps: [vn, ve],
+                ..self.victim()
+            };
+            std::iter::once(self.victim()).chain(self.others.iter().map(other)).collect()
+        }
         /// One update 0.5 s on; the actions.
         fn step(&mut self, r: &mut Rescue) -> Vec<Action> {
             self.now += SimDuration::from_millis(500);
-            let victims = [self.victim()];
+            let victims = self.victims();
             let s = Situation {
                 now: self.now,
                 position: self.position(),
@@ -676,7 +847,57 @@ mod tests {
             mode: Some(CopterMode::Auto),
             gripper: None,
             home: None,
+            others: Vec::new(),
         }
+    }
+
+    /// With `tracking`, the scan's end is followed by a pass at each cluster (two victims
+    /// 4 m apart 50 m south-east; victim 7 alone 60 m north; victim 3 alone 100 m west),
+    /// nearest first from where the last pass ended, each facing its cluster and ending 15 m
+    /// short of where its centre is then; the rescue follows, to the most isolated, 3. A pass
+    /// through a keep-out zone is skipped, and said so.
+    #[test]
+    fn tracking_passes_fly_at_each_cluster_nearest_first_before_the_rescue() {
+        let mut w = world();
+        w.others = vec![(1, [-35.0, 35.0, 0.1, 0.3]), (2, [-38.0, 38.0, 0.1, 0.3]), (3, [0.0, -100.0, 0.0, 0.3])];
+        let params = RescueParams { tracking: true, ..RescueParams::default() };
+        let mut r = Rescue::new(params, &tau2(), 3, 22.0);
+        let mut said = Vec::new();
+        let mut closest = [f64::INFINITY; 3];
+        for _ in 0..400 {
+            let out = w.step(&mut r);
+            said.extend(out.iter().filter_map(|a| if let Action::Say(t) = a { Some(t.clone()) } else { None }));
+            if let Phase::Tracking(n) = *r.phase() {
+                let ids = &r.clusters[n];
+                let vs: Vec<Victim> = w.victims().into_iter().filter(|v| ids.contains(&v.id)).collect();
+                let centre =
+                    vs.iter().map(|v| w.frame.ned_from_lla(&v.position)).sum::<Vector3<f64>>() / vs.len() as f64;
+                closest[n] = closest[n].min((centre.xy() - w.p.xy()).norm());
+                let facing = (centre.xy() - w.p.xy()).normalize();
+                assert!((facing - Vector2::new(r.dir[0], r.dir[1])).norm() < 0.1 || closest[n] < 17.0, "facing it");
+                assert!((w.p.z + 22.0).abs() < 1e-3, "at the search height: {:?}", w.p);
+            }
+            if r.phase() == &Phase::Approach {
+                break;
+            }
+        }
+        assert_eq!(r.clusters, vec![vec![1, 2], vec![7], vec![3]], "{said:?}");
+        assert!(said[1].starts_with("RESCUE tracking pass 1 of 3: victims 1, 2"), "{said:?}");
+        for c in closest {
+            assert!((c - 15.0).abs() < 3.5, "each pass ends 15 m short of its cluster: {closest:?}");
+        }
+        assert!(said.last().is_some_and(|t| t.starts_with("RESCUE approaching victim 3")), "{said:?}");
+
+        let mut w = world();
+        w.others = vec![(1, [-35.0, 35.0, 0.0, 0.0])];
+        let at = |n: f64, e: f64| w.frame.lla_from_ned(&Vector3::new(n, e, 0.0));
+        let wall = KeepOut::new(&[at(-20.0, 10.0), at(-10.0, 10.0), at(-10.0, 30.0), at(-20.0, 30.0)], 40.0);
+        let mut r = Rescue::new(params, &tau2(), 3, 22.0).with_keep_out(vec![wall]);
+        let out = w.step(&mut r);
+        assert!(
+            out.iter().any(|a| a == &Action::Say("RESCUE tracking pass 1 skipped: it passes a keep-out zone".into()))
+        );
+        assert_eq!(r.phase(), &Phase::Tracking(1), "to victim 7's pass: {out:?}");
     }
 
     /// After the scan's last item it asks for GUIDED, stands off on the camera's axis, goes

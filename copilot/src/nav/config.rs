@@ -83,7 +83,19 @@ pub struct NavConfig {
     /// bounds), against 10; 40 and 100 changed nothing more. Seeds 9-20: 1.53 m, NEES 4.6
     /// (bound 4.5). open_sky and shipwreck have no suspect and are unchanged.
     pub nlos_sigma_scale: f64,
-    /// Range-rate noise from the Doppler, m/s.
+    /// Range-rate noise from the Doppler, m/s. 10 cm/s, three to four times its
+    /// innovations' RMS (the range-rate NIS 0.08, below its bounds), on purpose: at 2.5
+    /// cm/s the filter is consistent (`sartwin sweep open_sky` and `urban_canyon`, seeds
+    /// 1-20: NIS 0.89 and 0.77, velocity NEES 2.9 and 3.1, inside their 95 % bounds; seeds
+    /// 21-40: 0.91 and 0.78, 2.8 and 3.3), but it follows the GNSS velocity so closely that
+    /// the IMU-fault and INS-drift monitors, tuned with 10 cm/s, miss their faults
+    /// (`tests/navigation.rs`: at 2.5 cm/s a roll gyro step went unfound and the estimate
+    /// 1.1 km off; at 5 cm/s a vertical accelerometer step was taken into a 5.6 deg tilt; 7
+    /// cm/s passes them, with the NIS 0.14 and the velocity NEES 1.9, no better than at 10).
+    /// Until those monitors are tuned for it, 10 cm/s. (Before the simulated receiver's
+    /// Doppler had the lever arm's turn, 0.1 m/s in a turn for the antenna 0.2 m above the
+    /// centre of mass, a tighter Doppler also made the spoofing monitor take the turns for a
+    /// spoofer's jump; since, no flight of those seeds took one at 2.5 cm/s.)
     pub doppler_sigma_mps: f64,
     /// Lowest elevation of a satellite the filter uses, degrees.
     pub elevation_mask_deg: f64,
@@ -178,7 +190,8 @@ pub struct NavConfig {
     /// with a chi-square (3 degrees of freedom) over this, one epoch after they agreed with
     /// the INS, is taken for a spoofer's start (with [`NavConfig::spoofing_confirm_epochs`]).
     /// 30.66 is a 1e-6 chance per epoch for a consistent filter. Measured over 12 seeds
-    /// each: held for three epochs in a row it reached 5.4 in open_sky and 14.5 in
+    /// each, with the Doppler at 10 cm/s (before the simulated Doppler had the lever arm's
+    /// turn): held for three epochs in a row it reached 5.4 in open_sky and 14.5 in
     /// urban_canyon (single epochs 12 and 28.5); a spoofer's 1.3 m/s ramp gives 136.
     pub spoofing_velocity_jump_chi2: f64,
     /// The same for the position offset from the pseudoranges. Higher, because their

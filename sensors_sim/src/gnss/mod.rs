@@ -36,9 +36,10 @@
 //! thermal-noise formula (about 1.2 m at 45 dB-Hz, 3.7 m at 35, 6.9 m at 30 with a 1-chip
 //! spacing); carrier phase has mm noise, an integer ambiguity drawn at each (re)lock, and
 //! slips when lock is lost, C/N0 falls below the threshold or the loops jump to another
-//! path. The Doppler is the range rate with the path's own rate. The receiver clock has a
-//! bias and a random-walk drift. The fix uses carrier-smoothed pseudoranges (a Hatch filter
-//! over `carrier_smoothing_s`, restarted at every new lock), as receivers do.
+//! path. The Doppler is the antenna's range rate (the body's velocity and its lever arm's
+//! turn) with the path's own rate. The receiver clock has a bias and a random-walk drift.
+//! The fix uses carrier-smoothed pseudoranges (a Hatch filter over `carrier_smoothing_s`,
+//! restarted at every new lock), as receivers do.
 //!
 //! **Differential receiver** (`[sensors.gnss.rtk]`, what survey-grade MAV payloads carry):
 //! a base station at a surveyed point of the local frame tracks the same satellites under an
@@ -202,7 +203,11 @@ impl Gnss {
         let gps_s = gps_from_unix_s(utc_start_unix_s + t.as_secs_f64());
         let tracer = self.tracer.get_or_insert_with(|| paths::Tracer::new(world));
         let caster = world.ray_caster();
-        let antenna_ned = truth.p_in_ned + truth.ned_from_body * Vector3::from(self.p.antenna_position_m);
+        let lever = Vector3::from(self.p.antenna_position_m);
+        let antenna_ned = truth.p_in_ned + truth.ned_from_body * lever;
+        // The antenna's velocity: the body's and the lever arm's turn (0.1 m/s for 0.2 m at
+        // 0.5 rad/s, a turn's roll rate), what its Doppler measures.
+        let antenna_v_ned = truth.v_in_ned + truth.ned_from_body * truth.omega_in_body_rad_s.cross(&lever);
         let rx_lla = frame.lla_from_ned(&antenna_ned);
         let origin = frame.origin();
         let ned_from_ecef_world = ned_from_ecef_rotation(origin.lat_rad, origin.lon_rad);
@@ -215,7 +220,7 @@ impl Gnss {
             antenna_ecef: ecef_from_lla(&rx_lla),
             ned_from_ecef_rx: ned_from_ecef_rotation(rx_lla.lat_rad, rx_lla.lon_rad),
             ned_from_ecef_world,
-            vel_ecef: ned_from_ecef_world.transpose() * truth.v_in_ned,
+            vel_ecef: ned_from_ecef_world.transpose() * antenna_v_ned,
             height_m: caster.cast_m(&antenna_ned, &Vector3::z(), 1_000.0),
             tracer: Some(tracer),
             caster: &caster,

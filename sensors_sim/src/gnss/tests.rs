@@ -552,3 +552,29 @@ fn a_spoofer_drags_the_pseudoranges_and_the_doppler_together() {
     }
     assert!(checked > 50, "{checked}");
 }
+
+/// The Doppler measures the antenna's velocity: 0.2 m above the centre of mass, a body
+/// rolling at 0.5 rad/s moves it 0.1 m/s east (at rest otherwise), and every satellite's
+/// range rate changes by that velocity's projection on its line of sight (before, the
+/// receiver took the body's velocity, and a filter that adds the lever arm's turn, as a
+/// receiver's user must, was 0.1 m/s off in every turn).
+#[test]
+fn the_doppler_sees_the_lever_arms_turn() {
+    let frame = frame();
+    let w = open_world();
+    let params = GnssParams { antenna_position_m: [0.0, 0.0, -0.2], ..noise_free() };
+    let at_rest = TruthState::at_rest(SimTime::ZERO, Vector3::new(0.0, 0.0, -20.0));
+    let rolling = TruthState { omega_in_body_rad_s: Vector3::new(0.5, 0.0, 0.0), ..at_rest };
+    let epoch = |truth: &TruthState| Gnss::new(params.clone(), 3).epoch(SimTime::ZERO, UTC, truth, &w, &frame);
+    let (still, turning) = (epoch(&at_rest), epoch(&rolling));
+    assert!(still.observations.len() >= 6);
+    for (a, b) in still.observations.iter().zip(&turning.observations) {
+        assert_eq!(a.prn, b.prn);
+        let (el, az) = (a.elevation_deg.to_radians(), a.azimuth_deg.to_radians());
+        let to_sat = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());
+        // The range rate (-lambda f_D) falls by the antenna's velocity along the line of sight.
+        let change = -(b.doppler_hz - a.doppler_hz) * constellation::LAMBDA_L1_M;
+        let expected = -to_sat.dot(&Vector3::new(0.0, 0.1, 0.0));
+        assert!((change - expected).abs() < 1e-3, "{}: {change} against {expected}", a.prn);
+    }
+}

@@ -513,7 +513,7 @@ impl Rescue {
         }
         if !self.clusters.is_empty() {
             let n = self.clusters.len();
-            out.push(Action::Say(format!("RESCUE tracking {n} clusters of confirmed victims first")));
+            out.push(Action::Say(format!("RESCUE tracking {n} clusters before the rescue")));
         }
         self.start_pass(s, 0, out);
     }
@@ -548,7 +548,8 @@ impl Rescue {
         let dir = [centre.x / d, centre.y / d];
         let goal = centre - Vector3::new(dir[0], dir[1], 0.0) * self.params.tracking_short_m.min(d);
         if leg_blocked(&self.keep_out, &here, Vector3::zeros(), goal, self.params.clearance_m) {
-            out.push(Action::Say(format!("RESCUE tracking pass {} skipped: it passes a keep-out zone", n + 1)));
+            let of = self.clusters.len();
+            out.push(Action::Say(format!("RESCUE tracking {}/{of} skipped: a keep-out zone", n + 1)));
             self.start_pass(s, n + 1, out);
             return;
         }
@@ -556,7 +557,7 @@ impl Rescue {
         self.pass_goal = Some(here.lla_from_ned(&goal));
         let list: Vec<String> = ids.iter().map(u64::to_string).collect();
         out.push(Action::Say(format!(
-            "RESCUE tracking pass {} of {}: victims {} ({d:.0} m)",
+            "RESCUE tracking {}/{} ({d:.0} m): victims {}",
             n + 1,
             self.clusters.len(),
             list.join(", ")
@@ -577,7 +578,7 @@ impl Rescue {
         let done = g.xy().norm() < 3.0 && (height - self.search_height_m).abs() < 2.0;
         if done || s.now.since(self.since).as_secs_f64() >= self.params.tracking_timeout_s {
             if !done {
-                out.push(Action::Say(format!("RESCUE tracking pass {} timed out", n + 1)));
+                out.push(Action::Say(format!("RESCUE tracking {}/{} timed out", n + 1, self.clusters.len())));
             }
             return self.start_pass(s, n + 1, out);
         }
@@ -882,7 +883,8 @@ mod tests {
             }
         }
         assert_eq!(r.clusters, vec![vec![1, 2], vec![7], vec![3]], "{said:?}");
-        assert!(said[1].starts_with("RESCUE tracking pass 1 of 3: victims 1, 2"), "{said:?}");
+        assert!(said[1].starts_with("RESCUE tracking 1/3 (") && said[1].ends_with("m): victims 1, 2"), "{said:?}");
+        assert!(said.iter().all(|t| t.len() <= 50), "a STATUSTEXT's 50 bytes: {said:?}");
         for c in closest {
             assert!((c - 15.0).abs() < 3.5, "each pass ends 15 m short of its cluster: {closest:?}");
         }
@@ -894,9 +896,8 @@ mod tests {
         let wall = KeepOut::new(&[at(-20.0, 10.0), at(-10.0, 10.0), at(-10.0, 30.0), at(-20.0, 30.0)], 40.0);
         let mut r = Rescue::new(params, &tau2(), 3, 22.0).with_keep_out(vec![wall]);
         let out = w.step(&mut r);
-        assert!(
-            out.iter().any(|a| a == &Action::Say("RESCUE tracking pass 1 skipped: it passes a keep-out zone".into()))
-        );
+        let skipped = Action::Say("RESCUE tracking 1/2 skipped: a keep-out zone".into());
+        assert!(out.contains(&skipped), "{out:?}");
         assert_eq!(r.phase(), &Phase::Tracking(1), "to victim 7's pass: {out:?}");
     }
 

@@ -456,10 +456,17 @@ impl Rescue {
             out.push(Action::ReturnToLaunch);
             self.set(Phase::Returning, s.now);
             self.last_asked = Some(s.now);
-        } else if self.last_sent.is_none_or(|t| s.now.since(t) >= TARGET_PERIOD) {
-            self.last_sent = Some(s.now);
-            let yaw_rad = self.dir[1].atan2(self.dir[0]);
-            out.push(Action::Target { offset_ned_m: [0.0, 0.0, s.position.alt_m - alt_m], yaw_rad });
+        } else {
+            self.send_target(s.now, [0.0, 0.0, s.position.alt_m - alt_m], out);
+        }
+    }
+
+    /// The target `offset_ned_m` from here, facing along the approach, when the last one
+    /// sent is [`TARGET_PERIOD`] old.
+    fn send_target(&mut self, now: SimTime, offset_ned_m: [f64; 3], out: &mut Vec<Action>) {
+        if self.last_sent.is_none_or(|t| now.since(t) >= TARGET_PERIOD) {
+            self.last_sent = Some(now);
+            out.push(Action::Target { offset_ned_m, yaw_rad: self.dir[1].atan2(self.dir[0]) });
         }
     }
 
@@ -582,10 +589,8 @@ impl Rescue {
             }
             return self.start_pass(s, n + 1, out);
         }
-        if self.had_guided && self.last_sent.is_none_or(|t| s.now.since(t) >= TARGET_PERIOD) {
-            self.last_sent = Some(s.now);
-            let yaw_rad = self.dir[1].atan2(self.dir[0]);
-            out.push(Action::Target { offset_ned_m: [g.x, g.y, height - self.search_height_m], yaw_rad });
+        if self.had_guided {
+            self.send_target(s.now, [g.x, g.y, height - self.search_height_m], out);
         }
     }
 
@@ -733,10 +738,8 @@ impl Rescue {
             }
             _ => {}
         }
-        if self.had_guided && self.last_sent.is_none_or(|t| s.now.since(t) >= TARGET_PERIOD) {
-            self.last_sent = Some(s.now);
-            let yaw_rad = self.dir[1].atan2(self.dir[0]);
-            out.push(Action::Target { offset_ned_m: [goal[0], goal[1], height - goal_h], yaw_rad });
+        if self.had_guided {
+            self.send_target(s.now, [goal[0], goal[1], height - goal_h], out);
         }
     }
 }

@@ -199,30 +199,33 @@ fn two_satellites_for_30_s_keep_the_tightly_coupled_estimate_within_5_m() {
 
 /// A spoofer (the navigation issue's section 5): the `spoofing` fault drags every
 /// pseudorange and Doppler together, as a spoofer's signals would. A 30 s ramp of 40 m
-/// north from 40 s (1.3 m/s), then the spoofer stops; and a spoofer that moves the fix 50 m
-/// at once. The target: the spoofer detected and GNSS excluded before the copilot's
-/// estimate has moved 3 m from the truth. Without the monitor the estimate is dragged to
-/// the spoofer's 40 m, which is what shows the check can fail. (The autopilot flies on the
-/// truth with errors, as in the outage above, so the flight is the same in every run.
-/// Measured, seed 1: detected at 40.6 and 40.4 s, three epochs after the spoofer began;
-/// the largest horizontal error after 40 s 3.4 m for both (2.6 m with no spoofer), 39.6 m
-/// without the monitor. A slow ramp, 10 or 15 m over 30 s, is not detected: see
+/// north from 40 s (1.3 m/s), then the spoofer stops; a slow one, 15 m over 30 s (0.5
+/// m/s); and a spoofer that moves the fix 50 m at once. The target: the spoofer detected
+/// and GNSS excluded before the copilot's estimate has moved 3 m from the truth. Without
+/// the monitor the estimate is dragged to the spoofer's 40 m, which is what shows the check
+/// can fail. (The autopilot flies on the truth with errors, as in the outage above, so the
+/// flight is the same in every run. Measured, seed 1: detected at 40.6, 40.6 and 40.4 s,
+/// three epochs after the spoofer began; the largest horizontal error after 40 s 5.2 m for
+/// all three, the INS's drift over the 30 s exclusion (2.6 m with no spoofer), 39.6 m
+/// without the monitor. A ramp slower than about 0.3 m/s is not detected: see
 /// `copilot::nav::spoofing` for what it does then.)
 #[test]
 fn a_spoofer_is_detected_and_gnss_excluded_before_the_estimate_moves_3_m() {
     let with = |fault: &str, nav: &str, dir: &str| open_sky_with_fault("gnss", 40.0, 30.0, fault, nav, dir);
     let ramp = "{ type = \"spoofing\", offset_ne_m = [40.0, 0.0], ramp_s = 30.0 }";
     let jump = "{ type = \"spoofing\", offset_ne_m = [50.0, 0.0], ramp_s = 0.0 }";
+    let slow = "{ type = \"spoofing\", offset_ne_m = [15.0, 0.0], ramp_s = 30.0 }";
     let runs = [
         ("ramp", with(ramp, "", "nav_spoof_ramp")),
         ("jump", with(jump, "", "nav_spoof_jump")),
+        ("slow ramp", with(slow, "", "nav_spoof_slow")),
         ("ramp, no monitor", with(ramp, "spoofing_monitor = false\n", "nav_spoof_off")),
     ];
     let horizontal = |r: &scenarios::navstats::NavRow| r.err_m[0].hypot(r.err_m[1]);
     let error_at = |d: &scenarios::stats::RunData, t: f64| {
         d.nav_rows.iter().find(|r| r.t_s >= t).map(horizontal).unwrap_or(f64::NAN)
     };
-    for (name, d) in &runs[..2] {
+    for (name, d) in &runs[..3] {
         let text: Vec<&str> = d.events.iter().map(|e| e.1.as_str()).collect();
         let excluded = d.events.iter().find(|e| e.1.starts_with("nav: gnss excluded (spoofing suspected"));
         let readmitted = d.events.iter().find(|e| e.1.starts_with("nav: gnss healthy") && e.0 > 40.0);
@@ -251,7 +254,7 @@ fn a_spoofer_is_detected_and_gnss_excluded_before_the_estimate_moves_3_m() {
         assert!(!text.iter().any(|t| t.contains("aligned") && !t.starts_with("nav: aligned (")), "no reset");
         assert!(nav(d).longest_gap_s < 0.1, "{}", nav(d).longest_gap_s);
     }
-    let off = &runs[2].1;
+    let off = &runs[3].1;
     assert!(!off.events.iter().any(|e| e.1.contains("spoofing")), "the monitor is off");
     let dragged = error_at(off, 69.0);
     assert!(dragged > 30.0, "without the monitor the estimate follows the spoofer: {dragged:.2} m at 69 s");
@@ -314,15 +317,17 @@ fn barometer_and_magnetometer_unplugged_and_replugged_are_survived() {
 }
 
 /// IMU bias steps in flight (a shock, a temperature jump: 30 mg on the down accelerometer,
-/// 0.5 deg/s on the down gyro, for the rest of the flight) are detected by the IMU-fault
-/// monitor (two independent aiding sensors far from the INS at once) and absorbed: the
+/// 0.5 deg/s on the down gyro, for the rest of the flight) are detected and absorbed: the
 /// flight's errors stay those of a flight without the step. A barometer step is that
-/// sensor's fault and must not be blamed on the IMU. (Measured with seed 1: found 4.3 s
-/// after the accelerometer step and 19.7 s after the gyro step, once the heading was
-/// 2-3 deg off. Without the monitor the accelerometer step diverged to 98 m of vertical
-/// error, a vertical RMSE of 48 m, and the gyro step left a yaw RMSE of 2.8 deg. A
-/// horizontal accelerometer or a roll or pitch gyro step is seen by GNSS alone and is not
-/// detected.)
+/// sensor's fault and must not be blamed on the IMU. The heading gyro's is found by the
+/// IMU-fault monitor (two independent aiding sensors far from the INS at once: the
+/// magnetometer and GNSS); the down accelerometer's, on a body pitched to fly, shows
+/// horizontally first and the INS-drift check finds it. (Measured with seed 1, the Doppler
+/// at 2.5 cm/s: found 2.8 s after the accelerometer step and 17.9 s after the gyro step;
+/// vertical RMSE 2.97 m, yaw RMSE 1.46 deg, inside 3 sigma throughout. Without the
+/// monitors the accelerometer step diverged to 98 m of vertical error, and the gyro step
+/// left a yaw RMSE of 2.8 deg. Before the spoofing monitor's velocity jump had to be a
+/// physical one, both were taken for a spoofer, GNSS excluded for 30 s.)
 #[test]
 fn imu_bias_steps_are_detected_and_absorbed() {
     let with = |sensor: &str, fault: &str, dir: &str| {
@@ -335,8 +340,11 @@ fn imu_bias_steps_are_detected_and_absorbed() {
         );
         fly_text(&src, dir)
     };
+    // Either monitor: the IMU-fault monitor's, or the INS-drift check's where the step shows
+    // horizontally first (the down accelerometer's on a body pitched to fly).
     let blamed = |d: &scenarios::stats::RunData| {
-        d.events.iter().filter(|e| e.1.contains("IMU biases reopened")).map(|e| e.0).collect::<Vec<f64>>()
+        let found = |text: &str| text.contains("IMU biases reopened") || text.contains("the INS has drifted");
+        d.events.iter().filter(|e| found(&e.1)).map(|e| e.0).collect::<Vec<f64>>()
     };
     let accel = with("imu", "{ type = \"bias_step\", channel = \"accel\", value = [0.0, 0.0, 0.3] }", "nav_accel_step");
     let gyro = with("imu", "{ type = \"bias_step\", channel = \"gyro\", value = [0.0, 0.0, 0.0087] }", "nav_gyro_step");
@@ -369,14 +377,13 @@ fn imu_bias_steps_are_detected_and_absorbed() {
 /// Steps seen by GNSS alone (a roll or a pitch gyro, 0.5 deg/s; a horizontal
 /// accelerometer, 0.3 m/s^2): the satellites agree, epoch after epoch, on a horizontal
 /// velocity offset from the INS that did not jump there, while the barometer and the
-/// magnetometer agree with it, and the INS-drift check reopens its attitude and horizontal
-/// biases (`copilot::nav::spoofing`). Measured, seed 1: found 5.4, 11.0 and 4.0 s after
-/// the step; horizontal RMSE 2.48, 2.17 and 2.56 m, the largest error 4.2 m; inside 3 sigma
-/// 100 %, 95 % and 100 % of the flight. Without the check (the reference here) the roll
-/// step was found by the GNSS integrity check only after 19 s: 4.3 m, the largest error
-/// 29 m, 95 % inside 3 sigma. Not absorbed at once: the roll is still up to 2.6 deg off
-/// after 100 s, and the accelerometer step is partly taken for a tilt (roll/pitch RMSE
-/// 1.01 deg against 0.50 without the check).
+/// magnetometer agree with it, and the INS-drift check reopens its attitude and biases
+/// (`copilot::nav::spoofing`). Measured, seed 1, the Doppler at 2.5 cm/s: found 2.6, 2.6
+/// and 1.4 s after the step; horizontal RMSE 2.48, 2.43 and 2.50 m; inside 3 sigma all the
+/// flight; the roll 0.33 deg off after 100 s. Without the check (the reference here) the
+/// roll step is found by no monitor: horizontal RMSE 3.17 m, the largest error 18 m, 92 %
+/// inside 3 sigma, the roll 1.25 deg off after 100 s. (With the Doppler at 10 cm/s the
+/// check found them after 5.4, 11.0 and 4.0 s, the roll up to 2.6 deg off after 100 s.)
 #[test]
 fn steps_seen_by_gnss_alone_are_found_as_the_ins_drifting() {
     let with = |fault: &str, nav: &str, dir: &str| open_sky_with_fault("imu", 60.0, 200.0, fault, nav, dir);

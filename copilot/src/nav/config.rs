@@ -83,19 +83,22 @@ pub struct NavConfig {
     /// bounds), against 10; 40 and 100 changed nothing more. Seeds 9-20: 1.53 m, NEES 4.6
     /// (bound 4.5). open_sky and shipwreck have no suspect and are unchanged.
     pub nlos_sigma_scale: f64,
-    /// Range-rate noise from the Doppler, m/s. 10 cm/s, three to four times its
-    /// innovations' RMS (the range-rate NIS 0.08, below its bounds), on purpose: at 2.5
-    /// cm/s the filter is consistent (`sartwin sweep open_sky` and `urban_canyon`, seeds
-    /// 1-20: NIS 0.89 and 0.77, velocity NEES 2.9 and 3.1, inside their 95 % bounds; seeds
-    /// 21-40: 0.91 and 0.78, 2.8 and 3.3), but it follows the GNSS velocity so closely that
-    /// the IMU-fault and INS-drift monitors, tuned with 10 cm/s, miss their faults
-    /// (`tests/navigation.rs`: at 2.5 cm/s a roll gyro step went unfound and the estimate
-    /// 1.1 km off; at 5 cm/s a vertical accelerometer step was taken into a 5.6 deg tilt; 7
-    /// cm/s passes them, with the NIS 0.14 and the velocity NEES 1.9, no better than at 10).
-    /// Until those monitors are tuned for it, 10 cm/s. (Before the simulated receiver's
-    /// Doppler had the lever arm's turn, 0.1 m/s in a turn for the antenna 0.2 m above the
-    /// centre of mass, a tighter Doppler also made the spoofing monitor take the turns for a
-    /// spoofer's jump; since, no flight of those seeds took one at 2.5 cm/s.)
+    /// Range-rate noise from the Doppler, m/s. 2.5 cm/s, where the filter is consistent
+    /// (`sartwin sweep open_sky` and `urban_canyon`, seeds 1-20: range-rate NIS 0.89 and
+    /// 0.78, velocity NEES 2.9 and 3.1, inside their 95 % bounds; open_sky's seeds 21-40,
+    /// not used to choose it: 0.91 and 2.8; at 10 cm/s the NIS was 0.08 and 0.07, below
+    /// them, and open_sky's velocity NEES 1.85), and the flights meet more of their checks
+    /// (open_sky: 14 of 20 seeds against 11 at 10 cm/s; shipwreck, whose victims are
+    /// georeferenced with this velocity: every drift within 0.1 m/s in 8 of 8 seeds against
+    /// 7). It took two changes to the monitors, which at 2.5 cm/s took every IMU step of
+    /// `tests/navigation.rs` for a spoofer: the spoofing monitor's velocity jump must also
+    /// be a physical one ([`NavConfig::spoofing_velocity_jump_min_mps`]), and the INS-drift
+    /// check reopens the down accelerometer's bias too (a vertical step on a body pitched to
+    /// fly shows first horizontally; with only the tilt reopened the filter took it into
+    /// tilt, 5.8 deg RMS). (Before the simulated receiver's Doppler had the lever arm's
+    /// turn, 0.1 m/s in a turn for the antenna 0.2 m above the centre of mass, a tighter
+    /// Doppler also made the spoofing monitor take the turns for a spoofer's jump; since,
+    /// no flight of those seeds takes one, nor an INS drift nor an IMU fault.)
     pub doppler_sigma_mps: f64,
     /// Lowest elevation of a satellite the filter uses, degrees.
     pub elevation_mask_deg: f64,
@@ -190,10 +193,19 @@ pub struct NavConfig {
     /// with a chi-square (3 degrees of freedom) over this, one epoch after they agreed with
     /// the INS, is taken for a spoofer's start (with [`NavConfig::spoofing_confirm_epochs`]).
     /// 30.66 is a 1e-6 chance per epoch for a consistent filter. Measured over 12 seeds
-    /// each, with the Doppler at 10 cm/s (before the simulated Doppler had the lever arm's
-    /// turn): held for three epochs in a row it reached 5.4 in open_sky and 14.5 in
-    /// urban_canyon (single epochs 12 and 28.5); a spoofer's 1.3 m/s ramp gives 136.
+    /// each, with the Doppler at 2.5 cm/s: held for three epochs in a row it reached 13.4
+    /// in open_sky and 14.2 in urban_canyon (single epochs 40 and, at a reflection the
+    /// satellites disagree on, thousands); a spoofer's 0.33 m/s ramp gives 94.
     pub spoofing_velocity_jump_chi2: f64,
+    /// And the velocity offset must have moved by at least this from the epoch before the
+    /// jump, at every epoch the jump holds, m/s: more than an IMU fault moves it in an epoch (0.25 m/s in 0.2 s is 1.25 m/s^2,
+    /// four times the 0.3 m/s^2 accelerometer step of the navigation tests; the filter,
+    /// fusing meanwhile, follows part of even that). A spoofer's ramp makes the offset jump
+    /// by its speed; one slower than this is not told from an INS fault (the module's
+    /// limits); 0 takes significance alone. Without it, with the Doppler at 2.5 cm/s, every IMU step of the navigation
+    /// tests was taken for a spoofer 2-18 s after it (a heading, a roll and a vertical
+    /// accelerometer step: the receiver excluded for 30 s, 1.1 km off after the roll step).
+    pub spoofing_velocity_jump_min_mps: f64,
     /// The same for the position offset from the pseudoranges. Higher, because their
     /// errors are correlated in time (multipath, reflections the C/N0 test misses) and the
     /// fit runs high among buildings (median 18 in urban_canyon, against 3): held for three
@@ -218,9 +230,9 @@ pub struct NavConfig {
     /// satellites agreeing on a horizontal velocity offset from the INS with a chi-square
     /// (2 degrees of freedom) over [`NavConfig::ins_drift_chi2`], with no jump, for this
     /// long, while the barometer and magnetometer agree with the INS, reopen the INS's
-    /// attitude and horizontal biases, s; 0 turns it off. Held for 1 s (5 epochs) the
-    /// whole offset's chi-square stayed under 5.3 in 12 seeds each of open_sky and
-    /// urban_canyon.
+    /// attitude and accelerometer biases, s; 0 turns it off. Held for 1 s (5 epochs) the
+    /// whole offset's chi-square stayed under 8.1 and 9.8 in 12 seeds each of open_sky and
+    /// urban_canyon (the Doppler at 2.5 cm/s; 5.3 at 10 cm/s).
     pub ins_drift_s: f64,
     /// Its threshold (13.82: 99.9 %).
     pub ins_drift_chi2: f64,
@@ -282,7 +294,7 @@ impl Default for NavConfig {
             los_cn0_horizon_dbhz: 35.0,
             nlos_cn0_deficit_db: 6.0,
             nlos_sigma_scale: 20.0,
-            doppler_sigma_mps: 0.1,
+            doppler_sigma_mps: 0.025,
             elevation_mask_deg: 10.0,
             min_cn0_dbhz: 28.0,
             fix_sigma_per_dop_m: 2.0,
@@ -316,6 +328,7 @@ impl Default for NavConfig {
             imu_step_accel_sigma_mps2: 0.5,
             spoofing_monitor: true,
             spoofing_velocity_jump_chi2: 30.66,
+            spoofing_velocity_jump_min_mps: 0.25,
             spoofing_position_jump_chi2: 100.0,
             spoofing_confirm_epochs: 3,
             spoofing_clear_s: 5.0,
@@ -394,6 +407,7 @@ impl NavConfig {
             ("min_cn0_dbhz", self.min_cn0_dbhz),
             ("imu_fault_window_s", self.imu_fault_window_s),
             ("ins_drift_s", self.ins_drift_s),
+            ("spoofing_velocity_jump_min_mps", self.spoofing_velocity_jump_min_mps),
         ];
         for (k, v) in non_negative {
             if !(0.0..1e9).contains(&v) {

@@ -549,8 +549,8 @@ fn reopen_if_disagreeing(st: &mut State, r: &measure::TightResult, t: SimTime, c
     let since = *st.gnss_disagree_since.get_or_insert(t);
     if t.since(since).as_secs_f64() >= cfg.reopen_after_s {
         reopen_position(st, cfg);
-        // The INS is the suspect: its tilt and horizontal biases too (a roll or pitch gyro
-        // step or a horizontal accelerometer step shows in GNSS alone).
+        // The INS is the suspect: its tilt and biases too (a roll or pitch gyro step or an
+        // accelerometer step shows in GNSS first).
         reopen_ins(st, cfg, cfg.reopen_after_s);
         st.gnss_disagree_since = None;
         st.reopened += 1;
@@ -568,15 +568,19 @@ fn reopen_position(st: &mut State, cfg: &NavConfig) {
     st.kf.p[(filter::CLOCK, filter::CLOCK)] += cfg.reopen_position_sigma_m.powi(2);
 }
 
-/// Reopens the INS's tilt and horizontal biases by the steps [`NavConfig`] allows for (the
-/// tilt by the gyro step over `over_s`): what a roll or pitch gyro or a horizontal
-/// accelerometer step leaves, which GNSS alone sees.
+/// Reopens the INS's tilt, its roll and pitch gyro biases and its accelerometer biases by
+/// the steps [`NavConfig`] allows for (the tilt by the gyro step over `over_s`): what a roll
+/// or pitch gyro or an accelerometer step leaves, which GNSS alone sees first. The down
+/// accelerometer's too: on a body pitched to fly its step shows horizontally, and with the
+/// tilt alone reopened the filter took it into a tilt (5.6 deg, a 0.3 m/s^2 step).
 fn reopen_ins(st: &mut State, cfg: &NavConfig, over_s: f64) {
     st.flush_covariance();
     let (gyro, accel) = (cfg.imu_step_gyro_sigma_deg_s.to_radians(), cfg.imu_step_accel_sigma_mps2);
     for i in 0..2 {
         st.kf.p[(ATTITUDE + i, ATTITUDE + i)] += (gyro * over_s).powi(2);
         st.kf.p[(GYRO_BIAS + i, GYRO_BIAS + i)] += gyro * gyro;
+    }
+    for i in 0..3 {
         st.kf.p[(ACCEL_BIAS + i, ACCEL_BIAS + i)] += accel * accel;
     }
 }

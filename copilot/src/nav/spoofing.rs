@@ -17,8 +17,11 @@
 //! satellites agree with each other ([`super::measure::Agreement::agree`]) on an offset
 //! whose chi-square exceeds its threshold ([`NavConfig::spoofing_velocity_jump_chi2`],
 //! [`NavConfig::spoofing_position_jump_chi2`]) while at the epoch before they agreed with
-//! the INS (inside [`NavConfig::gate_chi2_3dof`]), with the same satellites, and the jump
-//! holds for [`NavConfig::spoofing_confirm_epochs`] (not fused meanwhile). GNSS is then excluded
+//! the INS (inside [`NavConfig::gate_chi2_3dof`]), with the same satellites, the velocity
+//! offset having moved by at least [`NavConfig::spoofing_velocity_jump_min_mps`] since
+//! (more than an IMU fault moves it in an epoch; significance alone is not enough where the
+//! Doppler is precise: at 2.5 cm/s an IMU step's first 0.1 m/s is a chi-square of 60), and
+//! the jump holds for [`NavConfig::spoofing_confirm_epochs`] (not fused meanwhile). GNSS is then excluded
 //! (the status table says why) and the epochs are still tested: once both offsets have been
 //! inside the 3-dof gate for [`NavConfig::spoofing_clear_s`], the receiver is re-admitted
 //! (and for as long again no jump is taken from the filter's own correction).
@@ -27,18 +30,20 @@
 //! with each other on a horizontal velocity offset from the INS, epoch after epoch, with
 //! no jump, for [`NavConfig::ins_drift_s`], while the barometer and the magnetometer agree
 //! with the INS, mean the INS has drifted (a roll or pitch gyro step, a horizontal
-//! accelerometer step: what GNSS alone sees); its attitude and horizontal biases are
-//! reopened ([`Verdict::InsDrift`]). A vertical or heading fault, which the barometer or
+//! accelerometer step: what GNSS alone sees); its attitude and accelerometer biases
+//! are reopened ([`Verdict::InsDrift`]). A vertical or heading fault, which the barometer or
 //! the magnetometer sees too, is left to the IMU-fault monitor.
 //!
-//! Limits (measured in `open_sky`, seed 1, spoofers from 40 s for 30 s):
-//! - A spoofer that starts slowly is not told from an INS fault and is not detected: a
-//!   0.5 m/s ramp (15 m over 30 s) gives a velocity chi-square of 27.5 falling to 13.5 in
-//!   three epochs, as the filter follows it (a smooth acceleration of the fix, even less).
-//!   Its end then looks like a spoofer's start (a 16 m jump, chi-square 156): the true
-//!   signals are excluded for [`NavConfig::spoofing_exclude_max_s`], and the largest
-//!   error is 31 m against 12.6 m without the monitor. A 0.33 m/s ramp's end (a 10 m
-//!   jump, 69) stays under the position threshold: 7.6 m, as without the monitor.
+//! Limits (measured in `open_sky`, seed 1, spoofers from 40 s for 30 s, the Doppler at
+//! 2.5 cm/s):
+//! - A spoofer that starts slowly is not told from an INS fault. Ramps of 0.33 m/s and
+//!   faster (10 m over 30 s; 15, 30 and 60 m too) are detected three epochs after they
+//!   start, the largest error after 40 s 5.2-5.6 m (the INS's drift over the exclusion,
+//!   the receiver's own 2-3 m bias included). A 0.27 m/s ramp (8 m) moves the offset less
+//!   than [`NavConfig::spoofing_velocity_jump_min_mps`] and is taken for the INS drifting
+//!   (reopened onto it): 5.6 m, as without the monitor; a 0.2 m/s ramp, 3.7 m. (With the
+//!   Doppler at 10 cm/s a 0.5 m/s ramp was missed, the filter following it, and its end,
+//!   a 16 m jump, excluded the true signals: 37 m, against 13 m without the monitor.)
 //! - While GNSS is excluded the INS drifts. A spoofer that holds its offset past the
 //!   longest exclusion is accepted with it (the position reopened onto it), and its end is
 //!   then excluded in turn. Without another absolute reference (a map, the lasers)
@@ -47,6 +52,7 @@
 use super::config::NavConfig;
 use super::measure::Consistency;
 use msgs::SimTime;
+use nalgebra::Vector3;
 
 /// The satellites of an epoch's fit, sorted.
 type Satellites = Vec<(msgs::sensors::Constellation, u8)>;
@@ -54,11 +60,12 @@ type Satellites = Vec<(msgs::sensors::Constellation, u8)>;
 /// The monitor's memory.
 #[derive(Debug, Clone, Default)]
 pub struct SpoofWatch {
-    /// The last tested epoch's chi-squares (position, velocity) and satellites.
-    last: Option<([f64; 2], Satellites)>,
+    /// The last tested epoch's chi-squares (position, velocity), its velocity offset and
+    /// its satellites.
+    last: Option<([f64; 2], Vector3<f64>, Satellites)>,
     /// A jump seen and not yet confirmed: since when, which offset (0 position, 1
-    /// velocity), over how many epochs.
-    candidate: Option<(SimTime, usize, u32)>,
+    /// velocity), over how many epochs, and the velocity offset of the epoch before it.
+    candidate: Option<(SimTime, usize, u32, Vector3<f64>)>,
     /// Since when the signals are taken for a spoofer's.
     suspected_since: Option<SimTime>,
     /// Since when, while suspected, the epochs agree with the INS.
@@ -82,7 +89,7 @@ pub enum Verdict {
     Refuse,
     /// A spoofer is detected now: exclude the receiver, for this reason.
     Detected(String),
-    /// The INS has drifted from the satellites: reopen its tilt and horizontal biases, for
+    /// The INS has drifted from the satellites: reopen its tilt and biases, for
     /// this reason, and fuse the epoch.
     InsDrift(String),
     /// Re-admit the receiver (and fuse the epoch), for this reason: its signals agree with
@@ -111,7 +118,7 @@ impl SpoofWatch {
         if !cfg.spoofing_monitor {
             return Verdict::Fuse;
         }
-        let now = c.map(|c| ([c.position.chi2, c.velocity.chi2], c.satellites.clone()));
+        let now = c.map(|c| ([c.position.chi2, c.velocity.chi2], c.velocity.offset_ned, c.satellites.clone()));
         let last = std::mem::replace(&mut self.last, now);
         let Some(c) = c else {
             self.candidate = None;
@@ -125,9 +132,15 @@ impl SpoofWatch {
             (&c.velocity, cfg.spoofing_velocity_jump_chi2, "velocity", "m/s"),
         ];
         let far = |k: usize| offsets[k].0.agree && offsets[k].0.chi2 > offsets[k].1;
-        let (since, kind, epochs) = match self.candidate {
+        // A velocity jump must also be one no IMU fault makes: the offset moved from the
+        // epoch before the jump by at least the minimum, at every epoch it holds (with a
+        // precise Doppler an INS error's first tenth of a metre a second is significant).
+        let sudden = |k: usize, before: &Vector3<f64>| {
+            k == 0 || (c.velocity.offset_ned - before).norm() >= cfg.spoofing_velocity_jump_min_mps
+        };
+        let (since, kind, epochs, before) = match self.candidate {
             // A jump must hold: the canyon's reflections make one-epoch jumps of the fit.
-            Some((since, kind, n)) if far(kind) => (since, kind, n + 1),
+            Some((since, kind, n, before)) if far(kind) && sudden(kind, &before) => (since, kind, n + 1, before),
             Some(_) => {
                 self.candidate = None;
                 return Verdict::Fuse;
@@ -140,18 +153,18 @@ impl SpoofWatch {
                 if self.cleared_at.is_some_and(|c| t.since(c).as_secs_f64() < cfg.spoofing_clear_s) {
                     return Verdict::Fuse;
                 }
-                let Some((last, _)) = last.filter(|(_, sats)| *sats == c.satellites) else {
+                let Some((last, before, _)) = last.filter(|(_, _, sats)| *sats == c.satellites) else {
                     return self.drift(c, others_agree, t, cfg);
                 };
                 let inside = cfg.gate_chi2_3dof;
-                let Some(kind) = (0..2).find(|&k| far(k) && last[k] <= inside) else {
+                let Some(kind) = (0..2).find(|&k| far(k) && last[k] <= inside && sudden(k, &before)) else {
                     return self.drift(c, others_agree, t, cfg);
                 };
-                (t, kind, 1)
+                (t, kind, 1, before)
             }
         };
         if epochs < cfg.spoofing_confirm_epochs {
-            self.candidate = Some((since, kind, epochs));
+            self.candidate = Some((since, kind, epochs, before));
             return Verdict::Refuse;
         }
         self.candidate = None;
@@ -173,7 +186,7 @@ impl SpoofWatch {
     /// after epoch, with no jump, for [`NavConfig::ins_drift_s`], while the barometer and
     /// the magnetometer agree with the INS. The INS has drifted away from them: a roll or
     /// pitch gyro or a horizontal accelerometer step, which GNSS alone sees (a spoofer
-    /// would have jumped). Its attitude and horizontal biases are reopened.
+    /// would have jumped). Its attitude and accelerometer biases are reopened.
     fn drift(&mut self, c: &Consistency, others_agree: bool, t: SimTime, cfg: &NavConfig) -> Verdict {
         let v = &c.velocity;
         if cfg.ins_drift_s <= 0.0 || !others_agree || !(v.agree && v.horizontal_chi2 > cfg.ins_drift_chi2) {
@@ -189,7 +202,7 @@ impl SpoofWatch {
         self.drifts += 1;
         Verdict::InsDrift(format!(
             "{} satellites agree on a horizontal velocity {:.2} m/s from the INS for {for_s:.1} s, without a jump \
-             (chi-square {:.0}): the INS has drifted; its attitude and horizontal biases reopened",
+             (chi-square {:.0}): the INS has drifted; its attitude and biases reopened",
             c.satellites.len(),
             v.offset_ned.xy().norm(),
             v.horizontal_chi2
@@ -230,11 +243,11 @@ impl SpoofWatch {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
 
     fn epoch(pos_chi2: f64, vel_chi2: f64, agree: bool) -> Consistency {
-        let a = |chi2| crate::nav::measure::Agreement {
-            offset_ned: Vector3::new(1.0, 0.0, 0.0),
+        // The offset grows with the chi-square (0.1 m/s for a chi-square of 1).
+        let a = |chi2: f64| crate::nav::measure::Agreement {
+            offset_ned: Vector3::new(0.1 * chi2.sqrt(), 0.0, 0.0),
             chi2,
             horizontal_chi2: chi2,
             agree,
@@ -262,6 +275,10 @@ mod tests {
         for (k, chi2) in [10.0, 20.0, 40.0, 80.0].into_iter().enumerate() {
             assert_eq!(judge(&mut w, 3.0, chi2, true, 0.2 * (k + 1) as f64), Verdict::Fuse);
         }
+        // From inside the gate to past the threshold in one epoch, but the offset moving
+        // 0.16 m/s, less than the minimum (an IMU fault's error growing): not a jump.
+        assert_eq!(judge(&mut w, 3.0, 16.0, true, 0.86), Verdict::Fuse);
+        assert_eq!(judge(&mut w, 3.0, 31.0, true, 0.93), Verdict::Fuse);
         assert_eq!(judge(&mut w, 3.0, 3.0, true, 1.0), Verdict::Fuse);
         // One satellite off (they disagree): not a spoofer.
         assert_eq!(judge(&mut w, 190.0, 3.0, false, 1.2), Verdict::Fuse);

@@ -13,9 +13,10 @@
 //!    A victim seen on one straight line has its drift along the line poorly known: there
 //!    an error `b` of the camera's height above the sea throws its points by `b` times
 //!    their offset from the camera over the height, which changes at the vehicle's speed
-//!    over the height, so it moves them as a drift of `-b v / h` along the line would (the
-//!    world tracker's `height_offset` state cannot tell the two apart on one line; on the
-//!    shipwreck 0.1-0.13 m/s off in 5 of 8 seeds). Seen again from elsewhere a minute or two
+//!    over the height, so it moves them as a drift of `-b v / h` along the line would (one
+//!    victim's points on one line cannot tell the two apart; the world tracker's shared
+//!    `height_offset` can where other victims were seen from two sides; on the shipwreck,
+//!    before the passes and with an offset per track, 0.1-0.13 m/s off in 5 of 8 seeds). Seen again from elsewhere a minute or two
 //!    later, the drift is the distance over that time. A leg that would pass a keep-out zone is
 //!    skipped (said to the ground station), and one not done in `tracking_timeout_s` ends.
 //! 2. **Choosing**: among the confirmed victims seen in the last `recent_s`, the most

@@ -29,22 +29,32 @@
 //!   members come back together starts new tracks rather than guess who is who.
 //!   Otherwise it starts a track, with its position from the point and a velocity of zero
 //!   with `initial_speed_sigma_mps` per axis.
-//! - With `height_offset` (not in the thesis; off by default), each track also estimates the
-//!   error of the camera's height above the victims' plane, `b` (m), as a fifth state: a
-//!   point is `z = [north, east] + J b` with `J` the point's
+//! - With `height_offset` (not in the thesis; off by default), the tracker also estimates
+//!   the error of the camera's height above the victims' plane, `b` (m), one for every
+//!   track: it is the camera's (the barometer's drift since take-off), the same for every
+//!   point of a frame. A point is `z = [north, east] + J b` with `J` the point's
 //!   [`GroundFix::height_jacobian_ne`] (the offset from the camera over the height), so the
 //!   same height error throws the points of one victim seen from the south north of it and
 //!   from the north south of it. Without it, those two passes make a victim appear to move
 //!   (a barometer that drifted 1.3 m since take-off put a shipwreck victim's points 2.6 m
-//!   beyond it from the south and 2 m beyond it from the north: a drift 0.13 m/s off). The
-//!   points' own covariance is then [`GroundFix::level_cov_ne_m2`] (less the height terms)
-//!   and `b` starts at 0 with `height_offset_sigma_m` (or the height variance the point
-//!   carries), and wanders as a random walk of [`HEIGHT_OFFSET_WALK`] (the barometer's
-//!   drift). On the shipwreck over seeds 1-8, with 0.7 m: the victims' mean drift error
-//!   0.048 -> 0.036 m/s, 9 -> 7 of 72 over 0.1 m/s, the median position error 1.08 ->
-//!   1.18 m (a track seen from one side only may take some of its drift for a height
-//!   error); with the points' own height variance (the estimate's GNSS-driven vertical,
-//!   metres) the drift gained less and a cluster's members swapped in one flight.
+//!   beyond it from the south and 2 m beyond it from the north: a drift 0.13 m/s off). So
+//!   the tracks and `b` are one joint state with one covariance (`b`, then each track's
+//!   four states at its own last update): a victim seen from both sides measures `b` for
+//!   all of them, and moves, through their correlation with `b`, the tracks of victims
+//!   seen from one side only, before the next pass reaches them (on the shipwreck, two
+//!   victims 4-5 m apart seen on one line swapped tracks on the next, from the other side,
+//!   while each track had its own `b`). The points' own covariance is then
+//!   [`GroundFix::level_cov_ne_m2`] (less the height terms); `b` starts at 0 with
+//!   `height_offset_sigma_m` (or the height variance the first point carries) and wanders
+//!   as a random walk of [`HEIGHT_OFFSET_WALK`] (the barometer's drift); a new track's
+//!   position is its point less `J b`, correlated with everything `b` is. The joint state
+//!   holds at most [`MAX_JOINT_TRACKS`]; beyond, the track seen longest ago leaves it (its
+//!   correlations dropped) until it takes a point again.
+//!   On the shipwreck (with the tracking passes, the Doppler at 2.5 cm/s), against one
+//!   offset per track: seeds 1-8 every drift within 0.1 m/s in 8 of 8 (8), the mean drift
+//!   error 0.019 m/s (0.019), no false track (1); seeds 9-16 7 of 8 (5), 1 of 72 victims over
+//!   0.1 (9), the mean 0.025 (0.040), no false track (4); the median position errors about
+//!   the same (means 1.38 and 1.20 m against 1.26 and 1.21).
 //!
 //! Tracks are never dropped: a rescue team wants every victim ever seen. A track is
 //! *confirmed* (reported) after `minimum_updates` points, one of them at least as hot as
@@ -53,7 +63,7 @@
 use super::georef::GroundFix;
 use msgs::SimTime;
 use msgs::geo::{Lla, LocalFrame, haversine_m};
-use nalgebra::{Matrix2, SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
 /// The position-space tracker's parameters.
@@ -88,19 +98,23 @@ pub struct WorldTrackerParams {
     /// "too hot to be human bodies" (an engine, a fire), which a lost track's widened gate
     /// would otherwise take for its victim.
     pub maximum_peak_counts: u16,
-    /// Each track estimates the error of the camera's height above the plane as a fifth
-    /// state (see the module's docs); false (the default): the thesis's four states.
+    /// The tracker estimates the error of the camera's height above the plane, shared by
+    /// every track as a fifth state (see the module's docs); false (the default): the
+    /// thesis's four states.
     pub height_offset: bool,
-    /// The height offset's standard deviation when a track begins, m (0: the point's own
+    /// The height offset's standard deviation at the first point, m (0: the point's own
     /// height variance, [`GroundFix::height_var_m2`]: the estimate's vertical and the
     /// plane's). The victims' plane follows the barometer, whose drift over a search is well
     /// under the GNSS-driven vertical error the estimate's covariance carries.
     pub height_offset_sigma_m: f64,
 }
 
-/// The random walk of a track's height offset, m/s^(1/2) (0.2 m in 100 s: a barometer's
-/// drift over a search).
-pub const HEIGHT_OFFSET_WALK: f64 = 0.02;
+/// The random walk of the camera's height offset, m/s^(1/2) (0.3 m in 100 s: a
+/// barometer's drift over a search). Measured against the truth in shipwreck seeds 1-6,
+/// the camera's height error moved 0.17-0.26 m RMS over 60 s (0.021-0.033 m/s^(1/2)); at
+/// 0.02, seed 4's moved 0.6 m in 130 s, more than the shared offset could follow, and four
+/// of its victims' drifts were 0.11-0.12 m/s off (0.05 at most at 0.03).
+pub const HEIGHT_OFFSET_WALK: f64 = 0.03;
 
 type State = SVector<f64, 5>;
 type Cov = SMatrix<f64, 5, 5>;
@@ -157,15 +171,17 @@ fn covariance(f: &GroundFix, p: &WorldTrackerParams) -> Matrix2<f64> {
     own + Matrix2::identity() * p.sigma_n * p.sigma_n
 }
 
-/// One victim's track.
+/// One victim's track, as the joint state has it: its own states at its last update and the
+/// shared height offset.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VictimTrack {
     /// Unique within the run, from 1.
     pub id: u64,
     /// State at `updated` (Eq. 5.6): north, east (m, in the tracker's frame), v_north,
-    /// v_east, and the height offset `b` (m; 0 with no variance unless `height_offset`).
+    /// v_east, and the camera's height offset `b` shared by every track, as of the last
+    /// frame (m; 0 with no variance unless `height_offset`).
     pub x: State,
-    /// Its covariance.
+    /// Its covariance (the joint covariance's part for these five).
     pub p: Cov,
     /// Points fused.
     pub updates: u32,
@@ -175,59 +191,27 @@ pub struct VictimTrack {
     pub updated: SimTime,
     /// The highest raw count of its points ([`GroundFix::peak_counts`]).
     pub peak_counts: u16,
+    /// Where its four states are in the joint state (`None`: left out of it, beyond
+    /// [`MAX_JOINT_TRACKS`], and held in `x` and `p` alone until it takes a point again).
+    slot: Option<usize>,
 }
 
-impl VictimTrack {
-    /// A track begun at `time` by point `f`, at `z` in the tracker's frame.
-    fn start(id: u64, time: SimTime, z: Vector2<f64>, f: &GroundFix, p: &WorldTrackerParams) -> VictimTrack {
-        let mut pm = Cov::zeros();
-        // With the height offset: the position is the point less J b, b ~ N(0, height
-        // variance), so its covariance is the level one plus J J^T var, correlated with b.
-        let r = covariance(f, p);
-        let (j, var) = if p.height_offset {
-            let var = if p.height_offset_sigma_m > 0.0 { p.height_offset_sigma_m.powi(2) } else { f.height_var_m2 };
-            (Vector2::from(f.height_jacobian_ne), var)
-        } else {
-            (Vector2::zeros(), 0.0)
-        };
-        pm.fixed_view_mut::<2, 2>(0, 0).copy_from(&(r + j * j.transpose() * var));
-        pm.fixed_view_mut::<2, 1>(0, 4).copy_from(&(-j * var));
-        pm.fixed_view_mut::<1, 2>(4, 0).copy_from(&(-j * var).transpose());
-        pm[(2, 2)] = p.initial_speed_sigma_mps.powi(2);
-        pm[(3, 3)] = p.initial_speed_sigma_mps.powi(2);
-        pm[(4, 4)] = var;
-        VictimTrack {
-            id,
-            x: State::new(z.x, z.y, 0.0, 0.0, 0.0),
-            p: pm,
-            updates: 1,
-            first_seen: time,
-            updated: time,
-            peak_counts: f.peak_counts,
-        }
+/// The first-order transition of one track's four states over `dt` and the white
+/// acceleration's process noise (Eq. 5.8, 5.10-5.11).
+fn transition(dt: f64, sigma_p: f64) -> (Matrix4<f64>, Matrix4<f64>) {
+    let mut a = Matrix4::identity();
+    a[(0, 2)] = dt;
+    a[(1, 3)] = dt;
+    let q = sigma_p * sigma_p;
+    let (q11, q12, q22) = (q * dt.powi(3) / 3.0, q * dt * dt / 2.0, q * dt);
+    let mut qm = Matrix4::zeros();
+    for i in 0..2 {
+        qm[(i, i)] = q11;
+        qm[(i, i + 2)] = q12;
+        qm[(i + 2, i)] = q12;
+        qm[(i + 2, i + 2)] = q22;
     }
-
-    /// State and covariance predicted to `t` (no earlier than its last update).
-    pub fn predicted(&self, t: SimTime, sigma_p: f64) -> (State, Cov) {
-        let dt = t.since(self.updated).as_secs_f64();
-        let mut a = Cov::identity();
-        a[(0, 2)] = dt;
-        a[(1, 3)] = dt;
-        let q = sigma_p * sigma_p;
-        let (q11, q12, q22) = (q * dt.powi(3) / 3.0, q * dt * dt / 2.0, q * dt);
-        let mut qm = Cov::zeros();
-        for i in 0..2 {
-            qm[(i, i)] = q11;
-            qm[(i, i + 2)] = q12;
-            qm[(i + 2, i)] = q12;
-            qm[(i + 2, i + 2)] = q22;
-        }
-        // The height offset wanders only where it is estimated.
-        if self.p[(4, 4)] > 0.0 {
-            qm[(4, 4)] = HEIGHT_OFFSET_WALK * HEIGHT_OFFSET_WALK * dt;
-        }
-        (a * self.x, a * self.p * a.transpose() + qm)
-    }
+    (a, qm)
 }
 
 /// A victim as reported.
@@ -253,12 +237,46 @@ pub struct Victim {
     pub confirmed: bool,
 }
 
-/// The tracker.
-#[derive(Debug, Default)]
+/// The most tracks the joint state holds (1 + 4 x 256 states; a point's update costs the
+/// square of that). Beyond it, the track seen longest ago leaves the joint state, its
+/// correlations with the others dropped, and comes back into it when it takes a point.
+pub const MAX_JOINT_TRACKS: usize = 256;
+
+/// The tracker: one joint state of the camera's height offset `b` and every track's four
+/// states, each at its own last update (a track's states are predicted only when it takes
+/// a point; its process noise is its own, so the others need not be), with one covariance.
+#[derive(Debug)]
 pub struct WorldTracker {
     frame: Option<LocalFrame>,
     tracks: Vec<VictimTrack>,
     next_id: u64,
+    /// `b` (at `b_time`), then the tracks in the joint, four states each, in slot order.
+    x: DVector<f64>,
+    /// The joint covariance.
+    p: DMatrix<f64>,
+    /// The track in each slot.
+    slots: Vec<usize>,
+    /// When `b` was last predicted (the last frame).
+    b_time: Option<SimTime>,
+}
+
+impl Default for WorldTracker {
+    fn default() -> WorldTracker {
+        WorldTracker {
+            frame: None,
+            tracks: Vec::new(),
+            next_id: 0,
+            x: DVector::zeros(1),
+            p: DMatrix::zeros(1, 1),
+            slots: Vec::new(),
+            b_time: None,
+        }
+    }
+}
+
+/// Where slot `s`'s four states begin in the joint state.
+fn at(s: usize) -> usize {
+    1 + 4 * s
 }
 
 impl WorldTracker {
@@ -270,7 +288,9 @@ impl WorldTracker {
         }
         let frame = *self.frame.get_or_insert_with(|| LocalFrame::new(fixes[0].position));
         let origin_alt = frame.origin().alt_m;
-        let predicted: Vec<(State, Cov)> = self.tracks.iter().map(|t| t.predicted(time, p.sigma_p)).collect();
+        self.predict_offset(time, &fixes[0], p);
+        let predicted: Vec<(State, Cov)> =
+            (0..self.tracks.len()).map(|ti| self.predicted(ti, time, p.sigma_p)).collect();
         let mut pairs = self.candidates(time, fixes, &predicted, &frame, p);
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let mut owner = vec![0u64; fixes.len()];
@@ -279,22 +299,16 @@ impl WorldTracker {
             if track_used[ti] || owner[fi] != 0 {
                 continue;
             }
-            track_used[ti] = true;
-            let (x, pm) = predicted[ti];
             let f = &fixes[fi];
             let z = frame.ned_from_lla(&Lla { alt_m: origin_alt, ..f.position });
-            let r = covariance(f, p);
-            let j = if p.height_offset { f.height_jacobian_ne } else { [0.0; 2] };
-            let h = SMatrix::<f64, 2, 5>::new(1.0, 0.0, 0.0, 0.0, j[0], 0.0, 1.0, 0.0, 0.0, j[1]);
-            let s = h * pm * h.transpose() + r;
-            let Some(s_inv) = s.try_inverse() else { continue };
-            let k = pm * h.transpose() * s_inv;
+            let slot = self.predict_track(ti, time, p);
+            if !self.fuse(slot, Vector2::new(z.x, z.y), f, p) {
+                continue;
+            }
+            track_used[ti] = true;
             let t = &mut self.tracks[ti];
-            t.x = x + k * (Vector2::new(z.x, z.y) - h * x);
-            t.p = (Cov::identity() - k * h) * pm;
             t.updates += 1;
-            t.updated = time;
-            t.peak_counts = t.peak_counts.max(fixes[fi].peak_counts);
+            t.peak_counts = t.peak_counts.max(f.peak_counts);
             owner[fi] = t.id;
         }
         for (fi, f) in fixes.iter().enumerate() {
@@ -303,10 +317,199 @@ impl WorldTracker {
             }
             let z = frame.ned_from_lla(&Lla { alt_m: origin_alt, ..f.position });
             self.next_id += 1;
-            self.tracks.push(VictimTrack::start(self.next_id, time, Vector2::new(z.x, z.y), f, p));
+            self.start(self.next_id, time, Vector2::new(z.x, z.y), f, p);
             owner[fi] = self.next_id;
         }
+        self.refresh();
         owner
+    }
+
+    /// Predicts `b` to `time` (its random walk), and gives it its prior variance the first
+    /// time the height offset is estimated: `height_offset_sigma_m`, or the height variance
+    /// the first point carries.
+    fn predict_offset(&mut self, time: SimTime, first: &GroundFix, p: &WorldTrackerParams) {
+        let dt = self.b_time.map_or(0.0, |b| time.since(b).as_secs_f64());
+        self.b_time = Some(time);
+        if !p.height_offset {
+            return;
+        }
+        if self.p[(0, 0)] <= 0.0 {
+            let var = if p.height_offset_sigma_m > 0.0 { p.height_offset_sigma_m.powi(2) } else { first.height_var_m2 };
+            self.p[(0, 0)] = var;
+        } else {
+            self.p[(0, 0)] += HEIGHT_OFFSET_WALK * HEIGHT_OFFSET_WALK * dt;
+        }
+    }
+
+    /// Track `ti`'s five states (its four predicted to `t`, no earlier than its last update,
+    /// and `b`) and their covariance, the joint state unchanged.
+    fn predicted(&self, ti: usize, t: SimTime, sigma_p: f64) -> (State, Cov) {
+        let track = &self.tracks[ti];
+        let (a, q) = transition(t.since(track.updated).as_secs_f64(), sigma_p);
+        let (own, own_p, with_b) = match track.slot {
+            Some(s) => {
+                let k = at(s);
+                let own = self.x.fixed_rows::<4>(k).clone_owned();
+                (own, self.p.fixed_view::<4, 4>(k, k).clone_owned(), self.p.fixed_view::<4, 1>(k, 0).clone_owned())
+            }
+            // Left out of the joint state: its own states, uncorrelated with `b` now.
+            None => (
+                track.x.fixed_rows::<4>(0).clone_owned(),
+                track.p.fixed_view::<4, 4>(0, 0).clone_owned(),
+                Vector4::zeros(),
+            ),
+        };
+        let mut x = State::zeros();
+        x.fixed_rows_mut::<4>(0).copy_from(&(a * own));
+        x[4] = self.x[0];
+        let mut c = Cov::zeros();
+        c.fixed_view_mut::<4, 4>(0, 0).copy_from(&(a * own_p * a.transpose() + q));
+        let ab = a * with_b;
+        c.fixed_view_mut::<4, 1>(0, 4).copy_from(&ab);
+        c.fixed_view_mut::<1, 4>(4, 0).copy_from(&ab.transpose());
+        c[(4, 4)] = self.p[(0, 0)];
+        (x, c)
+    }
+
+    /// Predicts track `ti`'s four states in the joint state to `t` (bringing it back into
+    /// it first if it was left out); returns its slot.
+    fn predict_track(&mut self, ti: usize, t: SimTime, p: &WorldTrackerParams) -> usize {
+        let slot = match self.tracks[ti].slot {
+            Some(s) => s,
+            None => {
+                let (x, c) = (self.tracks[ti].x, self.tracks[ti].p);
+                self.append(
+                    ti,
+                    x.fixed_rows::<4>(0).clone_owned(),
+                    c.fixed_view::<4, 4>(0, 0).clone_owned(),
+                    Vector4::zeros(),
+                )
+            }
+        };
+        let k = at(slot);
+        let (a, q) = transition(t.since(self.tracks[ti].updated).as_secs_f64(), p.sigma_p);
+        let own = a * self.x.fixed_rows::<4>(k);
+        self.x.fixed_rows_mut::<4>(k).copy_from(&own);
+        let rows = a * self.p.fixed_rows::<4>(k);
+        self.p.fixed_rows_mut::<4>(k).copy_from(&rows);
+        let cols = self.p.fixed_columns::<4>(k) * a.transpose();
+        self.p.fixed_columns_mut::<4>(k).copy_from(&cols);
+        let mut own_p = self.p.fixed_view_mut::<4, 4>(k, k);
+        own_p += q;
+        self.tracks[ti].updated = t;
+        slot
+    }
+
+    /// Fuses point `z` (at the time slot's states are predicted to) into the joint state
+    /// (Eq. 5.9, 5.12-5.13, with `z = [north, east] + J b`); false when its innovation's
+    /// covariance is singular.
+    fn fuse(&mut self, slot: usize, z: Vector2<f64>, f: &GroundFix, p: &WorldTrackerParams) -> bool {
+        let k = at(slot);
+        let j = Vector2::from(if p.height_offset { f.height_jacobian_ne } else { [0.0; 2] });
+        // P H^T: the columns of the track's position and J times b's.
+        let ph = self.p.fixed_columns::<2>(k) + self.p.column(0) * j.transpose();
+        let s = ph.fixed_view::<2, 2>(k, 0) + j * ph.fixed_view::<1, 2>(0, 0) + covariance(f, p);
+        let Some(s_inv) = s.try_inverse() else { return false };
+        let innovation = z - (self.x.fixed_rows::<2>(k) + j * self.x[0]);
+        let gain = &ph * s_inv;
+        self.x += &gain * innovation;
+        self.p -= &gain * ph.transpose();
+        let sym = (&self.p + self.p.transpose()) * 0.5;
+        self.p = sym;
+        true
+    }
+
+    /// Begins a track at `time` from point `f` at `z`: its position the point less `J b`,
+    /// correlated with everything `b` is; a velocity of zero with `initial_speed_sigma_mps`.
+    fn start(&mut self, id: u64, time: SimTime, z: Vector2<f64>, f: &GroundFix, p: &WorldTrackerParams) {
+        let j = Vector2::from(if p.height_offset { f.height_jacobian_ne } else { [0.0; 2] });
+        let b = self.x[0];
+        let own = Vector4::new(z.x - j.x * b, z.y - j.y * b, 0.0, 0.0);
+        let r = covariance(f, p);
+        let mut own_p = Matrix4::zeros();
+        own_p.fixed_view_mut::<2, 2>(0, 0).copy_from(&(r + j * j.transpose() * self.p[(0, 0)]));
+        own_p[(2, 2)] = p.initial_speed_sigma_mps.powi(2);
+        own_p[(3, 3)] = p.initial_speed_sigma_mps.powi(2);
+        self.tracks.push(VictimTrack {
+            id,
+            x: State::zeros(),
+            p: Cov::zeros(),
+            updates: 1,
+            first_seen: time,
+            updated: time,
+            peak_counts: f.peak_counts,
+            slot: None,
+        });
+        let ti = self.tracks.len() - 1;
+        // Correlated with the joint state through b: -J times b's row.
+        let slot = self.append(ti, own, own_p, Vector4::zeros());
+        let k = at(slot);
+        for c in 0..k {
+            let with_b = self.p[(0, c)];
+            for i in 0..2 {
+                self.p[(k + i, c)] = -j[i] * with_b;
+                self.p[(c, k + i)] = -j[i] * with_b;
+            }
+        }
+    }
+
+    /// Puts track `ti` into the joint state with its four states `own`, their covariance
+    /// and their covariance with `b`, uncorrelated with the other tracks (leaving the track
+    /// seen longest ago out first when the joint state is full); returns its slot.
+    fn append(&mut self, ti: usize, own: Vector4<f64>, own_p: Matrix4<f64>, with_b: Vector4<f64>) -> usize {
+        if self.slots.len() >= MAX_JOINT_TRACKS {
+            self.leave_out_oldest();
+        }
+        let n = self.x.len();
+        self.x = std::mem::replace(&mut self.x, DVector::zeros(0)).resize_vertically(n + 4, 0.0);
+        self.p = std::mem::replace(&mut self.p, DMatrix::zeros(0, 0)).resize(n + 4, n + 4, 0.0);
+        self.x.fixed_rows_mut::<4>(n).copy_from(&own);
+        self.p.fixed_view_mut::<4, 4>(n, n).copy_from(&own_p);
+        self.p.fixed_view_mut::<4, 1>(n, 0).copy_from(&with_b);
+        self.p.fixed_view_mut::<1, 4>(0, n).copy_from(&with_b.transpose());
+        let slot = self.slots.len();
+        self.slots.push(ti);
+        self.tracks[ti].slot = Some(slot);
+        slot
+    }
+
+    /// Leaves the track seen longest ago out of the joint state: it keeps its own five
+    /// states (as `refresh` last wrote them) and loses its correlations with the others.
+    fn leave_out_oldest(&mut self) {
+        let Some(s) = (0..self.slots.len()).min_by_key(|&s| (self.tracks[self.slots[s]].updated, s)) else { return };
+        let ti = self.slots.remove(s);
+        self.refresh_one(ti);
+        self.tracks[ti].slot = None;
+        let k = at(s);
+        self.x = std::mem::replace(&mut self.x, DVector::zeros(0)).remove_rows(k, 4);
+        self.p = std::mem::replace(&mut self.p, DMatrix::zeros(0, 0)).remove_rows(k, 4).remove_columns(k, 4);
+        for (slot, &t) in self.slots.iter().enumerate().skip(s) {
+            self.tracks[t].slot = Some(slot);
+        }
+    }
+
+    /// Writes every track's five states and covariance from the joint state.
+    fn refresh(&mut self) {
+        for ti in 0..self.tracks.len() {
+            self.refresh_one(ti);
+        }
+    }
+
+    fn refresh_one(&mut self, ti: usize) {
+        let Some(s) = self.tracks[ti].slot else {
+            // Left out: only `b` moves on.
+            self.tracks[ti].x[4] = self.x[0];
+            self.tracks[ti].p[(4, 4)] = self.p[(0, 0)];
+            return;
+        };
+        let k = at(s);
+        let t = &mut self.tracks[ti];
+        t.x.fixed_rows_mut::<4>(0).copy_from(&self.x.fixed_rows::<4>(k));
+        t.x[4] = self.x[0];
+        t.p.fixed_view_mut::<4, 4>(0, 0).copy_from(&self.p.fixed_view::<4, 4>(k, k));
+        t.p.fixed_view_mut::<4, 1>(0, 4).copy_from(&self.p.fixed_view::<4, 1>(k, 0));
+        t.p.fixed_view_mut::<1, 4>(4, 0).copy_from(&self.p.fixed_view::<1, 4>(0, k));
+        t.p[(4, 4)] = self.p[(0, 0)];
     }
 
     /// The (distance, track, point) pairs within the gates: every point within a track's
@@ -440,6 +643,70 @@ mod tests {
         assert!((five.x[4] - b).abs() < 0.2, "the height error {:?}", five.x);
     }
 
+    /// Two victims 5 m apart, north and south, seen on a pass from the south and then on
+    /// one from the north, after a third victim 30 m north of them, with the camera's
+    /// height above the plane 1.3 m off: each pass throws the points 2.6 m along its line
+    /// of sight (two heights ahead of the camera), the second the other way, so that the
+    /// northern victim's points fall 0.2 m from the southern one's track. The height
+    /// offset is the camera's, the same for every point: learnt from the third victim seen
+    /// from both sides, it moves the pair's tracks where they are before the second pass
+    /// reaches them, and each victim stays its own track. Without it the northern victim's
+    /// points go to the southern one's track, and with an offset per track (before it was
+    /// shared) too: each of the pair's had been seen from one side only.
+    #[test]
+    fn the_camera_height_offset_learnt_on_one_victim_keeps_a_pair_apart() {
+        let frame = LocalFrame::new(Lla::from_deg(38.67, -9.16, 0.0));
+        let b = 1.3;
+        let victims = [Vector2::new(0.0, 0.0), Vector2::new(5.0, 0.0), Vector2::new(30.0, 0.0)];
+        // When each is in view (s), and the offset from the camera over its height: the
+        // pair, then the third, northward; from 30 s the third, then the pair, southward.
+        let windows = [(0.0, 4.0, 2.0), (6.0, 10.0, 2.0), (30.0, 34.0, -2.0), (35.0, 39.0, -2.0), (36.0, 40.0, -2.0)];
+        let who = [0, 2, 2, 1, 0];
+        let both = |w: usize| if w == 0 { vec![0, 1] } else { vec![who[w]] };
+        let run = |height_offset: bool| {
+            let p = WorldTrackerParams { sigma_p: 0.02, height_offset, ..WorldTrackerParams::default() };
+            let mut w = WorldTracker::default();
+            let mut owners: [Vec<u64>; 3] = Default::default();
+            for k in 0..=400 {
+                let t = 0.1 * k as f64;
+                let which: Vec<(usize, f64)> = (0..windows.len())
+                    .filter(|&w| (windows[w].0..=windows[w].1).contains(&t))
+                    .flat_map(|w| both(w).into_iter().map(move |i| (i, windows[w].2)))
+                    .collect();
+                let fixes: Vec<GroundFix> = which
+                    .iter()
+                    .map(|&(i, j)| {
+                        let z = victims[i] + Vector2::new(j, 0.0) * b;
+                        let level = Matrix2::identity() * 0.09;
+                        GroundFix {
+                            height_jacobian_ne: [j, 0.0],
+                            height_var_m2: 4.0,
+                            level_cov_ne_m2: level,
+                            cov_ne_m2: level + Matrix2::new(j * j, 0.0, 0.0, 0.0) * 4.0,
+                            ..fix(&frame, z.x, z.y, SimTime::from_secs_f64(t), 0.3)
+                        }
+                    })
+                    .collect();
+                for ((i, _), id) in which.into_iter().zip(w.update(SimTime::from_secs_f64(t), &fixes, &p)) {
+                    owners[i].push(id);
+                }
+            }
+            (owners, w.victims(&p), w.tracks()[0].x[4])
+        };
+        let one_track = |o: &Vec<u64>| o.iter().all(|id| *id == o[0]);
+        let (owners, seen, offset) = run(true);
+        assert!(owners.iter().all(one_track), "{owners:?}");
+        assert_eq!(seen.len(), 3, "{seen:?}");
+        for (i, v) in victims.iter().enumerate() {
+            let track = seen.iter().find(|t| t.id == owners[i][0]).expect("its track");
+            let error = haversine_m(&track.position, &frame.lla_from_ned(&Vector3::new(v.x, v.y, 0.0)));
+            assert!(error < 0.3, "victim {i}: {error} m off");
+        }
+        assert!((offset - b).abs() < 0.1, "the height offset {offset}");
+        let (owners, _, _) = run(false);
+        assert!(owners[1].contains(&owners[0][0]), "the thesis's four states: {owners:?}");
+    }
+
     #[test]
     fn a_drifting_victim_stays_one_track_through_a_gap_and_its_drift_is_estimated() {
         let frame = LocalFrame::new(Lla::from_deg(38.67, -9.16, 0.0));
@@ -533,6 +800,32 @@ mod tests {
         };
         assert!(sigma_v * 40.0 * 3.0 > 9.0, "the miss is inside its 3 sigmas: {sigma_v}");
         assert_eq!(run(&thesis, &[12.9]), vec![2], "a new track without the speed bound");
+    }
+
+    /// More tracks than the joint state holds: it stays at its size, the tracks seen
+    /// longest ago leave it, and one of them that takes a point again comes back into it
+    /// as the same track, its position kept.
+    #[test]
+    fn tracks_beyond_the_joint_states_size_leave_it_and_come_back() {
+        let frame = LocalFrame::new(Lla::from_deg(38.67, -9.16, 0.0));
+        let p = WorldTrackerParams { height_offset: true, height_offset_sigma_m: 0.5, ..WorldTrackerParams::default() };
+        let mut w = WorldTracker::default();
+        let at = |k: usize| SimTime::from_secs_f64(0.1 * k as f64);
+        let n = MAX_JOINT_TRACKS + 4;
+        for k in 0..n {
+            let mut f = fix(&frame, 0.0, 20.0 * k as f64, at(k), 0.5);
+            f.height_jacobian_ne = [1.0, 0.0];
+            assert_eq!(w.update(at(k), &[f], &p), vec![k as u64 + 1]);
+        }
+        assert_eq!(w.x.len(), 1 + 4 * MAX_JOINT_TRACKS);
+        assert_eq!(w.tracks().iter().filter(|t| t.slot.is_none()).count(), 4);
+        assert_eq!(w.tracks()[0].slot, None, "the first, seen longest ago, left it");
+        let again = fix(&frame, 0.2, 0.0, at(n), 0.5);
+        assert_eq!(w.update(at(n), &[again], &p), vec![1], "the same track");
+        assert!(w.tracks()[0].slot.is_some() && w.tracks()[4].slot.is_none());
+        assert_eq!((w.x.len(), w.tracks()[0].updates), (1 + 4 * MAX_JOINT_TRACKS, 2));
+        let v = w.victims(&p)[0];
+        assert!(haversine_m(&v.position, &frame.lla_from_ned(&Vector3::new(0.1, 0.0, 0.0))) < 0.3, "{v:?}");
     }
 
     #[test]

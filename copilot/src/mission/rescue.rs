@@ -16,9 +16,10 @@
 //!    over the height, so it moves them as a drift of `-b v / h` along the line would (one
 //!    victim's points on one line cannot tell the two apart; the world tracker's shared
 //!    `height_offset` can where other victims were seen from two sides; on the shipwreck,
-//!    before the passes and with an offset per track, 0.1-0.13 m/s off in 5 of 8 seeds). Seen again from elsewhere a minute or two
-//!    later, the drift is the distance over that time. A leg that would pass a keep-out zone is
-//!    skipped (said to the ground station), and one not done in `tracking_timeout_s` ends.
+//!    before the passes and with an offset per track, 0.1-0.13 m/s off in 5 of 8 seeds).
+//!    Seen again from elsewhere a minute or two later, the drift is the distance over that
+//!    time. A leg that would pass a keep-out zone is skipped (said to the ground station),
+//!    and one not done in `tracking_timeout_s` ends.
 //! 2. **Choosing**: among the confirmed victims seen in the last `recent_s`, the most
 //!    isolated one (farthest from its nearest confirmed neighbour: the one no boat picking
 //!    up a cluster reaches soon), or the one seen most ([`TargetChoice`]). None: it says so

@@ -572,7 +572,7 @@ fn reopen_position(st: &mut State, cfg: &NavConfig) {
 /// the steps [`NavConfig`] allows for (the tilt by the gyro step over `over_s`): what a roll
 /// or pitch gyro or an accelerometer step leaves, which GNSS alone sees first. The down
 /// accelerometer's too: on a body pitched to fly its step shows horizontally, and with the
-/// tilt alone reopened the filter took it into a tilt (5.6 deg, a 0.3 m/s^2 step).
+/// tilt alone reopened the filter took it into a tilt (5.8 deg RMS, a 0.3 m/s^2 step).
 fn reopen_ins(st: &mut State, cfg: &NavConfig, over_s: f64) {
     st.flush_covariance();
     let (gyro, accel) = (cfg.imu_step_gyro_sigma_deg_s.to_radians(), cfg.imu_step_accel_sigma_mps2);

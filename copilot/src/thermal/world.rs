@@ -414,8 +414,15 @@ impl WorldTracker {
         let gain = &ph * s_inv;
         self.x += &gain * innovation;
         self.p -= &gain * ph.transpose();
-        let sym = (&self.p + self.p.transpose()) * 0.5;
-        self.p = sym;
+        // Symmetric again, in place (each pair's mean, the same number both sides).
+        let n = self.p.nrows();
+        for c in 0..n {
+            for r in c + 1..n {
+                let mean = (self.p[(r, c)] + self.p[(c, r)]) * 0.5;
+                self.p[(r, c)] = mean;
+                self.p[(c, r)] = mean;
+            }
+        }
         true
     }
 
@@ -461,8 +468,8 @@ impl WorldTracker {
             self.leave_out_oldest();
         }
         let n = self.x.len();
-        self.x = std::mem::replace(&mut self.x, DVector::zeros(0)).resize_vertically(n + 4, 0.0);
-        self.p = std::mem::replace(&mut self.p, DMatrix::zeros(0, 0)).resize(n + 4, n + 4, 0.0);
+        self.x.resize_vertically_mut(n + 4, 0.0);
+        self.p.resize_mut(n + 4, n + 4, 0.0);
         self.x.fixed_rows_mut::<4>(n).copy_from(&own);
         self.p.fixed_view_mut::<4, 4>(n, n).copy_from(&own_p);
         self.p.fixed_view_mut::<4, 1>(n, 0).copy_from(&with_b);

@@ -138,48 +138,60 @@ fn aligned_with(cfg: NavConfig, wired: &[SensorId]) -> (Navigator, SimTime) {
     (nav, t)
 }
 
-/// Seconds of wall time per IMU sample when `n` are fed, each with one message `with`.
-fn time(nav: &mut Navigator, t: &mut SimTime, n: u32, with: Option<Source>) -> f64 {
+/// Seconds of wall time per IMU sample when `n` are fed, with one message `with` every
+/// `every` of them.
+fn time(nav: &mut Navigator, t: &mut SimTime, n: u32, with: Option<Source>, every: u32) -> f64 {
     let start = Instant::now();
     for k in 0..n {
         *t += SimDuration::from_millis(5);
         nav.feed(&deliver(SensorId::Imu, imu(*t)));
-        if let Some((id, make)) = with {
+        let message = k % every.max(1) == 0;
+        if let (Some((id, make)), true) = (with, message) {
             nav.feed(&deliver(id, make(*t)));
         }
         // The copilot's rate: every fourth IMU sample, and after each measurement.
-        if with.is_some() || k % 4 == 3 {
+        if (with.is_some() && message) || k % 4 == 3 {
             nav.update(*t);
         }
     }
     start.elapsed().as_secs_f64() / f64::from(n)
 }
 
-/// Seconds of wall time per message when messages of one kind are fed, one with each IMU
-/// sample (whose own time, measured alone with an update every fourth sample as the
-/// copilot runs at 50 Hz, is taken out); GNSS epochs also with the spoofing monitor off,
-/// in alternating rounds.
+/// Seconds of wall time per message when messages of one kind are fed with the IMU
+/// samples (whose own time, measured alone with an update every fourth sample as the
+/// copilot runs at 50 Hz, is taken out): the barometer's and the magnetometer's samples at
+/// their 50 Hz (every fourth IMU sample), so that a sample's share of its slot's update
+/// ([`NavConfig::baro_mag_average_s`]) is counted as in flight; GNSS epochs one with each
+/// IMU sample, also with the spoofing monitor off, in alternating rounds.
 fn rates(out: &mut Report) {
     let (mut nav, mut t) = aligned(NavConfig::default());
-    let imu_only = time(&mut nav, &mut t, 20_000, None);
+    // Alternating rounds, the best of each: a sample's own cost is about that of an IMU
+    // sample, so one slow round would hide it.
+    let (mut imu_only, mut baro_s, mut mag_s) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    for _ in 0..5 {
+        imu_only = imu_only.min(time(&mut nav, &mut t, 8_000, None, 1));
+        baro_s = baro_s.min(time(&mut nav, &mut t, 8_000, Some((SensorId::Baro, baro)), 4));
+        mag_s = mag_s.min(time(&mut nav, &mut t, 8_000, Some((SensorId::Mag, mag)), 4));
+    }
+    let per_sample = |per_imu: f64| (per_imu - imu_only) * 4.0 + imu_only;
     let mut rows = vec![
-        ("barometer".to_string(), time(&mut nav, &mut t, 20_000, Some((SensorId::Baro, baro)))),
-        ("magnetometer".to_string(), time(&mut nav, &mut t, 20_000, Some((SensorId::Mag, mag)))),
+        ("barometer sample (50 Hz)".to_string(), per_sample(baro_s)),
+        ("magnetometer sample (50 Hz)".to_string(), per_sample(mag_s)),
     ];
     let off = NavConfig { spoofing_monitor: false, ..NavConfig::default() };
     let (mut nav_off, mut t_off) = aligned(off);
     let (mut on_s, mut off_s) = (f64::INFINITY, f64::INFINITY);
     for _ in 0..3 {
-        on_s = on_s.min(time(&mut nav, &mut t, 1_000, Some((SensorId::Gnss, epoch))));
-        off_s = off_s.min(time(&mut nav_off, &mut t_off, 1_000, Some((SensorId::Gnss, epoch))));
+        on_s = on_s.min(time(&mut nav, &mut t, 1_000, Some((SensorId::Gnss, epoch)), 1));
+        off_s = off_s.min(time(&mut nav_off, &mut t_off, 1_000, Some((SensorId::Gnss, epoch)), 1));
     }
     rows.push(("GNSS epoch (10 satellites, tight)".to_string(), on_s));
     rows.push(("  the same, spoofing monitor off".to_string(), off_s));
     out.line(format!("filter alone ({} error states, synthetic messages at rest):", copilot::nav::filter::S));
-    out.line(format!("  {:<34} {:>9.0} per second ({:.1} us)", "IMU propagation", 1.0 / imu_only, imu_only * 1e6));
+    out.line(format!("  {:<34} {:>9.0} per second ({:.2} us)", "IMU propagation", 1.0 / imu_only, imu_only * 1e6));
     for (what, per) in rows {
         let own = (per - imu_only).max(1e-9);
-        out.line(format!("  {what:<34} {:>9.0} per second ({:.1} us)", 1.0 / own, own * 1e6));
+        out.line(format!("  {what:<34} {:>9.0} per second ({:.2} us)", 1.0 / own, own * 1e6));
     }
 }
 

@@ -277,8 +277,15 @@ pub fn write_plot(dir: &std::path::Path, d: &RunData) -> anyhow::Result<()> {
     root.fill(&WHITE).map_err(plot_err)?;
     let panels = root.split_evenly((4, 1));
     let span = first.t_s..last.t_s.max(first.t_s + 1.0);
+    // The plot's 1000 pixels less the label area and margins, about 940 columns.
+    let whole = span.start..span.end + 1e-9;
+    let thin = |points: &mut dyn Iterator<Item = (f64, f64)>| crate::outputs::thin_for_plot(points, &whole, 940);
     for (axis, name) in ["north", "east", "down"].iter().enumerate() {
-        let lim = rows.iter().map(|r| r.err_m[axis].abs().max(3.0 * r.sigma_m[axis])).fold(0.1, f64::max) * 1.1;
+        // The scale of the flight's 99th percentile, not of the alignment's first sigmas
+        // (50 m before the first fix is fused), which left the errors of metres a flat line.
+        let mut extent: Vec<f64> = rows.iter().map(|r| r.err_m[axis].abs().max(3.0 * r.sigma_m[axis])).collect();
+        extent.sort_by(f64::total_cmp);
+        let lim = extent.get(extent.len() * 99 / 100).copied().unwrap_or(0.0).max(0.1) * 1.1;
         let mut chart = ChartBuilder::on(&panels[axis])
             .caption(format!("{}: {name} error and 3 sigma", d.scenario), ("sans-serif", 18))
             .margin(8)
@@ -288,10 +295,11 @@ pub fn write_plot(dir: &std::path::Path, d: &RunData) -> anyhow::Result<()> {
             .map_err(plot_err)?;
         chart.configure_mesh().y_desc("m").draw().map_err(plot_err)?;
         for sign in [-3.0, 3.0] {
-            let env = rows.iter().map(|r| (r.t_s, sign * r.sigma_m[axis]));
+            let env = thin(&mut rows.iter().map(|r| (r.t_s, sign * r.sigma_m[axis])));
             chart.draw_series(LineSeries::new(env, RED.mix(0.7))).map_err(plot_err)?;
         }
-        chart.draw_series(LineSeries::new(rows.iter().map(|r| (r.t_s, r.err_m[axis])), &BLUE)).map_err(plot_err)?;
+        let err = thin(&mut rows.iter().map(|r| (r.t_s, r.err_m[axis])));
+        chart.draw_series(LineSeries::new(err, &BLUE)).map_err(plot_err)?;
     }
     let lim = rows.iter().flat_map(|r| r.att_err_deg).map(f64::abs).fold(0.1, f64::max) * 1.1;
     let mut chart = ChartBuilder::on(&panels[3])
@@ -304,7 +312,7 @@ pub fn write_plot(dir: &std::path::Path, d: &RunData) -> anyhow::Result<()> {
     chart.configure_mesh().x_desc("time (s)").y_desc("deg").draw().map_err(plot_err)?;
     for (k, (label, colour)) in [("roll", BLUE), ("pitch", GREEN), ("yaw", RED)].into_iter().enumerate() {
         chart
-            .draw_series(LineSeries::new(rows.iter().map(|r| (r.t_s, r.att_err_deg[k])), colour))
+            .draw_series(LineSeries::new(thin(&mut rows.iter().map(|r| (r.t_s, r.att_err_deg[k]))), colour))
             .map_err(plot_err)?
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));

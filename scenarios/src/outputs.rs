@@ -181,6 +181,56 @@ pub(crate) fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow::anyhow!("{e}")
 }
 
+/// A time series thinned for a plot `columns` pixels wide over `span` (its x, time,
+/// increasing): in each pixel column its lowest and highest points, in their order, which
+/// draws the same line at that resolution (a column's vertical span is what its pixels
+/// show) with at most two points a column (a 122 s flight's 6000 estimates in the 1000
+/// pixel `nav_errors.png`: under 1900 points a line). Points outside `span` or not finite
+/// are dropped.
+pub(crate) fn thin_for_plot(
+    points: impl Iterator<Item = (f64, f64)>,
+    span: &std::ops::Range<f64>,
+    columns: usize,
+) -> Vec<(f64, f64)> {
+    let (width, columns) = (span.end - span.start, columns.max(1));
+    let mut out = Vec::new();
+    let close = |out: &mut Vec<(f64, f64)>, lo: (f64, f64), hi: (f64, f64)| {
+        let (a, b) = if lo.0 <= hi.0 { (lo, hi) } else { (hi, lo) };
+        out.push(a);
+        if b != a {
+            out.push(b);
+        }
+    };
+    // The open column, its lowest and its highest point.
+    type Column = (usize, (f64, f64), (f64, f64));
+    let mut open: Option<Column> = None;
+    for (x, y) in points {
+        if !(x.is_finite() && y.is_finite() && span.contains(&x)) {
+            continue;
+        }
+        let c = (((x - span.start) / width * columns as f64) as usize).min(columns - 1);
+        match &mut open {
+            Some((k, lo, hi)) if *k == c => {
+                if y < lo.1 {
+                    *lo = (x, y);
+                } else if y > hi.1 {
+                    *hi = (x, y);
+                }
+            }
+            _ => {
+                if let Some((_, lo, hi)) = open.take() {
+                    close(&mut out, lo, hi);
+                }
+                open = Some((c, (x, y), (x, y)));
+            }
+        }
+    }
+    if let Some((_, lo, hi)) = open {
+        close(&mut out, lo, hi);
+    }
+    out
+}
+
 /// Registers the embedded font as plotters' "sans-serif" (once per process).
 pub fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -576,6 +626,26 @@ mod tests {
 
     fn sample(t_s: f64) -> Sample {
         Sample { t_s, p: [1.0, 2.0, -3.0], q: [0.0, 0.0, 0.0, 1.0], speed_mps: 0.0, alt_m: 3.0 }
+    }
+
+    /// Thinned for a plot, a noisy series keeps each column's lowest and highest points in
+    /// their order (so every column spans what the whole series did there), at most two a
+    /// column, and drops what is outside the span or not finite.
+    #[test]
+    fn a_series_thinned_for_a_plot_keeps_each_columns_extremes() {
+        let points: Vec<(f64, f64)> =
+            (0..6000).map(|k| (f64::from(k) * 0.02, ((f64::from(k) * 1.7).sin() * 3.0).round())).collect();
+        let span = 0.0..120.0;
+        let thin = thin_for_plot(points.iter().copied().chain([(50.0, f64::NAN), (130.0, 1.0)]), &span, 940);
+        assert!(thin.len() <= 2 * 940 && thin.len() > 940, "{} points", thin.len());
+        assert!(thin.windows(2).all(|w| w[0].0 < w[1].0), "in time order");
+        let column = |x: f64| ((x / 120.0) * 940.0) as usize;
+        for c in 0..940 {
+            let all: Vec<f64> = points.iter().filter(|p| column(p.0) == c).map(|p| p.1).collect();
+            let kept: Vec<f64> = thin.iter().filter(|p| column(p.0) == c).map(|p| p.1).collect();
+            let (lo, hi) = all.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), y| (l.min(*y), h.max(*y)));
+            assert!(kept.contains(&lo) && kept.contains(&hi) && kept.len() <= 2, "column {c}: {kept:?} of {all:?}");
+        }
     }
 
     #[test]

@@ -145,6 +145,16 @@ pub struct NavConfig {
     /// of noise per axis against the 26 uT horizontal field near Barcelona, 0.66 deg (an
     /// uncalibrated hard iron or a nearby steel structure needs more).
     pub mag_heading_sigma_deg: f64,
+    /// The barometer's and the magnetometer's samples are averaged over slots of this many
+    /// seconds of the clock (0.1 s: five samples at 50 Hz) and each slot's mean is fused as
+    /// one measurement at the samples' mean time, with the noise variance over their count,
+    /// s (0: every sample fused alone). The sensors' noise is white at their rates, so the
+    /// mean carries what its samples do, and the motion within a slot is linear to first
+    /// order about its mean time (a height climbing, a field turning with the body), so the
+    /// mean is the measurement of the state there to second order; each scalar update costs
+    /// the same 43-state covariance work, so five samples in one cost a fifth. Must not
+    /// exceed [`NavConfig::max_delay_s`] (a slot's mean would come too late to be fused).
+    pub baro_mag_average_s: f64,
     /// Local magnetic declination, degrees east (a real system takes it from a model such
     /// as the WMM at its position).
     pub declination_deg: f64,
@@ -156,8 +166,12 @@ pub struct NavConfig {
     pub gate_chi2_3dof: f64,
     /// The covariance is propagated over IMU steps of at least this long, s (the state at
     /// every sample; a measurement propagates it first). 0.02 s (every fourth step at 200
-    /// Hz) costs a fifth less than 0.01 s and gives the same RMSE and NEES to three digits
-    /// over 20 seeds of open_sky.
+    /// Hz) cost a fifth less than 0.01 s and gave the same RMSE and NEES to three digits
+    /// over 20 seeds of open_sky; 0.05 s, the default since the barometer and the
+    /// magnetometer are averaged to 10 Hz ([`NavConfig::baro_mag_average_s`]), the same
+    /// again (NEES 3.01 and 2.96 against 3.01 and 2.91 with each sample fused at 0.02 s).
+    /// The published covariance is the one of its last propagation, at most this much older
+    /// than the state.
     pub covariance_interval_s: f64,
     /// A measurement older than this is not fused (the state history the filter keeps to
     /// fuse delayed measurements at their time of validity), s.
@@ -312,10 +326,11 @@ impl Default for NavConfig {
             laser_height_sigma_m: 0.05,
             ground_walk_m_sqrt_m: 0.02,
             mag_heading_sigma_deg: 0.7,
+            baro_mag_average_s: 0.1,
             declination_deg: 1.5,
             gate_chi2_1dof: 10.83,
             gate_chi2_3dof: 16.27,
-            covariance_interval_s: 0.02,
+            covariance_interval_s: 0.05,
             max_delay_s: 0.5,
             timeouts_s: Timeouts::default(),
             exclude_after_s: 2.0,
@@ -441,6 +456,16 @@ impl NavConfig {
         if !(self.declination_deg.abs() <= 180.0) {
             out.push(("declination_deg".into(), format!("expected -180..180, got {}", self.declination_deg)));
         }
+        self.timing_problems(&mut out);
+        if self.gnss_antenna_m.iter().any(|v| !(v.abs() < 10.0)) {
+            out.push(("gnss_antenna_m".into(), "expected each within 10 m of the IMU".into()));
+        }
+        out
+    }
+
+    /// [`NavConfig::problems`]' intervals and delays: the covariance's, the spoofing
+    /// monitor's epochs, the barometer's and magnetometer's averaging and the history.
+    fn timing_problems(&self, out: &mut Vec<(String, String)>) {
         if !(0.0..=0.1).contains(&self.covariance_interval_s) {
             out.push((
                 "covariance_interval_s".into(),
@@ -453,12 +478,17 @@ impl NavConfig {
                 format!("expected 1..50 epochs, got {}", self.spoofing_confirm_epochs),
             ));
         }
+        if !(0.0..=1.0).contains(&self.baro_mag_average_s) || self.baro_mag_average_s > self.max_delay_s {
+            out.push((
+                "baro_mag_average_s".into(),
+                format!(
+                    "expected 0..1 s and at most max_delay_s ({} s), got {}",
+                    self.max_delay_s, self.baro_mag_average_s
+                ),
+            ));
+        }
         if self.max_delay_s > 5.0 {
             out.push(("max_delay_s".into(), format!("expected at most 5 s, got {}", self.max_delay_s)));
         }
-        if self.gnss_antenna_m.iter().any(|v| !(v.abs() < 10.0)) {
-            out.push(("gnss_antenna_m".into(), "expected each within 10 m of the IMU".into()));
-        }
-        out
     }
 }

@@ -31,7 +31,9 @@
 //! delivered 100 ms late corrects the state it describes, not the present one. The
 //! measurements fused since that step are fused again in the same pass (their effect on
 //! the present state would otherwise be lost: the barometer and magnetometer samples of
-//! the 80 ms a GNSS epoch takes to arrive were, before this).
+//! the 80 ms a GNSS epoch takes to arrive were, before this). The barometer's and the
+//! magnetometer's averaged slots are referred to the present state instead (no rewind:
+//! `nav::Navigator`'s `close_baro` and `close_mag`).
 
 use super::config::NavConfig;
 use msgs::SimTime;
@@ -348,47 +350,76 @@ pub fn propagate_covariance(
     let dt = step.dt_s;
     let blocks = transition_blocks(step, w_b);
     scale_by_decays(p, decay);
-    // With M = Phi - I (non-zero only on the navigation rows), Phi P Phi^T = P + A + A^T
-    // + M A^T for A = M P. P is symmetric, so A^T = P M^T is built from P's columns
-    // (contiguous), and M A^T = M P M^T is non-zero only in the navigation block.
-    let mut at = SMatrix::<f64, S, NAV>::zeros();
+    // With M = Phi - I, Phi P Phi^T = P + A + A^T + M A^T for A = M P. M's rows are zero
+    // but for the position, velocity and attitude (the first `MOVED`) and the clock's, so
+    // A^T = P M^T (built from P's columns, contiguous) has those columns only, `at` for the
+    // nine and `at_clock` for the clock's, and M A^T = M P M^T is non-zero only on those
+    // rows and columns.
+    const MOVED: usize = 9;
+    let mut at = SMatrix::<f64, S, MOVED>::zeros();
     for (r, k, b) in &blocks {
         let cols = p.fixed_columns::<3>(*k) * b.transpose();
         let mut dst = at.fixed_columns_mut::<3>(*r);
         dst += cols;
     }
-    {
-        let drift = p.column(CLOCK_DRIFT) * dt;
-        let mut dst = at.column_mut(CLOCK);
-        dst += drift;
-    }
-    let mut mam = SMatrix::<f64, NAV, NAV>::zeros();
+    let at_clock = p.column(CLOCK_DRIFT) * dt;
+    // M A^T on the moved rows and columns (the clock's last).
+    let mut mam = SMatrix::<f64, { MOVED + 1 }, { MOVED + 1 }>::zeros();
     for (r, k, b) in &blocks {
-        let rows = b * at.fixed_rows::<3>(*k);
-        let mut dst = mam.fixed_rows_mut::<3>(*r);
-        dst += rows;
+        for c in 0..MOVED {
+            let col = b * at.fixed_view::<3, 1>(*k, c);
+            let mut dst = mam.fixed_view_mut::<3, 1>(*r, c);
+            dst += col;
+        }
+        let col = b * at_clock.fixed_rows::<3>(*k);
+        let mut dst = mam.fixed_view_mut::<3, 1>(*r, MOVED);
+        dst += col;
     }
-    {
-        let drift = at.row(CLOCK_DRIFT) * dt;
-        let mut dst = mam.row_mut(CLOCK);
-        dst += drift;
+    for c in 0..MOVED {
+        mam[(MOVED, c)] += at[(CLOCK_DRIFT, c)] * dt;
     }
-    // The sum on the lower triangle of the navigation columns, mirrored (exactly
-    // symmetric); beyond them only the diagonal's Q changes.
-    for j in 0..NAV {
+    mam[(MOVED, MOVED)] += at_clock[CLOCK_DRIFT] * dt;
+    // The index of a moved row or column in `mam`.
+    let moved = |i: usize| {
+        if i < MOVED {
+            Some(i)
+        } else if i == CLOCK {
+            Some(MOVED)
+        } else {
+            None
+        }
+    };
+    let at_full = |i: usize, j: usize| {
+        if j < MOVED {
+            at[(i, j)]
+        } else if j == CLOCK {
+            at_clock[i]
+        } else {
+            0.0
+        }
+    };
+    // The sum on the lower triangle of the moved columns and of the clock's row, mirrored
+    // (exactly symmetric).
+    let put = |p: &mut Cov, i: usize, j: usize| {
+        let mut v = p[(i, j)] + at_full(i, j);
+        if let Some(mi) = moved(i) {
+            v += at_full(j, i);
+            if let Some(mj) = moved(j) {
+                v += mam[(mi, mj)];
+            }
+        }
+        p[(i, j)] = v;
+        p[(j, i)] = v;
+    };
+    for j in (0..MOVED).chain([CLOCK]) {
         for i in j..S {
-            let mut v = p[(i, j)] + at[(i, j)];
-            if i < NAV {
-                v += at[(j, i)] + mam[(i, j)];
-            }
-            if i == j {
-                v += q[i];
-            }
-            p[(i, j)] = v;
-            p[(j, i)] = v;
+            put(p, i, j);
         }
     }
-    for (i, qi) in q.iter().enumerate().skip(NAV) {
+    for j in MOVED..CLOCK {
+        put(p, CLOCK, j);
+    }
+    for (i, qi) in q.iter().enumerate() {
         p[(i, i)] += qi;
     }
 }
@@ -445,9 +476,13 @@ fn scale_by_decays(p: &mut Cov, decay: &[f64; EXTRA]) {
 }
 
 /// A snapshot is kept every this many IMU steps (a rewind re-propagates from the one
-/// before a measurement: at 200 Hz, 20 ms at most; a snapshot at every step copied the
-/// 14 kB state 200 times a second).
-pub const SNAPSHOT_EVERY: u64 = 4;
+/// before a measurement: at 200 Hz, 50 ms at most; a snapshot at every step copied the
+/// 15 kB state 200 times a second). Ten, the default covariance interval's steps: once the
+/// barometer and the magnetometer no longer rewind the filter (their slot means are
+/// referred to the present state, `nav::Navigator`), only late GNSS epochs do, five times
+/// a second, and the copies saved outweigh the longer re-propagation (the copilot's
+/// instructions in `open_sky` 5470 M against 5599 M with four, counted by callgrind).
+pub const SNAPSHOT_EVERY: u64 = 10;
 
 /// The filter with its history: the IMU samples of the last [`NavConfig::max_delay_s`], and
 /// every [`SNAPSHOT_EVERY`]-th step's prior state (after propagating over its sample,
@@ -489,9 +524,22 @@ impl Filter {
         }
     }
 
-    /// Brings the covariance up to the present state (for publishing it).
-    pub fn settle(&mut self) {
-        self.now.flush_covariance();
+    /// The body's rotation from `t` to the present state, body axes, rad: the gyros'
+    /// increments since (the step that holds `t` in proportion), less the estimated biases
+    /// and scale factors (only the steps the history still holds, where it does not reach
+    /// back to `t`).
+    pub fn body_rotation(&self, t: SimTime) -> Vector3<f64> {
+        let st = &self.now;
+        let scale = Vector3::from_fn(|i, _| 1.0 - st.extra[GYRO_SCALE - NAV + i]);
+        let mut theta = Vector3::zeros();
+        for s in self.steps.iter().rev() {
+            if s.time <= t || !(s.dt_s > 0.0) {
+                break;
+            }
+            let part = (s.time.since(t).as_secs_f64() / s.dt_s).min(1.0);
+            theta += (s.delta_theta_rad.component_mul(&scale) - st.ins.gyro_bias_rad_s * s.dt_s) * part;
+        }
+        theta
     }
 
     /// The oldest time a measurement can still be fused at (the oldest snapshot's).

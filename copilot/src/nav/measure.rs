@@ -59,14 +59,15 @@ fn outcome(r: Result<f64, UpdateError>, dof: u32) -> Outcome {
 
 type Row = SMatrix<f64, 1, S>;
 
-/// The barometer.
-pub fn baro(st: &mut State, b: &BaroSample, cfg: &NavConfig) -> Outcome {
+/// The barometer: the mean of `samples` samples (its noise variance over their count).
+pub fn baro(st: &mut State, b: &BaroSample, samples: u32, cfg: &NavConfig) -> Outcome {
     let h_baro = isa_altitude_m(b.pressure_pa);
     let y = h_baro - (st.ins.lla.alt_m + st.baro_bias_m);
     let mut h = Row::zeros();
     h[(0, POSITION + 2)] = -1.0;
     h[(0, BARO_BIAS)] = 1.0;
-    outcome(st.update(Vector1::new(y), h, Vector1::new(cfg.baro_sigma_m.powi(2)), cfg.gate_chi2_1dof), 1)
+    let r = cfg.baro_sigma_m.powi(2) / f64::from(samples.max(1));
+    outcome(st.update(Vector1::new(y), h, Vector1::new(r), cfg.gate_chi2_1dof), 1)
 }
 
 /// The depth of the surface below the down laser: the median of `range * (C_b^n d)_down`
@@ -200,7 +201,7 @@ fn take_ground(st: &mut State, height_m: f64, r: f64) {
 /// accelerometer bias together (a direction nothing observes at rest) on the ground: 1.5
 /// deg of pitch before take-off with a perfect IMU, 5.6 deg with the magnetometer's noise
 /// at its true 0.7 deg (`open_sky`, seed 2, 8 s after alignment: 0.2 and 0.7 deg/s).
-pub fn mag(st: &mut State, m: &MagSample, cfg: &NavConfig) -> Outcome {
+pub fn mag(st: &mut State, m: &MagSample, samples: u32, cfg: &NavConfig) -> Outcome {
     let m_n = st.ins.c_bn() * m.field_ut;
     let mh2 = m_n.x * m_n.x + m_n.y * m_n.y;
     if mh2 < 1.0 {
@@ -212,7 +213,7 @@ pub fn mag(st: &mut State, m: &MagSample, cfg: &NavConfig) -> Outcome {
     h[(0, ATTITUDE)] = tilt[0];
     h[(0, ATTITUDE + 1)] = tilt[1];
     h[(0, ATTITUDE + 2)] = 1.0;
-    let r = cfg.mag_heading_sigma_deg.to_radians().powi(2);
+    let r = cfg.mag_heading_sigma_deg.to_radians().powi(2) / f64::from(samples.max(1));
     outcome(st.update(Vector1::new(y), h, Vector1::new(r), cfg.gate_chi2_1dof), 1)
 }
 
@@ -531,30 +532,35 @@ pub fn consistency(st: &mut State, ep: &GnssEpoch, lag_s: f64, cfg: &NavConfig) 
         ranges.push(range_row(st, o, slot, lag_s, cfg));
         rates.push(rate_row(st, o, cfg));
     }
-    let p = nalgebra::DMatrix::from_column_slice(S, S, st.kf.p.as_slice());
+    let p = &st.kf.p;
     let mut satellites: Vec<_> = obs.iter().map(|o| (o.constellation, o.prn)).collect();
     satellites.sort();
     Some(Consistency {
-        position: agreement(&p, &ranges, POSITION, CLOCK)?,
-        velocity: agreement(&p, &rates, VELOCITY, CLOCK_DRIFT)?,
+        position: agreement(p, &ranges, POSITION, CLOCK)?,
+        velocity: agreement(p, &rates, VELOCITY, CLOCK_DRIFT)?,
         satellites,
     })
 }
 
 /// The fit of [`Agreement`] to `rows` (innovation, sensitivity, noise variance): the offset
 /// is the error state at `offset_at` (3 axes), the clock term the one at `clock_at`.
-fn agreement(
-    p: &nalgebra::DMatrix<f64>,
-    rows: &[(f64, Row, f64)],
-    offset_at: usize,
-    clock_at: usize,
-) -> Option<Agreement> {
+fn agreement(p: &super::filter::Cov, rows: &[(f64, Row, f64)], offset_at: usize, clock_at: usize) -> Option<Agreement> {
     use nalgebra::{DMatrix, DVector};
     let n = rows.len();
     let h = DMatrix::from_fn(n, S, |i, j| rows[i].1[(0, j)]);
-    let mut cov = &h * p * h.transpose();
-    for (i, r) in rows.iter().enumerate() {
-        cov[(i, i)] += r.2;
+    // H P H^T from P H^T over each row's few non-zero entries.
+    let mut cov = DMatrix::zeros(n, n);
+    for (i, (_, hi, r)) in rows.iter().enumerate() {
+        let mut u = nalgebra::SVector::<f64, S>::zeros();
+        for (k, hk) in hi.iter().enumerate() {
+            if *hk != 0.0 {
+                u.axpy(*hk, &p.column(k), 1.0);
+            }
+        }
+        for (j, (_, hj, _)) in rows.iter().enumerate() {
+            cov[(j, i)] = hj.transpose().dot(&u);
+        }
+        cov[(i, i)] += r;
     }
     let chol = cov.cholesky()?;
     let y = DVector::from_fn(n, |i, _| rows[i].0);
@@ -788,7 +794,7 @@ mod tests {
         for k in 0..500u64 {
             let n = Vector3::new(noise(), noise(), noise()) * 0.3;
             let m = MagSample { time: SimTime(k * 20_000_000), field_ut: field + n };
-            fused += u32::from(matches!(mag(&mut st, &m, &cfg), Outcome::Fused { .. }));
+            fused += u32::from(matches!(mag(&mut st, &m, 1, &cfg), Outcome::Fused { .. }));
         }
         let (roll, pitch, yaw) = st.ins.ned_from_body.euler_angles();
         let deg = |a: f64| a.to_degrees();

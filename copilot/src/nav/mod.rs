@@ -6,7 +6,19 @@
 //! Data flow: [`Navigator::feed`] takes every delivery of a wired sensor. IMU samples
 //! propagate the filter at once; the other measurements wait in a queue until
 //! [`Navigator::update`], which fuses them in time order at their times of validity
-//! (rewinding the filter's short history for late ones: [`filter`]). Out come the estimate
+//! (rewinding the filter's short history for late ones: [`filter`]). The barometer's and
+//! the magnetometer's samples are first averaged over slots of
+//! [`NavConfig::baro_mag_average_s`] (five 50 Hz samples a slot: one scalar update, with the
+//! noise variance over five, instead of five, each costing the same 43-state covariance
+//! work), and a slot's mean, valid at its samples' mean time about 60 ms before it closes,
+//! is referred to the present state (the height the INS's vertical velocity climbed since
+//! added, the field turned by the gyros' rotation since) rather than rewinding the filter
+//! to it: to first order in the motion, within a few millimetres and a few hundredths of a
+//! degree. Open sky, 20 seeds: every figure as with each sample fused alone at its own
+//! time (NEES 3.01 and 2.96 against 3.01 and 2.91, the barometer's NIS 0.95 against 1.00,
+//! the magnetometer's 0.89 and 0.89); with the covariance interval and the snapshots
+//! spaced to match, the copilot's instructions in `open_sky` went from 1320 M to 704 M
+//! (callgrind; `BENCHMARKS.md`). Out come the estimate
 //! ([`Navigator::estimate`], a [`NavEstimate`]) and the status table
 //! ([`Navigator::status_table`]).
 //!
@@ -58,11 +70,12 @@ const AIDED_WITHIN_S: f64 = 2.0;
 /// The initial position sigma when tightly coupled, m.
 const INITIAL_TIGHT_SIGMA_M: f64 = 50.0;
 
-/// A measurement waiting to be fused.
+/// A measurement waiting to be fused. The barometer's and the magnetometer's are the means
+/// of their samples over a slot ([`Slot`]), with the count.
 #[derive(Debug, Clone)]
 enum Pending {
-    Baro(BaroSample),
-    Mag(MagSample),
+    Baro(BaroSample, u32),
+    Mag(MagSample, u32),
     Gnss(Box<GnssEpoch>),
     LaserDown(Box<LaserScan>),
 }
@@ -70,12 +83,60 @@ enum Pending {
 impl Pending {
     fn time(&self) -> SimTime {
         match self {
-            Pending::Baro(b) => b.time,
-            Pending::Mag(m) => m.time,
+            Pending::Baro(b, _) => b.time,
+            Pending::Mag(m, _) => m.time,
             Pending::Gnss(g) => g.time,
             Pending::LaserDown(l) => l.time,
         }
     }
+
+    /// How many samples it stands for.
+    fn samples(&self) -> u32 {
+        match self {
+            Pending::Baro(_, n) | Pending::Mag(_, n) => *n,
+            Pending::Gnss(_) | Pending::LaserDown(_) => 1,
+        }
+    }
+}
+
+/// The samples of one sensor within one slot of [`NavConfig::baro_mag_average_s`] of the
+/// clock (slot `k` is `[k T, (k + 1) T)`): their sums, for the mean.
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    index: u64,
+    n: u32,
+    sum_t_ns: u128,
+    /// Pressure (Pa) and temperature (C) for the barometer, the field (uT) for the
+    /// magnetometer.
+    sum: [f64; 3],
+}
+
+impl Slot {
+    /// Adds a sample of `values` at `t`; the slot it closes (when `t` is in a later one).
+    fn add(open: &mut Option<Slot>, t: SimTime, values: [f64; 3], slot_s: f64) -> Option<Slot> {
+        let index = slot_index(t, slot_s);
+        let closed = open.take_if(|s| s.index != index);
+        let s = open.get_or_insert(Slot { index, ..Slot::default() });
+        s.n += 1;
+        s.sum_t_ns += u128::from(t.0);
+        for (a, v) in s.sum.iter_mut().zip(values) {
+            *a += v;
+        }
+        closed
+    }
+
+    /// The mean time and values.
+    fn mean(&self) -> (SimTime, [f64; 3]) {
+        let n = f64::from(self.n.max(1));
+        let t = SimTime((self.sum_t_ns / u128::from(self.n.max(1))) as u64);
+        (t, self.sum.map(|v| v / n))
+    }
+}
+
+/// Which slot of `slot_s` seconds of the clock `t` is in.
+fn slot_index(t: SimTime, slot_s: f64) -> u64 {
+    let ns = (slot_s * 1e9).round().max(1.0) as u64;
+    t.0 / ns
 }
 
 /// The static window the alignment averages.
@@ -126,6 +187,9 @@ pub struct Navigator {
     /// The measurements fused within the filter's history, in time order: fused again
     /// when an earlier one rewinds the filter.
     fused: Vec<Pending>,
+    /// The barometer's and the magnetometer's open slots.
+    baro_slot: Option<Slot>,
+    mag_slot: Option<Slot>,
     last_epoch: Option<Box<GnssEpoch>>,
     last_mag: Option<MagSample>,
     last_baro: Option<BaroSample>,
@@ -153,6 +217,8 @@ impl Navigator {
             filter: None,
             pending: Vec::new(),
             fused: Vec::new(),
+            baro_slot: None,
+            mag_slot: None,
             last_epoch: None,
             last_mag: None,
             last_baro: None,
@@ -176,11 +242,25 @@ impl Navigator {
             SensorMessage::Imu(s) => self.imu(s),
             SensorMessage::Baro(b) => {
                 self.last_baro = Some(*b);
-                self.queue(Pending::Baro(*b));
+                if self.cfg.baro_mag_average_s > 0.0 {
+                    let v = [b.pressure_pa, b.temperature_c, 0.0];
+                    if let Some(s) = Slot::add(&mut self.baro_slot, b.time, v, self.cfg.baro_mag_average_s) {
+                        self.close_baro(&s);
+                    }
+                } else {
+                    self.queue(Pending::Baro(*b, 1));
+                }
             }
             SensorMessage::Mag(m) => {
                 self.last_mag = Some(*m);
-                self.queue(Pending::Mag(*m));
+                if self.cfg.baro_mag_average_s > 0.0 {
+                    let v = m.field_ut.into();
+                    if let Some(s) = Slot::add(&mut self.mag_slot, m.time, v, self.cfg.baro_mag_average_s) {
+                        self.close_mag(&s);
+                    }
+                } else {
+                    self.queue(Pending::Mag(*m, 1));
+                }
             }
             SensorMessage::Gnss(g) => {
                 // The first fix places the alignment even when GNSS does not aid.
@@ -200,6 +280,53 @@ impl Navigator {
         if self.filter.is_some() {
             self.pending.push(p);
         }
+    }
+
+    /// The time a closed slot's mean (valid at `mean_t`) is referred to, and how long after
+    /// its mean that is, s: the present state's, so that it is fused without a rewind
+    /// (the samples' own time when the state has not reached it yet).
+    fn referred_time(&self, mean_t: SimTime) -> Option<(SimTime, f64)> {
+        let now = self.filter.as_ref()?.now.time;
+        Some(if now > mean_t { (now, now.since(mean_t).as_secs_f64()) } else { (mean_t, 0.0) })
+    }
+
+    /// The slots that have ended by `now`, queued now rather than when their sensor's next
+    /// sample comes (which may be never: an unplugged sensor).
+    fn close_ended_slots(&mut self, now: SimTime) {
+        if self.cfg.baro_mag_average_s > 0.0 {
+            let current = slot_index(now, self.cfg.baro_mag_average_s);
+            if let Some(s) = self.baro_slot.take_if(|s| s.index < current) {
+                self.close_baro(&s);
+            }
+            if let Some(s) = self.mag_slot.take_if(|s| s.index < current) {
+                self.close_mag(&s);
+            }
+        }
+    }
+
+    /// Queues a barometer slot's mean, referred to the present state: the height the INS's
+    /// vertical velocity climbed since the mean time added (the velocity's error times the
+    /// 0.06 s or so is a few millimetres, against the mean's 4.5 cm of noise).
+    fn close_baro(&mut self, s: &Slot) {
+        let (mean_t, [pressure_pa, temperature_c, _]) = s.mean();
+        let Some((time, dt)) = self.referred_time(mean_t) else { return };
+        let v_down = self.filter.as_ref().map_or(0.0, |f| f.now.ins.v_in_ned.z);
+        let alt = msgs::sensors::isa_altitude_m(pressure_pa) - v_down * dt;
+        let b = BaroSample { time, pressure_pa: msgs::sensors::isa_pressure_pa(alt), temperature_c };
+        self.queue(Pending::Baro(b, s.n));
+    }
+
+    /// Queues a magnetometer slot's mean, referred to the present state: the field turned
+    /// by the body's rotation since the mean time, from the gyros ([`Filter::body_rotation`]).
+    fn close_mag(&mut self, s: &Slot) {
+        let (mean_t, field) = s.mean();
+        let Some((time, _)) = self.referred_time(mean_t) else { return };
+        let Some(f) = self.filter.as_ref() else { return };
+        // The body turned by theta (body axes) since: the fixed field, seen from it, turned
+        // by -theta.
+        let turn = nalgebra::Rotation3::new(f.body_rotation(mean_t));
+        let m = MagSample { time, field_ut: turn.inverse() * Vector3::from(field) };
+        self.queue(Pending::Mag(m, s.n));
     }
 
     fn imu(&mut self, s: &ImuSample) {
@@ -273,6 +400,14 @@ impl Navigator {
         };
         self.filter = Some(Filter::new(state));
         self.started = t;
+        // The alignment took the receiver's fix and the magnetometer's heading: aided from
+        // the start when a sensor goes on aiding (the first averaged barometer and
+        // magnetometer slots close within [`NavConfig::baro_mag_average_s`]); with none (GNSS
+        // off, nothing else wired) the estimate is inertial from the start.
+        let aiding = |s: &SensorId| matches!(s, SensorId::Baro | SensorId::Mag | SensorId::LaserDown);
+        if self.cfg.gnss != GnssCoupling::Off || self.wired.iter().any(aiding) {
+            self.last_aided = Some(t);
+        }
         self.events.push((
             t,
             format!(
@@ -359,6 +494,7 @@ impl Navigator {
 
     /// Fuses what has arrived, in time order, and runs the monitors.
     pub fn update(&mut self, now: SimTime) {
+        self.close_ended_slots(now);
         self.status.check_timeouts(now, &self.cfg);
         self.events.extend(self.status.take_changes());
         let Some(filter) = self.filter.as_mut() else { return };
@@ -432,11 +568,16 @@ impl Navigator {
                 format!("most satellites refused for {} s: position uncertainty reopened", self.cfg.reopen_after_s);
             self.events.push((filter.now.time, format!("nav: {why}")));
         }
-        filter.settle();
         self.events.extend(self.status.take_changes());
     }
 
-    /// The present estimate (none before alignment).
+    /// The present estimate (none before alignment). Its covariance is the one of the last
+    /// propagation ([`NavConfig::covariance_interval_s`], and at every measurement), at most
+    /// 0.05 s older than the state by default: from one estimate to the next (0.02 s) the
+    /// position's sigma changes by under 8 parts in 100 000 in 95 % of them in `open_sky`
+    /// (seed 1's `nav.csv`, measurements included), and propagating it to the present at
+    /// every estimate (the copilot's 50 Hz) took a fifth of the filter's instructions once
+    /// the measurements were averaged.
     pub fn estimate(&self) -> Option<NavEstimate> {
         let st = &self.filter.as_ref()?.now;
         let p = &st.kf.p;
@@ -712,8 +853,8 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
     let t = p.time();
     let lag_s = t.since(st.time).as_secs_f64();
     let sensor = match p {
-        Pending::Baro(_) => SensorId::Baro,
-        Pending::Mag(_) => SensorId::Mag,
+        Pending::Baro(..) => SensorId::Baro,
+        Pending::Mag(..) => SensorId::Mag,
         Pending::Gnss(_) => SensorId::Gnss,
         Pending::LaserDown(_) => SensorId::LaserDown,
     };
@@ -724,8 +865,8 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
     }
     let mut gnss_nis_per_part = None;
     let o = match p {
-        Pending::Baro(b) => measure::baro(st, b, cfg),
-        Pending::Mag(m) => measure::mag(st, m, cfg),
+        Pending::Baro(b, n) => measure::baro(st, b, *n, cfg),
+        Pending::Mag(m, n) => measure::mag(st, m, *n, cfg),
         Pending::LaserDown(l) => measure::laser_height(st, l, cfg),
         Pending::Gnss(ep) => match cfg.gnss {
             GnssCoupling::Loose => match &ep.fix {
@@ -761,7 +902,7 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
     };
     watch_the_imu(st, sensor, nis, t, cfg);
     if let Some(table) = status {
-        table.outcome(sensor, o, t, cfg);
+        table.outcome(sensor, o, p.samples(), t, cfg);
         if fused {
             table.in_use(sensor, t);
         }
@@ -818,6 +959,86 @@ mod tests {
             reopen_if_disagreeing(&mut st, &few, at(4.0 + k as f64), &cfg);
         }
         assert_eq!(st.reopened, 1, "three satellites say too little to reopen");
+    }
+
+    /// A slot holds the samples of its tenth of a second of the clock and closes when one
+    /// falls in a later slot, with their mean time and values.
+    #[test]
+    fn a_slot_means_its_samples_and_closes_on_the_next() {
+        let at = SimTime::from_secs_f64;
+        let mut open = None;
+        for k in 0..5 {
+            let t = 1.0 + 0.02 * f64::from(k);
+            assert!(Slot::add(&mut open, at(t), [t, 2.0 * t, 0.0], 0.1).is_none(), "sample {k} in the first slot");
+        }
+        let closed = Slot::add(&mut open, at(1.1), [0.0; 3], 0.1).expect("1.1 s is in the next slot");
+        let (t, v) = closed.mean();
+        assert_eq!(closed.n, 5);
+        assert!((t.as_secs_f64() - 1.04).abs() < 1e-9 && (v[0] - 1.04).abs() < 1e-12 && (v[1] - 2.08).abs() < 1e-12);
+        assert_eq!(open.map(|s| s.n), Some(1), "the new sample opened the next slot");
+        assert_eq!(slot_index(at(1.0999), 0.1) + 1, slot_index(at(1.1), 0.1));
+    }
+
+    /// A climbing, turning vehicle (2 m/s, 0.5 rad/s): each closed slot's barometer mean is
+    /// the height at the present state (1 mm) and its magnetometer mean the field seen at the present
+    /// attitude (0.01 uT), not at their samples' mean time 50-60 ms before (without the
+    /// referral the first slot is 0.1 m and 0.5 uT off): it adds the climb and undoes the
+    /// turn.
+    #[test]
+    fn a_slot_mean_is_referred_to_the_present_state() {
+        let cfg = NavConfig::default();
+        let (climb, yaw_rate) = (2.0, 0.5);
+        let mut st = state();
+        st.ins.v_in_ned = Vector3::new(0.0, 0.0, -climb);
+        let h0 = st.ins.lla.alt_m;
+        let g = msgs::geo::normal_gravity_mps2(&st.ins.lla);
+        let mut nav = Navigator::new(cfg, &[SensorId::Imu, SensorId::Baro, SensorId::Mag]);
+        nav.filter = Some(Filter::new(st));
+        let field_ned = Vector3::new(20.0, 1.0, 40.0);
+        let field_at =
+            |t: f64| nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), yaw_rate * t).inverse() * field_ned;
+        let mut closed = Vec::new();
+        for k in 1..=60u32 {
+            let t = 0.005 * f64::from(k);
+            let time = SimTime::from_secs_f64(t);
+            nav.imu(&ImuSample {
+                time,
+                dt_s: 0.005,
+                delta_theta_rad: Vector3::new(0.0, 0.0, yaw_rate * 0.005),
+                delta_v_mps: Vector3::new(0.0, 0.0, -g * 0.005),
+                gyro_rad_s: Vector3::new(0.0, 0.0, yaw_rate),
+                accel_mps2: Vector3::new(0.0, 0.0, -g),
+            });
+            if k % 4 == 0 {
+                let b = BaroSample {
+                    time,
+                    pressure_pa: msgs::sensors::isa_pressure_pa(h0 + climb * t),
+                    temperature_c: 20.0,
+                };
+                let m = MagSample { time, field_ut: field_at(t) };
+                nav.feed(&Delivery { sensor: SensorId::Baro, delivered_at: time, message: SensorMessage::Baro(b) });
+                nav.feed(&Delivery { sensor: SensorId::Mag, delivered_at: time, message: SensorMessage::Mag(m) });
+            }
+            closed.append(&mut nav.pending);
+        }
+        // Slots [0, 0.1) (its samples from 0.02 s: four), [0.1, 0.2) and [0.2, 0.3), closed by
+        // the next sample.
+        assert_eq!(closed.len(), 6, "three slots of each sensor closed: {closed:?}");
+        for p in &closed {
+            let t = p.time().as_secs_f64();
+            match p {
+                Pending::Baro(b, n) => {
+                    let h = msgs::sensors::isa_altitude_m(b.pressure_pa);
+                    assert!(*n == 4 || *n == 5, "{n} samples");
+                    assert!((h - (h0 + climb * t)).abs() < 1e-3, "height {h} at {t} s, {} m", h - (h0 + climb * t));
+                }
+                Pending::Mag(m, _) => {
+                    let off = (m.field_ut - field_at(t)).norm();
+                    assert!(off < 0.01, "field {off} uT off at {t} s");
+                }
+                _ => panic!("only barometer and magnetometer slots"),
+            }
+        }
     }
 
     /// A late measurement rewinds the filter; the ones fused since its step are fused again

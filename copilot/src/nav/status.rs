@@ -136,12 +136,14 @@ impl StatusTable {
         }
     }
 
-    /// What became of one of `sensor`'s measurements at `t`.
-    pub fn outcome(&mut self, sensor: SensorId, o: Outcome, t: SimTime, cfg: &NavConfig) {
+    /// What became of one of `sensor`'s measurements at `t`, the mean of `samples` of its
+    /// samples (counted each).
+    pub fn outcome(&mut self, sensor: SensorId, o: Outcome, samples: u32, t: SimTime, cfg: &NavConfig) {
         let Some(r) = self.rows.get_mut(&sensor) else { return };
+        let samples = u64::from(samples.max(1));
         match o {
             Outcome::Fused { nis, dof } => {
-                r.accepted += 1;
+                r.accepted += samples;
                 r.refused_since = None;
                 r.nis.push_back(nis / f64::from(dof.max(1)));
                 r.run_nis.add(nis, dof);
@@ -150,7 +152,7 @@ impl StatusTable {
                 }
             }
             Outcome::Refused => {
-                r.rejected += 1;
+                r.rejected += samples;
                 let since = *r.refused_since.get_or_insert(t);
                 let for_s = t.since(since).as_secs_f64();
                 if for_s >= cfg.exclude_after_s && r.health != SensorHealth::Excluded {
@@ -160,7 +162,7 @@ impl StatusTable {
                 }
             }
             Outcome::Taken => {
-                r.accepted += 1;
+                r.accepted += samples;
                 r.refused_since = None;
             }
             Outcome::Skipped => {}
@@ -272,9 +274,9 @@ mod tests {
         t.heard(SensorId::Baro, at(1.0));
         t.in_use(SensorId::Baro, at(1.0));
         assert_eq!(t.health(SensorId::Baro), Some(SensorHealth::Healthy));
-        t.outcome(SensorId::Baro, Outcome::Fused { nis: 2.0, dof: 1 }, at(1.0), &cfg);
+        t.outcome(SensorId::Baro, Outcome::Fused { nis: 2.0, dof: 1 }, 1, at(1.0), &cfg);
         for k in 0..3 {
-            t.outcome(SensorId::Baro, Outcome::Refused, at(2.0 + k as f64), &cfg);
+            t.outcome(SensorId::Baro, Outcome::Refused, 1, at(2.0 + k as f64), &cfg);
             assert_eq!(t.health(SensorId::Baro) == Some(SensorHealth::Excluded), k == 2, "after {k} s of refusals");
         }
         assert_eq!(t.health(SensorId::Baro), Some(SensorHealth::Excluded));

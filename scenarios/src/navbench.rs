@@ -203,6 +203,8 @@ pub fn nav(out: &mut Report, runs: u32) -> anyhow::Result<()> {
     without.copilot.nav = None;
     let dir = std::env::temp_dir().join(format!("sartwin-bench-nav-{}", std::process::id()));
     let mut ms = [Vec::new(), Vec::new()];
+    // The copilot's own calls, ms per simulated second.
+    let mut inside = [Vec::new(), Vec::new()];
     let mut sim_s = 0.0;
     for _ in 0..runs.max(1) {
         for (k, s) in [&with, &without].into_iter().enumerate() {
@@ -210,6 +212,7 @@ pub fn nav(out: &mut Report, runs: u32) -> anyhow::Result<()> {
             opts.plots = false;
             let d = scenarios::runner::run(s, &opts)?;
             ms[k].push(d.wall_time_s / d.sim_time_s * 1000.0);
+            inside[k].push(d.copilot_wall_s / d.sim_time_s * 1000.0);
             sim_s = d.sim_time_s;
             if k == 0 {
                 std::fs::rename(dir.join("run.mcap"), dir.join("with_nav.mcap"))?;
@@ -249,6 +252,14 @@ pub fn nav(out: &mut Report, runs: u32) -> anyhow::Result<()> {
     let cost = on / off - 1.0;
     let verdict = if cost <= 0.10 { "met" } else { "NOT met" };
     out.line(format!("  the filter costs {:.0} % of the run (target at most 10 %): {verdict}", cost * 100.0));
+    // The same cost split: the filter's own calls, timed inside each run (less noisy than
+    // two runs' difference), and the rest (its estimates recorded and written out).
+    let own = (median(&mut inside[0]) - median(&mut inside[1])) / off;
+    out.line(format!(
+        "    of which the filter's own calls (timed inside the runs) {:.0} %, its outputs and the rest {:.0} %",
+        own * 100.0,
+        (cost - own) * 100.0
+    ));
     Ok(())
 }
 

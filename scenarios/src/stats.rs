@@ -113,6 +113,11 @@ pub struct RunData {
     pub sim_time_s: f64,
     /// Wall seconds.
     pub wall_time_s: f64,
+    /// Wall seconds inside the copilot's own calls (its sensor inputs, its update): what
+    /// `sartwin bench --nav` reports as the filter's share of the run. Never written to
+    /// the outputs (the wall clock is not deterministic).
+    #[serde(skip)]
+    pub copilot_wall_s: f64,
     /// Home position (NED).
     pub home: [f64; 3],
     /// Waypoints (NED) and the closest the vehicle came to each, m.
@@ -359,6 +364,7 @@ impl Stats {
             seed,
             sim_time_s: 0.0,
             wall_time_s: 0.0,
+            copilot_wall_s: 0.0,
             home: p,
             waypoints: waypoints.iter().map(|w| ([w.x, w.y, w.z], f64::INFINITY)).collect(),
             samples: Trace::new(MAX_SAMPLES),

@@ -167,9 +167,13 @@ pub struct NavConfig {
     /// The covariance is propagated over IMU steps of at least this long, s (the state at
     /// every sample; a measurement propagates it first). 0.02 s (every fourth step at 200
     /// Hz) cost a fifth less than 0.01 s and gave the same RMSE and NEES to three digits
-    /// over 20 seeds of open_sky; 0.05 s, the default since the barometer and the
-    /// magnetometer are averaged to 10 Hz ([`NavConfig::baro_mag_average_s`]), the same
-    /// again (NEES 3.01 and 2.96 against 3.01 and 2.91 with each sample fused at 0.02 s).
+    /// over 20 seeds of open_sky; 0.05 s, once the barometer and the magnetometer were
+    /// averaged to 10 Hz ([`NavConfig::baro_mag_average_s`]), the same again (NEES 3.01
+    /// and 2.96 against 3.01 and 2.91 with each sample fused at 0.02 s); 0.1 s, the
+    /// default, the interval of their updates, which propagate it anyway: 56 M of the filter's
+    /// 940 M instructions fewer than 0.05 (callgrind, open_sky's whole run) and, over seeds 1-20, NEES
+    /// 3.01 and 3.01 against 3.01 and 2.96 in open_sky, 2.78 and 2.84 against 2.78 and 2.80
+    /// in urban_canyon, every RMSE the same to the centimetre.
     /// The published covariance is the one of its last propagation, at most this much older
     /// than the state.
     pub covariance_interval_s: f64,
@@ -330,7 +334,7 @@ impl Default for NavConfig {
             declination_deg: 1.5,
             gate_chi2_1dof: 10.83,
             gate_chi2_3dof: 16.27,
-            covariance_interval_s: 0.05,
+            covariance_interval_s: 0.1,
             max_delay_s: 0.5,
             timeouts_s: Timeouts::default(),
             exclude_after_s: 2.0,

@@ -573,7 +573,7 @@ impl Navigator {
 
     /// The present estimate (none before alignment). Its covariance is the one of the last
     /// propagation ([`NavConfig::covariance_interval_s`], and at every measurement), at most
-    /// 0.05 s older than the state by default: from one estimate to the next (0.02 s) the
+    /// 0.1 s older than the state by default: from one estimate to the next (0.02 s) the
     /// position's sigma changes by under 8 parts in 100 000 in 95 % of them in `open_sky`
     /// (seed 1's `nav.csv`, measurements included), and propagating it to the present at
     /// every estimate (the copilot's 50 Hz) took a fifth of the filter's instructions once

@@ -212,6 +212,9 @@ struct Run<'a> {
     ap_inbox: Vec<Delivery>,
     /// Deliveries for the copilot since its last loop.
     cp_inbox: Vec<Delivery>,
+    /// The wall time spent inside the copilot's `feed` and `update` so far
+    /// ([`RunData::copilot_wall_s`]).
+    copilot_wall: std::time::Duration,
     /// What the sensors produced this tick (kept to reuse its room).
     sensed: Vec<SensingOutput>,
     progress: Progress,
@@ -476,6 +479,7 @@ impl Run<'_> {
         // What has arrived by now, in order; later deliveries (a wired sensor's latency)
         // wait.
         let mut later = Vec::new();
+        let inside = std::time::Instant::now();
         for d in self.cp_inbox.drain(..) {
             if d.delivered_at <= t {
                 self.copilot.feed(&d);
@@ -485,6 +489,7 @@ impl Run<'_> {
         }
         self.cp_inbox = later;
         self.copilot.update(t);
+        self.copilot_wall += inside.elapsed();
         for o in self.copilot.take_outputs() {
             if let (copilot::Output::Thermal(th), Some(s)) = (&o, self.search.as_mut()) {
                 s.output(th);
@@ -580,6 +585,7 @@ impl Run<'_> {
         let truth = self.simu.truth();
         data.sim_time_s = self.t.as_secs_f64();
         data.wall_time_s = self.progress.wall0.elapsed().as_secs_f64();
+        data.copilot_wall_s = self.copilot_wall.as_secs_f64();
         data.collisions = truth.collisions;
         data.ditched = self.simu.ditched();
         data.final_p = [truth.p_in_ned.x, truth.p_in_ned.y, truth.p_in_ned.z];

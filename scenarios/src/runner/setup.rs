@@ -295,6 +295,7 @@ impl<'a> Run<'a> {
             stats,
             ap_inbox: Vec::new(),
             cp_inbox: Vec::new(),
+            copilot_wall: std::time::Duration::ZERO,
             sensed: Vec::new(),
             progress: Progress::new(opts, s.run.duration_s),
         })

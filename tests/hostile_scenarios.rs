@@ -48,6 +48,14 @@ fn a_world_larger_than_20_km_is_refused_before_any_grid_is_sized() {
     let extrusion =
         with("[[world.extrusions]]\nfootprint_ne_m = [[0.0, 0.0], [20000.0, 0.0], [0.0, 5.0]]\nheight_m = 3.0");
     refused(&extrusion, "footprint_ne_m", "every vertex must lie within");
+    let crown = |base: &str| {
+        with(&format!(
+            "[[world.extrusions]]\nfootprint_ne_m = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]\nbase_m = {base}\nheight_m = 3.0"
+        ))
+    };
+    refused(&crown("3.0"), "base_m", "expected 0 <= base < height (3 m), got 3");
+    refused(&crown("-1.0"), "base_m", "expected 0 <= base < height");
+    assert!(schema::parse("x.toml", &crown("2.0")).is_ok(), "a raised prism is a tree's crown");
     refused(&edit("[world]", "[world]\nground_half_size_m = 1e9"), "ground_half_size_m", "expected 0..10000");
 }
 

@@ -859,9 +859,9 @@ fn scene_update(world: &sim::World, ns: u64) -> fg::SceneUpdate {
     let mut triangles: Vec<fg::TriangleListPrimitive> = world
         .extrusions
         .iter()
-        .map(|(footprint, height, _)| fg::TriangleListPrimitive {
+        .map(|x| fg::TriangleListPrimitive {
             pose: Some(identity()),
-            points: extrusion_triangles(footprint, *height).iter().map(point).collect(),
+            points: extrusion_triangles(&x.footprint_ne_m, x.base_m, x.height_m).iter().map(point).collect(),
             color: grey,
             ..Default::default()
         })
@@ -889,18 +889,22 @@ fn scene_update(world: &sim::World, ns: u64) -> fg::SceneUpdate {
 }
 
 /// An extruded footprint's walls and roof as a triangle list, NED.
-fn extrusion_triangles(footprint: &[[f64; 2]], height: f64) -> Vec<[f64; 3]> {
+fn extrusion_triangles(footprint: &[[f64; 2]], base: f64, height: f64) -> Vec<[f64; 3]> {
     let n = footprint.len();
     let mut pts = Vec::new();
     for i in 0..n {
         let (a, b) = (footprint[i], footprint[(i + 1) % n]);
-        for (p, up) in [(a, 0.0), (b, 0.0), (b, height), (a, 0.0), (b, height), (a, height)] {
+        for (p, up) in [(a, base), (b, base), (b, height), (a, base), (b, height), (a, height)] {
             pts.push([p[0], p[1], -up]);
         }
     }
-    for t in sim::world::triangulate(footprint).unwrap_or_default() {
-        for k in t {
-            pts.push([footprint[k][0], footprint[k][1], -height]);
+    // The top, and the bottom of a raised prism (seen from below).
+    let caps: &[f64] = if base > 0.0 { &[height, base] } else { &[height] };
+    for &up in caps {
+        for t in sim::world::triangulate(footprint).unwrap_or_default() {
+            for k in t {
+                pts.push([footprint[k][0], footprint[k][1], -up]);
+            }
         }
     }
     pts
@@ -927,4 +931,23 @@ fn terrain_mesh(t: &sim::world::TerrainGrid) -> (Vec<[f64; 3]>, Vec<u32>) {
         }
     }
     (pts, indices)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A prism standing on the ground has walls and a top; a raised one (a tree's crown)
+    /// has its bottom too, and its walls start at its base.
+    #[test]
+    fn a_raised_extrusion_is_drawn_closed_from_its_base() {
+        let triangle = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]];
+        let standing = extrusion_triangles(&triangle, 0.0, 3.0);
+        assert_eq!(standing.len(), 3 * 6 + 3);
+        let raised = extrusion_triangles(&triangle, 1.0, 3.0);
+        assert_eq!(raised.len(), 3 * 6 + 3 + 3);
+        let downs: Vec<f64> = raised.iter().map(|p| p[2]).collect();
+        assert!(downs.iter().all(|z| *z == -1.0 || *z == -3.0), "{downs:?}");
+        assert_eq!(downs[downs.len() - 3..], [-1.0; 3], "the bottom, at the base");
+    }
 }

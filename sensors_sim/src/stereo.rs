@@ -547,7 +547,12 @@ mod tests {
         let spec = WorldSpec {
             shapes: vec![
                 Shape::Ground { half_size_m: 100.0, material: "grass".into() },
-                Shape::Extrusion(sim::Extrusion { footprint_ne_m: l, height_m: 12.0, material: "brick".into() }),
+                Shape::Extrusion(sim::Extrusion {
+                    footprint_ne_m: l,
+                    base_m: 0.0,
+                    height_m: 12.0,
+                    material: "brick".into(),
+                }),
             ],
         };
         let w = World::build(&spec, 9.8).expect("world");

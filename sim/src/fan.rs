@@ -442,6 +442,7 @@ pub(crate) mod tests {
                         [-26.0, -20.0],
                         [-30.0, -20.0],
                     ],
+                    base_m: 0.0,
                     height_m: 10.0,
                     material: "brick".into(),
                 }),

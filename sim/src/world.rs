@@ -106,18 +106,27 @@ pub struct Block {
 }
 
 /// A prism extruded from a footprint polygon (a scenario's `[[world.extrusions]]`, a
-/// triangle-mesh collider): city blocks, irregular buildings, rubble heaps. The footprint
-/// may be concave but must not cross itself.
+/// triangle-mesh collider): city blocks, irregular buildings, rubble heaps, and, raised
+/// off the ground by `base_m`, a tree's crown or a canopy. The footprint may be concave
+/// but must not cross itself.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Extrusion {
     /// Footprint vertices north, east, m, in order (either winding).
     pub footprint_ne_m: Vec<[f64; 2]>,
+    /// Height of the bottom above the ground, m (0, the default: standing on it).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub base_m: f64,
     /// Height of the top above the ground, m.
     pub height_m: f64,
     /// Material name.
     #[serde(default = "default_building_material")]
     pub material: String,
+}
+
+/// Serde's test for a default of zero (left out of a written scenario).
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// One piece of static geometry.
@@ -192,8 +201,8 @@ pub struct World {
     pub gravity_mps2: f64,
     /// The terrain grid, when there is one.
     pub terrain: Option<TerrainGrid>,
-    /// Extruded footprints (vertices, height, material), for recording.
-    pub extrusions: Vec<(Vec<[f64; 2]>, f64, String)>,
+    /// The extruded footprints, for recording and the GNSS's reflections.
+    pub extrusions: Vec<Extrusion>,
     ground: Vec<ColliderHandle>,
     /// The static triangles, for planar scans ([`World::cast_fan_m`]).
     pub(crate) triangles: crate::fan::TriangleGrid,
@@ -322,9 +331,9 @@ fn shape_in_bounds(shape: &Shape) -> Result<(), String> {
             bounded(center_ne_m.iter().map(|c| c.abs() + r).chain([*height_m]))
         }
         Shape::Water { level_m } => bounded([*level_m]),
-        Shape::Extrusion(Extrusion { footprint_ne_m, height_m, .. }) => {
+        Shape::Extrusion(Extrusion { footprint_ne_m, base_m, height_m, .. }) => {
             footprint_ne_m.len() <= MAX_FOOTPRINT_VERTICES
-                && bounded(footprint_ne_m.iter().flatten().copied().chain([*height_m]))
+                && bounded(footprint_ne_m.iter().flatten().copied().chain([*base_m, *height_m]))
         }
         Shape::Terrain { rows, cols, cell_m, .. } => {
             rows.checked_mul(*cols).is_some_and(|n| n <= MAX_TERRAIN_SAMPLES)
@@ -405,8 +414,8 @@ impl World {
                 Shape::Water { level_m } => {
                     w.water_level_z_m = Some(-level_m);
                 }
-                Shape::Extrusion(Extrusion { footprint_ne_m, height_m, material }) => {
-                    w.add_extrusion(footprint_ne_m, *height_m, material).map_err(err)?;
+                Shape::Extrusion(x) => {
+                    w.add_extrusion(x).map_err(err)?;
                 }
                 Shape::Terrain { heights_m, rows, cols, cell_m, material } => {
                     if *rows < 2 || *cols < 2 || heights_m.len() != rows * cols || cell_m.is_nan() || *cell_m <= 0.0 {
@@ -595,7 +604,8 @@ impl World {
         (self.materials.len() - 1) as u128
     }
 
-    fn add_extrusion(&mut self, footprint: &[[f64; 2]], height: f64, material: &str) -> Result<(), String> {
+    fn add_extrusion(&mut self, x: &Extrusion) -> Result<(), String> {
+        let (footprint, base, height) = (&x.footprint_ne_m, x.base_m, x.height_m);
         let n = footprint.len();
         if n < 3 {
             return Err(format!("an extrusion needs at least 3 footprint vertices, got {n}"));
@@ -603,11 +613,14 @@ impl World {
         if height.is_nan() || height <= 0.0 || footprint.iter().flatten().any(|x| !x.is_finite()) {
             return Err(format!("extrusion height must be positive and vertices finite, got height {height}"));
         }
+        if !(0.0..height).contains(&base) {
+            return Err(format!("extrusion base must be from 0 to below its height {height}, got {base}"));
+        }
         let tris = triangulate(footprint)
             .ok_or_else(|| "the footprint polygon crosses itself or is degenerate".to_string())?;
         let mut vertices = Vec::with_capacity(2 * n);
         for p in footprint {
-            vertices.push(Vector::new(p[0] as f32, p[1] as f32, 0.0));
+            vertices.push(Vector::new(p[0] as f32, p[1] as f32, -base as f32));
         }
         for p in footprint {
             vertices.push(Vector::new(p[0] as f32, p[1] as f32, -height as f32));
@@ -622,14 +635,14 @@ impl World {
             indices.push([i as u32, j as u32, (j + n) as u32]);
             indices.push([i as u32, (j + n) as u32, (i + n) as u32]);
         }
-        let m = self.material_index(material);
+        let m = self.material_index(&x.material);
         let c = ColliderBuilder::trimesh(vertices, indices)
             .map_err(|e| format!("triangle mesh: {e:?}"))?
             .friction(0.8)
             .user_data(m)
             .build();
         self.physics.colliders.insert(c);
-        self.extrusions.push((footprint.to_vec(), height, material.to_string()));
+        self.extrusions.push(x.clone());
         Ok(())
     }
 
@@ -863,12 +876,51 @@ mod tests {
         let spec = WorldSpec {
             shapes: vec![
                 Shape::Ground { half_size_m: 50.0, material: "grass".into() },
-                Shape::Extrusion(Extrusion { footprint_ne_m: l, height_m: 12.0, material: "concrete".into() }),
+                Shape::Extrusion(Extrusion {
+                    footprint_ne_m: l,
+                    base_m: 0.0,
+                    height_m: 12.0,
+                    material: "concrete".into(),
+                }),
             ],
         };
         let w = World::build(&spec, 9.8).expect("world");
         assert!((w.surface_height_m(2.0, 2.0, 50.0).expect("roof") - 12.0).abs() < 1e-3);
         assert!(w.surface_height_m(8.0, 8.0, 50.0).expect("ground").abs() < 1e-3, "the notch of the L is open");
+    }
+
+    /// A tree's crown: a 16-gon raised 3 m off the ground, 3 m deep. From above, rays stop
+    /// on its top; level rays under it pass, and through it, stop on its side; from below,
+    /// on its bottom.
+    #[test]
+    fn a_raised_extrusion_has_a_top_a_bottom_and_room_under_it() {
+        let crown: Vec<[f64; 2]> = (0..16)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 16.0;
+                [2.0 * a.cos(), 2.0 * a.sin()]
+            })
+            .collect();
+        let spec = WorldSpec {
+            shapes: vec![
+                Shape::Ground { half_size_m: 50.0, material: "grass".into() },
+                Shape::Extrusion(Extrusion {
+                    footprint_ne_m: crown,
+                    base_m: 3.0,
+                    height_m: 6.0,
+                    material: "foliage".into(),
+                }),
+            ],
+        };
+        let w = World::build(&spec, 9.8).expect("world");
+        assert!((w.surface_height_m(0.5, -0.5, 50.0).expect("crown") - 6.0).abs() < 1e-3);
+        assert!(w.surface_height_m(2.5, 0.0, 50.0).expect("ground").abs() < 1e-3, "beside the crown");
+        let rays = w.ray_caster();
+        let east = Vector3::new(0.0, 1.0, 0.0);
+        assert_eq!(rays.cast_m(&Vector3::new(0.0, -10.0, -1.5), &east, 30.0), None, "under the crown");
+        let side = rays.cast_m(&Vector3::new(0.0, -10.0, -4.5), &east, 30.0).expect("its side");
+        assert!((side - 8.0).abs() < 0.05, "{side}");
+        let up = rays.cast_m(&Vector3::new(0.0, 0.0, -1.0), &Vector3::new(0.0, 0.0, -1.0), 30.0).expect("its bottom");
+        assert!((up - 2.0).abs() < 1e-3, "{up}");
     }
 
     #[test]

@@ -8,9 +8,10 @@ computed the same way on both sets (helpers below), and printed.
 
 Measured (seed 3, 40 frames; with sun shadows, sky reflections, people's structure and
 groups, cyclists, cars as actors): person contrast 17.4 DN against 16.4 real; no saturated
-person box in either; flat-background noise 2.21 DN against 1.68 real, lag-1
+person box in either; flat-background noise 2.22 DN against 1.68 real, lag-1
 autocorrelation 0.68 against 0.76 real; edge sigma 0.77 px against 0.89; labelled person
-boxes 15.5 / 12.0 px against 18.3 / 13.8 px at 55-90 / 95-135 m (17.3 / 13.2 before the
+boxes 15.8 / 12.0 px against 18.3 / 13.8 px at 55-90 / 95-135 m (15.5 / 12.0 with box
+crowns on the trees, before they were round; 17.3 / 13.2 before the
 cars were actors: a draw, not the cars; the cars draw no jitter, so every later draw of
 the seed differs, and the same scenes without their cars gave the same as with them).
 
@@ -231,7 +232,8 @@ def test_the_thesis_detector_scores_as_it_does_on_the_real_sample(sartwin, tmp_p
     on cyclists (the real sample's riders draw 16 of its 19), most of the rest on sunlit or
     heat-holding asphalt. Before the cyclists: 0.456. With the cars as actors (labelled
     `car`, their hoods on them rather than engines placed beside the old boxes): 0.422
-    (precision 0.33, recall 0.59; 2,153 persons); the breakdown above is from before. Other seeds of 100 frames scatter
+    (precision 0.33, recall 0.59; 2,153 persons); with round tree crowns 0.436 (0.34, 0.59;
+    2,158 persons); the breakdown above is from before. Other seeds of 100 frames scatter
     from 0.18 to 0.51: the figure needs hundreds of frames."""
     data = tmp_path / "campus"
     r = subprocess.run([sartwin, "dataset", "campus", "--out", str(data), "--frames", "400", "--seed", "7"],

@@ -59,7 +59,7 @@ fn solids(w: &WorldSpec) -> Vec<Solid> {
     let extrusions = w.extrusions.iter().enumerate().map(|(i, x)| Solid {
         path: format!("world.extrusions[{i}]"),
         corners: x.footprint_ne_m.clone(),
-        bottom_m: 0.0,
+        bottom_m: x.base_m,
         top_m: x.height_m,
     });
     boxes.chain(buildings).chain(extrusions).collect()
@@ -167,6 +167,7 @@ mod tests {
             toml::from_str("origin = { lat_deg = 42.0, lon_deg = 3.0, alt_m = 0.0 }").expect("a world");
         w.extrusions.push(sim::Extrusion {
             footprint_ne_m: vec![[-20.0, -4.0], [12.0, -4.0], [20.0, 0.0], [12.0, 4.0], [-20.0, 4.0]],
+            base_m: 0.0,
             height_m: 3.0,
             material: "steel".into(),
         });

@@ -211,6 +211,8 @@ fn validate_world(w: &WorldSpec, bad: &mut Bad<'_>) {
         }
         if !(pos(x.height_m) && x.height_m <= WORLD_HEIGHT_M) {
             bad(format!("{path}.height_m"), format!("expected 0 < height <= {WORLD_HEIGHT_M} m, got {}", x.height_m));
+        } else if !(0.0..x.height_m).contains(&x.base_m) {
+            bad(format!("{path}.base_m"), format!("expected 0 <= base < height ({} m), got {}", x.height_m, x.base_m));
         }
         check_material(format!("{path}.material"), &x.material, bad);
     }

@@ -96,7 +96,8 @@ impl Tracer {
             add(Vector3::new(c, s, 0.0));
             add(Vector3::new(-s, c, 0.0));
         }
-        for (footprint, _, _) in &world.extrusions {
+        // Raised prisms (a tree's crown) are not reflectors: foliage scatters.
+        for footprint in world.extrusions.iter().filter(|x| x.base_m == 0.0).map(|x| &x.footprint_ne_m) {
             for k in 0..footprint.len() {
                 let (p, q) = (footprint[k], footprint[(k + 1) % footprint.len()]);
                 add(Vector3::new(-(q[1] - p[1]), q[0] - p[0], 0.0));

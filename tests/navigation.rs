@@ -46,6 +46,42 @@ fn nav(d: &scenarios::stats::RunData) -> &scenarios::navstats::NavSummary {
     d.nav.as_ref().expect("the copilot's navigation ran")
 }
 
+/// The carrier-phase differences (`carrier_phase = true`, off by default): in `open_sky`,
+/// seed 1, the velocity's error is smaller than with the Doppler alone, their clock-free
+/// combinations' NIS is that of a consistent filter, and the position is as good.
+/// (Measured over seeds 1-20: velocity RMSE 1.01 / 0.69 / 1.12 cm/s north / east / down
+/// against 0.84 / 0.60 / 0.95, NEES 3.39 against 2.96, the carrier's NIS 0.89; seeds 21-40
+/// alike.)
+#[test]
+fn carrier_phase_differences_sharpen_the_velocity_and_stay_consistent() {
+    let src = include_str!("../scenarios/open_sky.toml");
+    assert!(src.contains("[copilot.nav]\n"), "open_sky.toml changed");
+    let with = fly_text(&src.replace("[copilot.nav]\n", "[copilot.nav]\ncarrier_phase = true\n"), "nav_carrier");
+    let without = fly_text(src, "nav_carrier_off");
+    let vel_rms = |d: &scenarios::stats::RunData| {
+        let rows = &d.nav_rows;
+        (rows.iter().map(|r| r.vel_err_mps.iter().map(|v| v * v).sum::<f64>()).sum::<f64>() / rows.len() as f64).sqrt()
+    };
+    let (a, b) = (vel_rms(&with), vel_rms(&without));
+    let gnss = |d| {
+        let t = nav(d).sensor_table.as_ref().expect("a status table");
+        t.sensors.iter().find(|s| s.sensor == msgs::sensors::SensorId::Gnss).expect("GNSS").clone()
+    };
+    let carrier = gnss(&with).carrier_nis.expect("the carrier's NIS is tallied");
+    let mean = carrier.sum / carrier.dof as f64;
+    eprintln!(
+        "velocity RMSE {a:.4} m/s with the carrier, {b:.4} without; carrier NIS {mean:.2} over {} combinations; \
+         horizontal RMSE {:.2} m against {:.2}",
+        carrier.dof,
+        nav(&with).horizontal_rmse_m,
+        nav(&without).horizontal_rmse_m
+    );
+    assert!(a < 0.92 * b, "velocity RMSE {a} with the carrier against {b} without");
+    assert!(carrier.dof > 3000 && (0.6..1.4).contains(&mean), "{carrier:?}");
+    assert_eq!(gnss(&without).carrier_nis, None, "without it nothing is tallied");
+    assert!((nav(&with).horizontal_rmse_m - nav(&without).horizontal_rmse_m).abs() < 0.1);
+}
+
 #[test]
 fn under_an_open_sky_the_tightly_coupled_filter_meets_its_checks_and_is_consistent() {
     let (d, checks) = fly("open_sky", None, "nav_open_sky");

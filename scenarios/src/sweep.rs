@@ -499,6 +499,9 @@ fn nis_of(n: &NavSummary) -> Vec<(String, u64, f64)> {
         if let Some(r) = s.rate_nis.filter(|r| r.dof > 0) {
             out.push((format!("{name}_rate"), r.dof, r.sum));
         }
+        if let Some(r) = s.carrier_nis.filter(|r| r.dof > 0) {
+            out.push((format!("{name}_carrier"), r.dof, r.sum));
+        }
     }
     out
 }

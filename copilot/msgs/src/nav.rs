@@ -100,6 +100,10 @@ pub struct SensorStatus {
     /// GNSS tightly coupled: the range rates' (Doppler) NIS since the start; none for the
     /// other sensors.
     pub rate_nis: Option<NisTally>,
+    /// GNSS tightly coupled with carrier-phase differences: their clock-free combinations'
+    /// NIS since the start; none otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub carrier_nis: Option<NisTally>,
 }
 
 /// Normalised innovations squared summed since the start. Only accepted measurements

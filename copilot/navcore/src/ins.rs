@@ -173,6 +173,12 @@ impl Inertial {
         self.prev.map_or(Vector3::zeros(), |(dth, _, dt)| dth / dt.max(1e-9))
     }
 
+    /// The bias-corrected specific force over the last interval, body m/s^2 (zero before
+    /// the first).
+    pub fn specific_force_mps2(&self) -> Vector3<f64> {
+        self.prev.map_or(Vector3::zeros(), |(_, dv, dt)| dv / dt.max(1e-9))
+    }
+
     /// The rotation matrix `C_b^n`.
     pub fn c_bn(&self) -> Matrix3<f64> {
         self.ned_from_body.to_rotation_matrix().into_inner()

@@ -100,6 +100,25 @@ pub struct NavConfig {
     /// Doppler also made the spoofing monitor take the turns for a spoofer's jump; since,
     /// no flight of those seeds takes one, nor an INS drift nor an IMU fault.)
     pub doppler_sigma_mps: f64,
+    /// Tightly coupled: also fuse each satellite's carrier-phase change between consecutive
+    /// epochs ([`super::carrier`], thesis Eq. 3.18-3.20), the receiver's clock projected
+    /// out. Off by default: in `open_sky` (seeds 1-20 and 21-40) it takes the velocity's
+    /// RMSE from 1.0 / 0.7 / 1.1 cm/s (north, east, down) to 0.85 / 0.6 / 0.9, the velocity
+    /// NEES from 2.96 to 3.39 (inside its bounds), the position unchanged; but after a
+    /// 0.5 deg/s heading-gyro step (`tests/navigation.rs`'s IMU-fault test) the heading,
+    /// reopened by the IMU-fault monitor, swings to 6-13 deg off under the differences'
+    /// pull and the magnetometer is excluded (yaw RMSE 6 deg against 1.5 without), so the
+    /// monitors are not yet tuned with it.
+    pub carrier_phase: bool,
+    /// Sigma of one satellite's carrier-phase change over an epoch against the INS's, m:
+    /// the phase noise of both epochs (2 mm at 45 dB-Hz each), the carrier's multipath
+    /// change, and the INS's own process noise over the interval that the model leaves out.
+    pub carrier_sigma_m: f64,
+    /// The longest interval between two epochs that is differenced, s.
+    pub carrier_max_interval_s: f64,
+    /// The fewest satellites whose differences are fused (their clock-free combinations
+    /// are one fewer).
+    pub carrier_min_satellites: u32,
     /// Lowest elevation of a satellite the filter uses, degrees.
     pub elevation_mask_deg: f64,
     /// Lowest C/N0 of a satellite the filter uses, dB-Hz.
@@ -313,6 +332,10 @@ impl Default for NavConfig {
             nlos_cn0_deficit_db: 6.0,
             nlos_sigma_scale: 20.0,
             doppler_sigma_mps: 0.025,
+            carrier_phase: false,
+            carrier_sigma_m: 0.005,
+            carrier_max_interval_s: 1.5,
+            carrier_min_satellites: 4,
             elevation_mask_deg: 10.0,
             min_cn0_dbhz: 28.0,
             fix_sigma_per_dop_m: 2.0,
@@ -412,7 +435,15 @@ impl NavConfig {
             ("timeouts_s.laser_down", self.timeouts_s.laser_down),
             ("laser_flat_m", self.laser_flat_m),
             ("laser_height_sigma_m", self.laser_height_sigma_m),
+            ("carrier_sigma_m", self.carrier_sigma_m),
+            ("carrier_max_interval_s", self.carrier_max_interval_s),
         ];
+        if !(2..=super::carrier::CARRIER_SATS as u32).contains(&self.carrier_min_satellites) {
+            out.push((
+                "carrier_min_satellites".into(),
+                format!("expected 2..{}, got {}", super::carrier::CARRIER_SATS, self.carrier_min_satellites),
+            ));
+        }
         for (k, v) in positive {
             if !(v > 0.0 && v < 1e9) {
                 out.push((k.to_string(), format!("expected a positive number, got {v}")));

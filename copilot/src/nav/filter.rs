@@ -112,6 +112,8 @@ pub struct State {
     pub reopened: u32,
     /// The IMU-fault monitor's memory ([`ImuWatch`]).
     pub imu_watch: ImuWatch,
+    /// The last GNSS epoch's carrier phases, for the next one's differences.
+    pub carrier: super::carrier::CarrierMemory,
     /// The covariance.
     pub kf: ErrorStateFilter<S>,
 }
@@ -142,6 +144,14 @@ impl State {
     /// Feeds an error estimate back (closed loop).
     pub fn inject(&mut self, dx: &ErrVec) {
         self.ins.inject(dx.as_slice());
+        let v3 = |i: usize| Vector3::new(dx[i], dx[i + 1], dx[i + 2]);
+        let c = &mut self.carrier;
+        c.injected_ned += v3(eskf::POSITION);
+        if let Some((t0, _)) = c.at {
+            let a = self.time.as_secs_f64() - t0.as_secs_f64();
+            c.injected_v += v3(eskf::VELOCITY) * a;
+            c.injected_psi += v3(eskf::ATTITUDE) * (0.5 * a * a);
+        }
         self.baro_bias_m += dx[BARO_BIAS];
         self.clock_m += dx[CLOCK];
         self.clock_drift_mps += dx[CLOCK_DRIFT];

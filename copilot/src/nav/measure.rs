@@ -13,7 +13,9 @@
 //!   and the satellite's range bias the filter carries ([`super::filter`]), one scalar
 //!   update a satellite, highest first, each gated;
 //! - Doppler range rates (the dynamics, Eq. 3.18-3.20's role with the Doppler instead of
-//!   carrier-phase differences): `-lambda f_D = e . (v_sat - v_ant) + c dt_rcv'`.
+//!   carrier-phase differences): `-lambda f_D = e . (v_sat - v_ant) + c dt_rcv'`; and,
+//!   with [`NavConfig::carrier_phase`], the carrier-phase differences themselves
+//!   ([`super::carrier`]), before the pseudoranges.
 //!
 //! Every model uses only what a receiver or sensor reports (never the recorded `path`).
 
@@ -262,18 +264,18 @@ pub fn fix(st: &mut State, f: &GnssFix, lag_s: f64, cfg: &NavConfig) -> Outcome 
 }
 
 /// One satellite as the tight coupling sees it from the present state.
-struct Geometry {
+pub(super) struct Geometry {
     /// Line of sight, NED unit vector from the antenna to the satellite.
-    e_ned: Vector3<f64>,
+    pub(super) e_ned: Vector3<f64>,
     /// The predicted geometric range (with the Earth's rotation in transit), m.
-    range_m: f64,
+    pub(super) range_m: f64,
     /// The satellite's velocity in the reception frame, ECEF m/s.
-    sat_vel: Vector3<f64>,
+    pub(super) sat_vel: Vector3<f64>,
     /// Line of sight in ECEF.
-    e_ecef: Vector3<f64>,
+    pub(super) e_ecef: Vector3<f64>,
 }
 
-fn geometry(o: &GnssObservation, ant_ecef: &Vector3<f64>, ned_from_ecef: &Matrix3<f64>) -> Geometry {
+pub(super) fn geometry(o: &GnssObservation, ant_ecef: &Vector3<f64>, ned_from_ecef: &Matrix3<f64>) -> Geometry {
     let sat = sat_in_reception_frame(&Vector3::from(o.sat_pos_ecef_m), ant_ecef);
     let d = sat - ant_ecef;
     let range_m = d.norm();
@@ -338,7 +340,7 @@ fn slot_of(st: &mut State, key: (msgs::sensors::Constellation, u8), cfg: &NavCon
 }
 
 /// A satellite the filter uses: above the elevation mask and strong enough.
-fn usable(o: &GnssObservation, cfg: &NavConfig) -> bool {
+pub(super) fn usable(o: &GnssObservation, cfg: &NavConfig) -> bool {
     o.elevation_deg >= cfg.elevation_mask_deg && o.cn0_dbhz >= cfg.min_cn0_dbhz
 }
 
@@ -355,6 +357,8 @@ pub struct TightResult {
     pub rates_refused: u32,
     /// Satellites below the mask or too weak.
     pub unused: u32,
+    /// The carrier-phase differences ([`NavConfig::carrier_phase`]).
+    pub carrier: super::carrier::CarrierResult,
 }
 
 /// The pseudoranges and Doppler of an epoch, tightly coupled; `lag_s` as in [`fix`].
@@ -374,6 +378,9 @@ pub fn tight(st: &mut State, ep: &GnssEpoch, lag_s: f64, cfg: &NavConfig) -> Tig
     obs.sort_by(|a, b| b.elevation_deg.total_cmp(&a.elevation_deg));
     if !st.clock_set {
         set_clock(st, &obs, lag_s, cfg);
+    }
+    if cfg.carrier_phase {
+        res.carrier = super::carrier::differences(st, ep, lag_s, cfg);
     }
     for o in &obs {
         let Some(slot) = slot_of(st, (o.constellation, o.prn), cfg) else {
@@ -395,11 +402,14 @@ pub fn tight(st: &mut State, ep: &GnssEpoch, lag_s: f64, cfg: &NavConfig) -> Tig
             Err(UpdateError::Singular) => {}
         }
     }
+    if cfg.carrier_phase {
+        super::carrier::remember(st, ep, lag_s, cfg);
+    }
     res
 }
 
 /// The antenna's ECEF position (at `lag_s` after the state) and the NED rotation there.
-fn antenna_ecef(st: &State, lag_s: f64, cfg: &NavConfig) -> (Vector3<f64>, Matrix3<f64>, Vector3<f64>) {
+pub(super) fn antenna_ecef(st: &State, lag_s: f64, cfg: &NavConfig) -> (Vector3<f64>, Matrix3<f64>, Vector3<f64>) {
     let lever = antenna_in_ned(st, cfg);
     let l = st.ins.lla;
     let r = ned_from_ecef_rotation(l.lat_rad, l.lon_rad);

@@ -43,6 +43,7 @@
 //! its history), [`measure`] (the measurement models), [`spoofing`] (the spoofing
 //! monitor), [`status`] (the status table).
 
+pub mod carrier;
 pub mod config;
 pub mod filter;
 pub mod measure;
@@ -396,6 +397,7 @@ impl Navigator {
             gnss_disagree_since: None,
             reopened: 0,
             imu_watch: Default::default(),
+            carrier: Default::default(),
             kf: ErrorStateFilter::new(p),
         };
         self.filter = Some(Filter::new(state));
@@ -879,8 +881,11 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
                 gnss_nis_per_part = gnss_nis(&r, cfg.gate_chi2_1dof);
                 if !r.fused.is_empty() {
                     if let Some(table) = status.as_deref_mut() {
-                        table.parts_refused(SensorId::Gnss, r.refused + r.rates_refused);
+                        table.parts_refused(SensorId::Gnss, r.refused + r.rates_refused + r.carrier.refused);
                         table.rates_fused(SensorId::Gnss, &r.rates_fused);
+                        if !r.carrier.fused.is_empty() {
+                            table.carrier_fused(SensorId::Gnss, &r.carrier.fused);
+                        }
                     }
                     Outcome::Fused { nis: r.fused.iter().sum(), dof: r.fused.len() as u32 }
                 } else if r.refused > 0 {
@@ -933,6 +938,7 @@ mod tests {
             gnss_disagree_since: None,
             reopened: 0,
             imu_watch: Default::default(),
+            carrier: Default::default(),
             kf: ErrorStateFilter::new(Cov::identity()),
         }
     }

@@ -31,6 +31,7 @@ struct Row {
     nis: std::collections::VecDeque<f64>,
     run_nis: NisTally,
     rate_nis: Option<NisTally>,
+    carrier_nis: Option<NisTally>,
 }
 
 /// The table.
@@ -62,6 +63,7 @@ impl StatusTable {
                         nis: Default::default(),
                         run_nis: NisTally::default(),
                         rate_nis: None,
+                        carrier_nis: None,
                     },
                 )
             })
@@ -188,6 +190,17 @@ impl StatusTable {
         }
     }
 
+    /// The NIS of carrier-phase combinations fused with an accepted measurement of
+    /// `sensor` (a GNSS epoch's).
+    pub fn carrier_fused(&mut self, sensor: SensorId, nis: &[f64]) {
+        if let Some(r) = self.rows.get_mut(&sensor) {
+            let tally = r.carrier_nis.get_or_insert_default();
+            for n in nis {
+                tally.add(*n, 1);
+            }
+        }
+    }
+
     /// The connection monitor at `now`: sensors silent past their timeouts are
     /// disconnected.
     pub fn check_timeouts(&mut self, now: SimTime, cfg: &NavConfig) {
@@ -226,6 +239,7 @@ impl StatusTable {
                 mean_nis: if r.nis.is_empty() { 0.0 } else { r.nis.iter().sum::<f64>() / r.nis.len() as f64 },
                 run_nis: r.run_nis,
                 rate_nis: r.rate_nis,
+                carrier_nis: r.carrier_nis,
             })
             .collect()
     }

@@ -108,7 +108,9 @@ pub struct NavConfig {
     /// 0.5 deg/s heading-gyro step (`tests/navigation.rs`'s IMU-fault test) the heading,
     /// reopened by the IMU-fault monitor, swings to 6-13 deg off under the differences'
     /// pull and the magnetometer is excluded (yaw RMSE 6 deg against 1.5 without), so the
-    /// monitors are not yet tuned with it.
+    /// monitors are not yet tuned with it. The harm is done in the 18 s before the monitor
+    /// finds the step: holding the differences back for 5-20 s after the reopening left
+    /// the yaw RMSE at 5.3-5.5 deg.
     pub carrier_phase: bool,
     /// Sigma of one satellite's carrier-phase change over an epoch against the INS's, m:
     /// the phase noise of both epochs (2 mm at 45 dB-Hz each), the carrier's multipath

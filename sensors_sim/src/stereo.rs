@@ -371,17 +371,19 @@ impl Stereo {
         &self.truth
     }
 
-    /// One frame at `t` from the vehicle's truth.
-    pub fn frame(&mut self, t: SimTime, truth: &TruthState, world: &sim::World) -> StereoFeatures {
-        self.next += self.period;
-        self.ensure_ground_cells(world, &truth.p_in_ned);
-        let q = truth.ned_from_body;
-        let centres: Vec<Vector3<f64>> = self.cams.iter().map(|c| truth.p_in_ned + q * c.centre_in_body).collect();
+    /// The landmarks both cameras see at `centres` (NED) with rotations `cam_from_ned`,
+    /// the left looking along `forward`: within range, in front, on a face turned to it,
+    /// inside both images and not behind a wall on the left image's coarse depth map
+    /// (the exact occlusion test is [`StereoCamera::frame`]'s, on the few it keeps).
+    fn candidates(
+        &self,
+        world: &sim::World,
+        centres: &[Vector3<f64>],
+        cam_from_ned: &[nalgebra::Rotation3<f64>; 2],
+        forward: &Vector3<f64>,
+    ) -> Vec<Candidate> {
+        let forward = *forward;
         let r2 = self.p.max_range_m * self.p.max_range_m;
-        // NED to camera, once per frame for both cameras.
-        let body_from_ned = q.inverse().to_rotation_matrix();
-        let cam_from_ned = self.cams.each_ref().map(|c| c.cam_from_body.to_rotation_matrix() * body_from_ned);
-        let forward = q * (self.cams[0].cam_from_body.inverse() * Vector3::z());
         // Landmarks certainly behind a wall are dropped on a coarse depth map of the left
         // image before sorting and the exact ray casts (most indoors are; see sim::depth).
         let depth = world.depth_map(
@@ -444,6 +446,20 @@ impl Stereo {
                 visible.push((id, d0.norm(), px[0], px[1], lm, self.tracks.contains_key(&id)));
             }
         }
+        visible
+    }
+
+    /// One frame at `t` from the vehicle's truth.
+    pub fn frame(&mut self, t: SimTime, truth: &TruthState, world: &sim::World) -> StereoFeatures {
+        self.next += self.period;
+        self.ensure_ground_cells(world, &truth.p_in_ned);
+        let q = truth.ned_from_body;
+        let centres: Vec<Vector3<f64>> = self.cams.iter().map(|c| truth.p_in_ned + q * c.centre_in_body).collect();
+        // NED to camera, once per frame for both cameras.
+        let body_from_ned = q.inverse().to_rotation_matrix();
+        let cam_from_ned = self.cams.each_ref().map(|c| c.cam_from_body.to_rotation_matrix() * body_from_ned);
+        let forward = q * (self.cams[0].cam_from_body.inverse() * Vector3::z());
+        let mut visible = self.candidates(world, &centres, &cam_from_ned, &forward);
         // Running tracks first, then the nearest new detections, within the budget; each
         // candidate must pass the occlusion check from both cameras.
         // Keys are unique (the id breaks ties), so the order is deterministic. Only the first

@@ -257,42 +257,20 @@ pub fn remember(st: &mut State, ep: &GnssEpoch, lag_s: f64, cfg: &NavConfig) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use msgs::geo::{ecef_from_lla, ned_from_ecef_rotation};
-    use msgs::sensors::SignalPath;
 
-    /// Ten satellites over the sky, their carrier phases as seen at `antenna` (NED from the
-    /// state's place) with the receiver's clock at `clock_m`, each with its own ambiguity.
+    /// The test sky of ten satellites ([`crate::nav::tests::epoch`]) at `t`, seen at
+    /// `antenna` (NED from the state's place) with the receiver's clock at `clock_m`, with
+    /// carrier phases, each with its own ambiguity.
     fn epoch(st: &State, t: f64, antenna: Vector3<f64>, clock_m: f64) -> GnssEpoch {
-        let rx = ecef_from_lla(&st.ins.lla);
-        let r = ned_from_ecef_rotation(st.ins.lla.lat_rad, st.ins.lla.lon_rad).transpose();
-        let observations = (0..10u8)
-            .map(|k| {
-                let (az, el) = ((f64::from(k) * 37.0).to_radians(), (15.0 + 7.0 * f64::from(k)).to_radians());
-                let los = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());
-                let sat = rx + r * los * 2.2e7;
-                let range = navcore::gnss::geometric_range_m(&sat, &(rx + r * antenna));
-                GnssObservation {
-                    constellation: Constellation::Gps,
-                    prn: k + 1,
-                    pseudorange_m: range + clock_m,
-                    smoothed_pseudorange_m: 0.0,
-                    carrier_phase_cycles: (range + clock_m) / LAMBDA_L1_M + 1000.0 * f64::from(k),
-                    doppler_hz: 0.0,
-                    cn0_dbhz: 50.0,
-                    lock_time_s: 10.0 + t,
-                    sat_pos_ecef_m: sat.into(),
-                    sat_clock_bias_m: 0.0,
-                    sat_vel_ecef_mps: [0.0; 3],
-                    elevation_deg: el.to_degrees(),
-                    azimuth_deg: az.to_degrees(),
-                    iono_model_m: 0.0,
-                    tropo_model_m: 0.0,
-                    path: SignalPath::Direct,
-                }
-            })
-            .collect();
-        let time = SimTime::from_secs_f64(t);
-        GnssEpoch { time, gps_time_s: t, satellites_above_mask: 10, observations, fix: None, base: None }
+        let mut ep = crate::nav::tests::epoch(st, antenna, Vector3::zeros(), 0.0);
+        ep.time = SimTime::from_secs_f64(t);
+        ep.gps_time_s = t;
+        for (k, o) in ep.observations.iter_mut().enumerate() {
+            o.pseudorange_m += clock_m;
+            o.carrier_phase_cycles = o.pseudorange_m / LAMBDA_L1_M + 1000.0 * k as f64;
+            o.lock_time_s = 10.0 + t;
+        }
+        ep
     }
 
     /// A state whose velocity alone is uncertain (0.1 m/s), at rest.

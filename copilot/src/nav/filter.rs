@@ -144,11 +144,13 @@ impl State {
     /// Feeds an error estimate back (closed loop).
     pub fn inject(&mut self, dx: &ErrVec) {
         self.ins.inject(dx.as_slice());
+        // What the carrier-phase differences must take back (only once an epoch is
+        // remembered: with `carrier_phase`).
         let v3 = |i: usize| Vector3::new(dx[i], dx[i + 1], dx[i + 2]);
         let c = &mut self.carrier;
-        c.injected_ned += v3(eskf::POSITION);
         if let Some((t0, _)) = c.at {
             let a = self.time.as_secs_f64() - t0.as_secs_f64();
+            c.injected_ned += v3(eskf::POSITION);
             c.injected_v += v3(eskf::VELOCITY) * a;
             c.injected_psi += v3(eskf::ATTITUDE) * (0.5 * a * a);
         }

@@ -732,42 +732,6 @@ mod tests {
         assert!((depth - (laser_h - 92.0)).abs() < 1e-4 && spread < 1e-4, "depth {depth}, spread {spread}");
     }
 
-    /// Ten satellites at rest over the sky seen by an antenna at rest, the pseudoranges
-    /// from where the antenna is pretended to be (`moved`, NED) and the range rates of a
-    /// velocity `drifting` (NED), with `bias` on the first satellite's pseudorange.
-    fn epoch(st: &State, moved: Vector3<f64>, drifting: Vector3<f64>, bias: f64) -> GnssEpoch {
-        let rx = ecef_from_lla(&st.ins.lla);
-        let r = ned_from_ecef_rotation(st.ins.lla.lat_rad, st.ins.lla.lon_rad).transpose();
-        let observations = (0..10u8)
-            .map(|k| {
-                let (az, el) = ((f64::from(k) * 37.0).to_radians(), (15.0 + 7.0 * f64::from(k)).to_radians());
-                let los = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());
-                let sat = rx + r * los * 2.2e7;
-                let range = navcore::gnss::geometric_range_m(&sat, &(rx + r * moved));
-                GnssObservation {
-                    constellation: msgs::sensors::Constellation::Gps,
-                    prn: k + 1,
-                    pseudorange_m: range + if k == 0 { bias } else { 0.0 },
-                    smoothed_pseudorange_m: 0.0,
-                    carrier_phase_cycles: 0.0,
-                    // The range rate of an antenna moving at `drifting`: -e . v.
-                    doppler_hz: los.dot(&drifting) / LAMBDA_L1_M,
-                    cn0_dbhz: 50.0,
-                    lock_time_s: 10.0,
-                    sat_pos_ecef_m: sat.into(),
-                    sat_clock_bias_m: 0.0,
-                    sat_vel_ecef_mps: [0.0; 3],
-                    elevation_deg: el.to_degrees(),
-                    azimuth_deg: az.to_degrees(),
-                    iono_model_m: 0.0,
-                    tropo_model_m: 0.0,
-                    path: msgs::sensors::SignalPath::Direct,
-                }
-            })
-            .collect();
-        GnssEpoch { time: st.time, gps_time_s: 0.0, satellites_above_mask: 10, observations, fix: None, base: None }
-    }
-
     /// Gaussian draws from a fixed seed (xorshift64* and Box-Muller): the crate has no
     /// random-number dependency.
     fn gaussians(seed: u64) -> impl FnMut() -> f64 {
@@ -824,24 +788,24 @@ mod tests {
         let mut st = crate::nav::tests::state();
         st.kf.p = super::super::filter::Cov::identity() * 0.01;
         let zero = Vector3::zeros();
-        let ep = epoch(&st, zero, zero, 0.0);
+        let ep = crate::nav::tests::epoch(&st, zero, zero, 0.0);
         let c = consistency(&mut st, &ep, 0.0, &cfg).expect("ten satellites");
         assert!(c.position.chi2 < 1e-3 && c.velocity.chi2 < 1e-3, "{c:?}");
         assert!(c.position.agree && c.velocity.agree && c.satellites.len() == 10);
         let north = Vector3::new(20.0, 0.0, 0.0);
-        let ep = epoch(&st, north, zero, 0.0);
+        let ep = crate::nav::tests::epoch(&st, north, zero, 0.0);
         let c = consistency(&mut st, &ep, 0.0, &cfg).expect("fit");
         assert!((c.position.offset_ned - north).norm() < 0.01, "{:?}", c.position.offset_ned);
         assert!(c.position.chi2 > 100.0 && c.position.agree && c.velocity.chi2 < 1e-3, "{c:?}");
         let east = Vector3::new(0.0, 1.0, 0.0);
-        let ep = epoch(&st, zero, east, 0.0);
+        let ep = crate::nav::tests::epoch(&st, zero, east, 0.0);
         let c = consistency(&mut st, &ep, 0.0, &cfg).expect("fit");
         assert!((c.velocity.offset_ned - east).norm() < 1e-4, "{:?}", c.velocity.offset_ned);
         assert!(c.velocity.chi2 > 30.0 && c.velocity.agree && c.position.chi2 < 1e-3, "{c:?}");
-        let ep = epoch(&st, zero, zero, 30.0);
+        let ep = crate::nav::tests::epoch(&st, zero, zero, 30.0);
         let c = consistency(&mut st, &ep, 0.0, &cfg).expect("fit");
         assert!(!c.position.agree && c.velocity.agree, "{c:?}");
-        let mut few = epoch(&st, north, zero, 0.0);
+        let mut few = crate::nav::tests::epoch(&st, north, zero, 0.0);
         few.observations.truncate(4);
         assert!(consistency(&mut st, &few, 0.0, &cfg).is_none());
     }

@@ -919,6 +919,54 @@ fn fuse(p: &Pending, st: &mut State, cfg: &NavConfig, mut status: Option<&mut St
 mod tests {
     use super::*;
 
+    /// Ten satellites at rest over the sky seen by an antenna at rest, the pseudoranges
+    /// from where the antenna is pretended to be (`moved`, NED) and the range rates of a
+    /// velocity `drifting` (NED), with `bias` on the first satellite's pseudorange.
+    pub(super) fn epoch(
+        st: &State,
+        moved: Vector3<f64>,
+        drifting: Vector3<f64>,
+        bias: f64,
+    ) -> msgs::sensors::GnssEpoch {
+        let rx = msgs::geo::ecef_from_lla(&st.ins.lla);
+        let r = msgs::geo::ned_from_ecef_rotation(st.ins.lla.lat_rad, st.ins.lla.lon_rad).transpose();
+        let observations = (0..10u8)
+            .map(|k| {
+                let (az, el) = ((f64::from(k) * 37.0).to_radians(), (15.0 + 7.0 * f64::from(k)).to_radians());
+                let los = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());
+                let sat = rx + r * los * 2.2e7;
+                let range = navcore::gnss::geometric_range_m(&sat, &(rx + r * moved));
+                msgs::sensors::GnssObservation {
+                    constellation: msgs::sensors::Constellation::Gps,
+                    prn: k + 1,
+                    pseudorange_m: range + if k == 0 { bias } else { 0.0 },
+                    smoothed_pseudorange_m: 0.0,
+                    carrier_phase_cycles: 0.0,
+                    // The range rate of an antenna moving at `drifting`: -e . v.
+                    doppler_hz: los.dot(&drifting) / measure::LAMBDA_L1_M,
+                    cn0_dbhz: 50.0,
+                    lock_time_s: 10.0,
+                    sat_pos_ecef_m: sat.into(),
+                    sat_clock_bias_m: 0.0,
+                    sat_vel_ecef_mps: [0.0; 3],
+                    elevation_deg: el.to_degrees(),
+                    azimuth_deg: az.to_degrees(),
+                    iono_model_m: 0.0,
+                    tropo_model_m: 0.0,
+                    path: msgs::sensors::SignalPath::Direct,
+                }
+            })
+            .collect();
+        msgs::sensors::GnssEpoch {
+            time: st.time,
+            gps_time_s: 0.0,
+            satellites_above_mask: 10,
+            observations,
+            fix: None,
+            base: None,
+        }
+    }
+
     /// A filter state at rest at 41 N 2 E, 100 m, level, with an identity covariance.
     pub(super) fn state() -> State {
         let cfg = NavConfig::default();
